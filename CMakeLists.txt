@@ -1,0 +1,58 @@
+cmake_minimum_required(VERSION 3.22)
+project(racer VERSION 0.1.0 LANGUAGES CXX)
+
+# racer: learn rational car-following models of ACC vehicles, certify them and drive them in SUMO.
+# The pipeline is the architecture: data -> models -> calibrate/train -> eval -> runtime -> sumo_cf.
+# Each stage is its own library so CMake enforces the dependency directions of docs/DESIGN.md.
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(RACER_WERROR "Treat warnings as errors" OFF)
+option(RACER_SANITIZE "Build with AddressSanitizer and UBSan" OFF)
+option(RACER_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(RACER_BUILD_BENCH "Build the benchmarks" ON)
+option(RACER_WITH_SUMO "Build sumo_cf (needs Debian's sumo package)" ON)
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(Ceres REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(Threads REQUIRED)
+
+# Warnings for our own targets only (Eigen and Ceres headers are SYSTEM includes).
+add_library(racer_warnings INTERFACE)
+target_compile_options(racer_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor
+  # GCC 12 reports -Wrestrict false positives inside libstdc++ for "literal" + std::string at -O2
+  # (GCC bug 105329); it flags correct code, so it is off rather than worked around everywhere.
+  -Wno-restrict)
+if(RACER_WERROR)
+  target_compile_options(racer_warnings INTERFACE -Werror)
+endif()
+if(RACER_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+add_subdirectory(trainer)
+if(RACER_WITH_SUMO)
+  find_package(SUMO CONFIG REQUIRED)
+  if(EXISTS ${PROJECT_SOURCE_DIR}/sumo_cf/CMakeLists.txt)
+    add_subdirectory(sumo_cf)
+  endif()
+endif()
+
+if(RACER_BUILD_TESTS)
+  find_package(GTest REQUIRED)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(RACER_BUILD_BENCH)
+  find_package(benchmark QUIET)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,24 @@
+# GoogleTest via CTest. One test executable per pipeline stage, in the folder of the stage's name.
+include(GoogleTest)
+# Real ACC data lives beside the project and must never be copied into it; tests that use it skip
+# (saying so) where it is absent.
+set(RACER_SHARED_DATA "${PROJECT_SOURCE_DIR}/../shared/data/real" CACHE PATH "Real ACC data folder")
+
+function(racer_add_test name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;LIBS;LABELS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gtest GTest::gtest_main racer_warnings)
+  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+  target_compile_definitions(${name} PRIVATE
+    RACER_SHARED_DATA="${RACER_SHARED_DATA}"
+    RACER_TEST_FIXTURES="${PROJECT_SOURCE_DIR}/tests/fixtures"
+    RACER_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    RACER_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS "${ARG_LABELS}")
+endfunction()
+
+foreach(stage common data models autodiff calibrate eval runtime train cli sumo)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${stage}/CMakeLists.txt)
+    add_subdirectory(${stage})
+  endif()
+endforeach()

@@ -1,0 +1,3 @@
+# Ceres problems: one-step acceleration objective and trajectory (closed-loop spacing) objective.
+add_library(racer_calibrate STATIC calibrate.cpp)
+target_link_libraries(racer_calibrate PUBLIC racer_data racer_models racer_eval Ceres::ceres PRIVATE racer_warnings)

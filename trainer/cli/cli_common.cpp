@@ -1,0 +1,45 @@
+#include "cli/cli_common.h"
+
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <sstream>
+
+namespace racer::cli {
+
+void add_data_options(CLI::App& app, DataOptions& opts) {
+  app.add_option("data", opts.path,
+                 "Trajectory CSV: time_s,lead_speed_mps,follower_speed_mps,spacing_m (10 Hz), a\n"
+                 "3-vehicle platoon file or an OpenACC file (see README, 'Data formats')")
+      ->required()
+      ->check(CLI::ExistingFile);
+  app.add_option("--accel-interval", opts.accel_interval_s,
+                 "Target acceleration a=(v(t+d)-v(t))/d over d seconds: 0.1 (default) or the paper's\n"
+                 "smoother 0.5; must be a whole number of time steps")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--link", opts.pair,
+                 "For multi-vehicle files, which link to use: 0 = leader -> first follower (default)");
+}
+
+void add_output_options(CLI::App& app, OutputOptions& opts) {
+  app.add_option("--json", opts.json_path, "Also write the results as JSON to this file ('-' = stdout)");
+  app.add_flag("--force", opts.force, "Replace output files that already exist");
+}
+
+void emit_json(const OutputOptions& opts, const nlohmann::json& doc) {
+  if (opts.json_path.empty()) return;
+  if (opts.json_path == "-") {
+    std::cout << doc.dump(1) << "\n";
+    return;
+  }
+  write_file_atomically(opts.json_path, doc.dump(1) + "\n", opts.overwrite());
+}
+
+std::string fmt(double x, int digits) {
+  if (std::isnan(x)) return "nan";
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.*f", digits, x);
+  return buf;
+}
+
+}  // namespace racer::cli

@@ -1,0 +1,38 @@
+#pragma once
+// Things every racer-train subcommand shares: loading a trajectory by path (format detected from
+// the header), the output conventions (JSON for machines, a table for people, --force to replace
+// an existing output) and the common data options.
+#include <filesystem>
+#include <string>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "common/atomic_file.h"
+#include "data/trajectory.h"
+
+namespace racer::cli {
+
+// Options shared by every command that reads one trajectory: the file, and the
+// acceleration-target interval (0.1 s, or the paper's smoother 0.5 s).
+struct DataOptions {
+  std::string path;
+  double accel_interval_s = 0.1;
+  std::string pair;  // for multi-vehicle files: which link, e.g. "1" for vehicle 1 -> 2
+};
+void add_data_options(CLI::App& app, DataOptions& opts);
+
+struct OutputOptions {
+  std::string json_path;  // "" = none; "-" = stdout
+  bool force = false;
+  Overwrite overwrite() const { return force ? Overwrite::kYes : Overwrite::kNo; }
+};
+void add_output_options(CLI::App& app, OutputOptions& opts);
+
+// Writes JSON to opts.json_path (atomically; "-" prints to stdout).
+void emit_json(const OutputOptions& opts, const nlohmann::json& doc);
+
+// Formats a number for tables: fixed with `digits` decimals, "nan" for NaN.
+std::string fmt(double x, int digits = 3);
+
+}  // namespace racer::cli

@@ -1,0 +1,3 @@
+add_library(racer_common STATIC error.cpp atomic_file.cpp json_fields.cpp)
+target_include_directories(racer_common PUBLIC ${PROJECT_SOURCE_DIR}/trainer)
+target_link_libraries(racer_common PUBLIC nlohmann_json::nlohmann_json PRIVATE racer_warnings)

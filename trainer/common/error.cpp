@@ -1,0 +1,23 @@
+#include "common/error.h"
+
+namespace racer {
+namespace {
+std::string format_location(const std::string& file, std::size_t line, const std::string& field,
+                            const std::string& message) {
+  std::string out = file;
+  if (line > 0) out += ":" + std::to_string(line);
+  if (!field.empty()) out += ": column '" + field + "'";
+  out += ": " + message;
+  return out;
+}
+}  // namespace
+
+InputError::InputError(std::string file, std::size_t line, std::string field, const std::string& message)
+    : std::runtime_error(format_location(file, line, field, message)),
+      file_(std::move(file)),
+      line_(line),
+      field_(std::move(field)) {}
+
+InputError::InputError(const std::string& message) : std::runtime_error(message) {}
+
+}  // namespace racer

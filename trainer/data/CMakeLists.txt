@@ -1,0 +1,9 @@
+# Trajectory readers, validation, targets and splits, and the synthetic ACC test track.
+add_library(racer_data STATIC
+  trajectory.cpp
+  csv_table.cpp
+  readers.cpp
+  dataset.cpp
+  synth.cpp
+)
+target_link_libraries(racer_data PUBLIC racer_common PRIVATE racer_warnings)

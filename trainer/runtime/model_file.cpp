@@ -1,0 +1,90 @@
+#include "runtime/model_file.h"
+
+#include <map>
+#include <mutex>
+
+#include "common/error.h"
+#include "models/gipps.h"
+#include "models/idm.h"
+#include "models/ovrv.h"
+
+namespace racer {
+namespace {
+
+struct Registry {
+  // Every kind racer writes is registered here, next to its class; adding a model is one line.
+  Registry()
+      : factories{{"ovrv", &OvrvModel::from_json},
+                  {"idm", &IdmModel::from_json},
+                  {"gipps", &GippsModel::from_json}} {}
+  std::mutex mutex;
+  std::map<std::string, ModelFactory> factories;
+};
+
+Registry& registry() {
+  static Registry r;
+  return r;
+}
+
+}  // namespace
+
+void register_model_kind(const std::string& kind, ModelFactory factory) {
+  auto& r = registry();
+  std::lock_guard<std::mutex> lock(r.mutex);
+  r.factories[kind] = std::move(factory);
+}
+
+LoadedModel model_from_json(const nlohmann::json& doc, const std::string& source) {
+  const JsonFields root{source, ""};
+  if (!doc.is_object()) throw InputError(source, 0, "", "not a racer model file (expected a JSON object)");
+  const std::string format = root.string(doc, "format");
+  if (format != kModelFormat) root.fail("format", "is '" + format + "', expected '" + kModelFormat + "'");
+  const long long version = root.integer(doc, "version");
+  if (version != kModelFormatVersion) {
+    root.fail("version", "is " + std::to_string(version) + "; this racer reads version " +
+                             std::to_string(kModelFormatVersion));
+  }
+  const std::string kind = root.string(doc, "kind");
+  ModelFactory factory;
+  {
+    auto& r = registry();
+    std::lock_guard<std::mutex> lock(r.mutex);
+    auto it = r.factories.find(kind);
+    if (it == r.factories.end()) {
+      std::string known;
+      for (const auto& [name, unused] : r.factories) known += (known.empty() ? "" : ", ") + name;
+      root.fail("kind", "unknown model kind '" + kind + "' (known: " + known + ")");
+    }
+    factory = it->second;
+  }
+  LoadedModel out;
+  out.model = factory(root.object(doc, "params"), root.child("params"));
+  if (doc.contains("meta")) out.meta = doc.at("meta");
+  return out;
+}
+
+LoadedModel load_model(const std::filesystem::path& path) {
+  const std::string text = read_file(path);
+  nlohmann::json doc = nlohmann::json::parse(text, nullptr, /*allow_exceptions=*/false);
+  if (doc.is_discarded()) {
+    throw InputError(path.string(), 0, "", "not valid JSON (corrupt or truncated model file)");
+  }
+  return model_from_json(doc, path.string());
+}
+
+nlohmann::json model_to_json(const CarFollowingModel& model, const nlohmann::json& meta) {
+  nlohmann::json doc;
+  doc["format"] = kModelFormat;
+  doc["version"] = kModelFormatVersion;
+  doc["kind"] = model.kind();
+  doc["params"] = model.params_json();
+  doc["meta"] = meta.is_null() ? nlohmann::json::object() : meta;
+  return doc;
+}
+
+void save_model(const std::filesystem::path& path, const CarFollowingModel& model, const nlohmann::json& meta,
+                Overwrite overwrite) {
+  write_file_atomically(path, model_to_json(model, meta).dump(1) + "\n", overwrite);
+}
+
+}  // namespace racer
