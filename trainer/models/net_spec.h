@@ -1,0 +1,61 @@
+#pragma once
+// The learned car-following network shared by NN, PINN and RACER (paper §5.2-5.4): only the loss
+// differs between them. This header fixes the architecture and the weight layout once, so the
+// trainer (train/, with autodiff) and the inference runtime (runtime/, plain Eigen) agree exactly.
+//
+//   X_seq: L rows of [s, v, vl, r] (z-scored)  -> stacked LSTM -> last hidden h (H)
+//          -> dense  tanh(seq_W h + seq_b)                      (D)
+//   X_phy: the current (v, s, r) (z-scored)    -> dense  tanh(phy_W x + phy_b)  (D)
+//   concat [seq; phy] (2D) -> tanh(merge_W . + merge_b) (M) -> out_W . + out_b -> a (m/s^2)
+//
+// Normalisation happens inside the network, so derivatives w.r.t. the inputs are in physical units.
+// Window layout: the model reads history_length() states, oldest first. With seq_sees_current the
+// LSTM reads the last L rows (the current one included), as in the paper and the reference. With
+// seq_sees_current == false ("past-only", the total-derivative RACER variant), the LSTM reads the L
+// rows before the current one, so the current state enters only through X_phy and the total
+// derivative w.r.t. the current state equals the X_phy derivative that the RDC penalty constrains.
+#include <array>
+#include <vector>
+
+#include <Eigen/Core>
+
+namespace racer {
+
+struct NetSpec {
+  int layers = 2;       // stacked LSTM layers
+  int hidden = 64;      // LSTM hidden size H
+  int seq_len = 10;     // L
+  int dense = 32;       // D, both branches
+  int merge = 32;       // M
+  bool seq_sees_current = true;
+  // z-score statistics fitted on the train split: seq features [s, v, vl, r], phy features [v, s, r]
+  std::array<double, 4> seq_mean{0, 0, 0, 0}, seq_std{1, 1, 1, 1};
+  std::array<double, 3> phy_mean{0, 0, 0}, phy_std{1, 1, 1};
+
+  static constexpr int kSeqFeatures = 4;
+  static constexpr int kPhyFeatures = 3;
+  int history_length() const { return seq_sees_current ? seq_len : seq_len + 1; }
+};
+
+// One LSTM layer. Gate order in the 4H rows: input, forget, cell candidate, output (i, f, g, o).
+//   z = W_ih x + W_hh h_prev + b;  i = sig(z_i), f = sig(z_f), g = tanh(z_g), o = sig(z_o)
+//   c = f * c_prev + i * g;  h = o * tanh(c);  initial h and c are zero.
+struct LstmLayerWeights {
+  Eigen::MatrixXd W_ih;  // 4H x input (4 for the first layer, H above)
+  Eigen::MatrixXd W_hh;  // 4H x H
+  Eigen::VectorXd b;     // 4H
+};
+
+struct NetWeights {
+  std::vector<LstmLayerWeights> lstm;
+  Eigen::MatrixXd seq_W;    // D x H
+  Eigen::VectorXd seq_b;    // D
+  Eigen::MatrixXd phy_W;    // D x 3
+  Eigen::VectorXd phy_b;    // D
+  Eigen::MatrixXd merge_W;  // M x 2D, columns [seq branch, phy branch]
+  Eigen::VectorXd merge_b;  // M
+  Eigen::MatrixXd out_W;    // 1 x M
+  Eigen::VectorXd out_b;    // 1
+};
+
+}  // namespace racer
