@@ -5,5 +5,6 @@ add_library(racer_data STATIC
   readers.cpp
   dataset.cpp
   synth.cpp
+  writers.cpp
 )
 target_link_libraries(racer_data PUBLIC racer_common PRIVATE racer_warnings)

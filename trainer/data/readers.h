@@ -39,7 +39,7 @@ Platoon parse_platoon_text(const std::string& text, const std::string& name, con
 Trajectory parse_trajectory_text(const std::string& text, const std::string& name, const ReadOptions& options = {},
                                  int link = 0);
 
-// Writes the pair format (what synth writes); values to 1e-6.
+// Writes the pair format (what synth writes); values to 1e-6. Implemented in writers.cpp.
 std::string format_pair_csv(const Trajectory& trajectory);
 
 }  // namespace racer
