@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Installs every Debian 12 package racer needs to build, test, run SUMO studies and plot.
+# Needs root (runs apt-get through sudo when not root). Safe to run again.
+set -euo pipefail
+PACKAGES=(
+  build-essential cmake pkg-config git
+  libeigen3-dev libceres-dev libcli11-dev nlohmann-json3-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+  sumo sumo-tools
+  python3 python3-matplotlib python3-numpy
+)
+SUDO=""
+if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+export DEBIAN_FRONTEND=noninteractive
+# A missing package list (fresh machine image) makes apt-get install fail: update first.
+$SUDO apt-get update -q
+$SUDO apt-get install -y -q --no-install-recommends "${PACKAGES[@]}"
