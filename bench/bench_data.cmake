@@ -1,0 +1,5 @@
+if(TARGET benchmark::benchmark)
+  add_executable(bench_data ${CMAKE_CURRENT_LIST_DIR}/bench_data.cpp)
+  target_link_libraries(bench_data PRIVATE racer_data benchmark::benchmark racer_warnings)
+  target_compile_definitions(bench_data PRIVATE RACER_SHARED_DATA="${PROJECT_SOURCE_DIR}/../shared/data/real")
+endif()

@@ -1,0 +1,5 @@
+# Readers, validation, targets and splits. test_real_data skips itself where ../shared/data/real is absent.
+racer_add_test(test_data
+  SOURCES test_readers.cpp test_dataset.cpp test_real_data.cpp
+  LIBS racer_data
+  LABELS data)
