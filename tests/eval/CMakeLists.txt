@@ -1,0 +1,1 @@
+racer_add_test(test_eval SOURCES test_closed_loop.cpp LIBS racer_eval racer_data racer_models LABELS eval)

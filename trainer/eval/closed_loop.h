@@ -1,0 +1,80 @@
+#pragma once
+// The closed-loop evaluator (paper §6.1) and the one-step (teacher-forced) error: how a model does
+// as the controller of the follower, with the split and protocol of the PyTorch reference
+// (../shared/reference/README.md), so numbers compare one to one with it.
+#include <cstddef>
+#include <limits>
+#include <span>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "data/trajectory.h"
+#include "eval/integrator.h"
+#include "models/car_following_model.h"
+
+namespace racer {
+
+struct ClosedLoopOptions {
+  Integrator integrator = Integrator::kPaperEuler;
+  int min_warmup = 10;    // true history rows; the warm-up is max(min_warmup, history_length())
+  bool clamp_v = true;    // v >= 0, as the reference does
+  bool keep_trace = false;
+};
+
+// One row of the per-step trace, for plots. Simulated a is NaN where nothing was simulated (the
+// warm-up rows and the last row, whose acceleration would act after the data ends).
+struct TraceRow {
+  double t, s, v, a, true_s, true_v, true_a, vl;
+};
+
+struct ClosedLoopResult {
+  double accel_rmse = std::numeric_limits<double>::quiet_NaN();    // applied a vs target a, per step
+  double speed_rmse = std::numeric_limits<double>::quiet_NaN();    // over the simulated rows
+  double spacing_rmse = std::numeric_limits<double>::quiet_NaN();  // over the simulated rows
+  bool crash = false;                                              // any simulated s <= 0
+  double crash_time_s = std::numeric_limits<double>::quiet_NaN();  // time of the first one
+  double min_spacing = std::numeric_limits<double>::quiet_NaN();   // over the simulated rows
+  std::size_t steps = 0;
+  std::size_t nonfinite_accel = 0;  // steps where the model returned NaN/inf (applied as 0)
+  int warmup = 0;
+  std::string integrator;
+  std::vector<TraceRow> trace;  // filled when keep_trace
+};
+
+// Closed loop on rows [lo, hi); a_target is the target acceleration of every row of d (NaN where
+// undefined; those steps do not count in accel_rmse). Throws InputError if [lo, hi) is too short
+// for the warm-up plus one step.
+ClosedLoopResult closed_loop(const CarFollowingModel& model, const Trajectory& d, std::span<const double> a_target,
+                             std::size_t lo, std::size_t hi, const ClosedLoopOptions& options = {});
+
+// One-step RMSE: the model reads the TRUE history at each window end t of
+// window_ends(a, lo, hi, window, k) (dataset.h) and is compared with a[t]. window =
+// max(10, history_length()) matches the reference's test windows.
+double one_step_accel_rmse(const CarFollowingModel& model, const Trajectory& d, const std::vector<double>& a_target,
+                           std::size_t lo, std::size_t hi, int k, int window);
+
+// Both measures on one split: what calibrate and evaluate report per split.
+struct SplitMetrics {
+  std::string split;  // "train" | "val" | "test"
+  std::size_t lo = 0, hi = 0;
+  double one_step_accel_rmse = std::numeric_limits<double>::quiet_NaN();
+  ClosedLoopResult closed_loop;
+};
+SplitMetrics evaluate_split(const CarFollowingModel& model, const Trajectory& d, const std::vector<double>& a_target,
+                            int k, const std::string& split, std::size_t lo, std::size_t hi,
+                            const ClosedLoopOptions& options = {});
+
+// Root mean square of x - y over the pairs where both are finite (NaN if there are none): the
+// reference's rmse().
+double rmse_finite(std::span<const double> x, std::span<const double> y);
+
+nlohmann::json to_json(const ClosedLoopResult& r);  // without the trace; crash_time_s null if none
+nlohmann::json to_json(const SplitMetrics& m);
+
+// The trace as CSV: time_s,spacing_m,speed_mps,accel_mps2,true_spacing_m,true_speed_mps,
+// true_accel_mps2,lead_speed_mps; undefined values are empty fields.
+std::string trace_csv(const std::vector<TraceRow>& trace);
+
+}  // namespace racer
