@@ -1,1 +1,301 @@
-// placeholder: filled in by the module's author
+#include "calibrate/calibrate.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <span>
+
+#include <ceres/ceres.h>
+
+#include "calibrate/physical_laws.h"
+#include "common/error.h"
+#include "eval/rollout.h"
+
+namespace racer {
+namespace {
+
+// Accel objective: one residual per row with a defined target, all in one block so Ceres
+// evaluates the law once per row per iteration with a Jet of the parameter count.
+template <class Law>
+struct AccelResidual {
+  std::vector<double> s, v, vl, a;
+  template <class T>
+  bool operator()(const T* p, T* r) const {
+    for (std::size_t i = 0; i < s.size(); ++i) r[i] = Law::accel(p, T(s[i]), T(v[i]), T(vl[i])) - T(a[i]);
+    return true;
+  }
+};
+
+// Trajectory objective: residual j = simulated minus true spacing at each simulated row, from the
+// same rollout() the evaluator runs, so its cost is the evaluator's spacing error.
+template <class Law>
+struct TrajectoryResidual {
+  const Trajectory* d;
+  RolloutSpan span;
+  Integrator integrator;
+  template <class T>
+  bool operator()(const T* p, T* r) const {
+    std::vector<RolloutState<T>> states;
+    const std::size_t first = static_cast<std::size_t>(span.warmup) - 1;
+    rollout<T>(
+        *d, span, integrator, /*clamp_v=*/true, states,
+        [p](std::span<const RolloutState<T>> window) {
+          const auto& x = window.back();
+          return Law::accel(p, x.s, x.v, x.vl);
+        },
+        [&](std::size_t j, const T&, bool, const std::vector<RolloutState<T>>& st) {
+          r[j - first] = st[j + 1].s - T(d->s[span.lo + j + 1]);
+        });
+    return true;
+  }
+};
+
+template <class Law>
+std::array<double, Law::kParams> clamp_to_bounds(const std::vector<double>& x) {
+  std::array<double, Law::kParams> out{};
+  for (int i = 0; i < Law::kParams; ++i) {
+    out[i] = std::clamp(x[static_cast<std::size_t>(i)], Law::kLower[i], Law::kUpper[i]);
+  }
+  return out;
+}
+
+// One Ceres solve over the box; `fixed` holds coordinates constant (Ceres' SubsetManifold).
+template <class Law>
+ceres::Solver::Summary solve_box(ceres::CostFunction& cost, std::array<double, Law::kParams>& x,
+                                 const std::vector<int>& fixed, double tolerance, int max_iterations) {
+  ceres::Problem::Options po;
+  po.cost_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  ceres::Problem problem(po);
+  problem.AddResidualBlock(&cost, nullptr, x.data());
+  if (!fixed.empty()) problem.SetManifold(x.data(), new ceres::SubsetManifold(Law::kParams, fixed));
+  for (int i = 0; i < Law::kParams; ++i) {
+    problem.SetParameterLowerBound(x.data(), i, Law::kLower[i]);
+    problem.SetParameterUpperBound(x.data(), i, Law::kUpper[i]);
+  }
+  ceres::Solver::Options o;
+  o.linear_solver_type = ceres::DENSE_QR;
+  o.max_num_iterations = max_iterations;
+  o.function_tolerance = tolerance;
+  o.parameter_tolerance = tolerance;
+  o.gradient_tolerance = 1e-12;
+  o.num_threads = 1;
+  o.logging_type = ceres::SILENT;
+  o.minimizer_progress_to_stdout = false;
+  ceres::Solver::Summary summary;
+  ceres::Solve(o, &problem, &summary);
+  return summary;
+}
+
+// Gradient J^T r of the cost at x (single residual block).
+template <class Law>
+std::array<double, Law::kParams> cost_gradient(ceres::CostFunction& cost, const std::array<double, Law::kParams>& x) {
+  const int m = cost.num_residuals();
+  std::vector<double> r(static_cast<std::size_t>(m)), jac(static_cast<std::size_t>(m) * Law::kParams);
+  const double* params[] = {x.data()};
+  double* jacobians[] = {jac.data()};
+  std::array<double, Law::kParams> g{};
+  if (!cost.Evaluate(params, r.data(), jacobians)) {
+    g.fill(std::numeric_limits<double>::quiet_NaN());
+    return g;
+  }
+  for (int i = 0; i < m; ++i) {
+    for (int p = 0; p < Law::kParams; ++p) g[p] += jac[static_cast<std::size_t>(i) * Law::kParams + p] * r[i];
+  }
+  return g;
+}
+
+// Ceres keeps bounds by projecting steps onto the box, which converges only linearly when the
+// optimum has a parameter on a bound (OVRV's tau = 0 on real ACC data: hundreds of iterations).
+// So: a loose solve finds the basin and the active bounds; a tight solve then holds the active
+// coordinates fixed and converges fast in the others; if the gradient shows a fixed coordinate
+// wants back into the box (not a true active bound), a final solve frees everything again.
+constexpr int kBasinIterations = 15;  // enough to reach the basin and its active bounds
+
+template <class Law>
+StartOutcome solve_from(ceres::CostFunction* cost_ptr, const std::vector<double>& start,
+                        const CalibrationOptions& options) {
+  const std::unique_ptr<ceres::CostFunction> cost(cost_ptr);
+  auto x = clamp_to_bounds<Law>(start);
+  StartOutcome out;
+  out.start.assign(start.begin(), start.end());
+  ceres::Solver::Summary s =
+      solve_box<Law>(*cost, x, {}, std::max(options.tolerance, 1e-6),
+                     std::min(options.max_iterations, kBasinIterations));
+  out.iterations = static_cast<int>(s.iterations.size());
+  if (s.IsSolutionUsable()) {
+    std::vector<int> active;
+    for (int i = 0; i < Law::kParams; ++i) {
+      if (x[i] <= Law::kLower[i] || x[i] >= Law::kUpper[i]) active.push_back(i);
+    }
+    // An unconverged first phase with no active bound simply continues, tightly, in phase two.
+    if (static_cast<int>(active.size()) < Law::kParams) {
+      s = solve_box<Law>(*cost, x, active, options.tolerance, options.max_iterations);
+      out.iterations += static_cast<int>(s.iterations.size());
+      if (!active.empty() && s.IsSolutionUsable()) {
+        const auto g = cost_gradient<Law>(*cost, x);
+        bool released = false;
+        for (int i : active) {
+          const double slack = 1e-9 * (1.0 + s.final_cost);
+          // At a lower bound the cost must not fall when x_i grows (g_i >= 0); at an upper bound
+          // the cost must not fall when x_i shrinks (g_i <= 0).
+          if ((x[i] <= Law::kLower[i] && g[i] < -slack) || (x[i] >= Law::kUpper[i] && g[i] > slack)) released = true;
+        }
+        if (released) {
+          s = solve_box<Law>(*cost, x, {}, options.tolerance, options.max_iterations);
+          out.iterations += static_cast<int>(s.iterations.size());
+        }
+      }
+    }
+  }
+  out.params.assign(x.begin(), x.end());
+  out.cost = s.final_cost;
+  out.usable = s.IsSolutionUsable() && std::isfinite(s.final_cost);
+  out.termination = s.message;
+  return out;
+}
+
+std::vector<std::vector<double>> default_starts_of(const auto& law_starts) {
+  std::vector<std::vector<double>> out;
+  for (const auto& s : law_starts) out.emplace_back(s.begin(), s.end());
+  return out;
+}
+
+template <class Law>
+CalibrationResult calibrate_law(Objective objective, const Trajectory& d, const std::vector<double>& a_target,
+                                int k, std::size_t lo, std::size_t hi, const CalibrationOptions& options) {
+  const auto t0 = std::chrono::steady_clock::now();
+  if (a_target.size() != d.size()) throw std::invalid_argument("calibrate: a_target must have one value per row");
+  if (hi > d.size() || lo >= hi) throw InputError(d.source, 0, "", "calibration rows are out of range");
+  std::vector<std::vector<double>> starts =
+      options.starts.empty() ? default_starts_of(Law::starts()) : options.starts;
+  for (const auto& s : starts) {
+    if (s.size() != static_cast<std::size_t>(Law::kParams)) {
+      throw InputError(std::string(Law::kKind) + " calibration: a starting point needs " +
+                       std::to_string(Law::kParams) + " values");
+    }
+  }
+
+  CalibrationResult result;
+  result.kind = Law::kKind;
+  result.objective = objective;
+  for (const char* n : Law::kNames) result.names.emplace_back(n);
+
+  // The accel problem: also the trajectory objective's pre-fit.
+  AccelResidual<Law> accel;
+  for (std::size_t t = lo; t + static_cast<std::size_t>(k) < hi; ++t) {
+    if (!std::isfinite(a_target[t])) continue;
+    accel.s.push_back(d.s[t]);
+    accel.v.push_back(d.v[t]);
+    accel.vl.push_back(d.vl[t]);
+    accel.a.push_back(a_target[t]);
+  }
+  if (accel.s.size() < static_cast<std::size_t>(Law::kParams)) {
+    throw InputError(d.source, 0, "",
+                     "only " + std::to_string(accel.s.size()) + " rows with a target acceleration: too few to calibrate " +
+                         Law::kKind);
+  }
+  auto run_accel = [&](const std::vector<double>& start) {
+    auto* cost = new ceres::AutoDiffCostFunction<AccelResidual<Law>, ceres::DYNAMIC, Law::kParams>(
+        new AccelResidual<Law>(accel), static_cast<int>(accel.s.size()));
+    return solve_from<Law>(cost, start, options);
+  };
+
+  std::vector<StartOutcome> outcomes;
+  if (objective == Objective::kAccel) {
+    result.residuals = accel.s.size();
+    for (const auto& s : starts) outcomes.push_back(run_accel(s));
+  } else {
+    const RolloutSpan span{lo, hi, options.warmup, 1};
+    if (hi - lo < static_cast<std::size_t>(options.warmup) + 1) {
+      throw InputError(d.source, 0, "", "too few rows for a trajectory calibration");
+    }
+    check_rollout_span(d, span);
+    result.residuals = hi - lo - static_cast<std::size_t>(options.warmup);
+    if (options.start_from_accel_fit) {
+      // The best accel fit over all starts, then used as one more trajectory start.
+      StartOutcome best_accel;
+      best_accel.cost = std::numeric_limits<double>::infinity();
+      for (const auto& s : starts) {
+        StartOutcome o = run_accel(s);
+        result.iterations += o.iterations;
+        if (o.usable && o.cost < best_accel.cost) best_accel = o;
+      }
+      if (best_accel.usable) starts.push_back(best_accel.params);
+    }
+    for (const auto& s : starts) {
+      auto* cost = new ceres::AutoDiffCostFunction<TrajectoryResidual<Law>, ceres::DYNAMIC, Law::kParams>(
+          new TrajectoryResidual<Law>{&d, span, options.integrator}, static_cast<int>(result.residuals));
+      outcomes.push_back(solve_from<Law>(cost, s, options));
+    }
+  }
+
+  const StartOutcome* best = nullptr;
+  for (const auto& o : outcomes) {
+    result.iterations += o.iterations;
+    if (o.usable && (best == nullptr || o.cost < best->cost)) best = &o;
+  }
+  if (best == nullptr) {
+    throw InputError(d.source, 0, "",
+                     std::string("no starting point gave a usable ") + Law::kKind + " " + to_string(objective) +
+                         " calibration (the data may not be car following)");
+  }
+  result.params = best->params;
+  result.cost = best->cost;
+  result.rmse = std::sqrt(2.0 * best->cost / static_cast<double>(result.residuals));
+  result.model = Law::make(result.params.data());
+  result.starts = std::move(outcomes);
+  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return result;
+}
+
+}  // namespace
+
+Objective parse_objective(const std::string& name) {
+  if (name == "accel") return Objective::kAccel;
+  if (name == "trajectory") return Objective::kTrajectory;
+  throw InputError("objective '" + name +
+                   "' is not known: use 'accel' (one-step acceleration) or 'trajectory' (closed-loop spacing)");
+}
+
+std::string to_string(Objective objective) { return objective == Objective::kAccel ? "accel" : "trajectory"; }
+
+const std::vector<std::string>& physical_model_kinds() {
+  static const std::vector<std::string> kinds{OvrvLaw::kKind, IdmLaw::kKind, GippsLaw::kKind};
+  return kinds;
+}
+
+CalibrationResult calibrate(const std::string& kind, Objective objective, const Trajectory& d,
+                            const std::vector<double>& a_target, int k, std::size_t lo, std::size_t hi,
+                            const CalibrationOptions& options) {
+  if (kind == OvrvLaw::kKind) return calibrate_law<OvrvLaw>(objective, d, a_target, k, lo, hi, options);
+  if (kind == IdmLaw::kKind) return calibrate_law<IdmLaw>(objective, d, a_target, k, lo, hi, options);
+  if (kind == GippsLaw::kKind) return calibrate_law<GippsLaw>(objective, d, a_target, k, lo, hi, options);
+  throw InputError("model '" + kind + "' cannot be calibrated: use ovrv, idm or gipps");
+}
+
+nlohmann::json CalibrationResult::to_json() const {
+  nlohmann::json p = nlohmann::json::object();
+  for (std::size_t i = 0; i < names.size(); ++i) p[names[i]] = params[i];
+  nlohmann::json st = nlohmann::json::array();
+  for (const auto& o : starts) {
+    st.push_back({{"start", o.start},
+                  {"params", o.params},
+                  {"cost", o.cost},
+                  {"iterations", o.iterations},
+                  {"usable", o.usable},
+                  {"termination", o.termination}});
+  }
+  return {{"model", kind},
+          {"objective", racer::to_string(objective)},
+          {"params", p},
+          {"cost", cost},
+          {"rmse", rmse},
+          {"rmse_unit", objective == Objective::kAccel ? "m/s^2" : "m"},
+          {"residuals", residuals},
+          {"iterations", iterations},
+          {"seconds", seconds},
+          {"starts", st}};
+}
+
+}  // namespace racer
