@@ -1,0 +1,444 @@
+// The network and its losses (train/net_loss.h): predictions against an independent scalar
+// implementation and a hand-computed case, input derivatives against central differences of
+// net_predict, and the full NN / PINN / RACER loss gradient w.r.t. every weight against central
+// differences, for both RDC derivatives and both window layouts.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <ostream>
+#include <functional>
+#include <random>
+#include <string>
+
+#include "grad_check.h"
+#include "train/net_loss.h"
+
+namespace racer {
+namespace {
+
+using racer::test::random_matrix;
+
+NetSpec small_spec(bool sees_current) {
+  NetSpec s;
+  s.layers = 2;
+  s.hidden = 5;
+  s.seq_len = 4;
+  s.dense = 4;
+  s.merge = 3;
+  s.seq_sees_current = sees_current;
+  s.seq_mean = {25, 15, 15, 0.2};
+  s.seq_std = {8, 5, 5.5, 1.5};
+  s.phy_mean = {15, 25, 0.2};
+  s.phy_std = {5, 8, 1.5};
+  return s;
+}
+
+NetWeights random_weights(const NetSpec& s, unsigned seed, double scale = 0.8) {
+  std::mt19937 rng(seed);
+  auto m = [&](Eigen::Index r, Eigen::Index c) { return random_matrix(rng, r, c, -scale, scale); };
+  NetWeights w;
+  for (int l = 0; l < s.layers; ++l) {
+    LstmLayerWeights lw;
+    lw.W_ih = m(4 * s.hidden, l == 0 ? NetSpec::kSeqFeatures : s.hidden);
+    lw.W_hh = m(4 * s.hidden, s.hidden);
+    lw.b = m(4 * s.hidden, 1);
+    w.lstm.push_back(lw);
+  }
+  w.seq_W = m(s.dense, s.hidden);
+  w.seq_b = m(s.dense, 1);
+  w.phy_W = m(s.dense, 3);
+  w.phy_b = m(s.dense, 1);
+  w.merge_W = m(s.merge, 2 * s.dense);
+  w.merge_b = m(s.merge, 1);
+  w.out_W = m(1, s.merge);
+  w.out_b = m(1, 1);
+  return w;
+}
+
+// Physically consistent windows: r = vl - v on every row, phy = (v, s, r) of the last row.
+NetBatch random_batch(const NetSpec& s, int B, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> us(10, 40), uv(5, 25), ur(-3, 3), ua(-2, 2);
+  const int rows = s.history_length();
+  NetBatch b;
+  b.seq.resize(B, rows * 4);
+  b.phy.resize(B, 3);
+  b.target.resize(B);
+  b.target_ovrv.resize(B);
+  for (int i = 0; i < B; ++i) {
+    for (int k = 0; k < rows; ++k) {
+      const double sp = us(rng), v = uv(rng), vl = v + ur(rng);
+      b.seq.block(i, k * 4, 1, 4) << sp, v, vl, vl - v;
+    }
+    const int last = (rows - 1) * 4;
+    b.phy.row(i) << b.seq(i, last + 1), b.seq(i, last), b.seq(i, last + 3);
+    b.target(i) = ua(rng);
+    b.target_ovrv(i) = ua(rng);
+  }
+  return b;
+}
+
+double sig(double x) { return 1.0 / (1.0 + std::exp(-x)); }
+
+// Independent scalar implementation of models/net_spec.h (loops, no autodiff, no Eigen products).
+double reference_predict(const NetSpec& s, const NetWeights& w, const NetBatch& b, int i) {
+  const int H = s.hidden, L = s.seq_len;
+  std::vector<std::vector<double>> x(static_cast<std::size_t>(L), std::vector<double>(4));
+  for (int t = 0; t < L; ++t)
+    for (int f = 0; f < 4; ++f) {
+      const auto fi = static_cast<std::size_t>(f);
+      x[static_cast<std::size_t>(t)][fi] = (b.seq(i, t * 4 + f) - s.seq_mean[fi]) / s.seq_std[fi];
+    }
+  for (const auto& lw : w.lstm) {
+    std::vector<double> h(static_cast<std::size_t>(H), 0.0), c(static_cast<std::size_t>(H), 0.0);
+    std::vector<std::vector<double>> out;
+    for (int t = 0; t < L; ++t) {
+      const auto& in = x[static_cast<std::size_t>(t)];
+      std::vector<double> z(static_cast<std::size_t>(4 * H));
+      for (int r = 0; r < 4 * H; ++r) {
+        double acc = lw.b(r);
+        for (std::size_t k = 0; k < in.size(); ++k) acc += lw.W_ih(r, static_cast<Eigen::Index>(k)) * in[k];
+        for (int k = 0; k < H; ++k) acc += lw.W_hh(r, k) * h[static_cast<std::size_t>(k)];
+        z[static_cast<std::size_t>(r)] = acc;
+      }
+      for (int k = 0; k < H; ++k) {
+        const auto ki = static_cast<std::size_t>(k);
+        const double ig = sig(z[ki]), fg = sig(z[ki + static_cast<std::size_t>(H)]),
+                     gg = std::tanh(z[ki + 2 * static_cast<std::size_t>(H)]),
+                     og = sig(z[ki + 3 * static_cast<std::size_t>(H)]);
+        c[ki] = fg * c[ki] + ig * gg;
+        h[ki] = og * std::tanh(c[ki]);
+      }
+      out.push_back(h);
+    }
+    x = out;
+  }
+  const auto& hl = x.back();
+  std::vector<double> cat;
+  for (int d = 0; d < s.dense; ++d) {
+    double acc = w.seq_b(d);
+    for (int k = 0; k < H; ++k) acc += w.seq_W(d, k) * hl[static_cast<std::size_t>(k)];
+    cat.push_back(std::tanh(acc));
+  }
+  for (int d = 0; d < s.dense; ++d) {
+    double acc = w.phy_b(d);
+    for (int k = 0; k < 3; ++k) {
+      const auto ki = static_cast<std::size_t>(k);
+      acc += w.phy_W(d, k) * (b.phy(i, k) - s.phy_mean[ki]) / s.phy_std[ki];
+    }
+    cat.push_back(std::tanh(acc));
+  }
+  double a = w.out_b(0);
+  for (int mi = 0; mi < s.merge; ++mi) {
+    double acc = w.merge_b(mi);
+    for (int k = 0; k < 2 * s.dense; ++k) acc += w.merge_W(mi, k) * cat[static_cast<std::size_t>(k)];
+    a += w.out_W(0, mi) * std::tanh(acc);
+  }
+  return a;
+}
+
+TEST(NetPredict, MatchesIndependentScalarImplementation) {
+  for (bool sees : {true, false}) {
+    const NetSpec s = small_spec(sees);
+    const NetWeights w = random_weights(s, 3);
+    const NetBatch b = random_batch(s, 7, 4);
+    const Eigen::VectorXd a = net_predict(s, w, b);
+    ASSERT_EQ(a.size(), 7);
+    for (int i = 0; i < 7; ++i) EXPECT_NEAR(a(i), reference_predict(s, w, b, i), 1e-12) << "window " << i;
+  }
+}
+
+// One LSTM unit, two steps, one-wide branches; the literal was computed by hand-written scalar
+// python (the same formulas, nothing shared with this code base). Step 0 reads
+// x = ((20-20)/4, (10-10)/2, (11-10)/2, (1-0)/1) = (0, 0, 0.5, 1) with gates in the order i, f, g, o;
+// this pins the gate order, the window layout (oldest row first) and the z-scoring of both inputs.
+TEST(NetPredict, HandComputedTinyNet) {
+  NetSpec s;
+  s.layers = 1;
+  s.hidden = 1;
+  s.seq_len = 2;
+  s.dense = 1;
+  s.merge = 1;
+  s.seq_mean = {20, 10, 10, 0};
+  s.seq_std = {4, 2, 2, 1};
+  s.phy_mean = {10, 20, 0};
+  s.phy_std = {2, 4, 1};
+  NetWeights w;
+  LstmLayerWeights lw;
+  lw.W_ih.resize(4, 4);
+  lw.W_ih << 0.1, 0.2, 0.3, 0.4, -0.2, 0.1, 0.5, 0.3, 0.6, -0.4, 0.2, 0.1, 0.3, 0.3, -0.1, 0.2;
+  lw.W_hh.resize(4, 1);
+  lw.W_hh << 0.5, -0.5, 0.8, 0.2;
+  lw.b = Eigen::VectorXd::Zero(4);
+  w.lstm.push_back(lw);
+  w.seq_W = Eigen::MatrixXd::Constant(1, 1, 1.5);
+  w.seq_b = Eigen::VectorXd::Constant(1, 0.1);
+  w.phy_W.resize(1, 3);
+  w.phy_W << -0.5, 0.7, 0.9;
+  w.phy_b = Eigen::VectorXd::Constant(1, -0.2);
+  w.merge_W.resize(1, 2);
+  w.merge_W << 0.8, 1.2;
+  w.merge_b = Eigen::VectorXd::Constant(1, 0.05);
+  w.out_W = Eigen::MatrixXd::Constant(1, 1, 2.0);
+  w.out_b = Eigen::VectorXd::Constant(1, -0.3);
+  NetBatch b;
+  b.seq.resize(1, 8);
+  b.seq << 20, 10, 11, 1, 22, 12, 11, -1;  // rows [s, v, vl, r]: (20,10,11,1), (22,12,11,-1)
+  b.phy.resize(1, 3);
+  b.phy << 12, 22, -1;
+  EXPECT_NEAR(net_predict(s, w, b)(0), -1.69703127142104, 1e-12);
+}
+
+// d a / d state against central differences of net_predict with the documented state changes.
+Eigen::MatrixXd fd_input_derivatives(const NetSpec& s, const NetWeights& w, const NetBatch& b, InputDerivative which) {
+  const int rows = s.history_length();
+  const int cur = rows - 1;
+  // direction j on [s, v, vl, r] rows and on (v, s, r)
+  const double seq_dir[3][4] = {{0, 1, 1, 0}, {1, 0, 0, 0}, {0, 0, 1, 1}};
+  const double phy_dir[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+  const double h = 1e-6;
+  Eigen::MatrixXd d(b.seq.rows(), 3);
+  for (int j = 0; j < 3; ++j) {
+    auto shifted = [&](double eps) {
+      NetBatch p = b;
+      for (int k = 0; k < 3; ++k) p.phy.col(k).array() += eps * phy_dir[j][k];
+      for (int r = 0; r < rows; ++r) {
+        const bool moved = which == InputDerivative::kWindow || (which == InputDerivative::kTotal && r == cur);
+        if (!moved) continue;
+        for (int f = 0; f < 4; ++f) p.seq.col(r * 4 + f).array() += eps * seq_dir[j][f];
+      }
+      return net_predict(s, w, p);
+    };
+    d.col(j) = (shifted(h) - shifted(-h)) / (2 * h);
+  }
+  return d;
+}
+
+TEST(NetInputDerivatives, MatchFiniteDifferences) {
+  for (bool sees : {true, false}) {
+    const NetSpec s = small_spec(sees);
+    const NetWeights w = random_weights(s, 5);
+    const NetBatch b = random_batch(s, 6, 6);
+    for (auto which : {InputDerivative::kPhy, InputDerivative::kTotal, InputDerivative::kWindow}) {
+      const Eigen::MatrixXd d = net_input_derivatives(s, w, b, which);
+      const Eigen::MatrixXd fd = fd_input_derivatives(s, w, b, which);
+      ASSERT_EQ(d.rows(), 6);
+      ASSERT_EQ(d.cols(), 3);
+      for (int j = 0; j < 3; ++j)
+        EXPECT_LE(racer::test::relative_error(d.col(j), fd.col(j)), 1e-6)
+            << "sees_current " << sees << " which " << static_cast<int>(which) << " column " << j;
+    }
+    // The three derivatives genuinely differ when the LSTM reads the current state...
+    const Eigen::MatrixXd phy = net_input_derivatives(s, w, b, InputDerivative::kPhy);
+    const Eigen::MatrixXd total = net_input_derivatives(s, w, b, InputDerivative::kTotal);
+    const Eigen::MatrixXd win = net_input_derivatives(s, w, b, InputDerivative::kWindow);
+    EXPECT_GT((win - total).norm(), 1e-3);
+    if (sees) {
+      EXPECT_GT((total - phy).norm(), 1e-3);
+    } else {
+      // ...and the past-only variant's total derivative is exactly the X_phy derivative.
+      EXPECT_EQ((total - phy).norm(), 0.0);
+    }
+  }
+}
+
+TEST(NetPredict, PastOnlyIgnoresCurrentRowOfWindow) {
+  const NetSpec s = small_spec(false);
+  const NetWeights w = random_weights(s, 8);
+  NetBatch b = random_batch(s, 4, 9);
+  const Eigen::VectorXd a0 = net_predict(s, w, b);
+  b.seq.rightCols(4).array() += 3.0;  // row L: the current state, read through X_phy only
+  EXPECT_EQ((net_predict(s, w, b) - a0).norm(), 0.0);
+  b.seq.col(0).array() += 3.0;  // an older row does matter
+  EXPECT_GT((net_predict(s, w, b) - a0).norm(), 1e-6);
+}
+
+// Every weight matrix of a NetWeights with a name, for the gradient check.
+void for_each_block(NetWeights& w, const std::function<void(const std::string&, Eigen::MatrixXd*, Eigen::VectorXd*)>& f) {
+  for (std::size_t l = 0; l < w.lstm.size(); ++l) {
+    const std::string p = "lstm[" + std::to_string(l) + "].";
+    f(p + "W_ih", &w.lstm[l].W_ih, nullptr);
+    f(p + "W_hh", &w.lstm[l].W_hh, nullptr);
+    f(p + "b", nullptr, &w.lstm[l].b);
+  }
+  f("seq_W", &w.seq_W, nullptr);
+  f("seq_b", nullptr, &w.seq_b);
+  f("phy_W", &w.phy_W, nullptr);
+  f("phy_b", nullptr, &w.phy_b);
+  f("merge_W", &w.merge_W, nullptr);
+  f("merge_b", nullptr, &w.merge_b);
+  f("out_W", &w.out_W, nullptr);
+  f("out_b", nullptr, &w.out_b);
+}
+
+struct GradCase {
+  LossKind kind;
+  RdcDerivative derivative;
+  bool sees_current;
+};
+
+std::string case_name(const GradCase& c) {
+  const char* k = c.kind == LossKind::kMse ? "mse" : c.kind == LossKind::kPinn ? "pinn" : "racer";
+  return std::string(k) + (c.derivative == RdcDerivative::kPhy ? "_phy" : "_total") +
+         (c.sees_current ? "_sees_current" : "_past_only");
+}
+
+// Readable test names in ctest output instead of a byte dump.
+void PrintTo(const GradCase& c, std::ostream* os) { *os << case_name(c); }
+
+class NetLossGradient : public ::testing::TestWithParam<GradCase> {};
+
+TEST_P(NetLossGradient, MatchesCentralDifferencesForEveryWeight) {
+  const GradCase c = GetParam();
+  const NetSpec s = small_spec(c.sees_current);
+  NetWeights w = random_weights(s, 21);
+  const NetBatch b = random_batch(s, 6, 22);
+  LossConfig cfg;
+  cfg.kind = c.kind;
+  cfg.alpha = 0.6;
+  cfg.lambda = {1.3, 0.7, 2.1};
+  cfg.derivative = c.derivative;
+
+  // The check is only meaningful away from the ReLU kinks, and for RACER only if some penalties
+  // are active: assert both about this fixed random point.
+  const auto which = c.derivative == RdcDerivative::kPhy ? InputDerivative::kPhy : InputDerivative::kTotal;
+  const Eigen::MatrixXd da = net_input_derivatives(s, w, b, which);
+  ASSERT_GT(da.cwiseAbs().minCoeff(), 1e-4) << "a derivative sits on a ReLU kink";
+  NetWeights g;
+  const LossTerms terms = net_loss(s, w, b, cfg, &g);
+  if (c.kind == LossKind::kRacer) {
+    ASSERT_GT(terms.rdc_v + terms.rdc_s + terms.rdc_r, 1e-3) << "no active penalty: the RDC path is untested";
+  }
+
+  double worst = 0;
+  for_each_block(w, [&](const std::string& name, Eigen::MatrixXd* m, Eigen::VectorXd* v) {
+    Eigen::MatrixXd analytic;
+    {
+      NetWeights gg = g;
+      for_each_block(gg, [&](const std::string& n2, Eigen::MatrixXd* m2, Eigen::VectorXd* v2) {
+        if (n2 == name) analytic = m2 ? *m2 : Eigen::MatrixXd(*v2);
+      });
+    }
+    double* data = m ? m->data() : v->data();
+    const Eigen::Index n = m ? m->size() : v->size();
+    Eigen::MatrixXd fd(analytic.rows(), analytic.cols());
+    for (Eigen::Index k = 0; k < n; ++k) {
+      fd.data()[k] = racer::test::central_difference([&] { return net_loss(s, w, b, cfg, nullptr).total; }, data[k], 1e-6);
+    }
+    const double err = racer::test::relative_error(analytic, fd);
+    EXPECT_LE(err, 1e-6) << case_name(c) << ": " << name << " |g| " << analytic.norm() << " |fd| " << fd.norm();
+    worst = std::max(worst, err);
+  });
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.3g", worst);
+  RecordProperty("worst_relative_error", buf);
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    AllKinds, NetLossGradient,
+    ::testing::Values(GradCase{LossKind::kMse, RdcDerivative::kPhy, true}, GradCase{LossKind::kPinn, RdcDerivative::kPhy, true},
+                      GradCase{LossKind::kRacer, RdcDerivative::kPhy, true}, GradCase{LossKind::kRacer, RdcDerivative::kTotal, true},
+                      GradCase{LossKind::kMse, RdcDerivative::kPhy, false}, GradCase{LossKind::kPinn, RdcDerivative::kPhy, false},
+                      GradCase{LossKind::kRacer, RdcDerivative::kPhy, false},
+                      GradCase{LossKind::kRacer, RdcDerivative::kTotal, false}),
+    [](const ::testing::TestParamInfo<GradCase>& i) { return case_name(i.param); });
+
+TEST(NetLoss, TermsMatchTheirDefinitions) {
+  const NetSpec s = small_spec(true);
+  const NetWeights w = random_weights(s, 31);
+  const NetBatch b = random_batch(s, 9, 32);
+  const Eigen::VectorXd a = net_predict(s, w, b);
+  const double mse = (a - b.target).squaredNorm() / 9, mse_o = (a - b.target_ovrv).squaredNorm() / 9;
+  for (auto deriv : {RdcDerivative::kPhy, RdcDerivative::kTotal}) {
+    const Eigen::MatrixXd d =
+        net_input_derivatives(s, w, b, deriv == RdcDerivative::kPhy ? InputDerivative::kPhy : InputDerivative::kTotal);
+    const double pv = d.col(0).cwiseMax(0.0).mean(), ps = (-d.col(1)).cwiseMax(0.0).mean(),
+                 pr = (-d.col(2)).cwiseMax(0.0).mean();
+    LossConfig cfg;
+    cfg.derivative = deriv;
+    cfg.lambda = {2, 3, 5};
+    cfg.alpha = 0.25;
+    for (auto kind : {LossKind::kMse, LossKind::kPinn, LossKind::kRacer}) {
+      cfg.kind = kind;
+      const LossTerms t = net_loss(s, w, b, cfg, nullptr);
+      EXPECT_NEAR(t.mse, mse, 1e-12);
+      EXPECT_NEAR(t.mse_ovrv, mse_o, 1e-12);
+      EXPECT_NEAR(t.rdc_v, pv, 1e-12);
+      EXPECT_NEAR(t.rdc_s, ps, 1e-12);
+      EXPECT_NEAR(t.rdc_r, pr, 1e-12);
+      const double want = kind == LossKind::kMse    ? mse
+                          : kind == LossKind::kPinn ? 0.25 * mse + 0.75 * mse_o
+                                                    : mse + 2 * pv + 3 * ps + 5 * pr;
+      EXPECT_NEAR(t.total, want, 1e-12);
+    }
+  }
+}
+
+TEST(NetLoss, RacerGradientDiffersFromMseGradient) {
+  // The penalty's second-order path must reach the weights (incl. the LSTM for kTotal).
+  const NetSpec s = small_spec(true);
+  const NetWeights w = random_weights(s, 21);
+  const NetBatch b = random_batch(s, 6, 22);
+  LossConfig mse_cfg, racer_cfg;
+  racer_cfg.kind = LossKind::kRacer;
+  racer_cfg.derivative = RdcDerivative::kTotal;
+  NetWeights g0, g1;
+  net_loss(s, w, b, mse_cfg, &g0);
+  net_loss(s, w, b, racer_cfg, &g1);
+  EXPECT_GT((g1.phy_W - g0.phy_W).norm(), 1e-6);
+  EXPECT_GT((g1.lstm[0].W_ih - g0.lstm[0].W_ih).norm(), 1e-6);
+}
+
+TEST(NetLoss, BadShapesThrow) {
+  const NetSpec s = small_spec(true);
+  NetWeights w = random_weights(s, 1);
+  NetBatch b = random_batch(s, 3, 2);
+  LossConfig cfg;
+  cfg.kind = LossKind::kPinn;
+  NetBatch no_ovrv = b;
+  no_ovrv.target_ovrv.resize(0);
+  EXPECT_THROW(net_loss(s, w, no_ovrv, cfg, nullptr), std::invalid_argument);
+  NetBatch short_seq = b;
+  short_seq.seq.conservativeResize(3, 12);
+  EXPECT_THROW(net_predict(s, w, short_seq), std::invalid_argument);
+  NetWeights bad = w;
+  bad.merge_W.resize(3, 7);
+  EXPECT_THROW(net_predict(s, bad, b), std::invalid_argument);
+  NetSpec zero_std = s;
+  zero_std.phy_std[1] = 0;
+  EXPECT_THROW(net_predict(zero_std, w, b), std::invalid_argument);
+  NetBatch empty;
+  EXPECT_THROW(net_predict(s, w, empty), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace racer
+
+namespace racer {
+namespace {
+
+// Training may run in float: same losses and gradients as double to float accuracy.
+TEST(NetLoss, FloatPrecisionAgreesWithDouble) {
+  const NetSpec s = small_spec(true);
+  const NetWeights w = random_weights(s, 41);
+  const NetBatch b = random_batch(s, 16, 42);
+  for (auto kind : {LossKind::kMse, LossKind::kPinn, LossKind::kRacer})
+    for (auto deriv : {RdcDerivative::kPhy, RdcDerivative::kTotal}) {
+      LossConfig cfg;
+      cfg.kind = kind;
+      cfg.derivative = deriv;
+      NetWeights gd, gf;
+      const LossTerms td = net_loss(s, w, b, cfg, &gd);
+      cfg.precision = Precision::kFloat;
+      const LossTerms tf = net_loss(s, w, b, cfg, &gf);
+      EXPECT_NEAR(tf.total, td.total, 1e-5 * std::max(1.0, std::abs(td.total)));
+      EXPECT_NEAR(tf.rdc_v + tf.rdc_s + tf.rdc_r, td.rdc_v + td.rdc_s + td.rdc_r, 1e-5);
+      EXPECT_LE((gf.lstm[0].W_hh - gd.lstm[0].W_hh).norm(), 1e-4 * gd.lstm[0].W_hh.norm());
+      EXPECT_LE((gf.phy_W - gd.phy_W).norm(), 1e-4 * gd.phy_W.norm());
+      EXPECT_LE((gf.out_W - gd.out_W).norm(), 1e-4 * gd.out_W.norm());
+    }
+}
+
+}  // namespace
+}  // namespace racer
