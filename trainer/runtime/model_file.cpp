@@ -7,6 +7,7 @@
 #include "models/gipps.h"
 #include "models/idm.h"
 #include "models/ovrv.h"
+#include "runtime/net_model.h"
 
 namespace racer {
 namespace {
@@ -16,7 +17,11 @@ struct Registry {
   Registry()
       : factories{{"ovrv", &OvrvModel::from_json},
                   {"idm", &IdmModel::from_json},
-                  {"gipps", &GippsModel::from_json}} {}
+                  {"gipps", &GippsModel::from_json},
+                  {"nn", NetModel::factory("nn")},
+                  {"pinn", NetModel::factory("pinn")},
+                  {"racer", NetModel::factory("racer")},
+                  {"racer-past", NetModel::factory("racer-past")}} {}
   std::mutex mutex;
   std::map<std::string, ModelFactory> factories;
 };

@@ -1,0 +1,258 @@
+// The learned network's "params" object in the model file, and the validation of a network: every
+// size in range, every weight of the shape net_spec.h prescribes, everything finite, std > 0.
+// Loading checks each shape against the spec BEFORE allocating, so a corrupt or hostile file costs
+// at most its own size in memory and time, and every failure is an InputError naming the field.
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <string>
+
+#include "common/error.h"
+#include "runtime/net_model.h"
+
+namespace racer {
+namespace {
+
+using nlohmann::json;
+
+const std::array<const char*, NetSpec::kSeqFeatures> kSeqFeatureNames{"s", "v", "vl", "r"};
+const std::array<const char*, NetSpec::kPhyFeatures> kPhyFeatureNames{"v", "s", "r"};
+
+std::string shape(Eigen::Index rows, Eigen::Index cols) { return std::to_string(rows) + "x" + std::to_string(cols); }
+
+// Row-major, so the file reads like the matrix (and matches numpy / PyTorch's default layout).
+json matrix_to_json(const Eigen::MatrixXd& m) {
+  json data = json::array();
+  for (Eigen::Index r = 0; r < m.rows(); ++r) {
+    for (Eigen::Index c = 0; c < m.cols(); ++c) data.push_back(m(r, c));
+  }
+  return {{"rows", m.rows()}, {"cols", m.cols()}, {"data", std::move(data)}};
+}
+
+// Reads parent[key] as an expected_rows x expected_cols matrix. The shape is compared with the
+// expectation before the data is looked at, so nothing is allocated for a wrong shape.
+Eigen::MatrixXd matrix_from_json(const json& parent, const std::string& key, Eigen::Index expected_rows,
+                                 Eigen::Index expected_cols, const JsonFields& f) {
+  const json& m = f.object(parent, key);
+  const JsonFields mf = f.child(key);
+  const long long rows = mf.integer(m, "rows");
+  const long long cols = mf.integer(m, "cols");
+  if (rows != expected_rows || cols != expected_cols) {
+    f.fail(key, "expected " + shape(expected_rows, expected_cols) + ", got " + std::to_string(rows) + "x" +
+                    std::to_string(cols));
+  }
+  if (!m.contains("data")) mf.fail("data", "missing");
+  const json& data = m.at("data");
+  if (!data.is_array()) mf.fail("data", "must be an array of numbers");
+  const std::size_t expected_size = static_cast<std::size_t>(rows * cols);
+  if (data.size() != expected_size) {
+    mf.fail("data", "has " + std::to_string(data.size()) + " numbers, expected " + shape(rows, cols) + " = " +
+                        std::to_string(expected_size));
+  }
+  Eigen::MatrixXd out(rows, cols);
+  for (std::size_t i = 0; i < expected_size; ++i) {
+    const json& x = data[i];
+    const std::string where = "data[" + std::to_string(i) + "]";
+    if (!x.is_number()) mf.fail(where, "must be a number");
+    const double value = x.get<double>();
+    if (!std::isfinite(value)) mf.fail(where, "must be finite");
+    out(static_cast<Eigen::Index>(i) / cols, static_cast<Eigen::Index>(i) % cols) = value;
+  }
+  return out;
+}
+
+Eigen::VectorXd vector_from_json(const json& parent, const std::string& key, Eigen::Index size, const JsonFields& f) {
+  return matrix_from_json(parent, key, size, 1, f);
+}
+
+int bounded_integer(const json& parent, const std::string& key, int lo, int hi, const JsonFields& f) {
+  const long long x = f.integer(parent, key);
+  if (x < lo || x > hi) {
+    f.fail(key, "must be in " + std::to_string(lo) + ".." + std::to_string(hi) + ", got " + std::to_string(x));
+  }
+  return static_cast<int>(x);
+}
+
+template <std::size_t N>
+void read_features(const json& norm, const std::string& key, const std::array<const char*, N>& expected,
+                   const JsonFields& f) {
+  if (!norm.contains(key)) f.fail(key, "missing");
+  const json& names = norm.at(key);
+  bool ok = names.is_array() && names.size() == N;
+  for (std::size_t i = 0; ok && i < N; ++i) ok = names[i].is_string() && names[i].get<std::string>() == expected[i];
+  if (!ok) {
+    std::string want;
+    for (const char* name : expected) want += (want.empty() ? "" : ", ") + std::string(name);
+    f.fail(key, "must be [" + want + "] (the feature order this racer's network reads)");
+  }
+}
+
+template <std::size_t N>
+std::array<double, N> read_stats(const json& norm, const std::string& key, const JsonFields& f) {
+  const std::vector<double> values = f.numbers(norm, key);  // finite or InputError
+  if (values.size() != N) {
+    f.fail(key, "has " + std::to_string(values.size()) + " numbers, expected " + std::to_string(N));
+  }
+  std::array<double, N> out{};
+  std::copy(values.begin(), values.end(), out.begin());
+  return out;
+}
+
+void check_range(int value, const std::string& key, int lo, int hi, const JsonFields& f) {
+  if (value < lo || value > hi) {
+    f.fail(key, "must be in " + std::to_string(lo) + ".." + std::to_string(hi) + ", got " + std::to_string(value));
+  }
+}
+
+template <class M>
+void check_shape(const M& m, Eigen::Index rows, Eigen::Index cols, const std::string& key, const JsonFields& f) {
+  if (m.rows() != rows || m.cols() != cols) {
+    f.fail(key, "expected " + shape(rows, cols) + ", got " + shape(m.rows(), m.cols()));
+  }
+  if (!m.allFinite()) f.fail(key, "must be finite");
+}
+
+template <std::size_t N>
+void check_stats(const std::array<double, N>& mean, const std::array<double, N>& stdev, const std::string& prefix,
+                 const JsonFields& f) {
+  for (std::size_t i = 0; i < N; ++i) {
+    const std::string at = "[" + std::to_string(i) + "]";
+    if (!std::isfinite(mean[i])) f.fail(prefix + "_mean" + at, "must be finite");
+    if (!std::isfinite(stdev[i]) || !(stdev[i] > 0.0)) {
+      f.fail(prefix + "_std" + at, "must be finite and > 0, got " + std::to_string(stdev[i]));
+    }
+  }
+}
+
+}  // namespace
+
+json net_params_to_json(const NetSpec& spec, const NetWeights& weights) {
+  json norm = {{"seq_features", kSeqFeatureNames}, {"seq_mean", spec.seq_mean}, {"seq_std", spec.seq_std},
+               {"phy_features", kPhyFeatureNames}, {"phy_mean", spec.phy_mean}, {"phy_std", spec.phy_std}};
+  json spec_json = {{"layers", spec.layers},
+                    {"hidden", spec.hidden},
+                    {"seq_len", spec.seq_len},
+                    {"dense", spec.dense},
+                    {"merge", spec.merge},
+                    {"seq_sees_current", spec.seq_sees_current},
+                    {"history_length", spec.history_length()},  // informative; derived on load
+                    {"normalisation", std::move(norm)}};
+  json lstm = json::array();
+  for (const auto& layer : weights.lstm) {
+    lstm.push_back({{"W_ih", matrix_to_json(layer.W_ih)},
+                    {"W_hh", matrix_to_json(layer.W_hh)},
+                    {"b", matrix_to_json(layer.b)}});
+  }
+  json w = {{"lstm", std::move(lstm)},
+            {"seq_W", matrix_to_json(weights.seq_W)},
+            {"seq_b", matrix_to_json(weights.seq_b)},
+            {"phy_W", matrix_to_json(weights.phy_W)},
+            {"phy_b", matrix_to_json(weights.phy_b)},
+            {"merge_W", matrix_to_json(weights.merge_W)},
+            {"merge_b", matrix_to_json(weights.merge_b)},
+            {"out_W", matrix_to_json(weights.out_W)},
+            {"out_b", matrix_to_json(weights.out_b)}};
+  return {{"spec", std::move(spec_json)}, {"weights", std::move(w)}};
+}
+
+NetSpec net_spec_from_json(const json& params, const JsonFields& f) {
+  const json& s = f.object(params, "spec");
+  const JsonFields sf = f.child("spec");
+  NetSpec spec;
+  spec.layers = bounded_integer(s, "layers", 1, NetLimits::kMaxLayers, sf);
+  spec.hidden = bounded_integer(s, "hidden", 1, NetLimits::kMaxHidden, sf);
+  spec.seq_len = bounded_integer(s, "seq_len", 1, NetLimits::kMaxSeqLen, sf);
+  spec.dense = bounded_integer(s, "dense", 1, NetLimits::kMaxDense, sf);
+  spec.merge = bounded_integer(s, "merge", 1, NetLimits::kMaxDense, sf);
+  if (!s.contains("seq_sees_current")) sf.fail("seq_sees_current", "missing");
+  if (!s.at("seq_sees_current").is_boolean()) sf.fail("seq_sees_current", "must be true or false");
+  spec.seq_sees_current = s.at("seq_sees_current").get<bool>();
+  // history_length is written for readers of the file; if present it must agree with the spec.
+  if (s.contains("history_length")) {
+    const long long h = sf.integer(s, "history_length");
+    if (h != spec.history_length()) {
+      sf.fail("history_length", "is " + std::to_string(h) + " but seq_len and seq_sees_current give " +
+                                    std::to_string(spec.history_length()));
+    }
+  }
+  const json& norm = sf.object(s, "normalisation");
+  const JsonFields nf = sf.child("normalisation");
+  read_features(norm, "seq_features", kSeqFeatureNames, nf);
+  read_features(norm, "phy_features", kPhyFeatureNames, nf);
+  spec.seq_mean = read_stats<NetSpec::kSeqFeatures>(norm, "seq_mean", nf);
+  spec.seq_std = read_stats<NetSpec::kSeqFeatures>(norm, "seq_std", nf);
+  spec.phy_mean = read_stats<NetSpec::kPhyFeatures>(norm, "phy_mean", nf);
+  spec.phy_std = read_stats<NetSpec::kPhyFeatures>(norm, "phy_std", nf);
+  check_stats(spec.seq_mean, spec.seq_std, "seq", nf);
+  check_stats(spec.phy_mean, spec.phy_std, "phy", nf);
+  return spec;
+}
+
+NetWeights net_weights_from_json(const json& params, const NetSpec& spec, const JsonFields& f) {
+  const json& w = f.object(params, "weights");
+  const JsonFields wf = f.child("weights");
+  const Eigen::Index H = spec.hidden, D = spec.dense, M = spec.merge;
+  if (!w.contains("lstm")) wf.fail("lstm", "missing");
+  const json& lstm = w.at("lstm");
+  if (!lstm.is_array()) wf.fail("lstm", "must be an array of layers");
+  if (lstm.size() != static_cast<std::size_t>(spec.layers)) {
+    wf.fail("lstm", "has " + std::to_string(lstm.size()) + " layers, but spec.layers is " +
+                        std::to_string(spec.layers));
+  }
+  NetWeights out;
+  out.lstm.resize(lstm.size());
+  for (std::size_t l = 0; l < lstm.size(); ++l) {
+    const std::string key = "lstm[" + std::to_string(l) + "]";
+    if (!lstm[l].is_object()) wf.fail(key, "must be an object");
+    const JsonFields lf = wf.child(key);
+    const Eigen::Index in = l == 0 ? NetSpec::kSeqFeatures : H;
+    out.lstm[l].W_ih = matrix_from_json(lstm[l], "W_ih", 4 * H, in, lf);
+    out.lstm[l].W_hh = matrix_from_json(lstm[l], "W_hh", 4 * H, H, lf);
+    out.lstm[l].b = vector_from_json(lstm[l], "b", 4 * H, lf);
+  }
+  out.seq_W = matrix_from_json(w, "seq_W", D, H, wf);
+  out.seq_b = vector_from_json(w, "seq_b", D, wf);
+  out.phy_W = matrix_from_json(w, "phy_W", D, NetSpec::kPhyFeatures, wf);
+  out.phy_b = vector_from_json(w, "phy_b", D, wf);
+  out.merge_W = matrix_from_json(w, "merge_W", M, 2 * D, wf);
+  out.merge_b = vector_from_json(w, "merge_b", M, wf);
+  out.out_W = matrix_from_json(w, "out_W", 1, M, wf);
+  out.out_b = vector_from_json(w, "out_b", 1, wf);
+  return out;
+}
+
+void validate_net(const NetSpec& spec, const NetWeights& weights, const JsonFields& where) {
+  const JsonFields sf = where.child("spec");
+  check_range(spec.layers, "layers", 1, NetLimits::kMaxLayers, sf);
+  check_range(spec.hidden, "hidden", 1, NetLimits::kMaxHidden, sf);
+  check_range(spec.seq_len, "seq_len", 1, NetLimits::kMaxSeqLen, sf);
+  check_range(spec.dense, "dense", 1, NetLimits::kMaxDense, sf);
+  check_range(spec.merge, "merge", 1, NetLimits::kMaxDense, sf);
+  const JsonFields nf = sf.child("normalisation");
+  check_stats(spec.seq_mean, spec.seq_std, "seq", nf);
+  check_stats(spec.phy_mean, spec.phy_std, "phy", nf);
+
+  const JsonFields wf = where.child("weights");
+  const Eigen::Index H = spec.hidden, D = spec.dense, M = spec.merge;
+  if (weights.lstm.size() != static_cast<std::size_t>(spec.layers)) {
+    wf.fail("lstm", "has " + std::to_string(weights.lstm.size()) + " layers, but spec.layers is " +
+                        std::to_string(spec.layers));
+  }
+  for (std::size_t l = 0; l < weights.lstm.size(); ++l) {
+    const JsonFields lf = wf.child("lstm[" + std::to_string(l) + "]");
+    const Eigen::Index in = l == 0 ? NetSpec::kSeqFeatures : H;
+    check_shape(weights.lstm[l].W_ih, 4 * H, in, "W_ih", lf);
+    check_shape(weights.lstm[l].W_hh, 4 * H, H, "W_hh", lf);
+    check_shape(weights.lstm[l].b, 4 * H, 1, "b", lf);
+  }
+  check_shape(weights.seq_W, D, H, "seq_W", wf);
+  check_shape(weights.seq_b, D, 1, "seq_b", wf);
+  check_shape(weights.phy_W, D, NetSpec::kPhyFeatures, "phy_W", wf);
+  check_shape(weights.phy_b, D, 1, "phy_b", wf);
+  check_shape(weights.merge_W, M, 2 * D, "merge_W", wf);
+  check_shape(weights.merge_b, M, 1, "merge_b", wf);
+  check_shape(weights.out_W, 1, M, "out_W", wf);
+  check_shape(weights.out_b, 1, 1, "out_b", wf);
+}
+
+}  // namespace racer

@@ -1,0 +1,96 @@
+#pragma once
+// Inference-only evaluation of the learned network (NN, PINN, RACER; architecture and weight layout
+// in models/net_spec.h). No autodiff: plain Eigen, batched over vehicles, for the offline evaluator
+// and the SUMO controller. The trainer's differentiable version (train/net_loss.*) computes the same
+// function; the two are cross-checked, so every formula here follows net_spec.h literally.
+//
+// Thread safety: const member functions may be called concurrently from any number of threads, on
+// the same object or on different ones. The forward pass keeps its scratch buffers thread_local
+// (one set per thread, reused across calls), so steady-state calls do not allocate.
+#include <functional>
+#include <memory>
+#include <span>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <nlohmann/json.hpp>
+
+#include "common/json_fields.h"
+#include "models/car_following_model.h"
+#include "models/net_spec.h"
+
+namespace racer {
+
+class NetModel final : public CarFollowingModel {
+ public:
+  // The kinds a network can be saved as; the kind records how it was trained (the architecture is
+  // the same). "racer-past" is the past-only-window RACER variant and requires
+  // spec.seq_sees_current == false.
+  static const std::vector<std::string>& kinds();  // {"nn", "pinn", "racer", "racer-past"}
+
+  // Validates the kind, the spec's sizes and every weight's shape (finite values, std > 0); throws
+  // InputError naming the offending field on any mismatch.
+  NetModel(std::string kind, NetSpec spec, NetWeights weights);
+
+  std::string kind() const override { return kind_; }
+  int history_length() const override { return spec_.history_length(); }
+
+  // history: exactly history_length() states, oldest first (std::invalid_argument otherwise).
+  // Never throws on values: a NaN input gives a NaN output; an infinite one saturates the
+  // activations and may give a finite output, so callers must check their inputs themselves.
+  // Each vehicle's result depends only on its own window, bit for bit.
+  double acceleration(std::span<const CfState> history) const override;
+
+  // One batched pass for out.size() vehicles; histories holds out.size() consecutive windows of
+  // history_length() states (std::invalid_argument if the sizes disagree).
+  void acceleration_batch(std::span<const CfState> histories, std::span<double> out) const override;
+
+  // {"spec": {layers, hidden, seq_len, dense, merge, seq_sees_current, normalisation: {...}},
+  //  "weights": {lstm: [{W_ih, W_hh, b}...], seq_W, seq_b, phy_W, phy_b, merge_W, merge_b, out_W,
+  //              out_b}}; every matrix (vectors too) is {"rows", "cols", "data": row-major}.
+  nlohmann::json params_json() const override;
+  std::unique_ptr<CarFollowingModel> clone() const override;
+
+  const NetSpec& spec() const { return spec_; }
+  const NetWeights& weights() const { return weights_; }
+
+  // Builds a model of `kind` from a file's "params" object, validating every field; errors name the
+  // file and the field path (e.g. "params.weights.lstm[1].W_hh: expected 256x64, got 256x63").
+  // The model file's factory signature does not carry the kind, hence factory() below.
+  static std::unique_ptr<CarFollowingModel> from_json(const std::string& kind, const nlohmann::json& params,
+                                                      const JsonFields& f);
+  // A model-file factory (runtime/model_file.h ModelFactory) that builds NetModels of `kind`.
+  static std::function<std::unique_ptr<CarFollowingModel>(const nlohmann::json&, const JsonFields&)> factory(
+      std::string kind);
+
+ private:
+  std::string kind_;
+  NetSpec spec_;
+  NetWeights weights_;
+  // Derived once from weights_ so that each LSTM step is one product: [W_ih W_hh] * [x; h_prev].
+  // The cell-candidate (g) rows of both are scaled by 2 (exact), see net_model.cpp.
+  std::vector<Eigen::MatrixXd> lstm_w_cat_;
+  std::vector<Eigen::VectorXd> lstm_b_;
+};
+
+// The size limits a loaded file must respect (ranges are inclusive). They bound memory and time
+// before anything is allocated, so a hostile file cannot exhaust either.
+struct NetLimits {
+  static constexpr int kMaxLayers = 16;
+  static constexpr int kMaxHidden = 1024;
+  static constexpr int kMaxSeqLen = 1000;
+  static constexpr int kMaxDense = 4096;  // dense and merge
+};
+
+// Spec and weights <-> the "params" JSON object (used by NetModel; exposed so the trainer's
+// checkpoints store networks in exactly the same form).
+nlohmann::json net_params_to_json(const NetSpec& spec, const NetWeights& weights);
+NetSpec net_spec_from_json(const nlohmann::json& params, const JsonFields& f);
+NetWeights net_weights_from_json(const nlohmann::json& params, const NetSpec& spec, const JsonFields& f);
+
+// Throws InputError (through `where`) unless the spec's sizes are in range, std > 0, everything is
+// finite and every weight has the shape net_spec.h prescribes for the spec.
+void validate_net(const NetSpec& spec, const NetWeights& weights, const JsonFields& where);
+
+}  // namespace racer
