@@ -1,0 +1,21 @@
+# net_loss with gradient at the reference's sizes (batch 64, window 10, dense/merge 32), 2x64 and 5x64.
+if(TARGET benchmark::benchmark)
+  set(racer_bench_net_loss_sources ${CMAKE_CURRENT_LIST_DIR}/bench_net_loss.cpp)
+  set(racer_bench_net_loss_libs racer_autodiff racer_models)
+  # net_loss.cpp / net_graph.cpp belong to racer_train; compile them here until it has them.
+  set(racer_bench_net_loss_use_train OFF)
+  if(TARGET racer_train)
+    get_target_property(racer_bench_train_sources racer_train SOURCES)
+    if(racer_bench_train_sources MATCHES "net_loss.cpp")
+      set(racer_bench_net_loss_use_train ON)
+    endif()
+  endif()
+  if(racer_bench_net_loss_use_train)
+    set(racer_bench_net_loss_libs racer_train racer_autodiff)
+  else()
+    list(APPEND racer_bench_net_loss_sources ${PROJECT_SOURCE_DIR}/trainer/train/net_loss.cpp
+         ${PROJECT_SOURCE_DIR}/trainer/train/net_graph.cpp)
+  endif()
+  add_executable(bench_net_loss ${racer_bench_net_loss_sources})
+  target_link_libraries(bench_net_loss PRIVATE ${racer_bench_net_loss_libs} benchmark::benchmark racer_warnings)
+endif()

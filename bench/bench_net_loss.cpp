@@ -1,0 +1,107 @@
+// Time of one training step's differentiable core: net_loss with the gradient w.r.t. every weight,
+// on one batch of 64 windows of 10 states, with the reference's layer sizes (dense 32, merge 32).
+// The reference (PyTorch, 1 thread) needs ~5.5 ms per batch step for RACER 2x64, val included
+// (../shared/reference/epoch_time.sh). Run: bench_net_loss [--benchmark_filter=...]
+#include <benchmark/benchmark.h>
+
+#include <random>
+
+#include "train/net_loss.h"
+
+namespace {
+
+using namespace racer;
+
+NetSpec spec_for(int layers) {
+  NetSpec s;
+  s.layers = layers;
+  s.hidden = 64;
+  s.seq_len = 10;
+  s.dense = 32;
+  s.merge = 32;
+  s.seq_mean = {25, 15, 15, 0};
+  s.seq_std = {8, 5, 5, 1.5};
+  s.phy_mean = {15, 25, 0};
+  s.phy_std = {5, 8, 1.5};
+  return s;
+}
+
+// PyTorch-like uniform(-1/sqrt(fan), 1/sqrt(fan)) initialisation.
+NetWeights init_weights(const NetSpec& s, std::mt19937& rng) {
+  auto m = [&](Eigen::Index r, Eigen::Index c, double fan) {
+    std::uniform_real_distribution<double> u(-1 / std::sqrt(fan), 1 / std::sqrt(fan));
+    Eigen::MatrixXd x(r, c);
+    for (Eigen::Index k = 0; k < x.size(); ++k) x.data()[k] = u(rng);
+    return x;
+  };
+  NetWeights w;
+  for (int l = 0; l < s.layers; ++l)
+    w.lstm.push_back({m(4 * s.hidden, l == 0 ? 4 : s.hidden, s.hidden), m(4 * s.hidden, s.hidden, s.hidden),
+                      m(4 * s.hidden, 1, s.hidden)});
+  w.seq_W = m(s.dense, s.hidden, s.hidden);
+  w.seq_b = m(s.dense, 1, s.hidden);
+  w.phy_W = m(s.dense, 3, 3);
+  w.phy_b = m(s.dense, 1, 3);
+  w.merge_W = m(s.merge, 2 * s.dense, 2 * s.dense);
+  w.merge_b = m(s.merge, 1, 2 * s.dense);
+  w.out_W = m(1, s.merge, s.merge);
+  w.out_b = m(1, 1, s.merge);
+  return w;
+}
+
+NetBatch make_batch(const NetSpec& s, int B, std::mt19937& rng) {
+  std::uniform_real_distribution<double> us(10, 40), uv(5, 25), ur(-3, 3), ua(-2, 2);
+  NetBatch b;
+  const int rows = s.history_length();
+  b.seq.resize(B, rows * 4);
+  b.phy.resize(B, 3);
+  b.target.resize(B);
+  b.target_ovrv.resize(B);
+  for (int i = 0; i < B; ++i) {
+    for (int k = 0; k < rows; ++k) {
+      const double sp = us(rng), v = uv(rng), vl = v + ur(rng);
+      b.seq.block(i, k * 4, 1, 4) << sp, v, vl, vl - v;
+    }
+    const int last = (rows - 1) * 4;
+    b.phy.row(i) << b.seq(i, last + 1), b.seq(i, last), b.seq(i, last + 3);
+    b.target(i) = ua(rng);
+    b.target_ovrv(i) = ua(rng);
+  }
+  return b;
+}
+
+// args: layers, loss kind (0 mse, 1 pinn, 2 racer), derivative (0 phy, 1 total), with gradient,
+// float arithmetic
+void BM_NetLoss(benchmark::State& state) {
+  const NetSpec s = spec_for(static_cast<int>(state.range(0)));
+  std::mt19937 rng(0);
+  const NetWeights w = init_weights(s, rng);
+  const NetBatch b = make_batch(s, 64, rng);
+  LossConfig cfg;
+  cfg.kind = static_cast<LossKind>(state.range(1));
+  cfg.derivative = state.range(2) == 0 ? RdcDerivative::kPhy : RdcDerivative::kTotal;
+  const bool with_grad = state.range(3) != 0;
+  cfg.precision = state.range(4) != 0 ? Precision::kFloat : Precision::kDouble;
+  NetWeights g;
+  for (auto _ : state) {
+    const LossTerms t = net_loss(s, w, b, cfg, with_grad ? &g : nullptr);
+    benchmark::DoNotOptimize(t.total);
+  }
+}
+
+void args(benchmark::internal::Benchmark* bm) {
+  bm->ArgNames({"layers", "kind", "total", "grad", "float"});
+  for (int layers : {2, 5})
+    for (int fl : {1, 0}) {
+      bm->Args({layers, 0, 0, 1, fl});  // NN step
+      bm->Args({layers, 2, 0, 1, fl});  // RACER (X_phy) step
+      bm->Args({layers, 2, 1, 1, fl});  // RACER (total derivative) step
+      bm->Args({layers, 2, 0, 0, fl});  // RACER validation loss (no gradient)
+    }
+  bm->Unit(benchmark::kMicrosecond);
+}
+BENCHMARK(BM_NetLoss)->Apply(args);
+
+}  // namespace
+
+BENCHMARK_MAIN();

@@ -1,0 +1,115 @@
+// `racer-train train` as a user runs it: Ctrl-C (a real SIGINT to the process) saves a checkpoint
+// and exits non-zero, `--resume` finishes the run, and the result equals an uninterrupted run.
+#include <gtest/gtest.h>
+
+#include <csignal>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <fcntl.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include "common/atomic_file.h"
+#include "data/readers.h"
+#include "runtime/model_file.h"
+#include "train_fixtures.h"
+
+namespace racer {
+namespace {
+
+namespace fs = std::filesystem;
+
+const std::string kBinary = std::string(RACER_BINARY_DIR) + "/bin/racer-train";
+
+struct Outcome {
+  int exit_code = -1;
+  std::string err;
+};
+
+// Runs racer-train with `args`; if interrupt_after is non-empty, sends SIGINT once that text has
+// appeared on its stderr.
+Outcome run(const std::vector<std::string>& args, const std::string& interrupt_after = "") {
+  int pipefd[2];
+  if (pipe(pipefd) != 0) return {};
+  const pid_t pid = fork();
+  if (pid == 0) {
+    dup2(pipefd[1], STDERR_FILENO);
+    const int devnull = open("/dev/null", O_WRONLY);
+    dup2(devnull, STDOUT_FILENO);
+    close(pipefd[0]);
+    std::vector<char*> argv{const_cast<char*>(kBinary.c_str())};
+    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    execv(kBinary.c_str(), argv.data());
+    _exit(127);
+  }
+  close(pipefd[1]);
+  Outcome o;
+  char buf[4096];
+  bool sent = interrupt_after.empty();
+  for (;;) {
+    const ssize_t n = read(pipefd[0], buf, sizeof buf);
+    if (n <= 0) break;
+    o.err.append(buf, static_cast<std::size_t>(n));
+    if (!sent && o.err.find(interrupt_after) != std::string::npos) {
+      kill(pid, SIGINT);
+      sent = true;
+    }
+  }
+  close(pipefd[0]);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  o.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  return o;
+}
+
+TEST(CmdTrain, CtrlCCheckpointsAndResumeMatchesAnUninterruptedRun) {
+  if (!fs::exists(kBinary)) GTEST_SKIP() << "racer-train not built at " << kBinary;
+  const fs::path dir = fs::temp_directory_path() / ("racer_cmd_train_" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const fs::path csv = dir / "ovrv.csv";
+  write_file_atomically(csv, format_pair_csv(test::ovrv_trajectory(3000)), Overwrite::kNo);
+  const std::vector<std::string> common{"train", csv.string(), "--model", "racer", "--layers", "1", "--hidden", "6",
+                                        "--seq", "4", "--dense", "6", "--merge", "6", "--epochs", "40",
+                                        "--patience", "1000", "--threads", "1", "--progress-every", "1"};
+  auto with = [&](std::vector<std::string> extra) {
+    std::vector<std::string> a = common;
+    a.insert(a.end(), extra.begin(), extra.end());
+    return a;
+  };
+  const fs::path straight = dir / "straight.json", resumed = dir / "resumed.json";
+  const Outcome s = run(with({"--out", straight.string()}));
+  ASSERT_EQ(s.exit_code, 0) << s.err;
+
+  const Outcome stopped = run(with({"--out", resumed.string()}), "epoch 2/40");
+  ASSERT_EQ(stopped.exit_code, 130) << stopped.err;
+  EXPECT_NE(stopped.err.find("checkpoint saved"), std::string::npos) << stopped.err;
+  EXPECT_FALSE(fs::exists(resumed));
+  ASSERT_TRUE(fs::exists(resumed.string() + ".ckpt"));
+
+  // Without --resume the checkpoint is not silently discarded.
+  const Outcome refused = run(with({"--out", resumed.string()}));
+  EXPECT_EQ(refused.exit_code, 2) << refused.err;
+  EXPECT_NE(refused.err.find("--resume"), std::string::npos) << refused.err;
+
+  const Outcome finished = run(with({"--out", resumed.string(), "--resume"}));
+  ASSERT_EQ(finished.exit_code, 0) << finished.err;
+  EXPECT_FALSE(fs::exists(resumed.string() + ".ckpt"));
+  const LoadedModel a = load_model(straight), b = load_model(resumed);
+  EXPECT_EQ(a.model->params_json(), b.model->params_json());
+  EXPECT_EQ(a.meta["history"].size(), 40u);
+  EXPECT_EQ(a.meta["metrics"], b.meta["metrics"]);
+
+  // An existing model is never replaced without --force.
+  const std::string before = read_file(straight);
+  const Outcome again = run(with({"--out", straight.string(), "--seed", "1"}));
+  EXPECT_EQ(again.exit_code, 2);
+  EXPECT_EQ(read_file(straight), before);
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace racer

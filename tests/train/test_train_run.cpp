@@ -1,0 +1,175 @@
+// A whole `train` run: the model file and its metadata, no silent overwrite, Ctrl-C checkpoint and
+// --resume ending in the same model as an uninterrupted run.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <sstream>
+
+#include <unistd.h>
+
+#include "common/error.h"
+#include "runtime/model_file.h"
+#include "runtime/net_model.h"
+#include "train/checkpoint.h"
+#include "train/train_run.h"
+#include "train_fixtures.h"
+
+namespace racer {
+namespace {
+
+namespace fs = std::filesystem;
+
+class TrainRun : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() /
+           ("racer_train_run_" + std::to_string(::getpid()) + "_" +
+            ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    tr_ = test::ovrv_trajectory(900);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  TrainRunOptions options(const std::string& model, const std::string& file, int epochs = 3) const {
+    TrainRunOptions o;
+    o.model = model;
+    o.arch.layers = 1;
+    o.arch.hidden = 6;
+    o.arch.seq_len = 4;
+    o.arch.dense = 6;
+    o.arch.merge = 6;
+    o.train.max_epochs = epochs;
+    o.train.threads = 1;
+    o.out = dir_ / file;
+    return o;
+  }
+
+  fs::path dir_;
+  Trajectory tr_;
+};
+
+TEST_F(TrainRun, WritesALoadableModelWithItsMetadata) {
+  TrainRunOptions o = options("racer", "racer.json");
+  std::ostringstream log;
+  o.log = &log;
+  o.progress_every = 2;
+  const TrainRunResult r = run_training(tr_, o);
+  EXPECT_EQ(r.reason, StopReason::kMaxEpochs);
+  ASSERT_TRUE(fs::exists(o.out));
+  EXPECT_FALSE(fs::exists(checkpoint_path(o.out)));
+  const LoadedModel m = load_model(o.out);
+  EXPECT_EQ(m.model->kind(), "racer");
+  EXPECT_EQ(m.model->history_length(), 4);
+  const auto& meta = m.meta;
+  EXPECT_EQ(meta["data"]["source"], tr_.source);
+  EXPECT_EQ(meta["data"]["rows"], 900);
+  EXPECT_EQ(meta["data"]["accel_interval"], 0.1);
+  EXPECT_EQ(meta["data"]["fingerprint"].get<std::string>().empty(), false);
+  EXPECT_EQ(meta["training"]["epochs"], 3);
+  EXPECT_EQ(meta["training"]["loss"]["kind"], "racer");
+  EXPECT_EQ(meta["training"]["loss"]["lambda"], nlohmann::json({1.0, 1.0, 1.0}));
+  EXPECT_EQ(meta["training"]["spec"]["hidden"], 6);
+  EXPECT_GT(meta["training"]["s_per_epoch"].get<double>(), 0.0);
+  ASSERT_EQ(meta["history"].size(), 3u);
+  EXPECT_TRUE(meta["history"][2]["val"].contains("rdc_r"));
+  const double rmse = meta["metrics"]["onestep_accel_rmse_test"].get<double>();
+  EXPECT_GT(rmse, 0.0);
+  EXPECT_LT(rmse, 1.0);
+  for (const char* how : {"phy", "total", "window"}) {
+    const double pct = meta["metrics"]["rdc_test"][how]["viol_dv_pct"].get<double>();
+    EXPECT_GE(pct, 0.0);
+    EXPECT_LE(pct, 100.0);
+  }
+  // The loaded model predicts what the trainer's network predicts: the first test window.
+  const auto& spec = dynamic_cast<const NetModel&>(*m.model).spec();
+  EXPECT_EQ(spec.seq_mean[0], meta["training"]["spec"]["seq_mean"][0].get<double>());
+  // Progress: the first epoch and every second one, on separate lines (not a TTY).
+  const std::string text = log.str();
+  EXPECT_NE(text.find("epoch 1/3"), std::string::npos);
+  EXPECT_NE(text.find("epoch 2/3"), std::string::npos);
+  EXPECT_NE(text.find("rdc v"), std::string::npos);
+  EXPECT_NE(text.find("ETA"), std::string::npos);
+}
+
+TEST_F(TrainRun, NeverOverwritesWithoutForce) {
+  TrainRunOptions o = options("nn", "nn.json", 1);
+  run_training(tr_, o);
+  const std::string before = read_file(o.out);
+  EXPECT_THROW(run_training(tr_, o), InputError);
+  EXPECT_EQ(read_file(o.out), before);
+  o.force = true;
+  o.train.seed = 1;
+  run_training(tr_, o);
+  EXPECT_NE(read_file(o.out), before);
+}
+
+TEST_F(TrainRun, InterruptThenResumeGivesTheUninterruptedModel) {
+  const TrainRunOptions straight = options("racer", "straight.json", 4);
+  run_training(tr_, straight);
+
+  TrainRunOptions o = options("racer", "resumed.json", 4);
+  int polls = 0;
+  o.should_stop = [&] { return ++polls == 17; };  // in the middle of epoch 2
+  const TrainRunResult stopped = run_training(tr_, o);
+  EXPECT_EQ(stopped.reason, StopReason::kInterrupted);
+  EXPECT_FALSE(fs::exists(o.out));
+  ASSERT_TRUE(fs::exists(checkpoint_path(o.out)));
+  EXPECT_EQ(stopped.written, checkpoint_path(o.out));
+  // Starting afresh over a checkpoint needs --force; a different seed cannot resume it.
+  o.should_stop = nullptr;
+  EXPECT_THROW(run_training(tr_, o), InputError);
+  o.resume = true;
+  o.train.seed = 9;
+  EXPECT_THROW(run_training(tr_, o), InputError);
+  o.train.seed = 0;
+  const TrainRunResult resumed = run_training(tr_, o);
+  EXPECT_EQ(resumed.reason, StopReason::kMaxEpochs);
+  EXPECT_FALSE(fs::exists(checkpoint_path(o.out)));
+  const LoadedModel a = load_model(straight.out), b = load_model(o.out);
+  EXPECT_EQ(a.model->params_json(), b.model->params_json());
+  EXPECT_EQ(a.meta["history"].size(), b.meta["history"].size());
+  EXPECT_EQ(a.meta["history"][3]["val"]["total"], b.meta["history"][3]["val"]["total"]);
+  EXPECT_EQ(a.meta["metrics"], b.meta["metrics"]);
+}
+
+TEST_F(TrainRun, PastOnlyRacerHasTotalEqualToPhyRates) {
+  const TrainRunOptions o = options("racer-past", "past.json", 2);
+  const TrainRunResult r = run_training(tr_, o);
+  EXPECT_EQ(r.meta["training"]["spec"]["seq_sees_current"], false);
+  EXPECT_EQ(load_model(o.out).model->history_length(), 5);
+  const auto& rdc = r.meta["metrics"]["rdc_test"];
+  EXPECT_EQ(rdc["total"]["viol_dv_pct"], rdc["phy"]["viol_dv_pct"]);
+  EXPECT_NEAR(rdc["total"]["max_dadv"].get<double>(), rdc["phy"]["max_dadv"].get<double>(), 1e-9);
+  EXPECT_NEAR(rdc["total"]["min_dads"].get<double>(), rdc["phy"]["min_dads"].get<double>(), 1e-9);
+}
+
+TEST_F(TrainRun, PinnUsesTheCalibratedOvrv) {
+  const TrainRunOptions o = options("pinn", "pinn.json", 1);
+  const TrainRunResult r = run_training(tr_, o);
+  // Noise-free OVRV data with an Euler-consistent target: the accel calibration recovers the law.
+  const auto& ovrv = r.meta["training"]["ovrv"];
+  EXPECT_NEAR(ovrv["k1"].get<double>(), 0.2, 1e-4);
+  EXPECT_NEAR(ovrv["k2"].get<double>(), 0.4, 1e-4);
+  EXPECT_NEAR(ovrv["tau"].get<double>(), 1.2, 1e-3);
+  EXPECT_EQ(r.meta["training"]["loss"]["alpha"], 0.7);
+  EXPECT_GT(r.meta["history"][0]["val"]["mse_ovrv"].get<double>(), 0.0);
+}
+
+TEST_F(TrainRun, RejectsBadSettings) {
+  TrainRunOptions o = options("svm", "x.json");
+  EXPECT_THROW(run_training(tr_, o), InputError);
+  o = options("nn", "x.json");
+  o.train.batch = 0;
+  EXPECT_THROW(run_training(tr_, o), InputError);
+  o = options("nn", "x.json");
+  o.arch.hidden = 0;
+  EXPECT_THROW(run_training(tr_, o), InputError);
+  o = options("nn", "x.json");
+  o.resume = true;  // nothing to resume
+  EXPECT_THROW(run_training(tr_, o), InputError);
+  EXPECT_FALSE(fs::exists(dir_ / "x.json"));
+}
+
+}  // namespace
+}  // namespace racer

@@ -1,0 +1,163 @@
+// racer-train train: learn NN, PINN, RACER or past-only RACER from one trajectory file.
+#include <csignal>
+#include <iostream>
+#include <memory>
+#include <sstream>
+
+#include <unistd.h>
+
+#include "cli/cli_common.h"
+#include "cli/subcommand.h"
+#include "common/error.h"
+#include "data/readers.h"
+#include "train/checkpoint.h"
+#include "train/train_run.h"
+
+namespace racer::cli {
+namespace {
+
+struct TrainOptions {
+  DataOptions data;
+  OutputOptions output;
+  TrainRunOptions run;
+  std::string out;
+  std::string lambda = "1,1,1";
+  std::string derivative = "phy";
+  int progress_every = 10;
+};
+
+volatile std::sig_atomic_t g_interrupted = 0;
+
+extern "C" void on_sigint(int) {
+  g_interrupted = 1;
+  // Only async-signal-safe calls here. A second Ctrl-C kills at once (the default action).
+  static const char msg[] = "\nracer-train: interrupted: finishing the current batch and saving a checkpoint "
+                            "(Ctrl-C again to abort without one)\n";
+  const ssize_t unused = write(STDERR_FILENO, msg, sizeof msg - 1);
+  (void)unused;
+  std::signal(SIGINT, SIG_DFL);
+}
+
+std::array<double, 3> parse_lambda(const std::string& text) {
+  std::array<double, 3> l{};
+  std::istringstream in(text);
+  std::string part;
+  int i = 0;
+  while (std::getline(in, part, ',')) {
+    if (i >= 3) break;
+    try {
+      std::size_t used = 0;
+      l[static_cast<std::size_t>(i)] = std::stod(part, &used);
+      if (used != part.size()) throw std::invalid_argument(part);
+    } catch (const std::exception&) {
+      throw InputError("", 0, "--lambda", "'" + text + "' is not three numbers like 1,1,1");
+    }
+    ++i;
+  }
+  if (i != 3 || in.rdbuf()->in_avail() > 0) {
+    throw InputError("", 0, "--lambda", "'" + text + "' is not three numbers like 1,1,1 (v, s, r penalty weights)");
+  }
+  return l;
+}
+
+int run_train(TrainOptions& o) {
+  if (o.derivative != "phy" && o.derivative != "total") {
+    throw InputError("", 0, "--rdc-derivative", "must be 'phy' or 'total', not '" + o.derivative + "'");
+  }
+  TrainRunOptions& r = o.run;
+  r.train.loss.lambda = parse_lambda(o.lambda);
+  r.train.loss.derivative = o.derivative == "phy" ? RdcDerivative::kPhy : RdcDerivative::kTotal;
+  r.accel_interval_s = o.data.accel_interval_s;
+  r.out = o.out;
+  r.force = o.output.force;
+  r.log = &std::cerr;
+  r.tty = isatty(STDERR_FILENO) == 1;
+  r.progress_every = o.progress_every;
+  int link = 0;
+  if (!o.data.pair.empty()) {
+    try {
+      std::size_t used = 0;
+      link = std::stoi(o.data.pair, &used);
+      if (used != o.data.pair.size() || link < 0) throw std::invalid_argument(o.data.pair);
+    } catch (const std::exception&) {
+      throw InputError("", 0, "--link", "'" + o.data.pair + "' is not a link number (0, 1, ...)");
+    }
+  }
+  const Trajectory tr = read_trajectory(o.data.path, {}, link);
+  g_interrupted = 0;
+  std::signal(SIGINT, on_sigint);
+  r.should_stop = [] { return g_interrupted != 0; };
+  const TrainRunResult res = run_training(tr, r);
+  std::signal(SIGINT, SIG_DFL);
+  if (res.reason == StopReason::kInterrupted) {
+    std::cerr << "racer-train: interrupted after epoch " << res.state.epochs_done << " (batch "
+              << res.state.batches_done << " of the next); checkpoint saved to " << res.written.string()
+              << "\n  continue with the same command plus --resume\n";
+    return 130;  // the shell's convention for "terminated by SIGINT"
+  }
+  const auto& m = res.meta;
+  const auto& rdc = m["metrics"]["rdc_test"];
+  std::cout << "trained " << r.model << ": " << m["training"]["epochs"].get<int>() << " epochs ("
+            << to_string(res.reason) << "), best epoch " << m["training"]["best_epoch"].get<int>() << ", "
+            << fmt(m["training"]["s_per_epoch"].get<double>(), 3) << " s/epoch\n"
+            << "  test one-step accel RMSE " << fmt(m["metrics"]["onestep_accel_rmse_test"].get<double>(), 4)
+            << " m/s^2\n"
+            << "  RDC violations at test points (% dv>0 / ds<0 / dr<0):\n";
+  for (const char* how : {"phy", "total", "window"}) {
+    std::cout << "    " << how << ": " << fmt(rdc[how]["viol_dv_pct"].get<double>(), 1) << " / "
+              << fmt(rdc[how]["viol_ds_pct"].get<double>(), 1) << " / "
+              << fmt(rdc[how]["viol_dr_pct"].get<double>(), 1) << "\n";
+  }
+  std::cout << "  model written to " << res.written.string() << "\n";
+  emit_json(o.output, m);
+  return 0;
+}
+
+const Subcommand kTrain{
+    "train", "Train an NN, PINN or RACER network (LSTM + dense) on a trajectory file",
+    [](CLI::App& app) {
+      auto o = std::make_shared<TrainOptions>();
+      add_data_options(app, o->data);
+      app.add_option("--model", o->run.model,
+                     "nn (MSE), pinn (0.7 MSE + 0.3 MSE to calibrated OVRV), racer (MSE + rationality\n"
+                     "penalties on da/dX_phy), racer-past (RACER whose LSTM sees only past states, so the\n"
+                     "penalised derivative is the total one)")
+          ->required()
+          ->check(CLI::IsMember({"nn", "pinn", "racer", "racer-past"}));
+      app.add_option("--out", o->out, "Model file to write (JSON); refused if it exists unless --force")->required();
+      app.add_option("--layers", o->run.arch.layers, "Stacked LSTM layers")->capture_default_str();
+      app.add_option("--hidden", o->run.arch.hidden, "LSTM hidden size")->capture_default_str();
+      app.add_option("--seq", o->run.arch.seq_len, "History window length in steps")->capture_default_str();
+      app.add_option("--dense", o->run.arch.dense, "Width of the sequence and X_phy dense branches")
+          ->capture_default_str();
+      app.add_option("--merge", o->run.arch.merge, "Width of the merge layer")->capture_default_str();
+      app.add_option("--epochs", o->run.train.max_epochs, "Maximum epochs")->capture_default_str();
+      app.add_option("--patience", o->run.train.patience,
+                     "Early stopping: epochs without a better validation loss before stopping")
+          ->capture_default_str();
+      app.add_option("--batch", o->run.train.batch, "Mini-batch size")->capture_default_str();
+      app.add_option("--lr", o->run.train.adam.lr, "Adam learning rate")->capture_default_str();
+      app.add_option("--seed", o->run.train.seed, "Seed of the initial weights and the batch order")
+          ->capture_default_str();
+      app.add_option("--alpha", o->run.train.loss.alpha, "PINN: weight of the data MSE (1 - alpha on OVRV)")
+          ->capture_default_str();
+      app.add_option("--lambda", o->lambda, "RACER: penalty weights for da/dv, da/ds, da/dr")->capture_default_str();
+      app.add_option("--rdc-derivative", o->derivative,
+                     "RACER: penalise the derivative w.r.t. X_phy only (phy, the paper's) or the total\n"
+                     "derivative w.r.t. the current state (total)")
+          ->capture_default_str();
+      app.add_option("--threads", o->run.train.threads,
+                     "Threads per batch (results are identical for the same seed AND thread count)")
+          ->capture_default_str();
+      app.add_option("--progress-every", o->progress_every,
+                     "When stderr is not a terminal: print the progress line every N epochs")
+          ->capture_default_str();
+      app.add_flag("--resume", o->run.resume,
+                   "Continue the run interrupted by Ctrl-C from OUT.ckpt (same data and settings)");
+      add_output_options(app, o->output);
+      return std::function<int()>([o] { return run_train(*o); });
+    },
+    /*order=*/30};
+
+}  // namespace
+}  // namespace racer::cli

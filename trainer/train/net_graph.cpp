@@ -1,0 +1,200 @@
+#include "train/net_graph.h"
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+#include "autodiff/layers.h"
+
+namespace racer::net_graph {
+namespace {
+
+using ad::Var;
+
+// The three state directions in physical units (see net_loss.h), on the window's features
+// [s, v, vl, r] and on X_phy's features [v, s, r]. v moves at fixed r, so vl moves with it; r moves
+// at fixed v, so vl moves alone.
+constexpr double kSeqDir[3][NetSpec::kSeqFeatures] = {{0, 1, 1, 0}, {1, 0, 0, 0}, {0, 0, 1, 1}};
+constexpr double kPhyDir[3][NetSpec::kPhyFeatures] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+constexpr int kDirs = 3;
+
+std::string shape(Eigen::Index r, Eigen::Index c) { return std::to_string(r) + "x" + std::to_string(c); }
+
+[[noreturn]] void bad(const std::string& what) { throw std::invalid_argument("net: " + what); }
+
+}  // namespace
+
+void check_batch(const NetSpec& spec, const NetBatch& batch, bool need_target, bool need_ovrv) {
+  const Eigen::Index B = batch.seq.rows();
+  if (B == 0) bad("empty batch");
+  const Eigen::Index want = static_cast<Eigen::Index>(spec.history_length()) * NetSpec::kSeqFeatures;
+  if (batch.seq.cols() != want)
+    bad("batch.seq has " + std::to_string(batch.seq.cols()) + " columns, the window needs " + std::to_string(want) +
+        " (history_length " + std::to_string(spec.history_length()) + " x 4)");
+  if (batch.phy.rows() != B || batch.phy.cols() != NetSpec::kPhyFeatures)
+    bad("batch.phy is " + shape(batch.phy.rows(), batch.phy.cols()) + ", expected " + shape(B, 3));
+  if (need_target && batch.target.size() != B)
+    bad("batch.target has " + std::to_string(batch.target.size()) + " entries for " + std::to_string(B) + " windows");
+  if ((need_ovrv || batch.target_ovrv.size() != 0) && batch.target_ovrv.size() != B)
+    bad("batch.target_ovrv has " + std::to_string(batch.target_ovrv.size()) + " entries for " + std::to_string(B) +
+        " windows" + (need_ovrv ? " (the PINN loss needs it)" : ""));
+}
+
+template <class S>
+WeightVars<S> record_weights(ad::Tape<S>& t, const NetWeights& w, bool requires_grad) {
+  WeightVars<S> v;
+  v.lstm.resize(w.lstm.size());
+  for (std::size_t l = 0; l < w.lstm.size(); ++l) {
+    v.lstm[l].W_ih = t.leaf(w.lstm[l].W_ih, requires_grad);
+    v.lstm[l].W_hh = t.leaf(w.lstm[l].W_hh, requires_grad);
+    v.lstm[l].b = t.leaf(w.lstm[l].b, requires_grad);
+  }
+  v.seq_W = t.leaf(w.seq_W, requires_grad);
+  v.seq_b = t.leaf(w.seq_b, requires_grad);
+  v.phy_W = t.leaf(w.phy_W, requires_grad);
+  v.phy_b = t.leaf(w.phy_b, requires_grad);
+  v.merge_W = t.leaf(w.merge_W, requires_grad);
+  v.merge_b = t.leaf(w.merge_b, requires_grad);
+  v.out_W = t.leaf(w.out_W, requires_grad);
+  v.out_b = t.leaf(w.out_b, requires_grad);
+  return v;
+}
+
+template <class S>
+Outputs<S> record_net(ad::Tape<S>& t, const NetSpec& spec, const WeightVars<S>& w, const NetBatch& batch,
+                      Tangent tangent) {
+  const int B = static_cast<int>(batch.seq.rows());
+  const int L = spec.seq_len, H = spec.hidden, D = spec.dense;
+  const int F = NetSpec::kSeqFeatures;
+  const bool with_tangent = tangent != Tangent::kNone;
+
+  // First LSTM step whose input carries a tangent (L = none). The LSTM reads window rows 0..L-1;
+  // the current state is row L-1 when it sees it, row L (X_phy only) when it does not.
+  int t0 = L;
+  if (tangent == Tangent::kTotal && spec.seq_sees_current) t0 = L - 1;
+  if (tangent == Tangent::kWindow) t0 = 0;
+
+  // Layer-0 input, z-scored: 4 x LB, column block s = LSTM step s (window row s).
+  Var x0;
+  auto& X0 = t.leaf_in_place(F, L * B, false, &x0);
+  for (int s = 0; s < L; ++s)
+    for (int f = 0; f < F; ++f) {
+      const auto fi = static_cast<std::size_t>(f);
+      const S mean = static_cast<S>(spec.seq_mean[fi]), inv = static_cast<S>(1.0 / spec.seq_std[fi]);
+      for (int b = 0; b < B; ++b) X0(f, s * B + b) = (static_cast<S>(batch.seq(b, s * F + f)) - mean) * inv;
+    }
+  Var seq_seed;  // 4 x 3B: block j = direction j in z-scored units (the same at every step)
+  if (t0 < L) {
+    auto& Sd = t.leaf_in_place(F, kDirs * B, false, &seq_seed);
+    for (int j = 0; j < kDirs; ++j)
+      for (int f = 0; f < F; ++f)
+        Sd.block(f, j * B, 1, B).setConstant(static_cast<S>(kSeqDir[j][f] / spec.seq_std[static_cast<std::size_t>(f)]));
+  }
+
+  // Steps before t0 carry no tangent and run as one fused layer op; steps from t0 on (the last
+  // one for kTotal, all for kWindow) are spelled out cell by cell with their tangents.
+  std::vector<Var> h_steps(static_cast<std::size_t>(L)), dh_steps(static_cast<std::size_t>(L));
+  Var x_all = x0;
+  for (std::size_t l = 0; l < w.lstm.size(); ++l) {
+    const auto& lw = w.lstm[l];
+    // The input-to-hidden products of all steps in one matrix product (the inputs are all known).
+    const Var zx = add_bias(t, matmul(t, lw.W_ih, x_all), lw.b);
+    Var h, c, dh, dc, layer_h;
+    if (t0 > 0) {
+      const Var hc = ad::lstm_layer(t, zx, lw.W_hh, B, t0);
+      layer_h = slice_rows(t, hc, 0, H);  // H x t0*B: the next layer's input for these steps
+      if (t0 < L) {  // the state the spelled-out steps continue from
+        h = slice_cols(t, layer_h, (t0 - 1) * B, B);
+        c = slice_cols(t, slice_rows(t, hc, H, H), (t0 - 1) * B, B);
+      } else {
+        h = L == 1 ? layer_h : slice_cols(t, layer_h, (L - 1) * B, B);
+      }
+    }
+    std::vector<Var> parts;
+    if (layer_h.valid()) parts.push_back(layer_h);
+    for (int s = t0; s < L; ++s) {
+      const auto si = static_cast<std::size_t>(s);
+      Var z = L == 1 ? zx : slice_cols(t, zx, s * B, B);
+      if (h.valid()) z = add(t, z, matmul(t, lw.W_hh, h));
+      const Var dx = l == 0 ? seq_seed : dh_steps[si];
+      Var dz = matmul(t, lw.W_ih, dx);
+      if (dh.valid()) dz = add(t, dz, matmul(t, lw.W_hh, dh));
+      const auto cell = ad::lstm_cell_primitive(t, z, c);
+      const auto tan = ad::lstm_cell_jvp(t, cell, c, dz, dc, kDirs);
+      h = cell.h;
+      c = cell.c;
+      dh = tan.h;
+      dc = tan.c;
+      dh_steps[si] = dh;
+      parts.push_back(h);
+    }
+    h_steps.back() = h;
+    if (l + 1 < w.lstm.size()) x_all = parts.size() == 1 ? parts[0] : concat_cols(t, parts);
+  }
+  const Var h_last = h_steps.back(), dh_last = dh_steps.back();
+
+  // Sequence branch.
+  const Var zs = tanh(t, add_bias(t, matmul(t, w.seq_W, h_last), w.seq_b));
+  const Var dzs = dh_last.valid() ? ad::tanh_jvp(t, zs, matmul(t, w.seq_W, dh_last), kDirs) : Var{};
+
+  // Physical branch: X_phy z-scored inside the net, so every derivative is in physical units.
+  Var xp;
+  auto& Xp = t.leaf_in_place(NetSpec::kPhyFeatures, B, false, &xp);
+  for (int f = 0; f < NetSpec::kPhyFeatures; ++f) {
+    const auto fi = static_cast<std::size_t>(f);
+    const S mean = static_cast<S>(spec.phy_mean[fi]), inv = static_cast<S>(1.0 / spec.phy_std[fi]);
+    for (int b = 0; b < B; ++b) Xp(f, b) = (static_cast<S>(batch.phy(b, f)) - mean) * inv;
+  }
+  const Var zp = tanh(t, add_bias(t, matmul(t, w.phy_W, xp), w.phy_b));
+  Var dzp;
+  if (with_tangent) {
+    Var phy_seed;
+    auto& Pd = t.leaf_in_place(NetSpec::kPhyFeatures, kDirs * B, false, &phy_seed);
+    for (int j = 0; j < kDirs; ++j)
+      for (int f = 0; f < NetSpec::kPhyFeatures; ++f)
+        Pd.block(f, j * B, 1, B).setConstant(static_cast<S>(kPhyDir[j][f] / spec.phy_std[static_cast<std::size_t>(f)]));
+    dzp = ad::tanh_jvp(t, zp, matmul(t, w.phy_W, phy_seed), kDirs);
+  }
+
+  // Merge and output.
+  const Var m = tanh(t, add_bias(t, matmul(t, w.merge_W, concat_rows(t, zs, zp)), w.merge_b));
+  Outputs<S> out;
+  out.a = add_bias(t, matmul(t, w.out_W, m), w.out_b);
+  if (with_tangent) {
+    // Without a sequence tangent only the phy half of merge_W sees a tangent (kPhy: the LSTM and the
+    // sequence branch are skipped entirely).
+    const Var dpre = dzs.valid() ? matmul(t, w.merge_W, concat_rows(t, dzs, dzp))
+                                 : matmul(t, slice_cols(t, w.merge_W, D, D), dzp);
+    out.da = matmul(t, w.out_W, ad::tanh_jvp(t, m, dpre, kDirs));
+  }
+  return out;
+}
+
+template <class S>
+void copy_gradients(ad::Tape<S>& t, const WeightVars<S>& w, NetWeights* grad) {
+  auto get = [&t](Var v) { return t.grad(v).template cast<double>(); };
+  grad->lstm.resize(w.lstm.size());
+  for (std::size_t l = 0; l < w.lstm.size(); ++l) {
+    grad->lstm[l].W_ih = get(w.lstm[l].W_ih);
+    grad->lstm[l].W_hh = get(w.lstm[l].W_hh);
+    grad->lstm[l].b = get(w.lstm[l].b);
+  }
+  grad->seq_W = get(w.seq_W);
+  grad->seq_b = get(w.seq_b);
+  grad->phy_W = get(w.phy_W);
+  grad->phy_b = get(w.phy_b);
+  grad->merge_W = get(w.merge_W);
+  grad->merge_b = get(w.merge_b);
+  grad->out_W = get(w.out_W);
+  grad->out_b = get(w.out_b);
+}
+
+#define RACER_NET_INSTANTIATE(S)                                                                                 \
+  template WeightVars<S> record_weights<S>(ad::Tape<S>&, const NetWeights&, bool);                               \
+  template Outputs<S> record_net<S>(ad::Tape<S>&, const NetSpec&, const WeightVars<S>&, const NetBatch&, Tangent); \
+  template void copy_gradients<S>(ad::Tape<S>&, const WeightVars<S>&, NetWeights*);
+RACER_NET_INSTANTIATE(float)
+RACER_NET_INSTANTIATE(double)
+#undef RACER_NET_INSTANTIATE
+
+}  // namespace racer::net_graph

@@ -1,0 +1,143 @@
+// NN / PINN / RACER losses on top of the recorded network (net_graph), one reverse pass each.
+#include "train/net_loss.h"
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+#include "autodiff/ops.h"
+#include "train/net_graph.h"
+
+namespace racer {
+namespace {
+
+using ad::Var;
+
+// One tape per thread and scalar type, reused across calls: after the first batch of a given
+// shape the whole forward + reverse pass runs without heap allocation.
+template <class S>
+ad::Tape<S>& thread_tape() {
+  thread_local ad::Tape<S> tape;
+  tape.clear();
+  return tape;
+}
+
+void check_spec(const NetSpec& spec) {
+  auto bad = [](const std::string& what) { throw std::invalid_argument("net: " + what); };
+  if (spec.layers < 1 || spec.hidden < 1 || spec.seq_len < 1 || spec.dense < 1 || spec.merge < 1)
+    bad("layers, hidden, seq_len, dense and merge must all be >= 1");
+  for (double s : spec.seq_std)
+    if (!(std::isfinite(s) && s > 0)) bad("seq_std must be finite and > 0");
+  for (double s : spec.phy_std)
+    if (!(std::isfinite(s) && s > 0)) bad("phy_std must be finite and > 0");
+}
+
+template <class S>
+LossTerms loss_impl(const NetSpec& spec, const NetWeights& w, const NetBatch& batch, const LossConfig& cfg,
+                    NetWeights* grad) {
+  check_spec(spec);
+  check_net_weights(spec, w);
+  net_graph::check_batch(spec, batch, /*need_target=*/true, /*need_ovrv=*/cfg.kind == LossKind::kPinn);
+  auto& t = thread_tape<S>();
+  const int B = static_cast<int>(batch.seq.rows());
+  const auto wv = net_graph::record_weights(t, w, grad != nullptr);
+  const auto tangent = cfg.derivative == RdcDerivative::kPhy ? net_graph::Tangent::kPhy : net_graph::Tangent::kTotal;
+  const auto out = net_graph::record_net(t, spec, wv, batch, tangent);
+
+  const Var y = t.leaf(batch.target.transpose(), false);
+  const Var mse = mean(t, square(t, sub(t, out.a, y)));
+  Var mse_ovrv;
+  if (batch.target_ovrv.size() != 0) mse_ovrv = mean(t, square(t, sub(t, out.a, t.leaf(batch.target_ovrv.transpose(), false))));
+  // Penalties on the sign of each derivative: da/dv <= 0, da/ds >= 0, da/dr >= 0.
+  const Var pv = mean(t, relu(t, slice_cols(t, out.da, 0, B)));
+  const Var ps = mean(t, relu(t, affine(t, slice_cols(t, out.da, B, B), S(-1), S(0))));
+  const Var pr = mean(t, relu(t, affine(t, slice_cols(t, out.da, 2 * B, B), S(-1), S(0))));
+
+  Var total = mse;
+  switch (cfg.kind) {
+    case LossKind::kMse: break;
+    case LossKind::kPinn: total = lincomb(t, mse, S(cfg.alpha), mse_ovrv, S(1.0 - cfg.alpha)); break;
+    case LossKind::kRacer:
+      total = lincomb(t, mse, S(1), pv, S(cfg.lambda[0]));
+      total = lincomb(t, total, S(1), ps, S(cfg.lambda[1]));
+      total = lincomb(t, total, S(1), pr, S(cfg.lambda[2]));
+      break;
+  }
+  LossTerms terms;
+  terms.total = static_cast<double>(t.scalar(total));
+  terms.mse = static_cast<double>(t.scalar(mse));
+  terms.mse_ovrv = mse_ovrv.valid() ? static_cast<double>(t.scalar(mse_ovrv)) : 0.0;
+  terms.rdc_v = static_cast<double>(t.scalar(pv));
+  terms.rdc_s = static_cast<double>(t.scalar(ps));
+  terms.rdc_r = static_cast<double>(t.scalar(pr));
+  if (grad != nullptr) {
+    t.backward(total);
+    net_graph::copy_gradients(t, wv, grad);
+  }
+  return terms;
+}
+
+}  // namespace
+
+void check_net_weights(const NetSpec& spec, const NetWeights& w) {
+  auto expect = [](const std::string& name, Eigen::Index r, Eigen::Index c, Eigen::Index want_r, Eigen::Index want_c) {
+    if (r != want_r || c != want_c)
+      throw std::invalid_argument("net weights: " + name + " is " + std::to_string(r) + "x" + std::to_string(c) +
+                                  ", the spec needs " + std::to_string(want_r) + "x" + std::to_string(want_c));
+  };
+  const Eigen::Index H = spec.hidden, D = spec.dense, M = spec.merge;
+  if (static_cast<int>(w.lstm.size()) != spec.layers)
+    throw std::invalid_argument("net weights: " + std::to_string(w.lstm.size()) + " LSTM layers, the spec needs " +
+                                std::to_string(spec.layers));
+  for (std::size_t l = 0; l < w.lstm.size(); ++l) {
+    const std::string p = "lstm[" + std::to_string(l) + "].";
+    const Eigen::Index in = l == 0 ? NetSpec::kSeqFeatures : H;
+    expect(p + "W_ih", w.lstm[l].W_ih.rows(), w.lstm[l].W_ih.cols(), 4 * H, in);
+    expect(p + "W_hh", w.lstm[l].W_hh.rows(), w.lstm[l].W_hh.cols(), 4 * H, H);
+    expect(p + "b", w.lstm[l].b.rows(), 1, 4 * H, 1);
+  }
+  expect("seq_W", w.seq_W.rows(), w.seq_W.cols(), D, H);
+  expect("seq_b", w.seq_b.rows(), 1, D, 1);
+  expect("phy_W", w.phy_W.rows(), w.phy_W.cols(), D, NetSpec::kPhyFeatures);
+  expect("phy_b", w.phy_b.rows(), 1, D, 1);
+  expect("merge_W", w.merge_W.rows(), w.merge_W.cols(), M, 2 * D);
+  expect("merge_b", w.merge_b.rows(), 1, M, 1);
+  expect("out_W", w.out_W.rows(), w.out_W.cols(), 1, M);
+  expect("out_b", w.out_b.rows(), 1, 1, 1);
+}
+
+LossTerms net_loss(const NetSpec& spec, const NetWeights& w, const NetBatch& batch, const LossConfig& cfg,
+                   NetWeights* grad) {
+  if (cfg.precision == Precision::kFloat) return loss_impl<float>(spec, w, batch, cfg, grad);
+  return loss_impl<double>(spec, w, batch, cfg, grad);
+}
+
+Eigen::VectorXd net_predict(const NetSpec& spec, const NetWeights& w, const NetBatch& batch) {
+  check_spec(spec);
+  check_net_weights(spec, w);
+  net_graph::check_batch(spec, batch, false, false);
+  auto& t = thread_tape<double>();
+  const auto wv = net_graph::record_weights(t, w, false);
+  const auto out = net_graph::record_net(t, spec, wv, batch, net_graph::Tangent::kNone);
+  return t.value(out.a).transpose();
+}
+
+Eigen::MatrixXd net_input_derivatives(const NetSpec& spec, const NetWeights& w, const NetBatch& batch,
+                                      InputDerivative which) {
+  check_spec(spec);
+  check_net_weights(spec, w);
+  net_graph::check_batch(spec, batch, false, false);
+  auto& t = thread_tape<double>();
+  const auto wv = net_graph::record_weights(t, w, false);
+  const auto tangent = which == InputDerivative::kPhy     ? net_graph::Tangent::kPhy
+                       : which == InputDerivative::kTotal ? net_graph::Tangent::kTotal
+                                                          : net_graph::Tangent::kWindow;
+  const auto out = net_graph::record_net(t, spec, wv, batch, tangent);
+  const auto& da = t.value(out.da);
+  const Eigen::Index B = batch.seq.rows();
+  Eigen::MatrixXd d(B, 3);
+  for (int j = 0; j < 3; ++j) d.col(j) = da.middleCols(j * B, B).transpose();
+  return d;
+}
+
+}  // namespace racer

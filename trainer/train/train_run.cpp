@@ -1,0 +1,238 @@
+#include "train/train_run.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <iostream>
+#include <system_error>
+
+#include "calibrate/calibrate.h"
+#include "common/error.h"
+#include "data/dataset.h"
+#include "runtime/model_file.h"
+#include "runtime/net_model.h"
+#include "train/checkpoint.h"
+#include "train/progress.h"
+#include "train/rdc_analysis.h"
+#include "train/weight_vector.h"
+#include "train/windows.h"
+
+namespace racer {
+namespace {
+
+double median(std::vector<double> x) {
+  if (x.empty()) return 0.0;
+  std::sort(x.begin(), x.end());
+  const std::size_t n = x.size();
+  return n % 2 ? x[n / 2] : 0.5 * (x[n / 2 - 1] + x[n / 2]);
+}
+
+const char* to_string(LossKind k) {
+  switch (k) {
+    case LossKind::kMse: return "mse";
+    case LossKind::kPinn: return "pinn";
+    case LossKind::kRacer: return "racer";
+  }
+  return "?";
+}
+
+void check_arch(const NetSpec& a) {
+  auto need = [](bool ok, const char* field, const std::string& msg) {
+    if (!ok) throw InputError("", 0, field, msg);
+  };
+  need(a.layers >= 1 && a.layers <= NetLimits::kMaxLayers, "--layers", "must be 1.." + std::to_string(NetLimits::kMaxLayers));
+  need(a.hidden >= 1 && a.hidden <= NetLimits::kMaxHidden, "--hidden", "must be 1.." + std::to_string(NetLimits::kMaxHidden));
+  need(a.seq_len >= 1 && a.seq_len <= NetLimits::kMaxSeqLen, "--seq", "must be 1.." + std::to_string(NetLimits::kMaxSeqLen));
+  need(a.dense >= 1 && a.dense <= NetLimits::kMaxDense, "--dense", "must be 1.." + std::to_string(NetLimits::kMaxDense));
+  need(a.merge >= 1 && a.merge <= NetLimits::kMaxDense, "--merge", "must be 1.." + std::to_string(NetLimits::kMaxDense));
+}
+
+void check_config(const TrainConfig& c) {
+  auto need = [](bool ok, const char* field, const std::string& msg) {
+    if (!ok) throw InputError("", 0, field, msg);
+  };
+  need(c.max_epochs >= 1, "--epochs", "must be >= 1");
+  need(c.patience >= 1, "--patience", "must be >= 1");
+  need(c.batch >= 1, "--batch", "must be >= 1");
+  need(std::isfinite(c.adam.lr) && c.adam.lr > 0, "--lr", "must be a positive number");
+  need(c.threads >= 1 && c.threads <= 256, "--threads", "must be 1..256");
+  need(std::isfinite(c.loss.alpha) && c.loss.alpha >= 0 && c.loss.alpha <= 1, "--alpha", "must be in [0, 1]");
+  for (double l : c.loss.lambda) need(std::isfinite(l) && l >= 0, "--lambda", "weights must be finite and >= 0");
+}
+
+}  // namespace
+
+const std::vector<std::string>& trainable_kinds() {
+  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past"};
+  return k;
+}
+
+nlohmann::json to_json(const LossConfig& l) {
+  nlohmann::json j = {{"kind", to_string(l.kind)}};
+  if (l.kind == LossKind::kPinn) j["alpha"] = l.alpha;
+  if (l.kind == LossKind::kRacer) {
+    j["lambda"] = {l.lambda[0], l.lambda[1], l.lambda[2]};
+    j["derivative"] = l.derivative == RdcDerivative::kPhy ? "phy" : "total";
+  }
+  return j;
+}
+
+nlohmann::json spec_to_json(const NetSpec& s) {
+  auto arr = [](const auto& a) { return std::vector<double>(a.begin(), a.end()); };
+  return {{"layers", s.layers},
+          {"hidden", s.hidden},
+          {"seq_len", s.seq_len},
+          {"dense", s.dense},
+          {"merge", s.merge},
+          {"seq_sees_current", s.seq_sees_current},
+          {"seq_mean", arr(s.seq_mean)},
+          {"seq_std", arr(s.seq_std)},
+          {"phy_mean", arr(s.phy_mean)},
+          {"phy_std", arr(s.phy_std)}};
+}
+
+nlohmann::json run_identity(const Trajectory& tr, const TrainRunOptions& o, const NetSpec& spec,
+                            const LossConfig& loss) {
+  const TrainConfig& c = o.train;
+  return {{"data_fingerprint", fingerprint(tr)},
+          {"rows", tr.size()},
+          {"accel_interval_s", o.accel_interval_s},
+          {"model", o.model},
+          {"loss", to_json(loss)},
+          {"spec", spec_to_json(spec)},
+          {"batch", c.batch},
+          {"lr", c.adam.lr},
+          {"seed", c.seed},
+          {"threads", c.threads},
+          {"patience", c.patience},
+          {"max_epochs", c.max_epochs}};
+}
+
+TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
+  const auto& kinds = trainable_kinds();
+  if (std::find(kinds.begin(), kinds.end(), o.model) == kinds.end()) {
+    throw InputError("", 0, "--model", "unknown model '" + o.model + "' (choose nn, pinn, racer or racer-past)");
+  }
+  check_arch(o.arch);
+  TrainConfig config = o.train;
+  check_config(config);
+  NetSpec spec = o.arch;
+  spec.seq_sees_current = o.model != "racer-past";
+  LossConfig& loss = config.loss;
+  loss.kind = o.model == "nn" ? LossKind::kMse : o.model == "pinn" ? LossKind::kPinn : LossKind::kRacer;
+  // Past-only window: the current state enters only through X_phy, so its total derivative IS the
+  // X_phy derivative; penalising kPhy is exact and cheaper than kTotal.
+  if (o.model == "racer-past") loss.derivative = RdcDerivative::kPhy;
+
+  // Refuse before any work: an existing model is never replaced without --force.
+  const Overwrite overwrite = o.force ? Overwrite::kYes : Overwrite::kNo;
+  check_can_write(o.out, overwrite);
+  const std::filesystem::path ckpt = checkpoint_path(o.out);
+  std::error_code ec;
+  const bool have_ckpt = std::filesystem::exists(ckpt, ec);
+  if (o.resume && !have_ckpt) {
+    throw InputError(ckpt.string(), 0, "", "--resume: no checkpoint here (it is written when training is interrupted with Ctrl-C)");
+  }
+  if (!o.resume && have_ckpt && !o.force) {
+    throw InputError(ckpt.string(), 0, "",
+                     "an interrupted run left this checkpoint: continue it with --resume, or start afresh "
+                     "with --force (which discards it)");
+  }
+
+  // PINN's physics target: OVRV calibrated on the train rows with the one-step (accel) objective,
+  // as the reference does.
+  OvrvParams ovrv;
+  nlohmann::json ovrv_json;
+  const bool pinn = loss.kind == LossKind::kPinn;
+  if (pinn) {
+    const int k = target_steps(tr, o.accel_interval_s);
+    const std::vector<double> a = target_acceleration(tr, k);
+    const SplitRows split = chronological_split(tr.size());
+    const CalibrationResult cal = calibrate("ovrv", Objective::kAccel, tr, a, k, 0, split.train_end);
+    for (std::size_t i = 0; i < cal.names.size(); ++i) {
+      if (cal.names[i] == "k1") ovrv.k1 = cal.params[i];
+      if (cal.names[i] == "k2") ovrv.k2 = cal.params[i];
+      if (cal.names[i] == "eta") ovrv.eta = cal.params[i];
+      if (cal.names[i] == "tau") ovrv.tau = cal.params[i];
+    }
+    ovrv_json = {{"k1", ovrv.k1}, {"k2", ovrv.k2}, {"eta", ovrv.eta}, {"tau", ovrv.tau},
+                 {"objective", "accel"}, {"train_rmse", cal.rmse}};
+  }
+  const TrainingData data = prepare_training_data(tr, o.accel_interval_s, spec, pinn ? &ovrv : nullptr);
+  const nlohmann::json identity = run_identity(tr, o, spec, loss);
+
+  Trainer trainer(spec, config, data.train.batch, data.val.batch);
+  TrainRunResult result;
+  const auto n_params = static_cast<Eigen::Index>(weight_count(zero_weights(spec)));
+  result.state = o.resume ? load_checkpoint(ckpt, identity, n_params) : trainer.initial_state();
+  TrainState& state = result.state;
+  if (o.log) {
+    *o.log << (o.resume ? "resuming " : "training ") << o.model << " (" << spec.layers << "x" << spec.hidden
+           << ", seq " << spec.seq_len << (spec.seq_sees_current ? "" : " past-only") << ") on " << tr.source
+           << ": windows train/val/test " << data.train.ends.size() << "/" << data.val.ends.size() << "/"
+           << data.test.ends.size() << ", batch " << config.batch << ", " << config.threads << " thread(s)";
+    if (o.resume) *o.log << ", from epoch " << state.epochs_done + 1 << " batch " << state.batches_done + 1;
+    *o.log << "\n";
+  }
+  ProgressLine progress(o.log ? *o.log : std::cerr, o.tty, o.progress_every, config.max_epochs, loss.kind);
+  std::vector<double> times;
+  for (const auto& r : state.history) times.push_back(r.seconds);
+  const auto t_start = std::chrono::steady_clock::now();
+  result.reason = trainer.run(state, o.should_stop, [&](const EpochRecord& rec, const TrainState& s) {
+    times.push_back(rec.seconds);
+    if (o.log) progress.epoch(rec, s, median(times));
+  });
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  if (o.log) progress.finish();
+
+  if (result.reason == StopReason::kInterrupted) {
+    save_checkpoint(ckpt, identity, state);
+    result.written = ckpt;
+    return result;
+  }
+
+  const NetWeights best = trainer.best_weights(state);
+  const NetModel model(o.model, spec, best);
+  const Eigen::VectorXd pred = net_predict(spec, best, data.test.batch);
+  const double rmse = std::sqrt((pred - data.test.batch.target).squaredNorm() / static_cast<double>(pred.size()));
+  const RdcReport rdc_test = rdc_analysis(spec, best, data.test.batch);
+  double train_total = 0;
+  for (double t : times) train_total += t;
+
+  nlohmann::json training = {{"model", o.model},
+                             {"loss", to_json(loss)},
+                             {"spec", spec_to_json(spec)},
+                             {"epochs", state.epochs_done},
+                             {"best_epoch", state.best_epoch},
+                             {"best_val_loss", state.best_val},
+                             {"stop_reason", to_string(result.reason)},
+                             {"s_per_epoch", median(times)},
+                             {"train_total_s", train_total},
+                             {"wall_s_this_session", wall},
+                             {"resumed", o.resume},
+                             {"seed", config.seed},
+                             {"threads", config.threads},
+                             {"batch", config.batch},
+                             {"lr", config.adam.lr},
+                             {"patience", config.patience},
+                             {"max_epochs", config.max_epochs},
+                             {"windows", {{"train", data.train.ends.size()},
+                                          {"val", data.val.ends.size()},
+                                          {"test", data.test.ends.size()}}}};
+  if (pinn) training["ovrv"] = ovrv_json;
+  result.meta = {{"created_by", o.created_by},
+                 {"data", {{"source", tr.source},
+                           {"fingerprint", fingerprint(tr)},
+                           {"rows", tr.size()},
+                           {"accel_interval", o.accel_interval_s}}},
+                 {"training", training},
+                 {"history", history_to_json(state.history)},
+                 {"metrics", {{"onestep_accel_rmse_test", rmse}, {"rdc_test", to_json(rdc_test)}}}};
+  save_model(o.out, model, result.meta, overwrite);
+  result.written = o.out;
+  // The run is complete and saved; a stale checkpoint would only invite a wrong --resume.
+  std::filesystem::remove(ckpt, ec);
+  return result;
+}
+
+}  // namespace racer

@@ -1,0 +1,56 @@
+#pragma once
+// One complete `racer-train train` run, independent of the command line: prepare the windows,
+// calibrate OVRV for PINN, train (or resume), and on success save the model file with its
+// metadata (data fingerprint, settings, history, test metrics); on interruption save the
+// checkpoint instead. cmd_train.cpp only parses options and wires Ctrl-C to should_stop.
+#include <filesystem>
+#include <functional>
+#include <iosfwd>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "data/trajectory.h"
+#include "models/net_spec.h"
+#include "train/trainer.h"
+
+namespace racer {
+
+// "nn" (MSE), "pinn" (alpha MSE + (1-alpha) MSE to OVRV), "racer" (MSE + RDC penalties),
+// "racer-past" (RACER on the past-only window, NetSpec.seq_sees_current = false).
+const std::vector<std::string>& trainable_kinds();
+
+struct TrainRunOptions {
+  std::string model = "racer";
+  NetSpec arch;          // sizes only; the normalisation is fitted here
+  TrainConfig train;     // loss.kind and spec flags are set from `model`
+  double accel_interval_s = 0.1;
+  std::filesystem::path out;  // MODEL.json; the checkpoint is MODEL.json.ckpt
+  bool resume = false;
+  bool force = false;    // replace an existing MODEL.json (and ignore an existing checkpoint)
+  std::ostream* log = nullptr;  // progress and notes; null = silent
+  bool tty = false;      // rewrite the progress line in place
+  int progress_every = 10;
+  std::function<bool()> should_stop;  // polled after every batch (Ctrl-C)
+  std::string created_by = "racer-train train";
+};
+
+struct TrainRunResult {
+  StopReason reason = StopReason::kMaxEpochs;
+  std::filesystem::path written;  // the model file, or the checkpoint when interrupted
+  nlohmann::json meta;            // the model file's meta (empty when interrupted)
+  TrainState state;
+};
+
+// Throws InputError for bad settings or data (before any training), and if `out` exists without
+// force, or --resume finds no usable checkpoint.
+TrainRunResult run_training(const Trajectory& trajectory, const TrainRunOptions& options);
+
+// The identity a checkpoint must match to be resumed (see checkpoint.h).
+nlohmann::json run_identity(const Trajectory& trajectory, const TrainRunOptions& options, const NetSpec& spec,
+                            const LossConfig& loss);
+
+nlohmann::json to_json(const LossConfig& loss);
+nlohmann::json spec_to_json(const NetSpec& spec);  // sizes and the normalisation
+
+}  // namespace racer

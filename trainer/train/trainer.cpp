@@ -1,0 +1,223 @@
+#include "train/trainer.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+#include "train/init.h"
+#include "train/weight_vector.h"
+#include "train/windows.h"
+
+namespace racer {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double seconds_since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+// Validation rows per net_loss call: bounds the autodiff graph's memory on long files.
+constexpr std::size_t kEvalChunk = 2048;
+
+}  // namespace
+
+const char* to_string(StopReason reason) {
+  switch (reason) {
+    case StopReason::kEarlyStopping: return "early stopping";
+    case StopReason::kMaxEpochs: return "max epochs";
+    case StopReason::kInterrupted: return "interrupted";
+  }
+  return "?";
+}
+
+std::vector<std::pair<std::size_t, std::size_t>> batch_bounds(std::size_t n, std::size_t batch) {
+  if (batch == 0) throw std::invalid_argument("batch_bounds: batch must be >= 1");
+  std::vector<std::pair<std::size_t, std::size_t>> b;
+  for (std::size_t begin = 0; begin < n; begin += batch) b.emplace_back(begin, std::min(n, begin + batch));
+  return b;
+}
+
+LossTerms scaled(const LossTerms& t, double f) {
+  LossTerms r;
+  r.total = t.total * f;
+  r.mse = t.mse * f;
+  r.mse_ovrv = t.mse_ovrv * f;
+  r.rdc_v = t.rdc_v * f;
+  r.rdc_s = t.rdc_s * f;
+  r.rdc_r = t.rdc_r * f;
+  return r;
+}
+
+LossTerms plus(const LossTerms& a, const LossTerms& b) {
+  LossTerms r;
+  r.total = a.total + b.total;
+  r.mse = a.mse + b.mse;
+  r.mse_ovrv = a.mse_ovrv + b.mse_ovrv;
+  r.rdc_v = a.rdc_v + b.rdc_v;
+  r.rdc_s = a.rdc_s + b.rdc_s;
+  r.rdc_r = a.rdc_r + b.rdc_r;
+  return r;
+}
+
+Trainer::Trainer(NetSpec spec, TrainConfig config, const NetBatch& train, const NetBatch& val)
+    : spec_(spec), config_(config), train_(train), val_(val) {
+  if (config_.batch < 1) throw std::invalid_argument("batch size must be >= 1");
+  if (config_.max_epochs < 1) throw std::invalid_argument("max epochs must be >= 1");
+  if (config_.patience < 1) throw std::invalid_argument("patience must be >= 1");
+  if (config_.threads < 1) throw std::invalid_argument("threads must be >= 1");
+  if (!(config_.adam.lr > 0)) throw std::invalid_argument("learning rate must be > 0");
+  if (train_.target.size() == 0 || val_.target.size() == 0) {
+    throw std::invalid_argument("the train and validation sets must not be empty");
+  }
+  pool_ = std::make_unique<WorkerPool>(config_.threads);
+  shape_ = zero_weights(spec_);
+}
+
+TrainState Trainer::initial_state() const {
+  TrainRng rng(config_.seed);
+  TrainState s;
+  s.params = flatten(init_weights(spec_, rng));
+  s.epoch_rng = rng.state();
+  s.adam.m = Eigen::VectorXd::Zero(s.params.size());
+  s.adam.v = Eigen::VectorXd::Zero(s.params.size());
+  return s;
+}
+
+NetWeights Trainer::weights(const Eigen::VectorXd& flat) const {
+  NetWeights w = shape_;
+  unflatten(flat, w);
+  return w;
+}
+
+NetWeights Trainer::best_weights(const TrainState& state) const {
+  if (state.best_params.size() == 0) {
+    throw std::runtime_error("training produced no finite validation loss, so there are no best weights");
+  }
+  return weights(state.best_params);
+}
+
+LossTerms Trainer::evaluate(const NetWeights& w, const NetBatch& batch) {
+  const auto n = static_cast<std::size_t>(batch.target.size());
+  const std::size_t chunks = (n + kEvalChunk - 1) / kEvalChunk;
+  // At least one chunk per thread, so a validation set smaller than kEvalChunk still uses them all.
+  const std::size_t parts = std::max<std::size_t>(chunks, static_cast<std::size_t>(pool_->threads()));
+  std::vector<LossTerms> sums(parts);
+  const auto threads = static_cast<std::size_t>(pool_->threads());
+  pool_->run([&](int part) {
+    for (std::size_t c = static_cast<std::size_t>(part); c < parts; c += threads) {
+      const std::size_t lo = n * c / parts, hi = n * (c + 1) / parts;
+      if (hi == lo) continue;
+      NetBatch sub;
+      const auto len = static_cast<Eigen::Index>(hi - lo);
+      const auto at = static_cast<Eigen::Index>(lo);
+      sub.seq = batch.seq.middleRows(at, len);
+      sub.phy = batch.phy.middleRows(at, len);
+      sub.target = batch.target.segment(at, len);
+      if (batch.target_ovrv.size() > 0) sub.target_ovrv = batch.target_ovrv.segment(at, len);
+      sums[c] = scaled(net_loss(spec_, w, sub, config_.loss, nullptr), static_cast<double>(hi - lo));
+    }
+  });
+  LossTerms total;
+  for (const auto& s : sums) total = plus(total, s);  // in chunk order: deterministic
+  return scaled(total, 1.0 / static_cast<double>(n));
+}
+
+LossTerms Trainer::train_step(TrainState& state, const std::vector<std::size_t>& order, std::size_t begin,
+                              std::size_t end, Adam& adam) {
+  const NetWeights w = weights(state.params);
+  const std::size_t rows = end - begin;
+  const std::size_t parts = std::min(rows, static_cast<std::size_t>(pool_->threads()));
+  std::vector<NetWeights> grads(parts, shape_);
+  std::vector<LossTerms> terms(parts);
+  pool_->run([&](int p) {
+    const auto part = static_cast<std::size_t>(p);
+    if (part >= parts) return;
+    const std::size_t lo = begin + rows * part / parts, hi = begin + rows * (part + 1) / parts;
+    const NetBatch sub = gather_rows(train_, std::span<const std::size_t>(order.data() + lo, hi - lo));
+    terms[part] = net_loss(spec_, w, sub, config_.loss, &grads[part]);
+  });
+  // Every loss term is a mean over the batch, so the whole batch's mean gradient is the parts'
+  // gradients weighted by their share of the rows.
+  Eigen::VectorXd grad = Eigen::VectorXd::Zero(state.params.size());
+  LossTerms batch_terms;
+  for (std::size_t part = 0; part < parts; ++part) {
+    const std::size_t lo = rows * part / parts, hi = rows * (part + 1) / parts;
+    const double share = static_cast<double>(hi - lo) / static_cast<double>(rows);
+    grad += share * flatten(grads[part]);
+    batch_terms = plus(batch_terms, scaled(terms[part], share));
+  }
+  if (!std::isfinite(batch_terms.total) || !grad.allFinite()) {
+    throw std::runtime_error("training diverged: the loss or its gradient is not finite in epoch " +
+                             std::to_string(state.epochs_done + 1) + " (try a lower --lr)");
+  }
+  adam.step(state.params, grad);
+  return batch_terms;
+}
+
+StopReason Trainer::run(TrainState& state, const std::function<bool()>& should_stop, const EpochCallback& on_epoch) {
+  const auto n_params = static_cast<Eigen::Index>(weight_count(shape_));
+  if (state.params.size() != n_params) throw std::invalid_argument("training state does not fit the network");
+  Adam adam(config_.adam, n_params);
+  adam.set_state(state.adam);
+  const auto n = static_cast<std::size_t>(train_.target.size());
+  const auto bounds = batch_bounds(n, static_cast<std::size_t>(config_.batch));
+  const std::size_t n_batches = bounds.size();
+  if (state.batches_done > n_batches) throw std::invalid_argument("training state is past the end of its epoch");
+  auto interrupted = [&] {
+    state.adam = adam.state();
+    return StopReason::kInterrupted;
+  };
+  if (state.finished) {
+    return state.wait >= config_.patience ? StopReason::kEarlyStopping : StopReason::kMaxEpochs;
+  }
+  while (state.epochs_done < config_.max_epochs) {
+    const auto t0 = Clock::now();
+    TrainRng rng;
+    rng.set_state(state.epoch_rng);
+    const std::vector<std::size_t> order = random_permutation(n, rng);
+    for (std::size_t b = state.batches_done; b < n_batches; ++b) {
+      const auto [begin, end] = bounds[b];
+      const LossTerms t = train_step(state, order, begin, end, adam);
+      state.partial_sum = plus(state.partial_sum, scaled(t, static_cast<double>(end - begin)));
+      state.batches_done = b + 1;
+      if (b + 1 < n_batches && should_stop && should_stop()) {
+        state.partial_seconds += seconds_since(t0);
+        return interrupted();
+      }
+    }
+    EpochRecord rec;
+    rec.epoch = state.epochs_done + 1;
+    rec.train = scaled(state.partial_sum, 1.0 / static_cast<double>(n));
+    rec.val = evaluate(weights(state.params), val_);
+    rec.seconds = state.partial_seconds + seconds_since(t0);
+    state.epochs_done += 1;
+    state.batches_done = 0;
+    state.partial_sum = LossTerms{};
+    state.partial_seconds = 0;
+    state.epoch_rng = rng.state();
+    // Strictly better only, as the reference: ties keep the earlier (already restored) weights.
+    if (rec.val.total < state.best_val) {
+      state.best_val = rec.val.total;
+      state.best_epoch = rec.epoch;
+      state.best_params = state.params;
+      state.wait = 0;
+    } else {
+      state.wait += 1;
+    }
+    state.history.push_back(rec);
+    state.adam = adam.state();
+    const bool early = state.wait >= config_.patience;
+    if (early || state.epochs_done >= config_.max_epochs) state.finished = true;
+    if (on_epoch) on_epoch(rec, state);
+    if (early) return StopReason::kEarlyStopping;
+    if (state.epochs_done < config_.max_epochs && should_stop && should_stop()) return interrupted();
+  }
+  state.finished = true;
+  state.adam = adam.state();
+  return StopReason::kMaxEpochs;
+}
+
+}  // namespace racer

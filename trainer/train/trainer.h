@@ -1,0 +1,116 @@
+#pragma once
+// The training loop shared by NN, PINN and RACER (only the LossConfig differs), with the
+// reference's protocol: shuffled mini-batches (last partial batch kept), Adam, and early stopping
+// on the model's own loss on the validation windows (patience epochs without improvement), the
+// best epoch's weights restored at the end.
+//
+// Everything a run depends on lives in TrainState, which a checkpoint stores whole: weights, Adam
+// moments, the RNG state at the start of the current epoch (its batch order is redrawn from it),
+// how many batches of that epoch are done and the partial sums, best-so-far and history. Resuming
+// from a state saved between any two batches therefore continues bit for bit as if never stopped.
+//
+// Threads: each mini-batch is split into `threads` contiguous parts whose gradients are computed
+// concurrently and summed in part order, weighted by part size. A given (seed, threads) always gives
+// identical weights; different thread counts differ in the last bits (the sums associate differently).
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <limits>
+#include <memory>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "models/net_spec.h"
+#include "train/adam.h"
+#include "train/net_loss.h"
+#include "train/rng.h"
+#include "train/worker_pool.h"
+
+namespace racer {
+
+struct TrainConfig {
+  LossConfig loss;
+  int max_epochs = 200;
+  int patience = 10;
+  int batch = 64;
+  AdamConfig adam;
+  std::uint64_t seed = 0;
+  int threads = 2;
+};
+
+// Batch-size weighted means of the loss terms.
+struct EpochRecord {
+  int epoch = 0;        // 1-based
+  LossTerms train;      // over the epoch's mini-batches (weights changing as it goes, as the reference)
+  LossTerms val;        // on the validation windows with the weights at the end of the epoch
+  double seconds = 0;   // wall time of the train pass plus the validation loss
+};
+
+struct TrainState {
+  int epochs_done = 0;
+  // Within the current epoch (epochs_done + 1): batches already applied, and the sums so far.
+  std::size_t batches_done = 0;
+  LossTerms partial_sum;      // sum over the applied batches of terms * batch size
+  double partial_seconds = 0;
+  TrainRng::State epoch_rng{};  // the RNG state from which the current epoch's order is drawn
+  Eigen::VectorXd params;     // flat weights (train/weight_vector.h order)
+  AdamState adam;
+  Eigen::VectorXd best_params;
+  double best_val = std::numeric_limits<double>::infinity();
+  int best_epoch = 0;
+  int wait = 0;               // epochs since the best
+  bool finished = false;
+  std::vector<EpochRecord> history;
+};
+
+enum class StopReason { kEarlyStopping, kMaxEpochs, kInterrupted };
+const char* to_string(StopReason reason);
+
+class Trainer {
+ public:
+  // train and val must outlive the trainer. Throws std::invalid_argument on bad settings.
+  Trainer(NetSpec spec, TrainConfig config, const NetBatch& train, const NetBatch& val);
+
+  // The state before epoch 1: weights from init_weights() with TrainRng(seed), which then goes on to
+  // draw the batch orders.
+  TrainState initial_state() const;
+
+  using EpochCallback = std::function<void(const EpochRecord&, const TrainState&)>;
+  // Trains from `state` until early stopping, max_epochs, or should_stop() returning true (checked
+  // after every batch; then `state` is consistent for a checkpoint and kInterrupted is returned).
+  StopReason run(TrainState& state, const std::function<bool()>& should_stop, const EpochCallback& on_epoch);
+
+  // The loss on `batch` (no gradient), split over the threads; chunked to bound memory.
+  LossTerms evaluate(const NetWeights& weights, const NetBatch& batch);
+
+  // The best weights of a state (after run(), the ones to save).
+  NetWeights best_weights(const TrainState& state) const;
+  NetWeights weights(const Eigen::VectorXd& flat) const;
+
+  const NetSpec& spec() const { return spec_; }
+  const TrainConfig& config() const { return config_; }
+
+ private:
+  // One optimiser step on train rows order[begin, end); returns the batch's loss terms.
+  LossTerms train_step(TrainState& state, const std::vector<std::size_t>& order, std::size_t begin,
+                       std::size_t end, Adam& adam);
+
+  NetSpec spec_;
+  TrainConfig config_;
+  const NetBatch& train_;
+  const NetBatch& val_;
+  std::unique_ptr<WorkerPool> pool_;
+  NetWeights shape_;  // zero weights of the spec's shapes, copied to get shaped buffers
+};
+
+// The mini-batches of one epoch as [begin, end) ranges into its shuffled order: consecutive, of
+// `batch` rows each, the last partial batch kept (as the reference does).
+std::vector<std::pair<std::size_t, std::size_t>> batch_bounds(std::size_t n, std::size_t batch);
+
+// Loss terms arithmetic for the weighted means.
+LossTerms scaled(const LossTerms& t, double factor);
+LossTerms plus(const LossTerms& a, const LossTerms& b);
+
+}  // namespace racer
