@@ -1,0 +1,38 @@
+# sumo_cf: drive racer's car-following models in SUMO.
+#   racer_sumo_process  child processes (netconvert, sumo over TraCI), no SUMO library
+#   racer_sumo_libsumo  sim/backend_impl.cpp against libsumo (in-process)
+#   racer_sumo_libtraci the same source against libtraci (socket client of sumo / sumo-gui)
+#   racer_sumo          session, scenarios, controller, studies (backend chosen at run time)
+#   racer-sumo          the CLI: platoon, ring, bottleneck
+find_package(pugixml REQUIRED)
+
+add_library(racer_sumo_process STATIC sim/process.cpp)
+target_include_directories(racer_sumo_process PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(racer_sumo_process PUBLIC racer_common PRIVATE racer_warnings)
+
+add_library(racer_sumo_libsumo STATIC sim/backend_impl.cpp)
+target_link_libraries(racer_sumo_libsumo PUBLIC racer_sumo_process SUMO::libsumocpp PRIVATE racer_warnings)
+
+add_library(racer_sumo_libtraci STATIC sim/backend_impl.cpp)
+target_compile_definitions(racer_sumo_libtraci PRIVATE RACER_SUMO_LIBTRACI)
+target_link_libraries(racer_sumo_libtraci PUBLIC racer_sumo_process SUMO::libtracicpp PRIVATE racer_warnings)
+
+add_library(racer_sumo STATIC
+  sim/session.cpp
+  sim/scenario.cpp
+  control/envelope.cpp
+  control/controller.cpp
+  study/leader_profile.cpp
+  study/trace.cpp
+  study/metrics.cpp
+  study/platoon.cpp
+  study/ring.cpp
+  study/bottleneck.cpp
+)
+target_link_libraries(racer_sumo PUBLIC racer_sumo_libsumo racer_sumo_libtraci racer_runtime racer_eval racer_data
+  pugixml::pugixml PRIVATE racer_warnings)
+
+file(GLOB RACER_SUMO_COMMANDS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cli/cmd_*.cpp)
+add_executable(racer-sumo cli/main.cpp cli/common.cpp ${RACER_SUMO_COMMANDS})
+target_link_libraries(racer-sumo PRIVATE racer_sumo CLI11::CLI11 racer_warnings)
+install(TARGETS racer-sumo RUNTIME DESTINATION bin)

@@ -1,0 +1,106 @@
+#include "cli/common.h"
+
+#include <cmath>
+#include <iostream>
+
+#include "common/atomic_file.h"
+#include "common/error.h"
+#include "runtime/model_file.h"
+
+namespace racer::sumo::cli {
+
+std::vector<SubcommandEntry>& subcommands() {
+  static std::vector<SubcommandEntry> list;
+  return list;
+}
+
+Subcommand::Subcommand(std::string name, std::string description, Setup setup, int order) {
+  subcommands().push_back({std::move(name), std::move(description), std::move(setup), order});
+}
+
+void add_common_options(CLI::App& app, CommonOptions& o) {
+  app.add_option("--model", o.model_path,
+                 "Model file written by racer-train (OVRV/IDM/Gipps parameters, NN, PINN, RACER). "
+                 "Without it SUMO's own car-following model (--sumo-model) drives, as a baseline")
+      ->check(CLI::ExistingFile);
+  app.add_option("--out", o.out_dir, "Output folder: trajectory.csv, metrics.json, and sumo/ (scenario files, logs)")
+      ->required();
+  app.add_flag("--force", o.force, "Replace outputs that already exist in --out");
+  app.add_option("--backend", o.backend,
+                 "libsumo: SUMO inside this process (fast); libtraci: a separate sumo/sumo-gui process over TraCI")
+      ->check(CLI::IsMember({"libsumo", "libtraci"}))
+      ->capture_default_str();
+  app.add_option("--sumo-binary", o.sumo_binary,
+                 "With --backend libtraci: the program to start, e.g. sumo-gui to watch the run")
+      ->capture_default_str();
+  app.add_option("--netconvert", o.netconvert, "SUMO's network builder (used to build the road)")->capture_default_str();
+  app.add_flag("--no-trajectory", o.no_trajectory, "Do not write trajectory.csv (metrics only)");
+  app.add_option("--seed", o.seed, "SUMO's random seed")->capture_default_str();
+  app.add_option("--step-length", o.step_length, "Simulation step, s (the model's data step; 0.1 for racer's data)")
+      ->check(CLI::Range(0.001, 10.0))
+      ->capture_default_str();
+  app.add_option("--vehicle-length", o.vehicle_length, "Vehicle length, m")->check(CLI::Range(1.0, 30.0))->capture_default_str();
+  app.add_option("--min-gap", o.min_gap, "SUMO's minGap, m (used by SUMO-driven vehicles; racer adds it back to gaps)")
+      ->check(CLI::Range(0.0, 20.0))
+      ->capture_default_str();
+  app.add_option("--sumo-model", o.sumo_model,
+                 "SUMO car-following model for vehicles racer does not drive (and after a safety fallback)")
+      ->check(CLI::IsMember({"ACC", "CACC", "Krauss", "IDM", "EIDM"}))
+      ->capture_default_str();
+}
+
+Prepared prepare(const CommonOptions& o) {
+  const std::filesystem::path out(o.out_dir);
+  const Overwrite ow = o.force ? Overwrite::kYes : Overwrite::kNo;
+  if (!o.no_trajectory) check_can_write(out / "trajectory.csv", ow);
+  check_can_write(out / "metrics.json", ow);
+  Prepared p;
+  if (!o.model_path.empty()) {
+    LoadedModel loaded = load_model(o.model_path);
+    p.model = std::move(loaded.model);
+    p.common.envelope = Envelope::from_meta(loaded.meta, o.model_path);
+  }
+  p.common.session.backend = parse_backend(o.backend);
+  p.common.session.sumo_binary = o.sumo_binary;
+  p.common.session.seed = o.seed;
+  p.common.session.step_length_s = o.step_length;
+  p.common.netconvert = o.netconvert;
+  p.common.type.length_m = o.vehicle_length;
+  p.common.type.min_gap_m = o.min_gap;
+  p.common.type.car_follow_model = o.sumo_model;
+  p.common.work_dir = out / "sumo";
+  p.common.record = true;  // metrics such as amplification need the traces
+  return p;
+}
+
+void write_outputs(const CommonOptions& o, const StudyResult& r) {
+  const std::filesystem::path out(o.out_dir);
+  const Overwrite ow = o.force ? Overwrite::kYes : Overwrite::kNo;
+  if (!o.no_trajectory) write_file_atomically(out / "trajectory.csv", traces_csv(r.traces), ow);
+  write_file_atomically(out / "metrics.json", r.metrics.dump(2) + "\n", ow);
+  const auto& m = r.metrics;
+  auto num = [&](const char* key) -> std::string {
+    if (!m.contains(key) || m.at(key).is_null()) return "n/a";
+    std::ostringstream os;
+    os.precision(4);
+    os << m.at(key).get<double>();
+    return os.str();
+  };
+  std::cout << m.value("scenario", "") << " (" << m.value("backend", "") << ", " << m.value("model", "")
+            << "): " << m.value("steps", 0) << " steps in " << num("wall_time_s") << " s (" << num("steps_per_s")
+            << " steps/s)\n"
+            << "  collisions " << m.value("collisions", 0) << ", min gap " << num("min_gap_m") << " m, min TTC "
+            << num("min_ttc_s") << " s, safety fallbacks " << m.value("fallbacks", 0) << "\n";
+  if (m.contains("amplification") && !m["amplification"]["max_link_speed_std_ratio"].is_null()) {
+    std::cout << "  worst link disturbance amplification (speed std ratio) "
+              << m["amplification"]["max_link_speed_std_ratio"].get<double>() << "\n";
+  }
+  if (m.contains("detector") && !m["detector"]["flow_veh_per_h"].is_null()) {
+    std::cout << "  detector: " << m["detector"]["vehicles"].get<int>() << " vehicles, flow "
+              << m["detector"]["flow_veh_per_h"].get<double>() << " veh/h\n";
+  }
+  std::cout << "  wrote " << (o.no_trajectory ? "" : (out / "trajectory.csv").string() + ", ")
+            << (out / "metrics.json").string() << "\n";
+}
+
+}  // namespace racer::sumo::cli

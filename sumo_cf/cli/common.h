@@ -1,0 +1,56 @@
+#pragma once
+// What every racer-sumo subcommand shares: the registry (one file per subcommand, as in
+// racer-train), the model/backend/output options, and writing the trajectory CSV + metrics JSON.
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "models/car_following_model.h"
+#include "study/study.h"
+
+namespace racer::sumo::cli {
+
+struct Subcommand {
+  using Setup = std::function<std::function<int()>(CLI::App& app)>;
+  Subcommand(std::string name, std::string description, Setup setup, int order);
+};
+struct SubcommandEntry {
+  std::string name, description;
+  Subcommand::Setup setup;
+  int order;
+};
+std::vector<SubcommandEntry>& subcommands();
+
+struct CommonOptions {
+  std::string model_path;  // "" = SUMO alone (its --sumo-model drives everyone)
+  std::string backend = "libsumo";
+  std::string sumo_binary = "sumo";
+  std::string netconvert = "netconvert";
+  std::string out_dir;
+  bool force = false;
+  bool no_trajectory = false;
+  int seed = 42;
+  double step_length = 0.1;
+  double vehicle_length = 5.0;
+  double min_gap = 2.5;
+  std::string sumo_model = "ACC";
+};
+void add_common_options(CLI::App& app, CommonOptions& o);
+
+// Loaded model (nullptr without --model) and the StudyCommon built from the options; checks that
+// the outputs may be written (--force) before anything runs.
+struct Prepared {
+  std::unique_ptr<CarFollowingModel> model;
+  StudyCommon common;
+};
+Prepared prepare(const CommonOptions& o);
+
+// Writes <out>/trajectory.csv (unless --no-trajectory) and <out>/metrics.json, prints a summary.
+void write_outputs(const CommonOptions& o, const StudyResult& result);
+
+}  // namespace racer::sumo::cli

@@ -1,0 +1,62 @@
+#pragma once
+// The few SUMO calls racer needs, behind one interface. libsumo (in-process) and libtraci (socket
+// client of a separate sumo/sumo-gui) share one C++ API in two namespaces; backend_impl.cpp is
+// compiled once against each (libraries racer_sumo_libsumo and racer_sumo_libtraci), so the
+// controller, scenarios and studies are written once and pick the backend at run time.
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace racer::sumo {
+
+// What getLeader answers. SUMO's gap EXCLUDES the follower's minGap (measured on 1.15: two cars
+// 15 m apart bumper to bumper with minGap 2.5 report 12.5); callers add minGap back.
+struct LeaderReading {
+  std::string id;       // empty: no leader within the look-ahead
+  double gap_minus_min_gap = -1.0;
+};
+
+struct CollisionReading {
+  std::string collider, victim;
+};
+
+class SumoBackend {
+ public:
+  virtual ~SumoBackend() = default;
+  virtual std::string name() const = 0;  // "libsumo" | "libtraci"
+
+  // sumo_args: the full sumo command line without the binary (libsumo) or with it in front of
+  // nothing else (libtraci spawns args[0]); see Session, which builds it. Throws on failure.
+  virtual void start(const std::string& sumo_binary, const std::vector<std::string>& sumo_args,
+                     const std::string& log_file) = 0;
+  virtual void close() noexcept = 0;
+  virtual bool running() const = 0;
+
+  virtual void step() = 0;
+  virtual double time() = 0;
+  virtual int min_expected_vehicles() = 0;
+  virtual std::vector<std::string> vehicle_ids() = 0;
+  virtual std::vector<std::string> departed_ids() = 0;  // entered the network in the last step
+  virtual std::vector<std::string> arrived_ids() = 0;   // left it in the last step
+  virtual std::vector<CollisionReading> collisions() = 0;  // this step; empty where unsupported
+  virtual bool reports_collisions() const = 0;             // libsumo only in 1.15
+
+  virtual double speed(const std::string& id) = 0;
+  virtual double odometer(const std::string& id) = 0;  // distance driven since departure, m
+  virtual double lane_position(const std::string& id) = 0;
+  virtual std::string road_id(const std::string& id) = 0;  // the edge it is on
+  virtual double min_gap(const std::string& id) = 0;
+  virtual double length(const std::string& id) = 0;
+  virtual double allowed_speed(const std::string& id) = 0;
+  virtual LeaderReading leader(const std::string& id, double lookahead_m) = 0;
+  virtual void set_speed(const std::string& id, double speed) = 0;  // -1 releases
+  virtual void set_speed_mode(const std::string& id, int mode) = 0;
+
+  virtual std::vector<std::string> detector_vehicle_ids(const std::string& detector) = 0;
+};
+
+std::unique_ptr<SumoBackend> make_libsumo_backend();   // in racer_sumo_libsumo
+std::unique_ptr<SumoBackend> make_libtraci_backend();  // in racer_sumo_libtraci
+
+}  // namespace racer::sumo

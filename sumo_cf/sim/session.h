@@ -1,0 +1,68 @@
+#pragma once
+// One SUMO run: the command line racer always uses, the backend that executes it, and the
+// collision log read back afterwards. Construction-to-close is one simulation; the destructor
+// closes it (and, over libtraci, stops and reaps the sumo process) on every path.
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "sim/backend.h"
+
+namespace racer::sumo {
+
+enum class BackendKind { kLibsumo, kLibtraci };
+BackendKind parse_backend(const std::string& name);  // "libsumo" | "libtraci"; InputError otherwise
+std::string to_string(BackendKind kind);
+std::unique_ptr<SumoBackend> make_backend(BackendKind kind);
+
+struct SessionOptions {
+  BackendKind backend = BackendKind::kLibsumo;
+  std::string sumo_binary = "sumo";  // libtraci: what is spawned (e.g. sumo-gui); libsumo: argv[0] only
+  double step_length_s = 0.1;        // SUMO's default is 1 s: always pass it
+  int seed = 42;
+  std::filesystem::path net_file;
+  std::vector<std::filesystem::path> route_files;
+  std::vector<std::filesystem::path> additional_files;
+  std::filesystem::path work_dir;  // logs and the collision output go here
+  std::vector<std::string> extra_args;
+};
+
+struct CollisionEvent {
+  double time_s = 0.0;
+  std::string collider, victim;
+};
+
+class Session {
+ public:
+  // Starts SUMO; throws InputError with SUMO's message if the binary is missing or the scenario
+  // does not load (within seconds, leaving no process behind).
+  explicit Session(const SessionOptions& options);
+  ~Session();
+  Session(const Session&) = delete;
+  Session& operator=(const Session&) = delete;
+
+  SumoBackend& api() { return *backend_; }
+  void step() { backend_->step(); }
+  double time() { return backend_->time(); }
+  double dt() const { return options_.step_length_s; }
+
+  // Closes the simulation (flushing SUMO's outputs) and returns the collisions it logged: one
+  // event per colliding pair (SUMO repeats a pair every step they overlap; counted once).
+  std::vector<CollisionEvent> close();
+
+  // The full command line given to SUMO (for logs and reproducibility).
+  const std::vector<std::string>& command_line() const { return args_; }
+
+ private:
+  SessionOptions options_;
+  std::vector<std::string> args_;
+  std::unique_ptr<SumoBackend> backend_;
+  std::filesystem::path collision_file_, log_file_;
+  bool closed_ = false;
+};
+
+// Collision events in a --collision-output file, one per pair.
+std::vector<CollisionEvent> read_collision_output(const std::filesystem::path& path);
+
+}  // namespace racer::sumo

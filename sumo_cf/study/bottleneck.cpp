@@ -1,0 +1,118 @@
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <memory>
+#include <unordered_map>
+
+#include "common/error.h"
+#include "control/controller.h"
+#include "study/metrics.h"
+#include "study/study.h"
+
+namespace racer::sumo {
+
+StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptions& o) {
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  if (!(o.controlled_share >= 0.0 && o.controlled_share <= 1.0)) {
+    throw InputError("the controlled share must be within [0, 1]");
+  }
+  const double dt = o.common.session.step_length_s;
+  const Scenario sc = build_bottleneck(o.common.work_dir / "scenario", o.road, o.common.type, o.common.netconvert);
+  SessionOptions so = o.common.session;
+  so.net_file = sc.net_file;
+  so.route_files = {sc.route_file};
+  so.additional_files = {sc.additional_file};
+  so.work_dir = o.common.work_dir;
+  Session session(so);
+  SumoBackend& api = session.api();
+
+  std::unique_ptr<Controller> ctl;
+  if (model) {
+    ControllerOptions co;
+    co.dt = dt;
+    co.envelope = o.common.envelope;
+    co.warn = o.common.warn;
+    co.zones = {SpeedZone{"upstream", edge_lengths(sc.net_file, {"upstream"}).front(), o.road.neck_speed_limit}};
+    ctl = std::make_unique<Controller>(*model, co);
+  }
+  StudyResult res;
+  std::unordered_map<std::string, std::size_t> trace_of;
+  std::vector<VehicleTrace> traces;
+  std::vector<std::string> active;
+  DetectorCounter detector(sc.detectors.front());
+  std::size_t inserted = 0;
+  double credit = 0.0;  // every-k-th selection with a fractional k (Bresenham style)
+  const auto rows = static_cast<std::size_t>(std::llround(o.road.duration_s / dt));
+  const auto start = std::chrono::steady_clock::now();
+  for (std::size_t k = 0; k < rows; ++k) {
+    session.step();
+    ++res.steps;
+    const double t = static_cast<double>(k + 1) * dt;
+    for (const auto& id : api.arrived_ids()) {
+      if (ctl) ctl->remove(id);
+      std::erase(active, id);
+    }
+    for (const auto& id : api.departed_ids()) {
+      ++inserted;
+      active.push_back(id);
+      credit += o.controlled_share;
+      const bool controlled = ctl && credit >= 1.0 - 1e-9;
+      if (controlled) {
+        credit -= 1.0;
+        ctl->add(api, id, Mode::kControlled);
+      }
+      if (o.common.record) {
+        trace_of[id] = traces.size();
+        traces.push_back({});
+        traces.back().id = id;
+        traces.back().role = controlled ? "controlled" : "sumo";
+      }
+    }
+    if (ctl) ctl->step(api);
+    if (o.common.record) {
+      for (const auto& id : active) {
+        double s = kNaN, vl = kNaN;
+        int mode = 3;
+        if (ctl && ctl->has(id) && ctl->vehicle(id).mode != Mode::kReleased) {
+          const auto& cv = ctl->vehicle(id);
+          mode = 1;
+          if (cv.has_leader) { s = cv.state.s; vl = cv.state.vl; }
+        } else {
+          if (ctl && ctl->has(id)) mode = 2;
+          const auto lead = api.leader(id, 200.0);
+          if (!lead.id.empty()) { s = lead.gap_minus_min_gap + api.min_gap(id); vl = api.speed(lead.id); }
+        }
+        traces[trace_of[id]].push(t, api.odometer(id), api.speed(id), dt, s, vl, mode);
+      }
+    }
+    detector.observe(api, t, o.warmup_s);
+  }
+  res.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  res.collisions = session.close();
+  const SafetyMetrics safety = safety_metrics(traces, res.collisions, 0.0);
+  nlohmann::json m;
+  m["scenario"] = "bottleneck";
+  m["backend"] = to_string(so.backend);
+  m["model"] = model ? model->kind() : "sumo:" + o.common.type.car_follow_model;
+  m["road"] = {{"length_m", sc.route_length_m}, {"neck_start_m", o.road.neck_start_m}, {"neck_end_m", o.road.neck_end_m},
+               {"speed_limit_mps", o.road.speed_limit}, {"neck_speed_limit_mps", o.road.neck_speed_limit},
+               {"demand_veh_per_h", o.road.vehicles_per_hour}};
+  m["controlled_share"] = model ? o.controlled_share : 0.0;
+  m["inserted"] = inserted;
+  m["dt_s"] = dt;
+  m["steps"] = res.steps;
+  m["collisions"] = safety.collisions;
+  m["collision_events"] = collisions_json(res.collisions);
+  m["min_gap_m"] = number_or_null(safety.min_gap_m);
+  m["min_ttc_s"] = number_or_null(safety.min_ttc_s);
+  m["detector"] = detector.to_json(o.road.duration_s - o.warmup_s);
+  m["fallbacks"] = ctl ? ctl->fallbacks() : 0;
+  m["inference_calls"] = ctl ? ctl->inference_calls() : 0;
+  m["wall_time_s"] = res.wall_s;
+  m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
+  res.metrics = std::move(m);
+  res.traces = std::move(traces);
+  return res;
+}
+
+}  // namespace racer::sumo

@@ -1,0 +1,200 @@
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cmath>
+#include <limits>
+#include <memory>
+
+#include "common/error.h"
+#include "control/controller.h"
+#include "study/metrics.h"
+#include "study/study.h"
+
+namespace racer::sumo {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+std::string follower_id(int i) {
+  char buf[16];
+  std::snprintf(buf, sizeof(buf), "f%02d", i);
+  return buf;
+}
+
+double rmse(const std::vector<double>& sim, const std::vector<double>& ref, std::size_t from) {
+  double sum = 0.0;
+  std::size_t n = 0;
+  for (std::size_t k = from; k < sim.size() && k < ref.size(); ++k) {
+    if (!std::isfinite(sim[k]) || !std::isfinite(ref[k])) continue;
+    sum += (sim[k] - ref[k]) * (sim[k] - ref[k]);
+    ++n;
+  }
+  return n ? std::sqrt(sum / static_cast<double>(n)) : kNaN;
+}
+
+}  // namespace
+
+StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o) {
+  const LeaderProfile& prof = o.profile;
+  if (o.followers < 1) throw InputError("a platoon needs at least one follower (--vehicles >= 1)");
+  if (prof.speed.size() < 2) throw InputError("the leader profile needs at least two rows");
+  const double dt = o.common.session.step_length_s;
+  if (std::abs(prof.dt - dt) > 1e-9) throw InputError("the leader profile's step differs from the SUMO step");
+  const Platoon* ref = prof.reference ? &*prof.reference : nullptr;
+  const std::size_t rows = prof.speed.size();
+  const auto n = static_cast<std::size_t>(o.followers);
+  const double len = o.common.type.length_m;
+
+  // Initial speeds and gaps: the reference's row 0 where it has that follower.
+  std::vector<double> v0(n + 1, prof.speed[0]), gap0(n, 0.0);
+  for (std::size_t i = 0; i < n; ++i) {
+    const bool in_ref = ref && i < ref->followers();
+    if (in_ref) v0[i + 1] = ref->speed[i + 1][0];
+    gap0[i] = o.initial_gap_m > 0 ? o.initial_gap_m : (in_ref ? ref->gap[i][0] : 2.0 + 1.5 * prof.speed[0]);
+    if (!(gap0[i] > 0.0)) throw InputError("the initial gap must be > 0 m");
+  }
+  double platoon_length = 0.0;
+  for (double g : gap0) platoon_length += g + len;
+  double travel = 0.0;
+  for (std::size_t k = 1; k < rows; ++k) travel += prof.speed[k] * dt;
+  const double x0 = platoon_length + 10.0;  // the leader's front at t = 0
+
+  std::vector<VehiclePlacement> placements;
+  std::vector<std::string> ids{"leader"};
+  std::vector<double> depart_pos{x0};
+  placements.push_back({"leader", 0, x0, v0[0]});
+  double x = x0;
+  for (std::size_t i = 0; i < n; ++i) {
+    x -= len + gap0[i];
+    ids.push_back(follower_id(static_cast<int>(i) + 1));
+    depart_pos.push_back(x);
+    placements.push_back({ids.back(), 0, x, v0[i + 1]});
+  }
+  StraightSpec road;
+  road.length_m = x0 + travel + 200.0;
+  road.speed_limit = std::max(40.0, o.common.type.max_speed);
+  road.detector_pos_m = x0 + 0.5 * travel;
+  const Scenario sc = build_straight(o.common.work_dir / "scenario", road, o.common.type, placements, o.common.netconvert);
+
+  SessionOptions so = o.common.session;
+  so.net_file = sc.net_file;
+  so.route_files = {sc.route_file};
+  so.additional_files = {sc.additional_file};
+  so.work_dir = o.common.work_dir;
+  Session session(so);
+  SumoBackend& api = session.api();
+  session.step();  // inserts everyone at their depart positions: row 0
+  if (api.vehicle_ids().size() != ids.size()) {
+    throw InputError("SUMO did not insert all " + std::to_string(ids.size()) + " platoon vehicles at t = 0");
+  }
+  api.set_speed_mode("leader", 0);
+
+  std::unique_ptr<Controller> ctl;
+  if (model) {
+    ControllerOptions co;
+    co.dt = dt;
+    co.envelope = o.common.envelope;
+    co.warn = o.common.warn;
+    ctl = std::make_unique<Controller>(*model, co);
+    for (std::size_t i = 1; i < ids.size(); ++i) ctl->add(api, ids[i], Mode::kScripted);
+  }
+  const auto warmup_rows = static_cast<std::size_t>(std::llround(std::max(0.0, o.warmup_s) / dt));
+
+  StudyResult res;
+  std::vector<VehicleTrace> traces(ids.size());
+  for (std::size_t i = 0; i < ids.size(); ++i) {
+    traces[i].id = ids[i];
+    traces[i].role = i == 0 ? "leader" : (model ? "controlled" : "sumo");
+  }
+  DetectorCounter detector(sc.detectors.front());
+  const auto start = std::chrono::steady_clock::now();
+  for (std::size_t k = 0;; ++k) {
+    const double t = static_cast<double>(k) * dt;
+    if (ctl) {
+      // Rows [0, warmup_rows) are the warm-up ("true history" of the offline evaluator): the
+      // command issued at row k acts at row k+1, so the model's first command is issued at row
+      // warmup_rows - 1, exactly where the evaluator's rollout starts (eval/rollout.h).
+      if (k + 1 == std::max<std::size_t>(warmup_rows, 1)) {
+        for (std::size_t i = 1; i < ids.size(); ++i) ctl->set_mode(ids[i], Mode::kControlled);
+      }
+      if (k + 1 < warmup_rows && k + 1 < rows) {
+        for (std::size_t i = 1; i < ids.size(); ++i) {
+          const bool in_ref = ref && i - 1 < ref->followers();
+          ctl->set_scripted_speed(ids[i], in_ref ? ref->speed[i][k + 1] : v0[i]);
+        }
+      }
+      ctl->step(api);  // reads row k and commands row k+1
+    }
+    if (o.common.record) {
+      for (std::size_t i = 0; i < ids.size(); ++i) {
+        double s = kNaN, vl = kNaN, v;
+        int mode = 3;
+        if (i == 0) {
+          v = api.speed(ids[0]);
+          mode = 0;
+        } else if (ctl) {
+          const auto& cv = ctl->vehicle(ids[i]);
+          v = cv.state.v;
+          mode = cv.mode == Mode::kScripted ? 0 : cv.mode == Mode::kControlled ? 1 : 2;
+          if (cv.mode == Mode::kReleased) {
+            v = api.speed(ids[i]);
+            const auto lead = api.leader(ids[i], 1000.0);
+            if (!lead.id.empty()) { s = lead.gap_minus_min_gap + api.min_gap(ids[i]); vl = api.speed(lead.id); }
+          } else if (cv.has_leader) {
+            s = cv.state.s;
+            vl = cv.state.vl;
+          }
+        } else {
+          v = api.speed(ids[i]);
+          const auto lead = api.leader(ids[i], 1000.0);
+          if (!lead.id.empty()) { s = lead.gap_minus_min_gap + api.min_gap(ids[i]); vl = api.speed(lead.id); }
+        }
+        traces[i].push(t, depart_pos[i] + api.odometer(ids[i]), v, dt, s, vl, mode);
+      }
+    }
+    detector.observe(api, t, o.warmup_s);
+    if (k + 1 >= rows) break;
+    api.set_speed("leader", prof.speed[k + 1]);
+    session.step();
+    ++res.steps;
+  }
+  res.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  res.collisions = session.close();
+
+  const SafetyMetrics safety = safety_metrics(traces, res.collisions, 0.0);
+  nlohmann::json m;
+  m["scenario"] = "platoon";
+  m["backend"] = to_string(so.backend);
+  m["model"] = model ? model->kind() : "sumo:" + o.common.type.car_follow_model;
+  m["leader"] = prof.source;
+  m["followers"] = o.followers;
+  m["dt_s"] = dt;
+  m["steps"] = res.steps;
+  m["duration_s"] = dt * static_cast<double>(res.steps);
+  m["warmup_s"] = o.warmup_s;
+  m["collisions"] = safety.collisions;
+  m["collision_events"] = collisions_json(res.collisions);
+  m["min_gap_m"] = number_or_null(safety.min_gap_m);
+  m["min_ttc_s"] = number_or_null(safety.min_ttc_s);
+  if (o.common.record) m["amplification"] = amplification_json(traces, o.warmup_s);
+  m["detector"] = detector.to_json(dt * static_cast<double>(res.steps) - o.warmup_s);
+  m["fallbacks"] = ctl ? ctl->fallbacks() : 0;
+  m["inference_calls"] = ctl ? ctl->inference_calls() : 0;
+  m["envelope"] = o.common.envelope.to_json();
+  m["wall_time_s"] = res.wall_s;
+  m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
+  if (ref && o.common.record) {
+    nlohmann::json rm = nlohmann::json::array();
+    for (std::size_t i = 0; i < n && i < ref->followers(); ++i) {
+      rm.push_back({{"vehicle", ids[i + 1]},
+                    {"speed_rmse_mps", number_or_null(rmse(traces[i + 1].v, ref->speed[i + 1], warmup_rows))},
+                    {"gap_rmse_m", number_or_null(rmse(traces[i + 1].s, ref->gap[i], warmup_rows))}});
+    }
+    m["replay_rmse"] = rm;
+  }
+  res.metrics = std::move(m);
+  res.traces = std::move(traces);
+  return res;
+}
+
+}  // namespace racer::sumo

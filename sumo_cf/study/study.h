@@ -1,0 +1,74 @@
+#pragma once
+// The three studies racer-sumo runs: a platoon behind a scripted leader, a ring road, a bottleneck
+// road. Each builds its scenario, starts a Session, drives the chosen vehicles with a Controller
+// (or leaves them to SUMO: model == nullptr is the SUMO-alone baseline) and returns the recorded
+// trajectories and the metrics JSON.
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "control/envelope.h"
+#include "models/car_following_model.h"
+#include "sim/scenario.h"
+#include "sim/session.h"
+#include "study/leader_profile.h"
+#include "study/trace.h"
+
+namespace racer::sumo {
+
+struct StudyCommon {
+  SessionOptions session;              // backend, sumo binary, seed (net/routes are filled in)
+  std::string netconvert = "netconvert";
+  VehicleTypeSpec type;
+  Envelope envelope;
+  std::filesystem::path work_dir;      // scenario files and SUMO's logs
+  bool record = true;                  // keep per-vehicle traces (off for benchmarks)
+  std::function<void(const std::string&)> warn;  // controller warnings (default: stderr)
+};
+
+struct StudyResult {
+  std::vector<VehicleTrace> traces;
+  std::vector<CollisionEvent> collisions;
+  nlohmann::json metrics;
+  std::size_t steps = 0;
+  double wall_s = 0.0;     // simulation loop only (scenario building excluded)
+};
+
+struct PlatoonOptions {
+  StudyCommon common;
+  int followers = 10;
+  LeaderProfile profile;
+  // Initial bumper-to-bumper gap of every follower; <= 0: the reference file's gaps where it has
+  // them, else 2 m + 1.5 s x the leader's initial speed (a typical ACC setting).
+  double initial_gap_m = 0.0;
+  // For the first warmup_s the followers are scripted (the reference followers' real speeds, or
+  // constant speed) while their history buffers fill; then the model takes over.
+  double warmup_s = 5.0;
+};
+StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& options);
+
+struct RingOptions {
+  StudyCommon common;
+  RingSpec ring;
+  int vehicles = 22;
+  double duration_s = 300.0;
+  double initial_speed = 5.0;
+  // Vehicle 0 brakes at perturb_decel for perturb_s starting at perturb_at_s (scripted), the small
+  // disturbance from which a string-unstable model grows a stop-and-go wave.
+  double perturb_at_s = 20.0, perturb_s = 2.0, perturb_decel = 2.0;
+  double warmup_s = 1.0;  // everyone scripted at initial_speed first (fills the history)
+};
+StudyResult run_ring(const CarFollowingModel* model, const RingOptions& options);
+
+struct BottleneckOptions {
+  StudyCommon common;
+  BottleneckSpec road;
+  double controlled_share = 1.0;  // fraction of inserted vehicles the model drives (every k-th)
+  double warmup_s = 60.0;         // the detector counts after this
+};
+StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptions& options);
+
+}  // namespace racer::sumo

@@ -1,0 +1,10 @@
+# sumo_cf: the controller's SUMO-free parts, and integration tests that run Debian's SUMO 1.15
+# (libsumo in-process and libtraci against a spawned sumo). Each SUMO test takes seconds.
+if(TARGET racer_sumo)
+  racer_add_test(test_sumo
+    SOURCES test_controller.cpp test_sumo_run.cpp test_parity.cpp
+    LIBS racer_sumo
+    LABELS sumo)
+  target_compile_definitions(test_sumo PRIVATE RACER_SUMO_CLI="$<TARGET_FILE:racer-sumo>")
+  add_dependencies(test_sumo racer-sumo)
+endif()

@@ -1,0 +1,132 @@
+// The controller's SUMO-free parts: history windows, envelope clamping, the batched call, the
+// integrator and the NaN guard.
+#include <cmath>
+#include <limits>
+
+#include <gtest/gtest.h>
+
+#include "common/error.h"
+#include "control/controller.h"
+#include "control/envelope.h"
+#include "control/vehicle_state.h"
+#include "eval/integrator.h"
+#include "models/ovrv.h"
+
+namespace racer::sumo {
+namespace {
+
+TEST(HistoryBuffer, PadsWithOldestThenSlides) {
+  HistoryBuffer h(3);
+  CfState w[3];
+  h.push({10, 1, 2});
+  h.window(w);
+  EXPECT_EQ(w[0].s, 10);
+  EXPECT_EQ(w[1].s, 10);
+  EXPECT_EQ(w[2].s, 10);
+  h.push({11, 1, 2});
+  h.window(w);
+  EXPECT_EQ(w[0].s, 10);
+  EXPECT_EQ(w[1].s, 10);
+  EXPECT_EQ(w[2].s, 11);
+  for (double s : {12.0, 13.0, 14.0}) h.push({s, 1, 2});
+  h.window(w);
+  EXPECT_EQ(w[0].s, 12);
+  EXPECT_EQ(w[1].s, 13);
+  EXPECT_EQ(w[2].s, 14);
+  EXPECT_EQ(h.latest().s, 14);
+}
+
+TEST(Envelope, ClampsSpacingSpeedAndRelativeSpeed) {
+  Envelope e;
+  e.s_max = 100;
+  e.v_max = 30;
+  e.r_min = -5;
+  e.r_max = 5;
+  const CfState c = e.clamp({400.0, 35.0, 10.0});
+  EXPECT_DOUBLE_EQ(c.s, 100.0);
+  EXPECT_DOUBLE_EQ(c.v, 30.0);
+  EXPECT_DOUBLE_EQ(c.r(), -5.0);
+  const CfState inside = e.clamp({20.0, 10.0, 12.0});
+  EXPECT_DOUBLE_EQ(inside.s, 20.0);
+  EXPECT_DOUBLE_EQ(inside.vl, 12.0);
+}
+
+TEST(Envelope, ReadsModelMetaAndRejectsBadRanges) {
+  const auto meta = nlohmann::json::parse(R"({"envelope": {"s": [2, 80], "v": [0, 33]}})");
+  const Envelope e = Envelope::from_meta(meta, "m.json");
+  EXPECT_EQ(e.s_min, 2);
+  EXPECT_EQ(e.s_max, 80);
+  EXPECT_EQ(e.v_max, 33);
+  EXPECT_EQ(e.r_max, Envelope{}.r_max);  // absent range keeps the default
+  const auto bad = nlohmann::json::parse(R"({"training": {"envelope": {"s": [80, 2]}}})");
+  try {
+    Envelope::from_meta(bad, "m.json");
+    FAIL() << "expected InputError";
+  } catch (const InputError& err) {
+    EXPECT_EQ(err.file(), "m.json");
+    EXPECT_EQ(err.field(), "meta.training.envelope.s");
+  }
+}
+
+// Counts batched calls and the batch size, and returns NaN for the vehicle at spacing 13.
+class CountingModel final : public CarFollowingModel {
+ public:
+  std::string kind() const override { return "count"; }
+  int history_length() const override { return 4; }
+  double acceleration(std::span<const CfState> h) const override {
+    return h.back().s == 13.0 ? std::numeric_limits<double>::quiet_NaN() : 0.1 * (h.back().s - h.front().s);
+  }
+  void acceleration_batch(std::span<const CfState> histories, std::span<double> out) const override {
+    ++calls;
+    last_batch = out.size();
+    EXPECT_EQ(histories.size(), out.size() * 4);
+    CarFollowingModel::acceleration_batch(histories, out);
+  }
+  nlohmann::json params_json() const override { return {}; }
+  std::unique_ptr<CarFollowingModel> clone() const override { return std::make_unique<CountingModel>(*this); }
+  mutable int calls = 0;
+  mutable std::size_t last_batch = 0;
+};
+
+TEST(Controller, OneBatchedCallIntegratorAndNanGuard) {
+  CountingModel model;
+  ControllerOptions o;
+  o.dt = 0.1;
+  Controller ctl(model, o);
+  std::vector<ControlledVehicle> vs(3);
+  const double spacing[3] = {20.0, 13.0, 30.0};
+  for (int i = 0; i < 3; ++i) {
+    vs[i].history = HistoryBuffer(4);
+    vs[i].history.push({spacing[i] - 1.0, 10.0, 10.0});
+    vs[i].state = {spacing[i], 10.0, 11.0};
+    vs[i].history.push(vs[i].state);
+  }
+  std::vector<ControlledVehicle*> ptrs{&vs[0], &vs[1], &vs[2]};
+  std::vector<double> cmd(3);
+  ctl.compute(ptrs, cmd);
+  EXPECT_EQ(ctl.inference_calls(), 1u);
+  // The clone inside the controller did the counting; the integration is what we can check here.
+  double s = 20.0, v = 10.0;
+  integrate_step(Integrator::kSumoEuler, 0.1, 0.1 * (20.0 - 19.0), 11.0, 11.0, s, v);
+  EXPECT_DOUBLE_EQ(cmd[0], v);
+  EXPECT_DOUBLE_EQ(cmd[0], 10.01);
+  EXPECT_TRUE(std::isnan(cmd[1]));  // released by step()
+  EXPECT_DOUBLE_EQ(cmd[2], 10.0 + 0.1 * 0.1 * 1.0);
+}
+
+TEST(Controller, SpeedNeverNegative) {
+  OvrvModel model({1.0, 1.0, 5.0, 1.0});
+  Controller ctl(model, ControllerOptions{});
+  ControlledVehicle v;
+  v.history = HistoryBuffer(1);
+  v.state = {1.0, 0.5, 0.0};  // far too close: the law brakes hard
+  v.history.push(v.state);
+  std::vector<ControlledVehicle*> ptrs{&v};
+  std::vector<double> cmd(1);
+  ctl.compute(ptrs, cmd);
+  EXPECT_EQ(cmd[0], 0.0);
+  EXPECT_DOUBLE_EQ(v.accel, 1.0 * (1.0 - 5.0 - 0.5) + 1.0 * (0.0 - 0.5));
+}
+
+}  // namespace
+}  // namespace racer::sumo

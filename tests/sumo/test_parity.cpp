@@ -1,0 +1,87 @@
+// Parity: the offline closed-loop evaluator in its SUMO-integrator mode and SUMO itself, driving one
+// follower with the same model behind the same lead speeds, agree to 1e-6 m at every step. Both use
+// racer::integrate_step(kSumoEuler), and SUMO applies setSpeed in the next step, so the only
+// differences left are floating-point rounding.
+#include <cmath>
+#include <filesystem>
+#include <limits>
+
+#include <gtest/gtest.h>
+
+#include "eval/closed_loop.h"
+#include "study/study.h"
+#include "sumo_test_util.h"
+
+namespace racer::sumo {
+namespace {
+
+using test::ScratchDir;
+
+// Runs the lead profile through SUMO and through closed_loop; returns the worst spacing and speed
+// differences over the simulated rows.
+std::pair<double, double> parity(const LeaderProfile& profile, const CarFollowingModel& model, const std::filesystem::path& dir,
+                                 int warmup_rows) {
+  PlatoonOptions o;
+  o.common = test::common_options(dir);
+  o.followers = 1;
+  o.profile = profile;
+  o.warmup_s = warmup_rows * 0.1;
+  const StudyResult r = run_platoon(&model, o);
+  EXPECT_EQ(r.metrics["fallbacks"], 0);
+  const VehicleTrace& f = r.traces.at(1);
+  // The offline trajectory: the same lead speeds, and as "true history" the rows SUMO drove during
+  // the warm-up (from then on closed_loop simulates on its own).
+  Trajectory d;
+  d.source = "parity";
+  d.dt = 0.1;
+  for (std::size_t k = 0; k < profile.speed.size(); ++k) {
+    d.t.push_back(0.1 * static_cast<double>(k));
+    d.vl.push_back(profile.speed[k]);
+    const bool warm = k < static_cast<std::size_t>(warmup_rows);
+    d.v.push_back(warm ? f.v[k] : 0.0);
+    d.s.push_back(warm ? f.s[k] : 1.0);
+  }
+  ClosedLoopOptions co;
+  co.integrator = Integrator::kSumoEuler;
+  co.min_warmup = warmup_rows;
+  co.keep_trace = true;
+  const std::vector<double> a_target(d.size(), std::numeric_limits<double>::quiet_NaN());
+  const ClosedLoopResult off = closed_loop(model, d, a_target, 0, d.size(), co);
+  EXPECT_EQ(off.nonfinite_accel, 0u);
+  EXPECT_EQ(off.trace.size(), d.size());
+  double ds = 0.0, dv = 0.0;
+  for (std::size_t k = static_cast<std::size_t>(warmup_rows); k < off.trace.size(); ++k) {
+    ds = std::max(ds, std::abs(off.trace[k].s - f.s[k]));
+    dv = std::max(dv, std::abs(off.trace[k].v - f.v[k]));
+  }
+  return {ds, dv};
+}
+
+TEST(SumoParity, SyntheticLeadAgreesToMicrometres) {
+  ScratchDir dir;
+  auto model = test::ovrv_through_file(dir.path(), OvrvParams{0.08, 0.4, 5.0, 1.2});  // the unstable one: it moves more
+  DisturbanceSpec d;
+  d.kind = Disturbance::kSinusoid;
+  d.amplitude = 6.0;
+  d.period_s = 15.0;
+  d.start_s = 3.0;
+  d.duration_s = 90.0;
+  const auto [ds, dv] = parity(builtin_profile(d, 0.1), *model, dir.path(), 10);
+  EXPECT_LT(ds, 1e-6);
+  EXPECT_LT(dv, 1e-9);
+}
+
+TEST(SumoParity, RealLeadTrajectoryAgreesToMicrometres) {
+  const std::filesystem::path file =
+      std::filesystem::path(RACER_SHARED_DATA) / "openacc_zalazone" / "dyn_p01_S_pos2_BMW_I3.csv";
+  if (!std::filesystem::exists(file)) GTEST_SKIP() << "real data not found at " << file;
+  ScratchDir dir;
+  auto model = test::ovrv_through_file(dir.path());
+  LeaderProfile p = profile_from_file(file, 0.1);
+  const auto [ds, dv] = parity(p, *model, dir.path(), 10);
+  EXPECT_LT(ds, 1e-6);
+  EXPECT_LT(dv, 1e-9);
+}
+
+}  // namespace
+}  // namespace racer::sumo
