@@ -1,9 +1,12 @@
 #include "cli/cli_common.h"
 
+#include <unistd.h>
+
 #include <cmath>
 #include <cstdio>
 #include <iostream>
 #include <sstream>
+#include <stdexcept>
 
 namespace racer::cli {
 
@@ -26,10 +29,33 @@ void add_output_options(CLI::App& app, OutputOptions& opts) {
   app.add_flag("--force", opts.force, "Replace output files that already exist");
 }
 
+namespace {
+// With --json -, stdout carries the JSON document only (so `racer-train ... --json - | jq` works);
+// the tables meant for people are moved to stderr. -1 until reserve_stdout_for_json() runs.
+int json_fd = -1;
+}  // namespace
+
+void reserve_stdout_for_json() {
+  if (json_fd >= 0) return;
+  std::fflush(stdout);
+  std::cout.flush();
+  json_fd = ::dup(STDOUT_FILENO);
+  if (json_fd >= 0) ::dup2(STDERR_FILENO, STDOUT_FILENO);
+}
+
 void emit_json(const OutputOptions& opts, const nlohmann::json& doc) {
   if (opts.json_path.empty()) return;
   if (opts.json_path == "-") {
-    std::cout << doc.dump(1) << "\n";
+    const std::string text = doc.dump(1) + "\n";
+    std::fflush(stdout);
+    std::cout.flush();
+    const int fd = json_fd >= 0 ? json_fd : STDOUT_FILENO;
+    std::size_t done = 0;
+    while (done < text.size()) {
+      const ssize_t n = ::write(fd, text.data() + done, text.size() - done);
+      if (n <= 0) throw std::runtime_error("could not write the JSON to standard output");
+      done += static_cast<std::size_t>(n);
+    }
     return;
   }
   write_file_atomically(opts.json_path, doc.dump(1) + "\n", opts.overwrite());

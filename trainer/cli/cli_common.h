@@ -30,6 +30,9 @@ struct OutputOptions {
 void add_output_options(CLI::App& app, OutputOptions& opts);
 
 // Writes JSON to opts.json_path (atomically; "-" prints to stdout).
+// main() calls reserve_stdout_for_json() when the command line asks for "--json -": from then on
+// everything else printed to stdout goes to stderr, and emit_json writes to the real stdout.
+void reserve_stdout_for_json();
 void emit_json(const OutputOptions& opts, const nlohmann::json& doc);
 
 // Formats a number for tables: fixed with `digits` decimals, "nan" for NaN.

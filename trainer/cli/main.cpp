@@ -1,9 +1,11 @@
 // racer-train: learn, calibrate and evaluate car-following models of ACC vehicles.
 #include <algorithm>
 #include <iostream>
+#include <string_view>
 
 #include <CLI/CLI.hpp>
 
+#include "cli/cli_common.h"
 #include "cli/subcommand.h"
 #include "common/error.h"
 
@@ -42,6 +44,8 @@ int main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     return app.exit(e);
   }
+  for (int i = 1; i + 1 < argc; ++i)
+    if (std::string_view(argv[i]) == "--json" && std::string_view(argv[i + 1]) == "-") reserve_stdout_for_json();
   try {
     return run ? run() : 1;
   } catch (const racer::InputError& e) {
