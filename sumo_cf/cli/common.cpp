@@ -68,7 +68,9 @@ Prepared prepare(const CommonOptions& o) {
   p.common.type.length_m = o.vehicle_length;
   p.common.type.min_gap_m = o.min_gap;
   p.common.type.car_follow_model = o.sumo_model;
-  p.common.work_dir = out / "sumo";
+  // Absolute: SUMO resolves relative paths inside scenario files against the file that names them,
+  // not against our working directory.
+  p.common.work_dir = std::filesystem::absolute(out) / "sumo";
   p.common.record = true;  // metrics such as amplification need the traces
   return p;
 }
