@@ -1,0 +1,168 @@
+// The foundation pipeline through the racer-train executable, as a user runs it:
+// synth -> calibrate (both objectives, models saved) -> evaluate (closed loop, trace), the exit
+// codes, the JSON on stdout with --json -, and the rule that an existing output is never replaced
+// without --force.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <fcntl.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+
+namespace {
+
+namespace fs = std::filesystem;
+
+const std::string kBinary = std::string(RACER_BINARY_DIR) + "/bin/racer-train";
+
+struct Outcome {
+  int exit_code = -1;
+  std::string out, err;
+};
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+// Runs racer-train with args, stdout and stderr captured in files (no pipe deadlocks).
+Outcome run(const std::vector<std::string>& args, const fs::path& scratch) {
+  const fs::path out = scratch / "stdout.txt", err = scratch / "stderr.txt";
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const int fo = open(out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    const int fe = open(err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    dup2(fo, STDOUT_FILENO);
+    dup2(fe, STDERR_FILENO);
+    std::vector<char*> argv{const_cast<char*>(kBinary.c_str())};
+    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    execv(kBinary.c_str(), argv.data());
+    _exit(127);
+  }
+  int status = 0;
+  waitpid(pid, &status, 0);
+  Outcome o;
+  o.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  o.out = slurp(out);
+  o.err = slurp(err);
+  return o;
+}
+
+class CliPipeline : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("racer_cli_" + std::to_string(getpid()) + "_" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  Outcome racer(const std::vector<std::string>& args) { return run(args, dir_); }
+  // A short synthetic track (300 s = 3000 rows) keeps every test here to a few seconds.
+  fs::path synth() {
+    const Outcome o = racer({"synth", "--out", (dir_ / "data").string(), "--duration", "300", "--setting", "min"});
+    EXPECT_EQ(o.exit_code, 0) << o.err;
+    return dir_ / "data" / "synth_min_gap.csv";
+  }
+  fs::path dir_;
+};
+
+TEST_F(CliPipeline, SynthCalibrateEvaluateEndToEnd) {
+  const fs::path data = synth();
+  ASSERT_TRUE(fs::exists(data));
+
+  const fs::path models = dir_ / "models", cal = dir_ / "cal.json";
+  Outcome o = racer({"calibrate", data.string(), "--model", "ovrv", "--objective", "both", "--save-dir",
+                     models.string(), "--json", cal.string()});
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  EXPECT_NE(o.out.find("trajectory"), std::string::npos) << "the table names both objectives:\n" << o.out;
+  const auto doc = nlohmann::json::parse(slurp(cal));
+  ASSERT_EQ(doc.at("results").size(), 2u);
+  double cl_train_spacing[2] = {0, 0};
+  for (const auto& r : doc.at("results")) {
+    const auto& params = r.at("calibration").at("params");
+    for (const char* p : {"k1", "k2", "eta", "tau"}) EXPECT_TRUE(std::isfinite(params.at(p).get<double>())) << p;
+    const int which = r.at("calibration").at("objective") == "trajectory" ? 1 : 0;
+    cl_train_spacing[which] = r.at("metrics").at("train").at("cl_spacing_rmse").get<double>();
+    EXPECT_TRUE(std::isfinite(r.at("metrics").at("test").at("cl_spacing_rmse").get<double>()));
+  }
+  // The trajectory objective minimises exactly this number; the acceleration objective does not.
+  EXPECT_LE(cl_train_spacing[1], cl_train_spacing[0] + 1e-9);
+  ASSERT_TRUE(fs::exists(models / "ovrv_trajectory.json"));
+
+  const fs::path trace = dir_ / "trace.csv";
+  o = racer({"evaluate", data.string(), "--model", (models / "ovrv_trajectory.json").string(), "--trace",
+             trace.string(), "--json", "-"});
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  // --json -: stdout is the JSON document alone, the table went to stderr.
+  const auto ev = nlohmann::json::parse(o.out);
+  EXPECT_EQ(ev.at("command"), "evaluate");
+  EXPECT_FALSE(ev.at("result").at("crash").get<bool>());
+  EXPECT_GT(ev.at("result").at("cl_steps").get<int>(), 200);
+  EXPECT_NE(o.err.find("closed-loop spacing RMSE"), std::string::npos) << o.err;
+  // 10% of 3000 rows is the test split: a header plus one trace row per test row.
+  const std::string t = slurp(trace);
+  EXPECT_EQ(std::count(t.begin(), t.end(), '\n'), 301) << t.substr(0, 200);
+}
+
+TEST_F(CliPipeline, NeverOverwritesWithoutForce) {
+  const fs::path data = synth();
+  const fs::path cal = dir_ / "cal.json";
+  { std::ofstream(cal) << "my precious results\n"; }
+  Outcome o = racer({"calibrate", data.string(), "--model", "ovrv", "--objective", "accel", "--json", cal.string()});
+  EXPECT_NE(o.exit_code, 0);
+  EXPECT_NE(o.err.find(cal.string()), std::string::npos) << o.err;
+  EXPECT_NE(o.err.find("--force"), std::string::npos) << o.err;
+  EXPECT_EQ(slurp(cal), "my precious results\n");
+  // Also the synth files: running synth again on the same folder is refused.
+  o = racer({"synth", "--out", (dir_ / "data").string(), "--duration", "300", "--setting", "min"});
+  EXPECT_NE(o.exit_code, 0);
+  o = racer({"calibrate", data.string(), "--model", "ovrv", "--objective", "accel", "--json", cal.string(), "--force"});
+  EXPECT_EQ(o.exit_code, 0) << o.err;
+  EXPECT_TRUE(nlohmann::json::accept(slurp(cal)));
+}
+
+TEST_F(CliPipeline, BadFileIsExitTwoWithFileLineAndColumn) {
+  const fs::path bad = dir_ / "bad.csv";
+  {
+    std::ofstream f(bad);
+    f << "time_s,lead_speed_mps,follower_speed_mps,spacing_m\n";
+    for (int i = 0; i < 50; ++i) f << i * 0.1 << ",20,20," << (i == 17 ? "abc" : "30") << "\n";
+  }
+  const Outcome o = racer({"calibrate", bad.string(), "--model", "ovrv"});
+  EXPECT_EQ(o.exit_code, 2) << o.err;
+  EXPECT_NE(o.err.find("bad.csv"), std::string::npos) << o.err;
+  EXPECT_NE(o.err.find("19"), std::string::npos) << "line 19 (header is line 1): " << o.err;
+  EXPECT_NE(o.err.find("spacing_m"), std::string::npos) << o.err;
+}
+
+TEST_F(CliPipeline, ModelFileThatIsNotAModelIsExitTwo) {
+  const fs::path data = synth();
+  const fs::path junk = dir_ / "junk.json";
+  { std::ofstream(junk) << "{\"format\": \"racer-model\", \"version\": 1, \"kind\": \"ovrv\"}\n"; }
+  const Outcome o = racer({"evaluate", data.string(), "--model", junk.string()});
+  EXPECT_EQ(o.exit_code, 2) << o.err;
+  EXPECT_NE(o.err.find("junk.json"), std::string::npos) << o.err;
+}
+
+TEST_F(CliPipeline, HelpNamesEveryStage) {
+  const Outcome o = racer({"--help"});
+  EXPECT_EQ(o.exit_code, 0);
+  for (const char* sub : {"synth", "calibrate", "train", "evaluate"})
+    EXPECT_NE(o.out.find(sub), std::string::npos) << sub << "\n" << o.out;
+}
+
+}  // namespace
