@@ -6,7 +6,9 @@ std::string format_location(const std::string& file, std::size_t line, const std
                             const std::string& message) {
   std::string out = file;
   if (line > 0) out += ":" + std::to_string(line);
-  if (!field.empty()) out += ": column '" + field + "'";
+  // CSV problems sit in a column; model files and checkpoints (JSON) have fields.
+  const bool json = file.size() >= 5 && (file.ends_with(".json") || file.ends_with(".ckpt"));
+  if (!field.empty()) out += (json ? ": field '" : ": column '") + field + "'";
   out += ": " + message;
   return out;
 }
