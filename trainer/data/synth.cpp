@@ -308,8 +308,11 @@ class LeadSchedule {
       case LeadProtocol::kLowSpeedSteps:
       case LeadProtocol::kHighSpeedSteps: {
         const bool low = b.protocol == LeadProtocol::kLowSpeedSteps;
-        const double lo = low ? 10.0 : 22.0;
-        const double hi = low ? 20.0 : 32.0;
+        // The low-speed steps reach crawling speeds (2 m/s) so that the data, and every model
+        // learned from it, covers the short gaps of stop-and-go traffic that the SUMO ring and
+        // dense platoons produce; a learned model is only trustworthy where it has seen data.
+        const double lo = low ? 2.0 : 22.0;
+        const double hi = low ? 16.0 : 32.0;
         b.t1 = b.t0 + rng_.uniform(45.0, 75.0);
         double t = b.t0;
         double prev = -1.0;
