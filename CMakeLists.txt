@@ -21,6 +21,11 @@ option(RACER_SANITIZE "Build with AddressSanitizer and UBSan" OFF)
 option(RACER_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(RACER_BUILD_BENCH "Build the benchmarks" ON)
 option(RACER_WITH_SUMO "Build sumo_cf (needs Debian's sumo package)" ON)
+# The trainer's float matrix products are the whole cost of an epoch; AVX2/AVX-512 roughly double
+# their throughput over the x86-64 baseline. Project-wide on purpose: Eigen's alignment and packet
+# sizes follow the instruction set, so mixing flags between our targets would break its ABI.
+# Turn off to build binaries that run on other machines.
+option(RACER_NATIVE "Compile for this machine's CPU (-march=native)" ON)
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(Ceres REQUIRED)
@@ -36,6 +41,17 @@ target_compile_options(racer_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshado
   -Wno-restrict)
 if(RACER_WERROR)
   target_compile_options(racer_warnings INTERFACE -Werror)
+endif()
+if(RACER_NATIVE)
+  # -ffp-contract=off: with FMA available GCC would otherwise fuse a*b+c in plain C++ code, and the
+  # synthetic data (bit-identical from a seed on every machine) and the determinism tests depend on
+  # exactly rounded operations. Eigen's kernels use FMA intrinsics explicitly and keep their speed.
+  add_compile_options(-march=native -ffp-contract=off)
+  # GCC 12's own AVX-512 intrinsics (avxintrin.h: `__m256d __Y = __Y;`) trip -Wmaybe-uninitialized
+  # when Eigen's packet code inlines them (GCC bug 105593, fixed in 13); it is not our code.
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+    target_compile_options(racer_warnings INTERFACE -Wno-maybe-uninitialized)
+  endif()
 endif()
 if(RACER_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
@@ -58,4 +74,9 @@ endif()
 if(RACER_BUILD_BENCH)
   find_package(benchmark QUIET)
   add_subdirectory(bench)
+endif()
+# libFuzzer target for the model-file loader: only with clang (configure a separate build with
+# -DCMAKE_CXX_COMPILER=clang++); with GCC the folder adds nothing.
+if(CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  add_subdirectory(fuzz)
 endif()

@@ -104,7 +104,7 @@ TEST(Synth, LeadDependsOnTheSeedOnlyAndNoiseOnTheSettingToo) {
 // the new value (the failure message shows it) and update it here.
 TEST(Synth, OutputFingerprintIsStable) {
   const SynthResult r = generate_synth(options_for(0, GapSetting::kMin, 120.0));
-  EXPECT_EQ(bits_hash(r.trajectory), 0x6be66f77e5d5e350ULL) << std::hex << "0x" << bits_hash(r.trajectory);
+  EXPECT_EQ(bits_hash(r.trajectory), 0xcf6f2f3076bf40f0ULL) << std::hex << "0x" << bits_hash(r.trajectory);
 }
 
 TEST(Synth, HiddenLawIsRationalEverywhere) {
@@ -191,7 +191,8 @@ TEST(Synth, FollowerNeverReachesTheLead) {
     for (GapSetting setting : {GapSetting::kMin, GapSetting::kMax}) {
       const SynthResult r = generate_synth(options_for(seed, setting));
       const double min_gap = *std::min_element(r.trajectory.s.begin(), r.trajectory.s.end());
-      EXPECT_GT(min_gap, 5.0) << "seed " << seed << " setting " << to_string(setting);
+      // Crawling behind the low-speed steps the gap closes towards the law's 3.5 m standstill gap.
+      EXPECT_GT(min_gap, 2.5) << "seed " << seed << " setting " << to_string(setting);
       double min_time_gap = 1e9;
       for (std::size_t k = 0; k < r.clean.size(); ++k) min_time_gap = std::min(min_time_gap, r.clean.s[k] / r.clean.v[k]);
       // Not only no crash: an ACC keeps a real time gap even through the hardest dip.
@@ -232,9 +233,9 @@ TEST(Synth, AllFourProtocolsRecurWithTheirSpeedRanges) {
         EXPECT_GT(lo, 16.5) << what;
         EXPECT_LT(hi, 26.5) << what;
         break;
-      case LeadProtocol::kLowSpeedSteps:
-        EXPECT_GT(lo, 9.0) << what;
-        EXPECT_LT(hi, 21.0) << what;
+      case LeadProtocol::kLowSpeedSteps:  // levels drawn in [2, 16] m/s
+        EXPECT_GT(lo, 1.5) << what;
+        EXPECT_LT(hi, 17.0) << what;
         EXPECT_GT(hi - lo, 2.0) << what;
         break;
       case LeadProtocol::kHighSpeedSteps:
