@@ -442,3 +442,29 @@ TEST(NetLoss, FloatPrecisionAgreesWithDouble) {
 
 }  // namespace
 }  // namespace racer
+
+namespace racer {
+namespace {
+
+// net_predict and net_input_derivatives record the graph in chunks of windows (to bound memory on
+// long files); every window must come out as if evaluated on its own, across chunk boundaries.
+TEST(NetPredict, ChunkedLongBatchEqualsWindowByWindow) {
+  const NetSpec s = small_spec(true);
+  const NetWeights w = random_weights(s, 51);
+  const NetBatch b = random_batch(s, 600, 52);
+  const Eigen::VectorXd a = net_predict(s, w, b);
+  const Eigen::MatrixXd d = net_input_derivatives(s, w, b, InputDerivative::kWindow);
+  ASSERT_EQ(a.size(), 600);
+  ASSERT_EQ(d.rows(), 600);
+  for (int i : {0, 1, 39, 40, 41, 255, 256, 257, 511, 512, 599}) {
+    NetBatch one;
+    one.seq = b.seq.row(i);
+    one.phy = b.phy.row(i);
+    EXPECT_NEAR(a(i), net_predict(s, w, one)(0), 1e-12) << "window " << i;
+    const Eigen::MatrixXd di = net_input_derivatives(s, w, one, InputDerivative::kWindow);
+    EXPECT_LE((d.row(i) - di.row(0)).norm(), 1e-12 * (1 + di.norm())) << "window " << i;
+  }
+}
+
+}  // namespace
+}  // namespace racer

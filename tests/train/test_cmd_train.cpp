@@ -111,5 +111,31 @@ TEST(CmdTrain, CtrlCCheckpointsAndResumeMatchesAnUninterruptedRun) {
   fs::remove_all(dir);
 }
 
+// --precision: float by default, recorded in the model's metadata; anything else is refused.
+TEST(CmdTrain, PrecisionOptionIsRecordedAndChecked) {
+  if (!fs::exists(kBinary)) GTEST_SKIP() << "racer-train not built at " << kBinary;
+  const fs::path dir = fs::temp_directory_path() / ("racer_cmd_train_prec_" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const fs::path csv = dir / "ovrv.csv";
+  write_file_atomically(csv, format_pair_csv(test::ovrv_trajectory(1500)), Overwrite::kNo);
+  const std::vector<std::string> common{"train", csv.string(), "--model", "nn", "--layers", "1", "--hidden", "4",
+                                        "--seq", "3", "--dense", "4", "--merge", "4", "--epochs", "2"};
+  auto with = [&](std::vector<std::string> extra) {
+    std::vector<std::string> a = common;
+    a.insert(a.end(), extra.begin(), extra.end());
+    return a;
+  };
+  const fs::path f = dir / "f.json", d = dir / "d.json";
+  ASSERT_EQ(run(with({"--out", f.string()})).exit_code, 0);
+  ASSERT_EQ(run(with({"--out", d.string(), "--precision", "double"})).exit_code, 0);
+  EXPECT_EQ(load_model(f).meta["training"]["precision"], "float");
+  EXPECT_EQ(load_model(d).meta["training"]["precision"], "double");
+  const Outcome bad = run(with({"--out", (dir / "x.json").string(), "--precision", "half"}));
+  EXPECT_EQ(bad.exit_code, 2) << bad.err;
+  EXPECT_NE(bad.err.find("--precision"), std::string::npos) << bad.err;
+  fs::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace racer

@@ -85,6 +85,23 @@ TEST(Trainer, SameSeedSameWeightsOtherSeedOtherWeights) {
   EXPECT_LT((d.params - a.params).norm(), 1e-6 * a.params.norm());
 }
 
+// `train` runs in float by default: as deterministic as double for a given seed and thread count,
+// and the same training as double up to float rounding.
+TEST(Trainer, FloatTrainingIsDeterministicAndTracksDouble) {
+  const Data data(800);
+  for (int threads : {1, 2}) {
+    TrainConfig c = config(LossKind::kRacer, 2, 0, threads);
+    const TrainState dbl = train(data, c);
+    c.loss.precision = Precision::kFloat;
+    const TrainState a = train(data, c);
+    const TrainState b = train(data, c);
+    EXPECT_EQ(a.params, b.params) << threads << " threads";
+    EXPECT_NE(a.params, dbl.params) << "float arithmetic was not used";
+    EXPECT_LT((a.params - dbl.params).norm(), 1e-3 * dbl.params.norm()) << threads << " threads";
+    EXPECT_NEAR(a.history.back().val.total, dbl.history.back().val.total, 1e-3 * dbl.history.back().val.total);
+  }
+}
+
 TEST(Trainer, EarlyStoppingRestoresTheBestEpochsWeights) {
   const Data data(800);
   // A validation set whose targets are the negated truth: the better the net fits the train

@@ -466,8 +466,10 @@ Var lstm_layer(Tape<S>& t, Var zx, Var W_hh, int batch, int steps) {
   n.i1 = batch;
   n.value.resize(2 * H, steps * B);
   n.aux.resize(5 * H, steps * B);
-  n.aux2.resize(4 * H, B);
-  auto& z = n.aux2;
+  // aux2 is sized for the backward rule's dz of every step (it holds one step's z here), so the
+  // forward and backward passes of a training step do not reallocate it back and forth.
+  n.aux2.resize(4 * H, steps * B);
+  auto z = n.aux2.leftCols(B);
   for (int s = 0; s < steps; ++s) {
     const Eigen::Index c0 = s * B;
     z = Zx.middleCols(c0, B);
@@ -526,7 +528,15 @@ void bw_lstm_layer(Tape<S>& t, int id) {
     dzs.middleRows(3 * H, H) = (dh.array() * tc * o * (S(1) - o)).matrix();
     if (s > 0) dh.noalias() = W.transpose() * dzs;
   }
-  if (t.node(zx).requires_grad) t.grad_for_block(zx).leftCols(steps * B) += dz;
+  if (t.node(zx).requires_grad) {
+    auto& zn = t.node(zx);
+    if (!zn.grad_set && zn.value.cols() == dz.cols()) {  // the usual case: a first, whole write
+      zn.grad = dz;
+      zn.grad_set = true;
+    } else {
+      t.grad_for_block(zx).leftCols(steps * B) += dz;
+    }
+  }
   // d W_hh = sum_s dz_s h_{s-1}^T, as one product over steps 1..steps-1.
   if (steps > 1)
     acc_product(t, w, dz.rightCols((steps - 1) * B) * n.value.block(0, 0, H, (steps - 1) * B).transpose());

@@ -68,6 +68,11 @@ class Tape {
 
   // Forget the recorded graph but keep every node's storage for the next evaluation.
   void clear() { size_ = 0; }
+  // Forget the graph and free its storage too (after the last evaluation of a phase).
+  void release() {
+    nodes_ = std::deque<Node>();
+    size_ = 0;
+  }
   int size() const { return size_; }
 
   // A leaf: an input (requires_grad false) or a parameter (requires_grad true).

@@ -5,6 +5,9 @@
 #include <sstream>
 
 #include <unistd.h>
+#ifdef __GLIBC__
+#include <malloc.h>
+#endif
 
 #include "cli/cli_common.h"
 #include "cli/subcommand.h"
@@ -23,12 +26,15 @@ struct TrainOptions {
   std::string out;
   std::string lambda = "1,1,1";
   std::string derivative = "phy";
+  std::string precision = "float";
   int progress_every = 10;
 };
 
 volatile std::sig_atomic_t g_interrupted = 0;
 
-extern "C" void on_sigint(int) {
+// A distinct name: extern "C" names are global even in an anonymous namespace (other commands have
+// their own handler).
+extern "C" void train_on_sigint(int) {
   g_interrupted = 1;
   // Only async-signal-safe calls here. A second Ctrl-C kills at once (the default action).
   static const char msg[] = "\nracer-train: interrupted: finishing the current batch and saving a checkpoint "
@@ -60,11 +66,28 @@ std::array<double, 3> parse_lambda(const std::string& text) {
   return l;
 }
 
+// Eigen's matrix products allocate their packing workspace (some hundred KB) on every call, and
+// the tapes' matrices change size between the train, last and validation batches. glibc's defaults
+// hand such blocks back to the kernel on free (heap trim above 128 KB free, mmap for big blocks),
+// so every training step page-faulted the same memory back in: a fifth of the epoch in perf. Keep
+// freed memory in the process instead; the peak RSS is the same, it is merely not given back.
+void keep_freed_memory() {
+#ifdef __GLIBC__
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+  mallopt(M_MMAP_THRESHOLD, 256 << 20);
+#endif
+}
+
 int run_train(TrainOptions& o) {
+  keep_freed_memory();
   if (o.derivative != "phy" && o.derivative != "total") {
     throw InputError("", 0, "--rdc-derivative", "must be 'phy' or 'total', not '" + o.derivative + "'");
   }
+  if (o.precision != "float" && o.precision != "double") {
+    throw InputError("", 0, "--precision", "must be 'float' or 'double', not '" + o.precision + "'");
+  }
   TrainRunOptions& r = o.run;
+  r.train.loss.precision = o.precision == "float" ? Precision::kFloat : Precision::kDouble;
   r.train.loss.lambda = parse_lambda(o.lambda);
   r.train.loss.derivative = o.derivative == "phy" ? RdcDerivative::kPhy : RdcDerivative::kTotal;
   r.accel_interval_s = o.data.accel_interval_s;
@@ -85,7 +108,7 @@ int run_train(TrainOptions& o) {
   }
   const Trajectory tr = read_trajectory(o.data.path, {}, link);
   g_interrupted = 0;
-  std::signal(SIGINT, on_sigint);
+  std::signal(SIGINT, train_on_sigint);
   r.should_stop = [] { return g_interrupted != 0; };
   const TrainRunResult res = run_training(tr, r);
   std::signal(SIGINT, SIG_DFL);
@@ -148,6 +171,10 @@ const Subcommand kTrain{
           ->capture_default_str();
       app.add_option("--threads", o->run.train.threads,
                      "Threads per batch (results are identical for the same seed AND thread count)")
+          ->capture_default_str();
+      app.add_option("--precision", o->precision,
+                     "Arithmetic of the training steps and validation loss: float (about twice as fast,\n"
+                     "the same accuracy) or double; test metrics are always computed in double")
           ->capture_default_str();
       app.add_option("--progress-every", o->progress_every,
                      "When stderr is not a terminal: print the progress line every N epochs")

@@ -1,6 +1,7 @@
 // NN / PINN / RACER losses on top of the recorded network (net_graph), one reverse pass each.
 #include "train/net_loss.h"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -13,13 +14,49 @@ namespace {
 
 using ad::Var;
 
-// One tape per thread and scalar type, reused across calls: after the first batch of a given
-// shape the whole forward + reverse pass runs without heap allocation.
+// One tape per thread, scalar type and use, reused across calls: after the first batch of a given
+// shape the whole forward + reverse pass runs without heap allocation. Training steps and
+// gradient-free evaluations get separate tapes because their batch sizes differ (64 vs thousands):
+// sharing one would reallocate every node's matrices twice per epoch.
+enum class TapeUse { kGradient, kEvaluate };
 template <class S>
-ad::Tape<S>& thread_tape() {
-  thread_local ad::Tape<S> tape;
+struct ThreadTapes {
+  ad::Tape<S> gradient, evaluate;
+};
+template <class S>
+ThreadTapes<S>& thread_tapes() {
+  thread_local ThreadTapes<S> tapes;
+  return tapes;
+}
+template <class S>
+ad::Tape<S>& thread_tape(TapeUse use) {
+  auto& tapes = thread_tapes<S>();
+  auto& tape = use == TapeUse::kGradient ? tapes.gradient : tapes.evaluate;
   tape.clear();
   return tape;
+}
+
+// Windows per recorded graph in net_predict / net_input_derivatives. The graph holds every
+// intermediate matrix, in double. With kWindow every LSTM step of every layer is spelled out with
+// its tangents (about a dozen nodes of up to 4H x 3B each per step), so a whole test split in one
+// graph made `train` peak at 1-2 GB RSS. A chunk is sized to about kAnalysisSteps window-steps
+// (layers x steps x windows); the other derivatives use the fused layer and need far less.
+constexpr Eigen::Index kAnalysisSteps = 320;
+constexpr Eigen::Index kAnalysisChunk = 128;
+
+Eigen::Index analysis_chunk(const NetSpec& spec, net_graph::Tangent tangent) {
+  if (tangent != net_graph::Tangent::kWindow) return kAnalysisChunk;
+  const Eigen::Index per_window = Eigen::Index{spec.layers} * spec.seq_len;
+  return std::clamp<Eigen::Index>(kAnalysisSteps / per_window, 8, kAnalysisChunk);
+}
+
+NetBatch batch_rows(const NetBatch& b, Eigen::Index at, Eigen::Index len) {
+  NetBatch sub;
+  sub.seq = b.seq.middleRows(at, len);
+  sub.phy = b.phy.middleRows(at, len);
+  if (b.target.size() != 0) sub.target = b.target.segment(at, len);
+  if (b.target_ovrv.size() != 0) sub.target_ovrv = b.target_ovrv.segment(at, len);
+  return sub;
 }
 
 void check_spec(const NetSpec& spec) {
@@ -38,7 +75,7 @@ LossTerms loss_impl(const NetSpec& spec, const NetWeights& w, const NetBatch& ba
   check_spec(spec);
   check_net_weights(spec, w);
   net_graph::check_batch(spec, batch, /*need_target=*/true, /*need_ovrv=*/cfg.kind == LossKind::kPinn);
-  auto& t = thread_tape<S>();
+  auto& t = thread_tape<S>(grad != nullptr ? TapeUse::kGradient : TapeUse::kEvaluate);
   const int B = static_cast<int>(batch.seq.rows());
   const auto wv = net_graph::record_weights(t, w, grad != nullptr);
   const auto tangent = cfg.derivative == RdcDerivative::kPhy ? net_graph::Tangent::kPhy : net_graph::Tangent::kTotal;
@@ -79,6 +116,13 @@ LossTerms loss_impl(const NetSpec& spec, const NetWeights& w, const NetBatch& ba
 
 }  // namespace
 
+void release_thread_tapes() {
+  thread_tapes<float>().gradient.release();
+  thread_tapes<float>().evaluate.release();
+  thread_tapes<double>().gradient.release();
+  thread_tapes<double>().evaluate.release();
+}
+
 void check_net_weights(const NetSpec& spec, const NetWeights& w) {
   auto expect = [](const std::string& name, Eigen::Index r, Eigen::Index c, Eigen::Index want_r, Eigen::Index want_c) {
     if (r != want_r || c != want_c)
@@ -116,10 +160,17 @@ Eigen::VectorXd net_predict(const NetSpec& spec, const NetWeights& w, const NetB
   check_spec(spec);
   check_net_weights(spec, w);
   net_graph::check_batch(spec, batch, false, false);
-  auto& t = thread_tape<double>();
-  const auto wv = net_graph::record_weights(t, w, false);
-  const auto out = net_graph::record_net(t, spec, wv, batch, net_graph::Tangent::kNone);
-  return t.value(out.a).transpose();
+  const Eigen::Index n = batch.seq.rows();
+  Eigen::VectorXd a(n);
+  for (Eigen::Index at = 0; at < n; at += kAnalysisChunk) {
+    const Eigen::Index len = std::min(kAnalysisChunk, n - at);
+    const NetBatch sub = batch_rows(batch, at, len);
+    auto& t = thread_tape<double>(TapeUse::kEvaluate);
+    const auto wv = net_graph::record_weights(t, w, false);
+    const auto out = net_graph::record_net(t, spec, wv, sub, net_graph::Tangent::kNone);
+    a.segment(at, len) = t.value(out.a).transpose();
+  }
+  return a;
 }
 
 Eigen::MatrixXd net_input_derivatives(const NetSpec& spec, const NetWeights& w, const NetBatch& batch,
@@ -127,16 +178,21 @@ Eigen::MatrixXd net_input_derivatives(const NetSpec& spec, const NetWeights& w, 
   check_spec(spec);
   check_net_weights(spec, w);
   net_graph::check_batch(spec, batch, false, false);
-  auto& t = thread_tape<double>();
-  const auto wv = net_graph::record_weights(t, w, false);
   const auto tangent = which == InputDerivative::kPhy     ? net_graph::Tangent::kPhy
                        : which == InputDerivative::kTotal ? net_graph::Tangent::kTotal
                                                           : net_graph::Tangent::kWindow;
-  const auto out = net_graph::record_net(t, spec, wv, batch, tangent);
-  const auto& da = t.value(out.da);
-  const Eigen::Index B = batch.seq.rows();
-  Eigen::MatrixXd d(B, 3);
-  for (int j = 0; j < 3; ++j) d.col(j) = da.middleCols(j * B, B).transpose();
+  const Eigen::Index n = batch.seq.rows();
+  Eigen::MatrixXd d(n, 3);
+  const Eigen::Index chunk = analysis_chunk(spec, tangent);
+  for (Eigen::Index at = 0; at < n; at += chunk) {
+    const Eigen::Index len = std::min(chunk, n - at);
+    const NetBatch sub = batch_rows(batch, at, len);
+    auto& t = thread_tape<double>(TapeUse::kEvaluate);
+    const auto wv = net_graph::record_weights(t, w, false);
+    const auto out = net_graph::record_net(t, spec, wv, sub, tangent);
+    const auto& da = t.value(out.da);
+    for (int j = 0; j < 3; ++j) d.block(at, j, len, 1) = da.middleCols(j * len, len).transpose();
+  }
   return d;
 }
 

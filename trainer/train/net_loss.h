@@ -75,6 +75,10 @@ enum class InputDerivative {
 Eigen::MatrixXd net_input_derivatives(const NetSpec& spec, const NetWeights& w, const NetBatch& batch,
                                       InputDerivative which);
 
+// The tapes keep their largest graph for reuse; this frees the calling thread's (e.g. the
+// training tapes before the test analysis, so the two phases' peaks do not add up).
+void release_thread_tapes();
+
 // Throws std::invalid_argument naming the first weight whose shape disagrees with spec.
 void check_net_weights(const NetSpec& spec, const NetWeights& w);
 

@@ -27,6 +27,8 @@ double median(std::vector<double> x) {
   return n % 2 ? x[n / 2] : 0.5 * (x[n / 2 - 1] + x[n / 2]);
 }
 
+const char* to_string(Precision p) { return p == Precision::kFloat ? "float" : "double"; }
+
 const char* to_string(LossKind k) {
   switch (k) {
     case LossKind::kMse: return "mse";
@@ -104,6 +106,8 @@ nlohmann::json run_identity(const Trajectory& tr, const TrainRunOptions& o, cons
           {"lr", c.adam.lr},
           {"seed", c.seed},
           {"threads", c.threads},
+          // float and double runs differ from the first step on, so a checkpoint resumes only in its own.
+          {"precision", to_string(loss.precision)},
           {"patience", c.patience},
           {"max_epochs", c.max_epochs}};
 }
@@ -184,6 +188,9 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   });
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   if (o.log) progress.finish();
+  // Training's tapes are not needed for the test analysis below; freeing them keeps the peak RSS
+  // to the larger of the two phases instead of their sum.
+  trainer.release_memory();
 
   if (result.reason == StopReason::kInterrupted) {
     save_checkpoint(ckpt, identity, state);
@@ -212,6 +219,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
                              {"resumed", o.resume},
                              {"seed", config.seed},
                              {"threads", config.threads},
+                             {"precision", to_string(loss.precision)},
                              {"batch", config.batch},
                              {"lr", config.adam.lr},
                              {"patience", config.patience},

@@ -1,6 +1,7 @@
 #include "train/trainer.h"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <stdexcept>
@@ -19,8 +20,35 @@ double seconds_since(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
 }
 
-// Validation rows per net_loss call: bounds the autodiff graph's memory on long files.
-constexpr std::size_t kEvalChunk = 2048;
+// Validation rows per net_loss call: the autodiff graph's memory grows with it (every layer's gates
+// of every step), and 256 windows are still wide enough for full-rate matrix products.
+constexpr std::size_t kEvalChunk = 256;
+
+// flat += share * w in the flat order of weight_vector.h, without building the flat copy.
+void add_flat(const NetWeights& w, double share, Eigen::VectorXd& flat) {
+  Eigen::Index at = 0;
+  auto add = [&](const auto& m) {
+    flat.segment(at, m.size()) += share * m.reshaped();
+    at += m.size();
+  };
+  for (const auto& layer : w.lstm) {
+    add(layer.W_ih);
+    add(layer.W_hh);
+    add(layer.b);
+  }
+  add(w.seq_W);
+  add(w.seq_b);
+  add(w.phy_W);
+  add(w.phy_b);
+  add(w.merge_W);
+  add(w.merge_b);
+  add(w.out_W);
+  add(w.out_b);
+  if (at != flat.size()) throw std::logic_error("trainer: gradient does not fit the weight vector");
+}
+
+// Loss terms of the parts of one step live on the stack up to this many threads.
+constexpr std::size_t kMaxParts = 16;
 
 }  // namespace
 
@@ -74,6 +102,9 @@ Trainer::Trainer(NetSpec spec, TrainConfig config, const NetBatch& train, const 
   }
   pool_ = std::make_unique<WorkerPool>(config_.threads);
   shape_ = zero_weights(spec_);
+  step_weights_ = shape_;
+  part_grads_.assign(static_cast<std::size_t>(config_.threads), shape_);
+  part_batches_.resize(static_cast<std::size_t>(config_.threads));
 }
 
 TrainState Trainer::initial_state() const {
@@ -90,6 +121,10 @@ NetWeights Trainer::weights(const Eigen::VectorXd& flat) const {
   NetWeights w = shape_;
   unflatten(flat, w);
   return w;
+}
+
+void Trainer::release_memory() {
+  pool_->run([](int) { release_thread_tapes(); });
 }
 
 NetWeights Trainer::best_weights(const TrainState& state) const {
@@ -127,26 +162,34 @@ LossTerms Trainer::evaluate(const NetWeights& w, const NetBatch& batch) {
 
 LossTerms Trainer::train_step(TrainState& state, const std::vector<std::size_t>& order, std::size_t begin,
                               std::size_t end, Adam& adam) {
-  const NetWeights w = weights(state.params);
+  unflatten(state.params, step_weights_);
   const std::size_t rows = end - begin;
   const std::size_t parts = std::min(rows, static_cast<std::size_t>(pool_->threads()));
-  std::vector<NetWeights> grads(parts, shape_);
-  std::vector<LossTerms> terms(parts);
+  std::array<LossTerms, kMaxParts> terms_buf{};
+  std::vector<LossTerms> terms_heap;
+  LossTerms* terms = terms_buf.data();
+  if (parts > kMaxParts) {
+    terms_heap.resize(parts);
+    terms = terms_heap.data();
+  }
+  // Each part runs on its own thread with its own thread_local tape (net_loss.cpp) and its own
+  // batch and gradient buffers, reused across steps so a step allocates nothing.
   pool_->run([&](int p) {
     const auto part = static_cast<std::size_t>(p);
     if (part >= parts) return;
     const std::size_t lo = begin + rows * part / parts, hi = begin + rows * (part + 1) / parts;
-    const NetBatch sub = gather_rows(train_, std::span<const std::size_t>(order.data() + lo, hi - lo));
-    terms[part] = net_loss(spec_, w, sub, config_.loss, &grads[part]);
+    gather_rows_into(train_, std::span<const std::size_t>(order.data() + lo, hi - lo), part_batches_[part]);
+    terms[part] = net_loss(spec_, step_weights_, part_batches_[part], config_.loss, &part_grads_[part]);
   });
   // Every loss term is a mean over the batch, so the whole batch's mean gradient is the parts'
   // gradients weighted by their share of the rows.
-  Eigen::VectorXd grad = Eigen::VectorXd::Zero(state.params.size());
+  Eigen::VectorXd& grad = step_grad_;
+  grad.setZero(state.params.size());
   LossTerms batch_terms;
   for (std::size_t part = 0; part < parts; ++part) {
     const std::size_t lo = rows * part / parts, hi = rows * (part + 1) / parts;
     const double share = static_cast<double>(hi - lo) / static_cast<double>(rows);
-    grad += share * flatten(grads[part]);
+    add_flat(part_grads_[part], share, grad);
     batch_terms = plus(batch_terms, scaled(terms[part], share));
   }
   if (!std::isfinite(batch_terms.total) || !grad.allFinite()) {

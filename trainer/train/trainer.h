@@ -85,6 +85,9 @@ class Trainer {
   // The loss on `batch` (no gradient), split over the threads; chunked to bound memory.
   LossTerms evaluate(const NetWeights& weights, const NetBatch& batch);
 
+  // Frees every worker thread's autodiff tapes (the memory of training); run() works after it too.
+  void release_memory();
+
   // The best weights of a state (after run(), the ones to save).
   NetWeights best_weights(const TrainState& state) const;
   NetWeights weights(const Eigen::VectorXd& flat) const;
@@ -103,6 +106,12 @@ class Trainer {
   const NetBatch& val_;
   std::unique_ptr<WorkerPool> pool_;
   NetWeights shape_;  // zero weights of the spec's shapes, copied to get shaped buffers
+  // Reused by every train_step (no allocation per step): the step's weights, and per thread part
+  // its rows and its gradient; the summed flat gradient.
+  NetWeights step_weights_;
+  std::vector<NetWeights> part_grads_;
+  std::vector<NetBatch> part_batches_;
+  Eigen::VectorXd step_grad_;
 };
 
 // The mini-batches of one epoch as [begin, end) ranges into its shuffled order: consecutive, of

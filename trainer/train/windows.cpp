@@ -86,13 +86,19 @@ NetBatch make_windows(const Trajectory& tr, const std::vector<double>& a, const 
 }
 
 NetBatch gather_rows(const NetBatch& all, std::span<const std::size_t> rows) {
-  const auto B = static_cast<Eigen::Index>(rows.size());
   NetBatch b;
+  gather_rows_into(all, rows, b);
+  return b;
+}
+
+void gather_rows_into(const NetBatch& all, std::span<const std::size_t> rows, NetBatch& b) {
+  const auto B = static_cast<Eigen::Index>(rows.size());
+  // Eigen's resize is a no-op for an unchanged size, so a reused `b` allocates only when B changes.
   b.seq.resize(B, all.seq.cols());
   b.phy.resize(B, all.phy.cols());
   b.target.resize(B);
   const bool ovrv = all.target_ovrv.size() > 0;
-  if (ovrv) b.target_ovrv.resize(B);
+  b.target_ovrv.resize(ovrv ? B : 0);
   for (Eigen::Index i = 0; i < B; ++i) {
     const auto r = static_cast<Eigen::Index>(rows[static_cast<std::size_t>(i)]);
     b.seq.row(i) = all.seq.row(r);
@@ -100,7 +106,6 @@ NetBatch gather_rows(const NetBatch& all, std::span<const std::size_t> rows) {
     b.target(i) = all.target(r);
     if (ovrv) b.target_ovrv(i) = all.target_ovrv(r);
   }
-  return b;
 }
 
 TrainingData prepare_training_data(const Trajectory& tr, double accel_interval_s, NetSpec& spec,

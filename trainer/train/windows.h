@@ -30,6 +30,8 @@ NetBatch make_windows(const Trajectory& trajectory, const std::vector<double>& a
 
 // The rows `rows` of `all`, in that order (one mini-batch).
 NetBatch gather_rows(const NetBatch& all, std::span<const std::size_t> rows);
+// The same into `out`, reusing its storage (the trainer's per-thread batch buffers).
+void gather_rows_into(const NetBatch& all, std::span<const std::size_t> rows, NetBatch& out);
 
 struct SplitWindows {
   std::vector<std::size_t> ends;  // the trajectory row each window ends at
