@@ -1,0 +1,327 @@
+// `racer-train compare` as a user runs it, on a short synthetic trajectory with tiny networks: every
+// file it promises is written, the table has every run, the numbers are finite, a second run reuses
+// the models, outputs are never replaced by a different comparison without --force, and the plot
+// script accepts the folder.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <fcntl.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+
+#include "common/atomic_file.h"
+#include "data/readers.h"
+#include "data/synth.h"
+
+namespace racer {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+const std::string kBinary = std::string(RACER_BINARY_DIR) + "/bin/racer-train";
+const std::string kPython = "/usr/bin/python3";
+
+struct Outcome {
+  int exit_code = -1;
+  std::string out, err;
+};
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+// Runs `program args...` with stdout and stderr captured through files in `scratch`.
+Outcome run_program(const std::string& program, const std::vector<std::string>& args, const fs::path& scratch) {
+  const fs::path out = scratch / "stdout.txt", err = scratch / "stderr.txt";
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const int fo = open(out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    const int fe = open(err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    dup2(fo, STDOUT_FILENO);
+    dup2(fe, STDERR_FILENO);
+    std::vector<char*> argv{const_cast<char*>(program.c_str())};
+    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    execv(program.c_str(), argv.data());
+    _exit(127);
+  }
+  int status = 0;
+  waitpid(pid, &status, 0);
+  Outcome o;
+  o.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  o.out = slurp(out);
+  o.err = slurp(err);
+  return o;
+}
+
+std::size_t count(const std::string& text, const std::string& what) {
+  std::size_t n = 0;
+  for (std::size_t at = text.find(what); at != std::string::npos; at = text.find(what, at + 1)) ++n;
+  return n;
+}
+
+class CompareTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    if (!fs::exists(kBinary)) GTEST_SKIP() << "racer-train not built at " << kBinary;
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    dir_ = fs::temp_directory_path() / ("racer_compare_" + std::string(info->name()) + "_" + std::to_string(getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    SynthOptions so;
+    so.duration_s = 150;  // 1500 rows: 150 test rows, enough for a closed loop and some windows
+    csv_ = dir_ / "synth.csv";
+    write_file_atomically(csv_, format_pair_csv(generate_synth(so).trajectory), Overwrite::kNo);
+  }
+  void TearDown() override {
+    if (!dir_.empty()) fs::remove_all(dir_);
+  }
+
+  // compare with tiny nets; an option in `extra` replaces the default of the same name (CLI11
+  // refuses an option given twice), a flag without a value (--force) is appended.
+  Outcome compare(const fs::path& out, const std::string& models, const std::string& seeds,
+                  const std::vector<std::string>& extra = {}) {
+    std::vector<std::pair<std::string, std::string>> opts{
+        {"--out", out.string()}, {"--models", models}, {"--seeds", seeds}, {"--layers", "1"}, {"--hidden", "8"},
+        {"--dense", "8"},        {"--merge", "8"},     {"--epochs", "2"},  {"--patience", "5"}, {"--threads", "1"}};
+    std::vector<std::string> flags;
+    for (std::size_t i = 0; i < extra.size(); ++i) {
+      const bool has_value = i + 1 < extra.size() && extra[i + 1].rfind("--", 0) != 0;
+      if (!has_value) {
+        flags.push_back(extra[i]);
+        continue;
+      }
+      auto it = std::find_if(opts.begin(), opts.end(), [&](const auto& kv) { return kv.first == extra[i]; });
+      if (it != opts.end()) {
+        it->second = extra[i + 1];
+      } else {
+        opts.emplace_back(extra[i], extra[i + 1]);
+      }
+      ++i;
+    }
+    std::vector<std::string> a{"compare", csv_.string()};
+    for (const auto& [k, v] : opts) {
+      a.push_back(k);
+      a.push_back(v);
+    }
+    a.insert(a.end(), flags.begin(), flags.end());
+    return run_program(kBinary, a, dir_);
+  }
+
+  fs::path dir_, csv_;
+};
+
+json read_json(const fs::path& p) { return json::parse(slurp(p)); }
+
+std::size_t csv_rows(const fs::path& p) {
+  const std::string text = slurp(p);
+  return count(text, "\n") - 1;  // minus the header
+}
+
+TEST_F(CompareTest, WritesEveryRunFiniteAndResumesByReusingModels) {
+  const fs::path out = dir_ / "cmp";
+  const Outcome first = compare(out, "ovrv,nn,pinn,racer,racer-past", "0,1");
+  ASSERT_EQ(first.exit_code, 0) << first.err;
+
+  const std::vector<std::string> ids{"ovrv_accel",  "ovrv_trajectory", "nn_seed0",         "nn_seed1",
+                                     "pinn_seed0",  "pinn_seed1",      "racer_seed0",      "racer_seed1",
+                                     "racer-past_seed0", "racer-past_seed1"};
+  const std::string md = slurp(out / "compare.md");
+  EXPECT_EQ(first.out, md) << "the table printed is the one written";
+  for (const auto& id : ids) {
+    EXPECT_TRUE(fs::exists(out / "models" / (id + ".json"))) << id;
+    EXPECT_TRUE(fs::exists(out / "traces" / (id + ".csv"))) << id;
+    EXPECT_TRUE(fs::exists(out / "rdc" / (id + ".csv"))) << id;
+    const std::string seed = id.rfind("ovrv", 0) == 0 ? "-" : id.substr(id.size() - 1);
+    EXPECT_EQ(count(md, "| " + id + " | " + seed + " |"), 1u) << "one table row for " << id;
+  }
+  for (const char* group :
+       {"| nn | 2 |", "| pinn | 2 |", "| racer | 2 |", "| racer-past | 2 |", "| ovrv_accel | 1 |"}) {
+    EXPECT_EQ(count(md, group), 1u) << "summary row " << group;
+  }
+  EXPECT_EQ(count(md, "nan"), 0u);
+
+  const json doc = read_json(out / "compare.json");
+  ASSERT_EQ(doc["runs"].size(), ids.size());
+  for (std::size_t i = 0; i < ids.size(); ++i) {
+    const json& r = doc["runs"][i];
+    EXPECT_EQ(r["id"], ids[i]);
+    EXPECT_FALSE(r["reused"].get<bool>());
+    const json& cl = r["test"];
+    for (const char* key : {"cl_accel_rmse", "cl_speed_rmse", "cl_spacing_rmse", "onestep_accel_rmse"}) {
+      ASSERT_TRUE(cl[key].is_number()) << ids[i] << " " << key;
+      EXPECT_TRUE(std::isfinite(cl[key].get<double>())) << ids[i] << " " << key;
+      EXPECT_GE(cl[key].get<double>(), 0.0);
+    }
+    EXPECT_EQ(cl["crash"].get<bool>(), cl["crash_time_s"].is_number()) << ids[i];
+    for (const char* how : {"phy", "total", "window"}) {
+      const json& rd = r["rdc_test"][how];
+      for (const char* key : {"viol_dv_pct", "viol_ds_pct", "viol_dr_pct"}) {
+        EXPECT_GE(rd[key].get<double>(), 0.0) << ids[i] << " " << how << " " << key;
+        EXPECT_LE(rd[key].get<double>(), 100.0) << ids[i] << " " << how << " " << key;
+      }
+      EXPECT_EQ(rd["points"].get<std::size_t>(), csv_rows(out / "rdc" / (ids[i] + ".csv"))) << ids[i];
+    }
+    if (r["seed"].is_null()) {
+      EXPECT_TRUE(r["calibration"]["params"].contains("k1")) << ids[i];
+    } else {
+      EXPECT_EQ(r["training"]["epochs"].get<int>(), 2) << ids[i];
+      EXPECT_GE(r["training"]["best_epoch"].get<int>(), 1) << ids[i];
+      EXPECT_LE(r["training"]["best_epoch"].get<int>(), 2) << ids[i];
+      const json model = read_json(out / r["model_file"].get<std::string>());
+      EXPECT_EQ(model["meta"]["history"].size(), 2u) << ids[i] << ": the loss history the plots use";
+    }
+    // The closed-loop trace covers the test split (minus nothing: every row is in it).
+    EXPECT_EQ(csv_rows(out / "traces" / (ids[i] + ".csv")), doc["split"]["n"].get<std::size_t>() -
+                                                                 doc["split"]["val_end"].get<std::size_t>())
+        << ids[i];
+  }
+  // Past-only RACER: its total derivative is the X_phy one by construction.
+  for (const char* id : {"racer-past_seed0", "racer-past_seed1"}) {
+    const json& r = *std::find_if(doc["runs"].begin(), doc["runs"].end(), [&](const json& x) { return x["id"] == id; });
+    EXPECT_EQ(r["rdc_test"]["phy"], r["rdc_test"]["total"]) << id;
+  }
+  ASSERT_EQ(doc["summary"].size(), 6u);
+
+  // The same command again: nothing retrained, the same numbers.
+  const std::string model_before = slurp(out / "models" / "racer_seed1.json");
+  const Outcome again = compare(out, "ovrv,nn,pinn,racer,racer-past", "0,1");
+  ASSERT_EQ(again.exit_code, 0) << again.err;
+  EXPECT_EQ(count(again.err, ": reusing "), ids.size()) << again.err;
+  EXPECT_EQ(slurp(out / "models" / "racer_seed1.json"), model_before);
+  const json doc2 = read_json(out / "compare.json");
+  for (std::size_t i = 0; i < ids.size(); ++i) {
+    EXPECT_TRUE(doc2["runs"][i]["reused"].get<bool>());
+    EXPECT_EQ(doc2["runs"][i]["test"], doc["runs"][i]["test"]) << ids[i];
+    EXPECT_EQ(doc2["runs"][i]["rdc_test"], doc["runs"][i]["rdc_test"]) << ids[i];
+  }
+
+  // A model lost (as if the run had stopped before it): only that one is trained, and the same
+  // seed and thread count give the same network.
+  fs::remove(out / "models" / "racer_seed1.json");
+  const Outcome resumed = compare(out, "ovrv,nn,pinn,racer,racer-past", "0,1");
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.err;
+  EXPECT_EQ(count(resumed.err, ": reusing "), ids.size() - 1) << resumed.err;
+  EXPECT_EQ(count(resumed.err, "racer_seed1: training"), 1u) << resumed.err;
+  EXPECT_EQ(read_json(out / "models" / "racer_seed1.json")["params"], json::parse(model_before)["params"]);
+}
+
+TEST_F(CompareTest, RefusesToReplaceADifferentComparisonWithoutForce) {
+  const fs::path out = dir_ / "cmp";
+  const fs::path copy = dir_ / "copy.json", other = dir_ / "other.json";
+  ASSERT_EQ(compare(out, "ovrv,racer", "0", {"--ovrv-objective", "accel", "--json", copy.string()}).exit_code, 0);
+  EXPECT_EQ(slurp(copy), slurp(out / "compare.json"));
+  // The --json copy is replaced by the same comparison (a resumed command), not over another file.
+  Outcome o = compare(out, "ovrv,racer", "0", {"--ovrv-objective", "accel", "--json", copy.string()});
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  EXPECT_EQ(slurp(copy), slurp(out / "compare.json"));
+  write_file_atomically(other, "{}\n", Overwrite::kNo);
+  o = compare(out, "ovrv,racer", "0", {"--ovrv-objective", "accel", "--json", other.string()});
+  EXPECT_EQ(o.exit_code, 2) << o.err;
+  EXPECT_NE(o.err.find("other.json"), std::string::npos) << o.err;
+  EXPECT_EQ(slurp(other), "{}\n");
+  const std::string md = slurp(out / "compare.md"), js = slurp(out / "compare.json");
+
+  // Other settings: refused before any work, nothing changed.
+  o = compare(out, "ovrv,racer", "0", {"--ovrv-objective", "accel", "--epochs", "3"});
+  EXPECT_EQ(o.exit_code, 2) << o.err;
+  EXPECT_NE(o.err.find("--force"), std::string::npos) << o.err;
+  // Dropping a run the table reports: refused as well.
+  o = compare(out, "racer", "0", {"--ovrv-objective", "accel"});
+  EXPECT_EQ(o.exit_code, 2) << o.err;
+  EXPECT_NE(o.err.find("ovrv_accel"), std::string::npos) << o.err;
+  EXPECT_EQ(slurp(out / "compare.md"), md);
+  EXPECT_EQ(slurp(out / "compare.json"), js);
+
+  // A stopped run leaves models but no compare.*: a model file of other settings is still never
+  // silently replaced, and the refusal comes before any work.
+  fs::remove(out / "compare.json");
+  fs::remove(out / "compare.md");
+  o = compare(out, "ovrv,racer", "0", {"--ovrv-objective", "accel", "--epochs", "3"});
+  EXPECT_EQ(o.exit_code, 2) << o.err;
+  EXPECT_NE(o.err.find("racer_seed0.json"), std::string::npos) << o.err;
+  EXPECT_NE(o.err.find("--epochs"), std::string::npos) << o.err;
+  EXPECT_EQ(o.err.find("calibrating"), std::string::npos) << o.err;
+  // A compare.md without its JSON is not ours to replace either.
+  write_file_atomically(out / "compare.md", md, Overwrite::kNo);
+  o = compare(out, "ovrv,racer", "0", {"--ovrv-objective", "accel"});
+  EXPECT_EQ(o.exit_code, 2) << o.err;
+  EXPECT_NE(o.err.find("compare.md"), std::string::npos) << o.err;
+  fs::remove(out / "compare.md");
+  o = compare(out, "ovrv,racer", "0", {"--ovrv-objective", "accel"});
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  EXPECT_EQ(count(o.err, ": reusing "), 2u) << o.err;
+
+  // Adding a seed continues the comparison: seed 0 reused, seed 1 trained.
+  o = compare(out, "ovrv,racer", "0,1", {"--ovrv-objective", "accel"});
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  EXPECT_EQ(count(o.err, ": reusing "), 2u) << o.err;
+  EXPECT_EQ(read_json(out / "compare.json")["runs"].size(), 3u);
+
+  // --force redoes everything with the new settings.
+  o = compare(out, "ovrv,racer", "0,1", {"--ovrv-objective", "accel", "--epochs", "3", "--force"});
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  EXPECT_EQ(count(o.err, ": reusing "), 0u) << o.err;
+  const json doc = read_json(out / "compare.json");
+  EXPECT_EQ(doc["runs"][1]["training"]["epochs"].get<int>(), 3);
+  EXPECT_EQ(doc["settings"]["max_epochs"].get<int>(), 3);
+}
+
+TEST_F(CompareTest, BadOptionsAreInputErrors) {
+  const fs::path out = dir_ / "cmp";
+  for (const auto& [models, seeds] : std::vector<std::pair<std::string, std::string>>{
+           {"racer,gpt", "0"}, {"racer,racer", "0"}, {"racer", "0,x"}, {"racer", "1,1"}, {"racer", "0,,1"}}) {
+    const Outcome o = compare(out, models, seeds);
+    EXPECT_EQ(o.exit_code, 2) << models << " / " << seeds << ": " << o.err;
+    EXPECT_NE(o.err.find("racer-train: error:"), std::string::npos) << o.err;
+  }
+  EXPECT_FALSE(fs::exists(out / "compare.json"));
+}
+
+TEST_F(CompareTest, PlotScriptDrawsTheFolder) {
+  const std::string script = std::string(RACER_SOURCE_DIR) + "/scripts/plot_compare.py";
+  if (!fs::exists(kPython)) GTEST_SKIP() << kPython << " is missing";
+  if (run_program(kPython, {"-c", "import matplotlib"}, dir_).exit_code != 0) {
+    GTEST_SKIP() << kPython << " has no matplotlib (apt-get install python3-matplotlib): plot script not tested";
+  }
+  // A folder that is not a compare result is a clear error.
+  Outcome o = run_program(kPython, {script, dir_.string()}, dir_);
+  EXPECT_EQ(o.exit_code, 2);
+  EXPECT_NE(o.err.find("compare.json not found"), std::string::npos) << o.err;
+
+  const fs::path out = dir_ / "cmp";
+  ASSERT_EQ(compare(out, "ovrv,nn,racer", "0", {"--ovrv-objective", "accel"}).exit_code, 0);
+  o = run_program(kPython, {script, out.string()}, dir_);
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  for (const char* png : {"closed_loop_seed0.png", "rdc_phy_seed0.png", "rdc_total_seed0.png", "rdc_window_seed0.png",
+                          "loss_seed0.png"}) {
+    const fs::path p = out / "plots" / png;
+    ASSERT_TRUE(fs::exists(p)) << p;
+    EXPECT_EQ(slurp(p).substr(1, 3), "PNG") << p;
+  }
+  o = run_program(kPython, {script, out.string(), "--seed", "7"}, dir_);
+  EXPECT_EQ(o.exit_code, 2);
+  EXPECT_NE(o.err.find("no learned run with seed 7"), std::string::npos) << o.err;
+
+  const std::string eval_script = std::string(RACER_SOURCE_DIR) + "/scripts/plot_evaluate.py";
+  const fs::path png = dir_ / "trace.png";
+  o = run_program(kPython, {eval_script, (out / "traces" / "racer_seed0.csv").string(), "--out", png.string()}, dir_);
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  EXPECT_EQ(slurp(png).substr(1, 3), "PNG");
+}
+
+}  // namespace
+}  // namespace racer

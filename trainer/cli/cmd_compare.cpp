@@ -1,0 +1,753 @@
+// racer-train compare: the paper's comparison table for one dataset. OVRV is calibrated (Ceres) and
+// each learned model is trained once per seed; every model is then judged the same way on the test
+// split: closed loop (evaluate's protocol), one-step acceleration error and RDC violation rates.
+// Everything a plot needs is kept in the output folder: the model files (with their loss history),
+// the closed-loop traces and the per-point RDC derivatives.
+#include <algorithm>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <set>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <unistd.h>
+
+#include "calibrate/calibrate.h"
+#include "cli/cli_common.h"
+#include "cli/subcommand.h"
+#include "common/error.h"
+#include "data/dataset.h"
+#include "data/readers.h"
+#include "eval/closed_loop.h"
+#include "models/ovrv.h"
+#include "runtime/model_file.h"
+#include "runtime/net_model.h"
+#include "train/checkpoint.h"
+#include "train/net_loss.h"
+#include "train/rdc_analysis.h"
+#include "train/train_run.h"
+#include "train/windows.h"
+
+namespace racer::cli {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+constexpr int kCompareFormatVersion = 1;
+
+struct CompareOptions {
+  DataOptions data;
+  OutputOptions output;
+  std::string out_dir;
+  std::string seeds = "0,1,2";
+  std::string models = "ovrv,nn,pinn,racer,racer-past";
+  std::string ovrv_objective = "both";
+  NetSpec arch;
+  TrainConfig train;
+  int progress_every = 10;
+};
+
+volatile std::sig_atomic_t g_interrupted = 0;
+
+extern "C" void on_sigint(int) {
+  g_interrupted = 1;
+  static const char msg[] = "\nracer-train: interrupted: finishing the current batch and saving a checkpoint "
+                            "(Ctrl-C again to abort without one)\n";
+  const ssize_t unused = write(STDERR_FILENO, msg, sizeof msg - 1);
+  (void)unused;
+  std::signal(SIGINT, SIG_DFL);
+}
+
+int parse_link(const std::string& text) {
+  if (text.empty()) return 0;
+  try {
+    std::size_t used = 0;
+    const int link = std::stoi(text, &used);
+    if (used == text.size() && link >= 0) return link;
+  } catch (const std::exception&) {
+  }
+  throw InputError("", 0, "--link", "'" + text + "' is not a link number (0, 1, ...)");
+}
+
+std::vector<std::string> split_list(const std::string& text) {
+  std::vector<std::string> parts;
+  std::istringstream in(text);
+  std::string part;
+  while (std::getline(in, part, ',')) parts.push_back(part);
+  return parts;
+}
+
+std::vector<std::uint64_t> parse_seeds(const std::string& text) {
+  std::vector<std::uint64_t> seeds;
+  for (const auto& part : split_list(text)) {
+    try {
+      std::size_t used = 0;
+      if (part.empty() || part[0] == '-') throw std::invalid_argument(part);
+      const unsigned long long s = std::stoull(part, &used);
+      if (used != part.size()) throw std::invalid_argument(part);
+      if (std::find(seeds.begin(), seeds.end(), s) != seeds.end()) {
+        throw InputError("", 0, "--seeds", "seed " + part + " is listed twice");
+      }
+      seeds.push_back(s);
+    } catch (const InputError&) {
+      throw;
+    } catch (const std::exception&) {
+      throw InputError("", 0, "--seeds", "'" + text + "' is not a list of seeds like 0,1,2");
+    }
+  }
+  if (seeds.empty()) throw InputError("", 0, "--seeds", "no seed given");
+  return seeds;
+}
+
+std::vector<std::string> parse_models(const std::string& text) {
+  static const std::vector<std::string> known{"ovrv", "nn", "pinn", "racer", "racer-past"};
+  std::vector<std::string> models;
+  for (const auto& m : split_list(text)) {
+    if (std::find(known.begin(), known.end(), m) == known.end()) {
+      throw InputError("", 0, "--models", "unknown model '" + m + "' (choose from ovrv,nn,pinn,racer,racer-past)");
+    }
+    if (std::find(models.begin(), models.end(), m) != models.end()) {
+      throw InputError("", 0, "--models", "'" + m + "' is listed twice");
+    }
+    models.push_back(m);
+  }
+  if (models.empty()) throw InputError("", 0, "--models", "no model given");
+  return models;
+}
+
+// One row of the table: a calibrated OVRV (id ovrv_<objective>) or a trained net (id <model>_seed<k>).
+struct Run {
+  std::string id, model;
+  bool learned = false;
+  std::uint64_t seed = 0;
+  Objective objective = Objective::kAccel;
+  fs::path model_file, trace_file, rdc_file;
+  bool reused = false;
+  SplitMetrics test;
+  RdcReport rdc;
+  json training;  // nets: epochs, best epoch, times; OVRV: parameters and Ceres figures
+};
+
+// What a compare folder's results depend on, apart from the lists of models and seeds. compare.*
+// are rewritten without --force only when this matches (see the footer of --help).
+json compare_identity(const Trajectory& d, const CompareOptions& o, int k) {
+  return {{"data_fingerprint", fingerprint(d)},
+          {"rows", d.size()},
+          {"accel_interval_s", k * d.dt},
+          {"ovrv_objective", o.ovrv_objective},
+          {"arch",
+           {{"layers", o.arch.layers},
+            {"hidden", o.arch.hidden},
+            {"seq_len", o.arch.seq_len},
+            {"dense", o.arch.dense},
+            {"merge", o.arch.merge}}},
+          {"max_epochs", o.train.max_epochs},
+          {"patience", o.train.patience},
+          {"batch", o.train.batch},
+          {"lr", o.train.adam.lr},
+          {"threads", o.train.threads}};
+}
+
+// Why an existing net model file does not hold the run we would train ("" when it does).
+std::string net_mismatch(const json& meta, const Trajectory& d, const TrainRunOptions& r) {
+  try {
+    if (meta.at("data").at("fingerprint") != fingerprint(d)) return "it was trained on different data";
+    if (std::abs(meta.at("data").at("accel_interval").get<double>() - r.accel_interval_s) > 1e-9) {
+      return "its acceleration interval differs";
+    }
+    const json& t = meta.at("training");
+    const json& s = t.at("spec");
+    const std::vector<std::pair<std::string, bool>> checks{
+        {"model", t.at("model") == r.model},
+        {"seed", t.at("seed").get<std::uint64_t>() == r.train.seed},
+        {"threads", t.at("threads") == r.train.threads},
+        {"batch", t.at("batch") == r.train.batch},
+        {"lr", t.at("lr").get<double>() == r.train.adam.lr},
+        {"patience", t.at("patience") == r.train.patience},
+        {"epochs", t.at("max_epochs") == r.train.max_epochs},
+        {"layers", s.at("layers") == r.arch.layers},
+        {"hidden", s.at("hidden") == r.arch.hidden},
+        {"seq", s.at("seq_len") == r.arch.seq_len},
+        {"dense", s.at("dense") == r.arch.dense},
+        {"merge", s.at("merge") == r.arch.merge}};
+    for (const auto& [name, ok] : checks) {
+      if (!ok) return "its --" + name + " differs";
+    }
+    const json& loss = t.at("loss");
+    if (loss.contains("alpha") && loss.at("alpha").get<double>() != r.train.loss.alpha) return "its PINN alpha differs";
+    if (loss.contains("lambda") &&
+        loss.at("lambda") != json::array({r.train.loss.lambda[0], r.train.loss.lambda[1], r.train.loss.lambda[2]})) {
+      return "its RACER lambda differs";
+    }
+    if (!meta.contains("history") || !meta.at("history").is_array()) return "it has no training history";
+  } catch (const json::exception& e) {
+    return std::string("its metadata is not what racer-train train writes (") + e.what() + ")";
+  }
+  return "";
+}
+
+std::string ovrv_mismatch(const json& meta, const Trajectory& d, Objective obj, double accel_interval_s) {
+  try {
+    if (meta.at("data").at("fingerprint") != fingerprint(d)) return "it was calibrated on different data";
+    const json& t = meta.at("training");
+    if (t.at("objective") != to_string(obj)) return "its objective differs";
+    if (std::abs(t.at("accel_interval_s").get<double>() - accel_interval_s) > 1e-9) {
+      return "its acceleration interval differs";
+    }
+  } catch (const json::exception& e) {
+    return std::string("its metadata is not what compare writes (") + e.what() + ")";
+  }
+  return "";
+}
+
+[[noreturn]] void refuse_stale(const fs::path& file, const std::string& why) {
+  throw InputError(file.string(), 0, "",
+                   "exists but does not match this comparison (" + why +
+                       "); use another --out folder, or --force to retrain everything");
+}
+
+// The per-point RDC derivatives and the predicted acceleration at the test windows, as CSV.
+std::string rdc_csv(const Trajectory& d, const std::vector<std::size_t>& ends, const Eigen::VectorXd& pred,
+                    const std::vector<double>& a, const Eigen::MatrixXd& phy, const Eigen::MatrixXd& total,
+                    const Eigen::MatrixXd& window) {
+  std::string out =
+      "time_s,row,speed_mps,spacing_m,rel_speed_mps,pred_accel_mps2,true_accel_mps2,"
+      "dadv_phy,dads_phy,dadr_phy,dadv_total,dads_total,dadr_total,dadv_window,dads_window,dadr_window\n";
+  char buf[512];
+  for (std::size_t i = 0; i < ends.size(); ++i) {
+    const std::size_t t = ends[i];
+    const auto ii = static_cast<Eigen::Index>(i);
+    std::snprintf(buf, sizeof buf, "%.3f,%zu,%.6g,%.6g,%.6g,%.9g,%.9g", d.t[t], t, d.v[t], d.s[t], d.vl[t] - d.v[t],
+                  pred(ii), a[t]);
+    out += buf;
+    for (const Eigen::MatrixXd* m : {&phy, &total, &window}) {
+      for (Eigen::Index c = 0; c < 3; ++c) {
+        std::snprintf(buf, sizeof buf, ",%.9g", (*m)(ii, c));
+        out += buf;
+      }
+    }
+    out += "\n";
+  }
+  return out;
+}
+
+struct Context {
+  const CompareOptions& o;
+  const Trajectory& d;
+  int k;
+  std::vector<double> a;
+  SplitRows split;
+};
+
+// Closed loop (with the trace) and one-step error on the test split, and the trace file.
+void judge(const Context& c, const CarFollowingModel& model, Run& run) {
+  ClosedLoopOptions eopt;
+  eopt.keep_trace = true;
+  run.test = evaluate_split(model, c.d, c.a, c.k, "test", c.split.val_end, c.split.n, eopt);
+  // Derived from the model file, so regenerated on every run (see --help).
+  write_file_atomically(run.trace_file, trace_csv(run.test.closed_loop.trace), Overwrite::kYes);
+  run.test.closed_loop.trace.clear();
+}
+
+// The options `train` gets for a learned run (also what an existing model file must match).
+TrainRunOptions train_options(const Context& c, const Run& run) {
+  TrainRunOptions r;
+  r.model = run.model;
+  r.arch = c.o.arch;
+  r.train = c.o.train;
+  r.train.seed = run.seed;
+  r.accel_interval_s = c.k * c.d.dt;
+  r.out = run.model_file;
+  r.force = c.o.output.force;
+  r.log = &std::cerr;
+  r.tty = isatty(STDERR_FILENO) == 1;
+  r.progress_every = c.o.progress_every;
+  r.should_stop = [] { return g_interrupted != 0; };
+  r.created_by = "racer-train compare";
+  return r;
+}
+
+// Before any work: is there a model file to reuse? A file that exists but holds another model
+// than this run would make is an error (never silently replaced without --force).
+void check_reuse(const Context& c, Run& run) {
+  run.reused = false;
+  if (c.o.output.force || !fs::exists(run.model_file)) return;
+  const LoadedModel loaded = load_model(run.model_file);
+  std::string why;
+  if (run.learned) {
+    if (!dynamic_cast<const NetModel*>(loaded.model.get())) {
+      why = "it is a " + loaded.model->kind() + " model";
+    } else {
+      why = net_mismatch(loaded.meta, c.d, train_options(c, run));
+    }
+  } else {
+    why = loaded.model->kind() != "ovrv" ? "it is a " + loaded.model->kind() + " model"
+                                         : ovrv_mismatch(loaded.meta, c.d, run.objective, c.k * c.d.dt);
+  }
+  if (!why.empty()) refuse_stale(run.model_file, why);
+  run.reused = true;
+}
+
+void run_ovrv(const Context& c, Run& run) {
+  std::unique_ptr<CarFollowingModel> model;
+  const double interval = c.k * c.d.dt;
+  if (run.reused) {
+    LoadedModel loaded = load_model(run.model_file);
+    std::cerr << "compare: " << run.id << ": reusing " << run.model_file.string() << " (same data and settings)\n";
+    run.training = loaded.meta["training"];
+    run.training["params"] = loaded.model->params_json();
+    model = std::move(loaded.model);
+  } else {
+    std::cerr << "compare: " << run.id << ": calibrating OVRV with the " << to_string(run.objective)
+              << " objective on the train rows\n";
+    const CalibrationResult cal = calibrate("ovrv", run.objective, c.d, c.a, c.k, 0, c.split.train_end);
+    run.training = {{"method", "ceres"},
+                    {"objective", to_string(run.objective)},
+                    {"integrator", "paper"},
+                    {"accel_interval_s", interval},
+                    {"train_rows", {0, c.split.train_end}},
+                    {"cost", cal.cost},
+                    {"rmse", cal.rmse},
+                    {"iterations", cal.iterations},
+                    {"seconds", cal.seconds}};
+    const json meta{{"created_by", "racer-train compare 0.1.0"},
+                    {"data",
+                     {{"source", c.d.source}, {"fingerprint", fingerprint(c.d)}, {"rows", c.d.size()}, {"dt", c.d.dt}}},
+                    {"training", run.training}};
+    save_model(run.model_file, *cal.model, meta, Overwrite::kYes);
+    run.training["params"] = cal.model->params_json();
+    model = cal.model->clone();
+  }
+  judge(c, *model, run);
+  // OVRV is memoryless and linear: its derivatives are the constants (-k1 tau, k1, k2) everywhere,
+  // and phy, total and window coincide. Exact, so the strict sign tests are not fooled by rounding.
+  const auto* ovrv = dynamic_cast<const OvrvModel*>(model.get());
+  if (!ovrv) throw InputError(run.model_file.string(), 0, "", "not an OVRV model");
+  const OvrvParams& p = ovrv->params();
+  const std::vector<std::size_t> ends = window_ends(c.a, c.split.val_end, c.split.n, 1, c.k);
+  if (ends.empty()) throw InputError(c.d.source, 0, "", "the test split has no row with an acceleration target");
+  const auto n = static_cast<Eigen::Index>(ends.size());
+  Eigen::MatrixXd der(n, 3);
+  Eigen::VectorXd pred(n);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const std::size_t t = ends[static_cast<std::size_t>(i)];
+    der.row(i) << -p.k1 * p.tau, p.k1, p.k2;
+    pred(i) = ovrv_acceleration(p.k1, p.k2, p.eta, p.tau, c.d.s[t], c.d.v[t], c.d.vl[t] - c.d.v[t]);
+  }
+  run.rdc.phy = run.rdc.total = run.rdc.window = rdc_rates(der);
+  write_file_atomically(run.rdc_file, rdc_csv(c.d, ends, pred, c.a, der, der, der), Overwrite::kYes);
+}
+
+// Returns false when interrupted (a checkpoint was saved).
+bool run_net(const Context& c, Run& run) {
+  TrainRunOptions r = train_options(c, run);
+  const fs::path ckpt = checkpoint_path(run.model_file);
+  if (run.reused) {
+    std::cerr << "compare: " << run.id << ": reusing " << run.model_file.string() << " (same data and settings)\n";
+  } else {
+    // A checkpoint must match this run's settings to be resumed; run_training checks that.
+    r.resume = !c.o.output.force && fs::exists(ckpt);
+    std::cerr << "compare: " << run.id << ": "
+              << (r.resume ? "resuming the interrupted training from " + ckpt.string() : std::string("training"))
+              << "\n";
+    const TrainRunResult res = run_training(c.d, r);
+    if (res.reason == StopReason::kInterrupted) return false;
+  }
+  const LoadedModel loaded = load_model(run.model_file);
+  const auto* net = dynamic_cast<const NetModel*>(loaded.model.get());
+  if (!net) throw InputError(run.model_file.string(), 0, "", "not a network model");
+  const json& t = loaded.meta["training"];
+  run.training = {{"epochs", t["epochs"]},
+                  {"best_epoch", t["best_epoch"]},
+                  {"best_val_loss", t["best_val_loss"]},
+                  {"stop_reason", t["stop_reason"]},
+                  {"s_per_epoch", t["s_per_epoch"]},
+                  {"train_total_s", t["train_total_s"]},
+                  {"threads", t["threads"]}};
+  judge(c, *net, run);
+
+  // The test windows of this network (its own history length; the normalisation it was trained
+  // with is inside its spec, and the windows are in physical units, so a scratch spec is enough).
+  NetSpec scratch = net->spec();
+  const TrainingData data = prepare_training_data(c.d, r.accel_interval_s, scratch, nullptr);
+  const NetBatch& pts = data.test.batch;
+  const Eigen::MatrixXd phy = net_input_derivatives(net->spec(), net->weights(), pts, InputDerivative::kPhy);
+  const Eigen::MatrixXd total = net_input_derivatives(net->spec(), net->weights(), pts, InputDerivative::kTotal);
+  const Eigen::MatrixXd window = net_input_derivatives(net->spec(), net->weights(), pts, InputDerivative::kWindow);
+  run.rdc = {rdc_rates(phy), rdc_rates(total), rdc_rates(window)};
+  const Eigen::VectorXd pred = net_predict(net->spec(), net->weights(), pts);
+  write_file_atomically(run.rdc_file, rdc_csv(c.d, data.test.ends, pred, c.a, phy, total, window), Overwrite::kYes);
+  return true;
+}
+
+// ---- the table ----------------------------------------------------------------------------------
+
+struct Column {
+  std::string name;
+  std::function<double(const Run&)> get;
+  int digits;
+};
+
+const std::vector<Column>& columns() {
+  static const std::vector<Column> cols{
+      {"1-step a", [](const Run& r) { return r.test.one_step_accel_rmse; }, 4},
+      {"CL a", [](const Run& r) { return r.test.closed_loop.accel_rmse; }, 4},
+      {"CL v", [](const Run& r) { return r.test.closed_loop.speed_rmse; }, 4},
+      {"CL s", [](const Run& r) { return r.test.closed_loop.spacing_rmse; }, 3},
+      {"phy dv>0", [](const Run& r) { return r.rdc.phy.dv_pct; }, 1},
+      {"phy ds<0", [](const Run& r) { return r.rdc.phy.ds_pct; }, 1},
+      {"phy dr<0", [](const Run& r) { return r.rdc.phy.dr_pct; }, 1},
+      {"tot dv>0", [](const Run& r) { return r.rdc.total.dv_pct; }, 1},
+      {"tot ds<0", [](const Run& r) { return r.rdc.total.ds_pct; }, 1},
+      {"tot dr<0", [](const Run& r) { return r.rdc.total.dr_pct; }, 1},
+      {"win dv>0", [](const Run& r) { return r.rdc.window.dv_pct; }, 1},
+      {"win ds<0", [](const Run& r) { return r.rdc.window.ds_pct; }, 1},
+      {"win dr<0", [](const Run& r) { return r.rdc.window.dr_pct; }, 1},
+      {"epochs", [](const Run& r) { return r.learned ? r.training["epochs"].get<double>() : NAN; }, 0},
+      {"best", [](const Run& r) { return r.learned ? r.training["best_epoch"].get<double>() : NAN; }, 0},
+      {"time s",
+       [](const Run& r) {
+         return r.learned ? r.training["train_total_s"].get<double>() : r.training.value("seconds", NAN);
+       },
+       2},
+  };
+  return cols;
+}
+
+std::string cell(double x, int digits) { return std::isnan(x) ? "-" : fmt(x, digits); }
+
+std::string crash_text(const Run& r) {
+  return r.test.closed_loop.crash ? "YES t=" + fmt(r.test.closed_loop.crash_time_s, 1) + "s" : "no";
+}
+
+struct Stat {
+  double mean = NAN, sd = NAN;
+};
+Stat stat(const std::vector<double>& x) {
+  Stat s;
+  if (x.empty()) return s;
+  double sum = 0;
+  for (double v : x) sum += v;
+  s.mean = sum / static_cast<double>(x.size());
+  if (x.size() > 1) {
+    double ss = 0;
+    for (double v : x) ss += (v - s.mean) * (v - s.mean);
+    s.sd = std::sqrt(ss / static_cast<double>(x.size() - 1));
+  }
+  return s;
+}
+
+// Groups of rows summarised together: a learned model over its seeds; each OVRV objective alone.
+std::vector<std::pair<std::string, std::vector<const Run*>>> groups(const std::vector<Run>& runs) {
+  std::vector<std::pair<std::string, std::vector<const Run*>>> g;
+  for (const Run& r : runs) {
+    const std::string key = r.learned ? r.model : r.id;
+    auto it = std::find_if(g.begin(), g.end(), [&](const auto& e) { return e.first == key; });
+    if (it == g.end()) {
+      g.push_back({key, {}});
+      it = g.end() - 1;
+    }
+    it->second.push_back(&r);
+  }
+  return g;
+}
+
+std::string markdown(const std::vector<Run>& runs, const Trajectory& d, const Context& c) {
+  std::ostringstream md;
+  const auto& cols = columns();
+  md << "# racer-train compare\n\n"
+     << "- data: `" << d.source << "` (fingerprint " << fingerprint(d) << ", " << d.size() << " rows, dt " << d.dt
+     << " s), acceleration target over " << fmt(c.k * d.dt, 2) << " s\n"
+     << "- split: train rows [0, " << c.split.train_end << "), validation [" << c.split.train_end << ", "
+     << c.split.val_end << "), test [" << c.split.val_end << ", " << c.split.n << ")\n"
+     << "- nets: " << c.o.arch.layers << "x" << c.o.arch.hidden << " LSTM, seq " << c.o.arch.seq_len << ", dense "
+     << c.o.arch.dense << ", merge " << c.o.arch.merge << "; up to " << c.o.train.max_epochs << " epochs, patience "
+     << c.o.train.patience << ", batch " << c.o.train.batch << ", lr " << c.o.train.adam.lr << ", "
+     << c.o.train.threads << " thread(s)\n\n"
+     << "All numbers are on the test split. RMSE: one-step (true history) acceleration m/s^2, closed-loop (CL)\n"
+     << "acceleration m/s^2, speed m/s, spacing m; a crash is a simulated spacing <= 0 (the run carries on,\n"
+     << "so its RMSEs still count). RDC: % of test points violating da/dv<=0, da/ds>=0, da/dr>=0 for the\n"
+     << "derivative w.r.t. X_phy (phy), the current state (tot) and the whole window (win). time: training\n"
+     << "wall time (nets; summed over sessions) or Ceres calibration time (OVRV).\n\n## Every run\n\n";
+  md << "| run | seed | crash |";
+  for (const auto& col : cols) md << " " << col.name << " |";
+  md << "\n|---|---|---|";
+  for (std::size_t i = 0; i < cols.size(); ++i) md << "---:|";
+  md << "\n";
+  for (const Run& r : runs) {
+    md << "| " << r.id << " | " << (r.learned ? std::to_string(r.seed) : "-") << " | " << crash_text(r) << " |";
+    for (const auto& col : cols) md << " " << cell(col.get(r), col.digits) << " |";
+    md << "\n";
+  }
+  md << "\n## Mean ± sd over seeds\n\n(sd: sample standard deviation; '-' with a single seed)\n\n";
+  md << "| model | runs | crashes |";
+  for (const auto& col : cols) md << " " << col.name << " |";
+  md << "\n|---|---|---|";
+  for (std::size_t i = 0; i < cols.size(); ++i) md << "---:|";
+  md << "\n";
+  for (const auto& [name, members] : groups(runs)) {
+    int crashes = 0;
+    for (const Run* r : members) crashes += r->test.closed_loop.crash ? 1 : 0;
+    md << "| " << name << " | " << members.size() << " | " << crashes << "/" << members.size() << " |";
+    for (const auto& col : cols) {
+      std::vector<double> x;
+      for (const Run* r : members) {
+        const double v = col.get(*r);
+        if (!std::isnan(v)) x.push_back(v);
+      }
+      const Stat s = stat(x);
+      md << " " << cell(s.mean, col.digits) << (std::isnan(s.sd) ? "" : " ± " + fmt(s.sd, col.digits)) << " |";
+    }
+    md << "\n";
+  }
+  return md.str();
+}
+
+json run_json(const Run& r, const fs::path& dir) {
+  auto rel = [&](const fs::path& p) { return fs::relative(p, dir).string(); };
+  json j{{"id", r.id},
+         {"model", r.model},
+         {"seed", r.learned ? json(r.seed) : json(nullptr)},
+         {"objective", r.learned ? json(nullptr) : json(to_string(r.objective))},
+         {"model_file", rel(r.model_file)},
+         {"trace_file", rel(r.trace_file)},
+         {"rdc_file", rel(r.rdc_file)},
+         {"reused", r.reused},
+         {"test", to_json(r.test)},
+         {"rdc_test", to_json(r.rdc)},
+         {(r.learned ? "training" : "calibration"), r.training}};
+  return j;
+}
+
+json summary_json(const std::vector<Run>& runs) {
+  json out = json::array();
+  for (const auto& [name, members] : groups(runs)) {
+    json mean, sd;
+    int crashes = 0;
+    for (const Run* r : members) crashes += r->test.closed_loop.crash ? 1 : 0;
+    for (const auto& col : columns()) {
+      std::vector<double> x;
+      for (const Run* r : members) {
+        const double v = col.get(*r);
+        if (!std::isnan(v)) x.push_back(v);
+      }
+      const Stat s = stat(x);
+      mean[col.name] = std::isnan(s.mean) ? json(nullptr) : json(s.mean);
+      sd[col.name] = std::isnan(s.sd) ? json(nullptr) : json(s.sd);
+    }
+    out.push_back({{"model", name}, {"runs", members.size()}, {"crashes", crashes}, {"mean", mean}, {"sd", sd}});
+  }
+  return out;
+}
+
+// Without --force, compare.* may only be replaced by a continuation of the same comparison: same
+// data and settings, and every run it reported still in the new table.
+void check_compare_outputs(const fs::path& dir, const json& identity, const std::vector<std::string>& ids,
+                           bool force) {
+  if (force) return;
+  const fs::path js = dir / "compare.json", md = dir / "compare.md";
+  if (!fs::exists(js)) {
+    check_can_write(md, Overwrite::kNo);  // a compare.md without its JSON is not ours to replace
+    return;
+  }
+  json old;
+  try {
+    old = json::parse(read_file(js));
+  } catch (const json::exception&) {
+    throw InputError(js.string(), 0, "", "exists and is not a compare result; use --force to replace it");
+  }
+  if (!old.is_object() || old.value("identity", json()) != identity) {
+    throw InputError(js.string(), 0, "",
+                     "exists from a comparison with other data or settings; use another --out folder, or --force "
+                     "to redo everything");
+  }
+  for (const auto& run : old.value("runs", json::array())) {
+    const std::string id = run.value("id", "");
+    if (std::find(ids.begin(), ids.end(), id) == ids.end()) {
+      throw InputError(js.string(), 0, "",
+                       "reports run '" + id + "', which this command would drop from the table; list its model "
+                       "and seed again, or use --force");
+    }
+  }
+}
+
+int run_compare(const CompareOptions& o) {
+  const std::vector<std::uint64_t> seeds = parse_seeds(o.seeds);
+  const std::vector<std::string> models = parse_models(o.models);
+  const Trajectory d = read_trajectory(o.data.path, {}, parse_link(o.data.pair));
+  const int k = target_steps(d, o.data.accel_interval_s);
+  const fs::path dir = o.out_dir;
+  const Context c{o, d, k, target_acceleration(d, k), chronological_split(d.size())};
+
+  std::vector<Run> runs;
+  for (const auto& m : models) {
+    if (m == "ovrv") {
+      std::vector<Objective> objs;
+      if (o.ovrv_objective != "trajectory") objs.push_back(Objective::kAccel);
+      if (o.ovrv_objective != "accel") objs.push_back(Objective::kTrajectory);
+      for (Objective obj : objs) {
+        Run r;
+        r.model = "ovrv";
+        r.objective = obj;
+        r.id = "ovrv_" + to_string(obj);
+        runs.push_back(r);
+      }
+    } else {
+      for (std::uint64_t s : seeds) {
+        Run r;
+        r.model = m;
+        r.learned = true;
+        r.seed = s;
+        r.id = m + "_seed" + std::to_string(s);
+        runs.push_back(r);
+      }
+    }
+  }
+  std::vector<std::string> ids;
+  for (Run& r : runs) {
+    ids.push_back(r.id);
+    r.model_file = dir / "models" / (r.id + ".json");
+    r.trace_file = dir / "traces" / (r.id + ".csv");
+    r.rdc_file = dir / "rdc" / (r.id + ".csv");
+  }
+  const json identity = compare_identity(d, o, k);
+
+  // Refuse before any work.
+  if (fs::exists(dir) && !fs::is_directory(dir)) throw InputError(dir.string(), 0, "--out", "is not a folder");
+  check_compare_outputs(dir, identity, ids, o.output.force);
+  if (!o.output.json_path.empty() && o.output.json_path != "-" && !o.output.force &&
+      fs::exists(o.output.json_path)) {
+    // The --json copy follows compare.json's rule: replaced without --force only by the same comparison.
+    json old;
+    try {
+      old = json::parse(read_file(o.output.json_path));
+    } catch (const json::exception&) {
+    }
+    if (!old.is_object() || old.value("identity", json()) != identity) {
+      check_can_write(o.output.json_path, Overwrite::kNo);
+    }
+  }
+  for (Run& r : runs) check_reuse(c, r);
+  for (const char* sub : {"models", "traces", "rdc"}) {
+    std::error_code ec;
+    fs::create_directories(dir / sub, ec);
+    if (ec) throw InputError((dir / sub).string(), 0, "--out", "cannot create the folder: " + ec.message());
+  }
+
+  g_interrupted = 0;
+  std::signal(SIGINT, on_sigint);
+  std::size_t i = 0;
+  for (Run& r : runs) {
+    ++i;
+    std::cerr << "compare: [" << i << "/" << runs.size() << "] " << r.id << "\n";
+    if (r.learned) {
+      if (!run_net(c, r)) {
+        std::signal(SIGINT, SIG_DFL);
+        std::cerr << "racer-train: compare interrupted during " << r.id << "; its checkpoint and the finished models "
+                  << "are kept in " << (dir / "models").string() << "\n  continue with the same command (without "
+                  << "--force)\n";
+        return 130;
+      }
+    } else {
+      run_ovrv(c, r);
+    }
+    const auto& cl = r.test.closed_loop;
+    std::cerr << "compare: " << r.id << ": test CL RMSE a/v/s " << fmt(cl.accel_rmse, 4) << " / "
+              << fmt(cl.speed_rmse, 4) << " / " << fmt(cl.spacing_rmse, 3) << ", crash " << crash_text(r)
+              << ", RDC phy % " << fmt(r.rdc.phy.dv_pct, 1) << "/" << fmt(r.rdc.phy.ds_pct, 1) << "/"
+              << fmt(r.rdc.phy.dr_pct, 1) << "\n";
+    if (g_interrupted) {
+      std::signal(SIGINT, SIG_DFL);
+      std::cerr << "racer-train: compare interrupted after " << r.id << "; continue with the same command\n";
+      return 130;
+    }
+  }
+  std::signal(SIGINT, SIG_DFL);
+
+  json runs_json = json::array();
+  for (const Run& r : runs) runs_json.push_back(run_json(r, dir));
+  json settings = identity;
+  settings["models"] = models;
+  settings["seeds"] = seeds;
+  const json doc{{"command", "compare"},
+                 {"version", kCompareFormatVersion},
+                 {"data", {{"source", d.source}, {"fingerprint", fingerprint(d)}, {"rows", d.size()}, {"dt", d.dt}}},
+                 {"accel_interval_s", k * d.dt},
+                 {"split", {{"train_end", c.split.train_end}, {"val_end", c.split.val_end}, {"n", c.split.n}}},
+                 {"identity", identity},
+                 {"settings", settings},
+                 {"runs", runs_json},
+                 {"summary", summary_json(runs)}};
+  const std::string md = markdown(runs, d, c);
+  // compare.md first: compare.json is what marks the folder as a finished comparison.
+  write_file_atomically(dir / "compare.md", md, Overwrite::kYes);
+  write_file_atomically(dir / "compare.json", doc.dump(1) + "\n", Overwrite::kYes);
+  std::cout << md;
+  std::cerr << "compare: wrote " << (dir / "compare.md").string() << " and " << (dir / "compare.json").string()
+            << "\n";
+  if (o.output.json_path == "-") {
+    std::cout << doc.dump(1) << "\n";
+  } else if (!o.output.json_path.empty()) {
+    write_file_atomically(o.output.json_path, doc.dump(1) + "\n", Overwrite::kYes);
+  }
+  return 0;
+}
+
+const Subcommand kCompare{
+    "compare",
+    "Calibrate OVRV and train NN/PINN/RACER over several seeds on one dataset; the paper's table",
+    [](CLI::App& app) {
+      auto o = std::make_shared<CompareOptions>();
+      add_data_options(app, o->data);
+      app.add_option("--out", o->out_dir,
+                     "Output folder: compare.md, compare.json, models/, traces/, rdc/ (see below)")
+          ->required();
+      app.add_option("--seeds", o->seeds, "Seeds of the learned models, comma separated")->capture_default_str();
+      app.add_option("--models", o->models, "Models to compare, comma separated, from ovrv,nn,pinn,racer,racer-past")
+          ->capture_default_str();
+      app.add_option("--ovrv-objective", o->ovrv_objective,
+                     "OVRV calibration objective: accel (the paper's), trajectory, or both (one row each)")
+          ->check(CLI::IsMember({"accel", "trajectory", "both"}))
+          ->capture_default_str();
+      app.add_option("--layers", o->arch.layers, "Stacked LSTM layers")->capture_default_str();
+      app.add_option("--hidden", o->arch.hidden, "LSTM hidden size")->capture_default_str();
+      app.add_option("--seq", o->arch.seq_len, "History window length in steps")->capture_default_str();
+      app.add_option("--dense", o->arch.dense, "Width of the sequence and X_phy dense branches")->capture_default_str();
+      app.add_option("--merge", o->arch.merge, "Width of the merge layer")->capture_default_str();
+      app.add_option("--epochs", o->train.max_epochs, "Maximum epochs")->capture_default_str();
+      app.add_option("--patience", o->train.patience, "Early stopping patience (epochs)")->capture_default_str();
+      app.add_option("--batch", o->train.batch, "Mini-batch size")->capture_default_str();
+      app.add_option("--lr", o->train.adam.lr, "Adam learning rate")->capture_default_str();
+      app.add_option("--threads", o->train.threads, "Training threads per batch")->capture_default_str();
+      app.add_option("--progress-every", o->progress_every,
+                     "When stderr is not a terminal: print the progress line every N epochs")
+          ->capture_default_str();
+      app.add_option("--json", o->output.json_path, "Also write compare.json's content to this file ('-' = stdout)");
+      app.add_flag("--force", o->output.force,
+                   "Retrain and recalibrate everything and replace every output in the folder");
+      app.footer(
+          "Runs: ovrv_accel / ovrv_trajectory (Ceres, on the train rows) and <model>_seed<k> for each\n"
+          "learned model and seed; each is judged on the test split as 'evaluate' does, plus its RDC\n"
+          "violation rates at the test windows.\n"
+          "Files in --out: models/<run>.json (model files; nets keep their loss history in meta),\n"
+          "traces/<run>.csv (closed-loop trace), rdc/<run>.csv (per-point derivatives, for plots),\n"
+          "compare.md (the table, also printed) and compare.json.\n"
+          "Resuming: a model file that already exists is reused, not retrained, when it matches the data\n"
+          "and settings (a mismatch is an error, never silently replaced); an interrupted training\n"
+          "(Ctrl-C) continues from its checkpoint. So a stopped compare continues with the same command.\n"
+          "Overwriting: without --force, compare.md/compare.json are only replaced by a run of the same\n"
+          "data and settings that keeps every run they list (adding seeds or models is fine); traces/\n"
+          "and rdc/ are regenerated from the model files each time. --force redoes everything.\n"
+          "Plots: scripts/plot_compare.py DIR.");
+      return std::function<int()>([o] { return run_compare(*o); });
+    },
+    /*order=*/50};
+
+}  // namespace
+}  // namespace racer::cli
