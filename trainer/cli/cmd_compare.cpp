@@ -262,6 +262,8 @@ TrainRunOptions train_options(const Context& c, const Run& run) {
   r.arch = c.o.arch;
   r.train = c.o.train;
   r.train.seed = run.seed;
+  // As `train` does by default: float is as accurate here and about 2.5x faster (bench_train.sh).
+  r.train.loss.precision = Precision::kFloat;
   r.accel_interval_s = c.k * c.d.dt;
   r.out = run.model_file;
   r.force = c.o.output.force;
