@@ -18,6 +18,8 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
   }
   const double dt = o.common.session.step_length_s;
   const Scenario sc = build_bottleneck(o.common.work_dir / "scenario", o.road, o.common.type, o.common.netconvert);
+  const MixedTraffic& mix = o.common.mixed;
+  const std::vector<bool> equipped = apply_mixed_flow(sc, o.common.type, mix, o.road);
   SessionOptions so = o.common.session;
   so.net_file = sc.net_file;
   so.route_files = {sc.route_file};
@@ -55,17 +57,23 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
     for (const auto& id : api.departed_ids()) {
       ++inserted;
       active.push_back(id);
-      credit += o.controlled_share;
-      const bool controlled = ctl && credit >= 1.0 - 1e-9;
-      if (controlled) {
-        credit -= 1.0;
-        ctl->add(api, id, Mode::kControlled);
+      bool controlled = false, is_equipped = true;
+      if (mix.enabled) {
+        // The route file typed every vehicle by the seeded assignment; the model takes the equipped.
+        const std::size_t n = flow_index(id);
+        is_equipped = n < equipped.size() && equipped[n];
+        controlled = ctl && is_equipped;
+      } else {
+        credit += o.controlled_share;
+        controlled = ctl && credit >= 1.0 - 1e-9;
+        if (controlled) credit -= 1.0;
       }
+      if (controlled) ctl->add(api, id, Mode::kControlled);
       if (o.common.record) {
         trace_of[id] = traces.size();
         traces.push_back({});
         traces.back().id = id;
-        traces.back().role = controlled ? "controlled" : "sumo";
+        traces.back().role = controlled ? "controlled" : !mix.enabled ? "sumo" : is_equipped ? "equipped" : "human";
       }
     }
     if (ctl) ctl->step(api);
@@ -97,7 +105,12 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
   m["road"] = {{"length_m", sc.route_length_m}, {"neck_start_m", o.road.neck_start_m}, {"neck_end_m", o.road.neck_end_m},
                {"speed_limit_mps", o.road.speed_limit}, {"neck_speed_limit_mps", o.road.neck_speed_limit},
                {"demand_veh_per_h", o.road.vehicles_per_hour}};
-  m["controlled_share"] = model ? o.controlled_share : 0.0;
+  if (mix.enabled) {
+    m["equipped_share"] = mix.share;
+    m["human_model"] = mix.human_model;
+    m["human_sigma"] = mix.sigma;
+  }
+  m["controlled_share"] = model ? (mix.enabled ? mix.share : o.controlled_share) : 0.0;
   m["inserted"] = inserted;
   m["dt_s"] = dt;
   m["steps"] = res.steps;

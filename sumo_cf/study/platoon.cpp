@@ -75,6 +75,14 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   road.speed_limit = std::max(40.0, o.common.type.max_speed);
   road.detector_pos_m = x0 + 0.5 * travel;
   const Scenario sc = build_straight(o.common.work_dir / "scenario", road, o.common.type, placements, o.common.netconvert);
+  // Mixed traffic: the leader is always scripted; the assignment covers the followers.
+  const MixedTraffic& mix = o.common.mixed;
+  std::vector<bool> equipped{true};
+  for (bool e : mix.assignment(n)) equipped.push_back(e);
+  {
+    std::vector<std::string> follower_ids(ids.begin() + 1, ids.end());
+    apply_mixed_vehicles(sc, o.common.type, mix, follower_ids, std::vector<bool>(equipped.begin() + 1, equipped.end()));
+  }
 
   SessionOptions so = o.common.session;
   so.net_file = sc.net_file;
@@ -96,7 +104,9 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
     co.envelope = o.common.envelope;
     co.warn = o.common.warn;
     ctl = std::make_unique<Controller>(*model, co);
-    for (std::size_t i = 1; i < ids.size(); ++i) ctl->add(api, ids[i], Mode::kScripted);
+    for (std::size_t i = 1; i < ids.size(); ++i) {
+      if (equipped[i]) ctl->add(api, ids[i], Mode::kScripted);
+    }
   }
   const auto warmup_rows = static_cast<std::size_t>(std::llround(std::max(0.0, o.warmup_s) / dt));
 
@@ -104,7 +114,10 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   std::vector<VehicleTrace> traces(ids.size());
   for (std::size_t i = 0; i < ids.size(); ++i) {
     traces[i].id = ids[i];
-    traces[i].role = i == 0 ? "leader" : (model ? "controlled" : "sumo");
+    traces[i].role = i == 0 ? "leader"
+                     : !mix.enabled ? (model ? "controlled" : "sumo")
+                     : !equipped[i] ? "human"
+                     : model ? "controlled" : "equipped";
   }
   DetectorCounter detector(sc.detectors.front());
   const auto start = std::chrono::steady_clock::now();
@@ -115,10 +128,13 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
       // command issued at row k acts at row k+1, so the model's first command is issued at row
       // warmup_rows - 1, exactly where the evaluator's rollout starts (eval/rollout.h).
       if (k + 1 == std::max<std::size_t>(warmup_rows, 1)) {
-        for (std::size_t i = 1; i < ids.size(); ++i) ctl->set_mode(ids[i], Mode::kControlled);
+        for (std::size_t i = 1; i < ids.size(); ++i) {
+          if (equipped[i]) ctl->set_mode(ids[i], Mode::kControlled);
+        }
       }
       if (k + 1 < warmup_rows && k + 1 < rows) {
         for (std::size_t i = 1; i < ids.size(); ++i) {
+          if (!equipped[i]) continue;
           const bool in_ref = ref && i - 1 < ref->followers();
           ctl->set_scripted_speed(ids[i], in_ref ? ref->speed[i][k + 1] : v0[i]);
         }
@@ -132,7 +148,7 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
         if (i == 0) {
           v = api.speed(ids[0]);
           mode = 0;
-        } else if (ctl) {
+        } else if (ctl && ctl->has(ids[i])) {
           const auto& cv = ctl->vehicle(ids[i]);
           v = cv.state.v;
           mode = cv.mode == Mode::kScripted ? 0 : cv.mode == Mode::kControlled ? 1 : 2;
@@ -168,6 +184,11 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   m["model"] = model ? model->kind() : "sumo:" + o.common.type.car_follow_model;
   m["leader"] = prof.source;
   m["followers"] = o.followers;
+  if (mix.enabled) {
+    m["equipped"] = static_cast<std::size_t>(std::count(equipped.begin() + 1, equipped.end(), true));
+    m["human_model"] = mix.human_model;
+    m["human_sigma"] = mix.sigma;
+  }
   m["dt_s"] = dt;
   m["steps"] = res.steps;
   m["duration_s"] = dt * static_cast<double>(res.steps);

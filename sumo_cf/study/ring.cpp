@@ -38,6 +38,12 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
   // The real lane lengths differ from the drawn quarter circles by millimetres; positions are
   // validated against the built network.
   const Scenario sc = build_ring(o.common.work_dir / "scenario", o.ring, o.common.type, placements, o.common.netconvert);
+  const MixedTraffic& mix = o.common.mixed;
+  const std::vector<bool> equipped = mix.assignment(ids.size());
+  apply_mixed_vehicles(sc, o.common.type, mix, ids, equipped);
+  // Vehicle 0 is scripted during the perturbation by the controller when the model drives it,
+  // through SUMO's setSpeed otherwise.
+  const bool v0_by_controller = model != nullptr && equipped[0];
 
   SessionOptions so = o.common.session;
   so.net_file = sc.net_file;
@@ -60,10 +66,14 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
     co.lookahead_m = sc.route_length_m;
     co.warn = o.common.warn;
     ctl = std::make_unique<Controller>(*model, co);
-    for (const auto& id : ids) ctl->add(api, id, Mode::kScripted);
-    for (const auto& id : ids) ctl->set_scripted_speed(id, o.initial_speed);
-  } else {
-    // SUMO alone still needs the perturbation: vehicle 0 is scripted during it.
+    for (std::size_t i = 0; i < ids.size(); ++i) {
+      if (!equipped[i]) continue;
+      ctl->add(api, ids[i], Mode::kScripted);
+      ctl->set_scripted_speed(ids[i], o.initial_speed);
+    }
+  }
+  if (!v0_by_controller) {
+    // SUMO's vehicle 0 still needs the perturbation: it is scripted during it.
     api.set_speed_mode(ids[0], 0);
   }
   const auto rows = static_cast<std::size_t>(std::llround(o.duration_s / dt)) + 1;
@@ -75,7 +85,7 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
   std::vector<VehicleTrace> traces(ids.size());
   for (std::size_t i = 0; i < ids.size(); ++i) {
     traces[i].id = ids[i];
-    traces[i].role = model ? "controlled" : "sumo";
+    traces[i].role = !mix.enabled ? (model ? "controlled" : "sumo") : !equipped[i] ? "human" : model ? "controlled" : "equipped";
   }
   DetectorCounter detector(sc.detectors.front());
   double perturbed_speed = o.initial_speed;
@@ -86,12 +96,19 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
       perturbed_speed = std::max(0.0, (k == p0 ? api.speed(ids[0]) : perturbed_speed) - o.perturb_decel * dt);
     }
     if (ctl) {
-      if (k == warm) for (const auto& id : ids) ctl->set_mode(id, Mode::kControlled);
-      if (k == p0) ctl->set_mode(ids[0], Mode::kScripted);
-      if (k == p1) ctl->set_mode(ids[0], Mode::kControlled);
-      if (k >= p0 && k < p1) ctl->set_scripted_speed(ids[0], perturbed_speed);
+      if (k == warm) {
+        for (std::size_t i = 0; i < ids.size(); ++i) {
+          if (equipped[i]) ctl->set_mode(ids[i], Mode::kControlled);
+        }
+      }
+      if (v0_by_controller) {
+        if (k == p0) ctl->set_mode(ids[0], Mode::kScripted);
+        if (k == p1) ctl->set_mode(ids[0], Mode::kControlled);
+        if (k >= p0 && k < p1) ctl->set_scripted_speed(ids[0], perturbed_speed);
+      }
       ctl->step(api);
-    } else {
+    }
+    if (!v0_by_controller) {
       if (k >= p0 && k < p1) api.set_speed(ids[0], perturbed_speed);
       if (k == p1) { api.set_speed(ids[0], -1.0); api.set_speed_mode(ids[0], 31); }
     }
@@ -99,12 +116,12 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
       for (std::size_t i = 0; i < ids.size(); ++i) {
         double s = kNaN, vl = kNaN;
         int mode = 3;
-        if (ctl && ctl->vehicle(ids[i]).mode != Mode::kReleased) {
+        if (ctl && ctl->has(ids[i]) && ctl->vehicle(ids[i]).mode != Mode::kReleased) {
           const auto& cv = ctl->vehicle(ids[i]);
           mode = cv.mode == Mode::kScripted ? 0 : 1;
           if (cv.has_leader) { s = cv.state.s; vl = cv.state.vl; }
         } else {
-          if (ctl) mode = 2;
+          if (ctl && ctl->has(ids[i])) mode = 2;
           const auto lead = api.leader(ids[i], sc.route_length_m);
           if (!lead.id.empty()) { s = lead.gap_minus_min_gap + api.min_gap(ids[i]); vl = api.speed(lead.id); }
         }
@@ -138,6 +155,11 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
   m["backend"] = to_string(so.backend);
   m["model"] = model ? model->kind() : "sumo:" + o.common.type.car_follow_model;
   m["vehicles"] = o.vehicles;
+  if (mix.enabled) {
+    m["equipped"] = static_cast<std::size_t>(std::count(equipped.begin(), equipped.end(), true));
+    m["human_model"] = mix.human_model;
+    m["human_sigma"] = mix.sigma;
+  }
   m["ring_length_m"] = sc.route_length_m;
   m["dt_s"] = dt;
   m["steps"] = res.steps;

@@ -15,6 +15,7 @@
 #include "sim/scenario.h"
 #include "sim/session.h"
 #include "study/leader_profile.h"
+#include "study/mixed.h"
 #include "study/trace.h"
 
 namespace racer::sumo {
@@ -27,6 +28,10 @@ struct StudyCommon {
   std::filesystem::path work_dir;      // scenario files and SUMO's logs
   bool record = true;                  // keep per-vehicle traces (off for benchmarks)
   std::function<void(const std::string&)> warn;  // controller warnings (default: stderr)
+  // Mixed traffic (the penetration sweep): only the equipped vehicles are driven by the model (or,
+  // with model == nullptr, by `type`, e.g. SUMO's ACC); the rest are humans (see study/mixed.h).
+  // Traces then carry the role "controlled" (model), "equipped" (SUMO's `type`) or "human".
+  MixedTraffic mixed;
 };
 
 struct StudyResult {

@@ -1,0 +1,137 @@
+#!/usr/bin/python3
+"""Plots of a racer-sumo sweep folder: each metric against penetration, one line per model with its
+95 % CI band (from aggregate.csv), and time-space diagrams of the kept trajectories.
+
+    /usr/bin/python3 scripts/plot_sweep.py SWEEP_DIR      # writes SWEEP_DIR/plots/*.png
+"""
+import csv
+import math
+import os
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+LABELS = {
+    "throughput_veh_h": "throughput at the loop (veh/h)",
+    "max_flow_veh_h": "max 60 s flow (veh/h)",
+    "mean_speed_mps": "mean speed (m/s)",
+    "speed_sd_mps": "speed standard deviation (m/s)",
+    "stop_share": "share of time stopped",
+    "stops_per_vehicle": "stops per vehicle",
+    "amplification": "disturbance amplification (equipped)",
+    "max_amplification": "worst link amplification",
+    "collisions": "collisions",
+    "min_ttc_s": "minimum TTC (s, capped at 60)",
+    "min_gap_m": "minimum gap (m)",
+    "fallbacks": "safety fallbacks",
+}
+
+
+def number(text):
+    try:
+        x = float(text)
+    except ValueError:
+        return math.nan
+    return x
+
+
+def plot_metrics(folder, out):
+    with open(os.path.join(folder, "aggregate.csv"), newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return 0
+    metrics = [k[: -len("_mean")] for k in rows[0] if k.endswith("_mean")]
+    scenarios = sorted({r["scenario"] for r in rows})
+    models = list(dict.fromkeys(r["model"] for r in rows))
+    written = 0
+    for sc in scenarios:
+        for metric in metrics:
+            fig, ax = plt.subplots(figsize=(6, 4))
+            for model in models:
+                pts = sorted(
+                    (int(r["penetration"]), number(r[metric + "_mean"]), number(r[metric + "_ci95"]))
+                    for r in rows
+                    if r["scenario"] == sc and r["model"] == model and int(r["runs"]) > 0
+                )
+                pts = [p for p in pts if math.isfinite(p[1])]
+                if not pts:
+                    continue
+                x = [p[0] for p in pts]
+                y = [p[1] for p in pts]
+                ci = [p[2] if math.isfinite(p[2]) else 0.0 for p in pts]
+                (line,) = ax.plot(x, y, marker="o", label=model)
+                ax.fill_between(x, [a - b for a, b in zip(y, ci)], [a + b for a, b in zip(y, ci)],
+                                color=line.get_color(), alpha=0.2, linewidth=0)
+            if metric == "amplification":
+                ax.axhline(1.0, color="grey", linewidth=0.8, linestyle="--")
+            ax.set_xlabel("penetration (% equipped)")
+            ax.set_ylabel(LABELS.get(metric, metric))
+            ax.set_title(f"{sc}: {LABELS.get(metric, metric)}")
+            ax.grid(alpha=0.3)
+            if ax.get_lines():
+                ax.legend(fontsize=8)
+            fig.tight_layout()
+            fig.savefig(os.path.join(out, f"{sc}_{metric}.png"), dpi=110)
+            plt.close(fig)
+            written += 1
+    return written
+
+
+def plot_time_space(folder, out):
+    tdir = os.path.join(folder, "trajectories")
+    if not os.path.isdir(tdir):
+        return 0
+    written = 0
+    for name in sorted(os.listdir(tdir)):
+        if not name.endswith(".csv"):
+            continue
+        series = {}
+        with open(os.path.join(tdir, name), newline="") as f:
+            for r in csv.DictReader(f):
+                if not r["position_m"] or not r["speed_mps"]:
+                    continue
+                s = series.setdefault(r["vehicle"], ([], [], [], r["role"]))
+                s[0].append(float(r["time_s"]))
+                s[1].append(float(r["position_m"]))
+                s[2].append(float(r["speed_mps"]))
+        if not series:
+            continue
+        ring = name.startswith("ring")
+        lap = None
+        if ring:  # wrap positions onto one lap: the largest start position bounds the lap length
+            lap = max(v[1][0] for v in series.values()) + 1.0
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        sc = None
+        for vid, (t, x, v, role) in series.items():
+            xs = [p % lap for p in x] if lap else x
+            step = max(1, len(t) // 600)
+            sc = ax.scatter(t[::step], xs[::step], c=v[::step], s=1.5 if role == "human" else 3,
+                            cmap="viridis", vmin=0, vmax=30, marker="o" if role == "human" else "s")
+        if sc is not None:
+            fig.colorbar(sc, ax=ax, label="speed (m/s)")
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("position on the lap (m)" if ring else "position (m)")
+        ax.set_title(name[:-4] + " (squares: equipped, dots: human)")
+        fig.tight_layout()
+        fig.savefig(os.path.join(out, "tsd_" + name[:-4] + ".png"), dpi=110)
+        plt.close(fig)
+        written += 1
+    return written
+
+
+def main():
+    if len(sys.argv) != 2:
+        sys.exit(__doc__)
+    folder = sys.argv[1]
+    out = os.path.join(folder, "plots")
+    os.makedirs(out, exist_ok=True)
+    n = plot_metrics(folder, out)
+    m = plot_time_space(folder, out)
+    print(f"wrote {n} metric plots and {m} time-space diagrams to {out}")
+
+
+if __name__ == "__main__":
+    main()

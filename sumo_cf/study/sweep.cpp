@@ -1,0 +1,507 @@
+#include "study/sweep.h"
+
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <limits>
+#include <set>
+#include <sstream>
+
+#include "common/atomic_file.h"
+#include "common/error.h"
+#include "runtime/model_file.h"
+#include "study/run_metrics.h"
+#include "study/string_stability.h"
+
+namespace racer::sumo {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+std::string exact(double x) {
+  if (std::isnan(x)) return "nan";
+  char buf[40];
+  std::snprintf(buf, sizeof(buf), "%.17g", x);
+  return buf;
+}
+
+std::string fixed(double x, int digits) {
+  if (!std::isfinite(x)) return "n/a";
+  char buf[40];
+  std::snprintf(buf, sizeof(buf), "%.*f", digits, x);
+  return buf;
+}
+
+std::uint64_t fnv1a(const std::string& text, std::uint64_t h = 1469598103934665603ULL) {
+  for (unsigned char c : text) {
+    h ^= c;
+    h *= 1099511628211ULL;
+  }
+  return h;
+}
+
+std::vector<std::string> split(const std::string& line, char sep) {
+  std::vector<std::string> out;
+  std::string cur;
+  for (char c : line) {
+    if (c == sep) {
+      out.push_back(cur);
+      cur.clear();
+    } else {
+      cur += c;
+    }
+  }
+  out.push_back(cur);
+  return out;
+}
+
+bool parse_int(const std::string& s, int& out) {
+  if (s.empty()) return false;
+  char* end = nullptr;
+  errno = 0;
+  const long v = std::strtol(s.c_str(), &end, 10);
+  if (errno || *end != '\0' || v < 0 || v > 1000000000) return false;
+  out = static_cast<int>(v);
+  return true;
+}
+
+bool parse_double(const std::string& s, double& out) {
+  if (s.empty()) return false;
+  char* end = nullptr;
+  out = std::strtod(s.c_str(), &end);
+  return *end == '\0';
+}
+
+bool valid_name(const std::string& name) {
+  if (name.empty()) return false;
+  return std::all_of(name.begin(), name.end(), [](char c) {
+    return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '_' || c == '-' || c == '.';
+  });
+}
+
+const SweepModel* find_model(const SweepConfig& c, const std::string& name) {
+  for (const auto& m : c.models) {
+    if (m.name == name) return &m;
+  }
+  return nullptr;
+}
+
+// What changes a run of `scenario` besides the model: the shared settings and that scenario's own.
+std::string run_parameters(const SweepConfig& c, const std::string& scenario) {
+  std::ostringstream os;
+  os << "metrics-v2|" << c.human_model << "|" << exact(c.sigma) << "|" << c.backend << "|" << exact(c.step_length) << "|"
+     << scenario;
+  if (scenario == "ring") {
+    os << " " << c.ring_vehicles << " " << exact(c.ring_length_m) << " " << exact(c.ring_duration_s) << " "
+       << exact(c.ring_perturb_at_s) << " " << exact(c.ring_perturb_decel) << " " << exact(c.ring_perturb_s);
+  } else if (scenario == "bottleneck") {
+    os << " " << exact(c.bottleneck_length_m) << " " << exact(c.bottleneck_neck_start_m) << " "
+       << exact(c.bottleneck_neck_end_m) << " " << exact(c.bottleneck_demand) << " " << exact(c.bottleneck_duration_s) << " "
+       << exact(c.bottleneck_warmup_s);
+  } else {
+    os << " " << c.platoon_followers << " " << exact(c.platoon_duration_s);
+  }
+  return os.str();
+}
+
+}  // namespace
+
+std::string SweepJob::key() const {
+  return scenario + ":" + model + ":" + std::to_string(penetration) + ":" + std::to_string(seed);
+}
+
+SweepJob parse_job(const std::string& key) {
+  const auto parts = split(key, ':');
+  SweepJob j;
+  if (parts.size() != 4 || !valid_name(parts[1]) || !parse_int(parts[2], j.penetration) || j.penetration > 100 ||
+      !parse_int(parts[3], j.seed) ||
+      (parts[0] != "ring" && parts[0] != "bottleneck" && parts[0] != "platoon")) {
+    throw InputError("malformed job '" + key + "' (scenario:model:penetration:seed, e.g. ring:ovrv:40:3)");
+  }
+  j.scenario = parts[0];
+  j.model = parts[1];
+  return j;
+}
+
+std::vector<SweepJob> sweep_jobs(const SweepConfig& c) {
+  for (const auto& m : c.models) {
+    if (!valid_name(m.name) || m.name == kHumanModel) {
+      throw InputError("model name '" + m.name + "': use letters, digits, '_', '-', '.' (and not '" + kHumanModel + "')");
+    }
+  }
+  std::vector<SweepJob> jobs;
+  for (const auto& sc : c.scenarios) {
+    for (int seed : c.seeds) {
+      for (int p : c.penetrations) {
+        if (p == 0) {
+          jobs.push_back({sc, kHumanModel, 0, seed});
+          continue;
+        }
+        for (const auto& m : c.models) jobs.push_back({sc, m.name, p, seed});
+      }
+    }
+  }
+  return jobs;
+}
+
+std::string config_fingerprint(const SweepConfig& c, const std::string& scenario, const std::string& model) {
+  std::uint64_t h = fnv1a(run_parameters(c, scenario));
+  if (const SweepModel* m = find_model(c, model); m && !m->path.empty()) h = fnv1a(read_file(m->path), h);
+  h = fnv1a(model == kHumanModel ? "|human" : model == kSumoAccModel ? "|sumo-acc" : "|file", h);
+  char buf[20];
+  std::snprintf(buf, sizeof(buf), "%016llx", static_cast<unsigned long long>(h));
+  return buf;
+}
+
+std::string results_header() {
+  std::string h = "config,scenario,model,penetration,seed";
+  for (const auto& n : run_metric_names()) h += "," + n;
+  return h + "\n";
+}
+
+std::string format_row(const std::string& fingerprint, const ResultRow& row) {
+  std::string line = fingerprint + "," + row.job.scenario + "," + row.job.model + "," + std::to_string(row.job.penetration) +
+                     "," + std::to_string(row.job.seed);
+  for (double v : row.values) line += "," + exact(v);
+  return line + "\n";
+}
+
+std::vector<ResultRow> read_results(const std::filesystem::path& csv, const SweepConfig& config) {
+  std::vector<ResultRow> rows;
+  if (!std::filesystem::exists(csv)) return rows;
+  const std::string text = read_file(csv);
+  const std::size_t columns = 5 + run_metric_names().size();
+  std::map<std::string, std::string> fingerprints;
+  std::set<std::string> seen;
+  std::size_t pos = 0, line_no = 0;
+  while (pos < text.size()) {
+    const auto nl = text.find('\n', pos);
+    if (nl == std::string::npos) break;  // truncated last line: the run that wrote it did not finish
+    const std::string line = text.substr(pos, nl - pos);
+    pos = nl + 1;
+    ++line_no;
+    if (line_no == 1) {
+      if (line + "\n" != results_header()) {
+        throw InputError(csv.string(), 1, "", "not a racer-sumo sweep results file (or one with other columns)");
+      }
+      continue;
+    }
+    const auto f = split(line, ',');
+    if (f.size() != columns) continue;
+    ResultRow r;
+    double v = 0.0;
+    bool ok = valid_name(f[2]) && parse_int(f[3], r.job.penetration) && parse_int(f[4], r.job.seed);
+    for (std::size_t i = 5; ok && i < f.size(); ++i) {
+      ok = parse_double(f[i], v);
+      r.values.push_back(v);
+    }
+    if (!ok) continue;
+    r.job.scenario = f[1];
+    r.job.model = f[2];
+    const std::string which = r.job.scenario + ":" + r.job.model;
+    auto it = fingerprints.find(which);
+    if (it == fingerprints.end()) {
+      const bool known = (r.job.model == kHumanModel || find_model(config, r.job.model)) &&
+                         (r.job.scenario == "ring" || r.job.scenario == "bottleneck" || r.job.scenario == "platoon");
+      it = fingerprints.emplace(which, known ? config_fingerprint(config, r.job.scenario, r.job.model) : "").first;
+    }
+    if (it->second.empty() || f[0] != it->second) continue;
+    if (!seen.insert(r.job.key()).second) continue;  // a run done twice (two workers): the first counts
+    rows.push_back(std::move(r));
+  }
+  return rows;
+}
+
+void repair_results(const std::filesystem::path& csv) {
+  if (!std::filesystem::exists(csv)) return;
+  const std::string text = read_file(csv);
+  if (text.empty() || text.back() == '\n') return;
+  const auto nl = text.rfind('\n');
+  std::filesystem::resize_file(csv, nl == std::string::npos ? 0 : nl + 1);
+}
+
+void append_result(const std::filesystem::path& csv, const std::string& fingerprint, const ResultRow& row) {
+  const int fd = ::open(csv.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+  if (fd < 0) throw InputError(csv.string(), 0, "", std::string("cannot open the results file: ") + std::strerror(errno));
+  struct Closer {
+    int fd;
+    ~Closer() { ::close(fd); }
+  } closer{fd};
+  if (::flock(fd, LOCK_EX) != 0) throw InputError(csv.string(), 0, "", "cannot lock the results file");
+  std::string text = format_row(fingerprint, row);
+  const off_t size = ::lseek(fd, 0, SEEK_END);
+  if (size == 0) text = results_header() + text;
+  const char* p = text.data();
+  std::size_t left = text.size();
+  while (left > 0) {
+    const ssize_t n = ::write(fd, p, left);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) throw InputError(csv.string(), 0, "", std::string("cannot append to the results file: ") + std::strerror(errno));
+    p += n;
+    left -= static_cast<std::size_t>(n);
+  }
+  ::fdatasync(fd);
+}
+
+std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
+  std::unique_ptr<CarFollowingModel> model;
+  StudyCommon common;
+  if (job.model != kHumanModel) {
+    const SweepModel* m = find_model(c, job.model);
+    if (!m) throw InputError("job '" + job.key() + "': no model of that name in this sweep");
+    if (!m->path.empty()) {
+      LoadedModel loaded = load_model(m->path);
+      model = std::move(loaded.model);
+      common.envelope = Envelope::from_meta(loaded.meta, m->path);
+    }
+  }
+  common.session.backend = parse_backend(c.backend);
+  common.session.seed = job.seed;
+  common.session.step_length_s = c.step_length;
+  common.netconvert = c.netconvert;
+  common.type.car_follow_model = "ACC";  // the equipped vehicles' own type: SUMO's ACC
+  std::string dir_name = job.key();
+  std::replace(dir_name.begin(), dir_name.end(), ':', '_');
+  const std::filesystem::path work = std::filesystem::absolute(c.out_dir) / "work" / dir_name;
+  std::error_code ec;
+  std::filesystem::remove_all(work, ec);  // a killed earlier attempt may have left files
+  common.work_dir = work;
+  common.record = true;
+  common.mixed.enabled = true;
+  common.mixed.share = job.penetration / 100.0;
+  common.mixed.seed = static_cast<std::uint64_t>(job.seed);
+  common.mixed.human_model = c.human_model;
+  common.mixed.sigma = c.sigma;
+  common.warn = [](const std::string& msg) { std::fprintf(stderr, "racer-sumo: warning: %s\n", msg.c_str()); };
+
+  StudyResult r;
+  RunMetricsOptions mo;
+  if (job.scenario == "ring") {
+    RingOptions o;
+    o.common = common;
+    o.vehicles = c.ring_vehicles;
+    o.ring.circumference_m = c.ring_length_m;
+    o.duration_s = c.ring_duration_s;
+    o.perturb_at_s = c.ring_perturb_at_s;
+    o.perturb_decel = c.ring_perturb_decel;
+    o.perturb_s = c.ring_perturb_s;
+    r = run_ring(model.get(), o);
+    mo.from_s = o.perturb_at_s;
+    mo.loop_x_m = 1.0;  // the ring's induction loop: 1 m into q0, where positions start
+    mo.ring_length_m = r.metrics.value("ring_length_m", c.ring_length_m);
+    mo.amplification_until_s = o.perturb_at_s + 40.0;  // about one pass of the wave down 22 vehicles
+  } else if (job.scenario == "bottleneck") {
+    BottleneckOptions o;
+    o.common = common;
+    o.road.length_m = c.bottleneck_length_m;
+    o.road.neck_start_m = c.bottleneck_neck_start_m;
+    o.road.neck_end_m = c.bottleneck_neck_end_m;
+    o.road.vehicles_per_hour = c.bottleneck_demand;
+    o.road.duration_s = c.bottleneck_duration_s;
+    o.warmup_s = c.bottleneck_warmup_s;
+    r = run_bottleneck(model.get(), o);
+    mo.from_s = o.warmup_s;
+    // Traces start at 0 with the front one vehicle length into the road ("base" departures).
+    mo.loop_x_m = o.road.neck_end_m + o.road.detector_pos_m - common.type.length_m;
+  } else {
+    PlatoonOptions o;
+    o.common = common;
+    o.followers = c.platoon_followers;
+    DisturbanceSpec d;
+    d.kind = Disturbance::kDip;
+    d.start_s = 20.0;
+    d.duration_s = c.platoon_duration_s;
+    o.profile = builtin_profile(d, c.step_length);
+    o.warmup_s = 5.0;
+    r = run_platoon(model.get(), o);
+    mo.from_s = d.start_s;
+    // Half-way along the leader's drive, where the road's induction loop is.
+    mo.loop_x_m = r.traces.empty() || r.traces[0].x.empty() ? 0.0 : 0.5 * (r.traces[0].x.front() + r.traces[0].x.back());
+  }
+  if (c.trajectories && !c.seeds.empty() && job.seed == c.seeds.front() && !c.penetrations.empty() &&
+      (job.penetration == *std::min_element(c.penetrations.begin(), c.penetrations.end()) ||
+       job.penetration == *std::max_element(c.penetrations.begin(), c.penetrations.end()))) {
+    write_file_atomically(std::filesystem::path(c.out_dir) / "trajectories" / (dir_name + ".csv"), traces_csv(r.traces),
+                          Overwrite::kYes);
+  }
+  std::filesystem::remove_all(work, ec);
+  return run_metrics(r, mo);
+}
+
+double t975(std::size_t dof) {
+  static const double table[] = {12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+                                 2.201,  2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
+                                 2.080,  2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042};
+  if (dof == 0) return kNaN;
+  if (dof <= 30) return table[dof - 1];
+  return 1.96 + 2.4 / static_cast<double>(dof);  // within 0.005 of the exact quantile beyond 30
+}
+
+std::vector<Aggregate> aggregate(const SweepConfig& c, const std::vector<ResultRow>& rows) {
+  const std::size_t nm = run_metric_names().size();
+  const std::set<int> seeds(c.seeds.begin(), c.seeds.end());
+  std::vector<Aggregate> out;
+  for (const auto& sc : c.scenarios) {
+    for (const auto& m : c.models) {
+      for (int p : c.penetrations) {
+        Aggregate a;
+        a.scenario = sc;
+        a.model = m.name;
+        a.penetration = p;
+        const std::string row_model = p == 0 ? kHumanModel : m.name;
+        std::vector<std::vector<double>> values(nm);
+        for (const auto& r : rows) {
+          if (r.job.scenario != sc || r.job.model != row_model || r.job.penetration != p || !seeds.count(r.job.seed)) continue;
+          ++a.runs;
+          for (std::size_t i = 0; i < nm && i < r.values.size(); ++i) {
+            if (std::isfinite(r.values[i])) values[i].push_back(r.values[i]);
+          }
+        }
+        for (std::size_t i = 0; i < nm; ++i) {
+          const auto& v = values[i];
+          double mean = kNaN, ci = kNaN;
+          if (!v.empty()) {
+            double s = 0.0;
+            for (double x : v) s += x;
+            mean = s / static_cast<double>(v.size());
+            if (v.size() >= 2) {
+              double ss = 0.0;
+              for (double x : v) ss += (x - mean) * (x - mean);
+              ci = t975(v.size() - 1) * std::sqrt(ss / static_cast<double>(v.size() - 1)) / std::sqrt(static_cast<double>(v.size()));
+            }
+          }
+          a.mean.push_back(mean);
+          a.ci95.push_back(ci);
+        }
+        out.push_back(std::move(a));
+      }
+    }
+  }
+  return out;
+}
+
+std::string aggregates_csv(const std::vector<Aggregate>& aggregates) {
+  std::string out = "scenario,model,penetration,runs";
+  for (const auto& n : run_metric_names()) out += "," + n + "_mean," + n + "_ci95";
+  out += "\n";
+  for (const auto& a : aggregates) {
+    out += a.scenario + "," + a.model + "," + std::to_string(a.penetration) + "," + std::to_string(a.runs);
+    for (std::size_t i = 0; i < a.mean.size(); ++i) out += "," + exact(a.mean[i]) + "," + exact(a.ci95[i]);
+    out += "\n";
+  }
+  return out;
+}
+
+void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows) {
+  const std::filesystem::path out(c.out_dir);
+  const auto aggs = aggregate(c, rows);
+  write_file_atomically(out / "aggregate.csv", aggregates_csv(aggs), Overwrite::kYes);
+  const auto& names = run_metric_names();
+
+  // Analytic string stability of every model file over a grid of equilibrium speeds.
+  std::vector<double> speeds;
+  for (double v = 5.0; v <= 30.0 + 1e-9; v += 5.0) speeds.push_back(v);
+  std::string ss_csv = "model,speed_mps,spacing_m,f_s,f_v,f_dv,lambda2,stable\n";
+  std::string ss_md = "| model |";
+  for (double v : speeds) ss_md += " " + fixed(v, 0) + " m/s |";
+  ss_md += "\n|---|";
+  for (std::size_t i = 0; i < speeds.size(); ++i) ss_md += "---|";
+  ss_md += "\n";
+  for (const auto& m : c.models) {
+    if (m.path.empty()) continue;
+    const auto model = load_model(m.path).model;
+    ss_md += "| " + m.name + " |";
+    for (const auto& p : string_stability(*model, speeds)) {
+      ss_csv += m.name + "," + exact(p.v) + "," + exact(p.s) + "," + exact(p.f_s) + "," + exact(p.f_v) + "," + exact(p.f_dv) +
+                "," + exact(p.lambda2) + "," + (std::isfinite(p.lambda2) ? (p.stable() ? "1" : "0") : "") + "\n";
+      // The condition presumes a rational law (f_s > 0, f_v < 0, f_dv >= 0); say where it is not.
+      std::string why;
+      if (p.f_s <= 0.0) why += " f_s ≤ 0";
+      if (p.f_v >= 0.0) why += " f_v ≥ 0";
+      if (p.f_dv < 0.0) why += " f_Δv < 0";
+      ss_md += " " + (std::isfinite(p.lambda2) ? fixed(p.lambda2, 3) + (p.stable() ? " (stable)" : " (**unstable**)") +
+                                                     (why.empty() ? "" : " irrational:" + why)
+                                               : std::string("no equilibrium")) + " |";
+    }
+    ss_md += "\n";
+  }
+  write_file_atomically(out / "string_stability.csv", ss_csv, Overwrite::kYes);
+
+  std::ostringstream md;
+  md << "# ACC penetration sweep\n\n"
+     << "Scenarios " << [&] { std::string s; for (const auto& x : c.scenarios) s += (s.empty() ? "" : ", ") + x; return s; }()
+     << "; penetrations";
+  for (int p : c.penetrations) md << " " << p << " %";
+  md << "; " << c.seeds.size() << " seeds; humans: SUMO " << c.human_model << " with sigma " << c.sigma
+     << "; equipped vehicles at random places fixed by the seed. " << rows.size() << " runs in `runs.csv`; "
+     << "means and 95 % confidence intervals (Student t over seeds) in `aggregate.csv`. The 0 % runs have no "
+     << "equipped vehicle and are shared by every model.\n\n"
+     << "Metrics: throughput at the induction loop (veh/h), maximum flow over 60 s, mean speed and speed "
+     << "standard deviation over all vehicles, share of time stopped (< 1 m/s) and stops per vehicle "
+     << "(stop-and-go), disturbance amplification along the equipped vehicles (geometric mean of their speed "
+     << "standard deviation over their predecessor's; > 1 means disturbances grow; on the ring over the first 40 s "
+     << "after vehicle 0's braking, along the chain behind it), collisions, minimum "
+     << "time-to-collision (capped at 60 s).\n\n";
+  const std::vector<std::string> shown{"throughput_veh_h", "mean_speed_mps", "speed_sd_mps", "stops_per_vehicle",
+                                       "amplification", "collisions", "min_ttc_s"};
+  for (const auto& sc : c.scenarios) {
+    md << "## " << sc << "\n\n";
+    for (const auto& metric : shown) {
+      const auto mi = static_cast<std::size_t>(std::find(names.begin(), names.end(), metric) - names.begin());
+      md << "### " << metric << "\n\n| penetration |";
+      for (const auto& m : c.models) md << " " << m.name << " |";
+      md << "\n|---|";
+      for (std::size_t i = 0; i < c.models.size(); ++i) md << "---|";
+      md << "\n";
+      for (int p : c.penetrations) {
+        md << "| " << p << " % |";
+        for (const auto& m : c.models) {
+          for (const auto& a : aggs) {
+            if (a.scenario != sc || a.model != m.name || a.penetration != p) continue;
+            md << " " << (a.runs ? fixed(a.mean[mi], 3) + (std::isfinite(a.ci95[mi]) ? " ± " + fixed(a.ci95[mi], 3) : "") : "—")
+               << " |";
+          }
+        }
+        md << "\n";
+      }
+      md << "\n![" << sc << " " << metric << "](plots/" << sc << "_" << metric << ".png)\n\n";
+    }
+  }
+  md << "## String stability: analytic and measured\n\n"
+     << "λ₂ = f_s / f_v³ · (f_v² / 2 − f_Δv · f_v − f_s) at the equilibrium spacing of each speed (bisection on "
+     << "a(s, v, Δv = 0) = 0, central differences of the model's acceleration with a constant history; see "
+     << "`string_stability.csv`); λ₂ ≤ 0 is string stable. The condition presumes a rational law (f_s > 0, "
+     << "f_v < 0, f_Δv ≥ 0); where a learned model breaks that, the table says so and λ₂ means little.\n\n"
+     << ss_md << "\nMeasured amplification along the equipped vehicles at the highest penetration (mean ± 95 % CI):\n\n"
+     << "| model |";
+  for (const auto& sc : c.scenarios) md << " " << sc << " |";
+  md << "\n|---|";
+  for (std::size_t i = 0; i < c.scenarios.size(); ++i) md << "---|";
+  md << "\n";
+  const int top = c.penetrations.empty() ? 100 : *std::max_element(c.penetrations.begin(), c.penetrations.end());
+  const auto ai = static_cast<std::size_t>(std::find(names.begin(), names.end(), "amplification") - names.begin());
+  for (const auto& m : c.models) {
+    md << "| " << m.name << " |";
+    for (const auto& sc : c.scenarios) {
+      for (const auto& a : aggs) {
+        if (a.scenario == sc && a.model == m.name && a.penetration == top) {
+          md << " " << (a.runs ? fixed(a.mean[ai], 3) + (std::isfinite(a.ci95[ai]) ? " ± " + fixed(a.ci95[ai], 3) : "") : "—")
+             << " |";
+        }
+      }
+    }
+    md << "\n";
+  }
+  md << "\nTime–space diagrams of the first seed at the lowest and highest penetration: `plots/tsd_*.png` "
+     << "(from `trajectories/`).\n";
+  write_file_atomically(out / "report.md", md.str(), Overwrite::kYes);
+}
+
+}  // namespace racer::sumo
