@@ -2,12 +2,16 @@
 // --resume ending in the same model as an uninterrupted run.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
+#include <limits>
 #include <sstream>
 
 #include <unistd.h>
 
 #include "common/error.h"
+#include "data/dataset.h"
+#include "eval/closed_loop.h"
 #include "runtime/model_file.h"
 #include "runtime/net_model.h"
 #include "train/checkpoint.h"
@@ -169,6 +173,65 @@ TEST_F(TrainRun, RejectsBadSettings) {
   o.resume = true;  // nothing to resume
   EXPECT_THROW(run_training(tr_, o), InputError);
   EXPECT_FALSE(fs::exists(dir_ / "x.json"));
+}
+
+}  // namespace
+}  // namespace racer
+
+namespace racer {
+namespace {
+
+// Closed-loop model selection keeps the epoch whose weights drive the validation rows best, and
+// that score is the evaluator's own number for those weights; val-loss selection keeps the
+// reference's rule.
+TEST(TrainRunSelection, ClosedLoopKeepsTheEpochWithTheLowestValidationSpacingError) {
+  const fs::path dir = fs::temp_directory_path() / ("racer_select_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const Trajectory tr = test::ovrv_trajectory(900);
+  TrainRunOptions o;
+  o.model = "racer";
+  o.arch.layers = 1;
+  o.arch.hidden = 6;
+  o.arch.seq_len = 4;
+  o.arch.dense = 6;
+  o.arch.merge = 6;
+  o.train.max_epochs = 6;
+  o.train.patience = 100;
+  o.train.threads = 1;
+  o.out = dir / "cl.json";
+  ASSERT_EQ(o.selection, "closed-loop");  // the default
+  const TrainRunResult r = run_training(tr, o);
+  ASSERT_EQ(r.state.history.size(), 6u);
+  double best = std::numeric_limits<double>::infinity();
+  int best_epoch = 0;
+  for (const auto& e : r.state.history) {
+    ASSERT_TRUE(std::isfinite(e.score)) << "epoch " << e.epoch;
+    if (e.score < best) best = e.score, best_epoch = e.epoch;
+  }
+  EXPECT_EQ(r.state.best_epoch, best_epoch);
+  EXPECT_DOUBLE_EQ(r.state.best_val, best);
+  EXPECT_EQ(r.meta.at("training").at("selection"), "closed-loop");
+
+  // The saved model, evaluated on the validation rows, scores exactly the selected epoch's number.
+  const LoadedModel saved = load_model(o.out);
+  const int k = target_steps(tr, 0.1);
+  const std::vector<double> a = target_acceleration(tr, k);
+  const SplitRows rows = chronological_split(tr.size());
+  EXPECT_NEAR(closed_loop(*saved.model, tr, a, rows.train_end, rows.val_end).spacing_rmse, best, 1e-9);
+
+  o.selection = "val-loss";
+  o.out = dir / "vl.json";
+  const TrainRunResult v = run_training(tr, o);
+  for (const auto& e : v.state.history) EXPECT_TRUE(std::isnan(e.score));
+  double best_loss = std::numeric_limits<double>::infinity();
+  for (const auto& e : v.state.history) best_loss = std::min(best_loss, e.val.total);
+  EXPECT_DOUBLE_EQ(v.state.best_val, best_loss);
+
+  o.selection = "newest";
+  o.out = dir / "bad.json";
+  EXPECT_THROW(run_training(tr, o), InputError);
+  fs::remove_all(dir);
 }
 
 }  // namespace

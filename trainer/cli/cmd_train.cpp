@@ -176,6 +176,12 @@ const Subcommand kTrain{
                      "Arithmetic of the training steps and validation loss: float (about twice as fast,\n"
                      "the same accuracy) or double; test metrics are always computed in double")
           ->capture_default_str();
+      app.add_option("--select", o->run.selection,
+                     "Which epoch is kept, and what early stopping watches: closed-loop (the lowest\n"
+                     "closed-loop spacing RMSE on the validation rows: the model as a controller) or\n"
+                     "val-loss (the lowest validation loss, the paper's and the PyTorch reference's)")
+          ->check(CLI::IsMember({"closed-loop", "val-loss"}))
+          ->capture_default_str();
       app.add_option("--progress-every", o->progress_every,
                      "When stderr is not a terminal: print the progress line every N epochs")
           ->capture_default_str();

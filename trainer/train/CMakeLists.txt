@@ -17,5 +17,5 @@ add_library(racer_train STATIC
   train_run.cpp
 )
 target_link_libraries(racer_train
-  PUBLIC racer_autodiff racer_runtime racer_data racer_calibrate racer_models Eigen3::Eigen Threads::Threads
+  PUBLIC racer_autodiff racer_runtime racer_eval racer_data racer_calibrate racer_models Eigen3::Eigen Threads::Threads
   PRIVATE racer_warnings)

@@ -1,5 +1,7 @@
 #include "train/checkpoint.h"
 
+#include <cmath>
+
 #include <cstdio>
 #include <limits>
 
@@ -61,10 +63,13 @@ nlohmann::json loss_terms_to_json(const LossTerms& t) {
 nlohmann::json history_to_json(const std::vector<EpochRecord>& history) {
   nlohmann::json h = nlohmann::json::array();
   for (const auto& r : history) {
-    h.push_back({{"epoch", r.epoch},
-                 {"train", loss_terms_to_json(r.train)},
-                 {"val", loss_terms_to_json(r.val)},
-                 {"seconds", r.seconds}});
+    nlohmann::json e = {{"epoch", r.epoch},
+                        {"train", loss_terms_to_json(r.train)},
+                        {"val", loss_terms_to_json(r.val)},
+                        {"seconds", r.seconds}};
+    // The model-selection score (closed-loop validation spacing RMSE), when training used one.
+    if (!std::isnan(r.score)) e["score"] = std::isfinite(r.score) ? nlohmann::json(r.score) : nlohmann::json("inf");
+    h.push_back(std::move(e));
   }
   return h;
 }
@@ -170,6 +175,9 @@ TrainState checkpoint_from_json(const nlohmann::json& doc, const std::string& so
     r.train = loss_terms_from(ef.object(h, "train"), ef.child("train"));
     r.val = loss_terms_from(ef.object(h, "val"), ef.child("val"));
     r.seconds = ef.number(h, "seconds");
+    if (h.contains("score")) {
+      r.score = h.at("score") == "inf" ? std::numeric_limits<double>::infinity() : ef.number(h, "score");
+    }
     s.history.push_back(r);
   }
   if (static_cast<int>(s.history.size()) != s.epochs_done) {

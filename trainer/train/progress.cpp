@@ -1,5 +1,7 @@
 #include "train/progress.h"
 
+#include <cmath>
+
 #include <cstdio>
 #include <ostream>
 
@@ -29,9 +31,15 @@ ProgressLine::ProgressLine(std::ostream& out, bool tty, int every, int max_epoch
 
 std::string ProgressLine::format(const EpochRecord& rec, const TrainState& state, double median_s) const {
   std::string line = "epoch " + std::to_string(rec.epoch) + "/" + std::to_string(max_epochs_) +
-                     "  train " + num("%.5f", rec.train.total) + "  val " + num("%.5f", rec.val.total) +
-                     " (best " + num("%.5f", state.best_val) + " @" + std::to_string(state.best_epoch) + ")" +
-                     "  val mse " + num("%.5f", rec.val.mse);
+                     "  train " + num("%.5f", rec.train.total) + "  val " + num("%.5f", rec.val.total);
+  // With closed-loop selection, "best" is the validation spacing RMSE of the best epoch so far.
+  if (!std::isnan(rec.score)) {
+    line += "  val CL spacing " + num("%.3f", rec.score) + " m (best " + num("%.3f", state.best_val) + " @" +
+            std::to_string(state.best_epoch) + ")";
+  } else {
+    line += " (best " + num("%.5f", state.best_val) + " @" + std::to_string(state.best_epoch) + ")";
+  }
+  line += "  val mse " + num("%.5f", rec.val.mse);
   if (kind_ == LossKind::kPinn) line += "  ovrv-mse " + num("%.5f", rec.val.mse_ovrv);
   if (kind_ == LossKind::kRacer) {
     line += "  rdc v " + num("%.2e", rec.val.rdc_v) + " s " + num("%.2e", rec.val.rdc_s) + " r " +

@@ -9,6 +9,7 @@
 #include "calibrate/calibrate.h"
 #include "common/error.h"
 #include "data/dataset.h"
+#include "eval/closed_loop.h"
 #include "runtime/model_file.h"
 #include "runtime/net_model.h"
 #include "train/checkpoint.h"
@@ -109,7 +110,8 @@ nlohmann::json run_identity(const Trajectory& tr, const TrainRunOptions& o, cons
           // float and double runs differ from the first step on, so a checkpoint resumes only in its own.
           {"precision", to_string(loss.precision)},
           {"patience", c.patience},
-          {"max_epochs", c.max_epochs}};
+          {"max_epochs", c.max_epochs},
+          {"selection", o.selection}};
 }
 
 TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
@@ -163,6 +165,20 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
                  {"objective", "accel"}, {"train_rmse", cal.rmse}};
   }
   const TrainingData data = prepare_training_data(tr, o.accel_interval_s, spec, pinn ? &ovrv : nullptr);
+  if (o.selection != "closed-loop" && o.selection != "val-loss") {
+    throw InputError("", 0, "--select", "must be 'closed-loop' or 'val-loss', not '" + o.selection + "'");
+  }
+  // Closed-loop selection: the candidate weights drive the follower over the validation rows exactly
+  // as `evaluate` drives it over the test rows (true initial state, then its own simulated history).
+  const int k_steps = target_steps(tr, o.accel_interval_s);
+  const std::vector<double> a_target = target_acceleration(tr, k_steps);
+  const SplitRows rows = chronological_split(tr.size());
+  if (o.selection == "closed-loop") {
+    config.select_score = [&](const NetWeights& w) {
+      const NetModel candidate(o.model, spec, w);
+      return closed_loop(candidate, tr, a_target, rows.train_end, rows.val_end).spacing_rmse;
+    };
+  }
   const nlohmann::json identity = run_identity(tr, o, spec, loss);
 
   Trainer trainer(spec, config, data.train.batch, data.val.batch);
@@ -211,7 +227,11 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
                              {"spec", spec_to_json(spec)},
                              {"epochs", state.epochs_done},
                              {"best_epoch", state.best_epoch},
-                             {"best_val_loss", state.best_val},
+                             {"selection", o.selection},
+                             {"best_score", state.best_val},  // val loss, or CL val spacing RMSE (m)
+                             {"best_val_loss", state.best_epoch > 0
+                                                   ? state.history[static_cast<std::size_t>(state.best_epoch - 1)].val.total
+                                                   : state.best_val},
                              {"stop_reason", to_string(result.reason)},
                              {"s_per_epoch", median(times)},
                              {"train_total_s", train_total},

@@ -31,6 +31,10 @@ struct TrainRunOptions {
   std::ostream* log = nullptr;  // progress and notes; null = silent
   bool tty = false;      // rewrite the progress line in place
   int progress_every = 10;
+  // Which epoch's weights are kept, and what early stopping watches: "closed-loop" (default) = the
+  // lowest closed-loop spacing RMSE on the validation rows (evaluate's protocol, paper integrator);
+  // "val-loss" = the lowest validation loss, the paper's and the PyTorch reference's protocol.
+  std::string selection = "closed-loop";
   std::function<bool()> should_stop;  // polled after every batch (Ctrl-C)
   std::string created_by = "racer-train train";
 };

@@ -241,9 +241,15 @@ StopReason Trainer::run(TrainState& state, const std::function<bool()>& should_s
     state.partial_sum = LossTerms{};
     state.partial_seconds = 0;
     state.epoch_rng = rng.state();
+    double score = rec.val.total;
+    if (config_.select_score) {
+      rec.score = config_.select_score(weights(state.params));
+      score = std::isnan(rec.score) ? std::numeric_limits<double>::infinity() : rec.score;
+      rec.seconds = state.partial_seconds + seconds_since(t0);  // the score is part of the epoch's cost
+    }
     // Strictly better only, as the reference: ties keep the earlier (already restored) weights.
-    if (rec.val.total < state.best_val) {
-      state.best_val = rec.val.total;
+    if (score < state.best_val) {
+      state.best_val = score;
       state.best_epoch = rec.epoch;
       state.best_params = state.params;
       state.wait = 0;

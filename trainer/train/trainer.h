@@ -38,6 +38,12 @@ struct TrainConfig {
   AdamConfig adam;
   std::uint64_t seed = 0;
   int threads = 2;
+  // Model selection. Unset: the best epoch is the one with the lowest validation loss (the
+  // reference's protocol). Set: the lowest select_score(weights) after each epoch instead, e.g. the
+  // closed-loop spacing RMSE on the validation rows (train_run.h), since a model is used as a
+  // controller and a low one-step loss does not make a stable one. Early stopping then counts epochs
+  // without a better score. NaN counts as +inf.
+  std::function<double(const NetWeights&)> select_score;
 };
 
 // Batch-size weighted means of the loss terms.
@@ -46,6 +52,7 @@ struct EpochRecord {
   LossTerms train;      // over the epoch's mini-batches (weights changing as it goes, as the reference)
   LossTerms val;        // on the validation windows with the weights at the end of the epoch
   double seconds = 0;   // wall time of the train pass plus the validation loss
+  double score = std::numeric_limits<double>::quiet_NaN();  // select_score, when one is set
 };
 
 struct TrainState {
