@@ -1,4 +1,4 @@
-// racer-sumo: drive racer's car-following models in SUMO (platoon, ring, bottleneck).
+// racer-sumo: drive racer's car-following models in SUMO (platoon, ring, bottleneck, sweep).
 #include <algorithm>
 #include <iostream>
 
@@ -14,7 +14,9 @@ int main(int argc, char** argv) {
       "  platoon     N followers behind a scripted leader (built-in disturbance or a real lead trajectory)\n"
       "  ring        Sugiyama's ring road: do stop-and-go waves appear?\n"
       "  bottleneck  a road with a slower section: what throughput?\n"
-      "Each writes trajectory.csv and metrics.json into --out. Run 'racer-sumo <command> --help'."};
+      "  sweep       ACC-penetration study over scenarios, penetration rates, models and seeds\n"
+      "The first three write trajectory.csv and metrics.json into --out, sweep a report.\n"
+      "Run 'racer-sumo <command> --help'."};
   app.require_subcommand(1);
   app.set_version_flag("--version", "racer-sumo 0.1.0");
   auto& entries = subcommands();
