@@ -3,10 +3,14 @@
 #include <unistd.h>
 
 #include <cmath>
+#include <csignal>
 #include <cstdio>
 #include <iostream>
 #include <sstream>
 #include <stdexcept>
+
+#include "common/error.h"
+#include "data/readers.h"
 
 namespace racer::cli {
 
@@ -41,6 +45,42 @@ void reserve_stdout_for_json() {
   std::cout.flush();
   json_fd = ::dup(STDOUT_FILENO);
   if (json_fd >= 0) ::dup2(STDERR_FILENO, STDOUT_FILENO);
+}
+
+namespace {
+volatile std::sig_atomic_t interrupt_flag = 0;
+}  // namespace
+
+extern "C" void racer_cli_on_sigint(int) {
+  interrupt_flag = 1;
+  // Only async-signal-safe calls here.
+  static const char msg[] = "\nracer-train: interrupted: finishing the current batch and saving a checkpoint "
+                            "(Ctrl-C again to abort without one)\n";
+  const ssize_t unused = ::write(STDERR_FILENO, msg, sizeof msg - 1);
+  (void)unused;
+  std::signal(SIGINT, SIG_DFL);
+}
+
+void arm_interrupt() {
+  interrupt_flag = 0;
+  std::signal(SIGINT, racer_cli_on_sigint);
+}
+void disarm_interrupt() { std::signal(SIGINT, SIG_DFL); }
+bool interrupt_requested() { return interrupt_flag != 0; }
+
+Trajectory load_trajectory(const DataOptions& opts) {
+  int link = 0;
+  if (!opts.pair.empty()) {
+    bool ok = false;
+    try {
+      std::size_t used = 0;
+      link = std::stoi(opts.pair, &used);
+      ok = used == opts.pair.size() && link >= 0;
+    } catch (const std::exception&) {
+    }
+    if (!ok) throw InputError("", 0, "--link", "'" + opts.pair + "' is not a link number (0, 1, ...)");
+  }
+  return read_trajectory(opts.path, {}, link);
 }
 
 void emit_json(const OutputOptions& opts, const nlohmann::json& doc) {

@@ -22,6 +22,10 @@ struct DataOptions {
 };
 void add_data_options(CLI::App& app, DataOptions& opts);
 
+// Reads opts.path (any format) with the link of --link; a --link that is not a non-negative
+// integer is an InputError naming the option.
+Trajectory load_trajectory(const DataOptions& opts);
+
 struct OutputOptions {
   std::string json_path;  // "" = none; "-" = stdout
   bool force = false;
@@ -34,6 +38,12 @@ void add_output_options(CLI::App& app, OutputOptions& opts);
 // everything else printed to stdout goes to stderr, and emit_json writes to the real stdout.
 void reserve_stdout_for_json();
 void emit_json(const OutputOptions& opts, const nlohmann::json& doc);
+
+// Ctrl-C during training (train, compare): the first one asks the run to finish its batch and save a
+// checkpoint; a second one kills at once (the handler restores the default action).
+void arm_interrupt();       // installs the handler and clears the request
+void disarm_interrupt();    // restores the default action
+bool interrupt_requested();
 
 // Formats a number for tables: fixed with `digits` decimals, "nan" for NaN.
 std::string fmt(double x, int digits = 3);

@@ -30,17 +30,6 @@ struct CalibrateOptions {
   std::string integrator = "paper";
 };
 
-int parse_link(const std::string& text) {
-  if (text.empty()) return 0;
-  try {
-    std::size_t used = 0;
-    const int link = std::stoi(text, &used);
-    if (used == text.size() && link >= 0) return link;
-  } catch (const std::exception&) {
-  }
-  throw InputError("", 0, "--link", "'" + text + "' is not a link number (0, 1, ...)");
-}
-
 struct Fit {
   CalibrationResult calibration;
   SplitMetrics train, test;
@@ -112,7 +101,7 @@ int run_calibrate(const CalibrateOptions& o) {
     }
   }
 
-  const Trajectory d = read_trajectory(o.data.path, {}, parse_link(o.data.pair));
+  const Trajectory d = load_trajectory(o.data);
   const int k = target_steps(d, o.data.accel_interval_s);
   const std::vector<double> a = target_acceleration(d, k);
   const SplitRows split = chronological_split(d.size());

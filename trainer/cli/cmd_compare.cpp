@@ -53,28 +53,6 @@ struct CompareOptions {
   int progress_every = 10;
 };
 
-volatile std::sig_atomic_t g_interrupted = 0;
-
-extern "C" void on_sigint(int) {
-  g_interrupted = 1;
-  static const char msg[] = "\nracer-train: interrupted: finishing the current batch and saving a checkpoint "
-                            "(Ctrl-C again to abort without one)\n";
-  const ssize_t unused = write(STDERR_FILENO, msg, sizeof msg - 1);
-  (void)unused;
-  std::signal(SIGINT, SIG_DFL);
-}
-
-int parse_link(const std::string& text) {
-  if (text.empty()) return 0;
-  try {
-    std::size_t used = 0;
-    const int link = std::stoi(text, &used);
-    if (used == text.size() && link >= 0) return link;
-  } catch (const std::exception&) {
-  }
-  throw InputError("", 0, "--link", "'" + text + "' is not a link number (0, 1, ...)");
-}
-
 std::vector<std::string> split_list(const std::string& text) {
   std::vector<std::string> parts;
   std::istringstream in(text);
@@ -270,7 +248,7 @@ TrainRunOptions train_options(const Context& c, const Run& run) {
   r.log = &std::cerr;
   r.tty = isatty(STDERR_FILENO) == 1;
   r.progress_every = c.o.progress_every;
-  r.should_stop = [] { return g_interrupted != 0; };
+  r.should_stop = [] { return interrupt_requested(); };
   r.created_by = "racer-train compare";
   return r;
 }
@@ -582,7 +560,7 @@ void check_compare_outputs(const fs::path& dir, const json& identity, const std:
 int run_compare(const CompareOptions& o) {
   const std::vector<std::uint64_t> seeds = parse_seeds(o.seeds);
   const std::vector<std::string> models = parse_models(o.models);
-  const Trajectory d = read_trajectory(o.data.path, {}, parse_link(o.data.pair));
+  const Trajectory d = load_trajectory(o.data);
   const int k = target_steps(d, o.data.accel_interval_s);
   const fs::path dir = o.out_dir;
   const Context c{o, d, k, target_acceleration(d, k), chronological_split(d.size())};
@@ -642,15 +620,14 @@ int run_compare(const CompareOptions& o) {
     if (ec) throw InputError((dir / sub).string(), 0, "--out", "cannot create the folder: " + ec.message());
   }
 
-  g_interrupted = 0;
-  std::signal(SIGINT, on_sigint);
+  arm_interrupt();
   std::size_t i = 0;
   for (Run& r : runs) {
     ++i;
     std::cerr << "compare: [" << i << "/" << runs.size() << "] " << r.id << "\n";
     if (r.learned) {
       if (!run_net(c, r)) {
-        std::signal(SIGINT, SIG_DFL);
+        disarm_interrupt();
         std::cerr << "racer-train: compare interrupted during " << r.id << "; its checkpoint and the finished models "
                   << "are kept in " << (dir / "models").string() << "\n  continue with the same command (without "
                   << "--force)\n";
@@ -664,13 +641,13 @@ int run_compare(const CompareOptions& o) {
               << fmt(cl.speed_rmse, 4) << " / " << fmt(cl.spacing_rmse, 3) << ", crash " << crash_text(r)
               << ", RDC phy % " << fmt(r.rdc.phy.dv_pct, 1) << "/" << fmt(r.rdc.phy.ds_pct, 1) << "/"
               << fmt(r.rdc.phy.dr_pct, 1) << "\n";
-    if (g_interrupted) {
-      std::signal(SIGINT, SIG_DFL);
+    if (interrupt_requested()) {
+      disarm_interrupt();
       std::cerr << "racer-train: compare interrupted after " << r.id << "; continue with the same command\n";
       return 130;
     }
   }
-  std::signal(SIGINT, SIG_DFL);
+  disarm_interrupt();
 
   json runs_json = json::array();
   for (const Run& r : runs) runs_json.push_back(run_json(r, dir));

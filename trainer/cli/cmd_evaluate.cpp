@@ -23,17 +23,6 @@ struct EvaluateOptions {
   std::string trace_path;
 };
 
-int parse_link(const std::string& text) {
-  if (text.empty()) return 0;
-  try {
-    std::size_t used = 0;
-    const int link = std::stoi(text, &used);
-    if (used == text.size() && link >= 0) return link;
-  } catch (const std::exception&) {
-  }
-  throw InputError("", 0, "--link", "'" + text + "' is not a link number (0, 1, ...)");
-}
-
 int run_evaluate(const EvaluateOptions& o) {
   if (!o.out.json_path.empty() && o.out.json_path != "-") check_can_write(o.out.json_path, o.out.overwrite());
   if (!o.trace_path.empty()) check_can_write(o.trace_path, o.out.overwrite());
@@ -42,7 +31,7 @@ int run_evaluate(const EvaluateOptions& o) {
   eopt.keep_trace = !o.trace_path.empty();
 
   const LoadedModel loaded = load_model(o.model_path);
-  const Trajectory d = read_trajectory(o.data.path, {}, parse_link(o.data.pair));
+  const Trajectory d = load_trajectory(o.data);
   const int k = target_steps(d, o.data.accel_interval_s);
   const std::vector<double> a = target_acceleration(d, k);
   const SplitRows split = chronological_split(d.size());

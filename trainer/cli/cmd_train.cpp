@@ -30,20 +30,6 @@ struct TrainOptions {
   int progress_every = 10;
 };
 
-volatile std::sig_atomic_t g_interrupted = 0;
-
-// A distinct name: extern "C" names are global even in an anonymous namespace (other commands have
-// their own handler).
-extern "C" void train_on_sigint(int) {
-  g_interrupted = 1;
-  // Only async-signal-safe calls here. A second Ctrl-C kills at once (the default action).
-  static const char msg[] = "\nracer-train: interrupted: finishing the current batch and saving a checkpoint "
-                            "(Ctrl-C again to abort without one)\n";
-  const ssize_t unused = write(STDERR_FILENO, msg, sizeof msg - 1);
-  (void)unused;
-  std::signal(SIGINT, SIG_DFL);
-}
-
 std::array<double, 3> parse_lambda(const std::string& text) {
   std::array<double, 3> l{};
   std::istringstream in(text);
@@ -96,22 +82,11 @@ int run_train(TrainOptions& o) {
   r.log = &std::cerr;
   r.tty = isatty(STDERR_FILENO) == 1;
   r.progress_every = o.progress_every;
-  int link = 0;
-  if (!o.data.pair.empty()) {
-    try {
-      std::size_t used = 0;
-      link = std::stoi(o.data.pair, &used);
-      if (used != o.data.pair.size() || link < 0) throw std::invalid_argument(o.data.pair);
-    } catch (const std::exception&) {
-      throw InputError("", 0, "--link", "'" + o.data.pair + "' is not a link number (0, 1, ...)");
-    }
-  }
-  const Trajectory tr = read_trajectory(o.data.path, {}, link);
-  g_interrupted = 0;
-  std::signal(SIGINT, train_on_sigint);
-  r.should_stop = [] { return g_interrupted != 0; };
+  const Trajectory tr = load_trajectory(o.data);
+  arm_interrupt();
+  r.should_stop = [] { return interrupt_requested(); };
   const TrainRunResult res = run_training(tr, r);
-  std::signal(SIGINT, SIG_DFL);
+  disarm_interrupt();
   if (res.reason == StopReason::kInterrupted) {
     std::cerr << "racer-train: interrupted after epoch " << res.state.epochs_done << " (batch "
               << res.state.batches_done << " of the next); checkpoint saved to " << res.written.string()
