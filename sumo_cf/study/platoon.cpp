@@ -120,6 +120,11 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
                      : model ? "controlled" : "equipped";
   }
   DetectorCounter detector(sc.detectors.front());
+  // A follower that drove through its leader (the collision is only warned about) can reach the end
+  // of the road first and leave the network; from then on it is neither controlled nor recorded, and
+  // the run goes on for the others.
+  std::vector<bool> gone(ids.size(), false);
+  std::size_t left_road = 0;
   const auto start = std::chrono::steady_clock::now();
   for (std::size_t k = 0;; ++k) {
     const double t = static_cast<double>(k) * dt;
@@ -129,12 +134,12 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
       // warmup_rows - 1, exactly where the evaluator's rollout starts (eval/rollout.h).
       if (k + 1 == std::max<std::size_t>(warmup_rows, 1)) {
         for (std::size_t i = 1; i < ids.size(); ++i) {
-          if (equipped[i]) ctl->set_mode(ids[i], Mode::kControlled);
+          if (equipped[i] && !gone[i]) ctl->set_mode(ids[i], Mode::kControlled);
         }
       }
       if (k + 1 < warmup_rows && k + 1 < rows) {
         for (std::size_t i = 1; i < ids.size(); ++i) {
-          if (!equipped[i]) continue;
+          if (!equipped[i] || gone[i]) continue;
           const bool in_ref = ref && i - 1 < ref->followers();
           ctl->set_scripted_speed(ids[i], in_ref ? ref->speed[i][k + 1] : v0[i]);
         }
@@ -143,6 +148,7 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
     }
     if (o.common.record) {
       for (std::size_t i = 0; i < ids.size(); ++i) {
+        if (gone[i]) continue;
         double s = kNaN, vl = kNaN, v;
         int mode = 3;
         if (i == 0) {
@@ -173,6 +179,17 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
     api.set_speed("leader", prof.speed[k + 1]);
     session.step();
     ++res.steps;
+    for (const auto& id : api.arrived_ids()) {
+      const auto it = std::find(ids.begin(), ids.end(), id);
+      if (it == ids.end()) continue;
+      const auto i = static_cast<std::size_t>(it - ids.begin());
+      if (gone[i]) continue;
+      gone[i] = true;
+      ++left_road;
+      if (ctl && ctl->has(id)) ctl->remove(id);
+      if (o.common.warn) o.common.warn("vehicle '" + id + "' left the road at t = " + std::to_string(t + dt) + " s");
+    }
+    if (gone[0]) break;  // the leader's profile is over
   }
   res.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   res.collisions = session.close();
@@ -183,6 +200,7 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   m["backend"] = to_string(so.backend);
   m["model"] = model ? model->kind() : "sumo:" + o.common.type.car_follow_model;
   m["leader"] = prof.source;
+  m["vehicles_left_road"] = left_road;
   m["followers"] = o.followers;
   if (mix.enabled) {
     m["equipped"] = static_cast<std::size_t>(std::count(equipped.begin() + 1, equipped.end(), true));
