@@ -19,47 +19,16 @@
 
 #include <nlohmann/json.hpp>
 
+#include "common/run_program.h"
+
 namespace {
 
 namespace fs = std::filesystem;
 
 const std::string kBinary = std::string(RACER_BINARY_DIR) + "/bin/racer-train";
 
-struct Outcome {
-  int exit_code = -1;
-  std::string out, err;
-};
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-// Runs racer-train with args, stdout and stderr captured in files (no pipe deadlocks).
-Outcome run(const std::vector<std::string>& args, const fs::path& scratch) {
-  const fs::path out = scratch / "stdout.txt", err = scratch / "stderr.txt";
-  const pid_t pid = fork();
-  if (pid == 0) {
-    const int fo = open(out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    const int fe = open(err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    dup2(fo, STDOUT_FILENO);
-    dup2(fe, STDERR_FILENO);
-    std::vector<char*> argv{const_cast<char*>(kBinary.c_str())};
-    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
-    execv(kBinary.c_str(), argv.data());
-    _exit(127);
-  }
-  int status = 0;
-  waitpid(pid, &status, 0);
-  Outcome o;
-  o.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-  o.out = slurp(out);
-  o.err = slurp(err);
-  return o;
-}
+using Outcome = racer::test::ProgramOutcome;
+using racer::test::slurp;
 
 class CliPipeline : public ::testing::Test {
  protected:
@@ -70,7 +39,7 @@ class CliPipeline : public ::testing::Test {
     fs::create_directories(dir_);
   }
   void TearDown() override { fs::remove_all(dir_); }
-  Outcome racer(const std::vector<std::string>& args) { return run(args, dir_); }
+  Outcome racer(const std::vector<std::string>& args) { return racer::test::run_program(kBinary, args, dir_); }
   // A short synthetic track (300 s = 3000 rows) keeps every test here to a few seconds.
   fs::path synth() {
     const Outcome o = racer({"synth", "--out", (dir_ / "data").string(), "--duration", "300", "--setting", "min"});
