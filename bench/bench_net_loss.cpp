@@ -6,6 +6,7 @@
 
 #include <random>
 
+#include "train/init.h"
 #include "train/net_loss.h"
 
 namespace {
@@ -24,29 +25,6 @@ NetSpec spec_for(int layers) {
   s.phy_mean = {15, 25, 0};
   s.phy_std = {5, 8, 1.5};
   return s;
-}
-
-// PyTorch-like uniform(-1/sqrt(fan), 1/sqrt(fan)) initialisation.
-NetWeights init_weights(const NetSpec& s, std::mt19937& rng) {
-  auto m = [&](Eigen::Index r, Eigen::Index c, double fan) {
-    std::uniform_real_distribution<double> u(-1 / std::sqrt(fan), 1 / std::sqrt(fan));
-    Eigen::MatrixXd x(r, c);
-    for (Eigen::Index k = 0; k < x.size(); ++k) x.data()[k] = u(rng);
-    return x;
-  };
-  NetWeights w;
-  for (int l = 0; l < s.layers; ++l)
-    w.lstm.push_back({m(4 * s.hidden, l == 0 ? 4 : s.hidden, s.hidden), m(4 * s.hidden, s.hidden, s.hidden),
-                      m(4 * s.hidden, 1, s.hidden)});
-  w.seq_W = m(s.dense, s.hidden, s.hidden);
-  w.seq_b = m(s.dense, 1, s.hidden);
-  w.phy_W = m(s.dense, 3, 3);
-  w.phy_b = m(s.dense, 1, 3);
-  w.merge_W = m(s.merge, 2 * s.dense, 2 * s.dense);
-  w.merge_b = m(s.merge, 1, 2 * s.dense);
-  w.out_W = m(1, s.merge, s.merge);
-  w.out_b = m(1, 1, s.merge);
-  return w;
 }
 
 NetBatch make_batch(const NetSpec& s, int B, std::mt19937& rng) {
@@ -75,7 +53,8 @@ NetBatch make_batch(const NetSpec& s, int B, std::mt19937& rng) {
 void BM_NetLoss(benchmark::State& state) {
   const NetSpec s = spec_for(static_cast<int>(state.range(0)));
   std::mt19937 rng(0);
-  const NetWeights w = init_weights(s, rng);
+  TrainRng init_rng(0);
+  const NetWeights w = init_weights(s, init_rng);  // the trainer's own (PyTorch-like) initialisation
   const NetBatch b = make_batch(s, 64, rng);
   LossConfig cfg;
   cfg.kind = static_cast<LossKind>(state.range(1));
