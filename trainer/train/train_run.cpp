@@ -170,10 +170,10 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   }
   // Closed-loop selection: the candidate weights drive the follower over the validation rows exactly
   // as `evaluate` drives it over the test rows (true initial state, then its own simulated history).
-  const int k_steps = target_steps(tr, o.accel_interval_s);
-  const std::vector<double> a_target = target_acceleration(tr, k_steps);
+  std::vector<double> a_target;
   const SplitRows rows = chronological_split(tr.size());
   if (o.selection == "closed-loop") {
+    a_target = target_acceleration(tr, target_steps(tr, o.accel_interval_s));
     config.select_score = [&](const NetWeights& w) {
       const NetModel candidate(o.model, spec, w);
       return closed_loop(candidate, tr, a_target, rows.train_end, rows.val_end).spacing_rmse;
