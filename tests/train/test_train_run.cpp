@@ -12,6 +12,7 @@
 #include "common/error.h"
 #include "data/dataset.h"
 #include "eval/closed_loop.h"
+#include "models/net_monotone.h"
 #include "runtime/model_file.h"
 #include "runtime/net_model.h"
 #include "train/checkpoint.h"
@@ -146,6 +147,52 @@ TEST_F(TrainRun, PastOnlyRacerHasTotalEqualToPhyRates) {
   EXPECT_EQ(rdc["total"]["viol_dv_pct"], rdc["phy"]["viol_dv_pct"]);
   EXPECT_NEAR(rdc["total"]["max_dadv"].get<double>(), rdc["phy"]["max_dadv"].get<double>(), 1e-9);
   EXPECT_NEAR(rdc["total"]["min_dads"].get<double>(), rdc["phy"]["min_dads"].get<double>(), 1e-9);
+}
+
+TEST_F(TrainRun, MonotoneRacerStaysOnItsSignPatternAndHasNoViolations) {
+  const TrainRunOptions o = options("racer-m", "mono.json", 3);
+  const TrainRunResult r = run_training(tr_, o);
+  EXPECT_EQ(r.meta["training"]["spec"]["monotone"], true);
+  EXPECT_EQ(r.meta["training"]["spec"]["seq_sees_current"], false);
+  EXPECT_EQ(r.meta["training"]["loss"]["kind"], "mse");  // the penalties are zero by construction
+  const LoadedModel m = load_model(o.out);
+  ASSERT_EQ(m.model->kind(), "racer-m");
+  const auto& net = dynamic_cast<const NetModel&>(*m.model);
+  EXPECT_FALSE(monotone_violation(net.weights()).has_value());
+  // Projected Adam moved the constrained weights (they are not all stuck at their initial values or
+  // at zero): some phy weights are strictly inside the feasible set.
+  EXPECT_GT((net.weights().phy_W.array().abs() > 1e-6).count(), 0);
+  const auto& rdc = r.meta["metrics"]["rdc_test"];
+  for (const char* d : {"phy", "total"})
+    for (const char* k : {"viol_dv_pct", "viol_ds_pct", "viol_dr_pct"}) EXPECT_EQ(rdc[d][k], 0.0) << d << " " << k;
+}
+
+TEST_F(TrainRun, MonotoneRacerCanAlsoPenaliseTheWindowDerivative) {
+  TrainRunOptions o = options("racer-m", "mono_w.json", 2);
+  o.train.loss.derivative = RdcDerivative::kWindow;
+  const TrainRunResult r = run_training(tr_, o);
+  EXPECT_EQ(r.meta["training"]["loss"]["kind"], "racer");
+  EXPECT_EQ(r.meta["training"]["loss"]["derivative"], "window");
+}
+
+TEST_F(TrainRun, MetaRecordsTheTrainingEnvelope) {
+  const TrainRunOptions o = options("nn", "env.json", 1);
+  const TrainRunResult r = run_training(tr_, o);
+  const SplitRows rows = chronological_split(tr_.size());
+  double s_lo = 1e300, s_hi = -1e300, r_lo = 1e300, r_hi = -1e300;
+  for (std::size_t i = 0; i < rows.train_end; ++i) {
+    s_lo = std::min(s_lo, tr_.s[i]);
+    s_hi = std::max(s_hi, tr_.s[i]);
+    r_lo = std::min(r_lo, tr_.r(i));
+    r_hi = std::max(r_hi, tr_.r(i));
+  }
+  const LoadedModel m = load_model(o.out);
+  const auto& env = m.meta["envelope"];
+  EXPECT_EQ(env["s"][0].get<double>(), s_lo);
+  EXPECT_EQ(env["s"][1].get<double>(), s_hi);
+  EXPECT_EQ(env["r"][0].get<double>(), r_lo);
+  EXPECT_EQ(env["r"][1].get<double>(), r_hi);
+  EXPECT_LT(env["v"][0].get<double>(), env["v"][1].get<double>());
 }
 
 TEST_F(TrainRun, PinnUsesTheCalibratedOvrv) {

@@ -46,7 +46,7 @@ struct CompareOptions {
   OutputOptions output;
   std::string out_dir;
   std::string seeds = "0,1,2";
-  std::string models = "ovrv,nn,pinn,racer,racer-past";
+  std::string models = "ovrv,nn,pinn,racer,racer-past,racer-m";
   std::string ovrv_objective = "both";
   NetSpec arch;
   TrainConfig train;
@@ -84,11 +84,11 @@ std::vector<std::uint64_t> parse_seeds(const std::string& text) {
 }
 
 std::vector<std::string> parse_models(const std::string& text) {
-  static const std::vector<std::string> known{"ovrv", "nn", "pinn", "racer", "racer-past"};
+  static const std::vector<std::string> known{"ovrv", "nn", "pinn", "racer", "racer-past", "racer-m"};
   std::vector<std::string> models;
   for (const auto& m : split_list(text)) {
     if (std::find(known.begin(), known.end(), m) == known.end()) {
-      throw InputError("", 0, "--models", "unknown model '" + m + "' (choose from ovrv,nn,pinn,racer,racer-past)");
+      throw InputError("", 0, "--models", "unknown model '" + m + "' (choose from ovrv,nn,pinn,racer,racer-past,racer-m)");
     }
     if (std::find(models.begin(), models.end(), m) != models.end()) {
       throw InputError("", 0, "--models", "'" + m + "' is listed twice");
@@ -688,7 +688,7 @@ const Subcommand kCompare{
                      "Output folder: compare.md, compare.json, models/, traces/, rdc/ (see below)")
           ->required();
       app.add_option("--seeds", o->seeds, "Seeds of the learned models, comma separated")->capture_default_str();
-      app.add_option("--models", o->models, "Models to compare, comma separated, from ovrv,nn,pinn,racer,racer-past")
+      app.add_option("--models", o->models, "Models to compare, comma separated, from ovrv,nn,pinn,racer,racer-past,racer-m")
           ->capture_default_str();
       app.add_option("--ovrv-objective", o->ovrv_objective,
                      "OVRV calibration objective: accel (the paper's), trajectory, or both (one row each)")

@@ -66,8 +66,8 @@ void keep_freed_memory() {
 
 int run_train(TrainOptions& o) {
   keep_freed_memory();
-  if (o.derivative != "phy" && o.derivative != "total") {
-    throw InputError("", 0, "--rdc-derivative", "must be 'phy' or 'total', not '" + o.derivative + "'");
+  if (o.derivative != "phy" && o.derivative != "total" && o.derivative != "window") {
+    throw InputError("", 0, "--rdc-derivative", "must be 'phy', 'total' or 'window', not '" + o.derivative + "'");
   }
   if (o.precision != "float" && o.precision != "double") {
     throw InputError("", 0, "--precision", "must be 'float' or 'double', not '" + o.precision + "'");
@@ -75,7 +75,9 @@ int run_train(TrainOptions& o) {
   TrainRunOptions& r = o.run;
   r.train.loss.precision = o.precision == "float" ? Precision::kFloat : Precision::kDouble;
   r.train.loss.lambda = parse_lambda(o.lambda);
-  r.train.loss.derivative = o.derivative == "phy" ? RdcDerivative::kPhy : RdcDerivative::kTotal;
+  r.train.loss.derivative = o.derivative == "phy"     ? RdcDerivative::kPhy
+                            : o.derivative == "total" ? RdcDerivative::kTotal
+                                                      : RdcDerivative::kWindow;
   r.accel_interval_s = o.data.accel_interval_s;
   r.out = o.out;
   r.force = o.output.force;
@@ -119,9 +121,10 @@ const Subcommand kTrain{
       app.add_option("--model", o->run.model,
                      "nn (MSE), pinn (0.7 MSE + 0.3 MSE to calibrated OVRV), racer (MSE + rationality\n"
                      "penalties on da/dX_phy), racer-past (RACER whose LSTM sees only past states, so the\n"
-                     "penalised derivative is the total one)")
+                     "penalised derivative is the total one), racer-m (past-only and monotone by\n"
+                     "construction: da/dv <= 0, da/ds >= 0, da/dr >= 0 for any history and weights)")
           ->required()
-          ->check(CLI::IsMember({"nn", "pinn", "racer", "racer-past"}));
+          ->check(CLI::IsMember(trainable_kinds()));
       app.add_option("--out", o->out, "Model file to write (JSON); refused if it exists unless --force")->required();
       app.add_option("--layers", o->run.arch.layers, "Stacked LSTM layers")->capture_default_str();
       app.add_option("--hidden", o->run.arch.hidden, "LSTM hidden size")->capture_default_str();

@@ -14,6 +14,7 @@
 // seq_sees_current == false ("past-only", the total-derivative RACER variant), the LSTM reads the L
 // rows before the current one, so the current state enters only through X_phy and the total
 // derivative w.r.t. the current state equals the X_phy derivative that the RDC penalty constrains.
+// With monotone (past-only as well) the X_phy path is sign-constrained, see models/net_monotone.h.
 #include <array>
 #include <vector>
 
@@ -28,6 +29,10 @@ struct NetSpec {
   int dense = 32;       // D, both branches
   int merge = 32;       // M
   bool seq_sees_current = true;
+  // Rational by construction ("racer-m", models/net_monotone.h): the phy path's weights obey a sign
+  // pattern that makes da/dv <= 0, da/ds >= 0, da/dr >= 0 for any history. Requires
+  // seq_sees_current == false, so that the current state reaches a only through that path.
+  bool monotone = false;
   // z-score statistics fitted on the train split: seq features [s, v, vl, r], phy features [v, s, r]
   std::array<double, 4> seq_mean{0, 0, 0, 0}, seq_std{1, 1, 1, 1};
   std::array<double, 3> phy_mean{0, 0, 0}, phy_std{1, 1, 1};

@@ -21,7 +21,8 @@ struct Registry {
                   {"nn", NetModel::factory("nn")},
                   {"pinn", NetModel::factory("pinn")},
                   {"racer", NetModel::factory("racer")},
-                  {"racer-past", NetModel::factory("racer-past")}} {}
+                  {"racer-past", NetModel::factory("racer-past")},
+                  {"racer-m", NetModel::factory("racer-m")}} {}
   std::mutex mutex;
   std::map<std::string, ModelFactory> factories;
 };

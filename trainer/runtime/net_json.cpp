@@ -8,6 +8,7 @@
 #include <string>
 
 #include "common/error.h"
+#include "models/net_monotone.h"
 #include "runtime/net_model.h"
 
 namespace racer {
@@ -135,6 +136,7 @@ json net_params_to_json(const NetSpec& spec, const NetWeights& weights) {
                     {"dense", spec.dense},
                     {"merge", spec.merge},
                     {"seq_sees_current", spec.seq_sees_current},
+                    {"monotone", spec.monotone},
                     {"history_length", spec.history_length()},  // informative; derived on load
                     {"normalisation", std::move(norm)}};
   json lstm = json::array();
@@ -167,6 +169,11 @@ NetSpec net_spec_from_json(const json& params, const JsonFields& f) {
   if (!s.contains("seq_sees_current")) sf.fail("seq_sees_current", "missing");
   if (!s.at("seq_sees_current").is_boolean()) sf.fail("seq_sees_current", "must be true or false");
   spec.seq_sees_current = s.at("seq_sees_current").get<bool>();
+  // Optional: files written before the monotone variant existed are not monotone.
+  if (s.contains("monotone")) {
+    if (!s.at("monotone").is_boolean()) sf.fail("monotone", "must be true or false");
+    spec.monotone = s.at("monotone").get<bool>();
+  }
   // history_length is written for readers of the file; if present it must agree with the spec.
   if (s.contains("history_length")) {
     const long long h = sf.integer(s, "history_length");
@@ -253,6 +260,24 @@ void validate_net(const NetSpec& spec, const NetWeights& weights, const JsonFiel
   check_shape(weights.merge_b, M, 1, "merge_b", wf);
   check_shape(weights.out_W, 1, M, "out_W", wf);
   check_shape(weights.out_b, 1, 1, "out_b", wf);
+  if (spec.monotone) {
+    if (spec.seq_sees_current) {
+      sf.fail("monotone", "requires seq_sees_current == false (the LSTM would see the current state unconstrained)");
+    }
+    // The guarantee is only as good as the weights: a file that breaks the pattern is refused.
+    if (const auto bad = monotone_violation(weights)) wf.fail(bad->field, bad->message + " in a monotone network");
+  }
+}
+
+void check_net_kind(const std::string& kind, const NetSpec& spec, const JsonFields& where) {
+  // The kind's name promises a window layout and a guarantee; a file claiming otherwise is mislabelled.
+  if ((kind == "racer-past" || kind == "racer-m") && spec.seq_sees_current) {
+    where.fail("spec.seq_sees_current", "must be false for kind '" + kind + "' (past-only window)");
+  }
+  if (kind == "racer-m" && !spec.monotone) where.fail("spec.monotone", "must be true for kind 'racer-m'");
+  if (kind != "racer-m" && spec.monotone) {
+    where.fail("spec.monotone", "is true, which only kind 'racer-m' may be (the file says '" + kind + "')");
+  }
 }
 
 }  // namespace racer

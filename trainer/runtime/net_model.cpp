@@ -70,7 +70,7 @@ Scratch& thread_scratch(const NetSpec& spec) {
 }  // namespace
 
 const std::vector<std::string>& NetModel::kinds() {
-  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past"};
+  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past", "racer-m"};
   return k;
 }
 
@@ -83,10 +83,7 @@ NetModel::NetModel(std::string kind, NetSpec spec, NetWeights weights)
     for (const auto& name : k) known += (known.empty() ? "" : ", ") + name;
     where.fail("kind", "'" + kind_ + "' is not a network kind (known: " + known + ")");
   }
-  // The kind's name promises the past-only window; a file claiming otherwise is mislabelled.
-  if (kind_ == "racer-past" && spec_.seq_sees_current) {
-    where.fail("spec.seq_sees_current", "must be false for kind 'racer-past' (past-only window)");
-  }
+  check_net_kind(kind_, spec_, where);
   validate_net(spec_, weights_, where);
   const Eigen::Index H = spec_.hidden;
   lstm_w_cat_.reserve(weights_.lstm.size());
@@ -199,9 +196,7 @@ std::unique_ptr<CarFollowingModel> NetModel::from_json(const std::string& kind, 
   NetWeights weights = net_weights_from_json(params, spec, f);
   // Re-check with the file's context so even a rule only the constructor knows (the kind's window
   // layout) names the file and the field.
-  if (kind == "racer-past" && spec.seq_sees_current) {
-    f.fail("spec.seq_sees_current", "must be false for kind 'racer-past' (past-only window)");
-  }
+  check_net_kind(kind, spec, f);
   validate_net(spec, weights, f);
   return std::make_unique<NetModel>(kind, spec, std::move(weights));
 }

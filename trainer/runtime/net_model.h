@@ -26,8 +26,8 @@ class NetModel final : public CarFollowingModel {
  public:
   // The kinds a network can be saved as; the kind records how it was trained (the architecture is
   // the same). "racer-past" is the past-only-window RACER variant and requires
-  // spec.seq_sees_current == false.
-  static const std::vector<std::string>& kinds();  // {"nn", "pinn", "racer", "racer-past"}
+  // spec.seq_sees_current == false; "racer-m" is past-only and monotone (models/net_monotone.h).
+  static const std::vector<std::string>& kinds();  // {"nn", "pinn", "racer", "racer-past", "racer-m"}
 
   // Validates the kind, the spec's sizes and every weight's shape (finite values, std > 0); throws
   // InputError naming the offending field on any mismatch.
@@ -91,6 +91,11 @@ NetWeights net_weights_from_json(const nlohmann::json& params, const NetSpec& sp
 
 // Throws InputError (through `where`) unless the spec's sizes are in range, std > 0, everything is
 // finite and every weight has the shape net_spec.h prescribes for the spec.
+// For a monotone spec also the sign pattern of models/net_monotone.h.
 void validate_net(const NetSpec& spec, const NetWeights& weights, const JsonFields& where);
+
+// Throws InputError unless the spec fits what the kind promises: racer-past and racer-m read a
+// past-only window, racer-m and only racer-m is monotone.
+void check_net_kind(const std::string& kind, const NetSpec& spec, const JsonFields& where);
 
 }  // namespace racer

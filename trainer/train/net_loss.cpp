@@ -78,7 +78,9 @@ LossTerms loss_impl(const NetSpec& spec, const NetWeights& w, const NetBatch& ba
   auto& t = thread_tape<S>(grad != nullptr ? TapeUse::kGradient : TapeUse::kEvaluate);
   const int B = static_cast<int>(batch.seq.rows());
   const auto wv = net_graph::record_weights(t, w, grad != nullptr);
-  const auto tangent = cfg.derivative == RdcDerivative::kPhy ? net_graph::Tangent::kPhy : net_graph::Tangent::kTotal;
+  const auto tangent = cfg.derivative == RdcDerivative::kPhy     ? net_graph::Tangent::kPhy
+                       : cfg.derivative == RdcDerivative::kTotal ? net_graph::Tangent::kTotal
+                                                                 : net_graph::Tangent::kWindow;
   const auto out = net_graph::record_net(t, spec, wv, batch, tangent);
 
   const Var y = t.leaf(batch.target.transpose(), false);

@@ -39,6 +39,9 @@ enum class LossKind { kMse, kPinn, kRacer };
 enum class RdcDerivative {
   kPhy,    // d a / d X_phy only (the paper's and reference's RACER)
   kTotal,  // total derivative w.r.t. the current state: X_phy AND the current row of the window
+  kWindow, // every row of the window moved together: a persistent change of state. Penalising it
+           // discourages the positive feedback (e.g. "has been faster -> accelerate more") that a
+           // constraint on the current state alone leaves to the history branch.
 };
 
 // Arithmetic inside net_loss. kFloat runs the same graph in single precision (about twice the

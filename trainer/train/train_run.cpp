@@ -66,7 +66,7 @@ void check_config(const TrainConfig& c) {
 }  // namespace
 
 const std::vector<std::string>& trainable_kinds() {
-  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past"};
+  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past", "racer-m"};
   return k;
 }
 
@@ -75,7 +75,9 @@ nlohmann::json to_json(const LossConfig& l) {
   if (l.kind == LossKind::kPinn) j["alpha"] = l.alpha;
   if (l.kind == LossKind::kRacer) {
     j["lambda"] = {l.lambda[0], l.lambda[1], l.lambda[2]};
-    j["derivative"] = l.derivative == RdcDerivative::kPhy ? "phy" : "total";
+    j["derivative"] = l.derivative == RdcDerivative::kPhy     ? "phy"
+                      : l.derivative == RdcDerivative::kTotal ? "total"
+                                                              : "window";
   }
   return j;
 }
@@ -88,10 +90,30 @@ nlohmann::json spec_to_json(const NetSpec& s) {
           {"dense", s.dense},
           {"merge", s.merge},
           {"seq_sees_current", s.seq_sees_current},
+          {"monotone", s.monotone},
           {"seq_mean", arr(s.seq_mean)},
           {"seq_std", arr(s.seq_std)},
           {"phy_mean", arr(s.phy_mean)},
           {"phy_std", arr(s.phy_std)}};
+}
+
+// The ranges of s, v and r over the train rows: where the model has seen data. The SUMO controller
+// clamps its inputs into them (sumo_cf/control/envelope.h); written as meta["envelope"].
+nlohmann::json training_envelope(const Trajectory& tr, std::size_t train_end) {
+  double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+  for (std::size_t i = 0; i < train_end; ++i) {
+    const double x[3] = {tr.s[i], tr.v[i], tr.r(i)};
+    for (int k = 0; k < 3; ++k) {
+      lo[k] = std::min(lo[k], x[k]);
+      hi[k] = std::max(hi[k], x[k]);
+    }
+  }
+  for (int k = 0; k < 3; ++k)
+    if (!(lo[k] < hi[k])) {  // a constant column: a range of zero width is not a valid envelope
+      lo[k] -= 0.5;
+      hi[k] += 0.5;
+    }
+  return {{"s", {lo[0], hi[0]}}, {"v", {lo[1], hi[1]}}, {"r", {lo[2], hi[2]}}, {"rows", "train"}};
 }
 
 nlohmann::json run_identity(const Trajectory& tr, const TrainRunOptions& o, const NetSpec& spec,
@@ -117,15 +139,20 @@ nlohmann::json run_identity(const Trajectory& tr, const TrainRunOptions& o, cons
 TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   const auto& kinds = trainable_kinds();
   if (std::find(kinds.begin(), kinds.end(), o.model) == kinds.end()) {
-    throw InputError("", 0, "--model", "unknown model '" + o.model + "' (choose nn, pinn, racer or racer-past)");
+    throw InputError("", 0, "--model", "unknown model '" + o.model + "' (choose nn, pinn, racer, racer-past or racer-m)");
   }
   check_arch(o.arch);
   TrainConfig config = o.train;
   check_config(config);
   NetSpec spec = o.arch;
-  spec.seq_sees_current = o.model != "racer-past";
+  spec.seq_sees_current = o.model != "racer-past" && o.model != "racer-m";
+  spec.monotone = o.model == "racer-m";
   LossConfig& loss = config.loss;
   loss.kind = o.model == "nn" ? LossKind::kMse : o.model == "pinn" ? LossKind::kPinn : LossKind::kRacer;
+  // racer-m is rational by construction w.r.t. the current state (models/net_monotone.h): its phy
+  // and total penalties are identically zero, so it trains on the data loss alone, unless the
+  // whole-window (persistent-state) derivative is to be penalised as well.
+  if (o.model == "racer-m" && loss.derivative != RdcDerivative::kWindow) loss.kind = LossKind::kMse;
   // Past-only window: the current state enters only through X_phy, so its total derivative IS the
   // X_phy derivative; penalising kPhy is exact and cheaper than kTotal.
   if (o.model == "racer-past") loss.derivative = RdcDerivative::kPhy;
@@ -254,6 +281,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
                            {"rows", tr.size()},
                            {"accel_interval", o.accel_interval_s}}},
                  {"training", training},
+                 {"envelope", training_envelope(tr, rows.train_end)},
                  {"history", history_to_json(state.history)},
                  {"metrics", {{"onestep_accel_rmse_test", rmse}, {"rdc_test", to_json(rdc_test)}}}};
   save_model(o.out, model, result.meta, overwrite);

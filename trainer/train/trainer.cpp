@@ -7,6 +7,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "models/net_monotone.h"
 #include "train/init.h"
 #include "train/weight_vector.h"
 #include "train/windows.h"
@@ -105,12 +106,22 @@ Trainer::Trainer(NetSpec spec, TrainConfig config, const NetBatch& train, const 
   step_weights_ = shape_;
   part_grads_.assign(static_cast<std::size_t>(config_.threads), shape_);
   part_batches_.resize(static_cast<std::size_t>(config_.threads));
+  if (spec_.monotone) {
+    // The sign pattern in the flat order: mark each constrained entry with its sign, flatten once.
+    NetWeights marks = shape_;
+    for_each_monotone_entry(marks, [](double& x, int sign, const char*, Eigen::Index, Eigen::Index) { x = sign; });
+    const Eigen::VectorXd flat = flatten(marks);
+    for (Eigen::Index i = 0; i < flat.size(); ++i)
+      if (flat(i) != 0) sign_constraints_.emplace_back(i, flat(i) > 0 ? 1 : -1);
+  }
 }
 
 TrainState Trainer::initial_state() const {
   TrainRng rng(config_.seed);
   TrainState s;
-  s.params = flatten(init_weights(spec_, rng));
+  NetWeights init = init_weights(spec_, rng);
+  if (spec_.monotone) sign_initial_weights(init);
+  s.params = flatten(init);
   s.epoch_rng = rng.state();
   s.adam.m = Eigen::VectorXd::Zero(s.params.size());
   s.adam.v = Eigen::VectorXd::Zero(s.params.size());
@@ -197,6 +208,12 @@ LossTerms Trainer::train_step(TrainState& state, const std::vector<std::size_t>&
                              std::to_string(state.epochs_done + 1) + " (try a lower --lr)");
   }
   adam.step(state.params, grad);
+  // Projected Adam: back onto the monotone sign pattern after every step, so every set of weights
+  // the run can keep (best epoch, checkpoint) is rational by construction.
+  for (const auto& [i, sign] : sign_constraints_) {
+    double& x = state.params(i);
+    x = sign > 0 ? std::max(x, 0.0) : std::min(x, 0.0);
+  }
   return batch_terms;
 }
 

@@ -119,6 +119,8 @@ class Trainer {
   std::vector<NetWeights> part_grads_;
   std::vector<NetBatch> part_batches_;
   Eigen::VectorXd step_grad_;
+  // spec.monotone: (flat index, +1 for >= 0 / -1 for <= 0) of every sign-constrained weight.
+  std::vector<std::pair<Eigen::Index, int>> sign_constraints_;
 };
 
 // The mini-batches of one epoch as [begin, end) ranges into its shuffled order: consecutive, of
