@@ -154,7 +154,9 @@ TEST_F(TrainRun, MonotoneRacerStaysOnItsSignPatternAndHasNoViolations) {
   const TrainRunResult r = run_training(tr_, o);
   EXPECT_EQ(r.meta["training"]["spec"]["monotone"], true);
   EXPECT_EQ(r.meta["training"]["spec"]["seq_sees_current"], false);
-  EXPECT_EQ(r.meta["training"]["loss"]["kind"], "mse");  // the penalties are zero by construction
+  // phy/total penalties are zero by construction; racer-m penalises the whole-window derivative.
+  EXPECT_EQ(r.meta["training"]["loss"]["kind"], "racer");
+  EXPECT_EQ(r.meta["training"]["loss"]["derivative"], "window");
   const LoadedModel m = load_model(o.out);
   ASSERT_EQ(m.model->kind(), "racer-m");
   const auto& net = dynamic_cast<const NetModel&>(*m.model);
@@ -167,11 +169,10 @@ TEST_F(TrainRun, MonotoneRacerStaysOnItsSignPatternAndHasNoViolations) {
     for (const char* k : {"viol_dv_pct", "viol_ds_pct", "viol_dr_pct"}) EXPECT_EQ(rdc[d][k], 0.0) << d << " " << k;
 }
 
-TEST_F(TrainRun, MonotoneRacerCanAlsoPenaliseTheWindowDerivative) {
-  TrainRunOptions o = options("racer-m", "mono_w.json", 2);
+TEST_F(TrainRun, RacerCanPenaliseTheWindowDerivative) {
+  TrainRunOptions o = options("racer", "racer_w.json", 2);
   o.train.loss.derivative = RdcDerivative::kWindow;
   const TrainRunResult r = run_training(tr_, o);
-  EXPECT_EQ(r.meta["training"]["loss"]["kind"], "racer");
   EXPECT_EQ(r.meta["training"]["loss"]["derivative"], "window");
 }
 

@@ -14,6 +14,27 @@
 
 namespace racer::cli {
 
+void add_rollout_options(CLI::App& app, RolloutConfig& rollout) {
+  app.add_option("--rollout-steps", rollout.steps,
+                 "Rollout training: also minimise the spacing error of K-step closed-loop rollouts\n"
+                 "from random train rows, back-propagated through the simulation (0 = off). K grows\n"
+                 "from --rollout-start, doubling every --rollout-grow-every epochs, up to this")
+      ->capture_default_str();
+  app.add_option("--rollout-start", rollout.steps_start, "Rollout training: K in the first epoch")
+      ->capture_default_str();
+  app.add_option("--rollout-grow-every", rollout.grow_every,
+                 "Rollout training: epochs between doublings of K")
+      ->capture_default_str();
+  app.add_option("--rollout-batch", rollout.starts, "Rollout training: rollouts per optimiser step")
+      ->capture_default_str();
+  app.add_option("--rollout-weight", rollout.weight,
+                 "Rollout training: weight of the rollout spacing MSE (m^2) in the loss")
+      ->capture_default_str();
+  app.add_option("--rollout-max-evals", rollout.max_window_evals,
+                 "Rollout training: memory cap, at most this many model calls (batch x K) per step")
+      ->capture_default_str();
+}
+
 void add_data_options(CLI::App& app, DataOptions& opts) {
   app.add_option("data", opts.path,
                  "Trajectory CSV: time_s,lead_speed_mps,follower_speed_mps,spacing_m (10 Hz), a\n"

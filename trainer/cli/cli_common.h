@@ -10,6 +10,7 @@
 
 #include "common/atomic_file.h"
 #include "data/trajectory.h"
+#include "train/rollout_loss.h"
 
 namespace racer::cli {
 
@@ -21,6 +22,9 @@ struct DataOptions {
   std::string pair;  // for multi-vehicle files: which link, e.g. "1" for vehicle 1 -> 2
 };
 void add_data_options(CLI::App& app, DataOptions& opts);
+
+// The rollout-training options (train/rollout_loss.h), shared by train and compare.
+void add_rollout_options(CLI::App& app, RolloutConfig& rollout);
 
 // Reads opts.path (any format) with the link of --link; a --link that is not a non-negative
 // integer is an InputError naming the option.

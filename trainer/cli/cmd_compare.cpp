@@ -129,7 +129,8 @@ json compare_identity(const Trajectory& d, const CompareOptions& o, int k) {
           {"patience", o.train.patience},
           {"batch", o.train.batch},
           {"lr", o.train.adam.lr},
-          {"threads", o.train.threads}};
+          {"threads", o.train.threads},
+          {"rollout", to_json(o.train.rollout)}};
 }
 
 // Why an existing net model file does not hold the run we would train ("" when it does).
@@ -163,6 +164,9 @@ std::string net_mismatch(const json& meta, const Trajectory& d, const TrainRunOp
         loss.at("lambda") != json::array({r.train.loss.lambda[0], r.train.loss.lambda[1], r.train.loss.lambda[2]})) {
       return "its RACER lambda differs";
     }
+    // Files from before rollout training existed were trained without it.
+    const json rollout = t.contains("rollout") ? t.at("rollout") : json{{"steps", 0}};
+    if (rollout != to_json(r.train.rollout)) return "its rollout-training settings differ";
     if (!meta.contains("history") || !meta.at("history").is_array()) return "it has no training history";
   } catch (const json::exception& e) {
     return std::string("its metadata is not what racer-train train writes (") + e.what() + ")";
@@ -704,6 +708,7 @@ const Subcommand kCompare{
       app.add_option("--batch", o->train.batch, "Mini-batch size")->capture_default_str();
       app.add_option("--lr", o->train.adam.lr, "Adam learning rate")->capture_default_str();
       app.add_option("--threads", o->train.threads, "Training threads per batch")->capture_default_str();
+      add_rollout_options(app, o->train.rollout);
       app.add_option("--progress-every", o->progress_every,
                      "When stderr is not a terminal: print the progress line every N epochs")
           ->capture_default_str();

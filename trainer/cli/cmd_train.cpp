@@ -122,7 +122,8 @@ const Subcommand kTrain{
                      "nn (MSE), pinn (0.7 MSE + 0.3 MSE to calibrated OVRV), racer (MSE + rationality\n"
                      "penalties on da/dX_phy), racer-past (RACER whose LSTM sees only past states, so the\n"
                      "penalised derivative is the total one), racer-m (past-only and monotone by\n"
-                     "construction: da/dv <= 0, da/ds >= 0, da/dr >= 0 for any history and weights)")
+                     "construction: da/dv <= 0, da/ds >= 0, da/dr >= 0 for any history and weights;\n"
+                     "its penalties go on the whole-window derivative)")
           ->required()
           ->check(CLI::IsMember(trainable_kinds()));
       app.add_option("--out", o->out, "Model file to write (JSON); refused if it exists unless --force")->required();
@@ -144,9 +145,12 @@ const Subcommand kTrain{
           ->capture_default_str();
       app.add_option("--lambda", o->lambda, "RACER: penalty weights for da/dv, da/ds, da/dr")->capture_default_str();
       app.add_option("--rdc-derivative", o->derivative,
-                     "RACER: penalise the derivative w.r.t. X_phy only (phy, the paper's) or the total\n"
-                     "derivative w.r.t. the current state (total)")
+                     "RACER: penalise the derivative w.r.t. X_phy only (phy, the paper's), the total\n"
+                     "derivative w.r.t. the current state (total), or w.r.t. every row of the window\n"
+                     "together (window: a persistent change of state). racer-past uses phy (= total),\n"
+                     "racer-m always window")
           ->capture_default_str();
+      add_rollout_options(app, o->run.train.rollout);
       app.add_option("--threads", o->run.train.threads,
                      "Threads per batch (results are identical for the same seed AND thread count)")
           ->capture_default_str();

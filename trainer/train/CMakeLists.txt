@@ -4,6 +4,7 @@
 add_library(racer_train STATIC
   net_graph.cpp
   net_loss.cpp
+  rollout_loss.cpp
   rng.cpp
   weight_vector.cpp
   init.cpp

@@ -64,6 +64,31 @@ template <class S>
 Outputs<S> record_net(ad::Tape<S>& t, const NetSpec& spec, const WeightVars<S>& w, const NetBatch& batch,
                       Tangent tangent) {
   const int B = static_cast<int>(batch.seq.rows());
+  const int L = spec.seq_len;
+  const int F = NetSpec::kSeqFeatures;
+  // Layer-0 input, z-scored: 4 x LB, column block s = LSTM step s (window row s).
+  Var x0;
+  auto& X0 = t.leaf_in_place(F, L * B, false, &x0);
+  for (int s = 0; s < L; ++s)
+    for (int f = 0; f < F; ++f) {
+      const auto fi = static_cast<std::size_t>(f);
+      const S mean = static_cast<S>(spec.seq_mean[fi]), inv = static_cast<S>(1.0 / spec.seq_std[fi]);
+      for (int b = 0; b < B; ++b) X0(f, s * B + b) = (static_cast<S>(batch.seq(b, s * F + f)) - mean) * inv;
+    }
+  // X_phy, z-scored inside the net, so every derivative is in physical units.
+  Var xp;
+  auto& Xp = t.leaf_in_place(NetSpec::kPhyFeatures, B, false, &xp);
+  for (int f = 0; f < NetSpec::kPhyFeatures; ++f) {
+    const auto fi = static_cast<std::size_t>(f);
+    const S mean = static_cast<S>(spec.phy_mean[fi]), inv = static_cast<S>(1.0 / spec.phy_std[fi]);
+    for (int b = 0; b < B; ++b) Xp(f, b) = (static_cast<S>(batch.phy(b, f)) - mean) * inv;
+  }
+  return record_net_on(t, spec, w, x0, xp, B, tangent);
+}
+
+template <class S>
+Outputs<S> record_net_on(ad::Tape<S>& t, const NetSpec& spec, const WeightVars<S>& w, Var x0, Var xp, int B,
+                         Tangent tangent) {
   const int L = spec.seq_len, H = spec.hidden, D = spec.dense;
   const int F = NetSpec::kSeqFeatures;
   const bool with_tangent = tangent != Tangent::kNone;
@@ -74,15 +99,6 @@ Outputs<S> record_net(ad::Tape<S>& t, const NetSpec& spec, const WeightVars<S>& 
   if (tangent == Tangent::kTotal && spec.seq_sees_current) t0 = L - 1;
   if (tangent == Tangent::kWindow) t0 = 0;
 
-  // Layer-0 input, z-scored: 4 x LB, column block s = LSTM step s (window row s).
-  Var x0;
-  auto& X0 = t.leaf_in_place(F, L * B, false, &x0);
-  for (int s = 0; s < L; ++s)
-    for (int f = 0; f < F; ++f) {
-      const auto fi = static_cast<std::size_t>(f);
-      const S mean = static_cast<S>(spec.seq_mean[fi]), inv = static_cast<S>(1.0 / spec.seq_std[fi]);
-      for (int b = 0; b < B; ++b) X0(f, s * B + b) = (static_cast<S>(batch.seq(b, s * F + f)) - mean) * inv;
-    }
   Var seq_seed;  // 4 x 3B: block j = direction j in z-scored units (the same at every step)
   if (t0 < L) {
     auto& Sd = t.leaf_in_place(F, kDirs * B, false, &seq_seed);
@@ -137,14 +153,7 @@ Outputs<S> record_net(ad::Tape<S>& t, const NetSpec& spec, const WeightVars<S>& 
   const Var zs = tanh(t, add_bias(t, matmul(t, w.seq_W, h_last), w.seq_b));
   const Var dzs = dh_last.valid() ? ad::tanh_jvp(t, zs, matmul(t, w.seq_W, dh_last), kDirs) : Var{};
 
-  // Physical branch: X_phy z-scored inside the net, so every derivative is in physical units.
-  Var xp;
-  auto& Xp = t.leaf_in_place(NetSpec::kPhyFeatures, B, false, &xp);
-  for (int f = 0; f < NetSpec::kPhyFeatures; ++f) {
-    const auto fi = static_cast<std::size_t>(f);
-    const S mean = static_cast<S>(spec.phy_mean[fi]), inv = static_cast<S>(1.0 / spec.phy_std[fi]);
-    for (int b = 0; b < B; ++b) Xp(f, b) = (static_cast<S>(batch.phy(b, f)) - mean) * inv;
-  }
+  // Physical branch.
   const Var zp = tanh(t, add_bias(t, matmul(t, w.phy_W, xp), w.phy_b));
   Var dzp;
   if (with_tangent) {
@@ -192,6 +201,7 @@ void copy_gradients(ad::Tape<S>& t, const WeightVars<S>& w, NetWeights* grad) {
 #define RACER_NET_INSTANTIATE(S)                                                                                 \
   template WeightVars<S> record_weights<S>(ad::Tape<S>&, const NetWeights&, bool);                               \
   template Outputs<S> record_net<S>(ad::Tape<S>&, const NetSpec&, const WeightVars<S>&, const NetBatch&, Tangent); \
+  template Outputs<S> record_net_on<S>(ad::Tape<S>&, const NetSpec&, const WeightVars<S>&, Var, Var, int, Tangent); \
   template void copy_gradients<S>(ad::Tape<S>&, const WeightVars<S>&, NetWeights*);
 RACER_NET_INSTANTIATE(float)
 RACER_NET_INSTANTIATE(double)

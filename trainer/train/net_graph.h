@@ -36,6 +36,14 @@ template <class S>
 Outputs<S> record_net(ad::Tape<S>& t, const NetSpec& spec, const WeightVars<S>& w, const NetBatch& batch,
                       Tangent tangent);
 
+// The same network on inputs that are already nodes of the tape, z-scored: x0 is 4 x (seq_len B)
+// with column block s = LSTM step s (window row s), xp is 3 x B (v, s, r of the current state).
+// Rollout training (train/rollout_loss.h) builds them from simulated states, so the gradient
+// flows through the model's own past outputs.
+template <class S>
+Outputs<S> record_net_on(ad::Tape<S>& t, const NetSpec& spec, const WeightVars<S>& w, ad::Var x0, ad::Var xp, int B,
+                         Tangent tangent);
+
 // grad (resized like the weights) = d root / d weights after t.backward(root).
 template <class S>
 void copy_gradients(ad::Tape<S>& t, const WeightVars<S>& w, NetWeights* grad);

@@ -58,8 +58,10 @@ struct LossConfig {
 
 // rdc_* = mean ReLU(da/dv), mean ReLU(-da/ds), mean ReLU(-da/dr) with cfg.derivative. They are
 // computed (and reported) for every kind, but enter total (and the gradient) only for kRacer.
+// rollout: the rollout spacing MSE (m^2, train/rollout_loss.h) when rollout training is on; it is
+// filled by the trainer (net_loss never sets it) and enters total with the rollout weight.
 struct LossTerms {
-  double total = 0, mse = 0, mse_ovrv = 0, rdc_v = 0, rdc_s = 0, rdc_r = 0;
+  double total = 0, mse = 0, mse_ovrv = 0, rdc_v = 0, rdc_s = 0, rdc_r = 0, rollout = 0;
 };
 
 // Loss on the batch; if grad != nullptr, fills it (same shapes as weights) with d total / d weights.

@@ -40,6 +40,7 @@ std::string ProgressLine::format(const EpochRecord& rec, const TrainState& state
     line += " (best " + num("%.5f", state.best_val) + " @" + std::to_string(state.best_epoch) + ")";
   }
   line += "  val mse " + num("%.5f", rec.val.mse);
+  if (rec.train.rollout > 0) line += "  train rollout spacing RMSE " + num("%.3f", std::sqrt(rec.train.rollout)) + " m";
   if (kind_ == LossKind::kPinn) line += "  ovrv-mse " + num("%.5f", rec.val.mse_ovrv);
   if (kind_ == LossKind::kRacer) {
     line += "  rdc v " + num("%.2e", rec.val.rdc_v) + " s " + num("%.2e", rec.val.rdc_s) + " r " +

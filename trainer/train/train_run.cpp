@@ -59,6 +59,13 @@ void check_config(const TrainConfig& c) {
   need(c.batch >= 1, "--batch", "must be >= 1");
   need(std::isfinite(c.adam.lr) && c.adam.lr > 0, "--lr", "must be a positive number");
   need(c.threads >= 1 && c.threads <= 256, "--threads", "must be 1..256");
+  const RolloutConfig& r = c.rollout;
+  need(r.steps >= 0 && r.steps <= 10000, "--rollout-steps", "must be 0 (off) .. 10000");
+  need(r.steps_start >= 1, "--rollout-start", "must be >= 1");
+  need(r.grow_every >= 1, "--rollout-grow-every", "must be >= 1");
+  need(r.starts >= 1, "--rollout-batch", "must be >= 1");
+  need(std::isfinite(r.weight) && r.weight >= 0, "--rollout-weight", "must be finite and >= 0");
+  need(r.max_window_evals >= 1, "--rollout-max-evals", "must be >= 1");
   need(std::isfinite(c.loss.alpha) && c.loss.alpha >= 0 && c.loss.alpha <= 1, "--alpha", "must be in [0, 1]");
   for (double l : c.loss.lambda) need(std::isfinite(l) && l >= 0, "--lambda", "weights must be finite and >= 0");
 }
@@ -97,8 +104,6 @@ nlohmann::json spec_to_json(const NetSpec& s) {
           {"phy_std", arr(s.phy_std)}};
 }
 
-// The ranges of s, v and r over the train rows: where the model has seen data. The SUMO controller
-// clamps its inputs into them (sumo_cf/control/envelope.h); written as meta["envelope"].
 nlohmann::json training_envelope(const Trajectory& tr, std::size_t train_end) {
   double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
   for (std::size_t i = 0; i < train_end; ++i) {
@@ -114,6 +119,12 @@ nlohmann::json training_envelope(const Trajectory& tr, std::size_t train_end) {
       hi[k] += 0.5;
     }
   return {{"s", {lo[0], hi[0]}}, {"v", {lo[1], hi[1]}}, {"r", {lo[2], hi[2]}}, {"rows", "train"}};
+}
+
+nlohmann::json to_json(const RolloutConfig& r) {
+  if (!r.enabled()) return {{"steps", 0}};
+  return {{"steps", r.steps},           {"steps_start", r.steps_start}, {"grow_every", r.grow_every},
+          {"starts", r.starts},         {"weight", r.weight},           {"max_window_evals", r.max_window_evals}};
 }
 
 nlohmann::json run_identity(const Trajectory& tr, const TrainRunOptions& o, const NetSpec& spec,
@@ -133,7 +144,8 @@ nlohmann::json run_identity(const Trajectory& tr, const TrainRunOptions& o, cons
           {"precision", to_string(loss.precision)},
           {"patience", c.patience},
           {"max_epochs", c.max_epochs},
-          {"selection", o.selection}};
+          {"selection", o.selection},
+          {"rollout", to_json(c.rollout)}};
 }
 
 TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
@@ -149,10 +161,12 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   spec.monotone = o.model == "racer-m";
   LossConfig& loss = config.loss;
   loss.kind = o.model == "nn" ? LossKind::kMse : o.model == "pinn" ? LossKind::kPinn : LossKind::kRacer;
-  // racer-m is rational by construction w.r.t. the current state (models/net_monotone.h): its phy
-  // and total penalties are identically zero, so it trains on the data loss alone, unless the
-  // whole-window (persistent-state) derivative is to be penalised as well.
-  if (o.model == "racer-m" && loss.derivative != RdcDerivative::kWindow) loss.kind = LossKind::kMse;
+  // racer-m is rational by construction w.r.t. the current state (models/net_monotone.h), so its
+  // phy and total penalties are identically zero. What the construction leaves free is the history
+  // branch: a persistent change of state (every row of the window) can still move a the wrong way,
+  // and that positive feedback is what makes a model drift in closed loop. So racer-m's penalties
+  // go on the whole-window derivative (--lambda 0,0,0 leaves the bare monotone network).
+  if (o.model == "racer-m") loss.derivative = RdcDerivative::kWindow;
   // Past-only window: the current state enters only through X_phy, so its total derivative IS the
   // X_phy derivative; penalising kPhy is exact and cheaper than kTotal.
   if (o.model == "racer-past") loss.derivative = RdcDerivative::kPhy;
@@ -209,6 +223,15 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   const nlohmann::json identity = run_identity(tr, o, spec, loss);
 
   Trainer trainer(spec, config, data.train.batch, data.val.batch);
+  // Rollouts start from, and are compared with, the train rows only.
+  RolloutSet rollout_set;
+  if (config.rollout.enabled()) {
+    rollout_set.dt = tr.dt;
+    rollout_set.s.assign(tr.s.begin(), tr.s.begin() + static_cast<std::ptrdiff_t>(rows.train_end));
+    rollout_set.v.assign(tr.v.begin(), tr.v.begin() + static_cast<std::ptrdiff_t>(rows.train_end));
+    rollout_set.vl.assign(tr.vl.begin(), tr.vl.begin() + static_cast<std::ptrdiff_t>(rows.train_end));
+    trainer.set_rollout_data(&rollout_set);
+  }
   TrainRunResult result;
   const auto n_params = static_cast<Eigen::Index>(weight_count(zero_weights(spec)));
   result.state = o.resume ? load_checkpoint(ckpt, identity, n_params) : trainer.initial_state();
@@ -269,6 +292,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
                              {"precision", to_string(loss.precision)},
                              {"batch", config.batch},
                              {"lr", config.adam.lr},
+                             {"rollout", to_json(config.rollout)},
                              {"patience", config.patience},
                              {"max_epochs", config.max_epochs},
                              {"windows", {{"train", data.train.ends.size()},

@@ -9,6 +9,7 @@
 
 #include "models/net_monotone.h"
 #include "train/init.h"
+#include "train/rollout_loss.h"
 #include "train/weight_vector.h"
 #include "train/windows.h"
 
@@ -77,6 +78,7 @@ LossTerms scaled(const LossTerms& t, double f) {
   r.rdc_v = t.rdc_v * f;
   r.rdc_s = t.rdc_s * f;
   r.rdc_r = t.rdc_r * f;
+  r.rollout = t.rollout * f;
   return r;
 }
 
@@ -88,6 +90,7 @@ LossTerms plus(const LossTerms& a, const LossTerms& b) {
   r.rdc_v = a.rdc_v + b.rdc_v;
   r.rdc_s = a.rdc_s + b.rdc_s;
   r.rdc_r = a.rdc_r + b.rdc_r;
+  r.rollout = a.rollout + b.rollout;
   return r;
 }
 
@@ -135,7 +138,10 @@ NetWeights Trainer::weights(const Eigen::VectorXd& flat) const {
 }
 
 void Trainer::release_memory() {
-  pool_->run([](int) { release_thread_tapes(); });
+  pool_->run([](int) {
+    release_thread_tapes();
+    release_rollout_tapes();
+  });
 }
 
 NetWeights Trainer::best_weights(const TrainState& state) const {
@@ -203,6 +209,7 @@ LossTerms Trainer::train_step(TrainState& state, const std::vector<std::size_t>&
     add_flat(part_grads_[part], share, grad);
     batch_terms = plus(batch_terms, scaled(terms[part], share));
   }
+  if (rollout_set_ != nullptr && config_.rollout.enabled()) add_rollout_step(state, batch_terms, grad);
   if (!std::isfinite(batch_terms.total) || !grad.allFinite()) {
     throw std::runtime_error("training diverged: the loss or its gradient is not finite in epoch " +
                              std::to_string(state.epochs_done + 1) + " (try a lower --lr)");
@@ -215,6 +222,36 @@ LossTerms Trainer::train_step(TrainState& state, const std::vector<std::size_t>&
     x = sign > 0 ? std::max(x, 0.0) : std::min(x, 0.0);
   }
   return batch_terms;
+}
+
+void Trainer::add_rollout_step(const TrainState& state, LossTerms& batch_terms, Eigen::VectorXd& grad) {
+  const RolloutConfig& rc = config_.rollout;
+  const int epoch = state.epochs_done + 1;
+  const int K = rc.steps_for_epoch(epoch);
+  const int h = spec_.history_length();
+  const std::vector<std::size_t> starts =
+      draw_rollout_starts(*rollout_set_, h, K, rc.starts_for(K), config_.seed, epoch, state.batches_done);
+  if (starts.empty()) return;  // the train split is shorter than the window plus K steps
+  const std::size_t n = starts.size();
+  const std::size_t parts = std::min(n, static_cast<std::size_t>(pool_->threads()));
+  if (rollout_grads_.size() < parts) rollout_grads_.resize(parts, shape_);
+  std::vector<RolloutTerms> terms(parts);
+  pool_->run([&](int p) {
+    const auto part = static_cast<std::size_t>(p);
+    if (part >= parts) return;
+    const std::size_t lo = n * part / parts, hi = n * (part + 1) / parts;
+    terms[part] = rollout_loss(spec_, step_weights_, *rollout_set_, std::span(starts).subspan(lo, hi - lo), K,
+                               config_.loss.precision, &rollout_grads_[part]);
+  });
+  double mse = 0;
+  for (std::size_t part = 0; part < parts; ++part) {
+    const std::size_t lo = n * part / parts, hi = n * (part + 1) / parts;
+    const double share = static_cast<double>(hi - lo) / static_cast<double>(n);
+    add_flat(rollout_grads_[part], rc.weight * share, grad);
+    mse += share * terms[part].spacing_mse;
+  }
+  batch_terms.rollout = mse;
+  batch_terms.total += rc.weight * mse;
 }
 
 StopReason Trainer::run(TrainState& state, const std::function<bool()>& should_stop, const EpochCallback& on_epoch) {

@@ -26,6 +26,7 @@
 #include "train/adam.h"
 #include "train/net_loss.h"
 #include "train/rng.h"
+#include "train/rollout_loss.h"
 #include "train/worker_pool.h"
 
 namespace racer {
@@ -44,6 +45,9 @@ struct TrainConfig {
   // controller and a low one-step loss does not make a stable one. Early stopping then counts epochs
   // without a better score. NaN counts as +inf.
   std::function<double(const NetWeights&)> select_score;
+  // Rollout training (train/rollout_loss.h): adds weight x the closed-loop spacing MSE of K-step
+  // rollouts from random train rows to every step's loss. Needs set_rollout_data().
+  RolloutConfig rollout;
 };
 
 // Batch-size weighted means of the loss terms.
@@ -89,6 +93,10 @@ class Trainer {
   // after every batch; then `state` is consistent for a checkpoint and kInterrupted is returned).
   StopReason run(TrainState& state, const std::function<bool()>& should_stop, const EpochCallback& on_epoch);
 
+  // The rows rollouts start from (the train split); must outlive the trainer. Without it, or with
+  // config.rollout.steps == 0, training is one-step only.
+  void set_rollout_data(const RolloutSet* set) { rollout_set_ = set; }
+
   // The loss on `batch` (no gradient), split over the threads; chunked to bound memory.
   LossTerms evaluate(const NetWeights& weights, const NetBatch& batch);
 
@@ -119,6 +127,10 @@ class Trainer {
   std::vector<NetWeights> part_grads_;
   std::vector<NetBatch> part_batches_;
   Eigen::VectorXd step_grad_;
+  // Adds the rollout term of this step (its starts drawn from the seed, epoch and batch index).
+  void add_rollout_step(const TrainState& state, LossTerms& batch_terms, Eigen::VectorXd& grad);
+  const RolloutSet* rollout_set_ = nullptr;
+  std::vector<NetWeights> rollout_grads_;
   // spec.monotone: (flat index, +1 for >= 0 / -1 for <= 0) of every sign-constrained weight.
   std::vector<std::pair<Eigen::Index, int>> sign_constraints_;
 };

@@ -1,0 +1,241 @@
+// Rollout training (train/rollout_loss.h): the rollout on the tape is the evaluator's closed loop,
+// its gradient is the central difference of its loss, the curriculum and the start draws are what
+// they claim, and a trainer with rollouts on learns, stays deterministic and resumes bit for bit.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "data/dataset.h"
+#include "eval/closed_loop.h"
+#include "runtime/net_model.h"
+#include "train/checkpoint.h"
+#include "train/init.h"
+#include "train/rollout_loss.h"
+#include "train/trainer.h"
+#include "train/weight_vector.h"
+#include "train/windows.h"
+#include "train_fixtures.h"
+
+namespace racer {
+namespace {
+
+NetSpec spec_for(bool sees_current, int seq_len = 4) {
+  NetSpec s;
+  s.layers = 2;
+  s.hidden = 6;
+  s.seq_len = seq_len;
+  s.dense = 5;
+  s.merge = 4;
+  s.seq_sees_current = sees_current;
+  s.seq_mean = {20.0, 14.0, 14.2, 0.2};
+  s.seq_std = {6.0, 3.0, 3.1, 0.8};
+  s.phy_mean = {14.0, 20.0, 0.2};
+  s.phy_std = {3.0, 6.0, 0.8};
+  return s;
+}
+
+NetWeights weights_for(const NetSpec& spec, std::uint64_t seed) {
+  TrainRng rng(seed);
+  return init_weights(spec, rng);
+}
+
+RolloutSet set_from(const Trajectory& tr, std::size_t n) {
+  RolloutSet set;
+  set.dt = tr.dt;
+  set.s.assign(tr.s.begin(), tr.s.begin() + static_cast<std::ptrdiff_t>(n));
+  set.v.assign(tr.v.begin(), tr.v.begin() + static_cast<std::ptrdiff_t>(n));
+  set.vl.assign(tr.vl.begin(), tr.vl.begin() + static_cast<std::ptrdiff_t>(n));
+  return set;
+}
+
+TEST(RolloutLoss, TheTapeRolloutIsTheEvaluatorsClosedLoop) {
+  const Trajectory tr = test::ovrv_trajectory(600);
+  const RolloutSet set = set_from(tr, tr.size());
+  const std::vector<double> a_target = target_acceleration(tr, 1);
+  for (const bool sees_current : {true, false}) {
+    const NetSpec spec = spec_for(sees_current);
+    const NetWeights w = weights_for(spec, 11);
+    const NetModel model(sees_current ? "nn" : "racer-past", spec, w);
+    const std::vector<std::size_t> starts{20, 133, 400};
+    const int K = 60;
+    const RolloutTrajectory sim = rollout_trajectory(spec, w, set, starts, K);
+    ClosedLoopOptions o;
+    o.keep_trace = true;
+    o.min_warmup = spec.history_length();  // the evaluator's first model call is at the start row
+    for (std::size_t b = 0; b < starts.size(); ++b) {
+      const std::size_t lo = starts[b] + 1 - static_cast<std::size_t>(spec.history_length());
+      const ClosedLoopResult cl = closed_loop(model, tr, a_target, lo, starts[b] + K + 1, o);
+      for (int k = 0; k < K; ++k) {
+        const TraceRow& row = cl.trace[static_cast<std::size_t>(spec.history_length() + k)];
+        ASSERT_NEAR(sim.s(k, static_cast<Eigen::Index>(b)), row.s, 1e-9) << "start " << starts[b] << " step " << k;
+        ASSERT_NEAR(sim.v(k, static_cast<Eigen::Index>(b)), row.v, 1e-9) << "start " << starts[b] << " step " << k;
+      }
+    }
+  }
+}
+
+TEST(RolloutLoss, GradientMatchesCentralDifferences) {
+  const Trajectory tr = test::ovrv_trajectory(300);
+  const RolloutSet set = set_from(tr, tr.size());
+  const std::vector<std::size_t> starts{10, 77, 150, 230};
+  const int K = 25;
+  for (const bool sees_current : {true, false}) {
+    const NetSpec spec = spec_for(sees_current, 3);
+    // Larger weights than the initialiser's, so the rollout drifts and the loss has a real slope.
+    NetWeights w = weights_for(spec, 5);
+    w.out_W *= 4.0;
+    w.phy_W *= 3.0;
+    NetWeights grad = zero_weights(spec);
+    const RolloutTerms t = rollout_loss(spec, w, set, starts, K, Precision::kDouble, &grad);
+    ASSERT_GT(t.spacing_mse, 1e-6);
+    Eigen::VectorXd flat = flatten(w);
+    const Eigen::VectorXd g = flatten(grad);
+    std::mt19937_64 rng(3);
+    std::uniform_int_distribution<Eigen::Index> pick(0, flat.size() - 1);
+    int checked = 0;
+    for (int trial = 0; trial < 40; ++trial) {
+      const Eigen::Index i = pick(rng);
+      const double h = 1e-6 * std::max(1.0, std::abs(flat(i)));
+      NetWeights wp = w, wm = w;
+      Eigen::VectorXd fp = flat, fm = flat;
+      fp(i) += h;
+      fm(i) -= h;
+      unflatten(fp, wp);
+      unflatten(fm, wm);
+      const double lp = rollout_loss(spec, wp, set, starts, K, Precision::kDouble, nullptr).spacing_mse;
+      const double lm = rollout_loss(spec, wm, set, starts, K, Precision::kDouble, nullptr).spacing_mse;
+      const double fd = (lp - lm) / (2 * h);
+      EXPECT_NEAR(g(i), fd, 1e-5 * std::max(1.0, std::abs(fd))) << "weight " << i << " sees_current " << sees_current;
+      ++checked;
+    }
+    EXPECT_EQ(checked, 40);
+  }
+}
+
+TEST(RolloutLoss, FloatAgreesWithDouble) {
+  const Trajectory tr = test::ovrv_trajectory(300);
+  const RolloutSet set = set_from(tr, tr.size());
+  const NetSpec spec = spec_for(true);
+  const NetWeights w = weights_for(spec, 9);
+  const std::vector<std::size_t> starts{10, 100, 200};
+  const double d = rollout_loss(spec, w, set, starts, 40, Precision::kDouble, nullptr).spacing_mse;
+  const double f = rollout_loss(spec, w, set, starts, 40, Precision::kFloat, nullptr).spacing_mse;
+  EXPECT_NEAR(f, d, 1e-3 * d + 1e-6);
+}
+
+TEST(RolloutLoss, StartsOutsideTheSetAreRefused) {
+  const Trajectory tr = test::ovrv_trajectory(100);
+  const RolloutSet set = set_from(tr, tr.size());
+  const NetSpec spec = spec_for(true);
+  const NetWeights w = weights_for(spec, 1);
+  const std::vector<std::size_t> early{2}, late{90};  // h = 4 needs i0 >= 3; K = 20 needs i0 <= 79
+  EXPECT_THROW(rollout_loss(spec, w, set, early, 20, Precision::kDouble, nullptr), std::invalid_argument);
+  EXPECT_THROW(rollout_loss(spec, w, set, late, 20, Precision::kDouble, nullptr), std::invalid_argument);
+  const std::vector<std::size_t> edge{3, 79};
+  EXPECT_NO_THROW(rollout_loss(spec, w, set, edge, 20, Precision::kDouble, nullptr));
+}
+
+TEST(RolloutConfig, CurriculumDoublesUpToTheCapAndTheMemoryCapCutsTheBatch) {
+  RolloutConfig c;
+  c.steps = 50;
+  c.steps_start = 10;
+  c.grow_every = 4;
+  EXPECT_EQ(c.steps_for_epoch(1), 10);
+  EXPECT_EQ(c.steps_for_epoch(4), 10);
+  EXPECT_EQ(c.steps_for_epoch(5), 20);
+  EXPECT_EQ(c.steps_for_epoch(9), 40);
+  EXPECT_EQ(c.steps_for_epoch(13), 50);
+  EXPECT_EQ(c.steps_for_epoch(100), 50);
+  c.starts = 16;
+  c.max_window_evals = 400;
+  EXPECT_EQ(c.starts_for(10), 16);
+  EXPECT_EQ(c.starts_for(50), 8);
+  EXPECT_EQ(c.starts_for(1000), 1);
+  c.steps = 0;
+  EXPECT_FALSE(c.enabled());
+  EXPECT_EQ(c.steps_for_epoch(3), 0);
+}
+
+TEST(RolloutConfig, StartsAreDeterministicInRangeAndVary) {
+  const Trajectory tr = test::ovrv_trajectory(200);
+  const RolloutSet set = set_from(tr, tr.size());
+  const auto a = draw_rollout_starts(set, 5, 30, 64, 7, 2, 3);
+  EXPECT_EQ(a, draw_rollout_starts(set, 5, 30, 64, 7, 2, 3));
+  EXPECT_NE(a, draw_rollout_starts(set, 5, 30, 64, 7, 2, 4));
+  EXPECT_NE(a, draw_rollout_starts(set, 5, 30, 64, 8, 2, 3));
+  for (const std::size_t i0 : a) {
+    EXPECT_GE(i0, 4u);
+    EXPECT_LE(i0, 169u);
+  }
+  EXPECT_TRUE(draw_rollout_starts(set, 5, 196, 8, 7, 1, 0).empty());  // 5 + 196 rows > 200
+}
+
+struct RolloutRun {
+  Trajectory tr = test::ovrv_trajectory(900);
+  NetSpec spec = spec_for(true);
+  TrainingData d;
+  RolloutSet set;
+  TrainConfig c;
+  RolloutRun() {
+    spec.layers = 1;
+    d = prepare_training_data(tr, 0.1, spec, nullptr);
+    set = set_from(tr, chronological_split(tr.size()).train_end);
+    c.max_epochs = 4;
+    c.patience = 100;
+    c.seed = 2;
+    c.threads = 2;
+    c.rollout.steps = 20;
+    c.rollout.steps_start = 5;
+    c.rollout.grow_every = 1;
+    c.rollout.starts = 6;
+  }
+  TrainState train(const std::function<bool()>& stop = nullptr, TrainState* from = nullptr) const {
+    Trainer t(spec, c, d.train.batch, d.val.batch);
+    t.set_rollout_data(&set);
+    TrainState s = from != nullptr ? *from : t.initial_state();
+    t.run(s, stop, nullptr);
+    return s;
+  }
+};
+
+TEST(RolloutTraining, ReportsTheRolloutTermIsDeterministicAndResumesBitForBit) {
+  const RolloutRun run;
+  const TrainState a = run.train();
+  ASSERT_EQ(a.history.size(), 4u);
+  for (const auto& rec : a.history) {
+    EXPECT_GT(rec.train.rollout, 0.0);
+    // total = one-step MSE + weight x rollout MSE (no RDC terms for kMse)
+    EXPECT_NEAR(rec.train.total, rec.train.mse + run.c.rollout.weight * rec.train.rollout, 1e-9 * rec.train.total);
+  }
+  const TrainState b = run.train();
+  EXPECT_EQ(a.params, b.params);
+
+  int polls = 0;
+  TrainState stopped = run.train([&] { return ++polls >= 13; });
+  ASSERT_FALSE(stopped.finished);
+  const nlohmann::json id = {{"test", "rollout"}};
+  TrainState resumed = checkpoint_from_json(nlohmann::json::parse(checkpoint_to_json(id, stopped).dump()), "ckpt",
+                                            id, stopped.params.size());
+  const TrainState c = run.train(nullptr, &resumed);
+  EXPECT_EQ(c.params, a.params);
+  EXPECT_EQ(c.history.back().train.rollout, a.history.back().train.rollout);
+}
+
+TEST(RolloutTraining, LowersTheRolloutErrorMoreThanOneStepTraining) {
+  // On the OVRV fixture both learn; the one with the rollout term ends with a smaller K-step
+  // closed-loop spacing error on the train rows (the quantity it minimises).
+  RolloutRun with;
+  with.c.max_epochs = 6;
+  RolloutRun without = with;
+  without.c.rollout.steps = 0;
+  const TrainState a = with.train(), b = without.train();
+  Trainer t(with.spec, with.c, with.d.train.batch, with.d.val.batch);
+  const auto starts = draw_rollout_starts(with.set, with.spec.history_length(), 20, 200, 99, 1, 0);
+  const double err_with = rollout_loss(with.spec, t.weights(a.params), with.set, starts, 20, Precision::kDouble, nullptr).spacing_mse;
+  const double err_without = rollout_loss(with.spec, t.weights(b.params), with.set, starts, 20, Precision::kDouble, nullptr).spacing_mse;
+  EXPECT_LT(err_with, err_without);
+}
+
+}  // namespace
+}  // namespace racer

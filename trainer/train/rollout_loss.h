@@ -1,0 +1,81 @@
+#pragma once
+// Rollout training (back-propagation through the simulation): the model drives the follower in
+// closed loop for K steps from true states of the train split, reading its OWN simulated history,
+// and the loss is the spacing error of that rollout. The gradient flows through the integrator and
+// every model call back to the weights, so training sees, and corrects, the drift that one-step
+// (teacher-forced) training never experiences.
+//
+// The rollout is the evaluator's protocol (eval/rollout.h) on the tape, batched over start rows:
+//   rows [i0-h+1, i0] are true (h = history_length()); then for k = 0..K-1
+//   a_k = net(window ending at row i0+k),  v' = max(0, v + a dt),  s' = s + (vl - v) dt  (paper Euler),
+// with the true leader speed. eval/integrator.h's integrate_step cannot run on batched tape values
+// (it branches per value), so the step is spelled out here once; tests/train/test_rollout_loss.cpp
+// checks that it reproduces closed_loop() (which uses integrate_step) to rounding.
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "models/net_spec.h"
+#include "train/net_loss.h"
+
+namespace racer {
+
+// The rows rollouts may use: one contiguous stretch of a trajectory (the train split).
+struct RolloutSet {
+  std::vector<double> s, v, vl;  // per row, physical units
+  double dt = 0.1;
+  std::size_t size() const { return s.size(); }
+  // Valid start rows for K steps with a window of h states: [h - 1, size() - 1 - K]; empty if none.
+  std::size_t first_start(int h) const { return static_cast<std::size_t>(h - 1); }
+  std::size_t last_start(int K) const { return size() - 1 - static_cast<std::size_t>(K); }
+  bool fits(int h, int K) const { return size() >= static_cast<std::size_t>(h + K); }
+};
+
+// How rollout training is mixed into the one-step loss (train/trainer.h).
+struct RolloutConfig {
+  int steps = 0;           // K at the end of the curriculum; 0 = no rollout loss
+  int steps_start = 10;    // K in the first epoch
+  int grow_every = 4;      // K doubles every this many epochs, up to `steps`
+  int starts = 16;         // rollouts per optimiser step (fewer when the memory cap needs it)
+  double weight = 1.0;     // total loss = one-step loss + weight * rollout spacing MSE (m^2)
+  // Memory cap: starts x K model evaluations per step at most (each keeps its graph for the
+  // reverse pass, ~0.2 MB per window for a 2x64 net in float).
+  int max_window_evals = 2048;
+
+  bool enabled() const { return steps > 0; }
+  // K for a 1-based epoch: steps_start, doubled every grow_every epochs, capped at steps.
+  int steps_for_epoch(int epoch) const;
+  // Rollouts per step at K steps: starts, reduced to respect max_window_evals (at least 1).
+  int starts_for(int K) const;
+};
+
+struct RolloutTerms {
+  double spacing_mse = 0;  // mean over starts and steps of (s_sim - s_true)^2, m^2
+  double speed_mse = 0;    // the same for speed, (m/s)^2 (reported, not in the loss)
+};
+
+// The rollout loss (spacing MSE) from each start row; with grad, also d spacing_mse / d weights.
+// Throws std::invalid_argument if a start does not leave room for the window and K steps.
+RolloutTerms rollout_loss(const NetSpec& spec, const NetWeights& w, const RolloutSet& set,
+                          std::span<const std::size_t> starts, int K, Precision precision, NetWeights* grad);
+
+// The simulated spacing and speed (K x starts each, row k = state after step k+1) in double; for
+// tests and diagnostics.
+struct RolloutTrajectory {
+  Eigen::MatrixXd s, v;
+};
+RolloutTrajectory rollout_trajectory(const NetSpec& spec, const NetWeights& w, const RolloutSet& set,
+                                     std::span<const std::size_t> starts, int K);
+
+// Frees the calling thread's rollout tapes (the trainer's release_memory()).
+void release_rollout_tapes();
+
+// `count` start rows drawn uniformly from the valid range for K steps, from a generator seeded by
+// (seed, epoch, batch) alone: a resumed run redraws exactly the starts it would have drawn.
+std::vector<std::size_t> draw_rollout_starts(const RolloutSet& set, int h, int K, int count, std::uint64_t seed,
+                                             int epoch, std::size_t batch);
+
+}  // namespace racer
