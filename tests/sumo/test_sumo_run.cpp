@@ -91,6 +91,26 @@ TEST(SumoPlatoon, NanOutputFallsBackToSumoAndRunContinues) {
   }
 }
 
+TEST(SumoPlatoon, AFollowerThatDrivesOffTheRoadIsDroppedAndTheRunGoesOn) {
+  // Regression: a model that accelerates regardless of its gap (OVRV with a standstill gap of
+  // -1000 m) drives through its leader and off the end of the road before the leader's profile is
+  // over. SUMO then forgets the vehicle; the run used to abort with "Vehicle is not known".
+  ScratchDir dir;
+  std::vector<std::string> warnings;
+  PlatoonOptions o = short_platoon(dir.path(), 3, Disturbance::kStep);
+  o.common.warn = [&](const std::string& w) { warnings.push_back(w); };
+  auto reckless = test::ovrv_through_file(dir.path(), OvrvParams{0.5, 0.0, -1000.0, 0.0});
+  const StudyResult r = run_platoon(reckless.get(), o);
+  EXPECT_EQ(r.steps, 600u);  // to the end of the leader's profile
+  EXPECT_EQ(r.metrics["vehicles_left_road"], 3);
+  EXPECT_GE(r.metrics["collisions"].get<int>(), 1);  // it drove through the leader on the way
+  const auto left = std::count_if(warnings.begin(), warnings.end(),
+                                  [](const std::string& w) { return w.find("left the road") != std::string::npos; });
+  EXPECT_EQ(left, 3);
+  // The leader is still on the road and recorded to the end.
+  EXPECT_EQ(r.traces[0].v.size(), r.steps + 1);  // rows 0 .. steps
+}
+
 TEST(SumoRing, TwentyTwoOvrvVehiclesNoCollision) {
   ScratchDir dir;
   auto model = test::ovrv_through_file(dir.path());
