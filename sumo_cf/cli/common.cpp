@@ -93,6 +93,11 @@ void write_outputs(const CommonOptions& o, const StudyResult& r) {
             << " steps/s)\n"
             << "  collisions " << m.value("collisions", 0) << ", min gap " << num("min_gap_m") << " m, min TTC "
             << num("min_ttc_s") << " s, safety fallbacks " << m.value("fallbacks", 0) << "\n";
+  if (m.contains("envelope_clamped_fraction") && m["envelope_clamped_fraction"].get<double>() > 0) {
+    // Outside the training envelope the model answers for a state it never saw: say how often.
+    std::cout << "  current state outside the training envelope (clamped) in "
+              << 100.0 * m["envelope_clamped_fraction"].get<double>() << " % of model calls\n";
+  }
   if (m.contains("amplification") && !m["amplification"]["max_link_speed_std_ratio"].is_null()) {
     std::cout << "  worst link disturbance amplification (speed std ratio) "
               << m["amplification"]["max_link_speed_std_ratio"].get<double>() << "\n";

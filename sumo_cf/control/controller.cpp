@@ -52,6 +52,15 @@ void Controller::remove(const std::string& id) {
   vehicles_.pop_back();
 }
 
+nlohmann::json Controller::metrics_json() const {
+  const double calls = static_cast<double>(model_calls_);
+  return {{"fallbacks", fallbacks_},
+          {"inference_calls", inference_calls_},
+          {"model_calls", model_calls_},
+          {"envelope_clamped", {{"s", clamped_.s}, {"v", clamped_.v}, {"r", clamped_.r}, {"any", clamped_.any}}},
+          {"envelope_clamped_fraction", calls > 0 ? static_cast<double>(clamped_.any) / calls : 0.0}};
+}
+
 const ControlledVehicle& Controller::vehicle(const std::string& id) const {
   auto it = index_.find(id);
   if (it == index_.end()) throw std::out_of_range("not a controlled vehicle: " + id);
@@ -80,7 +89,16 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
     CfState* w = windows_.data() + i * h_;
     vehicles[i]->history.window(w);
     for (std::size_t k = 0; k < h_; ++k) w[k] = options_.envelope.clamp(w[k]);
+    // Count the vehicle-steps whose CURRENT state is outside the envelope: there the model answers
+    // for a state it never saw, and a study's numbers are about the clamp as much as the model.
+    const CfState& now = vehicles[i]->state;
+    const CfState& fed = w[h_ - 1];
+    if (fed.s != now.s) ++clamped_.s;
+    if (fed.v != now.v) ++clamped_.v;
+    if (fed.r() != now.r()) ++clamped_.r;
+    if (fed.s != now.s || fed.v != now.v || fed.r() != now.r()) ++clamped_.any;
   }
+  model_calls_ += n;
   if (n > 0) {
     model_->acceleration_batch(windows_, accel_);
     ++inference_calls_;

@@ -78,6 +78,15 @@ class Controller {
   const ControlledVehicle& vehicle(const std::string& id) const;
   std::size_t fallbacks() const { return fallbacks_; }
   std::size_t inference_calls() const { return inference_calls_; }
+  // Vehicle-steps the model was asked for, and how many of them had their current state clamped
+  // into the envelope (per coordinate, and in any coordinate).
+  struct ClampCounts {
+    std::size_t s = 0, v = 0, r = 0, any = 0;
+  };
+  std::size_t model_calls() const { return model_calls_; }
+  const ClampCounts& clamped() const { return clamped_; }
+  // fallbacks, inference_calls, model_calls and the clamp counts and fraction, for a study's metrics.
+  nlohmann::json metrics_json() const;
   const ControllerOptions& options() const { return options_; }
 
  private:
@@ -88,6 +97,8 @@ class Controller {
   std::unordered_map<std::string, std::size_t> index_;
   std::size_t fallbacks_ = 0;
   std::size_t inference_calls_ = 0;
+  std::size_t model_calls_ = 0;
+  ClampCounts clamped_;
   // Scratch reused every step (no allocation in steady state).
   std::vector<ControlledVehicle*> batch_;
   std::vector<CfState> windows_;

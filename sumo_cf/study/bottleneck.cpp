@@ -119,8 +119,12 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
   m["min_gap_m"] = number_or_null(safety.min_gap_m);
   m["min_ttc_s"] = number_or_null(safety.min_ttc_s);
   m["detector"] = detector.to_json(o.road.duration_s - o.warmup_s);
-  m["fallbacks"] = ctl ? ctl->fallbacks() : 0;
-  m["inference_calls"] = ctl ? ctl->inference_calls() : 0;
+  if (ctl) {
+    m.update(ctl->metrics_json());
+  } else {  // SUMO drives everything: nothing was asked of a model
+    m["fallbacks"] = 0;
+    m["inference_calls"] = 0;
+  }
   m["wall_time_s"] = res.wall_s;
   m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
   res.metrics = std::move(m);

@@ -217,8 +217,12 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   m["min_ttc_s"] = number_or_null(safety.min_ttc_s);
   if (o.common.record) m["amplification"] = amplification_json(traces, o.warmup_s);
   m["detector"] = detector.to_json(dt * static_cast<double>(res.steps) - o.warmup_s);
-  m["fallbacks"] = ctl ? ctl->fallbacks() : 0;
-  m["inference_calls"] = ctl ? ctl->inference_calls() : 0;
+  if (ctl) {
+    m.update(ctl->metrics_json());
+  } else {  // SUMO drives everything: nothing was asked of a model
+    m["fallbacks"] = 0;
+    m["inference_calls"] = 0;
+  }
   m["envelope"] = o.common.envelope.to_json();
   m["wall_time_s"] = res.wall_s;
   m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;

@@ -171,8 +171,12 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
                       {"speed_std_mps", number_or_null(cnt ? std::sqrt(std::max(0.0, sum2 / cnt - mean * mean)) : kNaN)},
                       {"min_speed_mps", number_or_null(vmin)}};
   m["detector"] = detector.to_json(dt * static_cast<double>(res.steps));
-  m["fallbacks"] = ctl ? ctl->fallbacks() : 0;
-  m["inference_calls"] = ctl ? ctl->inference_calls() : 0;
+  if (ctl) {
+    m.update(ctl->metrics_json());
+  } else {  // SUMO drives everything: nothing was asked of a model
+    m["fallbacks"] = 0;
+    m["inference_calls"] = 0;
+  }
   m["wall_time_s"] = res.wall_s;
   m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
   res.metrics = std::move(m);
