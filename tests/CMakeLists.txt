@@ -17,7 +17,7 @@ function(racer_add_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS "${ARG_LABELS}")
 endfunction()
 
-foreach(stage common data synth models autodiff calibrate eval runtime train cli pipeline sumo)
+foreach(stage common data synth models autodiff calibrate eval runtime train certify cli pipeline sumo)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${stage}/CMakeLists.txt)
     add_subdirectory(${stage})
   endif()

@@ -7,4 +7,7 @@ target_link_libraries(racer-train PRIVATE racer_data racer_calibrate racer_eval 
 if(TARGET racer_train)
   target_link_libraries(racer-train PRIVATE racer_train)
 endif()
+if(TARGET racer_certify)
+  target_link_libraries(racer-train PRIVATE racer_certify)
+endif()
 install(TARGETS racer-train RUNTIME DESTINATION bin)

@@ -1,0 +1,177 @@
+// certify(): proofs, refutations and their counterexamples, OVRV's exact verdicts, the box syntax,
+// and the kinds it refuses.
+#include <cmath>
+
+#include <gtest/gtest.h>
+
+#include "certify/certify.h"
+#include "certify/counterexample_search.h"
+#include "certify/net_bounds.h"
+#include "common/error.h"
+#include "models/idm.h"
+#include "models/ovrv.h"
+#include "runtime/net_model.h"
+#include "runtime/net_test_util.h"
+
+namespace racer {
+namespace {
+
+// Rational by construction with a past-only window: phy_W's v column <= 0, its s and r columns
+// >= 0, the phy half of merge_W >= 0 and out_W >= 0 (tanh' > 0 keeps every sign on the way).
+NetWeights sign_projected(const NetSpec& spec, unsigned seed) {
+  NetWeights w = test::random_weights(spec, seed, 2.0);
+  w.phy_W.col(0) = w.phy_W.col(0).cwiseMin(0.0);
+  w.phy_W.col(1) = w.phy_W.col(1).cwiseMax(0.0);
+  w.phy_W.col(2) = w.phy_W.col(2).cwiseMax(0.0);
+  w.merge_W.rightCols(spec.dense) = w.merge_W.rightCols(spec.dense).cwiseMax(0.0);
+  w.out_W = w.out_W.cwiseMax(0.0);
+  return w;
+}
+
+CertifyOptions quick() {
+  CertifyOptions o;
+  o.budget_s = 10;
+  o.search_samples = 512;
+  return o;
+}
+
+TEST(Certify, SignProjectedPastOnlyNetIsProvedAtTheRootBox) {
+  for (int layers : {1, 2}) {
+    const NetSpec spec = test::small_spec(layers, 8, 5, 6, 5, /*sees_current=*/false);
+    const NetModel model("racer-past", spec, sign_projected(spec, 11 + static_cast<unsigned>(layers)));
+    for (HistoryClaim claim : {HistoryClaim::kAny, HistoryClaim::kBox}) {
+      CertifyOptions o = quick();
+      o.history = claim;
+      const CertifyReport rep = certify(model, o);
+      ASSERT_EQ(rep.verdicts.size(), 6u);
+      EXPECT_TRUE(rep.all_proved());
+      EXPECT_EQ(rep.boxes, 1u);
+      for (const auto& v : rep.verdicts) {
+        EXPECT_EQ(v.status, ConstraintVerdict::kProved) << v.constraint << " " << v.derivative;
+        EXPECT_EQ(v.boxes, 1u);
+        EXPECT_EQ(v.proved_fraction, 1.0);
+        EXPECT_FALSE(v.counterexample.has_value());
+        if (v.constraint == "da/dv<=0") EXPECT_LE(v.bound, 0.0);
+        else EXPECT_GE(v.bound, 0.0);
+      }
+    }
+  }
+}
+
+TEST(Certify, OvrvVerdictsAreExact) {
+  OvrvParams p;
+  p.k1 = 0.08;
+  p.k2 = 0.4;
+  p.tau = 1.2;
+  const CertifyReport ok = certify(OvrvModel(p), quick());
+  EXPECT_TRUE(ok.all_proved());
+  EXPECT_DOUBLE_EQ(ok.verdicts[0].bound, -p.k1 * p.tau);
+  EXPECT_DOUBLE_EQ(ok.verdicts[1].bound, p.k1);
+  EXPECT_DOUBLE_EQ(ok.verdicts[2].bound, p.k2);
+
+  p.k2 = -0.2;
+  const CertifyReport bad = certify(OvrvModel(p), quick());
+  EXPECT_FALSE(bad.all_proved());
+  for (const auto& v : bad.verdicts) {
+    if (v.constraint != "da/dr>=0") {
+      EXPECT_EQ(v.status, ConstraintVerdict::kProved);
+      continue;
+    }
+    ASSERT_EQ(v.status, ConstraintVerdict::kRefuted);
+    ASSERT_TRUE(v.counterexample.has_value());
+    const auto& c = *v.counterexample;
+    EXPECT_DOUBLE_EQ(c.derivative, -0.2);
+    EXPECT_NEAR(c.fd_derivative, -0.2, 1e-8);
+    EXPECT_TRUE(c.fd_agrees);
+    EXPECT_DOUBLE_EQ(c.s, 61.0);  // the default box's centre
+    EXPECT_DOUBLE_EQ(c.v, 20.0);
+    EXPECT_NEAR(c.r, 0.0, 1e-12);
+    ASSERT_EQ(c.window.size(), 1u);
+  }
+}
+
+TEST(Certify, UnconstrainedNetIsRefutedWithConfirmedCounterexamples) {
+  for (bool sees_current : {true, false}) {
+    const NetSpec spec = test::small_spec(2, 8, 5, 6, 5, sees_current);
+    const NetModel model("nn", spec, test::random_weights(spec, 5, 2.0));
+    const CertifyReport rep = certify(model, quick());
+    ASSERT_TRUE(rep.any_refuted());
+    for (const auto& v : rep.verdicts) {
+      if (v.status != ConstraintVerdict::kRefuted) continue;
+      ASSERT_TRUE(v.counterexample.has_value());
+      const auto& c = *v.counterexample;
+      const int dir = v.constraint == "da/dv<=0" ? 0 : v.constraint == "da/ds>=0" ? 1 : 2;
+      EXPECT_GT(violation(dir, c.derivative), kViolationTol);
+      EXPECT_GT(violation(dir, c.fd_derivative), 0.0) << c.fd_method;
+      EXPECT_TRUE(c.fd_agrees);
+      EXPECT_NEAR(c.fd_derivative, c.derivative, 1e-5 + 1e-4 * std::fabs(c.derivative));
+      // The window is the model's, ends in the reported state, and the exact derivative reproduces.
+      ASSERT_EQ(c.window.size(), static_cast<std::size_t>(model.history_length()));
+      EXPECT_EQ(c.window.back()[0], c.s);
+      EXPECT_EQ(c.window.back()[1], c.v);
+      EXPECT_DOUBLE_EQ(c.window.back()[2] - c.window.back()[1], c.r);
+      std::vector<CfState> win;
+      for (const auto& r : c.window) win.push_back({r[0], r[1], r[2]});
+      const Eigen::MatrixXd d =
+          window_derivatives(spec, model.weights(), win, v.derivative == "total" ? kTotalDerivative : kPhyDerivative);
+      EXPECT_DOUBLE_EQ(d(0, dir), c.derivative);
+      // Inside the box.
+      const StateBox b = default_state_box();
+      EXPECT_TRUE(c.s >= b.lo[0] && c.s <= b.hi[0] && c.v >= b.lo[1] && c.v <= b.hi[1]);
+      EXPECT_TRUE(c.r >= b.lo[2] - 1e-9 && c.r <= b.hi[2] + 1e-9);
+    }
+    const nlohmann::json j = rep.to_json();
+    EXPECT_EQ(j["verdicts"].size(), 6u);
+    EXPECT_FALSE(j["all_proved"].get<bool>());
+  }
+}
+
+TEST(Certify, BoxHistoryCounterexamplesKeepTheirHistoryInTheBox) {
+  const NetSpec spec = test::small_spec(1, 8, 5, 6, 5, true);
+  const NetModel model("nn", spec, test::random_weights(spec, 9, 2.0));
+  CertifyOptions o = quick();
+  o.history = HistoryClaim::kBox;
+  o.box = parse_state_box("s=5:50,v=2:30,r=-3:3");
+  const CertifyReport rep = certify(model, o);
+  ASSERT_TRUE(rep.any_refuted());
+  for (const auto& v : rep.verdicts)
+    if (v.counterexample)
+      for (const auto& r : v.counterexample->window) {
+        EXPECT_TRUE(r[0] >= 5 && r[0] <= 50);
+        EXPECT_TRUE(r[1] >= 2 && r[1] <= 30);
+        EXPECT_TRUE(r[2] - r[1] >= -3 - 1e-9 && r[2] - r[1] <= 3 + 1e-9);
+      }
+}
+
+TEST(Certify, OtherKindsAreAnInputError) {
+  try {
+    certify(IdmModel(IdmParams{}), quick());
+    FAIL() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("certify supports ovrv and network models"), std::string::npos) << e.what();
+  }
+}
+
+TEST(StateBoxText, ParsesGoodTextAndNamesTheOptionOnBadText) {
+  const StateBox b = parse_state_box("s=2:120,v=0:40,r=-10:10");
+  EXPECT_EQ(b.lo, (std::array<double, 3>{2, 0, -10}));
+  EXPECT_EQ(b.hi, (std::array<double, 3>{120, 40, 10}));
+  const StateBox partial = parse_state_box("v=5:5,r=-1.5:2e0");
+  EXPECT_EQ(partial.lo[0], 2.0);  // s keeps the default
+  EXPECT_EQ(partial.lo[1], 5.0);
+  EXPECT_EQ(partial.hi[1], 5.0);
+  EXPECT_EQ(partial.lo[2], -1.5);
+  EXPECT_EQ(partial.hi[2], 2.0);
+  for (const char* text : {"", "s", "s=1", "s=:3", "s=1:", "s=3:1", "x=1:2", "s=1:2,s=3:4", "s=nan:3", "s=1:inf",
+                           "s=1:2,", "s=1:2x", "v=0:40;r=1:2"}) {
+    try {
+      parse_state_box(text);
+      FAIL() << "accepted '" << text << "'";
+    } catch (const InputError& e) {
+      EXPECT_EQ(e.field(), "--box") << text;
+    }
+  }
+}
+
+}  // namespace
+}  // namespace racer

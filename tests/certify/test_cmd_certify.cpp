@@ -1,0 +1,109 @@
+// racer-train certify as a user runs it: exit codes, the JSON document (to a file and as pure
+// stdout), no silent overwrite, and bad input named.
+#include <string>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "common/run_program.h"
+#include "models/idm.h"
+#include "models/ovrv.h"
+#include "runtime/model_file.h"
+#include "runtime/net_model.h"
+#include "runtime/net_test_util.h"
+
+namespace racer {
+namespace {
+
+using nlohmann::json;
+const std::string kBinary = std::string(RACER_BINARY_DIR) + "/bin/racer-train";
+
+NetWeights sign_projected(const NetSpec& spec) {
+  NetWeights w = test::random_weights(spec, 21, 2.0);
+  w.phy_W.col(0) = w.phy_W.col(0).cwiseMin(0.0);
+  w.phy_W.rightCols(2) = w.phy_W.rightCols(2).cwiseMax(0.0);
+  w.merge_W.rightCols(spec.dense) = w.merge_W.rightCols(spec.dense).cwiseMax(0.0);
+  w.out_W = w.out_W.cwiseMax(0.0);
+  return w;
+}
+
+TEST(CmdCertify, ProvedRefutedAndBadInput) {
+  const test::TempDir dir;
+  const auto p = [&](const std::string& name) { return (dir.path() / name).string(); };
+  const NetSpec past = test::small_spec(2, 8, 5, 6, 5, false), cur = test::small_spec(2, 8, 5, 6, 5, true);
+  save_model(p("mono.json"), NetModel("racer-past", past, sign_projected(past)), {}, Overwrite::kNo);
+  save_model(p("nn.json"), NetModel("nn", cur, test::random_weights(cur, 5, 2.0)), {}, Overwrite::kNo);
+  save_model(p("idm.json"), IdmModel(IdmParams{}), {}, Overwrite::kNo);
+
+  // Proved: exit 0, the JSON names every verdict.
+  auto r = test::run_program(kBinary, {"certify", p("mono.json"), "--budget", "10", "--json", p("mono_cert.json")},
+                             dir.path());
+  ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+  EXPECT_NE(r.out.find("proved"), std::string::npos);
+  const json doc = json::parse(test::slurp(p("mono_cert.json")));
+  EXPECT_EQ(doc["command"], "certify");
+  EXPECT_EQ(doc["kind"], "racer-past");
+  EXPECT_EQ(doc["history"], "any");
+  EXPECT_TRUE(doc["all_proved"].get<bool>());
+  ASSERT_EQ(doc["verdicts"].size(), 6u);
+  for (const auto& v : doc["verdicts"]) {
+    EXPECT_EQ(v["status"], "proved");
+    EXPECT_EQ(v["proved_fraction"], 1.0);
+    EXPECT_TRUE(v["counterexample"].is_null());
+  }
+  EXPECT_NE(doc["claim"].get<std::string>().find("EVERY history"), std::string::npos);
+
+  // The existing JSON is not replaced without --force.
+  r = test::run_program(kBinary, {"certify", p("mono.json"), "--json", p("mono_cert.json")}, dir.path());
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  r = test::run_program(kBinary, {"certify", p("mono.json"), "--json", p("mono_cert.json"), "--force"}, dir.path());
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+
+  // Refuted: exit 3; with --json - stdout is the JSON document alone.
+  r = test::run_program(kBinary, {"certify", p("nn.json"), "--budget", "5", "--derivative", "total", "--history",
+                                  "box", "--json", "-"},
+                        dir.path());
+  ASSERT_EQ(r.exit_code, 3) << r.err;
+  const json ref = json::parse(r.out);
+  EXPECT_EQ(ref["history"], "box");
+  EXPECT_EQ(ref["derivatives"], "total");
+  ASSERT_EQ(ref["verdicts"].size(), 3u);
+  bool some = false;
+  for (const auto& v : ref["verdicts"]) {
+    EXPECT_EQ(v["derivative"], "total");
+    if (v["status"] != "refuted") continue;
+    some = true;
+    const json& c = v["counterexample"];
+    ASSERT_TRUE(c.is_object());
+    EXPECT_EQ(c["window"].size(), 5u);
+    EXPECT_TRUE(c["fd_agrees"].get<bool>());
+    EXPECT_TRUE(c.contains("derivative") && c.contains("fd_derivative") && c.contains("s"));
+  }
+  EXPECT_TRUE(some);
+  EXPECT_NE(r.err.find("counterexample"), std::string::npos);  // the table went to stderr
+
+  // Bad input: exit 2, naming what is wrong.
+  r = test::run_program(kBinary, {"certify", p("mono.json"), "--box", "s=5:1"}, dir.path());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("--box"), std::string::npos) << r.err;
+  r = test::run_program(kBinary, {"certify", p("idm.json")}, dir.path());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("certify supports ovrv and network models"), std::string::npos) << r.err;
+}
+
+TEST(CmdCertify, OvrvRefutedWithNegativeRelativeSpeedGain) {
+  const test::TempDir dir;
+  OvrvParams p;
+  p.k2 = -0.1;
+  const auto path = (dir.path() / "ovrv.json").string();
+  save_model(path, OvrvModel(p), {}, Overwrite::kNo);
+  const auto r = test::run_program(kBinary, {"certify", path, "--json", "-"}, dir.path());
+  ASSERT_EQ(r.exit_code, 3) << r.err;
+  const json doc = json::parse(r.out);
+  EXPECT_EQ(doc["kind"], "ovrv");
+  EXPECT_EQ(doc["verdicts"][2]["status"], "refuted");
+  EXPECT_EQ(doc["verdicts"][0]["status"], "proved");
+}
+
+}  // namespace
+}  // namespace racer

@@ -1,0 +1,13 @@
+# The RDC certifier (racer-train certify): interval arithmetic, interval bound propagation of the
+# network's derivatives, the counterexample search and branch-and-bound over the state box.
+add_library(racer_certify STATIC
+  interval.cpp
+  sym_interval.cpp
+  state_box.cpp
+  net_bounds.cpp
+  counterexample_search.cpp
+  certify.cpp
+)
+target_link_libraries(racer_certify
+  PUBLIC racer_train racer_runtime racer_models racer_common Eigen3::Eigen nlohmann_json::nlohmann_json
+  PRIVATE racer_warnings)

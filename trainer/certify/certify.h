@@ -1,0 +1,98 @@
+#pragma once
+// racer-train certify: PROVE the rational driving constraints (paper §3)
+//   da/dv <= 0,  da/ds >= 0,  da/dr >= 0
+// over a whole box of current states (and every history of a claim, see state_box.h), or REFUTE
+// them with a concrete counterexample re-checked by the exact autodiff (net_input_derivatives) and a
+// central finite difference. The paper checks them only at test points.
+//
+// Networks (any NetModel, whatever its kind: the certifier works from spec + weights): interval
+// bound propagation of value and tangents (net_bounds.h) with branch-and-bound on the (s, v, r) box,
+// and a counterexample search (sampled states and histories, then local refinement) run first so
+// refutation is fast. OVRV is exact (da/ds = k1, da/dv = -k1 tau, da/dr = k2). Other kinds: InputError.
+//
+// Statuses: proved = the bound holds over the whole box (every sub-box proved); refuted = a
+// concrete (state, history) violates the constraint strictly (by more than kViolationTol) under the
+// exact autodiff; unknown = neither within the budget.
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "certify/state_box.h"
+#include "models/car_following_model.h"
+
+namespace racer {
+
+// A counterexample must violate by more than this (m/s^2 per unit of the state coordinate), so
+// rounding noise around an exactly flat direction is never reported.
+inline constexpr double kViolationTol = 1e-9;
+
+enum class DerivativeSet { kBoth, kTotal, kPhy };
+
+struct CertifyProgress {
+  std::size_t boxes = 0, open = 0;  // boxes evaluated, boxes still in the queue
+  double seconds = 0;
+  int open_constraints = 0;
+};
+
+struct CertifyOptions {
+  StateBox box = default_state_box();
+  HistoryClaim history = HistoryClaim::kAny;
+  DerivativeSet derivatives = DerivativeSet::kBoth;
+  double budget_s = 50;            // wall-clock budget for search + branch-and-bound
+  std::size_t max_boxes = 200000;  // boxes evaluated, all constraints together
+  std::uint64_t seed = 0;
+  int search_samples = 4096;       // concrete (state, history) samples of the counterexample search
+  std::function<void(const CertifyProgress&)> progress;  // called about every 0.25 s when set
+};
+
+struct Counterexample {
+  double s = 0, v = 0, r = 0;             // the current state
+  std::vector<std::array<double, 3>> window;  // [s, v, vl] rows, oldest first, the current one last
+  double derivative = 0;                  // exact autodiff (or the exact OVRV formula)
+  double fd_derivative = 0;               // central finite difference of the model's acceleration
+  std::string fd_method;                  // what the finite difference moved
+  bool fd_agrees = false;                 // the finite difference violates the constraint too
+};
+
+struct ConstraintVerdict {
+  std::string constraint;  // "da/dv<=0", "da/ds>=0", "da/dr>=0"
+  std::string derivative;  // "total" | "phy"
+  enum Status { kProved, kRefuted, kUnknown } status = kUnknown;
+  // The certified bound over the proved part (max of the upper bounds of da/dv, min of the lower
+  // bounds of da/ds and da/dr, over the proved sub-boxes); NaN if nothing was proved.
+  double bound = 0;
+  // A sound bound of the same side over the WHOLE box (every leaf box, proved or not).
+  double box_bound = 0;
+  // The same side's bound at the box's centre state alone (histories of the claim only). When it
+  // already violates the constraint, splitting cannot prove it: the history bound is the limit.
+  double centre_bound = 0;
+  double proved_fraction = 0;  // of the box volume (a pinned coordinate counts as width 1)
+  std::size_t boxes = 0;       // boxes evaluated while this constraint was open
+  double seconds = 0;          // until it was decided (or the budget ran out)
+  std::optional<Counterexample> counterexample;
+};
+
+const char* to_string(ConstraintVerdict::Status s);
+
+struct CertifyReport {
+  std::string kind;
+  CertifyOptions options;  // what was asked (the progress callback is not reported)
+  std::string claim;       // the claim a "proved" makes, in words
+  std::vector<ConstraintVerdict> verdicts;
+  std::size_t boxes = 0;   // boxes evaluated in total
+  double seconds = 0;
+  bool all_proved() const;
+  bool any_refuted() const;
+  nlohmann::json to_json() const;
+};
+
+// Throws InputError for kinds other than ovrv and networks, and for an invalid box or budget.
+CertifyReport certify(const CarFollowingModel& model, const CertifyOptions& o);
+
+}  // namespace racer

@@ -1,0 +1,47 @@
+#pragma once
+// The counterexample search of the certifier: concrete current states in the box with concrete
+// histories, the exact derivatives of a whole batch at once (net_input_derivatives, double), then
+// local random search around the worst few. Run before branch-and-bound so a net that violates a
+// constraint is refuted in a fraction of a second.
+//
+// Histories are drawn so that they are admissible for the claim: physically consistent ones,
+// integrated backwards from the current state with random follower and leader accelerations (dt =
+// 0.1 s, the paper's Euler step), stationary ones (every row the current state), and, for
+// HistoryClaim::kAny, rows drawn from a wide range around the box. For HistoryClaim::kBox every row
+// is clipped into the box.
+#include <array>
+#include <chrono>
+#include <cstdint>
+#include <vector>
+
+#include "certify/state_box.h"
+#include "models/car_following_model.h"
+#include "models/net_spec.h"
+
+namespace racer {
+
+struct SearchTarget {
+  int derivative = 0;  // kTotalDerivative / kPhyDerivative (net_bounds.h)
+  int direction = 0;   // 0 = da/dv, 1 = da/ds, 2 = da/dr
+};
+
+// How much a derivative value violates its constraint (> 0 violates): da/dv itself, -da/ds, -da/dr.
+double violation(int direction, double derivative);
+
+struct SearchBest {
+  double violation = -1e300;    // of the best window found (may be <= 0: nothing violates)
+  double derivative = 0;        // the exact derivative there
+  std::vector<CfState> window;  // history_length() states, oldest first
+};
+
+// One best window per target. Stops refining at the deadline (the first batch always runs).
+std::vector<SearchBest> search_counterexamples(const NetSpec& spec, const NetWeights& weights, const StateBox& box,
+                                               HistoryClaim claim, const std::vector<SearchTarget>& targets,
+                                               int samples, std::uint64_t seed,
+                                               std::chrono::steady_clock::time_point deadline);
+
+// The exact derivatives (B x 3: da/dv, da/ds, da/dr) of windows (B * history_length() states).
+Eigen::MatrixXd window_derivatives(const NetSpec& spec, const NetWeights& weights, const std::vector<CfState>& windows,
+                                   int derivative);
+
+}  // namespace racer

@@ -1,0 +1,325 @@
+#include "certify/net_bounds.h"
+
+#include <algorithm>
+
+#include <cfloat>
+#include <cmath>
+#include <vector>
+
+#include "certify/sym_interval.h"
+
+namespace racer {
+namespace {
+
+using iv::Interval;
+
+// The state directions of net_graph.cpp on the window features [s, v, vl, r] and on X_phy (v, s, r).
+constexpr double kSeqDir[3][NetSpec::kSeqFeatures] = {{0, 1, 1, 0}, {1, 0, 0, 0}, {0, 0, 1, 1}};
+
+// 1 / std, as an enclosure (the division rounds; std > 0 is validated by NetModel).
+Interval inverse(double std) {
+  const double x = 1.0 / std;
+  return {iv::down(x, 4 * DBL_EPSILON, 0), iv::up(x, 4 * DBL_EPSILON, 0)};
+}
+
+// The window features [s, v, vl, r] of a box of states, z-scored.
+std::array<Interval, 4> seq_features(const NetSpec& spec, const StateBox& b) {
+  const Interval s{b.lo[0], b.hi[0]}, v{b.lo[1], b.hi[1]}, r{b.lo[2], b.hi[2]};
+  const Interval vl = iv::add(v, r);
+  return {iv::zscore(s, spec.seq_mean[0], spec.seq_std[0]), iv::zscore(v, spec.seq_mean[1], spec.seq_std[1]),
+          iv::zscore(vl, spec.seq_mean[2], spec.seq_std[2]), iv::zscore(r, spec.seq_mean[3], spec.seq_std[3])};
+}
+
+// Row `row` of a kBox history as affine forms in its own three symbols (s, v, r of that row, at
+// columns 3 row .. 3 row + 2 of m): the z-scored features [s, v, vl = v + r, r].
+iv::SymVec history_row_symbolic(const NetSpec& spec, const StateBox& b, int row, Eigen::Index m) {
+  iv::SymVec x{Eigen::VectorXd::Zero(4), Eigen::MatrixXd::Zero(4, m), Eigen::VectorXd::Zero(4)};
+  double mid[3], rad[3];
+  for (std::size_t k = 0; k < 3; ++k) {
+    mid[k] = 0.5 * (b.lo[k] + b.hi[k]);
+    rad[k] = std::max(b.hi[k] - mid[k], mid[k] - b.lo[k]) * (1 + 2 * DBL_EPSILON);
+  }
+  const Eigen::Index col = 3 * row;
+  // feature f = (sum of coordinates - mean) / std; coordinates: s -> s, v -> v, vl -> v + r, r -> r.
+  const int uses[4][2] = {{0, -1}, {1, -1}, {1, 2}, {2, -1}};
+  for (int f = 0; f < 4; ++f) {
+    const auto fi = static_cast<std::size_t>(f);
+    double centre = 0;
+    for (int q : uses[f])
+      if (q >= 0) {
+        centre += mid[q];
+        x.G(f, col + q) = rad[q] / spec.seq_std[fi];
+      }
+    x.c(f) = (centre - spec.seq_mean[fi]) / spec.seq_std[fi];
+    // A few roundings per entry: 4 ulp of each magnitude, with margin.
+    x.e(f) = 16 * DBL_EPSILON * (std::fabs(x.c(f)) + std::fabs(spec.seq_mean[fi] / spec.seq_std[fi]) +
+                                 x.G.row(f).cwiseAbs().sum()) +
+             1e-300;
+  }
+  return x;
+}
+
+void set(iv::IMat& m, Eigen::Index row, Eigen::Index col, Interval x) {
+  m.lo(row, col) = x.lo;
+  m.hi(row, col) = x.hi;
+}
+
+}  // namespace
+
+NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryClaim claim,
+                       const StateBox& history_box)
+    : spec_(spec), w_(weights), H_(spec.hidden), D_(spec.dense), M_(spec.merge) {
+  const std::size_t layers = w_.lstm.size();
+  for (const auto& l : w_.lstm) abs_W_ih_.push_back(l.W_ih.cwiseAbs());
+  abs_seq_W_ = w_.seq_W.cwiseAbs();
+  abs_phy_W_ = w_.phy_W.cwiseAbs();
+  abs_merge_W_ = w_.merge_W.cwiseAbs();
+  abs_out_W_ = w_.out_W.cwiseAbs();
+  const auto H = static_cast<std::size_t>(H_);
+
+  // History: interval LSTM steps from h = c = 0, every layer-0 input either unbounded (kAny) or a
+  // row of the box (kBox), each step intersected with the generic bounds |h| <= 1, |c_t| <= t.
+  const int steps = spec_.seq_sees_current ? spec_.seq_len - 1 : spec_.seq_len;
+  std::vector<Interval> x0(NetSpec::kSeqFeatures, Interval{-INFINITY, INFINITY});
+  if (claim == HistoryClaim::kBox) {
+    const auto f = seq_features(spec_, history_box);
+    x0.assign(f.begin(), f.end());
+  }
+  std::vector<std::vector<Interval>> h(layers, std::vector<Interval>(H, Interval{0, 0})), c = h;
+  std::vector<Eigen::MatrixXd> w_cat;
+  for (const auto& l : w_.lstm) {
+    Eigen::MatrixXd wc(4 * H_, l.W_ih.cols() + H_);
+    wc << l.W_ih, l.W_hh;
+    w_cat.push_back(std::move(wc));
+  }
+  // kBox also carries symbolic intervals (sym_interval.h) in the history rows' coordinates: each
+  // step both enclosures are computed and each is tightened by the other, entry by entry.
+  const bool symbolic = claim == HistoryClaim::kBox && steps > 0;
+  Eigen::Index m = 3 * static_cast<Eigen::Index>(std::max(steps, 0));  // symbols so far
+  std::vector<iv::SymVec> hs(layers), cs(layers);
+  if (symbolic)
+    for (std::size_t l = 0; l < layers; ++l) {
+      hs[l] = {Eigen::VectorXd::Zero(H_), Eigen::MatrixXd::Zero(H_, m), Eigen::VectorXd::Zero(H_)};
+      cs[l] = hs[l];
+    }
+  auto both = [](std::vector<Interval>& in, iv::SymVec& sym) {
+    for (std::size_t k = 0; k < in.size(); ++k) {
+      const auto kk = static_cast<Eigen::Index>(k);
+      // Both enclose the same set; an empty intersection would be a bug, and then the plain
+      // interval (the simpler enclosure) is kept rather than anything unsound.
+      const Interval both_ways = iv::intersect(in[k], sym.concretize(kk));
+      if (both_ways.lo <= both_ways.hi) in[k] = both_ways;
+      sym.tighten(kk, in[k]);
+    }
+  };
+  std::vector<Interval> u, z(4 * H), ci(H), hi(H);
+  for (int t = 1; t <= steps; ++t) {
+    const Interval cbound{-static_cast<double>(t), static_cast<double>(t)};
+    std::vector<Interval> input = x0;
+    iv::SymVec sym_in;
+    if (symbolic) sym_in = history_row_symbolic(spec_, history_box, t - 1, 3 * steps);
+    for (std::size_t l = 0; l < layers; ++l) {
+      u = input;
+      u.insert(u.end(), h[l].begin(), h[l].end());
+      iv::matvec(w_cat[l], u.data(), &w_.lstm[l].b, z.data());
+      iv::SymVec zs, gi, gf, gg, go;
+      if (symbolic) {
+        sym_in.pad(m);
+        hs[l].pad(m);
+        zs = iv::sym_linear(w_cat[l], iv::sym_stack(sym_in, hs[l]), w_.lstm[l].b);
+        both(z, zs);
+        gi = iv::sym_activation(iv::sym_rows(zs, 0, H_), iv::Activation::kSigmoid);
+        gf = iv::sym_activation(iv::sym_rows(zs, H_, H_), iv::Activation::kSigmoid);
+        gg = iv::sym_activation(iv::sym_rows(zs, 2 * H_, H_), iv::Activation::kTanh);
+        go = iv::sym_activation(iv::sym_rows(zs, 3 * H_, H_), iv::Activation::kSigmoid);
+      }
+      for (std::size_t k = 0; k < H; ++k) {
+        const Interval i = iv::sigmoid(z[k]), f = iv::sigmoid(z[H + k]), g = iv::tanh(z[2 * H + k]);
+        ci[k] = iv::intersect(iv::add(iv::mul(f, c[l][k]), iv::mul(i, g)), cbound);
+      }
+      if (symbolic) {
+        cs[l].pad(m);
+        cs[l] = iv::sym_add(iv::sym_mul(gf, cs[l]), iv::sym_mul(gi, gg));
+        both(ci, cs[l]);
+        m = cs[l].consolidate(m);
+      }
+      for (std::size_t k = 0; k < H; ++k) {
+        const Interval o = iv::sigmoid(z[3 * H + k]);
+        hi[k] = iv::intersect(iv::mul(o, iv::tanh(ci[k])), Interval{-1, 1});
+      }
+      if (symbolic) {
+        go.pad(m);
+        hs[l] = iv::sym_mul(go, iv::sym_activation(cs[l], iv::Activation::kTanh));
+        both(hi, hs[l]);
+        m = hs[l].consolidate(m);
+        sym_in = hs[l];
+      }
+      c[l] = ci;
+      h[l] = hi;
+      input = h[l];
+    }
+  }
+
+  if (spec_.seq_sees_current) {
+    // What the current step adds to its gates from the history (W_hh h_prev + b), and c_prev.
+    hist_z_.resize(layers);
+    c_prev_.resize(layers);
+    iv::IMat hp;
+    for (std::size_t l = 0; l < layers; ++l) {
+      hp.resize(H_, 1);
+      c_prev_[l].resize(H_, 1);
+      for (std::size_t k = 0; k < H; ++k) {
+        set(hp, static_cast<Eigen::Index>(k), 0, h[l][k]);
+        set(c_prev_[l], static_cast<Eigen::Index>(k), 0, c[l][k]);
+      }
+      mm_(w_.lstm[l].W_hh, w_.lstm[l].W_hh.cwiseAbs(), hp, &w_.lstm[l].b, hist_z_[l]);
+    }
+    X_.resize(layers + 1);
+    X_[0].resize(NetSpec::kSeqFeatures, 4);
+    for (int j = 0; j < 3; ++j)
+      for (int f = 0; f < NetSpec::kSeqFeatures; ++f) {
+        const Interval inv = inverse(spec_.seq_std[static_cast<std::size_t>(f)]);
+        set(X_[0], f, 1 + j, kSeqDir[j][f] == 0 ? Interval{0, 0} : inv);
+      }
+    for (std::size_t l = 1; l <= layers; ++l) X_[l].resize(H_, 4);
+  } else {
+    // Past-only: the sequence branch never sees the current state; its output is one interval.
+    iv::IMat hl, pre;
+    hl.resize(H_, 1);
+    for (std::size_t k = 0; k < H; ++k) set(hl, static_cast<Eigen::Index>(k), 0, h[layers - 1][k]);
+    mm_(w_.seq_W, abs_seq_W_, hl, &w_.seq_b, pre);
+    zs_const_.resize(D_, 1);
+    iv::tanh(pre.lo.col(0), pre.hi.col(0), zs_const_.lo.col(0), zs_const_.hi.col(0));
+  }
+
+  // X_phy seeds: direction j moves feature j of (v, s, r) by 1 / std_j.
+  iv::IMat seeds;
+  seeds.resize(NetSpec::kPhyFeatures, 3);
+  seeds.set_zero();
+  for (int j = 0; j < 3; ++j) set(seeds, j, j, inverse(spec_.phy_std[static_cast<std::size_t>(j)]));
+  mm_(w_.phy_W, abs_phy_W_, seeds, nullptr, dpre_phy_);
+
+  Z_.resize(4 * H_, 4);
+  G_.resize(4 * H_, 1);
+  GD_.resize(4 * H_, 1);
+  dG_.resize(4 * H_, 3);
+  c_.resize(H_, 1);
+  dc_.resize(H_, 3);
+  tc_.resize(H_, 1);
+  tcd_.resize(H_, 1);
+  t1_.resize(std::max(H_, D_), 1);
+  t2_.resize(H_, 1);
+  Xp_.resize(NetSpec::kPhyFeatures, 1);
+  cat_.resize(2 * D_, 7);
+  mout_.resize(M_, 7);
+  mt_.resize(M_, 1);
+}
+
+void NetBounder::lstm_current_step(std::size_t l) {
+  const Eigen::Index H = H_;
+  const auto L = static_cast<double>(spec_.seq_len);
+  mm_(w_.lstm[l].W_ih, abs_W_ih_[l], X_[l], nullptr, Z_);
+  iv::add(Z_.lo.col(0), Z_.hi.col(0), hist_z_[l].lo.col(0), hist_z_[l].hi.col(0), Z_.lo.col(0), Z_.hi.col(0));
+  // Gates i, f, g, o and their derivatives at the gate inputs.
+  for (int blk = 0; blk < 4; ++blk) {
+    auto zl = Z_.lo.col(0).segment(blk * H, H), zh = Z_.hi.col(0).segment(blk * H, H);
+    auto gl = G_.lo.col(0).segment(blk * H, H), gh = G_.hi.col(0).segment(blk * H, H);
+    auto dl = GD_.lo.col(0).segment(blk * H, H), dh = GD_.hi.col(0).segment(blk * H, H);
+    if (blk == 2) {
+      iv::tanh(zl, zh, gl, gh);
+      iv::dtanh(zl, zh, dl, dh);
+    } else {
+      iv::sigmoid(zl, zh, gl, gh);
+      iv::dsigmoid(zl, zh, dl, dh);
+    }
+  }
+  for (int j = 0; j < 3; ++j)
+    iv::mul(GD_.lo.col(0), GD_.hi.col(0), Z_.lo.col(1 + j), Z_.hi.col(1 + j), dG_.lo.col(j), dG_.hi.col(j));
+  auto seg_lo = [H](iv::IMat& m, int col, int blk) { return m.lo.col(col).segment(blk * H, H); };
+  auto seg_hi = [H](iv::IMat& m, int col, int blk) { return m.hi.col(col).segment(blk * H, H); };
+  auto t1l = t1_.lo.col(0).head(H), t1h = t1_.hi.col(0).head(H);
+  auto t2l = t2_.lo.col(0), t2h = t2_.hi.col(0);
+  const auto cpl = c_prev_[l].lo.col(0), cph = c_prev_[l].hi.col(0);
+  // c = f c_prev + i g, and |c| <= L after L steps.
+  iv::mul(seg_lo(G_, 0, 1), seg_hi(G_, 0, 1), cpl, cph, t1l, t1h);
+  iv::mul(seg_lo(G_, 0, 0), seg_hi(G_, 0, 0), seg_lo(G_, 0, 2), seg_hi(G_, 0, 2), t2l, t2h);
+  iv::add(t1l, t1h, t2l, t2h, c_.lo.col(0), c_.hi.col(0));
+  c_.lo = c_.lo.cwiseMax(-L);
+  c_.hi = c_.hi.cwiseMin(L);
+  // dc = df c_prev + di g + i dg (c_prev carries no tangent).
+  for (int j = 0; j < 3; ++j) {
+    iv::mul(seg_lo(dG_, j, 1), seg_hi(dG_, j, 1), cpl, cph, t1l, t1h);
+    iv::mul(seg_lo(dG_, j, 0), seg_hi(dG_, j, 0), seg_lo(G_, 0, 2), seg_hi(G_, 0, 2), t2l, t2h);
+    iv::add(t1l, t1h, t2l, t2h, t1l, t1h);
+    iv::mul(seg_lo(G_, 0, 0), seg_hi(G_, 0, 0), seg_lo(dG_, j, 2), seg_hi(dG_, j, 2), t2l, t2h);
+    iv::add(t1l, t1h, t2l, t2h, dc_.lo.col(j), dc_.hi.col(j));
+  }
+  iv::tanh(c_.lo.col(0), c_.hi.col(0), tc_.lo.col(0), tc_.hi.col(0));
+  iv::dtanh(c_.lo.col(0), c_.hi.col(0), tcd_.lo.col(0), tcd_.hi.col(0));
+  // h = o tanh(c); dh = do tanh(c) + o tanh'(c) dc.
+  iv::IMat& X = X_[l + 1];
+  iv::mul(seg_lo(G_, 0, 3), seg_hi(G_, 0, 3), tc_.lo.col(0), tc_.hi.col(0), X.lo.col(0), X.hi.col(0));
+  X.lo.col(0) = X.lo.col(0).cwiseMax(-1.0);
+  X.hi.col(0) = X.hi.col(0).cwiseMin(1.0);
+  for (int j = 0; j < 3; ++j) {
+    iv::mul(seg_lo(dG_, j, 3), seg_hi(dG_, j, 3), tc_.lo.col(0), tc_.hi.col(0), t1l, t1h);
+    iv::mul(tcd_.lo.col(0), tcd_.hi.col(0), dc_.lo.col(j), dc_.hi.col(j), t2l, t2h);
+    iv::mul(seg_lo(G_, 0, 3), seg_hi(G_, 0, 3), t2l, t2h, t2l, t2h);
+    iv::add(t1l, t1h, t2l, t2h, X.lo.col(1 + j), X.hi.col(1 + j));
+  }
+}
+
+NetDerivativeBounds NetBounder::bounds(const StateBox& b) {
+  const Eigen::Index D = D_;
+  // Physical branch: X_phy = (v, s, r) z-scored; constant tangents dpre_phy_ through tanh.
+  const Interval s{b.lo[0], b.hi[0]}, v{b.lo[1], b.hi[1]}, r{b.lo[2], b.hi[2]};
+  set(Xp_, 0, 0, iv::zscore(v, spec_.phy_mean[0], spec_.phy_std[0]));
+  set(Xp_, 1, 0, iv::zscore(s, spec_.phy_mean[1], spec_.phy_std[1]));
+  set(Xp_, 2, 0, iv::zscore(r, spec_.phy_mean[2], spec_.phy_std[2]));
+  mm_(w_.phy_W, abs_phy_W_, Xp_, &w_.phy_b, P_);
+  iv::tanh(P_.lo.col(0), P_.hi.col(0), cat_.lo.col(0).tail(D), cat_.hi.col(0).tail(D));
+  auto tl = t1_.lo.col(0).head(D), th = t1_.hi.col(0).head(D);
+  iv::dtanh(P_.lo.col(0), P_.hi.col(0), tl, th);
+  for (int j = 0; j < 3; ++j) {
+    iv::mul(tl, th, dpre_phy_.lo.col(j), dpre_phy_.hi.col(j), cat_.lo.col(1 + j).tail(D), cat_.hi.col(1 + j).tail(D));
+    cat_.lo.col(4 + j).tail(D) = cat_.lo.col(1 + j).tail(D);
+    cat_.hi.col(4 + j).tail(D) = cat_.hi.col(1 + j).tail(D);
+  }
+  // The phy derivative holds the sequence branch fixed.
+  cat_.lo.block(0, 4, D, 3).setZero();
+  cat_.hi.block(0, 4, D, 3).setZero();
+
+  if (spec_.seq_sees_current) {
+    const auto f = seq_features(spec_, b);
+    for (int k = 0; k < NetSpec::kSeqFeatures; ++k) set(X_[0], k, 0, f[static_cast<std::size_t>(k)]);
+    for (std::size_t l = 0; l < w_.lstm.size(); ++l) lstm_current_step(l);
+    mm_(w_.seq_W, abs_seq_W_, X_.back(), &w_.seq_b, S_);
+    iv::tanh(S_.lo.col(0), S_.hi.col(0), cat_.lo.col(0).head(D), cat_.hi.col(0).head(D));
+    iv::dtanh(S_.lo.col(0), S_.hi.col(0), tl, th);
+    for (int j = 0; j < 3; ++j)
+      iv::mul(tl, th, S_.lo.col(1 + j), S_.hi.col(1 + j), cat_.lo.col(1 + j).head(D), cat_.hi.col(1 + j).head(D));
+  } else {
+    cat_.lo.col(0).head(D) = zs_const_.lo.col(0);
+    cat_.hi.col(0).head(D) = zs_const_.hi.col(0);
+    cat_.lo.block(0, 1, D, 3).setZero();
+    cat_.hi.block(0, 1, D, 3).setZero();
+  }
+
+  // Merge and output: columns 0 value, 1-3 total tangents, 4-6 phy tangents.
+  mm_(w_.merge_W, abs_merge_W_, cat_, &w_.merge_b, MG_);
+  iv::tanh(MG_.lo.col(0), MG_.hi.col(0), mout_.lo.col(0), mout_.hi.col(0));
+  iv::dtanh(MG_.lo.col(0), MG_.hi.col(0), mt_.lo.col(0), mt_.hi.col(0));
+  for (int k = 1; k < 7; ++k)
+    iv::mul(mt_.lo.col(0), mt_.hi.col(0), MG_.lo.col(k), MG_.hi.col(k), mout_.lo.col(k), mout_.hi.col(k));
+  mm_(w_.out_W, abs_out_W_, mout_, &w_.out_b, out_);
+
+  NetDerivativeBounds res;
+  res.a = {out_.lo(0, 0), out_.hi(0, 0)};
+  for (int j = 0; j < 3; ++j) {
+    res.d[kTotalDerivative][static_cast<std::size_t>(j)] = {out_.lo(0, 1 + j), out_.hi(0, 1 + j)};
+    res.d[kPhyDerivative][static_cast<std::size_t>(j)] = {out_.lo(0, 4 + j), out_.hi(0, 4 + j)};
+  }
+  return res;
+}
+
+}  // namespace racer
