@@ -65,7 +65,8 @@ class CompareTest : public ::testing::Test {
                   const std::vector<std::string>& extra = {}) {
     std::vector<std::pair<std::string, std::string>> opts{
         {"--out", out.string()}, {"--models", models}, {"--seeds", seeds}, {"--layers", "1"}, {"--hidden", "8"},
-        {"--dense", "8"},        {"--merge", "8"},     {"--epochs", "2"},  {"--patience", "5"}, {"--threads", "1"}};
+        {"--dense", "8"},        {"--merge", "8"},     {"--epochs", "2"},  {"--patience", "5"}, {"--threads", "1"},
+        {"--certify-budget", "0.5"}};
     std::vector<std::string> flags;
     for (std::size_t i = 0; i < extra.size(); ++i) {
       const bool has_value = i + 1 < extra.size() && extra[i + 1].rfind("--", 0) != 0;
@@ -102,12 +103,12 @@ std::size_t csv_rows(const fs::path& p) {
 
 TEST_F(CompareTest, WritesEveryRunFiniteAndResumesByReusingModels) {
   const fs::path out = dir_ / "cmp";
-  const Outcome first = compare(out, "ovrv,nn,pinn,racer,racer-past", "0,1");
+  const Outcome first = compare(out, "ovrv,nn,pinn,racer,racer-past,racer-m", "0,1");
   ASSERT_EQ(first.exit_code, 0) << first.err;
 
   const std::vector<std::string> ids{"ovrv_accel",  "ovrv_trajectory", "nn_seed0",         "nn_seed1",
                                      "pinn_seed0",  "pinn_seed1",      "racer_seed0",      "racer_seed1",
-                                     "racer-past_seed0", "racer-past_seed1"};
+                                     "racer-past_seed0", "racer-past_seed1", "racer-m_seed0",   "racer-m_seed1"};
   const std::string md = slurp(out / "compare.md");
   EXPECT_EQ(first.out, md) << "the table printed is the one written";
   for (const auto& id : ids) {
@@ -118,7 +119,7 @@ TEST_F(CompareTest, WritesEveryRunFiniteAndResumesByReusingModels) {
     EXPECT_EQ(count(md, "| " + id + " | " + seed + " |"), 1u) << "one table row for " << id;
   }
   for (const char* group :
-       {"| nn | 2 |", "| pinn | 2 |", "| racer | 2 |", "| racer-past | 2 |", "| ovrv_accel | 1 |"}) {
+       {"| nn | 2 |", "| pinn | 2 |", "| racer | 2 |", "| racer-past | 2 |", "| racer-m | 2 |", "| ovrv_accel | 1 |"}) {
     EXPECT_EQ(count(md, group), 1u) << "summary row " << group;
   }
   EXPECT_EQ(count(md, "nan"), 0u);
@@ -163,11 +164,27 @@ TEST_F(CompareTest, WritesEveryRunFiniteAndResumesByReusingModels) {
     const json& r = *std::find_if(doc["runs"].begin(), doc["runs"].end(), [&](const json& x) { return x["id"] == id; });
     EXPECT_EQ(r["rdc_test"]["phy"], r["rdc_test"]["total"]) << id;
   }
-  ASSERT_EQ(doc["summary"].size(), 6u);
+  // racer-m is rational by construction: certify proves all six (total, phy) x (v, s, r) at once,
+  // and its test-point rates are 0 for both derivatives.
+  EXPECT_NE(md.find("## Certified over the operating envelope"), std::string::npos);
+  for (const char* id : {"racer-m_seed0", "racer-m_seed1"}) {
+    EXPECT_EQ(count(md, std::string("| ") + id + " | P P P | P P P | **yes** |"), 1u) << id;
+    const json& r = *std::find_if(doc["runs"].begin(), doc["runs"].end(), [&](const json& x) { return x["id"] == id; });
+    for (const char* how : {"phy", "total"})
+      for (const char* key : {"viol_dv_pct", "viol_ds_pct", "viol_dr_pct"}) EXPECT_EQ(r["rdc_test"][how][key], 0.0) << id;
+  }
+  for (const json& r : doc["runs"]) {
+    ASSERT_TRUE(r.contains("certify")) << r["id"];
+    EXPECT_EQ(r["certify"]["verdicts"].size(), 6u) << r["id"];
+  }
+  const json& m_summary = *std::find_if(doc["summary"].begin(), doc["summary"].end(),
+                                        [](const json& x) { return x["model"] == "racer-m"; });
+  EXPECT_EQ(m_summary["certified_runs"], 2);
+  ASSERT_EQ(doc["summary"].size(), 7u);
 
   // The same command again: nothing retrained, the same numbers.
   const std::string model_before = slurp(out / "models" / "racer_seed1.json");
-  const Outcome again = compare(out, "ovrv,nn,pinn,racer,racer-past", "0,1");
+  const Outcome again = compare(out, "ovrv,nn,pinn,racer,racer-past,racer-m", "0,1");
   ASSERT_EQ(again.exit_code, 0) << again.err;
   EXPECT_EQ(count(again.err, ": reusing "), ids.size()) << again.err;
   EXPECT_EQ(slurp(out / "models" / "racer_seed1.json"), model_before);
@@ -181,7 +198,7 @@ TEST_F(CompareTest, WritesEveryRunFiniteAndResumesByReusingModels) {
   // A model lost (as if the run had stopped before it): only that one is trained, and the same
   // seed and thread count give the same network.
   fs::remove(out / "models" / "racer_seed1.json");
-  const Outcome resumed = compare(out, "ovrv,nn,pinn,racer,racer-past", "0,1");
+  const Outcome resumed = compare(out, "ovrv,nn,pinn,racer,racer-past,racer-m", "0,1");
   ASSERT_EQ(resumed.exit_code, 0) << resumed.err;
   EXPECT_EQ(count(resumed.err, ": reusing "), ids.size() - 1) << resumed.err;
   EXPECT_EQ(count(resumed.err, "racer_seed1: training"), 1u) << resumed.err;

@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <set>
 #include <sstream>
 #include <string>
@@ -18,6 +19,7 @@
 #include <unistd.h>
 
 #include "calibrate/calibrate.h"
+#include "certify/certify.h"
 #include "cli/cli_common.h"
 #include "cli/subcommand.h"
 #include "common/error.h"
@@ -51,6 +53,9 @@ struct CompareOptions {
   NetSpec arch;
   TrainConfig train;
   int progress_every = 10;
+  // certify (certify/certify.h) every model over the default box and any history, this long each
+  // (0 = skip).
+  double certify_budget_s = 10;
 };
 
 std::vector<std::string> split_list(const std::string& text) {
@@ -110,6 +115,7 @@ struct Run {
   SplitMetrics test;
   RdcReport rdc;
   json training;  // nets: epochs, best epoch, times; OVRV: parameters and Ceres figures
+  std::optional<CertifyReport> cert;  // when certification ran
 };
 
 // What a compare folder's results depend on, apart from the lists of models and seeds. compare.*
@@ -234,6 +240,16 @@ void judge(const Context& c, const CarFollowingModel& model, Run& run) {
   run.test = evaluate_split(model, c.d, c.a, c.k, "test", c.split.val_end, c.split.n, eopt);
   // Derived from the model file, so regenerated on every run (see --help).
   write_file_atomically(run.trace_file, trace_csv(run.test.closed_loop.trace), Overwrite::kYes);
+  if (c.o.certify_budget_s > 0) {
+    // The paper's rates are at test points; the certificate is over the whole operating envelope.
+    CertifyOptions co;
+    co.budget_s = c.o.certify_budget_s;
+    co.seed = run.seed;
+    run.cert = certify(model, co);
+    std::cerr << "compare: " << run.id << ": certify " << (run.cert->all_proved() ? "proved all"
+                                                          : run.cert->any_refuted() ? "refuted some" : "inconclusive")
+              << " (" << fmt(run.cert->seconds, 1) << " s)\n";
+  }
   run.test.closed_loop.trace.clear();
 }
 
@@ -442,6 +458,34 @@ std::vector<std::pair<std::string, std::vector<const Run*>>> groups(const std::v
   return g;
 }
 
+// One letter per constraint (da/dv<=0, da/ds>=0, da/dr>=0) for one derivative: P proved over the
+// whole box, R refuted by a counterexample, ? neither within the budget.
+std::string verdict_letters(const CertifyReport& r, const std::string& derivative) {
+  std::string out;
+  for (const auto& v : r.verdicts) {
+    if (v.derivative != derivative) continue;
+    if (!out.empty()) out += " ";
+    out += v.status == ConstraintVerdict::kProved ? "P" : v.status == ConstraintVerdict::kRefuted ? "R" : "?";
+  }
+  return out;
+}
+
+std::string certification_markdown(const std::vector<Run>& runs, const Context& c) {
+  if (c.o.certify_budget_s <= 0) return "";
+  std::ostringstream md;
+  md << "\n## Certified over the operating envelope\n\n"
+     << "`racer-train certify` on every model, box " << format_state_box(default_state_box())
+     << ", any history, " << fmt(c.o.certify_budget_s, 0) << " s each. Per constraint (da/dv<=0, da/ds>=0,\n"
+     << "da/dr>=0): P proved over the whole box, R refuted by a counterexample (re-checked by autodiff), ? neither.\n\n"
+     << "| run | total | phy | all proved |\n|---|---|---|---|\n";
+  for (const Run& r : runs) {
+    if (!r.cert) continue;
+    md << "| " << r.id << " | " << verdict_letters(*r.cert, "total") << " | " << verdict_letters(*r.cert, "phy")
+       << " | " << (r.cert->all_proved() ? "**yes**" : "no") << " |\n";
+  }
+  return md.str();
+}
+
 std::string markdown(const std::vector<Run>& runs, const Trajectory& d, const Context& c) {
   std::ostringstream md;
   const auto& cols = columns();
@@ -469,6 +513,7 @@ std::string markdown(const std::vector<Run>& runs, const Trajectory& d, const Co
     for (const auto& col : cols) md << " " << cell(col.get(r), col.digits) << " |";
     md << "\n";
   }
+  md << certification_markdown(runs, c);
   md << "\n## Mean ± sd over seeds\n\n(sd: sample standard deviation; '-' with a single seed)\n\n";
   md << "| model | runs | crashes |";
   for (const auto& col : cols) md << " " << col.name << " |";
@@ -506,6 +551,7 @@ json run_json(const Run& r, const fs::path& dir) {
          {"test", to_json(r.test)},
          {"rdc_test", to_json(r.rdc)},
          {(r.learned ? "training" : "calibration"), r.training}};
+  if (r.cert) j["certify"] = r.cert->to_json();
   return j;
 }
 
@@ -525,7 +571,14 @@ json summary_json(const std::vector<Run>& runs) {
       mean[col.name] = std::isnan(s.mean) ? json(nullptr) : json(s.mean);
       sd[col.name] = std::isnan(s.sd) ? json(nullptr) : json(s.sd);
     }
-    out.push_back({{"model", name}, {"runs", members.size()}, {"crashes", crashes}, {"mean", mean}, {"sd", sd}});
+    int certified = 0, certify_runs = 0;
+    for (const Run* r : members) {
+      if (!r->cert) continue;
+      ++certify_runs;
+      certified += r->cert->all_proved() ? 1 : 0;
+    }
+    out.push_back({{"model", name}, {"runs", members.size()}, {"crashes", crashes}, {"mean", mean}, {"sd", sd},
+                   {"certified_runs", certify_runs > 0 ? json(certified) : json(nullptr)}});
   }
   return out;
 }
@@ -709,6 +762,10 @@ const Subcommand kCompare{
       app.add_option("--lr", o->train.adam.lr, "Adam learning rate")->capture_default_str();
       app.add_option("--threads", o->train.threads, "Training threads per batch")->capture_default_str();
       add_rollout_options(app, o->train.rollout);
+      app.add_option("--certify-budget", o->certify_budget_s,
+                     "Seconds of 'certify' per model over the default box, any history (0 = skip)")
+          ->check(CLI::NonNegativeNumber)
+          ->capture_default_str();
       app.add_option("--progress-every", o->progress_every,
                      "When stderr is not a terminal: print the progress line every N epochs")
           ->capture_default_str();
