@@ -4,10 +4,12 @@
 // (../shared/reference/epoch_time.sh). Run: bench_net_loss [--benchmark_filter=...]
 #include <benchmark/benchmark.h>
 
+#include <cmath>
 #include <random>
 
 #include "train/init.h"
 #include "train/net_loss.h"
+#include "train/rollout_loss.h"
 
 namespace {
 
@@ -48,8 +50,8 @@ NetBatch make_batch(const NetSpec& s, int B, std::mt19937& rng) {
   return b;
 }
 
-// args: layers, loss kind (0 mse, 1 pinn, 2 racer), derivative (0 phy, 1 total), with gradient,
-// float arithmetic
+// args: layers, loss kind (0 mse, 1 pinn, 2 racer), derivative (0 phy, 1 total, 2 window), with
+// gradient, float arithmetic
 void BM_NetLoss(benchmark::State& state) {
   const NetSpec s = spec_for(static_cast<int>(state.range(0)));
   std::mt19937 rng(0);
@@ -58,7 +60,9 @@ void BM_NetLoss(benchmark::State& state) {
   const NetBatch b = make_batch(s, 64, rng);
   LossConfig cfg;
   cfg.kind = static_cast<LossKind>(state.range(1));
-  cfg.derivative = state.range(2) == 0 ? RdcDerivative::kPhy : RdcDerivative::kTotal;
+  cfg.derivative = state.range(2) == 0   ? RdcDerivative::kPhy
+                   : state.range(2) == 1 ? RdcDerivative::kTotal
+                                         : RdcDerivative::kWindow;
   const bool with_grad = state.range(3) != 0;
   cfg.precision = state.range(4) != 0 ? Precision::kFloat : Precision::kDouble;
   NetWeights g;
@@ -75,11 +79,44 @@ void args(benchmark::internal::Benchmark* bm) {
       bm->Args({layers, 0, 0, 1, fl});  // NN step
       bm->Args({layers, 2, 0, 1, fl});  // RACER (X_phy) step
       bm->Args({layers, 2, 1, 1, fl});  // RACER (total derivative) step
+      bm->Args({layers, 2, 2, 1, fl});  // RACER (window derivative, racer-m's) step
       bm->Args({layers, 2, 0, 0, fl});  // RACER validation loss (no gradient)
     }
   bm->Unit(benchmark::kMicrosecond);
 }
 BENCHMARK(BM_NetLoss)->Apply(args);
+
+// The rollout term that rollout training adds to a step (train/rollout_loss.h): `starts` K-step
+// closed-loop rollouts with the gradient, in float, on a smooth synthetic follower. Compare with
+// BM_NetLoss's NN step (64 windows) to see what a step costs with --rollout-steps K.
+// args: layers, K, starts
+void BM_RolloutLoss(benchmark::State& state) {
+  const NetSpec s = spec_for(static_cast<int>(state.range(0)));
+  const int K = static_cast<int>(state.range(1));
+  TrainRng init_rng(0);
+  const NetWeights w = init_weights(s, init_rng);
+  RolloutSet set;
+  for (int i = 0; i < 2000; ++i) {
+    const double t = 0.1 * i;
+    set.vl.push_back(15 + 3 * std::sin(0.05 * t));
+    set.v.push_back(15 + 3 * std::sin(0.05 * t - 0.3));
+    set.s.push_back(25 + 2 * std::cos(0.05 * t));
+  }
+  const auto starts = draw_rollout_starts(set, s.history_length(), K, static_cast<int>(state.range(2)), 0, 1, 0);
+  NetWeights g;
+  for (auto _ : state) {
+    const RolloutTerms t = rollout_loss(s, w, set, starts, K, Precision::kFloat, &g);
+    benchmark::DoNotOptimize(t.spacing_mse);
+  }
+  state.counters["model_calls"] = static_cast<double>(K) * static_cast<double>(starts.size());
+}
+BENCHMARK(BM_RolloutLoss)
+    ->ArgNames({"layers", "K", "starts"})
+    ->Args({2, 10, 16})
+    ->Args({2, 40, 16})
+    ->Args({2, 80, 8})
+    ->Args({2, 160, 8})
+    ->Unit(benchmark::kMillisecond);
 
 }  // namespace
 

@@ -9,6 +9,7 @@
 #include "data/dataset.h"
 #include "eval/closed_loop.h"
 #include "runtime/net_model.h"
+#include "runtime/net_test_util.h"
 #include "train/checkpoint.h"
 #include "train/init.h"
 #include "train/rollout_loss.h"
@@ -20,20 +21,8 @@
 namespace racer {
 namespace {
 
-NetSpec spec_for(bool sees_current, int seq_len = 4) {
-  NetSpec s;
-  s.layers = 2;
-  s.hidden = 6;
-  s.seq_len = seq_len;
-  s.dense = 5;
-  s.merge = 4;
-  s.seq_sees_current = sees_current;
-  s.seq_mean = {20.0, 14.0, 14.2, 0.2};
-  s.seq_std = {6.0, 3.0, 3.1, 0.8};
-  s.phy_mean = {14.0, 20.0, 0.2};
-  s.phy_std = {3.0, 6.0, 0.8};
-  return s;
-}
+// Two LSTM layers, so the gradient also crosses a layer boundary; realistic normalisation.
+NetSpec spec_for(bool sees_current, int seq_len = 4) { return test::small_spec(2, 6, seq_len, 5, 4, sees_current); }
 
 NetWeights weights_for(const NetSpec& spec, std::uint64_t seed) {
   TrainRng rng(seed);
