@@ -37,9 +37,10 @@ struct RolloutSet {
 // How rollout training is mixed into the one-step loss (train/trainer.h).
 struct RolloutConfig {
   int steps = 0;           // K at the end of the curriculum; 0 = no rollout loss
+  // Defaults: the recipe measured on the OpenACC files (README), used with steps = 80.
   int steps_start = 10;    // K in the first epoch
-  int grow_every = 4;      // K doubles every this many epochs, up to `steps`
-  int starts = 16;         // rollouts per optimiser step (fewer when the memory cap needs it)
+  int grow_every = 3;      // K doubles every this many epochs, up to `steps`
+  int starts = 8;          // rollouts per optimiser step (fewer when the memory cap needs it)
   double weight = 1.0;     // total loss = one-step loss + weight * rollout spacing MSE (m^2)
   // Memory cap: starts x K model evaluations per step at most (each keeps its graph for the
   // reverse pass, ~0.2 MB per window for a 2x64 net in float).
