@@ -5,6 +5,8 @@
                            one panel row per learned model, for the derivative d w.r.t. X_phy (phy),
                            the current state (total) and the whole window (window)
   loss_seed<k>.png         training and validation loss curves: MSE and the three RDC penalties
+  spacing_all_seeds.png    closed-loop spacing over the test split, one panel per model, one line per
+                           seed (robustness: a drifting or crashing seed shows as its own line)
 
 Usage: /usr/bin/python3 scripts/plot_compare.py DIR [--seed 0] [--out-dir DIR/plots]
                                                     [--derivative phy|total|window|all]
@@ -168,6 +170,37 @@ def plot_losses(plt, folder, runs, out):
     return True
 
 
+def plot_all_seeds(plt, folder, doc, out):
+    cols = ("time_s", "spacing_m", "true_spacing_m")
+    models = []
+    for r in doc["runs"]:
+        if r.get("seed") is not None and r["model"] not in models:
+            models.append(r["model"])
+    if not models:
+        return False
+    fig, axes = plt.subplots(len(models), 1, figsize=(11, 2.6 * len(models)), sharex=True, squeeze=False)
+    for ax, model in zip(axes[:, 0], models):
+        truth_drawn = False
+        for r in (x for x in doc["runs"] if x["model"] == model and x.get("seed") is not None):
+            tr = read_csv(os.path.join(folder, r["trace_file"]), cols)
+            if not truth_drawn:
+                ax.plot(tr["time_s"], tr["true_spacing_m"], color="black", lw=1.6, label="truth")
+                truth_drawn = True
+            cl = r["test"]
+            label = f"seed {r['seed']}: {cl['cl_spacing_rmse']:.2f} m" + (" (crash)" if cl.get("crash") else "")
+            ax.plot(tr["time_s"], tr["spacing_m"], lw=0.9, label=label)
+        ax.axhline(0.0, color="red", lw=0.6, ls=":")
+        ax.set_ylabel(f"{model}\nspacing (m)")
+        ax.legend(loc="upper right", fontsize=7, ncol=3)
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_title("Closed-loop spacing on the test split, every seed (RMSE in the legend)")
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return True
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("dir", help="--out folder of racer-train compare")
@@ -198,6 +231,9 @@ def main():
         written.append(p)
     p = os.path.join(out_dir, f"loss_seed{args.seed}.png")
     if plot_losses(plt, args.dir, runs, p):
+        written.append(p)
+    p = os.path.join(out_dir, "spacing_all_seeds.png")
+    if plot_all_seeds(plt, args.dir, doc, p):
         written.append(p)
     for p in written:
         print(p)

@@ -293,7 +293,7 @@ TEST_F(CompareTest, PlotScriptDrawsTheFolder) {
   o = run_program(kPython, {script, out.string()}, dir_);
   ASSERT_EQ(o.exit_code, 0) << o.err;
   for (const char* png : {"closed_loop_seed0.png", "rdc_phy_seed0.png", "rdc_total_seed0.png", "rdc_window_seed0.png",
-                          "loss_seed0.png"}) {
+                          "loss_seed0.png", "spacing_all_seeds.png"}) {
     const fs::path p = out / "plots" / png;
     ASSERT_TRUE(fs::exists(p)) << p;
     EXPECT_EQ(slurp(p).substr(1, 3), "PNG") << p;
