@@ -169,6 +169,14 @@ TEST_F(TrainRun, MonotoneRacerStaysOnItsSignPatternAndHasNoViolations) {
     for (const char* k : {"viol_dv_pct", "viol_ds_pct", "viol_dr_pct"}) EXPECT_EQ(rdc[d][k], 0.0) << d << " " << k;
 }
 
+TEST_F(TrainRun, BareMonotoneRacerTrainsOnTheDataLossAlone) {
+  TrainRunOptions o = options("racer-m", "mono0.json", 1);
+  o.train.loss.lambda = {0, 0, 0};
+  const TrainRunResult r = run_training(tr_, o);
+  EXPECT_EQ(r.meta["training"]["loss"]["kind"], "mse");
+  EXPECT_EQ(load_model(o.out).model->kind(), "racer-m");
+}
+
 TEST_F(TrainRun, RacerCanPenaliseTheWindowDerivative) {
   TrainRunOptions o = options("racer", "racer_w.json", 2);
   o.train.loss.derivative = RdcDerivative::kWindow;

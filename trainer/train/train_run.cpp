@@ -1,6 +1,7 @@
 #include "train/train_run.h"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <iostream>
@@ -166,7 +167,11 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   // branch: a persistent change of state (every row of the window) can still move a the wrong way,
   // and that positive feedback is what makes a model drift in closed loop. So racer-m's penalties
   // go on the whole-window derivative (--lambda 0,0,0 leaves the bare monotone network).
-  if (o.model == "racer-m") loss.derivative = RdcDerivative::kWindow;
+  if (o.model == "racer-m") {
+    loss.derivative = RdcDerivative::kWindow;
+    // With every lambda 0 the window tangents would cost 6x a plain step and add nothing.
+    if (loss.lambda == std::array<double, 3>{0, 0, 0}) loss.kind = LossKind::kMse;
+  }
   // Past-only window: the current state enters only through X_phy, so its total derivative IS the
   // X_phy derivative; penalising kPhy is exact and cheaper than kTotal.
   if (o.model == "racer-past") loss.derivative = RdcDerivative::kPhy;
