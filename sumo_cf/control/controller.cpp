@@ -91,6 +91,8 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
     for (std::size_t k = 0; k < h_; ++k) w[k] = options_.envelope.clamp(w[k]);
     // Count the vehicle-steps whose CURRENT state is outside the envelope: there the model answers
     // for a state it never saw, and a study's numbers are about the clamp as much as the model.
+    // A vehicle without a leader reads a virtual one (controller.h), not a measured state.
+    if (!vehicles[i]->has_leader) continue;
     const CfState& now = vehicles[i]->state;
     const CfState& fed = w[h_ - 1];
     if (fed.s != now.s) ++clamped_.s;

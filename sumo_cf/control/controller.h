@@ -78,8 +78,8 @@ class Controller {
   const ControlledVehicle& vehicle(const std::string& id) const;
   std::size_t fallbacks() const { return fallbacks_; }
   std::size_t inference_calls() const { return inference_calls_; }
-  // Vehicle-steps the model was asked for, and how many of them had their current state clamped
-  // into the envelope (per coordinate, and in any coordinate).
+  // Vehicle-steps the model was asked for, and how many of those with a real leader had their
+  // current state clamped into the envelope (per coordinate, and in any coordinate).
   struct ClampCounts {
     std::size_t s = 0, v = 0, r = 0, any = 0;
   };

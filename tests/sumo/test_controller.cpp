@@ -114,6 +114,36 @@ TEST(Controller, OneBatchedCallIntegratorAndNanGuard) {
   EXPECT_DOUBLE_EQ(cmd[2], 10.0 + 0.1 * 0.1 * 1.0);
 }
 
+TEST(Controller, CountsCallsWhoseCurrentStateWasClampedIntoTheEnvelope) {
+  OvrvModel model({0.1, 0.3, 5.0, 1.5});
+  ControllerOptions o;
+  o.envelope.s_min = 5.0;
+  o.envelope.s_max = 60.0;
+  o.envelope.v_min = 4.0;
+  o.envelope.v_max = 30.0;
+  Controller ctl(model, o);
+  // inside; too close (s); too slow (v, and with it r); outside but without a leader (not counted).
+  const CfState states[4] = {{20.0, 10.0, 10.5}, {3.0, 10.0, 10.0}, {20.0, 2.0, 2.0}, {80.0, 10.0, 10.0}};
+  std::vector<ControlledVehicle> vs(4);
+  std::vector<ControlledVehicle*> ptrs;
+  for (int i = 0; i < 4; ++i) {
+    vs[i].history = HistoryBuffer(1);
+    vs[i].state = states[i];
+    vs[i].has_leader = i < 3;
+    vs[i].history.push(vs[i].state);
+    ptrs.push_back(&vs[i]);
+  }
+  std::vector<double> cmd(4);
+  ctl.compute(ptrs, cmd);
+  EXPECT_EQ(ctl.model_calls(), 4u);
+  EXPECT_EQ(ctl.clamped().s, 1u);
+  EXPECT_EQ(ctl.clamped().v, 1u);
+  EXPECT_EQ(ctl.clamped().any, 2u);
+  const auto m = ctl.metrics_json();
+  EXPECT_DOUBLE_EQ(m["envelope_clamped_fraction"].get<double>(), 0.5);
+  EXPECT_EQ(m["model_calls"], 4);
+}
+
 TEST(Controller, SpeedNeverNegative) {
   OvrvModel model({1.0, 1.0, 5.0, 1.0});
   Controller ctl(model, ControllerOptions{});

@@ -64,6 +64,36 @@ TEST(RolloutLoss, TheTapeRolloutIsTheEvaluatorsClosedLoop) {
   }
 }
 
+TEST(RolloutLoss, TheSpeedClampMatchesTheEvaluatorToo) {
+  // A net that brakes hard (output bias -6 m/s^2) reaches v = 0 within the rollout: the tape's
+  // relu must hold it there exactly as integrate_step's clamp_v does.
+  const Trajectory tr = test::ovrv_trajectory(400);
+  const RolloutSet set = set_from(tr, tr.size());
+  const std::vector<double> a_target = target_acceleration(tr, 1);
+  const NetSpec spec = spec_for(false);
+  NetWeights w = weights_for(spec, 4);
+  w.out_b(0) = -6.0;
+  const NetModel model("racer-past", spec, w);
+  const std::vector<std::size_t> starts{30, 200};
+  const int K = 60;  // 6 s: 15 m/s is gone after about 2.5 s
+  const RolloutTrajectory sim = rollout_trajectory(spec, w, set, starts, K);
+  ClosedLoopOptions o;
+  o.keep_trace = true;
+  o.min_warmup = spec.history_length();
+  int stopped = 0;
+  for (std::size_t b = 0; b < starts.size(); ++b) {
+    const std::size_t lo = starts[b] + 1 - static_cast<std::size_t>(spec.history_length());
+    const ClosedLoopResult cl = closed_loop(model, tr, a_target, lo, starts[b] + K + 1, o);
+    for (int k = 0; k < K; ++k) {
+      const TraceRow& row = cl.trace[static_cast<std::size_t>(spec.history_length() + k)];
+      ASSERT_NEAR(sim.s(k, static_cast<Eigen::Index>(b)), row.s, 1e-9) << "step " << k;
+      ASSERT_NEAR(sim.v(k, static_cast<Eigen::Index>(b)), row.v, 1e-9) << "step " << k;
+      stopped += sim.v(k, static_cast<Eigen::Index>(b)) == 0.0 ? 1 : 0;
+    }
+  }
+  EXPECT_GT(stopped, 20);  // the clamp was active for many steps
+}
+
 TEST(RolloutLoss, GradientMatchesCentralDifferences) {
   const Trajectory tr = test::ovrv_trajectory(300);
   const RolloutSet set = set_from(tr, tr.size());

@@ -16,6 +16,7 @@
 #include "runtime/model_file.h"
 #include "runtime/net_model.h"
 #include "train/checkpoint.h"
+#include "train/init.h"
 #include "train/train_run.h"
 #include "train_fixtures.h"
 
@@ -161,8 +162,14 @@ TEST_F(TrainRun, MonotoneRacerStaysOnItsSignPatternAndHasNoViolations) {
   ASSERT_EQ(m.model->kind(), "racer-m");
   const auto& net = dynamic_cast<const NetModel&>(*m.model);
   EXPECT_FALSE(monotone_violation(net.weights()).has_value());
-  // Projected Adam moved the constrained weights (they are not all stuck at their initial values or
-  // at zero): some phy weights are strictly inside the feasible set.
+  // Projected Adam moved the constrained weights: they differ from the signed initial ones, and
+  // some are strictly inside the feasible set.
+  TrainRng rng(o.train.seed);
+  NetSpec spec = net.spec();
+  NetWeights init = init_weights(spec, rng);
+  sign_initial_weights(init);
+  EXPECT_GT(((net.weights().phy_W - init.phy_W).array().abs() > 1e-9).count(), 0);
+  EXPECT_GT(((net.weights().out_W - init.out_W).array().abs() > 1e-9).count(), 0);
   EXPECT_GT((net.weights().phy_W.array().abs() > 1e-6).count(), 0);
   const auto& rdc = r.meta["metrics"]["rdc_test"];
   for (const char* d : {"phy", "total"})

@@ -37,7 +37,7 @@ void check_options(const CertifyOptions& o) {
   if (!(o.budget_s > 0) || !std::isfinite(o.budget_s))
     throw InputError("", 0, "--budget", "must be a positive number of seconds");
   if (o.max_boxes < 1) throw InputError("", 0, "--max-boxes", "must be >= 1");
-  if (o.search_samples < 1) throw InputError("", 0, "--samples", "must be >= 1");
+  if (o.search_samples < 1 || o.search_samples > 1000000) throw InputError("", 0, "--samples", "must be 1..1000000");
 }
 
 std::string claim_text(const CertifyOptions& o, bool memoryless) {
@@ -333,9 +333,12 @@ class BranchAndBound {
     const Eigen::MatrixXd d = window_derivatives(net_.spec(), net_.weights(), window, ps.derivative);
     const double exact = d(0, ps.direction);
     if (violation(ps.direction, exact) > kViolationTol) {
+      // Refuted only when the finite difference of the runtime model confirms the autodiff too.
+      Counterexample ce = make_counterexample(net_, window, ps.direction, ps.derivative, exact);
+      if (!ce.fd_agrees) return;
       ps.refuted = true;
       ps.seconds = seconds_since(t0_);
-      ps.ce = make_counterexample(net_, window, ps.direction, ps.derivative, exact);
+      ps.ce = std::move(ce);
     }
   }
 
@@ -419,9 +422,13 @@ CertifyReport certify_net(const NetModel& net, const CertifyOptions& o, Clock::t
   for (std::size_t t = 0; t < targets.size(); ++t)
     if (found[t].violation > kViolationTol) {
       ProblemState& ps = problems[target_problem[t]];
+      // Refuted only when the finite difference of the runtime model confirms the autodiff too (a
+      // near-flat direction could otherwise be "refuted" by rounding); else the search goes on.
+      Counterexample ce = make_counterexample(net, found[t].window, ps.direction, ps.derivative, found[t].derivative);
+      if (!ce.fd_agrees) continue;
       ps.refuted = true;
       ps.seconds = seconds_since(t0);
-      ps.ce = make_counterexample(net, found[t].window, ps.direction, ps.derivative, found[t].derivative);
+      ps.ce = std::move(ce);
     }
 
   BranchAndBound bb(net, o, problems, t0, root_bounder);

@@ -91,11 +91,12 @@ class Generator {
       p.s += ds + noise * ws * normal(rng_);
       p.v += dv + noise * wv * normal(rng_);
       p.vl += dvl + noise * wv * normal(rng_);
-      if (claim_ == HistoryClaim::kBox) clip_into(box_, p);
       if (!noisy) {  // a physical history keeps non-negative speeds
         p.v = std::max(0.0, p.v);
         p.vl = std::max(0.0, p.vl);
       }
+      // Last, so nothing moves a row of a --history box counterexample back out of the box.
+      if (claim_ == HistoryClaim::kBox) clip_into(box_, p);
       out[k] = p;
     }
     out[n_ - 1] = cur;

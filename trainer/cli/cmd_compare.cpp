@@ -136,7 +136,9 @@ json compare_identity(const Trajectory& d, const CompareOptions& o, int k) {
           {"batch", o.train.batch},
           {"lr", o.train.adam.lr},
           {"threads", o.train.threads},
-          {"rollout", to_json(o.train.rollout)}};
+          {"rollout", to_json(o.train.rollout)},
+          // certify is wall-clock bounded: a different budget can give different verdicts.
+          {"certify_budget_s", o.certify_budget_s}};
 }
 
 // Why an existing net model file does not hold the run we would train ("" when it does).

@@ -231,6 +231,14 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   // Rollouts start from, and are compared with, the train rows only.
   RolloutSet rollout_set;
   if (config.rollout.enabled()) {
+    // A K the train rows cannot hold would silently switch the rollout term off mid-curriculum.
+    const std::size_t need = static_cast<std::size_t>(spec.history_length()) + static_cast<std::size_t>(config.rollout.steps);
+    if (rows.train_end < need) {
+      throw InputError(tr.source, 0, "--rollout-steps",
+                       std::to_string(config.rollout.steps) + " steps plus a window of " +
+                           std::to_string(spec.history_length()) + " need " + std::to_string(need) +
+                           " train rows; this file has " + std::to_string(rows.train_end));
+    }
     rollout_set.dt = tr.dt;
     rollout_set.s.assign(tr.s.begin(), tr.s.begin() + static_cast<std::ptrdiff_t>(rows.train_end));
     rollout_set.v.assign(tr.v.begin(), tr.v.begin() + static_cast<std::ptrdiff_t>(rows.train_end));

@@ -18,7 +18,8 @@ namespace racer {
 
 // "nn" (MSE), "pinn" (alpha MSE + (1-alpha) MSE to OVRV), "racer" (MSE + RDC penalties),
 // "racer-past" (RACER on the past-only window, NetSpec.seq_sees_current = false), "racer-m"
-// (past-only and monotone by construction, NetSpec.monotone; trained on MSE with projected Adam).
+// (past-only and monotone by construction, NetSpec.monotone; projected Adam; its RDC penalties go on
+// the whole-window derivative, or none with lambda 0).
 const std::vector<std::string>& trainable_kinds();
 
 struct TrainRunOptions {

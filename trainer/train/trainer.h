@@ -46,7 +46,9 @@ struct TrainConfig {
   // without a better score. NaN counts as +inf.
   std::function<double(const NetWeights&)> select_score;
   // Rollout training (train/rollout_loss.h): adds weight x the closed-loop spacing MSE of K-step
-  // rollouts from random train rows to every step's loss. Needs set_rollout_data().
+  // rollouts from random train rows to every step's loss. Needs set_rollout_data(). The train
+  // totals include that term; the validation loss does not (it stays the one-step loss), which is
+  // one more reason to select in closed loop (select_score) when training with rollouts.
   RolloutConfig rollout;
 };
 
