@@ -39,7 +39,7 @@ void check_starts(const NetSpec& spec, const RolloutSet& set, std::span<const st
 
 template <class S>
 struct RecordedRollout {
-  Var spacing_mse, speed_mse;
+  Var spacing_mse;
   std::vector<Var> s, v;  // 1 x B after each step
 };
 
@@ -98,20 +98,14 @@ RecordedRollout<S> record_rollout(ad::Tape<S>& t, const NetSpec& spec, const net
     rec.v.push_back(v);
     rows.push_back(window_row(s, v, vl));
   }
-  // Errors against the true states after steps 1..K, all starts at once.
-  Var s_true, v_true;
+  // Spacing errors against the true states after steps 1..K, all starts at once.
+  Var s_true;
   auto& St = t.leaf_in_place(1, K * B, false, &s_true);
-  auto& Vt = t.leaf_in_place(1, K * B, false, &v_true);
   for (int k = 0; k < K; ++k)
-    for (int b = 0; b < B; ++b) {
-      const std::size_t i = starts[static_cast<std::size_t>(b)] + static_cast<std::size_t>(k + 1);
-      St(0, k * B + b) = static_cast<S>(set.s[i]);
-      Vt(0, k * B + b) = static_cast<S>(set.v[i]);
-    }
+    for (int b = 0; b < B; ++b)
+      St(0, k * B + b) = static_cast<S>(set.s[starts[static_cast<std::size_t>(b)] + static_cast<std::size_t>(k + 1)]);
   const Var s_all = K == 1 ? rec.s[0] : concat_cols(t, rec.s);
-  const Var v_all = K == 1 ? rec.v[0] : concat_cols(t, rec.v);
   rec.spacing_mse = mean(t, square(t, sub(t, s_all, s_true)));
-  rec.speed_mse = mean(t, square(t, sub(t, v_all, v_true)));
   return rec;
 }
 
@@ -125,7 +119,6 @@ RolloutTerms loss_impl(const NetSpec& spec, const NetWeights& w, const RolloutSe
   const auto rec = record_rollout(t, spec, wv, set, starts, K);
   RolloutTerms terms;
   terms.spacing_mse = static_cast<double>(t.scalar(rec.spacing_mse));
-  terms.speed_mse = static_cast<double>(t.scalar(rec.speed_mse));
   if (grad != nullptr) {
     t.backward(rec.spacing_mse);
     net_graph::copy_gradients(t, wv, grad);

@@ -55,7 +55,6 @@ struct RolloutConfig {
 
 struct RolloutTerms {
   double spacing_mse = 0;  // mean over starts and steps of (s_sim - s_true)^2, m^2
-  double speed_mse = 0;    // the same for speed, (m/s)^2 (reported, not in the loss)
 };
 
 // The rollout loss (spacing MSE) from each start row; with grad, also d spacing_mse / d weights.
