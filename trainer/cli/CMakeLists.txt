@@ -1,7 +1,7 @@
 # racer-train: one file per subcommand (an options struct and a run function each), registered
 # with the dispatcher in main.cpp through a static Subcommand object.
 file(GLOB RACER_TRAIN_COMMANDS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cmd_*.cpp)
-add_executable(racer-train main.cpp cli_common.cpp ${RACER_TRAIN_COMMANDS})
+add_executable(racer-train main.cpp cli_common.cpp compare_report.cpp ${RACER_TRAIN_COMMANDS})
 target_link_libraries(racer-train PRIVATE racer_data racer_calibrate racer_eval racer_runtime
   CLI11::CLI11 racer_warnings)
 if(TARGET racer_train)

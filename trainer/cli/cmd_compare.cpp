@@ -21,6 +21,7 @@
 #include "calibrate/calibrate.h"
 #include "certify/certify.h"
 #include "cli/cli_common.h"
+#include "cli/compare_report.h"
 #include "cli/subcommand.h"
 #include "common/error.h"
 #include "data/dataset.h"
@@ -104,19 +105,6 @@ std::vector<std::string> parse_models(const std::string& text) {
   return models;
 }
 
-// One row of the table: a calibrated OVRV (id ovrv_<objective>) or a trained net (id <model>_seed<k>).
-struct Run {
-  std::string id, model;
-  bool learned = false;
-  std::uint64_t seed = 0;
-  Objective objective = Objective::kAccel;
-  fs::path model_file, trace_file, rdc_file;
-  bool reused = false;
-  SplitMetrics test;
-  RdcReport rdc;
-  json training;  // nets: epochs, best epoch, times; OVRV: parameters and Ceres figures
-  std::optional<CertifyReport> cert;  // when certification ran
-};
 
 // What a compare folder's results depend on, apart from the lists of models and seeds. compare.*
 // are rewritten without --force only when this matches (see the footer of --help).
@@ -236,7 +224,7 @@ struct Context {
 };
 
 // Closed loop (with the trace) and one-step error on the test split, and the trace file.
-void judge(const Context& c, const CarFollowingModel& model, Run& run) {
+void judge(const Context& c, const CarFollowingModel& model, CompareRun& run) {
   ClosedLoopOptions eopt;
   eopt.keep_trace = true;
   run.test = evaluate_split(model, c.d, c.a, c.k, "test", c.split.val_end, c.split.n, eopt);
@@ -256,7 +244,7 @@ void judge(const Context& c, const CarFollowingModel& model, Run& run) {
 }
 
 // The options `train` gets for a learned run (also what an existing model file must match).
-TrainRunOptions train_options(const Context& c, const Run& run) {
+TrainRunOptions train_options(const Context& c, const CompareRun& run) {
   TrainRunOptions r;
   r.model = run.model;
   r.arch = c.o.arch;
@@ -277,7 +265,7 @@ TrainRunOptions train_options(const Context& c, const Run& run) {
 
 // Before any work: is there a model file to reuse? A file that exists but holds another model
 // than this run would make is an error (never silently replaced without --force).
-void check_reuse(const Context& c, Run& run) {
+void check_reuse(const Context& c, CompareRun& run) {
   run.reused = false;
   if (c.o.output.force || !fs::exists(run.model_file)) return;
   const LoadedModel loaded = load_model(run.model_file);
@@ -296,7 +284,7 @@ void check_reuse(const Context& c, Run& run) {
   run.reused = true;
 }
 
-void run_ovrv(const Context& c, Run& run) {
+void run_ovrv(const Context& c, CompareRun& run) {
   std::unique_ptr<CarFollowingModel> model;
   const double interval = c.k * c.d.dt;
   if (run.reused) {
@@ -347,7 +335,7 @@ void run_ovrv(const Context& c, Run& run) {
 }
 
 // Returns false when interrupted (a checkpoint was saved).
-bool run_net(const Context& c, Run& run) {
+bool run_net(const Context& c, CompareRun& run) {
   TrainRunOptions r = train_options(c, run);
   const fs::path ckpt = checkpoint_path(run.model_file);
   if (run.reused) {
@@ -386,203 +374,6 @@ bool run_net(const Context& c, Run& run) {
   const Eigen::VectorXd pred = net_predict(net->spec(), net->weights(), pts);
   write_file_atomically(run.rdc_file, rdc_csv(c.d, data.test.ends, pred, c.a, phy, total, window), Overwrite::kYes);
   return true;
-}
-
-// ---- the table ----------------------------------------------------------------------------------
-
-struct Column {
-  std::string name;
-  std::function<double(const Run&)> get;
-  int digits;
-};
-
-const std::vector<Column>& columns() {
-  static const std::vector<Column> cols{
-      {"1-step a", [](const Run& r) { return r.test.one_step_accel_rmse; }, 4},
-      {"CL a", [](const Run& r) { return r.test.closed_loop.accel_rmse; }, 4},
-      {"CL v", [](const Run& r) { return r.test.closed_loop.speed_rmse; }, 4},
-      {"CL s", [](const Run& r) { return r.test.closed_loop.spacing_rmse; }, 3},
-      {"phy dv>0", [](const Run& r) { return r.rdc.phy.dv_pct; }, 1},
-      {"phy ds<0", [](const Run& r) { return r.rdc.phy.ds_pct; }, 1},
-      {"phy dr<0", [](const Run& r) { return r.rdc.phy.dr_pct; }, 1},
-      {"tot dv>0", [](const Run& r) { return r.rdc.total.dv_pct; }, 1},
-      {"tot ds<0", [](const Run& r) { return r.rdc.total.ds_pct; }, 1},
-      {"tot dr<0", [](const Run& r) { return r.rdc.total.dr_pct; }, 1},
-      {"win dv>0", [](const Run& r) { return r.rdc.window.dv_pct; }, 1},
-      {"win ds<0", [](const Run& r) { return r.rdc.window.ds_pct; }, 1},
-      {"win dr<0", [](const Run& r) { return r.rdc.window.dr_pct; }, 1},
-      {"epochs", [](const Run& r) { return r.learned ? r.training["epochs"].get<double>() : NAN; }, 0},
-      {"best", [](const Run& r) { return r.learned ? r.training["best_epoch"].get<double>() : NAN; }, 0},
-      {"time s",
-       [](const Run& r) {
-         return r.learned ? r.training["train_total_s"].get<double>() : r.training.value("seconds", NAN);
-       },
-       2},
-  };
-  return cols;
-}
-
-std::string cell(double x, int digits) { return std::isnan(x) ? "-" : fmt(x, digits); }
-
-std::string crash_text(const Run& r) {
-  return r.test.closed_loop.crash ? "YES t=" + fmt(r.test.closed_loop.crash_time_s, 1) + "s" : "no";
-}
-
-struct Stat {
-  double mean = NAN, sd = NAN;
-};
-Stat stat(const std::vector<double>& x) {
-  Stat s;
-  if (x.empty()) return s;
-  double sum = 0;
-  for (double v : x) sum += v;
-  s.mean = sum / static_cast<double>(x.size());
-  if (x.size() > 1) {
-    double ss = 0;
-    for (double v : x) ss += (v - s.mean) * (v - s.mean);
-    s.sd = std::sqrt(ss / static_cast<double>(x.size() - 1));
-  }
-  return s;
-}
-
-// Groups of rows summarised together: a learned model over its seeds; each OVRV objective alone.
-std::vector<std::pair<std::string, std::vector<const Run*>>> groups(const std::vector<Run>& runs) {
-  std::vector<std::pair<std::string, std::vector<const Run*>>> g;
-  for (const Run& r : runs) {
-    const std::string key = r.learned ? r.model : r.id;
-    auto it = std::find_if(g.begin(), g.end(), [&](const auto& e) { return e.first == key; });
-    if (it == g.end()) {
-      g.push_back({key, {}});
-      it = g.end() - 1;
-    }
-    it->second.push_back(&r);
-  }
-  return g;
-}
-
-// One letter per constraint (da/dv<=0, da/ds>=0, da/dr>=0) for one derivative: P proved over the
-// whole box, R refuted by a counterexample, ? neither within the budget.
-std::string verdict_letters(const CertifyReport& r, const std::string& derivative) {
-  std::string out;
-  for (const auto& v : r.verdicts) {
-    if (v.derivative != derivative) continue;
-    if (!out.empty()) out += " ";
-    out += v.status == ConstraintVerdict::kProved ? "P" : v.status == ConstraintVerdict::kRefuted ? "R" : "?";
-  }
-  return out;
-}
-
-std::string certification_markdown(const std::vector<Run>& runs, const Context& c) {
-  if (c.o.certify_budget_s <= 0) return "";
-  std::ostringstream md;
-  md << "\n## Certified over the operating envelope\n\n"
-     << "`racer-train certify` on every model, box " << format_state_box(default_state_box())
-     << ", any history, " << fmt(c.o.certify_budget_s, 0) << " s each. Per constraint (da/dv<=0, da/ds>=0,\n"
-     << "da/dr>=0): P proved over the whole box, R refuted by a counterexample (re-checked by autodiff), ? neither.\n\n"
-     << "| run | total | phy | all proved |\n|---|---|---|---|\n";
-  for (const Run& r : runs) {
-    if (!r.cert) continue;
-    md << "| " << r.id << " | " << verdict_letters(*r.cert, "total") << " | " << verdict_letters(*r.cert, "phy")
-       << " | " << (r.cert->all_proved() ? "**yes**" : "no") << " |\n";
-  }
-  return md.str();
-}
-
-std::string markdown(const std::vector<Run>& runs, const Trajectory& d, const Context& c) {
-  std::ostringstream md;
-  const auto& cols = columns();
-  md << "# racer-train compare\n\n"
-     << "- data: `" << d.source << "` (fingerprint " << fingerprint(d) << ", " << d.size() << " rows, dt " << d.dt
-     << " s), acceleration target over " << fmt(c.k * d.dt, 2) << " s\n"
-     << "- split: train rows [0, " << c.split.train_end << "), validation [" << c.split.train_end << ", "
-     << c.split.val_end << "), test [" << c.split.val_end << ", " << c.split.n << ")\n"
-     << "- nets: " << c.o.arch.layers << "x" << c.o.arch.hidden << " LSTM, seq " << c.o.arch.seq_len << ", dense "
-     << c.o.arch.dense << ", merge " << c.o.arch.merge << "; up to " << c.o.train.max_epochs << " epochs, patience "
-     << c.o.train.patience << ", batch " << c.o.train.batch << ", lr " << c.o.train.adam.lr << ", "
-     << c.o.train.threads << " thread(s)\n\n"
-     << "All numbers are on the test split. RMSE: one-step (true history) acceleration m/s^2, closed-loop (CL)\n"
-     << "acceleration m/s^2, speed m/s, spacing m; a crash is a simulated spacing <= 0 (the run carries on,\n"
-     << "so its RMSEs still count). RDC: % of test points violating da/dv<=0, da/ds>=0, da/dr>=0 for the\n"
-     << "derivative w.r.t. X_phy (phy), the current state (tot) and the whole window (win). time: training\n"
-     << "wall time (nets; summed over sessions) or Ceres calibration time (OVRV).\n\n## Every run\n\n";
-  md << "| run | seed | crash |";
-  for (const auto& col : cols) md << " " << col.name << " |";
-  md << "\n|---|---|---|";
-  for (std::size_t i = 0; i < cols.size(); ++i) md << "---:|";
-  md << "\n";
-  for (const Run& r : runs) {
-    md << "| " << r.id << " | " << (r.learned ? std::to_string(r.seed) : "-") << " | " << crash_text(r) << " |";
-    for (const auto& col : cols) md << " " << cell(col.get(r), col.digits) << " |";
-    md << "\n";
-  }
-  md << certification_markdown(runs, c);
-  md << "\n## Mean ± sd over seeds\n\n(sd: sample standard deviation; '-' with a single seed)\n\n";
-  md << "| model | runs | crashes |";
-  for (const auto& col : cols) md << " " << col.name << " |";
-  md << "\n|---|---|---|";
-  for (std::size_t i = 0; i < cols.size(); ++i) md << "---:|";
-  md << "\n";
-  for (const auto& [name, members] : groups(runs)) {
-    int crashes = 0;
-    for (const Run* r : members) crashes += r->test.closed_loop.crash ? 1 : 0;
-    md << "| " << name << " | " << members.size() << " | " << crashes << "/" << members.size() << " |";
-    for (const auto& col : cols) {
-      std::vector<double> x;
-      for (const Run* r : members) {
-        const double v = col.get(*r);
-        if (!std::isnan(v)) x.push_back(v);
-      }
-      const Stat s = stat(x);
-      md << " " << cell(s.mean, col.digits) << (std::isnan(s.sd) ? "" : " ± " + fmt(s.sd, col.digits)) << " |";
-    }
-    md << "\n";
-  }
-  return md.str();
-}
-
-json run_json(const Run& r, const fs::path& dir) {
-  auto rel = [&](const fs::path& p) { return fs::relative(p, dir).string(); };
-  json j{{"id", r.id},
-         {"model", r.model},
-         {"seed", r.learned ? json(r.seed) : json(nullptr)},
-         {"objective", r.learned ? json(nullptr) : json(to_string(r.objective))},
-         {"model_file", rel(r.model_file)},
-         {"trace_file", rel(r.trace_file)},
-         {"rdc_file", rel(r.rdc_file)},
-         {"reused", r.reused},
-         {"test", to_json(r.test)},
-         {"rdc_test", to_json(r.rdc)},
-         {(r.learned ? "training" : "calibration"), r.training}};
-  if (r.cert) j["certify"] = r.cert->to_json();
-  return j;
-}
-
-json summary_json(const std::vector<Run>& runs) {
-  json out = json::array();
-  for (const auto& [name, members] : groups(runs)) {
-    json mean, sd;
-    int crashes = 0;
-    for (const Run* r : members) crashes += r->test.closed_loop.crash ? 1 : 0;
-    for (const auto& col : columns()) {
-      std::vector<double> x;
-      for (const Run* r : members) {
-        const double v = col.get(*r);
-        if (!std::isnan(v)) x.push_back(v);
-      }
-      const Stat s = stat(x);
-      mean[col.name] = std::isnan(s.mean) ? json(nullptr) : json(s.mean);
-      sd[col.name] = std::isnan(s.sd) ? json(nullptr) : json(s.sd);
-    }
-    int certified = 0, certify_runs = 0;
-    for (const Run* r : members) {
-      if (!r->cert) continue;
-      ++certify_runs;
-      certified += r->cert->all_proved() ? 1 : 0;
-    }
-    out.push_back({{"model", name}, {"runs", members.size()}, {"crashes", crashes}, {"mean", mean}, {"sd", sd},
-                   {"certified_runs", certify_runs > 0 ? json(certified) : json(nullptr)}});
-  }
-  return out;
 }
 
 // Without --force, compare.* may only be replaced by a continuation of the same comparison: same
@@ -624,14 +415,14 @@ int run_compare(const CompareOptions& o) {
   const fs::path dir = o.out_dir;
   const Context c{o, d, k, target_acceleration(d, k), chronological_split(d.size())};
 
-  std::vector<Run> runs;
+  std::vector<CompareRun> runs;
   for (const auto& m : models) {
     if (m == "ovrv") {
       std::vector<Objective> objs;
       if (o.ovrv_objective != "trajectory") objs.push_back(Objective::kAccel);
       if (o.ovrv_objective != "accel") objs.push_back(Objective::kTrajectory);
       for (Objective obj : objs) {
-        Run r;
+        CompareRun r;
         r.model = "ovrv";
         r.objective = obj;
         r.id = "ovrv_" + to_string(obj);
@@ -639,7 +430,7 @@ int run_compare(const CompareOptions& o) {
       }
     } else {
       for (std::uint64_t s : seeds) {
-        Run r;
+        CompareRun r;
         r.model = m;
         r.learned = true;
         r.seed = s;
@@ -649,7 +440,7 @@ int run_compare(const CompareOptions& o) {
     }
   }
   std::vector<std::string> ids;
-  for (Run& r : runs) {
+  for (CompareRun& r : runs) {
     ids.push_back(r.id);
     r.model_file = dir / "models" / (r.id + ".json");
     r.trace_file = dir / "traces" / (r.id + ".csv");
@@ -672,7 +463,7 @@ int run_compare(const CompareOptions& o) {
       check_can_write(o.output.json_path, Overwrite::kNo);
     }
   }
-  for (Run& r : runs) check_reuse(c, r);
+  for (CompareRun& r : runs) check_reuse(c, r);
   for (const char* sub : {"models", "traces", "rdc"}) {
     std::error_code ec;
     fs::create_directories(dir / sub, ec);
@@ -681,7 +472,7 @@ int run_compare(const CompareOptions& o) {
 
   arm_interrupt();
   std::size_t i = 0;
-  for (Run& r : runs) {
+  for (CompareRun& r : runs) {
     ++i;
     std::cerr << "compare: [" << i << "/" << runs.size() << "] " << r.id << "\n";
     if (r.learned) {
@@ -709,7 +500,7 @@ int run_compare(const CompareOptions& o) {
   disarm_interrupt();
 
   json runs_json = json::array();
-  for (const Run& r : runs) runs_json.push_back(run_json(r, dir));
+  for (const CompareRun& r : runs) runs_json.push_back(compare_run_json(r, dir));
   json settings = identity;
   settings["models"] = models;
   settings["seeds"] = seeds;
@@ -721,8 +512,8 @@ int run_compare(const CompareOptions& o) {
                  {"identity", identity},
                  {"settings", settings},
                  {"runs", runs_json},
-                 {"summary", summary_json(runs)}};
-  const std::string md = markdown(runs, d, c);
+                 {"summary", compare_summary_json(runs)}};
+  const std::string md = compare_markdown(runs, CompareHeader{d, k, c.split, o.arch, o.train, o.certify_budget_s});
   // compare.md first: compare.json is what marks the folder as a finished comparison.
   write_file_atomically(dir / "compare.md", md, Overwrite::kYes);
   write_file_atomically(dir / "compare.json", doc.dump(1) + "\n", Overwrite::kYes);

@@ -1,0 +1,218 @@
+#include "cli/compare_report.h"
+
+#include <algorithm>
+#include <cmath>
+#include <functional>
+#include <sstream>
+#include <utility>
+
+#include "cli/cli_common.h"
+#include "data/trajectory.h"
+
+namespace racer::cli {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+std::string crash_text(const CompareRun& r) {
+  return r.test.closed_loop.crash ? "YES t=" + fmt(r.test.closed_loop.crash_time_s, 1) + "s" : "no";
+}
+
+namespace {
+
+struct Column {
+  std::string name;
+  std::function<double(const CompareRun&)> get;
+  int digits;
+};
+
+const std::vector<Column>& columns() {
+  static const std::vector<Column> cols{
+      {"1-step a", [](const CompareRun& r) { return r.test.one_step_accel_rmse; }, 4},
+      {"CL a", [](const CompareRun& r) { return r.test.closed_loop.accel_rmse; }, 4},
+      {"CL v", [](const CompareRun& r) { return r.test.closed_loop.speed_rmse; }, 4},
+      {"CL s", [](const CompareRun& r) { return r.test.closed_loop.spacing_rmse; }, 3},
+      {"phy dv>0", [](const CompareRun& r) { return r.rdc.phy.dv_pct; }, 1},
+      {"phy ds<0", [](const CompareRun& r) { return r.rdc.phy.ds_pct; }, 1},
+      {"phy dr<0", [](const CompareRun& r) { return r.rdc.phy.dr_pct; }, 1},
+      {"tot dv>0", [](const CompareRun& r) { return r.rdc.total.dv_pct; }, 1},
+      {"tot ds<0", [](const CompareRun& r) { return r.rdc.total.ds_pct; }, 1},
+      {"tot dr<0", [](const CompareRun& r) { return r.rdc.total.dr_pct; }, 1},
+      {"win dv>0", [](const CompareRun& r) { return r.rdc.window.dv_pct; }, 1},
+      {"win ds<0", [](const CompareRun& r) { return r.rdc.window.ds_pct; }, 1},
+      {"win dr<0", [](const CompareRun& r) { return r.rdc.window.dr_pct; }, 1},
+      {"epochs", [](const CompareRun& r) { return r.learned ? r.training["epochs"].get<double>() : NAN; }, 0},
+      {"best", [](const CompareRun& r) { return r.learned ? r.training["best_epoch"].get<double>() : NAN; }, 0},
+      {"time s",
+       [](const CompareRun& r) {
+         return r.learned ? r.training["train_total_s"].get<double>() : r.training.value("seconds", NAN);
+       },
+       2},
+  };
+  return cols;
+}
+
+std::string cell(double x, int digits) { return std::isnan(x) ? "-" : fmt(x, digits); }
+
+
+struct Stat {
+  double mean = NAN, sd = NAN;
+};
+Stat stat(const std::vector<double>& x) {
+  Stat s;
+  if (x.empty()) return s;
+  double sum = 0;
+  for (double v : x) sum += v;
+  s.mean = sum / static_cast<double>(x.size());
+  if (x.size() > 1) {
+    double ss = 0;
+    for (double v : x) ss += (v - s.mean) * (v - s.mean);
+    s.sd = std::sqrt(ss / static_cast<double>(x.size() - 1));
+  }
+  return s;
+}
+
+// Groups of rows summarised together: a learned model over its seeds; each OVRV objective alone.
+std::vector<std::pair<std::string, std::vector<const CompareRun*>>> groups(const std::vector<CompareRun>& runs) {
+  std::vector<std::pair<std::string, std::vector<const CompareRun*>>> g;
+  for (const CompareRun& r : runs) {
+    const std::string key = r.learned ? r.model : r.id;
+    auto it = std::find_if(g.begin(), g.end(), [&](const auto& e) { return e.first == key; });
+    if (it == g.end()) {
+      g.push_back({key, {}});
+      it = g.end() - 1;
+    }
+    it->second.push_back(&r);
+  }
+  return g;
+}
+
+// One letter per constraint (da/dv<=0, da/ds>=0, da/dr>=0) for one derivative: P proved over the
+// whole box, R refuted by a counterexample, ? neither within the budget.
+std::string verdict_letters(const CertifyReport& r, const std::string& derivative) {
+  std::string out;
+  for (const auto& v : r.verdicts) {
+    if (v.derivative != derivative) continue;
+    if (!out.empty()) out += " ";
+    out += v.status == ConstraintVerdict::kProved ? "P" : v.status == ConstraintVerdict::kRefuted ? "R" : "?";
+  }
+  return out;
+}
+
+std::string certification_markdown(const std::vector<CompareRun>& runs, double budget_s) {
+  if (budget_s <= 0) return "";
+  std::ostringstream md;
+  md << "\n## Certified over the operating envelope\n\n"
+     << "`racer-train certify` on every model, box " << format_state_box(default_state_box())
+     << ", any history, " << fmt(budget_s, 0) << " s each. Per constraint (da/dv<=0, da/ds>=0,\n"
+     << "da/dr>=0): P proved over the whole box, R refuted by a counterexample (re-checked by autodiff), ? neither.\n\n"
+     << "| run | total | phy | all proved |\n|---|---|---|---|\n";
+  for (const CompareRun& r : runs) {
+    if (!r.cert) continue;
+    md << "| " << r.id << " | " << verdict_letters(*r.cert, "total") << " | " << verdict_letters(*r.cert, "phy")
+       << " | " << (r.cert->all_proved() ? "**yes**" : "no") << " |\n";
+  }
+  return md.str();
+}
+
+}  // namespace
+
+std::string compare_markdown(const std::vector<CompareRun>& runs, const CompareHeader& h) {
+  const Trajectory& d = h.data;
+  std::ostringstream md;
+  const auto& cols = columns();
+  md << "# racer-train compare\n\n"
+     << "- data: `" << d.source << "` (fingerprint " << fingerprint(d) << ", " << d.size() << " rows, dt " << d.dt
+     << " s), acceleration target over " << fmt(h.accel_steps * d.dt, 2) << " s\n"
+     << "- split: train rows [0, " << h.split.train_end << "), validation [" << h.split.train_end << ", "
+     << h.split.val_end << "), test [" << h.split.val_end << ", " << h.split.n << ")\n"
+     << "- nets: " << h.arch.layers << "x" << h.arch.hidden << " LSTM, seq " << h.arch.seq_len << ", dense "
+     << h.arch.dense << ", merge " << h.arch.merge << "; up to " << h.train.max_epochs << " epochs, patience "
+     << h.train.patience << ", batch " << h.train.batch << ", lr " << h.train.adam.lr << ", "
+     << h.train.threads << " thread(s)\n\n"
+     << "All numbers are on the test split. RMSE: one-step (true history) acceleration m/s^2, closed-loop (CL)\n"
+     << "acceleration m/s^2, speed m/s, spacing m; a crash is a simulated spacing <= 0 (the run carries on,\n"
+     << "so its RMSEs still count). RDC: % of test points violating da/dv<=0, da/ds>=0, da/dr>=0 for the\n"
+     << "derivative w.r.t. X_phy (phy), the current state (tot) and the whole window (win). time: training\n"
+     << "wall time (nets; summed over sessions) or Ceres calibration time (OVRV).\n\n## Every run\n\n";
+  md << "| run | seed | crash |";
+  for (const auto& col : cols) md << " " << col.name << " |";
+  md << "\n|---|---|---|";
+  for (std::size_t i = 0; i < cols.size(); ++i) md << "---:|";
+  md << "\n";
+  for (const CompareRun& r : runs) {
+    md << "| " << r.id << " | " << (r.learned ? std::to_string(r.seed) : "-") << " | " << crash_text(r) << " |";
+    for (const auto& col : cols) md << " " << cell(col.get(r), col.digits) << " |";
+    md << "\n";
+  }
+  md << certification_markdown(runs, h.certify_budget_s);
+  md << "\n## Mean ± sd over seeds\n\n(sd: sample standard deviation; '-' with a single seed)\n\n";
+  md << "| model | runs | crashes |";
+  for (const auto& col : cols) md << " " << col.name << " |";
+  md << "\n|---|---|---|";
+  for (std::size_t i = 0; i < cols.size(); ++i) md << "---:|";
+  md << "\n";
+  for (const auto& [name, members] : groups(runs)) {
+    int crashes = 0;
+    for (const CompareRun* r : members) crashes += r->test.closed_loop.crash ? 1 : 0;
+    md << "| " << name << " | " << members.size() << " | " << crashes << "/" << members.size() << " |";
+    for (const auto& col : cols) {
+      std::vector<double> x;
+      for (const CompareRun* r : members) {
+        const double v = col.get(*r);
+        if (!std::isnan(v)) x.push_back(v);
+      }
+      const Stat s = stat(x);
+      md << " " << cell(s.mean, col.digits) << (std::isnan(s.sd) ? "" : " ± " + fmt(s.sd, col.digits)) << " |";
+    }
+    md << "\n";
+  }
+  return md.str();
+}
+
+json compare_run_json(const CompareRun& r, const fs::path& dir) {
+  auto rel = [&](const fs::path& p) { return fs::relative(p, dir).string(); };
+  json j{{"id", r.id},
+         {"model", r.model},
+         {"seed", r.learned ? json(r.seed) : json(nullptr)},
+         {"objective", r.learned ? json(nullptr) : json(to_string(r.objective))},
+         {"model_file", rel(r.model_file)},
+         {"trace_file", rel(r.trace_file)},
+         {"rdc_file", rel(r.rdc_file)},
+         {"reused", r.reused},
+         {"test", to_json(r.test)},
+         {"rdc_test", to_json(r.rdc)},
+         {(r.learned ? "training" : "calibration"), r.training}};
+  if (r.cert) j["certify"] = r.cert->to_json();
+  return j;
+}
+
+json compare_summary_json(const std::vector<CompareRun>& runs) {
+  json out = json::array();
+  for (const auto& [name, members] : groups(runs)) {
+    json mean, sd;
+    int crashes = 0;
+    for (const CompareRun* r : members) crashes += r->test.closed_loop.crash ? 1 : 0;
+    for (const auto& col : columns()) {
+      std::vector<double> x;
+      for (const CompareRun* r : members) {
+        const double v = col.get(*r);
+        if (!std::isnan(v)) x.push_back(v);
+      }
+      const Stat s = stat(x);
+      mean[col.name] = std::isnan(s.mean) ? json(nullptr) : json(s.mean);
+      sd[col.name] = std::isnan(s.sd) ? json(nullptr) : json(s.sd);
+    }
+    int certified = 0, certify_runs = 0;
+    for (const CompareRun* r : members) {
+      if (!r->cert) continue;
+      ++certify_runs;
+      certified += r->cert->all_proved() ? 1 : 0;
+    }
+    out.push_back({{"model", name}, {"runs", members.size()}, {"crashes", crashes}, {"mean", mean}, {"sd", sd},
+                   {"certified_runs", certify_runs > 0 ? json(certified) : json(nullptr)}});
+  }
+  return out;
+}
+
+}  // namespace racer::cli
