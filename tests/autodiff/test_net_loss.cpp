@@ -19,7 +19,8 @@ namespace {
 
 using racer::test::random_matrix;
 
-NetSpec small_spec(bool sees_current) {
+// increments: racer-mi's change-reading LSTM (implies sees_current).
+NetSpec small_spec(bool sees_current, bool increments = false) {
   NetSpec s;
   s.layers = 2;
   s.hidden = 5;
@@ -31,8 +32,22 @@ NetSpec small_spec(bool sees_current) {
   s.seq_std = {8, 5, 5.5, 1.5};
   s.phy_mean = {15, 25, 0.2};
   s.phy_std = {5, 8, 1.5};
+  if (increments) {
+    s.seq_sees_current = true;
+    s.seq_increments = true;
+    // random_batch's rows are independent draws, so their changes are of the rows' own spread.
+    s.inc_mean = {0.3, -0.2, 0.1, 0.3};
+    s.inc_std = {12, 8, 8, 3};
+  }
   return s;
 }
+
+// The three window layouts: LSTM reads the current row, past rows only, or the changes.
+struct Layout {
+  bool sees_current, increments;
+  const char* name;
+};
+constexpr Layout kLayouts[] = {{true, false, "sees_current"}, {false, false, "past_only"}, {true, true, "increments"}};
 
 NetWeights random_weights(const NetSpec& s, unsigned seed, double scale = 0.8) {
   std::mt19937 rng(seed);
@@ -88,7 +103,9 @@ double reference_predict(const NetSpec& s, const NetWeights& w, const NetBatch& 
   for (int t = 0; t < L; ++t)
     for (int f = 0; f < 4; ++f) {
       const auto fi = static_cast<std::size_t>(f);
-      x[static_cast<std::size_t>(t)][fi] = (b.seq(i, t * 4 + f) - s.seq_mean[fi]) / s.seq_std[fi];
+      x[static_cast<std::size_t>(t)][fi] =
+          s.seq_increments ? (b.seq(i, (t + 1) * 4 + f) - b.seq(i, t * 4 + f) - s.inc_mean[fi]) / s.inc_std[fi]
+                           : (b.seq(i, t * 4 + f) - s.seq_mean[fi]) / s.seq_std[fi];
     }
   for (const auto& lw : w.lstm) {
     std::vector<double> h(static_cast<std::size_t>(H), 0.0), c(static_cast<std::size_t>(H), 0.0);
@@ -139,8 +156,9 @@ double reference_predict(const NetSpec& s, const NetWeights& w, const NetBatch& 
 }
 
 TEST(NetPredict, MatchesIndependentScalarImplementation) {
-  for (bool sees : {true, false}) {
-    const NetSpec s = small_spec(sees);
+  for (const Layout& lay : kLayouts) {
+    SCOPED_TRACE(lay.name);
+    const NetSpec s = small_spec(lay.sees_current, lay.increments);
     const NetWeights w = random_weights(s, 3);
     const NetBatch b = random_batch(s, 7, 4);
     const Eigen::VectorXd a = net_predict(s, w, b);
@@ -216,8 +234,9 @@ Eigen::MatrixXd fd_input_derivatives(const NetSpec& s, const NetWeights& w, cons
 }
 
 TEST(NetInputDerivatives, MatchFiniteDifferences) {
-  for (bool sees : {true, false}) {
-    const NetSpec s = small_spec(sees);
+  for (const Layout& lay : kLayouts) {
+    const bool sees = lay.sees_current;
+    const NetSpec s = small_spec(lay.sees_current, lay.increments);
     const NetWeights w = random_weights(s, 5);
     const NetBatch b = random_batch(s, 6, 6);
     for (auto which : {InputDerivative::kPhy, InputDerivative::kTotal, InputDerivative::kWindow}) {
@@ -227,14 +246,19 @@ TEST(NetInputDerivatives, MatchFiniteDifferences) {
       ASSERT_EQ(d.cols(), 3);
       for (int j = 0; j < 3; ++j)
         EXPECT_LE(racer::test::relative_error(d.col(j), fd.col(j)), 1e-6)
-            << "sees_current " << sees << " which " << static_cast<int>(which) << " column " << j;
+            << lay.name << " which " << static_cast<int>(which) << " column " << j;
     }
     // The three derivatives genuinely differ when the LSTM reads the current state...
     const Eigen::MatrixXd phy = net_input_derivatives(s, w, b, InputDerivative::kPhy);
     const Eigen::MatrixXd total = net_input_derivatives(s, w, b, InputDerivative::kTotal);
     const Eigen::MatrixXd win = net_input_derivatives(s, w, b, InputDerivative::kWindow);
     EXPECT_GT((win - total).norm(), 1e-3);
-    if (sees) {
+    if (lay.increments) {
+      // ...a change-reading LSTM: the current row alone moves the last change, a persistent
+      // change of state moves none, so the window derivative is exactly the X_phy one.
+      EXPECT_GT((total - phy).norm(), 1e-3);
+      EXPECT_EQ((win - phy).norm(), 0.0);
+    } else if (sees) {
       EXPECT_GT((total - phy).norm(), 1e-3);
     } else {
       // ...and the past-only variant's total derivative is exactly the X_phy derivative.
@@ -276,12 +300,13 @@ struct GradCase {
   LossKind kind;
   RdcDerivative derivative;
   bool sees_current;
+  bool increments = false;
 };
 
 std::string case_name(const GradCase& c) {
   const char* k = c.kind == LossKind::kMse ? "mse" : c.kind == LossKind::kPinn ? "pinn" : "racer";
   return std::string(k) + (c.derivative == RdcDerivative::kPhy ? "_phy" : "_total") +
-         (c.sees_current ? "_sees_current" : "_past_only");
+         (c.increments ? "_increments" : c.sees_current ? "_sees_current" : "_past_only");
 }
 
 // Readable test names in ctest output instead of a byte dump.
@@ -291,7 +316,7 @@ class NetLossGradient : public ::testing::TestWithParam<GradCase> {};
 
 TEST_P(NetLossGradient, MatchesCentralDifferencesForEveryWeight) {
   const GradCase c = GetParam();
-  const NetSpec s = small_spec(c.sees_current);
+  const NetSpec s = small_spec(c.sees_current, c.increments);
   NetWeights w = random_weights(s, 21);
   const NetBatch b = random_batch(s, 6, 22);
   LossConfig cfg;
@@ -341,7 +366,9 @@ INSTANTIATE_TEST_SUITE_P(
                       GradCase{LossKind::kRacer, RdcDerivative::kPhy, true}, GradCase{LossKind::kRacer, RdcDerivative::kTotal, true},
                       GradCase{LossKind::kMse, RdcDerivative::kPhy, false}, GradCase{LossKind::kPinn, RdcDerivative::kPhy, false},
                       GradCase{LossKind::kRacer, RdcDerivative::kPhy, false},
-                      GradCase{LossKind::kRacer, RdcDerivative::kTotal, false}),
+                      GradCase{LossKind::kRacer, RdcDerivative::kTotal, false},
+                      GradCase{LossKind::kMse, RdcDerivative::kPhy, true, true},
+                      GradCase{LossKind::kRacer, RdcDerivative::kTotal, true, true}),
     [](const ::testing::TestParamInfo<GradCase>& i) { return case_name(i.param); });
 
 TEST(NetLoss, TermsMatchTheirDefinitions) {

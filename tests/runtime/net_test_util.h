@@ -28,6 +28,16 @@ inline NetSpec small_spec(int layers, int hidden, int seq_len, int dense, int me
   spec.seq_std = {9.0, 6.0, 6.1, 1.3};
   spec.phy_mean = {15.0, 25.0, 0.2};
   spec.phy_std = {6.0, 9.0, 1.3};
+  // Change statistics for a seq_increments network over random_states' independent rows.
+  spec.inc_mean = {0.1, -0.1, 0.05, 0.1};
+  spec.inc_std = {23.0, 14.0, 14.0, 2.5};
+  return spec;
+}
+
+// small_spec with racer-mi's change-reading LSTM.
+inline NetSpec increments_spec(int layers, int hidden, int seq_len, int dense, int merge) {
+  NetSpec spec = small_spec(layers, hidden, seq_len, dense, merge, true);
+  spec.seq_increments = true;
   return spec;
 }
 
@@ -74,15 +84,23 @@ inline std::vector<CfState> random_states(std::size_t count, unsigned seed) {
 
 inline double sigmoid(double x) { return 1.0 / (1.0 + std::exp(-x)); }
 
-// The last hidden state of the stacked LSTM over window rows 0..L-1 (net_spec.h).
+// The last hidden state of the stacked LSTM over window rows 0..L-1, or over the changes between
+// rows 0..L of a seq_increments window (net_spec.h).
 inline Eigen::VectorXd reference_lstm(const NetSpec& spec, const NetWeights& w, const std::vector<CfState>& win) {
   const Eigen::Index H = spec.hidden;
   std::vector<Eigen::VectorXd> seq;
   for (int t = 0; t < spec.seq_len; ++t) {
     const CfState& st = win[static_cast<std::size_t>(t)];
     Eigen::VectorXd x(4);
-    x << (st.s - spec.seq_mean[0]) / spec.seq_std[0], (st.v - spec.seq_mean[1]) / spec.seq_std[1],
-        (st.vl - spec.seq_mean[2]) / spec.seq_std[2], (st.vl - st.v - spec.seq_mean[3]) / spec.seq_std[3];
+    if (spec.seq_increments) {
+      const CfState& nx = win[static_cast<std::size_t>(t) + 1];
+      x << (nx.s - st.s - spec.inc_mean[0]) / spec.inc_std[0], (nx.v - st.v - spec.inc_mean[1]) / spec.inc_std[1],
+          (nx.vl - st.vl - spec.inc_mean[2]) / spec.inc_std[2],
+          ((nx.vl - nx.v) - (st.vl - st.v) - spec.inc_mean[3]) / spec.inc_std[3];
+    } else {
+      x << (st.s - spec.seq_mean[0]) / spec.seq_std[0], (st.v - spec.seq_mean[1]) / spec.seq_std[1],
+          (st.vl - spec.seq_mean[2]) / spec.seq_std[2], (st.vl - st.v - spec.seq_mean[3]) / spec.seq_std[3];
+    }
     seq.push_back(x);
   }
   for (const auto& layer : w.lstm) {

@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 
 #include "common/error.h"
+#include "models/net_monotone.h"
 #include "runtime/net_model.h"
 #include "runtime/net_test_util.h"
 
@@ -102,14 +103,17 @@ TEST(NetForward, TinyPastOnlyNetworkMatchesPyTorch) {
 }
 
 TEST(NetForward, MatchesReferenceImplementation) {
-  for (const bool sees_current : {true, false}) {
-    const NetSpec spec = small_spec(3, 7, 5, 6, 4, sees_current);
-    const NetWeights w = random_weights(spec, 11, 3.0);  // scale 3: saturated gates too
-    const NetModel model("racer", spec, w);
+  for (const int layout : {0, 1, 2}) {  // LSTM reads: the current row too, past rows only, the changes
+    const NetSpec spec = layout == 2 ? test::increments_spec(3, 7, 5, 6, 4) : small_spec(3, 7, 5, 6, 4, layout == 0);
+    NetWeights w = random_weights(spec, 11, 3.0);  // scale 3: saturated gates too
+    if (layout == 2) project_monotone(w);           // only racer-mi reads changes, and it is monotone
+    NetSpec model_spec = spec;
+    model_spec.monotone = layout == 2;
+    const NetModel model(layout == 2 ? "racer-mi" : "racer", model_spec, w);
     const std::size_t hl = static_cast<std::size_t>(model.history_length());
     for (unsigned trial = 0; trial < 20; ++trial) {
       const std::vector<CfState> win = random_states(hl, 100 + trial);
-      EXPECT_NEAR(model.acceleration(win), reference_forward(spec, w, win), 1e-13) << "trial " << trial;
+      EXPECT_NEAR(model.acceleration(win), reference_forward(spec, w, win), 1e-13) << "layout " << layout << " trial " << trial;
     }
   }
 }

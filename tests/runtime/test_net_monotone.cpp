@@ -55,11 +55,12 @@ TEST(NetMonotone, InitialSigningKeepsMagnitudes) {
   EXPECT_TRUE(w.out_W.cwiseAbs().isApprox(raw.out_W.cwiseAbs()));
 }
 
-// a(window with the current row changed) compared with a(window), for steps from tiny to huge.
+// a(window with the current row changed) compared with a(window), for steps from tiny to huge;
+// persistent: every row of the window changed alike (the same state change, held all along).
 struct Probe {
   int wrong_sign = 0, checked = 0;
 };
-Probe probe(const NetModel& model, unsigned seed) {
+Probe probe(const NetModel& model, unsigned seed, bool persistent = false) {
   Probe p;
   const auto L = static_cast<std::size_t>(model.history_length());
   const std::vector<CfState> states = random_states(L * 200, seed);
@@ -71,13 +72,15 @@ Probe probe(const NetModel& model, unsigned seed) {
       // +s: a must not decrease. +v at fixed r (vl moves with v): must not increase. +r (vl alone): must not decrease.
       for (int dir = 0; dir < 3; ++dir) {
         std::vector<CfState> moved = win;
-        CfState& cur = moved.back();
-        if (dir == 0) cur.s += step;
-        if (dir == 1) {
-          cur.v += step;
-          cur.vl += step;
+        for (std::size_t k = persistent ? 0 : L - 1; k < L; ++k) {
+          CfState& cur = moved[k];
+          if (dir == 0) cur.s += step;
+          if (dir == 1) {
+            cur.v += step;
+            cur.vl += step;
+          }
+          if (dir == 2) cur.vl += step;
         }
-        if (dir == 2) cur.vl += step;
         const double change = model.acceleration(moved) - a0;
         const bool wrong = dir == 1 ? change > 0 : change < 0;
         p.wrong_sign += wrong ? 1 : 0;
@@ -112,6 +115,32 @@ TEST(NetMonotone, OffThePatternTheSameProbeFindsWrongSigns) {
     wrong += probe(model, seed + 100).wrong_sign;
   }
   EXPECT_GT(wrong, 0);
+}
+
+// racer-mi: the same sign pattern with an LSTM that reads the changes between rows.
+NetSpec increments_monotone_spec() {
+  NetSpec spec = test::increments_spec(2, 8, 5, 6, 5);
+  spec.monotone = true;
+  return spec;
+}
+
+TEST(NetMonotone, ChangeReadingNetIsMonotoneInEveryPersistentChangeOfState) {
+  const NetSpec spec = increments_monotone_spec();
+  int current_row_wrong = 0;
+  for (const double scale : {1.0, 3.0}) {
+    for (unsigned seed = 30; seed < 34; ++seed) {
+      NetWeights w = random_weights(spec, seed, scale);
+      project_monotone(w);
+      const NetModel model("racer-mi", spec, w);
+      const Probe p = probe(model, seed + 200, /*persistent=*/true);
+      EXPECT_EQ(p.wrong_sign, 0) << "seed " << seed << " scale " << scale << ": " << p.wrong_sign << " of "
+                                 << p.checked << " persistent state changes moved a the wrong way";
+      current_row_wrong += probe(model, seed + 200).wrong_sign;
+    }
+  }
+  // What racer-mi does not promise: the current row alone moves the last change (the latest
+  // acceleration), and that may move a either way.
+  EXPECT_GT(current_row_wrong, 0);
 }
 
 std::string load_error(const json& doc, const std::string& name) {
@@ -161,6 +190,44 @@ TEST(NetMonotone, FilesMustKeepTheirPromise) {
   doc = good;
   doc["params"]["spec"]["monotone"] = "yes";
   EXPECT_NE(load_error(doc, "d.json").find("must be true or false"), std::string::npos);
+
+  // racer-mi: its promise needs both the pattern and the change-reading LSTM.
+  {
+    const NetSpec ispec = increments_monotone_spec();
+    NetWeights iw = random_weights(ispec, 22);
+    project_monotone(iw);
+    const json mi = model_to_json(NetModel("racer-mi", ispec, iw), json::object());
+    EXPECT_EQ(mi["params"]["spec"]["seq_input"], "increments");
+    EXPECT_EQ(model_from_json(mi, "mi.json").model->kind(), "racer-mi");
+    doc = mi;
+    doc["params"]["spec"]["seq_input"] = "levels";
+    doc["params"]["spec"].erase("history_length");
+    e = load_error(doc, "levels.json");
+    EXPECT_NE(e.find("spec.seq_input"), std::string::npos) << e;
+    doc = mi;
+    doc["kind"] = "racer";
+    doc["params"]["spec"]["monotone"] = false;
+    e = load_error(doc, "racer.json");
+    EXPECT_NE(e.find("only kind 'racer-mi'"), std::string::npos) << e;
+    doc = mi;
+    doc["params"]["spec"]["seq_input"] = "deltas";
+    e = load_error(doc, "deltas.json");
+    EXPECT_NE(e.find("seq_input"), std::string::npos) << e;
+    EXPECT_NE(e.find("\"levels\" or \"increments\""), std::string::npos) << e;
+    doc = mi;
+    doc["params"]["spec"]["normalisation"].erase("increment_std");
+    e = load_error(doc, "nostd.json");
+    EXPECT_NE(e.find("increment_std"), std::string::npos) << e;
+    doc = mi;
+    doc["params"]["spec"]["normalisation"]["increment_std"][2] = 0.0;
+    e = load_error(doc, "zerostd.json");
+    EXPECT_NE(e.find("increment_std[2]"), std::string::npos) << e;
+    doc = mi;
+    doc["params"]["spec"]["seq_sees_current"] = false;
+    doc["params"]["spec"].erase("history_length");
+    e = load_error(doc, "past.json");
+    EXPECT_NE(e.find("seq_sees_current"), std::string::npos) << e;
+  }
 
   // Files written before the monotone variant existed carry no flag and are not monotone.
   doc = good;

@@ -388,6 +388,10 @@ CertifyReport certify_net(const NetModel& net, const CertifyOptions& o, Clock::t
   rep.kind = net.kind();
   rep.options = o;
   rep.claim = claim_text(o, false);
+  if (net.spec().seq_increments) {
+    rep.claim += "; this network's LSTM reads the changes between window rows, so 'phy' is also the "
+                 "derivative w.r.t. a persistent change of state (every row moved alike, history of changes fixed)";
+  }
   const auto derivs = requested_derivatives(o.derivatives);
   // The root box's bounds first: what they already prove needs no counterexample search (a net
   // rational by construction is then certified in milliseconds). The history bounds are computed

@@ -30,6 +30,22 @@ std::array<Interval, 4> seq_features(const NetSpec& spec, const StateBox& b) {
           iv::zscore(vl, spec.seq_mean[2], spec.seq_std[2]), iv::zscore(r, spec.seq_mean[3], spec.seq_std[3])};
 }
 
+// The change features [ds, dv, dvl, dr] from any state of `prev` to any state of `cur`, z-scored
+// with the increment statistics: what a change-reading LSTM (NetSpec.seq_increments) reads.
+std::array<Interval, 4> change_features(const NetSpec& spec, const StateBox& prev, const StateBox& cur) {
+  auto levels = [](const StateBox& b) {
+    const Interval s{b.lo[0], b.hi[0]}, v{b.lo[1], b.hi[1]}, r{b.lo[2], b.hi[2]};
+    return std::array<Interval, 4>{s, v, iv::add(v, r), r};
+  };
+  const auto p = levels(prev), c = levels(cur);
+  std::array<Interval, 4> out;
+  for (std::size_t k = 0; k < 4; ++k) {
+    const Interval d = iv::add(c[k], Interval{-p[k].hi, -p[k].lo});  // negation is exact
+    out[k] = iv::zscore(d, spec.inc_mean[k], spec.inc_std[k]);
+  }
+  return out;
+}
+
 // Row `row` of a kBox history as affine forms in its own three symbols (s, v, r of that row, at
 // columns 3 row .. 3 row + 2 of m): the z-scored features [s, v, vl = v + r, r].
 iv::SymVec history_row_symbolic(const NetSpec& spec, const StateBox& b, int row, Eigen::Index m) {
@@ -68,7 +84,8 @@ void set(iv::IMat& m, Eigen::Index row, Eigen::Index col, Interval x) {
 
 NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryClaim claim,
                        const StateBox& history_box)
-    : spec_(spec), w_(weights), H_(spec.hidden), D_(spec.dense), M_(spec.merge) {
+    : spec_(spec), w_(weights), claim_(claim), history_box_(history_box), H_(spec.hidden), D_(spec.dense),
+      M_(spec.merge) {
   const std::size_t layers = w_.lstm.size();
   for (const auto& l : w_.lstm) abs_W_ih_.push_back(l.W_ih.cwiseAbs());
   abs_seq_W_ = w_.seq_W.cwiseAbs();
@@ -82,7 +99,9 @@ NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryCl
   const int steps = spec_.seq_sees_current ? spec_.seq_len - 1 : spec_.seq_len;
   std::vector<Interval> x0(NetSpec::kSeqFeatures, Interval{-INFINITY, INFINITY});
   if (claim == HistoryClaim::kBox) {
-    const auto f = seq_features(spec_, history_box);
+    // A change-reading LSTM reads, at every history step, the change between two rows of the box.
+    const auto f = spec_.seq_increments ? change_features(spec_, history_box, history_box)
+                                        : seq_features(spec_, history_box);
     x0.assign(f.begin(), f.end());
   }
   std::vector<std::vector<Interval>> h(layers, std::vector<Interval>(H, Interval{0, 0})), c = h;
@@ -94,7 +113,8 @@ NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryCl
   }
   // kBox also carries symbolic intervals (sym_interval.h) in the history rows' coordinates: each
   // step both enclosures are computed and each is tightened by the other, entry by entry.
-  const bool symbolic = claim == HistoryClaim::kBox && steps > 0;
+  // (Level rows only: the symbols are a row's own s, v, r, which a change of rows does not have.)
+  const bool symbolic = claim == HistoryClaim::kBox && steps > 0 && !spec_.seq_increments;
   Eigen::Index m = 3 * static_cast<Eigen::Index>(std::max(steps, 0));  // symbols so far
   std::vector<iv::SymVec> hs(layers), cs(layers);
   if (symbolic)
@@ -178,7 +198,7 @@ NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryCl
     X_[0].resize(NetSpec::kSeqFeatures, 4);
     for (int j = 0; j < 3; ++j)
       for (int f = 0; f < NetSpec::kSeqFeatures; ++f) {
-        const Interval inv = inverse(spec_.seq_std[static_cast<std::size_t>(f)]);
+        const Interval inv = inverse(spec_.lstm_in_std(f));
         set(X_[0], f, 1 + j, kSeqDir[j][f] == 0 ? Interval{0, 0} : inv);
       }
     for (std::size_t l = 1; l <= layers; ++l) X_[l].resize(H_, 4);
@@ -290,7 +310,16 @@ NetDerivativeBounds NetBounder::bounds(const StateBox& b) {
   cat_.hi.block(0, 4, D, 3).setZero();
 
   if (spec_.seq_sees_current) {
-    const auto f = seq_features(spec_, b);
+    // The current step reads the current row (levels), or the change into it from the previous
+    // row: unbounded under any history, from a row of the history box under kBox.
+    std::array<Interval, 4> f;
+    if (!spec_.seq_increments) {
+      f = seq_features(spec_, b);
+    } else if (claim_ == HistoryClaim::kBox) {
+      f = change_features(spec_, history_box_, b);
+    } else {
+      f.fill(Interval{-INFINITY, INFINITY});
+    }
     for (int k = 0; k < NetSpec::kSeqFeatures; ++k) set(X_[0], k, 0, f[static_cast<std::size_t>(k)]);
     for (std::size_t l = 0; l < w_.lstm.size(); ++l) lstm_current_step(l);
     mm_(w_.seq_W, abs_seq_W_, X_.back(), &w_.seq_b, S_);

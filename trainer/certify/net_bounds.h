@@ -53,6 +53,8 @@ class NetBounder {
 
   const NetSpec& spec_;
   const NetWeights& w_;
+  HistoryClaim claim_;
+  StateBox history_box_;
   Eigen::Index H_, D_, M_;
   std::vector<Eigen::MatrixXd> abs_W_ih_;
   Eigen::MatrixXd abs_seq_W_, abs_phy_W_, abs_merge_W_, abs_out_W_;

@@ -90,7 +90,7 @@ std::vector<std::uint64_t> parse_seeds(const std::string& text) {
 }
 
 std::vector<std::string> parse_models(const std::string& text) {
-  static const std::vector<std::string> known{"ovrv", "nn", "pinn", "racer", "racer-past", "racer-m"};
+  static const std::vector<std::string> known{"ovrv", "nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi"};
   std::vector<std::string> models;
   for (const auto& m : split_list(text)) {
     if (std::find(known.begin(), known.end(), m) == known.end()) {

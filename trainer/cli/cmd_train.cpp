@@ -123,7 +123,9 @@ const Subcommand kTrain{
                      "penalties on da/dX_phy), racer-past (RACER whose LSTM sees only past states, so the\n"
                      "penalised derivative is the total one), racer-m (past-only and monotone by\n"
                      "construction: da/dv <= 0, da/ds >= 0, da/dr >= 0 for any history and weights;\n"
-                     "its penalties go on the whole-window derivative)")
+                     "its penalties go on the whole-window derivative), racer-mi (monotone X_phy path, and an\n"
+                     "LSTM that reads the changes of state instead of the states: rational for every\n"
+                     "persistent change of state, by construction; data loss only, no --lambda)")
           ->required()
           ->check(CLI::IsMember(trainable_kinds()));
       app.add_option("--out", o->out, "Model file to write (JSON); refused if it exists unless --force")->required();

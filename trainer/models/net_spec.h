@@ -15,6 +15,13 @@
 // rows before the current one, so the current state enters only through X_phy and the total
 // derivative w.r.t. the current state equals the X_phy derivative that the RDC penalty constrains.
 // With monotone (past-only as well) the X_phy path is sign-constrained, see models/net_monotone.h.
+//
+// With seq_increments ("racer-mi") the window has L + 1 rows, the current one last, and LSTM step j
+// reads the CHANGE row j+1 - row j (z-scored with inc_mean/inc_std), not the levels: the LSTM sees
+// how the state has been moving (the last change included, i.e. the latest acceleration), X_phy
+// alone sees where it is. A persistent change of state (every row shifted alike) leaves every
+// change unmoved, so the derivative w.r.t. it is the X_phy derivative, which the monotone sign
+// pattern fixes for any history of changes; the current row alone still moves the last change.
 #include <array>
 #include <vector>
 
@@ -33,13 +40,21 @@ struct NetSpec {
   // pattern that makes da/dv <= 0, da/ds >= 0, da/dr >= 0 for any history. Requires
   // seq_sees_current == false, so that the current state reaches a only through that path.
   bool monotone = false;
+  // The LSTM reads the changes between consecutive rows instead of the rows (see above). Implies
+  // seq_sees_current (the last change ends at the current row).
+  bool seq_increments = false;
   // z-score statistics fitted on the train split: seq features [s, v, vl, r], phy features [v, s, r]
   std::array<double, 4> seq_mean{0, 0, 0, 0}, seq_std{1, 1, 1, 1};
   std::array<double, 3> phy_mean{0, 0, 0}, phy_std{1, 1, 1};
+  // seq_increments only: z-score statistics of the per-step changes of [s, v, vl, r] on the train split
+  std::array<double, 4> inc_mean{0, 0, 0, 0}, inc_std{1, 1, 1, 1};
 
   static constexpr int kSeqFeatures = 4;
   static constexpr int kPhyFeatures = 3;
-  int history_length() const { return seq_sees_current ? seq_len : seq_len + 1; }
+  int history_length() const { return seq_sees_current && !seq_increments ? seq_len : seq_len + 1; }
+  // Mean and std of the LSTM's layer-0 feature f (levels or changes).
+  double lstm_in_mean(int f) const { return (seq_increments ? inc_mean : seq_mean)[static_cast<std::size_t>(f)]; }
+  double lstm_in_std(int f) const { return (seq_increments ? inc_std : seq_std)[static_cast<std::size_t>(f)]; }
 };
 
 // One LSTM layer. Gate order in the 4H rows: input, forget, cell candidate, output (i, f, g, o).

@@ -22,7 +22,8 @@ struct Registry {
                   {"pinn", NetModel::factory("pinn")},
                   {"racer", NetModel::factory("racer")},
                   {"racer-past", NetModel::factory("racer-past")},
-                  {"racer-m", NetModel::factory("racer-m")}} {}
+                  {"racer-m", NetModel::factory("racer-m")},
+                  {"racer-mi", NetModel::factory("racer-mi")}} {}
   std::mutex mutex;
   std::map<std::string, ModelFactory> factories;
 };

@@ -130,6 +130,10 @@ void check_stats(const std::array<double, N>& mean, const std::array<double, N>&
 json net_params_to_json(const NetSpec& spec, const NetWeights& weights) {
   json norm = {{"seq_features", kSeqFeatureNames}, {"seq_mean", spec.seq_mean}, {"seq_std", spec.seq_std},
                {"phy_features", kPhyFeatureNames}, {"phy_mean", spec.phy_mean}, {"phy_std", spec.phy_std}};
+  if (spec.seq_increments) {
+    norm["increment_mean"] = spec.inc_mean;
+    norm["increment_std"] = spec.inc_std;
+  }
   json spec_json = {{"layers", spec.layers},
                     {"hidden", spec.hidden},
                     {"seq_len", spec.seq_len},
@@ -137,6 +141,7 @@ json net_params_to_json(const NetSpec& spec, const NetWeights& weights) {
                     {"merge", spec.merge},
                     {"seq_sees_current", spec.seq_sees_current},
                     {"monotone", spec.monotone},
+                    {"seq_input", spec.seq_increments ? "increments" : "levels"},
                     {"history_length", spec.history_length()},  // informative; derived on load
                     {"normalisation", std::move(norm)}};
   json lstm = json::array();
@@ -174,6 +179,15 @@ NetSpec net_spec_from_json(const json& params, const JsonFields& f) {
     if (!s.at("monotone").is_boolean()) sf.fail("monotone", "must be true or false");
     spec.monotone = s.at("monotone").get<bool>();
   }
+  // Optional: files written before racer-mi existed read levels.
+  if (s.contains("seq_input")) {
+    const json& in = s.at("seq_input");
+    if (!in.is_string() || (in != "levels" && in != "increments")) sf.fail("seq_input", "must be \"levels\" or \"increments\"");
+    spec.seq_increments = in == "increments";
+    if (spec.seq_increments && !spec.seq_sees_current) {
+      sf.fail("seq_input", "\"increments\" requires seq_sees_current == true (the last change ends at the current row)");
+    }
+  }
   // history_length is written for readers of the file; if present it must agree with the spec.
   if (s.contains("history_length")) {
     const long long h = sf.integer(s, "history_length");
@@ -192,6 +206,11 @@ NetSpec net_spec_from_json(const json& params, const JsonFields& f) {
   spec.phy_std = read_stats<NetSpec::kPhyFeatures>(norm, "phy_std", nf);
   check_stats(spec.seq_mean, spec.seq_std, "seq", nf);
   check_stats(spec.phy_mean, spec.phy_std, "phy", nf);
+  if (spec.seq_increments) {
+    spec.inc_mean = read_stats<NetSpec::kSeqFeatures>(norm, "increment_mean", nf);
+    spec.inc_std = read_stats<NetSpec::kSeqFeatures>(norm, "increment_std", nf);
+    check_stats(spec.inc_mean, spec.inc_std, "increment", nf);
+  }
   return spec;
 }
 
@@ -238,6 +257,10 @@ void validate_net(const NetSpec& spec, const NetWeights& weights, const JsonFiel
   const JsonFields nf = sf.child("normalisation");
   check_stats(spec.seq_mean, spec.seq_std, "seq", nf);
   check_stats(spec.phy_mean, spec.phy_std, "phy", nf);
+  if (spec.seq_increments) {
+    check_stats(spec.inc_mean, spec.inc_std, "increment", nf);
+    if (!spec.seq_sees_current) sf.fail("seq_input", "\"increments\" requires seq_sees_current == true");
+  }
 
   const JsonFields wf = where.child("weights");
   const Eigen::Index H = spec.hidden, D = spec.dense, M = spec.merge;
@@ -261,8 +284,9 @@ void validate_net(const NetSpec& spec, const NetWeights& weights, const JsonFiel
   check_shape(weights.out_W, 1, M, "out_W", wf);
   check_shape(weights.out_b, 1, 1, "out_b", wf);
   if (spec.monotone) {
-    if (spec.seq_sees_current) {
-      sf.fail("monotone", "requires seq_sees_current == false (the LSTM would see the current state unconstrained)");
+    if (spec.seq_sees_current && !spec.seq_increments) {
+      sf.fail("monotone", "requires seq_sees_current == false or seq_input \"increments\" (the LSTM would see the "
+                          "current state's level unconstrained)");
     }
     // The guarantee is only as good as the weights: a file that breaks the pattern is refused.
     if (const auto bad = monotone_violation(weights)) wf.fail(bad->field, bad->message + " in a monotone network");
@@ -274,9 +298,14 @@ void check_net_kind(const std::string& kind, const NetSpec& spec, const JsonFiel
   if ((kind == "racer-past" || kind == "racer-m") && spec.seq_sees_current) {
     where.fail("spec.seq_sees_current", "must be false for kind '" + kind + "' (past-only window)");
   }
-  if (kind == "racer-m" && !spec.monotone) where.fail("spec.monotone", "must be true for kind 'racer-m'");
-  if (kind != "racer-m" && spec.monotone) {
-    where.fail("spec.monotone", "is true, which only kind 'racer-m' may be (the file says '" + kind + "')");
+  const bool monotone_kind = kind == "racer-m" || kind == "racer-mi";
+  if (monotone_kind && !spec.monotone) where.fail("spec.monotone", "must be true for kind '" + kind + "'");
+  if (!monotone_kind && spec.monotone) {
+    where.fail("spec.monotone", "is true, which only kinds 'racer-m' and 'racer-mi' may be (the file says '" + kind + "')");
+  }
+  if (kind == "racer-mi" && !spec.seq_increments) where.fail("spec.seq_input", "must be \"increments\" for kind 'racer-mi'");
+  if (kind != "racer-mi" && spec.seq_increments) {
+    where.fail("spec.seq_input", "is \"increments\", which only kind 'racer-mi' may be (the file says '" + kind + "')");
   }
 }
 

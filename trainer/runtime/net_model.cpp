@@ -70,7 +70,7 @@ Scratch& thread_scratch(const NetSpec& spec) {
 }  // namespace
 
 const std::vector<std::string>& NetModel::kinds() {
-  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past", "racer-m"};
+  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi"};
   return k;
 }
 
@@ -127,17 +127,24 @@ void NetModel::acceleration_batch(std::span<const CfState> histories, std::span<
       w.u[l].bottomRows(H).leftCols(n).setZero();  // h_0 = 0
       w.c[l].leftCols(n).setZero();                // c_0 = 0
     }
-    // The LSTM reads window rows 0..L-1 in both layouts: with seq_sees_current the window is those L
-    // rows (the current state last); past-only windows have L + 1 rows and row L, the current state,
-    // reaches the network only through X_phy below.
+    // The LSTM reads window rows 0..L-1 in both level layouts: with seq_sees_current the window is
+    // those L rows (the current state last); past-only windows have L + 1 rows and row L, the
+    // current state, reaches the network only through X_phy below. A change-reading LSTM
+    // (seq_increments) reads row t+1 - row t of an L + 1 row window.
+    const bool changes = spec_.seq_increments;
     for (int t = 0; t < L; ++t) {
       auto x = w.u[0].topRows(NetSpec::kSeqFeatures);
       for (Eigen::Index j = 0; j < n; ++j) {
-        const CfState& st = block[static_cast<std::size_t>(j) * window + static_cast<std::size_t>(t)];
-        x(0, j) = (st.s - spec_.seq_mean[0]) / spec_.seq_std[0];
-        x(1, j) = (st.v - spec_.seq_mean[1]) / spec_.seq_std[1];
-        x(2, j) = (st.vl - spec_.seq_mean[2]) / spec_.seq_std[2];
-        x(3, j) = (st.r() - spec_.seq_mean[3]) / spec_.seq_std[3];
+        const CfState* row = block + static_cast<std::size_t>(j) * window + static_cast<std::size_t>(t);
+        const CfState& st = changes ? row[1] : row[0];
+        double f[4] = {st.s, st.v, st.vl, st.r()};
+        if (changes) {
+          f[0] -= row[0].s;
+          f[1] -= row[0].v;
+          f[2] -= row[0].vl;
+          f[3] -= row[0].r();
+        }
+        for (int k = 0; k < 4; ++k) x(k, j) = (f[k] - spec_.lstm_in_mean(k)) / spec_.lstm_in_std(k);
       }
       for (std::size_t l = 0; l < layers; ++l) {
         // Gate rows i, f, g, o (net_spec.h); the g rows arrive pre-scaled by 2 (see the

@@ -26,8 +26,9 @@ class NetModel final : public CarFollowingModel {
  public:
   // The kinds a network can be saved as; the kind records how it was trained (the architecture is
   // the same). "racer-past" is the past-only-window RACER variant and requires
-  // spec.seq_sees_current == false; "racer-m" is past-only and monotone (models/net_monotone.h).
-  static const std::vector<std::string>& kinds();  // {"nn", "pinn", "racer", "racer-past", "racer-m"}
+  // spec.seq_sees_current == false; "racer-m" is past-only and monotone (models/net_monotone.h);
+  // "racer-mi" is monotone with a change-reading LSTM (spec.seq_increments, see net_spec.h).
+  static const std::vector<std::string>& kinds();  // {"nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi"}
 
   // Validates the kind, the spec's sizes and every weight's shape (finite values, std > 0); throws
   // InputError naming the offending field on any mismatch.

@@ -69,11 +69,15 @@ Outputs<S> record_net(ad::Tape<S>& t, const NetSpec& spec, const WeightVars<S>& 
   // Layer-0 input, z-scored: 4 x LB, column block s = LSTM step s (window row s).
   Var x0;
   auto& X0 = t.leaf_in_place(F, L * B, false, &x0);
+  // Step s reads window row s (levels), or the change from row s to row s + 1 (seq_increments).
   for (int s = 0; s < L; ++s)
     for (int f = 0; f < F; ++f) {
-      const auto fi = static_cast<std::size_t>(f);
-      const S mean = static_cast<S>(spec.seq_mean[fi]), inv = static_cast<S>(1.0 / spec.seq_std[fi]);
-      for (int b = 0; b < B; ++b) X0(f, s * B + b) = (static_cast<S>(batch.seq(b, s * F + f)) - mean) * inv;
+      const S mean = static_cast<S>(spec.lstm_in_mean(f)), inv = static_cast<S>(1.0 / spec.lstm_in_std(f));
+      for (int b = 0; b < B; ++b) {
+        const double x = spec.seq_increments ? batch.seq(b, (s + 1) * F + f) - batch.seq(b, s * F + f)
+                                             : batch.seq(b, s * F + f);
+        X0(f, s * B + b) = (static_cast<S>(x) - mean) * inv;
+      }
     }
   // X_phy, z-scored inside the net, so every derivative is in physical units.
   Var xp;
@@ -94,17 +98,19 @@ Outputs<S> record_net_on(ad::Tape<S>& t, const NetSpec& spec, const WeightVars<S
   const bool with_tangent = tangent != Tangent::kNone;
 
   // First LSTM step whose input carries a tangent (L = none). The LSTM reads window rows 0..L-1;
-  // the current state is row L-1 when it sees it, row L (X_phy only) when it does not.
+  // the current state is row L-1 when it sees it, row L (X_phy only) when it does not. A change-
+  // reading LSTM (seq_increments) has the current row in its last change only, with the same sign
+  // (row L - row L-1), and a persistent change of state (kWindow) moves no change at all.
   int t0 = L;
   if (tangent == Tangent::kTotal && spec.seq_sees_current) t0 = L - 1;
-  if (tangent == Tangent::kWindow) t0 = 0;
+  if (tangent == Tangent::kWindow && !spec.seq_increments) t0 = 0;
 
   Var seq_seed;  // 4 x 3B: block j = direction j in z-scored units (the same at every step)
   if (t0 < L) {
     auto& Sd = t.leaf_in_place(F, kDirs * B, false, &seq_seed);
     for (int j = 0; j < kDirs; ++j)
       for (int f = 0; f < F; ++f)
-        Sd.block(f, j * B, 1, B).setConstant(static_cast<S>(kSeqDir[j][f] / spec.seq_std[static_cast<std::size_t>(f)]));
+        Sd.block(f, j * B, 1, B).setConstant(static_cast<S>(kSeqDir[j][f] / spec.lstm_in_std(f)));
   }
 
   // Steps before t0 carry no tangent and run as one fused layer op; steps from t0 on (the last

@@ -37,7 +37,8 @@ Outputs<S> record_net(ad::Tape<S>& t, const NetSpec& spec, const WeightVars<S>& 
                       Tangent tangent);
 
 // The same network on inputs that are already nodes of the tape, z-scored: x0 is 4 x (seq_len B)
-// with column block s = LSTM step s (window row s), xp is 3 x B (v, s, r of the current state).
+// with column block s = LSTM step s (window row s; for seq_increments the change from row s to
+// row s + 1), xp is 3 x B (v, s, r of the current state).
 // Rollout training (train/rollout_loss.h) builds them from simulated states, so the gradient
 // flows through the model's own past outputs.
 template <class S>

@@ -58,21 +58,38 @@ RecordedRollout<S> record_rollout(ad::Tape<S>& t, const NetSpec& spec, const net
     return out;
   };
   auto z = [&](Var x, double mean, double sd) { return affine(t, x, static_cast<S>(1.0 / sd), static_cast<S>(-mean / sd)); };
-  // One window row [s, v, vl, r], z-scored, as a 4 x B block.
-  auto window_row = [&](Var s, Var v, Var vl) {
-    const Var r = sub(t, vl, v);
-    return concat_rows(t, concat_rows(t, concat_rows(t, z(s, spec.seq_mean[0], spec.seq_std[0]),
-                                                     z(v, spec.seq_mean[1], spec.seq_std[1])),
-                                      z(vl, spec.seq_mean[2], spec.seq_std[2])),
-                       z(r, spec.seq_mean[3], spec.seq_std[3]));
+  // One LSTM input row, z-scored, as a 4 x B block: the features [s, v, vl, r] of a window row
+  // (levels), or of the change from one window row to the next (seq_increments).
+  struct Raw {
+    Var s, v, vl;
   };
-
-  // rows[j] is the window row of time i0 - h + 1 + j: first the true history, then the simulation.
+  auto lstm_row = [&](const Raw& prev, const Raw& cur) {
+    Var f[4];
+    if (spec.seq_increments) {
+      f[0] = sub(t, cur.s, prev.s);
+      f[1] = sub(t, cur.v, prev.v);
+      f[2] = sub(t, cur.vl, prev.vl);
+      f[3] = sub(t, f[2], f[1]);  // the change of r = vl - v
+    } else {
+      f[0] = cur.s, f[1] = cur.v, f[2] = cur.vl, f[3] = sub(t, cur.vl, cur.v);
+    }
+    for (int k = 0; k < 4; ++k) f[k] = z(f[k], spec.lstm_in_mean(k), spec.lstm_in_std(k));
+    return concat_rows(t, concat_rows(t, concat_rows(t, f[0], f[1]), f[2]), f[3]);
+  };
+  // raw[j] is the window row of time i0 - h + 1 + j: first the true history, then the simulation.
+  // rows[j] is what LSTM step j reads: window row j (levels) or the change j -> j + 1.
+  std::vector<Raw> raw;
   std::vector<Var> rows;
+  raw.reserve(static_cast<std::size_t>(h + K));
   rows.reserve(static_cast<std::size_t>(h + K));
+  auto push_row = [&](Var s, Var v, Var vl) {
+    raw.push_back({s, v, vl});
+    if (!spec.seq_increments) rows.push_back(lstm_row(raw.back(), raw.back()));
+    else if (raw.size() >= 2) rows.push_back(lstm_row(raw[raw.size() - 2], raw.back()));
+  };
   for (int j = 0; j < h; ++j) {
     const std::ptrdiff_t k = j - h + 1;
-    rows.push_back(window_row(row_leaf(set.s, k), row_leaf(set.v, k), row_leaf(set.vl, k)));
+    push_row(row_leaf(set.s, k), row_leaf(set.v, k), row_leaf(set.vl, k));
   }
   RecordedRollout<S> rec;
   Var s = row_leaf(set.s, 0), v = row_leaf(set.v, 0);
@@ -80,7 +97,7 @@ RecordedRollout<S> record_rollout(ad::Tape<S>& t, const NetSpec& spec, const net
   std::vector<Var> lstm_in;
   for (int k = 0; k < K; ++k) {
     // The LSTM reads the first L rows of the window (all of it, or all but the current row when
-    // it is past-only), exactly as NetBatch windows are laid out.
+    // it is past-only), or the L changes of an L + 1 row window, as net_graph::record_net does.
     lstm_in.assign(rows.begin() + k, rows.begin() + k + L);
     const Var x0 = L == 1 ? lstm_in[0] : concat_cols(t, lstm_in);
     const Var xp = concat_rows(t, concat_rows(t, z(v, spec.phy_mean[0], spec.phy_std[0]), z(s, spec.phy_mean[1], spec.phy_std[1])),
@@ -96,7 +113,7 @@ RecordedRollout<S> record_rollout(ad::Tape<S>& t, const NetSpec& spec, const net
     vl = vl_next;
     rec.s.push_back(s);
     rec.v.push_back(v);
-    rows.push_back(window_row(s, v, vl));
+    push_row(s, v, vl);
   }
   // Spacing errors against the true states after steps 1..K, all starts at once.
   Var s_true;

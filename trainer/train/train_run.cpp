@@ -74,7 +74,7 @@ void check_config(const TrainConfig& c) {
 }  // namespace
 
 const std::vector<std::string>& trainable_kinds() {
-  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past", "racer-m"};
+  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi"};
   return k;
 }
 
@@ -99,10 +99,13 @@ nlohmann::json spec_to_json(const NetSpec& s) {
           {"merge", s.merge},
           {"seq_sees_current", s.seq_sees_current},
           {"monotone", s.monotone},
+          {"seq_input", s.seq_increments ? "increments" : "levels"},
           {"seq_mean", arr(s.seq_mean)},
           {"seq_std", arr(s.seq_std)},
           {"phy_mean", arr(s.phy_mean)},
-          {"phy_std", arr(s.phy_std)}};
+          {"phy_std", arr(s.phy_std)},
+          {"increment_mean", arr(s.inc_mean)},
+          {"increment_std", arr(s.inc_std)}};
 }
 
 nlohmann::json training_envelope(const Trajectory& tr, std::size_t train_end) {
@@ -152,14 +155,15 @@ nlohmann::json run_identity(const Trajectory& tr, const TrainRunOptions& o, cons
 TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   const auto& kinds = trainable_kinds();
   if (std::find(kinds.begin(), kinds.end(), o.model) == kinds.end()) {
-    throw InputError("", 0, "--model", "unknown model '" + o.model + "' (choose nn, pinn, racer, racer-past or racer-m)");
+    throw InputError("", 0, "--model", "unknown model '" + o.model + "' (choose nn, pinn, racer, racer-past, racer-m or racer-mi)");
   }
   check_arch(o.arch);
   TrainConfig config = o.train;
   check_config(config);
   NetSpec spec = o.arch;
   spec.seq_sees_current = o.model != "racer-past" && o.model != "racer-m";
-  spec.monotone = o.model == "racer-m";
+  spec.monotone = o.model == "racer-m" || o.model == "racer-mi";
+  spec.seq_increments = o.model == "racer-mi";
   LossConfig& loss = config.loss;
   loss.kind = o.model == "nn" ? LossKind::kMse : o.model == "pinn" ? LossKind::kPinn : LossKind::kRacer;
   // racer-m is rational by construction w.r.t. the current state (models/net_monotone.h), so its
@@ -172,6 +176,13 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
     // With every lambda 0 the window tangents would cost 6x a plain step and add nothing.
     if (loss.lambda == std::array<double, 3>{0, 0, 0}) loss.kind = LossKind::kMse;
   }
+  // racer-mi reads the changes of state in its LSTM and the levels only through the monotone X_phy
+  // path, so a persistent change of state (the window derivative) is rational by construction and
+  // its X_phy derivative equals it; the one derivative left free is the current row alone, which
+  // moves the last change, i.e. the latest acceleration. That is the ACC's acceleration memory
+  // (lag-1 autocorrelation of a ~0.995 on the OpenACC files), not an irrational response, so it is
+  // not penalised: racer-mi trains on the data loss alone (--lambda does not apply).
+  if (o.model == "racer-mi") loss.kind = LossKind::kMse;
   // Past-only window: the current state enters only through X_phy, so its total derivative IS the
   // X_phy derivative; penalising kPhy is exact and cheaper than kTotal.
   if (o.model == "racer-past") loss.derivative = RdcDerivative::kPhy;

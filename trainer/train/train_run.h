@@ -19,7 +19,9 @@ namespace racer {
 // "nn" (MSE), "pinn" (alpha MSE + (1-alpha) MSE to OVRV), "racer" (MSE + RDC penalties),
 // "racer-past" (RACER on the past-only window, NetSpec.seq_sees_current = false), "racer-m"
 // (past-only and monotone by construction, NetSpec.monotone; projected Adam; its RDC penalties go on
-// the whole-window derivative, or none with lambda 0).
+// the whole-window derivative, or none with lambda 0), "racer-mi" (monotone X_phy path with an LSTM
+// that reads the changes of state, NetSpec.seq_increments: rational for every persistent change of
+// state by construction; data loss only).
 const std::vector<std::string>& trainable_kinds();
 
 struct TrainRunOptions {

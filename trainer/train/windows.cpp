@@ -50,6 +50,26 @@ void fit_normalisation(const Trajectory& tr, std::size_t train_end, NetSpec& spe
   spec.seq_std = {s.std, v.std, vl.std, r.std};
   spec.phy_mean = {v.mean, s.mean, r.mean};
   spec.phy_std = {v.std, s.std, r.std};
+  // The per-step changes (racer-mi's LSTM inputs), over consecutive train rows. Always fitted, so
+  // every model file records them; only a seq_increments network reads them.
+  if (train_end >= 3) {
+    const std::size_t n = train_end - 1;
+    const MeanStd ds = mean_std(n, [&](std::size_t i) { return tr.s[i + 1] - tr.s[i]; });
+    const MeanStd dv = mean_std(n, [&](std::size_t i) { return tr.v[i + 1] - tr.v[i]; });
+    const MeanStd dvl = mean_std(n, [&](std::size_t i) { return tr.vl[i + 1] - tr.vl[i]; });
+    const MeanStd dr = mean_std(n, [&](std::size_t i) { return tr.r(i + 1) - tr.r(i); });
+    const std::pair<const char*, MeanStd> changes[] = {{"spacing", ds}, {"follower speed", dv},
+                                                       {"leader speed", dvl}, {"relative speed", dr}};
+    for (const auto& [name, ms] : changes) {
+      if (spec.seq_increments && (!(ms.std > 0) || !std::isfinite(ms.std))) {
+        throw InputError(tr.source, 0, name,
+                         "never changes from one train row to the next (std of the change 0), so the "
+                         "change-reading LSTM of racer-mi has nothing to read");
+      }
+    }
+    spec.inc_mean = {ds.mean, dv.mean, dvl.mean, dr.mean};
+    spec.inc_std = {ds.std, dv.std, dvl.std, dr.std};
+  }
 }
 
 NetBatch make_windows(const Trajectory& tr, const std::vector<double>& a, const std::vector<std::size_t>& ends,
