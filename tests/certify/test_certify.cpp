@@ -58,6 +58,22 @@ TEST(Certify, SignProjectedPastOnlyNetIsProvedAtTheRootBox) {
   }
 }
 
+TEST(Certify, ChangeReadingMonotoneNetIsProvedForXphyAndSaysItIsThePersistentDerivative) {
+  NetSpec spec = test::increments_spec(2, 8, 5, 6, 5);
+  spec.monotone = true;
+  const NetModel model("racer-mi", spec, sign_projected(spec, 17));
+  for (HistoryClaim claim : {HistoryClaim::kAny, HistoryClaim::kBox}) {
+    CertifyOptions o = quick();
+    o.history = claim;
+    o.derivatives = DerivativeSet::kPhy;
+    const CertifyReport rep = certify(model, o);
+    ASSERT_EQ(rep.verdicts.size(), 3u);
+    EXPECT_TRUE(rep.all_proved());
+    EXPECT_EQ(rep.boxes, 1u);
+    EXPECT_NE(rep.claim.find("persistent change of state"), std::string::npos) << rep.claim;
+  }
+}
+
 TEST(Certify, OvrvVerdictsAreExact) {
   OvrvParams p;
   p.k1 = 0.08;

@@ -21,6 +21,7 @@ struct Case {
   bool sees_current;
   HistoryClaim claim;
   int seq_len = 4;
+  bool increments = false;  // racer-mi's change-reading LSTM (with sees_current)
 };
 
 class NetBoundsSoundness : public ::testing::TestWithParam<Case> {};
@@ -30,7 +31,8 @@ TEST_P(NetBoundsSoundness, ExactDerivativesLieInsideTheBounds) {
   std::mt19937_64 rng(1234 + static_cast<unsigned>(c.layers) * 7 + (c.sees_current ? 1 : 0));
   auto u = [&](double lo, double hi) { return std::uniform_real_distribution<double>(lo, hi)(rng); };
   for (int net = 0; net < 3; ++net) {
-    const NetSpec spec = test::small_spec(c.layers, 6, c.seq_len, 5, 4, c.sees_current);
+    const NetSpec spec = c.increments ? test::increments_spec(c.layers, 6, c.seq_len, 5, 4)
+                                      : test::small_spec(c.layers, 6, c.seq_len, 5, 4, c.sees_current);
     // Scale 2 drives gates into saturation; the small seq_len keeps the history bounds meaningful.
     const NetWeights w = test::random_weights(spec, 100 + static_cast<unsigned>(net), 2.0);
     NetBounder bounder(spec, w, c.claim, kRoot);
@@ -79,7 +81,8 @@ TEST_P(NetBoundsSoundness, ExactDerivativesLieInsideTheBounds) {
       for (std::size_t i = 0; i < count; ++i) {
         const std::vector<CfState> win(windows.begin() + static_cast<std::ptrdiff_t>(i * n),
                                        windows.begin() + static_cast<std::ptrdiff_t>((i + 1) * n));
-        std::vector<CfState> lstm_rows(win.begin(), win.begin() + spec.seq_len);
+        // Level LSTMs read rows 0..L-1; a change-reading one the changes over all L + 1 rows.
+        std::vector<CfState> lstm_rows(win.begin(), win.begin() + (spec.seq_increments ? spec.seq_len + 1 : spec.seq_len));
         const double a = test::reference_head(spec, w, test::reference_lstm(spec, w, lstm_rows), win.back());
         ASSERT_TRUE(b.a.contains(a)) << a << " outside [" << b.a.lo << ", " << b.a.hi << "]";
       }
@@ -93,7 +96,11 @@ INSTANTIATE_TEST_SUITE_P(AllLayouts, NetBoundsSoundness,
                                            Case{1, true, HistoryClaim::kBox}, Case{2, true, HistoryClaim::kBox},
                                            Case{1, false, HistoryClaim::kBox}, Case{2, false, HistoryClaim::kBox},
                                            // One-step windows: no history before the current step.
-                                           Case{2, true, HistoryClaim::kAny, 1}, Case{2, false, HistoryClaim::kBox, 1}));
+                                           Case{2, true, HistoryClaim::kAny, 1}, Case{2, false, HistoryClaim::kBox, 1},
+                                           // Change-reading LSTM (racer-mi): the current step reads the
+                                           // change into the current row.
+                                           Case{1, true, HistoryClaim::kAny, 4, true}, Case{2, true, HistoryClaim::kAny, 4, true},
+                                           Case{2, true, HistoryClaim::kBox, 4, true}, Case{2, true, HistoryClaim::kBox, 1, true}));
 
 // Tighter claims give tighter (never looser) history bounds: kBox is at least as tight as kAny.
 TEST(NetBounds, BoxHistoryIsNoLooserThanAnyHistory) {

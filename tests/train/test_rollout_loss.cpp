@@ -8,6 +8,7 @@
 
 #include "data/dataset.h"
 #include "eval/closed_loop.h"
+#include "models/net_monotone.h"
 #include "runtime/net_model.h"
 #include "runtime/net_test_util.h"
 #include "train/checkpoint.h"
@@ -42,10 +43,17 @@ TEST(RolloutLoss, TheTapeRolloutIsTheEvaluatorsClosedLoop) {
   const Trajectory tr = test::ovrv_trajectory(600);
   const RolloutSet set = set_from(tr, tr.size());
   const std::vector<double> a_target = target_acceleration(tr, 1);
-  for (const bool sees_current : {true, false}) {
-    const NetSpec spec = spec_for(sees_current);
-    const NetWeights w = weights_for(spec, 11);
-    const NetModel model(sees_current ? "nn" : "racer-past", spec, w);
+  for (const int layout : {0, 1, 2}) {  // the LSTM reads the current row too, past rows only, the changes
+    const bool sees_current = layout != 1;
+    NetSpec spec = spec_for(sees_current);
+    if (layout == 2) {
+      spec = test::increments_spec(2, 6, 4, 5, 4);
+      spec.monotone = true;
+      spec.inc_std = {0.2, 0.05, 0.05, 0.06};  // changes over 0.1 s of a smooth trajectory
+    }
+    NetWeights w = weights_for(spec, 11);
+    if (layout == 2) project_monotone(w);
+    const NetModel model(layout == 0 ? "nn" : layout == 1 ? "racer-past" : "racer-mi", spec, w);
     const std::vector<std::size_t> starts{20, 133, 400};
     const int K = 60;
     const RolloutTrajectory sim = rollout_trajectory(spec, w, set, starts, K);
@@ -99,8 +107,13 @@ TEST(RolloutLoss, GradientMatchesCentralDifferences) {
   const RolloutSet set = set_from(tr, tr.size());
   const std::vector<std::size_t> starts{10, 77, 150, 230};
   const int K = 25;
-  for (const bool sees_current : {true, false}) {
-    const NetSpec spec = spec_for(sees_current, 3);
+  for (const int layout : {0, 1, 2}) {  // as above: current row too, past only, changes
+    const bool sees_current = layout != 1;
+    NetSpec spec = spec_for(sees_current, 3);
+    if (layout == 2) {
+      spec = test::increments_spec(2, 6, 3, 5, 4);
+      spec.inc_std = {0.2, 0.05, 0.05, 0.06};
+    }
     // Larger weights than the initialiser's, so the rollout drifts and the loss has a real slope.
     NetWeights w = weights_for(spec, 5);
     w.out_W *= 4.0;
@@ -125,7 +138,7 @@ TEST(RolloutLoss, GradientMatchesCentralDifferences) {
       const double lp = rollout_loss(spec, wp, set, starts, K, Precision::kDouble, nullptr).spacing_mse;
       const double lm = rollout_loss(spec, wm, set, starts, K, Precision::kDouble, nullptr).spacing_mse;
       const double fd = (lp - lm) / (2 * h);
-      EXPECT_NEAR(g(i), fd, 1e-5 * std::max(1.0, std::abs(fd))) << "weight " << i << " sees_current " << sees_current;
+      EXPECT_NEAR(g(i), fd, 1e-5 * std::max(1.0, std::abs(fd))) << "weight " << i << " layout " << layout;
       ++checked;
     }
     EXPECT_EQ(checked, 40);

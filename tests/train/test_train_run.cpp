@@ -184,6 +184,31 @@ TEST_F(TrainRun, BareMonotoneRacerTrainsOnTheDataLossAlone) {
   EXPECT_EQ(load_model(o.out).model->kind(), "racer-m");
 }
 
+TEST_F(TrainRun, ChangeReadingMonotoneRacerIsRationalForEveryPersistentChange) {
+  const TrainRunOptions o = options("racer-mi", "mi.json", 3);
+  const TrainRunResult r = run_training(tr_, o);
+  const auto& spec_json = r.meta["training"]["spec"];
+  EXPECT_EQ(spec_json["monotone"], true);
+  EXPECT_EQ(spec_json["seq_input"], "increments");
+  EXPECT_EQ(r.meta["training"]["loss"]["kind"], "mse");
+  const LoadedModel m = load_model(o.out);
+  ASSERT_EQ(m.model->kind(), "racer-mi");
+  const auto& net = dynamic_cast<const NetModel&>(*m.model);
+  EXPECT_FALSE(monotone_violation(net.weights()).has_value());
+  EXPECT_EQ(net.history_length(), net.spec().seq_len + 1);
+  // The change statistics come from consecutive train rows: std of the speed change ~ |a| dt.
+  const SplitRows rows = chronological_split(tr_.size());
+  double sq = 0;
+  for (std::size_t i = 0; i + 1 < rows.train_end; ++i) sq += (tr_.v[i + 1] - tr_.v[i]) * (tr_.v[i + 1] - tr_.v[i]);
+  const double rms = std::sqrt(sq / static_cast<double>(rows.train_end - 1));
+  EXPECT_GT(net.spec().inc_std[1], 0.0);
+  EXPECT_LE(net.spec().inc_std[1], rms * (1 + 1e-12));
+  // A persistent change of state (the window derivative) is the X_phy one: never violated.
+  const auto& rdc = r.meta["metrics"]["rdc_test"];
+  for (const char* d : {"phy", "window"})
+    for (const char* k : {"viol_dv_pct", "viol_ds_pct", "viol_dr_pct"}) EXPECT_EQ(rdc[d][k], 0.0) << d << " " << k;
+}
+
 TEST_F(TrainRun, RacerCanPenaliseTheWindowDerivative) {
   TrainRunOptions o = options("racer", "racer_w.json", 2);
   o.train.loss.derivative = RdcDerivative::kWindow;
