@@ -49,7 +49,7 @@ struct CompareOptions {
   OutputOptions output;
   std::string out_dir;
   std::string seeds = "0,1,2";
-  std::string models = "ovrv,nn,pinn,racer,racer-past,racer-m";
+  std::string models = "ovrv,nn,pinn,racer,racer-past,racer-m,racer-mi";
   std::string ovrv_objective = "both";
   NetSpec arch;
   TrainConfig train;
@@ -538,7 +538,7 @@ const Subcommand kCompare{
                      "Output folder: compare.md, compare.json, models/, traces/, rdc/ (see below)")
           ->required();
       app.add_option("--seeds", o->seeds, "Seeds of the learned models, comma separated")->capture_default_str();
-      app.add_option("--models", o->models, "Models to compare, comma separated, from ovrv,nn,pinn,racer,racer-past,racer-m")
+      app.add_option("--models", o->models, "Models to compare, comma separated, from ovrv,nn,pinn,racer,racer-past,racer-m,racer-mi")
           ->capture_default_str();
       app.add_option("--ovrv-objective", o->ovrv_objective,
                      "OVRV calibration objective: accel (the paper's), trajectory, or both (one row each)")

@@ -92,20 +92,25 @@ nlohmann::json to_json(const LossConfig& l) {
 
 nlohmann::json spec_to_json(const NetSpec& s) {
   auto arr = [](const auto& a) { return std::vector<double>(a.begin(), a.end()); };
-  return {{"layers", s.layers},
-          {"hidden", s.hidden},
-          {"seq_len", s.seq_len},
-          {"dense", s.dense},
-          {"merge", s.merge},
-          {"seq_sees_current", s.seq_sees_current},
-          {"monotone", s.monotone},
-          {"seq_input", s.seq_increments ? "increments" : "levels"},
-          {"seq_mean", arr(s.seq_mean)},
-          {"seq_std", arr(s.seq_std)},
-          {"phy_mean", arr(s.phy_mean)},
-          {"phy_std", arr(s.phy_std)},
-          {"increment_mean", arr(s.inc_mean)},
-          {"increment_std", arr(s.inc_std)}};
+  nlohmann::json j = {{"layers", s.layers},
+                      {"hidden", s.hidden},
+                      {"seq_len", s.seq_len},
+                      {"dense", s.dense},
+                      {"merge", s.merge},
+                      {"seq_sees_current", s.seq_sees_current},
+                      {"monotone", s.monotone},
+                      {"seq_input", s.seq_increments ? "increments" : "levels"},
+                      {"seq_mean", arr(s.seq_mean)},
+                      {"seq_std", arr(s.seq_std)},
+                      {"phy_mean", arr(s.phy_mean)},
+                      {"phy_std", arr(s.phy_std)}};
+  // Only change-reading nets have (and depend on) change statistics; other specs, and so their
+  // checkpoints' identities, stay as they were before racer-mi.
+  if (s.seq_increments) {
+    j["increment_mean"] = arr(s.inc_mean);
+    j["increment_std"] = arr(s.inc_std);
+  }
+  return j;
 }
 
 nlohmann::json training_envelope(const Trajectory& tr, std::size_t train_end) {
