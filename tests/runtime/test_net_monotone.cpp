@@ -210,6 +210,10 @@ TEST(NetMonotone, FilesMustKeepTheirPromise) {
     e = load_error(doc, "racer.json");
     EXPECT_NE(e.find("only kind 'racer-mi'"), std::string::npos) << e;
     doc = mi;
+    doc["params"]["spec"].erase("seq_input");  // a racer-mi file without its input kind
+    e = load_error(doc, "noinput.json");
+    EXPECT_NE(e.find("seq_input"), std::string::npos) << e;
+    doc = mi;
     doc["params"]["spec"]["seq_input"] = "deltas";
     e = load_error(doc, "deltas.json");
     EXPECT_NE(e.find("seq_input"), std::string::npos) << e;
@@ -233,6 +237,7 @@ TEST(NetMonotone, FilesMustKeepTheirPromise) {
   doc = good;
   doc["kind"] = "racer-past";
   doc["params"]["spec"].erase("monotone");
+  doc["params"]["spec"].erase("seq_input");  // nor the input kind: they read levels
   EXPECT_EQ(model_from_json(doc, "old.json").model->kind(), "racer-past");
 }
 

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <vector>
 #include <filesystem>
 #include <limits>
 #include <sstream>
@@ -196,17 +197,37 @@ TEST_F(TrainRun, ChangeReadingMonotoneRacerIsRationalForEveryPersistentChange) {
   const auto& net = dynamic_cast<const NetModel&>(*m.model);
   EXPECT_FALSE(monotone_violation(net.weights()).has_value());
   EXPECT_EQ(net.history_length(), net.spec().seq_len + 1);
-  // The change statistics come from consecutive train rows: std of the speed change ~ |a| dt.
+  // The change statistics are the mean and (population) std of the changes between consecutive
+  // train rows; checked for the follower speed and the relative speed.
   const SplitRows rows = chronological_split(tr_.size());
-  double sq = 0;
-  for (std::size_t i = 0; i + 1 < rows.train_end; ++i) sq += (tr_.v[i + 1] - tr_.v[i]) * (tr_.v[i + 1] - tr_.v[i]);
-  const double rms = std::sqrt(sq / static_cast<double>(rows.train_end - 1));
-  EXPECT_GT(net.spec().inc_std[1], 0.0);
-  EXPECT_LE(net.spec().inc_std[1], rms * (1 + 1e-12));
+  for (const int f : {1, 3}) {
+    std::vector<double> d;
+    for (std::size_t i = 0; i + 1 < rows.train_end; ++i)
+      d.push_back(f == 1 ? tr_.v[i + 1] - tr_.v[i] : tr_.r(i + 1) - tr_.r(i));
+    double mean = 0, sq = 0;
+    for (double x : d) mean += x;
+    mean /= static_cast<double>(d.size());
+    for (double x : d) sq += (x - mean) * (x - mean);
+    const auto fi = static_cast<std::size_t>(f);
+    EXPECT_NEAR(net.spec().inc_mean[fi], mean, 1e-12) << "feature " << f;
+    EXPECT_NEAR(net.spec().inc_std[fi], std::sqrt(sq / static_cast<double>(d.size())), 1e-12) << "feature " << f;
+    EXPECT_NEAR(spec_json["increment_std"][fi].get<double>(), net.spec().inc_std[fi], 1e-15);
+  }
   // A persistent change of state (the window derivative) is the X_phy one: never violated.
   const auto& rdc = r.meta["metrics"]["rdc_test"];
   for (const char* d : {"phy", "window"})
     for (const char* k : {"viol_dv_pct", "viol_ds_pct", "viol_dr_pct"}) EXPECT_EQ(rdc[d][k], 0.0) << d << " " << k;
+}
+
+TEST_F(TrainRun, LevelReadingSpecsKeepTheIdentityOfOlderCheckpoints) {
+  // A checkpoint resumes only if the run identity (with spec_to_json) is unchanged; racer-mi's
+  // fields must not appear in other kinds' specs, or every older checkpoint would be refused.
+  const TrainRunOptions o = options("nn", "nn_ident.json", 1);
+  const TrainRunResult r = run_training(tr_, o);
+  const auto& spec_json = r.meta["training"]["spec"];
+  for (const char* key : {"seq_input", "increment_mean", "increment_std"})
+    EXPECT_FALSE(spec_json.contains(key)) << key;
+  EXPECT_TRUE(spec_json.contains("seq_mean"));
 }
 
 TEST_F(TrainRun, RacerCanPenaliseTheWindowDerivative) {

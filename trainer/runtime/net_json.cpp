@@ -192,7 +192,7 @@ NetSpec net_spec_from_json(const json& params, const JsonFields& f) {
   if (s.contains("history_length")) {
     const long long h = sf.integer(s, "history_length");
     if (h != spec.history_length()) {
-      sf.fail("history_length", "is " + std::to_string(h) + " but seq_len and seq_sees_current give " +
+      sf.fail("history_length", "is " + std::to_string(h) + " but seq_len, seq_sees_current and seq_input give " +
                                     std::to_string(spec.history_length()));
     }
   }

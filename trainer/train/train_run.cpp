@@ -99,14 +99,14 @@ nlohmann::json spec_to_json(const NetSpec& s) {
                       {"merge", s.merge},
                       {"seq_sees_current", s.seq_sees_current},
                       {"monotone", s.monotone},
-                      {"seq_input", s.seq_increments ? "increments" : "levels"},
                       {"seq_mean", arr(s.seq_mean)},
                       {"seq_std", arr(s.seq_std)},
                       {"phy_mean", arr(s.phy_mean)},
                       {"phy_std", arr(s.phy_std)}};
-  // Only change-reading nets have (and depend on) change statistics; other specs, and so their
-  // checkpoints' identities, stay as they were before racer-mi.
+  // Only change-reading nets record their input kind and change statistics: other specs, and so
+  // their checkpoints' identities, stay as they were before racer-mi (old checkpoints resume).
   if (s.seq_increments) {
+    j["seq_input"] = "increments";
     j["increment_mean"] = arr(s.inc_mean);
     j["increment_std"] = arr(s.inc_std);
   }

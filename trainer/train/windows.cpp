@@ -50,8 +50,8 @@ void fit_normalisation(const Trajectory& tr, std::size_t train_end, NetSpec& spe
   spec.seq_std = {s.std, v.std, vl.std, r.std};
   spec.phy_mean = {v.mean, s.mean, r.mean};
   spec.phy_std = {v.std, s.std, r.std};
-  // The per-step changes (racer-mi's LSTM inputs), over consecutive train rows. Always fitted, so
-  // every model file records them; only a seq_increments network reads them.
+  // The per-step changes (racer-mi's LSTM inputs), over consecutive train rows. Fitted for every
+  // spec (cheap), but only a seq_increments network reads them or writes them to its file.
   if (train_end >= 3) {
     const std::size_t n = train_end - 1;
     const MeanStd ds = mean_std(n, [&](std::size_t i) { return tr.s[i + 1] - tr.s[i]; });
