@@ -127,6 +127,28 @@ TEST_F(CliPipeline, ModelFileThatIsNotAModelIsExitTwo) {
   EXPECT_NE(o.err.find("junk.json"), std::string::npos) << o.err;
 }
 
+TEST_F(CliPipeline, LossOptionsAModelDoesNotReadAreRefusedNotIgnored) {
+  const fs::path data = synth();
+  struct Case {
+    std::vector<std::string> args;
+    const char* option;
+  };
+  const Case cases[] = {{{"--model", "racer-mi", "--lambda", "1,1,1"}, "--lambda"},
+                        {{"--model", "nn", "--lambda", "0,0,0"}, "--lambda"},
+                        {{"--model", "racer", "--alpha", "0.5"}, "--alpha"},
+                        {{"--model", "racer-m", "--rdc-derivative", "total"}, "--rdc-derivative"},
+                        {{"--model", "racer-mi", "--rdc-derivative", "window"}, "--rdc-derivative"}};
+  for (const Case& c : cases) {
+    std::vector<std::string> args{"train", data.string(), "--out", (dir_ / "m.json").string()};
+    args.insert(args.end(), c.args.begin(), c.args.end());
+    const Outcome o = racer(args);
+    EXPECT_EQ(o.exit_code, 2) << c.args[1] << " " << c.option << ": " << o.err;
+    EXPECT_NE(o.err.find(c.option), std::string::npos) << o.err;
+    EXPECT_NE(o.err.find(c.args[1]), std::string::npos) << "names the model: " << o.err;
+    EXPECT_FALSE(fs::exists(dir_ / "m.json"));
+  }
+}
+
 TEST_F(CliPipeline, HelpNamesEveryStage) {
   const Outcome o = racer({"--help"});
   EXPECT_EQ(o.exit_code, 0);

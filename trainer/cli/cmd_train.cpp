@@ -28,7 +28,31 @@ struct TrainOptions {
   std::string derivative = "phy";
   std::string precision = "float";
   int progress_every = 10;
+  // Which loss options were given on the command line (not left at their defaults): an option the
+  // chosen model does not use is refused rather than silently ignored.
+  bool given_alpha = false, given_lambda = false, given_derivative = false;
 };
+
+// The loss options each model reads (train_run.cpp): --alpha only PINN; --lambda the RACER family;
+// --rdc-derivative only RACER (racer-past is fixed to phy = total, racer-m to window).
+void check_loss_options(const TrainOptions& o) {
+  const std::string& m = o.run.model;
+  if (o.given_alpha && m != "pinn") {
+    throw InputError("", 0, "--alpha", "applies to --model pinn only (the OVRV blend), not to " + m);
+  }
+  const bool racer_family = m == "racer" || m == "racer-past" || m == "racer-m";
+  if (o.given_lambda && !racer_family) {
+    throw InputError("", 0, "--lambda",
+                     "applies to racer, racer-past and racer-m only, not to " + m +
+                         (m == "racer-mi" ? " (rational by construction for every persistent change of state; it trains "
+                                            "on the data loss alone)"
+                                          : ""));
+  }
+  if (o.given_derivative && m != "racer") {
+    throw InputError("", 0, "--rdc-derivative",
+                     "applies to --model racer only (racer-past penalises phy = total, racer-m the whole window), not to " + m);
+  }
+}
 
 std::array<double, 3> parse_lambda(const std::string& text) {
   std::array<double, 3> l{};
@@ -72,6 +96,7 @@ int run_train(TrainOptions& o) {
   if (o.precision != "float" && o.precision != "double") {
     throw InputError("", 0, "--precision", "must be 'float' or 'double', not '" + o.precision + "'");
   }
+  check_loss_options(o);
   TrainRunOptions& r = o.run;
   r.train.loss.precision = o.precision == "float" ? Precision::kFloat : Precision::kDouble;
   r.train.loss.lambda = parse_lambda(o.lambda);
@@ -143,11 +168,14 @@ const Subcommand kTrain{
       app.add_option("--lr", o->run.train.adam.lr, "Adam learning rate")->capture_default_str();
       app.add_option("--seed", o->run.train.seed, "Seed of the initial weights and the batch order")
           ->capture_default_str();
-      app.add_option("--alpha", o->run.train.loss.alpha, "PINN: weight of the data MSE (1 - alpha on OVRV)")
-          ->capture_default_str();
-      app.add_option("--lambda", o->lambda, "RACER: penalty weights for da/dv, da/ds, da/dr")->capture_default_str();
-      app.add_option("--rdc-derivative", o->derivative,
-                     "RACER: penalise the derivative w.r.t. X_phy only (phy, the paper's), the total\n"
+      CLI::Option* alpha = app.add_option("--alpha", o->run.train.loss.alpha,
+                                          "PINN: weight of the data MSE (1 - alpha on OVRV)")
+                               ->capture_default_str();
+      CLI::Option* lambda = app.add_option("--lambda", o->lambda,
+                                           "racer, racer-past, racer-m: penalty weights for da/dv, da/ds, da/dr")
+                                ->capture_default_str();
+      CLI::Option* derivative = app.add_option("--rdc-derivative", o->derivative,
+                     "racer only: penalise the derivative w.r.t. X_phy only (phy, the paper's), the total\n"
                      "derivative w.r.t. the current state (total), or w.r.t. every row of the window\n"
                      "together (window: a persistent change of state). racer-past uses phy (= total),\n"
                      "racer-m always window")
@@ -172,7 +200,12 @@ const Subcommand kTrain{
       app.add_flag("--resume", o->run.resume,
                    "Continue the run interrupted by Ctrl-C from OUT.ckpt (same data and settings)");
       add_output_options(app, o->output);
-      return std::function<int()>([o] { return run_train(*o); });
+      return std::function<int()>([o, alpha, lambda, derivative] {
+        o->given_alpha = alpha->count() > 0;
+        o->given_lambda = lambda->count() > 0;
+        o->given_derivative = derivative->count() > 0;
+        return run_train(*o);
+      });
     },
     /*order=*/30};
 
