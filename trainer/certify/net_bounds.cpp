@@ -22,22 +22,23 @@ Interval inverse(double std) {
   return {iv::down(x, 4 * DBL_EPSILON, 0), iv::up(x, 4 * DBL_EPSILON, 0)};
 }
 
-// The window features [s, v, vl, r] of a box of states, z-scored.
-std::array<Interval, 4> seq_features(const NetSpec& spec, const StateBox& b) {
+// The window features [s, v, vl = v + r, r] of a box of states, in physical units.
+std::array<Interval, 4> level_features(const StateBox& b) {
   const Interval s{b.lo[0], b.hi[0]}, v{b.lo[1], b.hi[1]}, r{b.lo[2], b.hi[2]};
-  const Interval vl = iv::add(v, r);
-  return {iv::zscore(s, spec.seq_mean[0], spec.seq_std[0]), iv::zscore(v, spec.seq_mean[1], spec.seq_std[1]),
-          iv::zscore(vl, spec.seq_mean[2], spec.seq_std[2]), iv::zscore(r, spec.seq_mean[3], spec.seq_std[3])};
+  return {s, v, iv::add(v, r), r};
+}
+
+// The window features of a box of states, z-scored.
+std::array<Interval, 4> seq_features(const NetSpec& spec, const StateBox& b) {
+  std::array<Interval, 4> f = level_features(b);
+  for (std::size_t k = 0; k < 4; ++k) f[k] = iv::zscore(f[k], spec.seq_mean[k], spec.seq_std[k]);
+  return f;
 }
 
 // The change features [ds, dv, dvl, dr] from any state of `prev` to any state of `cur`, z-scored
 // with the increment statistics: what a change-reading LSTM (NetSpec.seq_increments) reads.
 std::array<Interval, 4> change_features(const NetSpec& spec, const StateBox& prev, const StateBox& cur) {
-  auto levels = [](const StateBox& b) {
-    const Interval s{b.lo[0], b.hi[0]}, v{b.lo[1], b.hi[1]}, r{b.lo[2], b.hi[2]};
-    return std::array<Interval, 4>{s, v, iv::add(v, r), r};
-  };
-  const auto p = levels(prev), c = levels(cur);
+  const auto p = level_features(prev), c = level_features(cur);
   std::array<Interval, 4> out;
   for (std::size_t k = 0; k < 4; ++k) {
     const Interval d = iv::add(c[k], Interval{-p[k].hi, -p[k].lo});  // negation is exact
@@ -198,7 +199,7 @@ NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryCl
     X_[0].resize(NetSpec::kSeqFeatures, 4);
     for (int j = 0; j < 3; ++j)
       for (int f = 0; f < NetSpec::kSeqFeatures; ++f) {
-        const Interval inv = inverse(spec_.lstm_in_std(f));
+        const Interval inv = inverse(spec_.lstm_in_std()[static_cast<std::size_t>(f)]);
         set(X_[0], f, 1 + j, kSeqDir[j][f] == 0 ? Interval{0, 0} : inv);
       }
     for (std::size_t l = 1; l <= layers; ++l) X_[l].resize(H_, 4);

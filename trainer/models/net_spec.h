@@ -52,9 +52,9 @@ struct NetSpec {
   static constexpr int kSeqFeatures = 4;
   static constexpr int kPhyFeatures = 3;
   int history_length() const { return seq_sees_current && !seq_increments ? seq_len : seq_len + 1; }
-  // Mean and std of the LSTM's layer-0 feature f (levels or changes).
-  double lstm_in_mean(int f) const { return (seq_increments ? inc_mean : seq_mean)[static_cast<std::size_t>(f)]; }
-  double lstm_in_std(int f) const { return (seq_increments ? inc_std : seq_std)[static_cast<std::size_t>(f)]; }
+  // z-score statistics of the LSTM's layer-0 features [s, v, vl, r]: of the levels, or of the changes.
+  const std::array<double, 4>& lstm_in_mean() const { return seq_increments ? inc_mean : seq_mean; }
+  const std::array<double, 4>& lstm_in_std() const { return seq_increments ? inc_std : seq_std; }
 };
 
 // One LSTM layer. Gate order in the 4H rows: input, forget, cell candidate, output (i, f, g, o).

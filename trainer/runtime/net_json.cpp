@@ -183,10 +183,7 @@ NetSpec net_spec_from_json(const json& params, const JsonFields& f) {
   if (s.contains("seq_input")) {
     const json& in = s.at("seq_input");
     if (!in.is_string() || (in != "levels" && in != "increments")) sf.fail("seq_input", "must be \"levels\" or \"increments\"");
-    spec.seq_increments = in == "increments";
-    if (spec.seq_increments && !spec.seq_sees_current) {
-      sf.fail("seq_input", "\"increments\" requires seq_sees_current == true (the last change ends at the current row)");
-    }
+    spec.seq_increments = in == "increments";  // its rule on seq_sees_current: validate_net
   }
   // history_length is written for readers of the file; if present it must agree with the spec.
   if (s.contains("history_length")) {
@@ -259,7 +256,9 @@ void validate_net(const NetSpec& spec, const NetWeights& weights, const JsonFiel
   check_stats(spec.phy_mean, spec.phy_std, "phy", nf);
   if (spec.seq_increments) {
     check_stats(spec.inc_mean, spec.inc_std, "increment", nf);
-    if (!spec.seq_sees_current) sf.fail("seq_input", "\"increments\" requires seq_sees_current == true");
+    if (!spec.seq_sees_current) {
+      sf.fail("seq_input", "\"increments\" requires seq_sees_current == true (the last change ends at the current row)");
+    }
   }
 
   const JsonFields wf = where.child("weights");

@@ -132,6 +132,7 @@ void NetModel::acceleration_batch(std::span<const CfState> histories, std::span<
     // current state, reaches the network only through X_phy below. A change-reading LSTM
     // (seq_increments) reads row t+1 - row t of an L + 1 row window.
     const bool changes = spec_.seq_increments;
+    const std::array<double, 4>&in_mean = spec_.lstm_in_mean(), &in_std = spec_.lstm_in_std();
     for (int t = 0; t < L; ++t) {
       auto x = w.u[0].topRows(NetSpec::kSeqFeatures);
       for (Eigen::Index j = 0; j < n; ++j) {
@@ -144,7 +145,7 @@ void NetModel::acceleration_batch(std::span<const CfState> histories, std::span<
           f[2] -= row[0].vl;
           f[3] -= row[0].r();
         }
-        for (int k = 0; k < 4; ++k) x(k, j) = (f[k] - spec_.lstm_in_mean(k)) / spec_.lstm_in_std(k);
+        for (int k = 0; k < 4; ++k) x(k, j) = (f[k] - in_mean[static_cast<std::size_t>(k)]) / in_std[static_cast<std::size_t>(k)];
       }
       for (std::size_t l = 0; l < layers; ++l) {
         // Gate rows i, f, g, o (net_spec.h); the g rows arrive pre-scaled by 2 (see the

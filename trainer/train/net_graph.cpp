@@ -72,7 +72,8 @@ Outputs<S> record_net(ad::Tape<S>& t, const NetSpec& spec, const WeightVars<S>& 
   // Step s reads window row s (levels), or the change from row s to row s + 1 (seq_increments).
   for (int s = 0; s < L; ++s)
     for (int f = 0; f < F; ++f) {
-      const S mean = static_cast<S>(spec.lstm_in_mean(f)), inv = static_cast<S>(1.0 / spec.lstm_in_std(f));
+      const auto fi = static_cast<std::size_t>(f);
+      const S mean = static_cast<S>(spec.lstm_in_mean()[fi]), inv = static_cast<S>(1.0 / spec.lstm_in_std()[fi]);
       for (int b = 0; b < B; ++b) {
         const double x = spec.seq_increments ? batch.seq(b, (s + 1) * F + f) - batch.seq(b, s * F + f)
                                              : batch.seq(b, s * F + f);
@@ -110,7 +111,7 @@ Outputs<S> record_net_on(ad::Tape<S>& t, const NetSpec& spec, const WeightVars<S
     auto& Sd = t.leaf_in_place(F, kDirs * B, false, &seq_seed);
     for (int j = 0; j < kDirs; ++j)
       for (int f = 0; f < F; ++f)
-        Sd.block(f, j * B, 1, B).setConstant(static_cast<S>(kSeqDir[j][f] / spec.lstm_in_std(f)));
+        Sd.block(f, j * B, 1, B).setConstant(static_cast<S>(kSeqDir[j][f] / spec.lstm_in_std()[static_cast<std::size_t>(f)]));
   }
 
   // Steps before t0 carry no tangent and run as one fused layer op; steps from t0 on (the last

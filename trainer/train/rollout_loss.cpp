@@ -73,7 +73,7 @@ RecordedRollout<S> record_rollout(ad::Tape<S>& t, const NetSpec& spec, const net
     } else {
       f[0] = cur.s, f[1] = cur.v, f[2] = cur.vl, f[3] = sub(t, cur.vl, cur.v);
     }
-    for (int k = 0; k < 4; ++k) f[k] = z(f[k], spec.lstm_in_mean(k), spec.lstm_in_std(k));
+    for (std::size_t k = 0; k < 4; ++k) f[k] = z(f[k], spec.lstm_in_mean()[k], spec.lstm_in_std()[k]);
     return concat_rows(t, concat_rows(t, concat_rows(t, f[0], f[1]), f[2]), f[3]);
   };
   // raw[j] is the window row of time i0 - h + 1 + j: first the true history, then the simulation.

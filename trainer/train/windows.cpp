@@ -1,5 +1,6 @@
 #include "train/windows.h"
 
+#include <array>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -26,6 +27,14 @@ MeanStd mean_std(std::size_t n, F&& value) {
   return {mean, std::sqrt(sq / static_cast<double>(n))};
 }
 
+// An InputError naming the first of the four features whose std is not a positive number.
+void require_spread(const Trajectory& tr, const std::array<std::pair<const char*, MeanStd>, 4>& features,
+                    const char* why) {
+  for (const auto& [name, ms] : features) {
+    if (!(ms.std > 0) || !std::isfinite(ms.std)) throw InputError(tr.source, 0, name, why);
+  }
+}
+
 }  // namespace
 
 void fit_normalisation(const Trajectory& tr, std::size_t train_end, NetSpec& spec) {
@@ -37,36 +46,24 @@ void fit_normalisation(const Trajectory& tr, std::size_t train_end, NetSpec& spe
   const MeanStd v = mean_std(train_end, [&](std::size_t i) { return tr.v[i]; });
   const MeanStd vl = mean_std(train_end, [&](std::size_t i) { return tr.vl[i]; });
   const MeanStd r = mean_std(train_end, [&](std::size_t i) { return tr.r(i); });
-  const std::pair<const char*, MeanStd> features[] = {{"spacing", s}, {"follower speed", v},
-                                                      {"leader speed", vl}, {"relative speed", r}};
-  for (const auto& [name, ms] : features) {
-    if (!(ms.std > 0) || !std::isfinite(ms.std)) {
-      throw InputError(tr.source, 0, name,
-                       "is constant over the train rows (std 0), so it cannot be normalised; the data "
-                       "has no car-following dynamics to learn from");
-    }
-  }
+  require_spread(tr, {{{"spacing", s}, {"follower speed", v}, {"leader speed", vl}, {"relative speed", r}}},
+                 "is constant over the train rows (std 0), so it cannot be normalised; the data has no "
+                 "car-following dynamics to learn from");
   spec.seq_mean = {s.mean, v.mean, vl.mean, r.mean};
   spec.seq_std = {s.std, v.std, vl.std, r.std};
   spec.phy_mean = {v.mean, s.mean, r.mean};
   spec.phy_std = {v.std, s.std, r.std};
-  // The per-step changes (racer-mi's LSTM inputs), over consecutive train rows. Fitted for every
-  // spec (cheap), but only a seq_increments network reads them or writes them to its file.
-  if (train_end >= 3) {
+  // The per-step changes over consecutive train rows: only a change-reading LSTM (racer-mi) reads
+  // them, so other specs keep their defaults (and their files and checkpoint identities omit them).
+  if (spec.seq_increments) {
     const std::size_t n = train_end - 1;
     const MeanStd ds = mean_std(n, [&](std::size_t i) { return tr.s[i + 1] - tr.s[i]; });
     const MeanStd dv = mean_std(n, [&](std::size_t i) { return tr.v[i + 1] - tr.v[i]; });
     const MeanStd dvl = mean_std(n, [&](std::size_t i) { return tr.vl[i + 1] - tr.vl[i]; });
     const MeanStd dr = mean_std(n, [&](std::size_t i) { return tr.r(i + 1) - tr.r(i); });
-    const std::pair<const char*, MeanStd> changes[] = {{"spacing", ds}, {"follower speed", dv},
-                                                       {"leader speed", dvl}, {"relative speed", dr}};
-    for (const auto& [name, ms] : changes) {
-      if (spec.seq_increments && (!(ms.std > 0) || !std::isfinite(ms.std))) {
-        throw InputError(tr.source, 0, name,
-                         "never changes from one train row to the next (std of the change 0), so the "
-                         "change-reading LSTM of racer-mi has nothing to read");
-      }
-    }
+    require_spread(tr, {{{"spacing", ds}, {"follower speed", dv}, {"leader speed", dvl}, {"relative speed", dr}}},
+                   "never changes from one train row to the next (std of the change 0), so the change-reading "
+                   "LSTM of racer-mi has nothing to read");
     spec.inc_mean = {ds.mean, dv.mean, dvl.mean, dr.mean};
     spec.inc_std = {ds.std, dv.std, dvl.std, dr.std};
   }
