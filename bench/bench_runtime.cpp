@@ -9,46 +9,16 @@
 
 #include <benchmark/benchmark.h>
 
+#include "random_net.h"
 #include "runtime/net_model.h"
 
 namespace {
 
 using racer::CfState;
 using racer::NetModel;
-using racer::NetSpec;
-using racer::NetWeights;
 
-NetModel make_model(int layers, int hidden) {
-  NetSpec spec;
-  spec.layers = layers;
-  spec.hidden = hidden;
-  spec.seq_len = 10;
-  spec.dense = 32;
-  spec.merge = 32;
-  spec.seq_mean = {25.0, 15.0, 15.0, 0.0};
-  spec.seq_std = {10.0, 6.0, 6.0, 1.0};
-  spec.phy_mean = {15.0, 25.0, 0.0};
-  spec.phy_std = {6.0, 10.0, 1.0};
-  std::mt19937_64 rng(1);
-  std::uniform_real_distribution<double> u(-0.125, 0.125);
-  auto mat = [&](Eigen::Index r, Eigen::Index c) {
-    Eigen::MatrixXd m(r, c);
-    for (Eigen::Index i = 0; i < m.size(); ++i) m.data()[i] = u(rng);
-    return m;
-  };
-  const Eigen::Index H = hidden;
-  NetWeights w;
-  for (int l = 0; l < layers; ++l) w.lstm.push_back({mat(4 * H, l == 0 ? 4 : H), mat(4 * H, H), mat(4 * H, 1)});
-  w.seq_W = mat(32, H);
-  w.seq_b = mat(32, 1);
-  w.phy_W = mat(32, 3);
-  w.phy_b = mat(32, 1);
-  w.merge_W = mat(32, 64);
-  w.merge_b = mat(32, 1);
-  w.out_W = mat(1, 32);
-  w.out_b = mat(1, 1);
-  return NetModel("racer", spec, std::move(w));
-}
+// Any weight range would do here: the timing does not depend on the weights' values (see above).
+NetModel make_model(int layers, int hidden) { return racer::bench::random_racer_model(layers, hidden, 0.125); }
 
 void BM_AccelerationBatch(benchmark::State& state) {
   const NetModel model = make_model(static_cast<int>(state.range(0)), static_cast<int>(state.range(1)));

@@ -8,13 +8,13 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
-#include <random>
 #include <string>
 #include <vector>
 
 #include <unistd.h>
 
 #include "models/ovrv.h"
+#include "random_net.h"
 #include "runtime/net_model.h"
 #include "study/study.h"
 
@@ -22,39 +22,6 @@ namespace {
 
 using namespace racer;
 using namespace racer::sumo;
-
-NetModel random_racer(int layers, int hidden) {
-  NetSpec spec;
-  spec.layers = layers;
-  spec.hidden = hidden;
-  spec.seq_len = 10;
-  spec.dense = 32;
-  spec.merge = 32;
-  spec.seq_mean = {25.0, 15.0, 15.0, 0.0};
-  spec.seq_std = {10.0, 6.0, 6.0, 1.0};
-  spec.phy_mean = {15.0, 25.0, 0.0};
-  spec.phy_std = {6.0, 10.0, 1.0};
-  std::mt19937_64 rng(1);
-  // Small weights keep the random network's accelerations small, so the platoon stays ordered.
-  std::uniform_real_distribution<double> u(-0.02, 0.02);
-  auto mat = [&](Eigen::Index r, Eigen::Index c) {
-    Eigen::MatrixXd m(r, c);
-    for (Eigen::Index i = 0; i < m.size(); ++i) m.data()[i] = u(rng);
-    return m;
-  };
-  const Eigen::Index H = hidden;
-  NetWeights w;
-  for (int l = 0; l < layers; ++l) w.lstm.push_back({mat(4 * H, l == 0 ? 4 : H), mat(4 * H, H), mat(4 * H, 1)});
-  w.seq_W = mat(32, H);
-  w.seq_b = mat(32, 1);
-  w.phy_W = mat(32, 3);
-  w.phy_b = mat(32, 1);
-  w.merge_W = mat(32, 64);
-  w.merge_b = mat(32, 1);
-  w.out_W = mat(1, 32);
-  w.out_b = mat(1, 1);
-  return NetModel("racer", spec, std::move(w));
-}
 
 double steps_per_s(const CarFollowingModel* model, BackendKind backend, int n, int steps, const std::filesystem::path& dir) {
   PlatoonOptions o;
@@ -78,7 +45,8 @@ int main(int argc, char** argv) {
   const bool quick = argc > 1 && std::strcmp(argv[1], "--quick") == 0;
   const auto dir = std::filesystem::temp_directory_path() / ("racer_bench_sumo_" + std::to_string(::getpid()));
   const OvrvModel ovrv({0.1, 0.8, 5.0, 1.2});
-  const NetModel racer_net = random_racer(2, 64);
+  // Small weights keep the random network's accelerations small, so the platoon stays ordered.
+  const NetModel racer_net = racer::bench::random_racer_model(2, 64, 0.02);
   std::vector<int> sizes{10, 100};
   if (!quick) sizes.push_back(1000);
   std::printf("steps/s of a platoon study (dt 0.1 s); N followers; RACER = 2x64 LSTM, seq 10, one batched call per step\n");

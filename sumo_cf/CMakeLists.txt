@@ -3,7 +3,7 @@
 #   racer_sumo_libsumo  sim/backend_impl.cpp against libsumo (in-process)
 #   racer_sumo_libtraci the same source against libtraci (socket client of sumo / sumo-gui)
 #   racer_sumo          session, scenarios, controller, studies (backend chosen at run time)
-#   racer-sumo          the CLI: platoon, ring, bottleneck, sweep
+#   racer-sumo          the CLI: platoon, ring, bottleneck, sweep (dispatch: racer_subcommand, trainer/cli)
 find_package(pugixml REQUIRED)
 
 add_library(racer_sumo_process STATIC sim/process.cpp)
@@ -38,7 +38,7 @@ target_link_libraries(racer_sumo PUBLIC racer_sumo_libsumo racer_sumo_libtraci r
 
 file(GLOB RACER_SUMO_COMMANDS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cli/cmd_*.cpp)
 add_executable(racer-sumo cli/main.cpp cli/common.cpp ${RACER_SUMO_COMMANDS})
-target_link_libraries(racer-sumo PRIVATE racer_sumo CLI11::CLI11 racer_warnings)
+target_link_libraries(racer-sumo PRIVATE racer_subcommand racer_sumo CLI11::CLI11 racer_warnings)
 # sweep runs scripts/plot_sweep.py after its report when it finds it here.
 target_compile_definitions(racer-sumo PRIVATE RACER_SCRIPTS_DIR="${PROJECT_SOURCE_DIR}/scripts")
 install(TARGETS racer-sumo RUNTIME DESTINATION bin)

@@ -9,15 +9,6 @@
 
 namespace racer::sumo::cli {
 
-std::vector<SubcommandEntry>& subcommands() {
-  static std::vector<SubcommandEntry> list;
-  return list;
-}
-
-Subcommand::Subcommand(std::string name, std::string description, Setup setup, int order) {
-  subcommands().push_back({std::move(name), std::move(description), std::move(setup), order});
-}
-
 void add_common_options(CLI::App& app, CommonOptions& o) {
   app.add_option("--model", o.model_path,
                  "Model file written by racer-train (OVRV/IDM/Gipps parameters, NN, PINN, RACER). "

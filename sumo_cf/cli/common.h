@@ -10,21 +10,18 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include "cli/subcommand.h"
 #include "models/car_following_model.h"
 #include "study/study.h"
 
 namespace racer::sumo::cli {
 
-struct Subcommand {
-  using Setup = std::function<std::function<int()>(CLI::App& app)>;
-  Subcommand(std::string name, std::string description, Setup setup, int order);
-};
-struct SubcommandEntry {
-  std::string name, description;
-  Subcommand::Setup setup;
-  int order;
-};
-std::vector<SubcommandEntry>& subcommands();
+// The registry and dispatch are racer-train's (cli/subcommand.h); this executable's registry holds
+// only the racer-sumo commands linked into it.
+using racer::cli::run_subcommands;
+using racer::cli::Subcommand;
+using racer::cli::SubcommandEntry;
+using racer::cli::subcommands;
 
 struct CommonOptions {
   std::string model_path;  // "" = SUMO alone (its --sumo-model drives everyone)

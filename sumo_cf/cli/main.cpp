@@ -1,11 +1,7 @@
 // racer-sumo: drive racer's car-following models in SUMO (platoon, ring, bottleneck, sweep).
-#include <algorithm>
-#include <iostream>
-
 #include <CLI/CLI.hpp>
 
 #include "cli/common.h"
-#include "common/error.h"
 
 int main(int argc, char** argv) {
   using namespace racer::sumo::cli;
@@ -19,26 +15,5 @@ int main(int argc, char** argv) {
       "Run 'racer-sumo <command> --help'."};
   app.require_subcommand(1);
   app.set_version_flag("--version", "racer-sumo 0.1.0");
-  auto& entries = subcommands();
-  std::sort(entries.begin(), entries.end(), [](const auto& a, const auto& b) { return a.order < b.order; });
-  std::function<int()> run;
-  for (auto& entry : entries) {
-    CLI::App* sub = app.add_subcommand(entry.name, entry.description);
-    auto run_fn = entry.setup(*sub);
-    sub->callback([&run, run_fn] { run = run_fn; });
-  }
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e);
-  }
-  try {
-    return run ? run() : 1;
-  } catch (const racer::InputError& e) {
-    std::cerr << "racer-sumo: error: " << e.what() << "\n";
-    return 2;
-  } catch (const std::exception& e) {
-    std::cerr << "racer-sumo: error: " << e.what() << "\n";
-    return 1;
-  }
+  return run_subcommands(app, subcommands(), "racer-sumo", argc, argv);
 }

@@ -1,9 +1,12 @@
 #pragma once
-// A racer-train subcommand is one file: an options struct, a setup function that declares its
-// CLI11 options, and a run function. A static Subcommand object registers it with main.cpp, so
-// adding a subcommand touches no other file (the CLI11 subcommand examples' shape).
+// A racer-train or racer-sumo subcommand is one file: an options struct, a setup function that
+// declares its CLI11 options, and a run function. A static Subcommand object registers it with the
+// tool's main.cpp, so adding a subcommand touches no other file (the CLI11 subcommand examples'
+// shape). Both tools share this registry and the dispatch (run_subcommands), so they parse, report
+// errors and exit the same way; each executable's registry holds only the commands linked into it.
 #include <functional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include <CLI/CLI.hpp>
@@ -25,5 +28,13 @@ struct SubcommandEntry {
 };
 
 std::vector<SubcommandEntry>& subcommands();
+
+// The body of a tool's main(): adds `entries` to `app` as subcommands in `order`, parses argv
+// (a CLI11 parse error or --help/--version: app.exit's message and code), then runs the chosen
+// command and returns its exit code. An InputError it throws is exit code 2, any other
+// std::exception 1, each printed to stderr as "<tool>: error: <what>". before_run, when given,
+// runs after a successful parse and before the command (racer-train's "--json -" stdout switch).
+int run_subcommands(CLI::App& app, std::vector<SubcommandEntry>& entries, std::string_view tool, int argc,
+                    char** argv, const std::function<void()>& before_run = {});
 
 }  // namespace racer::cli
