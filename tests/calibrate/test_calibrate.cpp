@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <limits>
+#include <ostream>
 #include <string>
 #include <vector>
 
@@ -143,6 +144,9 @@ struct Yardstick {
   double scipy_traj_test_s;   // SciPy, test-split closed-loop spacing RMSE, m (issue 2 table)
   double scipy_accel_test_s;
 };
+
+// The file name, not the struct's bytes (a pointer), in gtest's parameter printout and ctest's names.
+void PrintTo(const Yardstick& y, std::ostream* os) { *os << y.file; }
 
 class RealOpenAcc : public ::testing::TestWithParam<Yardstick> {};
 

@@ -2,7 +2,9 @@
 // random sub-boxes of current states, the exact autodiff derivatives (net_input_derivatives, total
 // and phy) and the predicted acceleration at many concrete windows lie inside the bounds, for
 // histories of the claim: arbitrary ones for kAny, rows inside the box for kBox.
+#include <ostream>
 #include <random>
+#include <string>
 
 #include <gtest/gtest.h>
 
@@ -23,6 +25,14 @@ struct Case {
   int seq_len = 4;
   bool increments = false;  // racer-mi's change-reading LSTM (with sees_current)
 };
+
+// e.g. "L2_past_box_seq4": names the layout, in test names and in gtest's parameter printout (the
+// default printout dumps Case's bytes, padding included, into ctest's test names).
+std::string case_name(const Case& c) {
+  return "L" + std::to_string(c.layers) + (c.increments ? "_changes" : c.sees_current ? "_current" : "_past") +
+         (c.claim == HistoryClaim::kAny ? "_any" : "_box") + "_seq" + std::to_string(c.seq_len);
+}
+void PrintTo(const Case& c, std::ostream* os) { *os << case_name(c); }
 
 class NetBoundsSoundness : public ::testing::TestWithParam<Case> {};
 
@@ -100,7 +110,8 @@ INSTANTIATE_TEST_SUITE_P(AllLayouts, NetBoundsSoundness,
                                            // Change-reading LSTM (racer-mi): the current step reads the
                                            // change into the current row.
                                            Case{1, true, HistoryClaim::kAny, 4, true}, Case{2, true, HistoryClaim::kAny, 4, true},
-                                           Case{2, true, HistoryClaim::kBox, 4, true}, Case{2, true, HistoryClaim::kBox, 1, true}));
+                                           Case{2, true, HistoryClaim::kBox, 4, true}, Case{2, true, HistoryClaim::kBox, 1, true}),
+                         [](const ::testing::TestParamInfo<Case>& p) { return case_name(p.param); });
 
 // Tighter claims give tighter (never looser) history bounds: kBox is at least as tight as kAny.
 TEST(NetBounds, BoxHistoryIsNoLooserThanAnyHistory) {

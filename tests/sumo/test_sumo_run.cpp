@@ -5,6 +5,7 @@
 #include <cstdlib>
 #include <algorithm>
 #include <fstream>
+#include <ostream>
 #include <sys/wait.h>
 
 #include <gtest/gtest.h>
@@ -17,6 +18,11 @@
 #include "sumo_test_util.h"
 
 namespace racer::sumo {
+
+// "libsumo", not the enum's bytes, in gtest's parameter printout and ctest's test names (found by
+// argument-dependent lookup, so it lives in the enum's namespace).
+void PrintTo(BackendKind kind, std::ostream* os) { *os << to_string(kind); }
+
 namespace {
 
 using test::ScratchDir;
