@@ -123,6 +123,9 @@ TEST_F(CompareTest, WritesEveryRunFiniteAndResumesByReusingModels) {
     EXPECT_EQ(count(md, group), 1u) << "summary row " << group;
   }
   EXPECT_EQ(count(md, "nan"), 0u);
+  EXPECT_EQ(count(md, "- epoch kept: lowest closed-loop validation spacing RMSE for nn, pinn, racer, racer-past; "
+                      "lowest validation loss for racer-m\n"),
+            1u);
 
   const json doc = read_json(out / "compare.json");
   ASSERT_EQ(doc["runs"].size(), ids.size());
@@ -193,6 +196,26 @@ TEST_F(CompareTest, WritesEveryRunFiniteAndResumesByReusingModels) {
     EXPECT_TRUE(doc2["runs"][i]["reused"].get<bool>());
     EXPECT_EQ(doc2["runs"][i]["test"], doc["runs"][i]["test"]) << ids[i];
     EXPECT_EQ(doc2["runs"][i]["rdc_test"], doc["runs"][i]["rdc_test"]) << ids[i];
+  }
+
+  // Selection is per model ("auto"): racer-m one-step keeps its lowest-val-loss epoch, the others
+  // the lowest closed-loop validation error; a model file selected otherwise is not this run's.
+  for (std::size_t i = 0; i < ids.size(); ++i) {
+    if (ids[i].rfind("ovrv", 0) == 0) continue;
+    EXPECT_EQ(doc["runs"][i]["training"]["selection"], ids[i].rfind("racer-m", 0) == 0 ? "val-loss" : "closed-loop")
+        << ids[i];
+  }
+  {
+    const fs::path m0 = out / "models" / "racer-m_seed0.json";
+    const std::string kept = slurp(m0);
+    json edited = json::parse(kept);
+    edited["meta"]["training"]["selection"] = "closed-loop";
+    write_file_atomically(m0, edited.dump(), Overwrite::kYes);
+    const Outcome refused = compare(out, "ovrv,nn,pinn,racer,racer-past,racer-m", "0,1");
+    EXPECT_EQ(refused.exit_code, 2) << refused.err;
+    EXPECT_NE(refused.err.find("racer-m_seed0.json"), std::string::npos) << refused.err;
+    EXPECT_NE(refused.err.find("selection"), std::string::npos) << refused.err;
+    write_file_atomically(m0, kept, Overwrite::kYes);
   }
 
   // A model lost (as if the run had stopped before it): only that one is trained, and the same

@@ -309,7 +309,7 @@ TEST(TrainRunSelection, ClosedLoopKeepsTheEpochWithTheLowestValidationSpacingErr
   o.train.patience = 100;
   o.train.threads = 1;
   o.out = dir / "cl.json";
-  ASSERT_EQ(o.selection, "closed-loop");  // the default
+  ASSERT_EQ(o.selection, "auto");  // the default, which is closed-loop for racer
   const TrainRunResult r = run_training(tr, o);
   ASSERT_EQ(r.state.history.size(), 6u);
   double best = std::numeric_limits<double>::infinity();
@@ -340,7 +340,36 @@ TEST(TrainRunSelection, ClosedLoopKeepsTheEpochWithTheLowestValidationSpacingErr
   o.selection = "newest";
   o.out = dir / "bad.json";
   EXPECT_THROW(run_training(tr, o), InputError);
+  EXPECT_FALSE(fs::exists(o.out));
+
+  // auto: racer-m trained one-step keeps its lowest-val-loss epoch; with rollouts, closed-loop.
+  o.model = "racer-m";
+  o.selection = "auto";
+  o.out = dir / "m.json";
+  const TrainRunResult m = run_training(tr, o);
+  EXPECT_EQ(m.meta.at("training").at("selection"), "val-loss");
+  for (const auto& e : m.state.history) EXPECT_TRUE(std::isnan(e.score));
+  double best_m = std::numeric_limits<double>::infinity();
+  for (const auto& e : m.state.history) best_m = std::min(best_m, e.val.total);
+  EXPECT_DOUBLE_EQ(m.state.best_val, best_m);
   fs::remove_all(dir);
+}
+
+TEST(TrainRunSelection, AutoResolvesPerModelAndExplicitChoicesStand) {
+  for (const char* model : {"nn", "pinn", "racer", "racer-past", "racer-mi"}) {
+    EXPECT_EQ(resolve_selection("auto", model, 0), "closed-loop") << model;
+    EXPECT_EQ(resolve_selection("auto", model, 80), "closed-loop") << model;
+  }
+  EXPECT_EQ(resolve_selection("auto", "racer-m", 0), "val-loss");
+  EXPECT_EQ(resolve_selection("auto", "racer-m", 80), "closed-loop");
+  EXPECT_EQ(resolve_selection("closed-loop", "racer-m", 0), "closed-loop");
+  EXPECT_EQ(resolve_selection("val-loss", "racer", 80), "val-loss");
+  try {
+    resolve_selection("best", "nn", 0);
+    FAIL() << "expected InputError";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("--select"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace

@@ -160,6 +160,9 @@ std::string net_mismatch(const json& meta, const Trajectory& d, const TrainRunOp
         loss.at("lambda") != json::array({r.train.loss.lambda[0], r.train.loss.lambda[1], r.train.loss.lambda[2]})) {
       return "its RACER lambda differs";
     }
+    // The epoch kept depends on the selection, and "auto" resolves per model (train_run.h).
+    const std::string selection = resolve_selection(r.selection, r.model, r.train.rollout.steps);
+    if (!t.contains("selection") || t.at("selection") != selection) return "its model selection differs";
     // Files from before rollout training existed were trained without it.
     const json rollout = t.contains("rollout") ? t.at("rollout") : json{{"steps", 0}};
     if (rollout != to_json(r.train.rollout)) return "its rollout-training settings differ";
@@ -355,6 +358,7 @@ bool run_net(const Context& c, CompareRun& run) {
   const json& t = loaded.meta["training"];
   run.training = {{"epochs", t["epochs"]},
                   {"best_epoch", t["best_epoch"]},
+                  {"selection", t["selection"]},  // what picked best_epoch (per model with "auto")
                   {"best_val_loss", t["best_val_loss"]},
                   {"stop_reason", t["stop_reason"]},
                   {"s_per_epoch", t["s_per_epoch"]},

@@ -190,9 +190,11 @@ const Subcommand kTrain{
           ->capture_default_str();
       app.add_option("--select", o->run.selection,
                      "Which epoch is kept, and what early stopping watches: closed-loop (the lowest\n"
-                     "closed-loop spacing RMSE on the validation rows: the model as a controller) or\n"
-                     "val-loss (the lowest validation loss, the paper's and the PyTorch reference's)")
-          ->check(CLI::IsMember({"closed-loop", "val-loss"}))
+                     "closed-loop spacing RMSE on the validation rows: the model as a controller),\n"
+                     "val-loss (the lowest validation loss, the paper's and the PyTorch reference's), or\n"
+                     "auto: val-loss for racer-m without rollouts, closed-loop otherwise (what measured\n"
+                     "better for each, see README)")
+          ->check(CLI::IsMember({"auto", "closed-loop", "val-loss"}))
           ->capture_default_str();
       app.add_option("--progress-every", o->progress_every,
                      "When stderr is not a terminal: print the progress line every N epochs")

@@ -117,6 +117,28 @@ std::string certification_markdown(const std::vector<CompareRun>& runs, double b
   return md.str();
 }
 
+// Which epoch each learned model kept: "auto" selection differs per model (train_run.h), so say so.
+std::string selection_line(const std::vector<CompareRun>& runs) {
+  std::vector<std::pair<std::string, std::vector<std::string>>> by_selection;  // in first-seen order
+  for (const CompareRun& r : runs) {
+    if (!r.learned || !r.training.contains("selection") || !r.training.at("selection").is_string()) continue;
+    const std::string sel = r.training.at("selection").get<std::string>();
+    auto it = std::find_if(by_selection.begin(), by_selection.end(), [&](const auto& e) { return e.first == sel; });
+    if (it == by_selection.end()) it = by_selection.insert(by_selection.end(), {sel, {}});
+    if (std::find(it->second.begin(), it->second.end(), r.model) == it->second.end()) it->second.push_back(r.model);
+  }
+  if (by_selection.empty()) return "";
+  std::string line = "- epoch kept:";
+  for (std::size_t i = 0; i < by_selection.size(); ++i) {
+    const auto& [sel, models] = by_selection[i];
+    line += i == 0 ? " " : "; ";
+    line += sel == "val-loss" ? "lowest validation loss" : "lowest closed-loop validation spacing RMSE";
+    line += " for";
+    for (std::size_t m = 0; m < models.size(); ++m) line += (m == 0 ? " " : ", ") + models[m];
+  }
+  return line + "\n";
+}
+
 }  // namespace
 
 std::string compare_markdown(const std::vector<CompareRun>& runs, const CompareHeader& h) {
@@ -131,7 +153,8 @@ std::string compare_markdown(const std::vector<CompareRun>& runs, const CompareH
      << "- nets: " << h.arch.layers << "x" << h.arch.hidden << " LSTM, seq " << h.arch.seq_len << ", dense "
      << h.arch.dense << ", merge " << h.arch.merge << "; up to " << h.train.max_epochs << " epochs, patience "
      << h.train.patience << ", batch " << h.train.batch << ", lr " << h.train.adam.lr << ", "
-     << h.train.threads << " thread(s)\n\n"
+     << h.train.threads << " thread(s)\n"
+     << selection_line(runs) << "\n"
      << "All numbers are on the test split. RMSE: one-step (true history) acceleration m/s^2, closed-loop (CL)\n"
      << "acceleration m/s^2, speed m/s, spacing m; a crash is a simulated spacing <= 0 (the run carries on,\n"
      << "so its RMSEs still count). RDC: % of test points violating da/dv<=0, da/ds>=0, da/dr>=0 for the\n"

@@ -137,7 +137,7 @@ nlohmann::json to_json(const RolloutConfig& r) {
 }
 
 nlohmann::json run_identity(const Trajectory& tr, const TrainRunOptions& o, const NetSpec& spec,
-                            const LossConfig& loss) {
+                            const LossConfig& loss, const std::string& selection) {
   const TrainConfig& c = o.train;
   return {{"data_fingerprint", fingerprint(tr)},
           {"rows", tr.size()},
@@ -153,8 +153,16 @@ nlohmann::json run_identity(const Trajectory& tr, const TrainRunOptions& o, cons
           {"precision", to_string(loss.precision)},
           {"patience", c.patience},
           {"max_epochs", c.max_epochs},
-          {"selection", o.selection},
+          {"selection", selection},
           {"rollout", to_json(c.rollout)}};
+}
+
+std::string resolve_selection(const std::string& requested, const std::string& model, int rollout_steps) {
+  if (requested == "closed-loop" || requested == "val-loss") return requested;
+  if (requested != "auto") {
+    throw InputError("", 0, "--select", "must be 'auto', 'closed-loop' or 'val-loss', not '" + requested + "'");
+  }
+  return model == "racer-m" && rollout_steps == 0 ? "val-loss" : "closed-loop";
 }
 
 TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
@@ -165,6 +173,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   check_arch(o.arch);
   TrainConfig config = o.train;
   check_config(config);
+  const std::string selection = resolve_selection(o.selection, o.model, config.rollout.steps);
   NetSpec spec = o.arch;
   spec.seq_sees_current = o.model != "racer-past" && o.model != "racer-m";
   spec.monotone = o.model == "racer-m" || o.model == "racer-mi";
@@ -227,21 +236,18 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
                  {"objective", "accel"}, {"train_rmse", cal.rmse}};
   }
   const TrainingData data = prepare_training_data(tr, o.accel_interval_s, spec, pinn ? &ovrv : nullptr);
-  if (o.selection != "closed-loop" && o.selection != "val-loss") {
-    throw InputError("", 0, "--select", "must be 'closed-loop' or 'val-loss', not '" + o.selection + "'");
-  }
   // Closed-loop selection: the candidate weights drive the follower over the validation rows exactly
   // as `evaluate` drives it over the test rows (true initial state, then its own simulated history).
   std::vector<double> a_target;
   const SplitRows rows = chronological_split(tr.size());
-  if (o.selection == "closed-loop") {
+  if (selection == "closed-loop") {
     a_target = target_acceleration(tr, target_steps(tr, o.accel_interval_s));
     config.select_score = [&](const NetWeights& w) {
       const NetModel candidate(o.model, spec, w);
       return closed_loop(candidate, tr, a_target, rows.train_end, rows.val_end).spacing_rmse;
     };
   }
-  const nlohmann::json identity = run_identity(tr, o, spec, loss);
+  const nlohmann::json identity = run_identity(tr, o, spec, loss, selection);
 
   Trainer trainer(spec, config, data.train.batch, data.val.batch);
   // Rollouts start from, and are compared with, the train rows only.
@@ -306,7 +312,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
                              {"spec", spec_to_json(spec)},
                              {"epochs", state.epochs_done},
                              {"best_epoch", state.best_epoch},
-                             {"selection", o.selection},
+                             {"selection", selection},
                              {"best_score", state.best_val},  // val loss, or CL val spacing RMSE (m)
                              {"best_val_loss", state.best_epoch > 0
                                                    ? state.history[static_cast<std::size_t>(state.best_epoch - 1)].val.total
