@@ -202,7 +202,7 @@ TEST_F(CompareTest, WritesEveryRunFiniteAndResumesByReusingModels) {
   // the lowest closed-loop validation error; a model file selected otherwise is not this run's.
   for (std::size_t i = 0; i < ids.size(); ++i) {
     if (ids[i].rfind("ovrv", 0) == 0) continue;
-    EXPECT_EQ(doc["runs"][i]["training"]["selection"], ids[i].rfind("racer-m", 0) == 0 ? "val-loss" : "closed-loop")
+    EXPECT_EQ(doc["runs"][i]["training"]["selection"], doc["runs"][i]["model"] == "racer-m" ? "val-loss" : "closed-loop")
         << ids[i];
   }
   {

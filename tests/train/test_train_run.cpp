@@ -140,6 +140,30 @@ TEST_F(TrainRun, InterruptThenResumeGivesTheUninterruptedModel) {
   EXPECT_EQ(a.meta["metrics"], b.meta["metrics"]);
 }
 
+// A racer-m checkpoint from before --select auto (closed-loop, then every model's default) resumed
+// under the new default: an error that names the way to continue it, and that way works.
+TEST_F(TrainRun, OldRacerMCheckpointUnderAutoSelectionSaysHowToContinue) {
+  TrainRunOptions o = options("racer-m", "old.json", 3);
+  o.selection = "closed-loop";
+  int polls = 0;
+  o.should_stop = [&] { return ++polls == 5; };
+  ASSERT_EQ(run_training(tr_, o).reason, StopReason::kInterrupted);
+  o.should_stop = nullptr;
+  o.resume = true;
+  o.selection = "auto";
+  try {
+    run_training(tr_, o);
+    FAIL() << "expected InputError";
+  } catch (const InputError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("old.json.ckpt"), std::string::npos) << what;
+    EXPECT_NE(what.find("--select closed-loop --resume"), std::string::npos) << what;
+  }
+  o.selection = "closed-loop";
+  EXPECT_EQ(run_training(tr_, o).reason, StopReason::kMaxEpochs);
+  EXPECT_EQ(load_model(o.out).meta["training"]["selection"], "closed-loop");
+}
+
 TEST_F(TrainRun, PastOnlyRacerHasTotalEqualToPhyRates) {
   const TrainRunOptions o = options("racer-past", "past.json", 2);
   const TrainRunResult r = run_training(tr_, o);

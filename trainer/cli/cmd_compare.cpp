@@ -162,7 +162,8 @@ std::string net_mismatch(const json& meta, const Trajectory& d, const TrainRunOp
     }
     // The epoch kept depends on the selection, and "auto" resolves per model (train_run.h).
     const std::string selection = resolve_selection(r.selection, r.model, r.train.rollout.steps);
-    if (!t.contains("selection") || t.at("selection") != selection) return "its model selection differs";
+    if (!t.contains("selection")) return "it records no model selection (made before --select)";
+    if (t.at("selection") != selection) return "its model selection differs";
     // Files from before rollout training existed were trained without it.
     const json rollout = t.contains("rollout") ? t.at("rollout") : json{{"steps", 0}};
     if (rollout != to_json(r.train.rollout)) return "its rollout-training settings differ";

@@ -162,7 +162,7 @@ const Subcommand kTrain{
       app.add_option("--merge", o->run.arch.merge, "Width of the merge layer")->capture_default_str();
       app.add_option("--epochs", o->run.train.max_epochs, "Maximum epochs")->capture_default_str();
       app.add_option("--patience", o->run.train.patience,
-                     "Early stopping: epochs without a better validation loss before stopping")
+                     "Early stopping: epochs without a better selection score (see --select) before stopping")
           ->capture_default_str();
       app.add_option("--batch", o->run.train.batch, "Mini-batch size")->capture_default_str();
       app.add_option("--lr", o->run.train.adam.lr, "Adam learning rate")->capture_default_str();

@@ -8,6 +8,7 @@
 #include <system_error>
 
 #include "calibrate/calibrate.h"
+#include "common/atomic_file.h"
 #include "common/error.h"
 #include "data/dataset.h"
 #include "eval/closed_loop.h"
@@ -21,6 +22,28 @@
 
 namespace racer {
 namespace {
+
+// A checkpoint made before --select auto existed records the selection that was then the default
+// (closed-loop, for every model). Resumed under "auto", which now means val-loss for racer-m, the
+// identity check would only say the settings differ although the user changed none: say what
+// happened and how to continue instead. Anything else wrong with the file is load_checkpoint's to report.
+void check_checkpoint_selection(const std::filesystem::path& ckpt, const std::string& selection) {
+  nlohmann::json doc;
+  try {
+    doc = nlohmann::json::parse(read_file(ckpt));
+  } catch (const std::exception&) {
+    return;
+  }
+  if (!doc.is_object() || !doc.contains("run") || !doc["run"].is_object()) return;
+  const nlohmann::json& run = doc["run"];
+  if (!run.contains("selection") || !run["selection"].is_string()) return;
+  const std::string saved = run["selection"].get<std::string>();
+  if (saved == selection) return;
+  throw InputError(ckpt.string(), 0, "run.selection",
+                   "this checkpoint was made with --select " + saved + ", and --select auto (the default) now means " +
+                       selection + " for this model: continue it with --select " + saved +
+                       " --resume, or delete this checkpoint to start afresh");
+}
 
 double median(std::vector<double> x) {
   if (x.empty()) return 0.0;
@@ -210,6 +233,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   if (o.resume && !have_ckpt) {
     throw InputError(ckpt.string(), 0, "", "--resume: no checkpoint here (it is written when training is interrupted with Ctrl-C)");
   }
+  if (o.resume && o.selection == "auto") check_checkpoint_selection(ckpt, selection);
   if (!o.resume && have_ckpt && !o.force) {
     throw InputError(ckpt.string(), 0, "",
                      "an interrupted run left this checkpoint: continue it with --resume, or start afresh "
@@ -275,7 +299,8 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
     *o.log << (o.resume ? "resuming " : "training ") << o.model << " (" << spec.layers << "x" << spec.hidden
            << ", seq " << spec.seq_len << (spec.seq_sees_current ? "" : " past-only") << ") on " << tr.source
            << ": windows train/val/test " << data.train.ends.size() << "/" << data.val.ends.size() << "/"
-           << data.test.ends.size() << ", batch " << config.batch << ", " << config.threads << " thread(s)";
+           << data.test.ends.size() << ", batch " << config.batch << ", " << config.threads << " thread(s), select "
+           << selection;
     if (o.resume) *o.log << ", from epoch " << state.epochs_done + 1 << " batch " << state.batches_done + 1;
     *o.log << "\n";
   }

@@ -28,7 +28,7 @@ const std::vector<std::string>& trainable_kinds();
 // one-step and "closed-loop" for everything else. Why: the closed-loop score of one validation
 // rollout is a noisy selector (from epoch to epoch it jumps by more than the models differ, and the
 // epoch it picks is partly luck); it is worth that noise where the lowest-val-loss epoch can be an
-// unstable controller, which it is for the unconstrained nets (Tesla S test spacing RMSE with
+// unstable controller, which it is for the unconstrained nets and racer-mi (Tesla S test spacing RMSE with
 // val-loss selection: NN 22.7 m, RACER 3.0 m, PINN 1.18 m, racer-mi 0.95 m, 5 seeds each). racer-m
 // alone is rational both in the current state (by construction) and under a persistent change of
 // state (its window penalty), and for it the val loss selects better: 0.70 +- 0.01 m against
