@@ -28,15 +28,16 @@ const std::vector<std::string>& trainable_kinds();
 // one-step and "closed-loop" for everything else. Why: the closed-loop score of one validation
 // rollout is a noisy selector (from epoch to epoch it jumps by more than the models differ, and the
 // epoch it picks is partly luck); it is worth that noise where the lowest-val-loss epoch can be an
-// unstable controller, which it is for the unconstrained nets and racer-mi (Tesla S test spacing RMSE with
-// val-loss selection: NN 22.7 m, RACER 3.0 m, PINN 1.18 m, racer-mi 0.95 m, 5 seeds each). racer-m
-// alone is rational both in the current state (by construction) and under a persistent change of
-// state (its window penalty), and for it the val loss selects better: 0.70 +- 0.01 m against
-// 0.76 +- 0.04 m on Tesla S, 0.96 against 1.95 m on Tesla L, 2.53 against 2.65 m on BMW L, 1.25
-// against 1.22 m on BMW S; on two files the rule was not chosen on (3 seeds), Tesla Model 3 S 1.92
-// against 1.72 m (worse) and Mercedes GLE L 1.72 against 2.19 m (better). With rollout training the val loss lacks the rollout term that the
-// training optimises, so closed-loop selection stays (racer-m Tesla S 0.81 m with val-loss, 3 seeds,
-// against 0.79 m). Throws InputError for a value other than auto, closed-loop or val-loss.
+// unstable controller, which it is for the unconstrained nets and racer-mi (Tesla S test spacing
+// RMSE with val-loss selection: NN 22.7 m, RACER 3.0 m, PINN 1.18 m, racer-mi 0.95 m, 5 seeds
+// each). racer-m alone is rational both in the current state (by construction) and under a
+// persistent change of state (its window penalty), and for it the val loss selects better: 0.70 +-
+// 0.01 m against 0.76 +- 0.04 m on Tesla S, 0.96 against 1.95 m on Tesla L, 2.53 against 2.65 m on
+// BMW L, 1.25 against 1.22 m on BMW S; on two files the rule was not chosen on (3 seeds), Tesla
+// Model 3 S 1.92 against 1.72 m (worse) and Mercedes GLE L 1.72 against 2.19 m (better). With
+// rollout training the val loss lacks the rollout term that the training optimises, so closed-loop
+// selection stays (racer-m Tesla S 0.81 m with val-loss, 3 seeds, against 0.79 m). Throws
+// InputError for a value other than auto, closed-loop or val-loss.
 std::string resolve_selection(const std::string& requested, const std::string& model, int rollout_steps);
 
 struct TrainRunOptions {
