@@ -193,7 +193,7 @@ const Subcommand kTrain{
                      "closed-loop spacing RMSE on the validation rows: the model as a controller),\n"
                      "val-loss (the lowest validation loss, the paper's and the PyTorch reference's), or\n"
                      "auto: val-loss for racer-m without rollouts, closed-loop otherwise (what measured\n"
-                     "better for each, see README)")
+                     "better for each, see docs/results.md)")
           ->check(CLI::IsMember({"auto", "closed-loop", "val-loss"}))
           ->capture_default_str();
       app.add_option("--progress-every", o->progress_every,

@@ -37,7 +37,7 @@ struct RolloutSet {
 // How rollout training is mixed into the one-step loss (train/trainer.h).
 struct RolloutConfig {
   int steps = 0;           // K at the end of the curriculum; 0 = no rollout loss
-  // Defaults: the recipe measured on the OpenACC files (README), used with steps = 80.
+  // Defaults: the recipe measured on the OpenACC files (docs/results.md), used with steps = 80.
   int steps_start = 10;    // K in the first epoch
   int grow_every = 3;      // K doubles every this many epochs, up to `steps`
   int starts = 8;          // rollouts per optimiser step (fewer when the memory cap needs it)
