@@ -74,6 +74,22 @@ TEST(Certify, ChangeReadingMonotoneNetIsProvedForXphyAndSaysItIsThePersistentDer
   }
 }
 
+TEST(Certify, StreamingNetIsProvedForEveryLstmState) {
+  NetSpec spec = test::small_spec(2, 8, 5, 6, 5, false);
+  spec.monotone = true;
+  spec.streaming = true;
+  const NetModel model("racer-s", spec, sign_projected(spec, 19));
+  for (HistoryClaim claim : {HistoryClaim::kAny, HistoryClaim::kBox}) {
+    CertifyOptions o = quick();
+    o.history = claim;
+    const CertifyReport rep = certify(model, o);
+    ASSERT_EQ(rep.verdicts.size(), 6u);
+    EXPECT_TRUE(rep.all_proved());
+    EXPECT_EQ(rep.boxes, 1u);
+    EXPECT_NE(rep.claim.find("every LSTM state"), std::string::npos) << rep.claim;
+  }
+}
+
 TEST(Certify, OvrvVerdictsAreExact) {
   OvrvParams p;
   p.k1 = 0.08;

@@ -113,6 +113,34 @@ INSTANTIATE_TEST_SUITE_P(AllLayouts, NetBoundsSoundness,
                                            Case{2, true, HistoryClaim::kBox, 4, true}, Case{2, true, HistoryClaim::kBox, 1, true}),
                          [](const ::testing::TestParamInfo<Case>& p) { return case_name(p.param); });
 
+// A streaming net's carried state has read an unbounded stream: its bounds must hold for the
+// acceleration after streams far longer than its warm-up window (saturating weights, wild
+// histories), where a window's |c_t| <= t would not.
+TEST(NetBounds, StreamingBoundsHoldForStatesOfLongStreams) {
+  std::mt19937_64 rng(77);
+  auto u = [&](double lo, double hi) { return std::uniform_real_distribution<double>(lo, hi)(rng); };
+  NetSpec spec = test::small_spec(2, 6, 3, 5, 4, false);
+  spec.monotone = true;
+  spec.streaming = true;
+  for (int net = 0; net < 3; ++net) {
+    NetWeights w = test::random_weights(spec, 300 + static_cast<unsigned>(net), 2.5);
+    for (auto& l : w.lstm) l.b.segment(spec.hidden, spec.hidden).array() += 4.0;  // forget gates near 1: c grows
+    for (HistoryClaim claim : {HistoryClaim::kAny, HistoryClaim::kBox}) {
+      NetBounder bounder(spec, w, claim, kRoot);
+      const NetDerivativeBounds b = bounder.bounds(kRoot);
+      for (int stream = 0; stream < 20; ++stream) {
+        std::vector<CfState> rows(400);
+        for (auto& r : rows) r = {u(kRoot.lo[0], kRoot.hi[0]), u(kRoot.lo[1], kRoot.hi[1]), 0};
+        for (auto& r : rows) r.vl = r.v + u(kRoot.lo[2], kRoot.hi[2]);
+        NetSpec whole = spec;
+        whole.seq_len = static_cast<int>(rows.size()) - 1;  // every row before the last
+        const double a = test::reference_head(spec, w, test::reference_lstm(whole, w, rows), rows.back());
+        ASSERT_TRUE(b.a.contains(a)) << a << " outside [" << b.a.lo << ", " << b.a.hi << "]";
+      }
+    }
+  }
+}
+
 // Tighter claims give tighter (never looser) history bounds: kBox is at least as tight as kAny.
 TEST(NetBounds, BoxHistoryIsNoLooserThanAnyHistory) {
   const NetSpec spec = test::small_spec(2, 6, 4, 5, 4, true);

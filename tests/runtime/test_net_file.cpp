@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 
 #include "common/error.h"
+#include "models/net_monotone.h"
 #include "runtime/model_file.h"
 #include "runtime/net_model.h"
 #include "runtime/net_test_util.h"
@@ -174,6 +175,38 @@ TEST(NetFile, ValidDocumentLoads) {
   const LoadedModel m = model_from_json(valid_doc(), "valid.json");
   EXPECT_EQ(m.model->kind(), "racer");
   EXPECT_EQ(m.model->history_length(), 4);
+}
+
+TEST(NetFile, StreamingNetsSayTheyStreamAndOthersStayAsTheyWere) {
+  NetSpec spec = small_spec(1, 4, 3, 2, 2, false);
+  spec.monotone = true;
+  NetWeights w = random_weights(spec, 6);
+  project_monotone(w);
+  const json window = model_to_json(NetModel("racer-m", spec, w), json::object());
+  EXPECT_FALSE(window["params"]["spec"].contains("streaming"));  // older readers see the same file
+  spec.streaming = true;
+  json stream = model_to_json(NetModel("racer-s", spec, w), json::object());
+  EXPECT_EQ(stream["params"]["spec"]["streaming"], true);
+  const LoadedModel m = model_from_json(stream, "s.json");
+  EXPECT_EQ(m.model->kind(), "racer-s");
+  EXPECT_TRUE(m.model->recurrent());
+  auto error = [](const json& doc) -> std::string {
+    try {
+      model_from_json(doc, "s.json");
+    } catch (const InputError& e) {
+      return e.what();
+    }
+    return "(no error)";
+  };
+  json no_flag = stream;
+  no_flag["params"]["spec"].erase("streaming");  // a racer-s file that does not stream
+  EXPECT_NE(error(no_flag).find("spec.streaming"), std::string::npos) << error(no_flag);
+  json relabelled = stream;
+  relabelled["kind"] = "racer-m";  // a streaming net under another kind's name
+  EXPECT_NE(error(relabelled).find("only kind 'racer-s'"), std::string::npos) << error(relabelled);
+  json bad = stream;
+  bad["params"]["spec"]["streaming"] = "yes";
+  EXPECT_NE(error(bad).find("spec.streaming"), std::string::npos) << error(bad);
 }
 
 // Every truncation and a few thousand random byte edits of a valid file: each either loads or is

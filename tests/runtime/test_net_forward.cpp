@@ -59,7 +59,7 @@ double sig(double x) { return 1.0 / (1.0 + std::exp(-x)); }
 
 TEST(NetForward, TinyNetworkByHand) {
   const Tiny tiny(true);
-  const NetModel model("nn", tiny.spec, tiny.w);
+  const NetModel model("nn", tiny.spec, tiny.w, NetPrecision::kDouble);
   const std::vector<CfState> history{{30, 12, 13}, {28, 14, 13}};
 
   // By hand, step by step (net_spec.h). z-scored rows [s, v, vl, r]:
@@ -96,7 +96,7 @@ TEST(NetForward, TinyNetworkByHand) {
 TEST(NetForward, TinyPastOnlyNetworkMatchesPyTorch) {
   // Past-only: three states; the LSTM reads the first two, X_phy the third (same PyTorch script).
   const Tiny tiny(false);
-  const NetModel model("racer-past", tiny.spec, tiny.w);
+  const NetModel model("racer-past", tiny.spec, tiny.w, NetPrecision::kDouble);
   ASSERT_EQ(model.history_length(), 3);
   const std::vector<CfState> history{{30, 12, 13}, {28, 14, 13}, {26, 15, 12}};
   EXPECT_NEAR(model.acceleration(history), 1.253925779889415, 1e-14);
@@ -109,7 +109,7 @@ TEST(NetForward, MatchesReferenceImplementation) {
     if (layout == 2) project_monotone(w);           // only racer-mi reads changes, and it is monotone
     NetSpec model_spec = spec;
     model_spec.monotone = layout == 2;
-    const NetModel model(layout == 2 ? "racer-mi" : "racer", model_spec, w);
+    const NetModel model(layout == 2 ? "racer-mi" : "racer", model_spec, w, NetPrecision::kDouble);
     const std::size_t hl = static_cast<std::size_t>(model.history_length());
     for (unsigned trial = 0; trial < 20; ++trial) {
       const std::vector<CfState> win = random_states(hl, 100 + trial);
@@ -122,7 +122,7 @@ TEST(NetForward, BatchEqualsSingleAcrossBlocks) {
   // 300 vehicles spans several internal blocks, including a partial last one.
   const NetSpec spec = small_spec(2, 16, 10, 8, 8, true);
   const NetWeights w = random_weights(spec, 5, 2.0);
-  const NetModel model("nn", spec, w);
+  const NetModel model("nn", spec, w, NetPrecision::kDouble);
   const std::size_t n = 300, hl = static_cast<std::size_t>(model.history_length());
   const std::vector<CfState> histories = random_states(n * hl, 9);
   std::vector<double> batch(n);
@@ -143,7 +143,7 @@ TEST(NetForward, BatchEqualsSingleAcrossBlocks) {
 TEST(NetForward, PastOnlyWindowSeesCurrentStateOnlyThroughXphy) {
   const NetSpec spec = small_spec(2, 5, 4, 3, 3, false);
   NetWeights w = random_weights(spec, 21, 1.5);
-  const NetModel model("racer-past", spec, w);
+  const NetModel model("racer-past", spec, w, NetPrecision::kDouble);
   ASSERT_EQ(model.history_length(), spec.seq_len + 1);
 
   std::vector<CfState> win = random_states(5, 3);
@@ -158,7 +158,7 @@ TEST(NetForward, PastOnlyWindowSeesCurrentStateOnlyThroughXphy) {
 
   // With the physical branch switched off, the current row has no path to the output at all...
   w.phy_W.setZero();
-  const NetModel blind("racer-past", spec, w);
+  const NetModel blind("racer-past", spec, w, NetPrecision::kDouble);
   EXPECT_EQ(blind.acceleration(changed), blind.acceleration(win));
   // ... while the oldest row does (the LSTM reads it).
   std::vector<CfState> older = win;
@@ -168,14 +168,14 @@ TEST(NetForward, PastOnlyWindowSeesCurrentStateOnlyThroughXphy) {
   // In the paper's layout the LSTM reads the current row, so the same change is visible.
   NetSpec sees = spec;
   sees.seq_sees_current = true;
-  const NetModel seeing("racer", sees, w);
+  const NetModel seeing("racer", sees, w, NetPrecision::kDouble);
   const std::vector<CfState> last4(win.begin() + 1, win.end()), last4c(changed.begin() + 1, changed.end());
   EXPECT_GT(std::abs(seeing.acceleration(last4c) - seeing.acceleration(last4)), 1e-6);
 }
 
 TEST(NetForward, RejectsWrongHistorySizes) {
   const NetSpec spec = small_spec(1, 4, 3, 2, 2, true);
-  const NetModel model("nn", spec, random_weights(spec, 1));
+  const NetModel model("nn", spec, random_weights(spec, 1), NetPrecision::kDouble);
   const std::vector<CfState> two = random_states(2, 1), seven = random_states(7, 1);
   EXPECT_THROW((void)model.acceleration(two), std::invalid_argument);
   std::vector<double> out(2);
@@ -185,7 +185,7 @@ TEST(NetForward, RejectsWrongHistorySizes) {
 TEST(NetForward, NonFiniteInputGivesNonFiniteOutputWithoutThrowing) {
   // The SUMO controller's NaN guard relies on a NaN reaching the output rather than an exception.
   const NetSpec spec = small_spec(1, 4, 3, 2, 2, true);
-  const NetModel model("nn", spec, random_weights(spec, 1));
+  const NetModel model("nn", spec, random_weights(spec, 1), NetPrecision::kDouble);
   std::vector<CfState> win = random_states(3, 2);
   win[1].v = std::nan("");
   EXPECT_TRUE(std::isnan(model.acceleration(win)));
@@ -209,7 +209,7 @@ TEST(NetForward, NonFiniteInputGivesNonFiniteOutputWithoutThrowing) {
 
 TEST(NetForward, ConcurrentCallsAgreeWithSerial) {
   const NetSpec spec = small_spec(2, 12, 6, 8, 8, true);
-  const NetModel model("nn", spec, random_weights(spec, 8));
+  const NetModel model("nn", spec, random_weights(spec, 8), NetPrecision::kDouble);
   const std::size_t n = 200, hl = static_cast<std::size_t>(model.history_length());
   const std::vector<CfState> histories = random_states(n * hl, 4);
   std::vector<double> serial(n);
@@ -226,7 +226,7 @@ TEST(NetForward, ConcurrentCallsAgreeWithSerial) {
 TEST(NetForward, CloneAndAccessors) {
   const NetSpec spec = small_spec(2, 3, 4, 2, 2, false);
   const NetWeights w = random_weights(spec, 2);
-  const NetModel model("racer-past", spec, w);
+  const NetModel model("racer-past", spec, w, NetPrecision::kDouble);
   const auto copy = model.clone();
   EXPECT_EQ(copy->kind(), "racer-past");
   EXPECT_EQ(copy->history_length(), 5);
@@ -241,7 +241,7 @@ TEST(NetForward, ConstructorValidatesShapesAndKind) {
   const NetWeights good = random_weights(spec, 2);
   auto message = [&](const std::string& kind, const NetSpec& s, const NetWeights& w) -> std::string {
     try {
-      NetModel m(kind, s, w);
+      NetModel m(kind, s, w, NetPrecision::kDouble);
     } catch (const InputError& e) {
       return e.what();
     }

@@ -97,7 +97,7 @@ TEST(NetMonotone, OnThePatternTheAccelerationIsMonotoneInTheCurrentStateForAnyHi
     for (unsigned seed = 10; seed < 14; ++seed) {
       NetWeights w = random_weights(spec, seed, scale);
       project_monotone(w);
-      const NetModel model("racer-m", spec, w);
+      const NetModel model("racer-m", spec, w, NetPrecision::kDouble);
       const Probe p = probe(model, seed + 100);
       EXPECT_EQ(p.wrong_sign, 0) << "seed " << seed << " scale " << scale << ": " << p.wrong_sign << " of "
                                  << p.checked << " state changes moved a the wrong way";
@@ -111,7 +111,7 @@ TEST(NetMonotone, OffThePatternTheSameProbeFindsWrongSigns) {
   spec.monotone = false;
   int wrong = 0;
   for (unsigned seed = 10; seed < 14; ++seed) {
-    const NetModel model("racer-past", spec, random_weights(spec, seed, 3.0));
+    const NetModel model("racer-past", spec, random_weights(spec, seed, 3.0), NetPrecision::kDouble);
     wrong += probe(model, seed + 100).wrong_sign;
   }
   EXPECT_GT(wrong, 0);
@@ -131,7 +131,7 @@ TEST(NetMonotone, ChangeReadingNetIsMonotoneInEveryPersistentChangeOfState) {
     for (unsigned seed = 30; seed < 34; ++seed) {
       NetWeights w = random_weights(spec, seed, scale);
       project_monotone(w);
-      const NetModel model("racer-mi", spec, w);
+      const NetModel model("racer-mi", spec, w, NetPrecision::kDouble);
       const Probe p = probe(model, seed + 200, /*persistent=*/true);
       EXPECT_EQ(p.wrong_sign, 0) << "seed " << seed << " scale " << scale << ": " << p.wrong_sign << " of "
                                  << p.checked << " persistent state changes moved a the wrong way";

@@ -53,7 +53,7 @@ TEST(RolloutLoss, TheTapeRolloutIsTheEvaluatorsClosedLoop) {
     }
     NetWeights w = weights_for(spec, 11);
     if (layout == 2) project_monotone(w);
-    const NetModel model(layout == 0 ? "nn" : layout == 1 ? "racer-past" : "racer-mi", spec, w);
+    const NetModel model(layout == 0 ? "nn" : layout == 1 ? "racer-past" : "racer-mi", spec, w, NetPrecision::kDouble);
     const std::vector<std::size_t> starts{20, 133, 400};
     const int K = 60;
     const RolloutTrajectory sim = rollout_trajectory(spec, w, set, starts, K);
@@ -81,7 +81,7 @@ TEST(RolloutLoss, TheSpeedClampMatchesTheEvaluatorToo) {
   const NetSpec spec = spec_for(false);
   NetWeights w = weights_for(spec, 4);
   w.out_b(0) = -6.0;
-  const NetModel model("racer-past", spec, w);
+  const NetModel model("racer-past", spec, w, NetPrecision::kDouble);
   const std::vector<std::size_t> starts{30, 200};
   const int K = 60;  // 6 s: 15 m/s is gone after about 2.5 s
   const RolloutTrajectory sim = rollout_trajectory(spec, w, set, starts, K);

@@ -392,6 +392,10 @@ CertifyReport certify_net(const NetModel& net, const CertifyOptions& o, Clock::t
     rep.claim += "; this network's LSTM reads the changes between window rows, so 'phy' is also the "
                  "derivative w.r.t. a persistent change of state (every row moved alike, history of changes fixed)";
   }
+  if (net.spec().streaming) {
+    rep.claim += "; this network streams (its LSTM state is carried from step to step and reads only past "
+                 "states), so 'every history' is every LSTM state: any last-layer h with |h| <= 1";
+  }
   const auto derivs = requested_derivatives(o.derivatives);
   // The root box's bounds first: what they already prove needs no counterexample search (a net
   // rational by construction is then certified in milliseconds). The history bounds are computed
@@ -543,7 +547,10 @@ CertifyReport certify(const CarFollowingModel& model, const CertifyOptions& o) {
   const auto t0 = Clock::now();
   if (const auto* net = dynamic_cast<const NetModel*>(&model)) {
     check_options(o);
-    return certify_net(*net, o, t0);
+    // The finite differences that confirm a counterexample need the double reference: fp32 rounding
+    // (~1e-7 m/s^2) over a 1e-3 step would put ~1e-4 of noise into the derivative.
+    const NetModel reference(net->kind(), net->spec(), net->weights(), NetPrecision::kDouble);
+    return certify_net(reference, o, t0);
   }
   if (const auto* ovrv = dynamic_cast<const OvrvModel*>(&model)) {
     check_options(o);

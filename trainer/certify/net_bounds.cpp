@@ -97,7 +97,8 @@ NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryCl
 
   // History: interval LSTM steps from h = c = 0, every layer-0 input either unbounded (kAny) or a
   // row of the box (kBox), each step intersected with the generic bounds |h| <= 1, |c_t| <= t.
-  const int steps = spec_.seq_sees_current ? spec_.seq_len - 1 : spec_.seq_len;
+  // (None for a streaming net: its state is bounded by |h| <= 1 alone, below.)
+  const int steps = spec_.streaming ? 0 : spec_.seq_sees_current ? spec_.seq_len - 1 : spec_.seq_len;
   std::vector<Interval> x0(NetSpec::kSeqFeatures, Interval{-INFINITY, INFINITY});
   if (claim == HistoryClaim::kBox) {
     // A change-reading LSTM reads, at every history step, the change between two rows of the box.
@@ -205,9 +206,13 @@ NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryCl
     for (std::size_t l = 1; l <= layers; ++l) X_[l].resize(H_, 4);
   } else {
     // Past-only: the sequence branch never sees the current state; its output is one interval.
+    // A streaming net's carried state has read an unbounded stream (its c has no bound), so for
+    // it, under either claim, the last layer's h is anything in [-1, 1]^H (h = o tanh(c)).
     iv::IMat hl, pre;
     hl.resize(H_, 1);
-    for (std::size_t k = 0; k < H; ++k) set(hl, static_cast<Eigen::Index>(k), 0, h[layers - 1][k]);
+    for (std::size_t k = 0; k < H; ++k) {
+      set(hl, static_cast<Eigen::Index>(k), 0, spec_.streaming ? Interval{-1, 1} : h[layers - 1][k]);
+    }
     mm_(w_.seq_W, abs_seq_W_, hl, &w_.seq_b, pre);
     zs_const_.resize(D_, 1);
     iv::tanh(pre.lo.col(0), pre.hi.col(0), zs_const_.lo.col(0), zs_const_.hi.col(0));

@@ -14,6 +14,8 @@
 // layer come from L - 1 history steps, so they lie in [-1, 1]^H x [-(L-1), L-1]^H, with zero
 // tangent. Past-only (seq_sees_current == false), the LSTM reads the L rows before the current one
 // and never the current state: its output is an interval after L steps and has zero tangent.
+// A streaming net (NetSpec.streaming, past-only) carries its LSTM state over an unbounded stream, so
+// "every history" is every state: the last layer's h anywhere in [-1, 1]^H, whatever the claim.
 // The history steps are propagated once per run (not per box): kAny with an unbounded layer-0
 // input (gates then span their whole range; upper layers still tighten), kBox with every row in the
 // claim box, both intersected with the generic bounds at every step. kBox also carries symbolic

@@ -5,6 +5,7 @@
 // In the spirit of SUMO's MSCFModel_* family: one small class per model.
 #include <memory>
 #include <span>
+#include <stdexcept>
 #include <string>
 
 #include <nlohmann/json.hpp>
@@ -39,6 +40,40 @@ class CarFollowingModel {
     const std::size_t h = static_cast<std::size_t>(history_length());
     for (std::size_t i = 0; i < out.size(); ++i) out[i] = acceleration(histories.subspan(i * h, h));
   }
+
+  // Recurrent models (the streaming network, kind "racer-s") carry a state per vehicle from one
+  // step to the next instead of re-reading a window: the acceleration at a step depends on the
+  // vehicle's current state and on its recurrent state, which summarises every earlier state the
+  // vehicle was stepped through. The caller keeps one state per vehicle (recurrent_size() doubles,
+  // opaque) and drives it with three batched calls; each vehicle's results depend only on its own
+  // inputs and state, bit for bit:
+  //   start_states(windows, states): each vehicle's state from its window of history_length()
+  //     states (laid out as acceleration_batch reads them), i.e. the warm-up: the state after
+  //     reading the window's rows before its last (current) one;
+  //   step_accelerations(current, states, out): the accelerations at each vehicle's current state
+  //     from its state, which it only reads; right after start_states this is exactly
+  //     acceleration_batch of the same windows;
+  //   advance_states(current, states): moves each state past its vehicle's current state, which is
+  //     what the next step's step_accelerations reads.
+  // Advancing is a call of its own because only the next step needs it: a caller may run it while
+  // the simulation moves on (the SUMO controller does). Models without a state (recurrent_size()
+  // == 0) throw std::logic_error from these.
+  virtual std::size_t recurrent_size() const { return 0; }
+  bool recurrent() const { return recurrent_size() > 0; }
+  virtual void start_states(std::span<const CfState> /*windows*/, std::span<double* const> /*states*/) const {
+    throw std::logic_error(kind() + " has no recurrent state");
+  }
+  virtual void step_accelerations(std::span<const CfState> /*current*/, std::span<const double* const> /*states*/,
+                                  std::span<double> /*out*/) const {
+    throw std::logic_error(kind() + " has no recurrent state");
+  }
+  virtual void advance_states(std::span<const CfState> /*current*/, std::span<double* const> /*states*/) const {
+    throw std::logic_error(kind() + " has no recurrent state");
+  }
+
+  // How many threads one batched call may use (models that split their vehicles across threads do;
+  // 1, the default, keeps every call on the calling thread).
+  virtual void set_threads(int /*threads*/) {}
 
   // Model parameters (or weights) as stored in the model file's "params" object.
   virtual nlohmann::json params_json() const = 0;

@@ -43,6 +43,14 @@ struct NetSpec {
   // The LSTM reads the changes between consecutive rows instead of the rows (see above). Implies
   // seq_sees_current (the last change ends at the current row).
   bool seq_increments = false;
+  // Streaming ("racer-s"): the LSTM carries its state from one simulation step to the next, one LSTM
+  // step per vehicle and step, instead of re-reading a window. It reads only past states,
+  // h_t = LSTM(h_{t-1}, x_{t-1}), and the current state x_t enters only through the monotone X_phy
+  // path, so the sign pattern makes a rational in the current state for ANY LSTM state. Requires
+  // monotone and the past-only level layout. The window of history_length() = seq_len + 1 rows is
+  // the warm-up: from a zero state the LSTM reads its first seq_len rows, so on one window the
+  // network is exactly racer-m's function (see CarFollowingModel's recurrent calls).
+  bool streaming = false;
   // z-score statistics fitted on the train split: seq features [s, v, vl, r], phy features [v, s, r]
   std::array<double, 4> seq_mean{0, 0, 0, 0}, seq_std{1, 1, 1, 1};
   std::array<double, 3> phy_mean{0, 0, 0}, phy_std{1, 1, 1};

@@ -144,6 +144,8 @@ json net_params_to_json(const NetSpec& spec, const NetWeights& weights) {
                     {"seq_input", spec.seq_increments ? "increments" : "levels"},
                     {"history_length", spec.history_length()},  // informative; derived on load
                     {"normalisation", std::move(norm)}};
+  // Written only for streaming nets, so the files of every other kind stay as they were.
+  if (spec.streaming) spec_json["streaming"] = true;
   json lstm = json::array();
   for (const auto& layer : weights.lstm) {
     lstm.push_back({{"W_ih", matrix_to_json(layer.W_ih)},
@@ -184,6 +186,11 @@ NetSpec net_spec_from_json(const json& params, const JsonFields& f) {
     const json& in = s.at("seq_input");
     if (!in.is_string() || (in != "levels" && in != "increments")) sf.fail("seq_input", "must be \"levels\" or \"increments\"");
     spec.seq_increments = in == "increments";  // its rule on seq_sees_current: validate_net
+  }
+  // Optional: files written before racer-s existed do not stream.
+  if (s.contains("streaming")) {
+    if (!s.at("streaming").is_boolean()) sf.fail("streaming", "must be true or false");
+    spec.streaming = s.at("streaming").get<bool>();  // its rules on the layout: validate_net
   }
   // history_length is written for readers of the file; if present it must agree with the spec.
   if (s.contains("history_length")) {
@@ -261,6 +268,11 @@ void validate_net(const NetSpec& spec, const NetWeights& weights, const JsonFiel
     }
   }
 
+  if (spec.streaming && (spec.seq_sees_current || spec.seq_increments || !spec.monotone)) {
+    sf.fail("streaming", "requires seq_sees_current == false, seq_input \"levels\" and monotone == true (the carried "
+                         "LSTM state must read only past levels, and the current state only the monotone X_phy path)");
+  }
+
   const JsonFields wf = where.child("weights");
   const Eigen::Index H = spec.hidden, D = spec.dense, M = spec.merge;
   if (weights.lstm.size() != static_cast<std::size_t>(spec.layers)) {
@@ -294,13 +306,18 @@ void validate_net(const NetSpec& spec, const NetWeights& weights, const JsonFiel
 
 void check_net_kind(const std::string& kind, const NetSpec& spec, const JsonFields& where) {
   // The kind's name promises a window layout and a guarantee; a file claiming otherwise is mislabelled.
-  if ((kind == "racer-past" || kind == "racer-m") && spec.seq_sees_current) {
+  if ((kind == "racer-past" || kind == "racer-m" || kind == "racer-s") && spec.seq_sees_current) {
     where.fail("spec.seq_sees_current", "must be false for kind '" + kind + "' (past-only window)");
   }
-  const bool monotone_kind = kind == "racer-m" || kind == "racer-mi";
+  const bool monotone_kind = kind == "racer-m" || kind == "racer-mi" || kind == "racer-s";
   if (monotone_kind && !spec.monotone) where.fail("spec.monotone", "must be true for kind '" + kind + "'");
   if (!monotone_kind && spec.monotone) {
-    where.fail("spec.monotone", "is true, which only kinds 'racer-m' and 'racer-mi' may be (the file says '" + kind + "')");
+    where.fail("spec.monotone",
+               "is true, which only kinds 'racer-m', 'racer-mi' and 'racer-s' may be (the file says '" + kind + "')");
+  }
+  if (kind == "racer-s" && !spec.streaming) where.fail("spec.streaming", "must be true for kind 'racer-s'");
+  if (kind != "racer-s" && spec.streaming) {
+    where.fail("spec.streaming", "is true, which only kind 'racer-s' may be (the file says '" + kind + "')");
   }
   if (kind == "racer-mi" && !spec.seq_increments) where.fail("spec.seq_input", "must be \"increments\" for kind 'racer-mi'");
   if (kind != "racer-mi" && spec.seq_increments) {

@@ -1,23 +1,61 @@
 // The learned network's forward pass, batched over vehicles: vehicles are the columns of every
-// activation matrix, so one LSTM step of one layer for a whole block of vehicles is a single GEMM
+// activation matrix, so one LSTM step of one layer for a block of vehicles is one product
 //   z = [W_ih W_hh] * [x_t; h_{t-1}] + b        (4H x n)
-// followed by element-wise gates. Vehicles are processed in blocks of kBlock columns so the gate
-// matrices stay in L2 cache for large batches (SUMO calls this with ~1000 vehicles per step).
+// followed by the gates. Vehicles are processed in blocks of kBlock columns, so a block's
+// activations stay in L2 cache (SUMO calls this with ~1000 vehicles per step), and blocks are what
+// the worker pool splits.
+//
+// Two implementations of the same function: the fp32 kernels (runtime/net_kernels.h, the default)
+// and the double reference below them, written with plain Eigen, against which the tests hold the
+// trainer's network (1e-12) and the fp32 path (1e-5 m/s^2).
 #include "runtime/net_model.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <cstring>
 #include <stdexcept>
 
 #include "common/error.h"
+#include "runtime/net_kernels.h"
 
 namespace racer {
 namespace {
 
-// Columns per block: large enough for efficient GEMMs, small enough that the 4H x kBlock gate
-// matrix (256 KB at H = 64) stays in L2. bench_runtime at 2x64, N = 1000: 32..256 are within 5% of
-// each other, a single block of 1024 is 40% slower.
-constexpr Eigen::Index kBlock = 128;
+// Vehicles per block. bench_runtime at 2x64, N = 1000 (fp32): 32..128 are within a few per cent of
+// each other; a block's activations must stay in L2.
+constexpr std::size_t kBlock = 64;
+// A call is split over the pool only when it has at least this many multiply-adds (~2 MFLOP, some
+// 15 us on one core): below that, waking a thread costs a visible share of the call.
+constexpr double kParallelWork = 1e6;
+
+// ---------------------------------------------------------------------------------------------
+// The inputs, the same for both precisions.
+
+// z-scored layer-0 LSTM input read by the step that reads window row `row` (levels), or the change
+// row[1] - row[0] (spec.seq_increments).
+std::array<double, 4> lstm_input(const NetSpec& spec, const CfState* row) {
+  const std::array<double, 4>&mean = spec.lstm_in_mean(), &sd = spec.lstm_in_std();
+  const CfState& st = spec.seq_increments ? row[1] : row[0];
+  std::array<double, 4> f{st.s, st.v, st.vl, st.r()};
+  if (spec.seq_increments) {
+    f[0] -= row[0].s;
+    f[1] -= row[0].v;
+    f[2] -= row[0].vl;
+    f[3] -= row[0].r();
+  }
+  for (std::size_t k = 0; k < 4; ++k) f[k] = (f[k] - mean[k]) / sd[k];
+  return f;
+}
+
+// z-scored X_phy = (v, s, r) of the current state.
+std::array<double, 3> phy_input(const NetSpec& spec, const CfState& st) {
+  return {(st.v - spec.phy_mean[0]) / spec.phy_std[0], (st.s - spec.phy_mean[1]) / spec.phy_std[1],
+          (st.r() - spec.phy_mean[2]) / spec.phy_std[2]};
+}
+
+// ---------------------------------------------------------------------------------------------
+// The double reference.
 
 using MatRef = Eigen::Ref<Eigen::MatrixXd>;
 
@@ -25,15 +63,21 @@ using MatRef = Eigen::Ref<Eigen::MatrixXd>;
 // gives the correct limit 0.
 void sigmoid_inplace(MatRef x) { x.array() = (1.0 + (-x.array()).exp()).inverse(); }
 
-// tanh(x) = 2 sigma(2x) - 1, through the vectorised exp: Eigen 3.4 has no vectorised double tanh,
-// and scalar std::tanh for the cell state alone made the 2x64, N = 1000 pass 35% slower
-// (bench_runtime: 29.7 vs 21.9 ms). The absolute error is a few ulp of 1 (<= ~4e-16), far below the
-// 1e-12 agreement with the trainer's network; both limits are exact (+-inf -> +-1).
+// tanh(x) = 2 sigma(2x) - 1, through the vectorised exp: Eigen 3.4 has no vectorised double tanh.
+// The absolute error is a few ulp of 1 (<= ~4e-16), far below the 1e-12 agreement with the
+// trainer's network; both limits are exact (+-inf -> +-1).
 void tanh_inplace(MatRef x) { x.array() = 2.0 / (1.0 + (-2.0 * x.array()).exp()) - 1.0; }
 
-// Per-thread scratch, sized for one model's dimensions and one block of vehicles; reused across
-// calls, so steady-state calls do not allocate. thread_local makes concurrent const calls safe.
-struct Scratch {
+// The weights as the double path reads them (the model's members).
+struct DoubleNet {
+  const NetSpec& spec;
+  const NetWeights& w;
+  const std::vector<Eigen::MatrixXd>& w_cat;  // [W_ih W_hh], g rows scaled by 2
+  const std::vector<Eigen::VectorXd>& b;
+};
+
+// Per-thread scratch for one block of vehicles; reused across calls.
+struct DoubleScratch {
   std::vector<Eigen::MatrixXd> u;  // per layer: [x_t; h_{t-1}] ((input + H) x kBlock)
   std::vector<Eigen::MatrixXd> c;  // per layer: cell state (H x kBlock)
   Eigen::MatrixXd z;               // gates (4H x kBlock)
@@ -46,36 +90,274 @@ struct Scratch {
     if (m.rows() != rows || m.cols() != cols) m.resize(rows, cols);
   }
   void prepare(const NetSpec& spec) {
-    const Eigen::Index H = spec.hidden;
+    const Eigen::Index H = spec.hidden, B = kBlock;
     u.resize(static_cast<std::size_t>(spec.layers));
     c.resize(static_cast<std::size_t>(spec.layers));
     for (std::size_t l = 0; l < u.size(); ++l) {
-      fit(u[l], (l == 0 ? NetSpec::kSeqFeatures : H) + H, kBlock);
-      fit(c[l], H, kBlock);
+      fit(u[l], (l == 0 ? NetSpec::kSeqFeatures : H) + H, B);
+      fit(c[l], H, B);
     }
-    fit(z, 4 * H, kBlock);
-    fit(phy_in, NetSpec::kPhyFeatures, kBlock);
-    fit(cat, 2 * Eigen::Index{spec.dense}, kBlock);
-    fit(merged, spec.merge, kBlock);
-    fit(out, 1, kBlock);
+    fit(z, 4 * H, B);
+    fit(phy_in, NetSpec::kPhyFeatures, B);
+    fit(cat, 2 * Eigen::Index{spec.dense}, B);
+    fit(merged, spec.merge, B);
+    fit(out, 1, B);
   }
 };
 
-Scratch& thread_scratch(const NetSpec& spec) {
-  thread_local Scratch scratch;
+DoubleScratch& double_scratch(const NetSpec& spec) {
+  thread_local DoubleScratch scratch;
   scratch.prepare(spec);
   return scratch;
 }
 
+// One LSTM step of layer l for n vehicles: reads u[l] = [x; h_prev] and c[l], writes h into u[l]'s
+// h rows (read by its next step) and into the input rows of the layer above.
+void double_lstm_step(const DoubleNet& net, std::size_t l, Eigen::Index n, DoubleScratch& w) {
+  const Eigen::Index H = net.spec.hidden;
+  // Gate rows i, f, g, o (net_spec.h); the g rows arrive pre-scaled by 2 (see the constructor),
+  // so one contiguous sigmoid pass serves all four gates: tanh(g) = 2 sigma(2g) - 1.
+  auto z = w.z.leftCols(n);
+  z.noalias() = net.w_cat[l] * w.u[l].leftCols(n);
+  z.colwise() += net.b[l];
+  sigmoid_inplace(z);
+  const auto i = z.middleRows(0, H).array(), f = z.middleRows(H, H).array(), g2 = z.middleRows(2 * H, H).array(),
+             o = z.middleRows(3 * H, H).array();
+  auto c = w.c[l].leftCols(n).array();
+  c = f * c + i * (2.0 * g2 - 1.0);
+  auto h = w.u[l].bottomRows(H).leftCols(n);
+  h.array() = o * (2.0 / (1.0 + (-2.0 * c).exp()) - 1.0);
+  if (l + 1 < w.u.size()) w.u[l + 1].topRows(H).leftCols(n) = h;
+}
+
+// The LSTM over the first seq_len steps of each vehicle's window, from a zero state. On return
+// u[l]'s h rows and c[l] hold every layer's final state.
+void double_lstm_window(const DoubleNet& net, const CfState* block, std::size_t window, Eigen::Index n,
+                        DoubleScratch& w) {
+  const Eigen::Index H = net.spec.hidden;
+  for (std::size_t l = 0; l < w.u.size(); ++l) {
+    w.u[l].bottomRows(H).leftCols(n).setZero();  // h_0 = 0
+    w.c[l].leftCols(n).setZero();                // c_0 = 0
+  }
+  // The LSTM reads window rows 0..L-1 in both level layouts: with seq_sees_current the window is
+  // those L rows (the current state last); past-only windows have L + 1 rows and row L, the
+  // current state, reaches the network only through X_phy. A change-reading LSTM reads row t+1 -
+  // row t of an L + 1 row window.
+  for (int t = 0; t < net.spec.seq_len; ++t) {
+    auto x = w.u[0].topRows(NetSpec::kSeqFeatures);
+    for (Eigen::Index j = 0; j < n; ++j) {
+      const auto f = lstm_input(net.spec, block + static_cast<std::size_t>(j) * window + static_cast<std::size_t>(t));
+      for (int k = 0; k < 4; ++k) x(k, j) = f[static_cast<std::size_t>(k)];
+    }
+    for (std::size_t l = 0; l < w.u.size(); ++l) double_lstm_step(net, l, n, w);
+  }
+}
+
+// The dense head on the last layer's h (H x n) and w.phy_in: out[j] = a of vehicle j.
+void double_head(const DoubleNet& net, const Eigen::Ref<const Eigen::MatrixXd>& h_last, Eigen::Index n,
+                 DoubleScratch& w, double* out) {
+  const Eigen::Index D = net.spec.dense;
+  auto cat = w.cat.leftCols(n);
+  // Sequence branch: dense tanh on the last layer's final hidden state.
+  cat.topRows(D).noalias() = net.w.seq_W * h_last;
+  cat.topRows(D).colwise() += net.w.seq_b;
+  // Physical branch: the current state as z-scored (v, s, r).
+  cat.bottomRows(D).noalias() = net.w.phy_W * w.phy_in.leftCols(n);
+  cat.bottomRows(D).colwise() += net.w.phy_b;
+  tanh_inplace(cat);
+  auto merged = w.merged.leftCols(n);
+  merged.noalias() = net.w.merge_W * cat;
+  merged.colwise() += net.w.merge_b;
+  tanh_inplace(merged);
+  auto a = w.out.leftCols(n);
+  a.noalias() = net.w.out_W * merged;
+  a.array() += net.w.out_b(0);
+  for (Eigen::Index j = 0; j < n; ++j) out[j] = a(0, j);
+}
+
+void double_phy_in(const NetSpec& spec, const CfState* current, std::size_t stride, Eigen::Index n, DoubleScratch& w) {
+  for (Eigen::Index j = 0; j < n; ++j) {
+    const auto p = phy_input(spec, current[static_cast<std::size_t>(j) * stride]);
+    for (int k = 0; k < 3; ++k) w.phy_in(k, j) = p[static_cast<std::size_t>(k)];
+  }
+}
+
 }  // namespace
 
+// ---------------------------------------------------------------------------------------------
+// The fp32 path.
+
+struct NetModel::FloatNet {
+  int layers = 0, H = 0, Hp = 0, D = 0, Dp = 0, Mp = 0;
+  std::vector<int> in, K;  // per layer: input rows, and input + h rows of its U matrix
+  std::vector<kernels::PackedLstm> lstm;
+  kernels::PackedDense seq, phy, merge, out;
+
+  FloatNet(const NetSpec& spec, const NetWeights& w)
+      : layers(spec.layers), H(spec.hidden), Hp(kernels::padded(spec.hidden)), D(spec.dense),
+        Dp(kernels::padded(spec.dense)), Mp(kernels::padded(spec.merge)) {
+    for (int l = 0; l < layers; ++l) {
+      const auto& lw = w.lstm[static_cast<std::size_t>(l)];
+      const int input = l == 0 ? NetSpec::kSeqFeatures : H;
+      in.push_back(l == 0 ? NetSpec::kSeqFeatures : Hp);
+      K.push_back(in.back() + Hp);
+      kernels::InputMap map;
+      map.input_rows = K.back();
+      for (int c = 0; c < input; ++c) map.input_row.push_back(c);      // x (h of the layer below)
+      for (int c = 0; c < H; ++c) map.input_row.push_back(in.back() + c);  // h_prev
+      Eigen::MatrixXd cat(4 * Eigen::Index{H}, input + H);
+      cat << lw.W_ih, lw.W_hh;
+      lstm.emplace_back(cat, lw.b, H, map);
+    }
+    seq = kernels::PackedDense(w.seq_W, w.seq_b, kernels::identity_map(H, Hp), true);
+    phy = kernels::PackedDense(w.phy_W, w.phy_b, kernels::identity_map(NetSpec::kPhyFeatures, NetSpec::kPhyFeatures), true);
+    // cat = [seq branch (Dp rows, D used); phy branch (Dp rows, D used)]
+    kernels::InputMap merge_map;
+    merge_map.input_rows = 2 * Dp;
+    for (int c = 0; c < D; ++c) merge_map.input_row.push_back(c);
+    for (int c = 0; c < D; ++c) merge_map.input_row.push_back(Dp + c);
+    merge = kernels::PackedDense(w.merge_W, w.merge_b, merge_map, true);
+    out = kernels::PackedDense(w.out_W, w.out_b, kernels::identity_map(spec.merge, Mp), false);
+  }
+};
+
+namespace {
+
+using kernels::FloatBuffer;
+
+// Per-thread fp32 scratch for one block; zero-initialised on allocation, and the kernels write
+// exact zeros into every padded row, so padding never holds garbage.
+struct FloatScratch {
+  std::vector<FloatBuffer> u[2];  // per layer, ping-pong: [x_t; h_{t-1}] (K_l x kBlock)
+  std::vector<FloatBuffer> c;     // per layer: Hp x kBlock
+  FloatBuffer phy_in;             // 3 x kBlock
+  FloatBuffer cat;                // 2 Dp x kBlock
+  FloatBuffer merged;             // Mp x kBlock
+  FloatBuffer out;                // P x kBlock (row 0 used)
+
+  static void fit(FloatBuffer& b, std::size_t size) {
+    if (b.size() != size) b.assign(size, 0.0f);
+  }
+  template <class Net>
+  void prepare(const Net& f) {
+    const auto L = static_cast<std::size_t>(f.layers);
+    for (auto& p : u) p.resize(L);
+    c.resize(L);
+    for (std::size_t l = 0; l < L; ++l) {
+      for (auto& p : u) fit(p[l], static_cast<std::size_t>(f.K[l]) * kBlock);
+      fit(c[l], static_cast<std::size_t>(f.Hp) * kBlock);
+    }
+    fit(phy_in, NetSpec::kPhyFeatures * kBlock);
+    fit(cat, static_cast<std::size_t>(2 * f.Dp) * kBlock);
+    fit(merged, static_cast<std::size_t>(f.Mp) * kBlock);
+    fit(out, static_cast<std::size_t>(kernels::packet_size()) * kBlock);
+  }
+};
+
+template <class Net>
+FloatScratch& float_scratch(const Net& f) {
+  thread_local FloatScratch scratch;
+  scratch.prepare(f);
+  return scratch;
+}
+
+// The LSTM over the first seq_len rows of each window from a zero state; returns which ping-pong
+// buffer holds every layer's final h (c is in w.c).
+template <class Net>
+int float_lstm_window(const Net& f, const NetSpec& spec, const CfState* block, std::size_t window, int n,
+                      FloatScratch& w) {
+  const std::size_t layers = static_cast<std::size_t>(f.layers);
+  for (std::size_t l = 0; l < layers; ++l) {
+    std::fill_n(w.c[l].data(), static_cast<std::size_t>(f.Hp) * static_cast<std::size_t>(n), 0.0f);
+    float* u = w.u[0][l].data();
+    for (int j = 0; j < n; ++j) std::fill_n(u + j * f.K[l] + f.in[l], f.Hp, 0.0f);  // h_0 = 0
+  }
+  const int L = spec.seq_len;
+  for (int t = 0; t < L; ++t) {
+    const int cur = t & 1, nxt = cur ^ 1;
+    float* x = w.u[cur][0].data();
+    for (int j = 0; j < n; ++j) {
+      const auto in = lstm_input(spec, block + static_cast<std::size_t>(j) * window + static_cast<std::size_t>(t));
+      for (int k = 0; k < 4; ++k) x[j * f.K[0] + k] = static_cast<float>(in[static_cast<std::size_t>(k)]);
+    }
+    // Layer l reads [x; h_prev] from buffer cur and writes h as its next step's h_prev (buffer
+    // nxt) and as the input of the layer above at this step (buffer cur).
+    for (std::size_t l = 0; l < layers; ++l) {
+      float* up = l + 1 < layers ? w.u[cur][l + 1].data() : nullptr;
+      f.lstm[l].step(n, w.u[cur][l].data(), f.K[l], w.c[l].data(), f.Hp, w.u[nxt][l].data() + f.in[l], f.K[l], up,
+                     up ? f.K[l + 1] : 0);
+    }
+  }
+  return L & 1;
+}
+
+void float_phy_in(const NetSpec& spec, const CfState* current, std::size_t stride, int n, FloatScratch& w) {
+  for (int j = 0; j < n; ++j) {
+    const auto p = phy_input(spec, current[static_cast<std::size_t>(j) * stride]);
+    for (int k = 0; k < 3; ++k) w.phy_in[static_cast<std::size_t>(j * 3 + k)] = static_cast<float>(p[static_cast<std::size_t>(k)]);
+  }
+}
+
+// The dense head on h (Hp x n, ld ldh) and w.phy_in.
+template <class Net>
+void float_head(const Net& f, const float* h, int ldh, int n, FloatScratch& w, double* out) {
+  f.seq.apply(n, h, ldh, w.cat.data(), 2 * f.Dp);
+  f.phy.apply(n, w.phy_in.data(), NetSpec::kPhyFeatures, w.cat.data() + f.Dp, 2 * f.Dp);
+  f.merge.apply(n, w.cat.data(), 2 * f.Dp, w.merged.data(), f.Mp);
+  const int P = kernels::packet_size();
+  f.out.apply(n, w.merged.data(), f.Mp, w.out.data(), P);
+  for (int j = 0; j < n; ++j) out[j] = static_cast<double>(w.out[static_cast<std::size_t>(j * P)]);
+}
+
+// A vehicle's recurrent state (per layer h then c, H doubles each) <-> a scratch column.
+void gather(const double* src, int H, int Hp, float* dst) {
+  for (int k = 0; k < H; ++k) dst[k] = static_cast<float>(src[k]);
+  std::fill(dst + H, dst + Hp, 0.0f);
+}
+void scatter(const float* src, int H, double* dst) {
+  for (int k = 0; k < H; ++k) dst[k] = static_cast<double>(src[k]);
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------
+
+NetModel::BlockRunner& NetModel::BlockRunner::operator=(const BlockRunner& other) {
+  if (this != &other) set_threads(other.threads_);
+  return *this;
+}
+
+void NetModel::BlockRunner::set_threads(int threads) {
+  if (threads < 1) throw std::invalid_argument("NetModel::set_threads: threads must be >= 1");
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (threads != threads_) pool_.reset();  // started again, with the new size, when a call needs it
+  threads_ = threads;
+}
+
+void NetModel::BlockRunner::run(std::size_t total, std::size_t block, double work,
+                                const std::function<void(std::size_t, std::size_t)>& job) const {
+  auto serial = [&](std::size_t lo, std::size_t hi) {
+    for (std::size_t first = lo; first < hi; first += block) job(first, std::min(block, hi - first));
+  };
+  const auto parts = static_cast<std::size_t>(threads_);
+  if (parts < 2 || total <= block || work < kParallelWork) return serial(0, total);
+  std::unique_lock<std::mutex> lock(mutex_, std::try_to_lock);
+  if (!lock.owns_lock()) return serial(0, total);  // another call holds the pool: stay on this thread
+  if (!pool_) pool_ = std::make_unique<WorkerPool>(threads_);
+  // Contiguous, nearly equal parts (one per thread), each in blocks.
+  pool_->run([&](int p) {
+    const auto part = static_cast<std::size_t>(p);
+    serial(total * part / parts, total * (part + 1) / parts);
+  });
+}
+
 const std::vector<std::string>& NetModel::kinds() {
-  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi"};
+  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi", "racer-s"};
   return k;
 }
 
-NetModel::NetModel(std::string kind, NetSpec spec, NetWeights weights)
-    : kind_(std::move(kind)), spec_(spec), weights_(std::move(weights)) {
+NetModel::NetModel(std::string kind, NetSpec spec, NetWeights weights, NetPrecision precision)
+    : kind_(std::move(kind)), spec_(spec), weights_(std::move(weights)), precision_(precision) {
   const JsonFields where{"network '" + kind_ + "'", ""};
   const auto& k = kinds();
   if (std::find(k.begin(), k.end(), kind_) == k.end()) {
@@ -85,6 +367,10 @@ NetModel::NetModel(std::string kind, NetSpec spec, NetWeights weights)
   }
   check_net_kind(kind_, spec_, where);
   validate_net(spec_, weights_, where);
+  if (precision_ == NetPrecision::kFloat) {
+    float_ = std::make_shared<const FloatNet>(spec_, weights_);
+    return;
+  }
   const Eigen::Index H = spec_.hidden;
   lstm_w_cat_.reserve(weights_.lstm.size());
   lstm_b_.reserve(weights_.lstm.size());
@@ -101,6 +387,22 @@ NetModel::NetModel(std::string kind, NetSpec spec, NetWeights weights)
   }
 }
 
+void NetModel::set_threads(int threads) { runner_.set_threads(threads); }
+
+template <class Job>
+void NetModel::for_blocks(std::size_t total, double work_per_vehicle, const Job& job) const {
+  runner_.run(total, kBlock, work_per_vehicle * static_cast<double>(total),
+              [&](std::size_t first, std::size_t n) { job(first, static_cast<int>(n)); });
+}
+
+NetModel::MultiplyAdds NetModel::multiply_adds() const {
+  const double H = spec_.hidden, D = spec_.dense, M = spec_.merge;
+  double lstm = 0;
+  for (int l = 0; l < spec_.layers; ++l) lstm += 4 * H * ((l == 0 ? NetSpec::kSeqFeatures : H) + H);
+  const double head = D * H + D * NetSpec::kPhyFeatures + M * 2 * D + M;
+  return {spec_.seq_len * lstm + head, head, lstm};
+}
+
 double NetModel::acceleration(std::span<const CfState> history) const {
   double out = 0.0;
   acceleration_batch(history, std::span<double>(&out, 1));
@@ -114,89 +416,166 @@ void NetModel::acceleration_batch(std::span<const CfState> histories, std::span<
                                 " states for " + std::to_string(out.size()) + " vehicles, expected " +
                                 std::to_string(window) + " per vehicle");
   }
-  Scratch& w = thread_scratch(spec_);
-  const Eigen::Index H = spec_.hidden, D = spec_.dense;
-  const int L = spec_.seq_len;
-  const std::size_t layers = weights_.lstm.size();
-  const std::size_t total = out.size();
-
-  for (std::size_t first = 0; first < total; first += static_cast<std::size_t>(kBlock)) {
-    const Eigen::Index n = static_cast<Eigen::Index>(std::min<std::size_t>(kBlock, total - first));
+  for_blocks(out.size(), multiply_adds().window, [&](std::size_t first, int n) {
     const CfState* block = histories.data() + first * window;
-    for (std::size_t l = 0; l < layers; ++l) {
-      w.u[l].bottomRows(H).leftCols(n).setZero();  // h_0 = 0
-      w.c[l].leftCols(n).setZero();                // c_0 = 0
+    if (float_) {
+      const FloatNet& f = *float_;
+      FloatScratch& w = float_scratch(f);
+      const int fin = float_lstm_window(f, spec_, block, window, n, w);
+      const auto last = static_cast<std::size_t>(f.layers - 1);
+      float_phy_in(spec_, block + window - 1, window, n, w);
+      float_head(f, w.u[fin][last].data() + f.in[last], f.K[last], n, w, out.data() + first);
+      return;
     }
-    // The LSTM reads window rows 0..L-1 in both level layouts: with seq_sees_current the window is
-    // those L rows (the current state last); past-only windows have L + 1 rows and row L, the
-    // current state, reaches the network only through X_phy below. A change-reading LSTM
-    // (seq_increments) reads row t+1 - row t of an L + 1 row window.
-    const bool changes = spec_.seq_increments;
-    const std::array<double, 4>&in_mean = spec_.lstm_in_mean(), &in_std = spec_.lstm_in_std();
-    for (int t = 0; t < L; ++t) {
-      auto x = w.u[0].topRows(NetSpec::kSeqFeatures);
-      for (Eigen::Index j = 0; j < n; ++j) {
-        const CfState* row = block + static_cast<std::size_t>(j) * window + static_cast<std::size_t>(t);
-        const CfState& st = changes ? row[1] : row[0];
-        double f[4] = {st.s, st.v, st.vl, st.r()};
-        if (changes) {
-          f[0] -= row[0].s;
-          f[1] -= row[0].v;
-          f[2] -= row[0].vl;
-          f[3] -= row[0].r();
+    const DoubleNet net{spec_, weights_, lstm_w_cat_, lstm_b_};
+    DoubleScratch& w = double_scratch(spec_);
+    double_lstm_window(net, block, window, n, w);
+    double_phy_in(spec_, block + window - 1, window, n, w);
+    double_head(net, w.u.back().bottomRows(spec_.hidden).leftCols(n), n, w, out.data() + first);
+  });
+}
+
+// ---------------------------------------------------------------------------------------------
+// Streaming: the state of a vehicle is [h_0, c_0, h_1, c_1, ...], H doubles each.
+
+std::size_t NetModel::recurrent_size() const {
+  return spec_.streaming ? 2 * static_cast<std::size_t>(spec_.layers) * static_cast<std::size_t>(spec_.hidden) : 0;
+}
+
+void NetModel::check_streaming(const char* call) const {
+  if (!spec_.streaming) throw std::logic_error("NetModel::" + std::string(call) + ": kind '" + kind_ + "' does not stream");
+}
+
+void NetModel::start_states(std::span<const CfState> windows, std::span<double* const> states) const {
+  check_streaming("start_states");
+  const std::size_t window = static_cast<std::size_t>(history_length());
+  if (windows.size() != states.size() * window) {
+    throw std::invalid_argument("NetModel::start_states: " + std::to_string(windows.size()) + " states for " +
+                                std::to_string(states.size()) + " vehicles, expected " + std::to_string(window) +
+                                " per vehicle");
+  }
+  const auto H = static_cast<std::size_t>(spec_.hidden);
+  const auto layers = static_cast<std::size_t>(spec_.layers);
+  for_blocks(states.size(), multiply_adds().window, [&](std::size_t first, int n) {
+    const CfState* block = windows.data() + first * window;
+    if (float_) {
+      const FloatNet& f = *float_;
+      FloatScratch& w = float_scratch(f);
+      const int fin = float_lstm_window(f, spec_, block, window, n, w);
+      for (int j = 0; j < n; ++j) {
+        double* st = states[first + static_cast<std::size_t>(j)];
+        for (std::size_t l = 0; l < layers; ++l) {
+          scatter(w.u[fin][l].data() + j * f.K[l] + f.in[l], f.H, st + 2 * l * H);
+          scatter(w.c[l].data() + j * f.Hp, f.H, st + (2 * l + 1) * H);
         }
-        for (int k = 0; k < 4; ++k) x(k, j) = (f[k] - in_mean[static_cast<std::size_t>(k)]) / in_std[static_cast<std::size_t>(k)];
+      }
+      return;
+    }
+    const DoubleNet net{spec_, weights_, lstm_w_cat_, lstm_b_};
+    DoubleScratch& w = double_scratch(spec_);
+    double_lstm_window(net, block, window, n, w);
+    const auto Hi = static_cast<Eigen::Index>(H);
+    for (int j = 0; j < n; ++j) {
+      double* st = states[first + static_cast<std::size_t>(j)];
+      for (std::size_t l = 0; l < layers; ++l) {
+        Eigen::Map<Eigen::VectorXd>(st + 2 * l * H, Hi) = w.u[l].bottomRows(Hi).col(j);
+        Eigen::Map<Eigen::VectorXd>(st + (2 * l + 1) * H, Hi) = w.c[l].col(j);
+      }
+    }
+  });
+}
+
+void NetModel::step_accelerations(std::span<const CfState> current, std::span<const double* const> states,
+                                  std::span<double> out) const {
+  check_streaming("step_accelerations");
+  if (current.size() != out.size() || states.size() != out.size()) {
+    throw std::invalid_argument("NetModel::step_accelerations: " + std::to_string(current.size()) + " states, " +
+                                std::to_string(states.size()) + " recurrent states for " + std::to_string(out.size()) +
+                                " vehicles");
+  }
+  const auto H = static_cast<std::size_t>(spec_.hidden);
+  const std::size_t h_last = 2 * (static_cast<std::size_t>(spec_.layers) - 1) * H;  // the last layer's h
+  for_blocks(out.size(), multiply_adds().step, [&](std::size_t first, int n) {
+    if (float_) {
+      const FloatNet& f = *float_;
+      FloatScratch& w = float_scratch(f);
+      float* h = w.u[0].back().data();  // Hp rows per vehicle, ld Hp (only the head reads it)
+      for (int j = 0; j < n; ++j) gather(states[first + static_cast<std::size_t>(j)] + h_last, f.H, f.Hp, h + j * f.Hp);
+      float_phy_in(spec_, current.data() + first, 1, n, w);
+      float_head(f, h, f.Hp, n, w, out.data() + first);
+      return;
+    }
+    const DoubleNet net{spec_, weights_, lstm_w_cat_, lstm_b_};
+    DoubleScratch& w = double_scratch(spec_);
+    const auto Hi = static_cast<Eigen::Index>(H);
+    auto h = w.u.back().bottomRows(Hi).leftCols(n);
+    for (int j = 0; j < n; ++j) h.col(j) = Eigen::Map<const Eigen::VectorXd>(states[first + static_cast<std::size_t>(j)] + h_last, Hi);
+    double_phy_in(spec_, current.data() + first, 1, n, w);
+    double_head(net, h, n, w, out.data() + first);
+  });
+}
+
+void NetModel::advance_states(std::span<const CfState> current, std::span<double* const> states) const {
+  check_streaming("advance_states");
+  if (current.size() != states.size()) {
+    throw std::invalid_argument("NetModel::advance_states: " + std::to_string(current.size()) + " states for " +
+                                std::to_string(states.size()) + " recurrent states");
+  }
+  const auto H = static_cast<std::size_t>(spec_.hidden);
+  const auto layers = static_cast<std::size_t>(spec_.layers);
+  for_blocks(states.size(), multiply_adds().advance, [&](std::size_t first, int n) {
+    if (float_) {
+      const FloatNet& f = *float_;
+      FloatScratch& w = float_scratch(f);
+      for (int j = 0; j < n; ++j) {
+        const double* st = states[first + static_cast<std::size_t>(j)];
+        for (std::size_t l = 0; l < layers; ++l) {
+          gather(st + 2 * l * H, f.H, f.Hp, w.u[0][l].data() + j * f.K[l] + f.in[l]);
+          gather(st + (2 * l + 1) * H, f.H, f.Hp, w.c[l].data() + j * f.Hp);
+        }
+        const auto in = lstm_input(spec_, &current[first + static_cast<std::size_t>(j)]);
+        for (int k = 0; k < 4; ++k) w.u[0][0][static_cast<std::size_t>(j * f.K[0] + k)] = static_cast<float>(in[static_cast<std::size_t>(k)]);
       }
       for (std::size_t l = 0; l < layers; ++l) {
-        // Gate rows i, f, g, o (net_spec.h); the g rows arrive pre-scaled by 2 (see the
-        // constructor), so one contiguous sigmoid pass serves all four gates:
-        // tanh(g) = 2 sigma(2g) - 1.
-        auto z = w.z.leftCols(n);
-        z.noalias() = lstm_w_cat_[l] * w.u[l].leftCols(n);
-        z.colwise() += lstm_b_[l];
-        sigmoid_inplace(z);
-        const auto i = z.middleRows(0, H).array(), f = z.middleRows(H, H).array(),
-                   g2 = z.middleRows(2 * H, H).array(), o = z.middleRows(3 * H, H).array();
-        auto c = w.c[l].leftCols(n).array();
-        c = f * c + i * (2.0 * g2 - 1.0);
-        // h = o * tanh(c), written to the layer's own h slot (read by its next step) ...
-        auto h = w.u[l].bottomRows(H).leftCols(n);
-        h.array() = o * (2.0 / (1.0 + (-2.0 * c).exp()) - 1.0);
-        // ... and copied as the input of the layer above at the same step.
-        if (l + 1 < layers) w.u[l + 1].topRows(H).leftCols(n) = h;
+        float* up = l + 1 < layers ? w.u[0][l + 1].data() : nullptr;
+        f.lstm[l].step(n, w.u[0][l].data(), f.K[l], w.c[l].data(), f.Hp, w.u[1][l].data() + f.in[l], f.K[l], up,
+                       up ? f.K[l + 1] : 0);
+      }
+      for (int j = 0; j < n; ++j) {
+        double* st = states[first + static_cast<std::size_t>(j)];
+        for (std::size_t l = 0; l < layers; ++l) {
+          scatter(w.u[1][l].data() + j * f.K[l] + f.in[l], f.H, st + 2 * l * H);
+          scatter(w.c[l].data() + j * f.Hp, f.H, st + (2 * l + 1) * H);
+        }
+      }
+      return;
+    }
+    const DoubleNet net{spec_, weights_, lstm_w_cat_, lstm_b_};
+    DoubleScratch& w = double_scratch(spec_);
+    const auto Hi = static_cast<Eigen::Index>(H);
+    for (int j = 0; j < n; ++j) {
+      const double* st = states[first + static_cast<std::size_t>(j)];
+      for (std::size_t l = 0; l < layers; ++l) {
+        w.u[l].bottomRows(Hi).col(j) = Eigen::Map<const Eigen::VectorXd>(st + 2 * l * H, Hi);
+        w.c[l].col(j) = Eigen::Map<const Eigen::VectorXd>(st + (2 * l + 1) * H, Hi);
+      }
+      const auto in = lstm_input(spec_, &current[first + static_cast<std::size_t>(j)]);
+      for (int k = 0; k < 4; ++k) w.u[0](k, j) = in[static_cast<std::size_t>(k)];
+    }
+    for (std::size_t l = 0; l < layers; ++l) double_lstm_step(net, l, n, w);
+    for (int j = 0; j < n; ++j) {
+      double* st = states[first + static_cast<std::size_t>(j)];
+      for (std::size_t l = 0; l < layers; ++l) {
+        Eigen::Map<Eigen::VectorXd>(st + 2 * l * H, Hi) = w.u[l].bottomRows(Hi).col(j);
+        Eigen::Map<Eigen::VectorXd>(st + (2 * l + 1) * H, Hi) = w.c[l].col(j);
       }
     }
-    auto cat = w.cat.leftCols(n);
-    // Sequence branch: dense tanh on the last layer's final hidden state.
-    cat.topRows(D).noalias() = weights_.seq_W * w.u[layers - 1].bottomRows(H).leftCols(n);
-    cat.topRows(D).colwise() += weights_.seq_b;
-    // Physical branch: the current state (the window's last row) as z-scored (v, s, r).
-    auto p = w.phy_in.leftCols(n);
-    for (Eigen::Index j = 0; j < n; ++j) {
-      const CfState& st = block[static_cast<std::size_t>(j) * window + window - 1];
-      p(0, j) = (st.v - spec_.phy_mean[0]) / spec_.phy_std[0];
-      p(1, j) = (st.s - spec_.phy_mean[1]) / spec_.phy_std[1];
-      p(2, j) = (st.r() - spec_.phy_mean[2]) / spec_.phy_std[2];
-    }
-    cat.bottomRows(D).noalias() = weights_.phy_W * p;
-    cat.bottomRows(D).colwise() += weights_.phy_b;
-    tanh_inplace(cat);
-    auto merged = w.merged.leftCols(n);
-    merged.noalias() = weights_.merge_W * cat;
-    merged.colwise() += weights_.merge_b;
-    tanh_inplace(merged);
-    auto a = w.out.leftCols(n);
-    a.noalias() = weights_.out_W * merged;
-    a.array() += weights_.out_b(0);
-    for (Eigen::Index j = 0; j < n; ++j) out[first + static_cast<std::size_t>(j)] = a(0, j);
-  }
+  });
 }
 
 nlohmann::json NetModel::params_json() const { return net_params_to_json(spec_, weights_); }
 
-std::unique_ptr<CarFollowingModel> NetModel::clone() const {
-  return std::make_unique<NetModel>(kind_, spec_, weights_);
-}
+std::unique_ptr<CarFollowingModel> NetModel::clone() const { return std::make_unique<NetModel>(*this); }
 
 std::unique_ptr<CarFollowingModel> NetModel::from_json(const std::string& kind, const nlohmann::json& params,
                                                        const JsonFields& f) {

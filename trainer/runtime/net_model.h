@@ -1,14 +1,22 @@
 #pragma once
-// Inference-only evaluation of the learned network (NN, PINN, RACER; architecture and weight layout
-// in models/net_spec.h). No autodiff: plain Eigen, batched over vehicles, for the offline evaluator
-// and the SUMO controller. The trainer's differentiable version (train/net_loss.*) computes the same
+// Inference-only evaluation of the learned network (NN, PINN, RACER, ...; architecture and weight
+// layout in models/net_spec.h). No autodiff: batched over vehicles, for the offline evaluator and
+// the SUMO controller. The trainer's differentiable version (train/net_loss.*) computes the same
 // function; the two are cross-checked, so every formula here follows net_spec.h literally.
+//
+// Two precisions. kFloat (the default, what model files load as) runs the fp32 kernels of
+// runtime/net_kernels.h with the weights packed once at construction: what makes a batched call
+// for a thousand SUMO vehicles cheap. kDouble is the plain-Eigen reference the tests hold both the
+// trainer and the fp32 path to (fp32 agrees with it within 1e-5 m/s^2 per call, tested).
 //
 // Thread safety: const member functions may be called concurrently from any number of threads, on
 // the same object or on different ones. The forward pass keeps its scratch buffers thread_local
-// (one set per thread, reused across calls), so steady-state calls do not allocate.
+// (one set per thread, reused across calls), so steady-state calls do not allocate. With
+// set_threads(T > 1) a call large enough to pay for it splits its vehicle blocks over a pool of T
+// threads (common/worker_pool.h); a call made while another holds the pool runs on its own thread.
 #include <functional>
 #include <memory>
+#include <mutex>
 #include <span>
 #include <string>
 #include <vector>
@@ -17,22 +25,26 @@
 #include <nlohmann/json.hpp>
 
 #include "common/json_fields.h"
+#include "common/worker_pool.h"
 #include "models/car_following_model.h"
 #include "models/net_spec.h"
 
 namespace racer {
+
+enum class NetPrecision { kFloat, kDouble };
 
 class NetModel final : public CarFollowingModel {
  public:
   // The kinds a network can be saved as; the kind records how it was trained (the architecture is
   // the same). "racer-past" is the past-only-window RACER variant and requires
   // spec.seq_sees_current == false; "racer-m" is past-only and monotone (models/net_monotone.h);
-  // "racer-mi" is monotone with a change-reading LSTM (spec.seq_increments, see net_spec.h).
-  static const std::vector<std::string>& kinds();  // {"nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi"}
+  // "racer-mi" is monotone with a change-reading LSTM (spec.seq_increments, see net_spec.h);
+  // "racer-s" is racer-m's network with its LSTM state carried from step to step (spec.streaming).
+  static const std::vector<std::string>& kinds();  // {"nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi", "racer-s"}
 
   // Validates the kind, the spec's sizes and every weight's shape (finite values, std > 0); throws
   // InputError naming the offending field on any mismatch.
-  NetModel(std::string kind, NetSpec spec, NetWeights weights);
+  NetModel(std::string kind, NetSpec spec, NetWeights weights, NetPrecision precision = NetPrecision::kFloat);
 
   std::string kind() const override { return kind_; }
   int history_length() const override { return spec_.history_length(); }
@@ -47,6 +59,18 @@ class NetModel final : public CarFollowingModel {
   // history_length() states (std::invalid_argument if the sizes disagree).
   void acceleration_batch(std::span<const CfState> histories, std::span<double> out) const override;
 
+  // Streaming kinds (spec.streaming) only; see CarFollowingModel. A vehicle's state is, per LSTM
+  // layer, h then c (hidden doubles each): recurrent_size() = 2 x layers x hidden.
+  std::size_t recurrent_size() const override;
+  void start_states(std::span<const CfState> windows, std::span<double* const> states) const override;
+  void step_accelerations(std::span<const CfState> current, std::span<const double* const> states,
+                          std::span<double> out) const override;
+  void advance_states(std::span<const CfState> current, std::span<double* const> states) const override;
+
+  void set_threads(int threads) override;  // >= 1
+  int threads() const { return runner_.threads(); }
+  NetPrecision precision() const { return precision_; }
+
   // {"spec": {layers, hidden, seq_len, dense, merge, seq_sees_current, normalisation: {...}},
   //  "weights": {lstm: [{W_ih, W_hh, b}...], seq_W, seq_b, phy_W, phy_b, merge_W, merge_b, out_W,
   //              out_b}}; every matrix (vectors too) is {"rows", "cols", "data": row-major}.
@@ -55,6 +79,14 @@ class NetModel final : public CarFollowingModel {
 
   const NetSpec& spec() const { return spec_; }
   const NetWeights& weights() const { return weights_; }
+
+  // The multiply-adds of one vehicle's evaluation (the matrix products, padding not counted): of a
+  // whole window (acceleration_batch), of one streaming step's acceleration and of its advance.
+  // What bench_runtime counts as 2 flops each.
+  struct MultiplyAdds {
+    double window = 0, step = 0, advance = 0;
+  };
+  MultiplyAdds multiply_adds() const;
 
   // Builds a model of `kind` from a file's "params" object, validating every field; errors name the
   // file and the field path (e.g. "params.weights.lstm[1].W_hh: expected 256x64, got 256x63").
@@ -66,13 +98,41 @@ class NetModel final : public CarFollowingModel {
       std::string kind);
 
  private:
+  // Splits a call's vehicle blocks over a lazily started worker pool. Copies share no pool (a copy
+  // starts its own with the same thread count), so the model stays copyable.
+  class BlockRunner {
+   public:
+    BlockRunner() = default;
+    BlockRunner(const BlockRunner& other) : threads_(other.threads_) {}
+    BlockRunner& operator=(const BlockRunner& other);
+    void set_threads(int threads);
+    int threads() const { return threads_; }
+    // Calls job(first, count) over [0, total) in blocks of `block` vehicles; on the pool when
+    // threads > 1, there is more than one block and the call's work (multiply-adds) pays for it.
+    void run(std::size_t total, std::size_t block, double work,
+             const std::function<void(std::size_t, std::size_t)>& job) const;
+
+   private:
+    int threads_ = 1;
+    mutable std::mutex mutex_;
+    mutable std::unique_ptr<WorkerPool> pool_;
+  };
+  struct FloatNet;  // the packed fp32 weights (net_model.cpp)
+
+  template <class Job>
+  void for_blocks(std::size_t total, double work_per_vehicle, const Job& job) const;
+  void check_streaming(const char* call) const;
+
   std::string kind_;
   NetSpec spec_;
   NetWeights weights_;
+  NetPrecision precision_;
   // Derived once from weights_ so that each LSTM step is one product: [W_ih W_hh] * [x; h_prev].
   // The cell-candidate (g) rows of both are scaled by 2 (exact), see net_model.cpp.
   std::vector<Eigen::MatrixXd> lstm_w_cat_;
   std::vector<Eigen::VectorXd> lstm_b_;
+  std::shared_ptr<const FloatNet> float_;  // kFloat only; immutable, so copies may share it
+  BlockRunner runner_;
 };
 
 // The size limits a loaded file must respect (ranges are inclusive). They bound memory and time
@@ -95,8 +155,9 @@ NetWeights net_weights_from_json(const nlohmann::json& params, const NetSpec& sp
 // For a monotone spec also the sign pattern of models/net_monotone.h.
 void validate_net(const NetSpec& spec, const NetWeights& weights, const JsonFields& where);
 
-// Throws InputError unless the spec fits what the kind promises: racer-past and racer-m read a
-// past-only window, racer-m and only racer-m is monotone.
+// Throws InputError unless the spec fits what the kind promises: racer-past, racer-m and racer-s
+// read a past-only window; racer-m, racer-mi and racer-s are monotone; racer-mi reads changes;
+// racer-s, and only racer-s, streams.
 void check_net_kind(const std::string& kind, const NetSpec& spec, const JsonFields& where);
 
 }  // namespace racer

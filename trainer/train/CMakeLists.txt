@@ -10,7 +10,6 @@ add_library(racer_train STATIC
   init.cpp
   adam.cpp
   windows.cpp
-  worker_pool.cpp
   trainer.cpp
   checkpoint.cpp
   progress.cpp

@@ -27,7 +27,7 @@
 #include "train/net_loss.h"
 #include "train/rng.h"
 #include "train/rollout_loss.h"
-#include "train/worker_pool.h"
+#include "common/worker_pool.h"
 
 namespace racer {
 

@@ -1,7 +1,8 @@
 #pragma once
 // A fixed set of threads that run the same job split into parts and wait for all of them. The
 // trainer splits each mini-batch into one contiguous part per thread and sums the parts'
-// gradients in part order afterwards, so a given thread count gives the same numbers on every run.
+// gradients in part order afterwards, so a given thread count gives the same numbers on every run;
+// the inference runtime (runtime/net_model.h) splits a batched call's vehicle blocks the same way.
 // Threads are started once (not per batch): a batch takes about a millisecond, thread start-up
 // would eat a visible share of that.
 #include <condition_variable>
@@ -37,6 +38,32 @@ class WorkerPool {
   std::uint64_t generation_ = 0;
   int pending_ = 0;
   bool quit_ = false;
+  std::exception_ptr error_;
+};
+
+// One background thread that runs one job at a time, for work that overlaps the caller's own: the
+// SUMO controller advances a streaming model's recurrent states while the simulation steps.
+// start(job) returns at once; wait() returns when the job has finished and rethrows what it threw.
+// The thread starts with the first job and is joined by the destructor (after the job in flight).
+class AsyncWorker {
+ public:
+  AsyncWorker() = default;
+  ~AsyncWorker();
+  AsyncWorker(const AsyncWorker&) = delete;
+  AsyncWorker& operator=(const AsyncWorker&) = delete;
+
+  void start(std::function<void()> job);  // waits for the previous job first
+  void wait();
+  bool pending() const { return pending_; }  // a job was started and not yet waited for
+
+ private:
+  void loop();
+
+  std::thread thread_;
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  std::function<void()> job_;
+  bool has_job_ = false, running_ = false, quit_ = false, pending_ = false;
   std::exception_ptr error_;
 };
 

@@ -1,4 +1,4 @@
-#include "train/worker_pool.h"
+#include "common/worker_pool.h"
 
 #include <stdexcept>
 
@@ -67,6 +67,65 @@ void WorkerPool::worker_loop(int part) {
       --pending_;
     }
     done_cv_.notify_one();
+  }
+}
+
+AsyncWorker::~AsyncWorker() {
+  if (!thread_.joinable()) return;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    quit_ = true;
+  }
+  cv_.notify_all();
+  thread_.join();
+}
+
+void AsyncWorker::start(std::function<void()> job) {
+  wait();
+  if (!thread_.joinable()) thread_ = std::thread([this] { loop(); });
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    job_ = std::move(job);
+    has_job_ = true;
+    pending_ = true;
+  }
+  cv_.notify_all();
+}
+
+void AsyncWorker::wait() {
+  if (!pending_) return;
+  std::unique_lock<std::mutex> lock(mutex_);
+  cv_.wait(lock, [this] { return !has_job_ && !running_; });
+  pending_ = false;
+  if (error_) {
+    std::exception_ptr e = error_;
+    error_ = nullptr;
+    std::rethrow_exception(e);
+  }
+}
+
+void AsyncWorker::loop() {
+  std::unique_lock<std::mutex> lock(mutex_);
+  for (;;) {
+    cv_.wait(lock, [this] { return quit_ || has_job_; });
+    if (has_job_) {
+      std::function<void()> job = std::move(job_);
+      has_job_ = false;
+      running_ = true;
+      lock.unlock();
+      std::exception_ptr err;
+      try {
+        job();
+      } catch (...) {
+        err = std::current_exception();
+      }
+      lock.lock();
+      running_ = false;
+      error_ = err;
+      cv_.notify_all();
+      continue;
+    }
+    if (quit_) return;
   }
 }
 
