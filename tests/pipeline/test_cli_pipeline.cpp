@@ -137,7 +137,9 @@ TEST_F(CliPipeline, LossOptionsAModelDoesNotReadAreRefusedNotIgnored) {
                         {{"--model", "nn", "--lambda", "0,0,0"}, "--lambda"},
                         {{"--model", "racer", "--alpha", "0.5"}, "--alpha"},
                         {{"--model", "racer-m", "--rdc-derivative", "total"}, "--rdc-derivative"},
-                        {{"--model", "racer-mi", "--rdc-derivative", "window"}, "--rdc-derivative"}};
+                        {{"--model", "racer-mi", "--rdc-derivative", "window"}, "--rdc-derivative"},
+                        {{"--model", "racer-m", "--stream-steps", "50"}, "--stream-steps"},
+                        {{"--model", "nn", "--stream-batch", "4"}, "--stream-steps"}};
   for (const Case& c : cases) {
     std::vector<std::string> args{"train", data.string(), "--out", (dir_ / "m.json").string()};
     args.insert(args.end(), c.args.begin(), c.args.end());

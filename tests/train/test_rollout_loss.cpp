@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <random>
 
 #include "data/dataset.h"
@@ -267,6 +268,201 @@ TEST(RolloutTraining, LowersTheRolloutErrorMoreThanOneStepTraining) {
   const double err_with = rollout_loss(with.spec, t.weights(a.params), with.set, starts, 20, Precision::kDouble, nullptr).spacing_mse;
   const double err_without = rollout_loss(with.spec, t.weights(b.params), with.set, starts, 20, Precision::kDouble, nullptr).spacing_mse;
   EXPECT_LT(err_with, err_without);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Streaming networks (racer-s): the carried state on the tape.
+
+NetSpec streaming_spec(int seq_len = 4) {
+  NetSpec spec = test::small_spec(2, 6, seq_len, 5, 4, false);
+  spec.monotone = true;
+  spec.streaming = true;
+  return spec;
+}
+
+NetWeights streaming_weights(const NetSpec& spec, std::uint64_t seed) {
+  NetWeights w = weights_for(spec, seed);
+  sign_initial_weights(w);
+  return w;
+}
+
+RolloutSet set_with_targets(const Trajectory& tr) {
+  RolloutSet set = set_from(tr, tr.size());
+  set.a = target_acceleration(tr, 1);
+  return set;
+}
+
+TEST(StreamLoss, TheTapeRolloutCarriesTheStateAsTheEvaluatorDoes) {
+  const Trajectory tr = test::ovrv_trajectory(600);
+  const RolloutSet set = set_from(tr, tr.size());
+  const std::vector<double> a_target = target_acceleration(tr, 1);
+  const NetSpec spec = streaming_spec();
+  const NetWeights w = streaming_weights(spec, 11);
+  const NetModel model("racer-s", spec, w, NetPrecision::kDouble);
+  const std::vector<std::size_t> starts{20, 133, 400};
+  const int K = 150;  // far longer than the warm-up window: the state is carried, not re-read
+  const RolloutTrajectory sim = rollout_trajectory(spec, w, set, starts, K);
+  ClosedLoopOptions o;
+  o.keep_trace = true;
+  o.min_warmup = spec.history_length();
+  for (std::size_t b = 0; b < starts.size(); ++b) {
+    const std::size_t lo = starts[b] + 1 - static_cast<std::size_t>(spec.history_length());
+    const ClosedLoopResult cl = closed_loop(model, tr, a_target, lo, starts[b] + K + 1, o);
+    for (int k = 0; k < K; ++k) {
+      const TraceRow& row = cl.trace[static_cast<std::size_t>(spec.history_length() + k)];
+      ASSERT_NEAR(sim.s(k, static_cast<Eigen::Index>(b)), row.s, 1e-9) << "start " << starts[b] << " step " << k;
+      ASSERT_NEAR(sim.v(k, static_cast<Eigen::Index>(b)), row.v, 1e-9) << "start " << starts[b] << " step " << k;
+    }
+  }
+}
+
+TEST(StreamLoss, IsTheMseOfTheRuntimesTeacherForcedStream) {
+  // The tape's teacher-forced stream predicts row i0 + j from the state that has read rows
+  // i0 - L .. i0 + j - 1, exactly as the runtime's RecurrentVehicle stepping through the true rows.
+  const Trajectory tr = test::ovrv_trajectory(500);
+  RolloutSet set = set_with_targets(tr);
+  const NetSpec spec = streaming_spec(5);
+  const NetWeights w = streaming_weights(spec, 3);
+  const NetModel model("racer-s", spec, w, NetPrecision::kDouble);
+  const std::vector<std::size_t> starts{5, 120, 300};
+  const int T = 150;
+  set.a[130] = std::numeric_limits<double>::quiet_NaN();  // an undefined target is not scored
+  const StreamTerms terms = stream_loss(spec, w, set, starts, T, Precision::kDouble, nullptr);
+  double sum = 0;
+  std::size_t rows = 0;
+  std::vector<CfState> states(tr.size());
+  for (std::size_t i = 0; i < tr.size(); ++i) states[i] = {tr.s[i], tr.v[i], tr.vl[i]};
+  const auto h = static_cast<std::size_t>(spec.history_length());
+  for (const std::size_t i0 : starts) {
+    RecurrentVehicle vehicle(model);
+    for (int j = 0; j < T; ++j) {
+      const std::size_t t = i0 + static_cast<std::size_t>(j);
+      const double a = vehicle.step(std::span<const CfState>(states.data() + t + 1 - h, h));
+      if (!std::isfinite(set.a[t])) continue;
+      sum += (a - set.a[t]) * (a - set.a[t]);
+      ++rows;
+    }
+  }
+  EXPECT_EQ(terms.rows, rows);
+  EXPECT_EQ(terms.rows, starts.size() * T - 2);  // row 130 lies in two streams
+  EXPECT_NEAR(terms.mse, sum / static_cast<double>(rows), 1e-12 * terms.mse);
+  // float agrees closely
+  const double f = stream_loss(spec, w, set, starts, T, Precision::kFloat, nullptr).mse;
+  EXPECT_NEAR(f, terms.mse, 1e-3 * terms.mse);
+}
+
+TEST(StreamLoss, GradientsMatchCentralDifferences) {
+  const Trajectory tr = test::ovrv_trajectory(300);
+  const RolloutSet set = set_with_targets(tr);
+  const NetSpec spec = streaming_spec(3);
+  NetWeights w = streaming_weights(spec, 5);
+  w.out_W *= 4.0;
+  w.phy_W *= 3.0;
+  const std::vector<std::size_t> starts{10, 77, 150, 200};
+  // Both streaming terms: the teacher-forced stream MSE and the closed-loop rollout's spacing MSE.
+  for (const bool closed_loop_term : {false, true}) {
+    auto loss = [&](const NetWeights& x, NetWeights* grad) {
+      return closed_loop_term ? rollout_loss(spec, x, set, starts, 40, Precision::kDouble, grad).spacing_mse
+                              : stream_loss(spec, x, set, starts, 60, Precision::kDouble, grad).mse;
+    };
+    NetWeights grad = zero_weights(spec);
+    ASSERT_GT(loss(w, &grad), 1e-8);
+    const Eigen::VectorXd flat = flatten(w), g = flatten(grad);
+    std::mt19937_64 rng(3);
+    std::uniform_int_distribution<Eigen::Index> pick(0, flat.size() - 1);
+    for (int trial = 0; trial < 40; ++trial) {
+      const Eigen::Index i = pick(rng);
+      const double h = 1e-6 * std::max(1.0, std::abs(flat(i)));
+      NetWeights wp = w, wm = w;
+      Eigen::VectorXd fp = flat, fm = flat;
+      fp(i) += h;
+      fm(i) -= h;
+      unflatten(fp, wp);
+      unflatten(fm, wm);
+      const double fd = (loss(wp, nullptr) - loss(wm, nullptr)) / (2 * h);
+      EXPECT_NEAR(g(i), fd, 1e-5 * std::max(1.0, std::abs(fd))) << "weight " << i << " closed loop " << closed_loop_term;
+    }
+  }
+}
+
+TEST(StreamLoss, RefusesStartsWithoutRoomAndWindowNets) {
+  const Trajectory tr = test::ovrv_trajectory(100);
+  const RolloutSet set = set_with_targets(tr);
+  const NetSpec spec = streaming_spec(4);
+  const NetWeights w = streaming_weights(spec, 1);
+  const std::vector<std::size_t> early{3}, late{61}, edge{4, 60};  // L = 4 warm-up rows, 40 rows
+  EXPECT_THROW(stream_loss(spec, w, set, early, 40, Precision::kDouble, nullptr), std::invalid_argument);
+  EXPECT_THROW(stream_loss(spec, w, set, late, 40, Precision::kDouble, nullptr), std::invalid_argument);
+  EXPECT_NO_THROW(stream_loss(spec, w, set, edge, 40, Precision::kDouble, nullptr));
+  NetSpec window = spec;
+  window.streaming = false;
+  EXPECT_THROW(stream_loss(window, w, set, edge, 40, Precision::kDouble, nullptr), std::invalid_argument);
+}
+
+struct StreamRun {
+  Trajectory tr = test::ovrv_trajectory(900);
+  NetSpec spec = streaming_spec();
+  TrainingData d;
+  RolloutSet train, val;
+  TrainConfig c;
+  StreamRun() {
+    spec.layers = 1;
+    d = prepare_training_data(tr, 0.1, spec, nullptr);
+    const SplitRows rows = chronological_split(tr.size());
+    train = set_with_targets(tr);
+    val = train;
+    auto cut = [](RolloutSet& s, std::size_t lo, std::size_t hi) {
+      for (auto* v : {&s.s, &s.v, &s.vl, &s.a}) *v = std::vector<double>(v->begin() + static_cast<std::ptrdiff_t>(lo), v->begin() + static_cast<std::ptrdiff_t>(hi));
+      s.a.back() = std::numeric_limits<double>::quiet_NaN();
+    };
+    cut(train, 0, rows.train_end);
+    cut(val, rows.train_end, rows.val_end);
+    c.max_epochs = 4;
+    c.patience = 100;
+    c.seed = 2;
+    c.threads = 2;
+    c.stream.steps = 60;
+    c.stream.starts = 4;
+    c.loss.kind = LossKind::kRacer;
+    c.loss.derivative = RdcDerivative::kWindow;
+    c.loss.mse_weight = 0.0;
+  }
+  TrainState run(const std::function<bool()>& stop = nullptr, TrainState* from = nullptr) const {
+    Trainer t(spec, c, d.train.batch, d.val.batch);
+    t.set_rollout_data(&train);
+    t.set_validation_rows(&val);
+    TrainState s = from != nullptr ? *from : t.initial_state();
+    t.run(s, stop, nullptr);
+    return s;
+  }
+};
+
+TEST(StreamTraining, LearnsOnStreamsValidatesOnOneAndResumesBitForBit) {
+  const StreamRun r;
+  const TrainState a = r.run();
+  ASSERT_EQ(a.history.size(), 4u);
+  EXPECT_LT(a.history.back().train.mse, a.history.front().train.mse);
+  EXPECT_LT(a.history.back().val.mse, a.history.front().val.mse);
+  // The validation loss is one teacher-forced stream through the validation rows.
+  Trainer t(r.spec, r.c, r.d.train.batch, r.d.val.batch);
+  t.set_rollout_data(&r.train);
+  t.set_validation_rows(&r.val);
+  const NetWeights w = t.weights(a.params);
+  const std::size_t start = static_cast<std::size_t>(r.spec.seq_len);
+  EXPECT_NEAR(a.history.back().val.mse,
+              stream_loss(r.spec, w, r.val, std::span(&start, 1), static_cast<int>(r.val.size() - start),
+                          r.c.loss.precision, nullptr).mse,
+              1e-12);
+  // The windows carry racer-m's penalties (reported), the MSE is the streams'.
+  for (const auto& rec : a.history) EXPECT_NEAR(rec.train.total, rec.train.mse + rec.train.rdc_v + rec.train.rdc_s + rec.train.rdc_r, 1e-9);
+  EXPECT_EQ(r.run().params, a.params);
+  int polls = 0;
+  TrainState stopped = r.run([&] { return ++polls >= 9; });
+  ASSERT_FALSE(stopped.finished);
+  const nlohmann::json id = {{"test", "stream"}};
+  TrainState resumed = checkpoint_from_json(nlohmann::json::parse(checkpoint_to_json(id, stopped).dump()), "ckpt", id,
+                                            stopped.params.size());
+  EXPECT_EQ(r.run(nullptr, &resumed).params, a.params);
 }
 
 }  // namespace

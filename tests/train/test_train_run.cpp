@@ -243,14 +243,54 @@ TEST_F(TrainRun, ChangeReadingMonotoneRacerIsRationalForEveryPersistentChange) {
     for (const char* k : {"viol_dv_pct", "viol_ds_pct", "viol_dr_pct"}) EXPECT_EQ(rdc[d][k], 0.0) << d << " " << k;
 }
 
+TEST_F(TrainRun, StreamingRacerLearnsOnStreamsAndIsRationalForAnyState) {
+  TrainRunOptions o = options("racer-s", "s.json", 3);
+  o.train.stream.steps = 50;
+  o.train.stream.starts = 4;
+  const TrainRunResult r = run_training(tr_, o);
+  const auto& t = r.meta["training"];
+  EXPECT_EQ(t["spec"]["streaming"], true);
+  EXPECT_EQ(t["spec"]["monotone"], true);
+  EXPECT_EQ(t["spec"]["seq_sees_current"], false);
+  EXPECT_EQ(t["stream"], nlohmann::json({{"steps", 50}, {"starts", 4}}));
+  EXPECT_EQ(t["loss"]["kind"], "racer");
+  EXPECT_EQ(t["loss"]["derivative"], "window");
+  // The validation loss is a stream's MSE: the streams' data term is what training lowers.
+  EXPECT_LT(r.state.history.back().train.mse, r.state.history.front().train.mse);
+  const LoadedModel m = load_model(o.out);
+  ASSERT_EQ(m.model->kind(), "racer-s");
+  EXPECT_TRUE(m.model->recurrent());
+  const auto& net = dynamic_cast<const NetModel&>(*m.model);
+  EXPECT_FALSE(monotone_violation(net.weights()).has_value());
+  // The recorded one-step error is the streamed (teacher-forced) one of the evaluator.
+  const SplitRows rows = chronological_split(tr_.size());
+  const NetModel reference("racer-s", net.spec(), net.weights(), NetPrecision::kDouble);
+  const std::vector<double> a = target_acceleration(tr_, 1);
+  EXPECT_NEAR(r.meta["metrics"]["onestep_accel_rmse_test"].get<double>(),
+              one_step_accel_rmse(reference, tr_, a, rows.val_end, rows.n, 1, net.history_length()), 1e-12);
+  for (const char* d : {"phy", "total"})
+    for (const char* k : {"viol_dv_pct", "viol_ds_pct", "viol_dr_pct"})
+      EXPECT_EQ(r.meta["metrics"]["rdc_test"][d][k], 0.0) << d << " " << k;
+  // A stream longer than the train rows is refused before any training.
+  o.train.stream.steps = 5000;
+  o.force = true;
+  try {
+    run_training(tr_, o);
+    FAIL() << "expected InputError";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.field(), "--stream-steps");
+  }
+}
+
 TEST_F(TrainRun, LevelReadingSpecsKeepTheIdentityOfOlderCheckpoints) {
   // A checkpoint resumes only if the run identity (with spec_to_json) is unchanged; racer-mi's
   // fields must not appear in other kinds' specs, or every older checkpoint would be refused.
   const TrainRunOptions o = options("nn", "nn_ident.json", 1);
   const TrainRunResult r = run_training(tr_, o);
   const auto& spec_json = r.meta["training"]["spec"];
-  for (const char* key : {"seq_input", "increment_mean", "increment_std"})
+  for (const char* key : {"seq_input", "increment_mean", "increment_std", "streaming"})
     EXPECT_FALSE(spec_json.contains(key)) << key;
+  EXPECT_FALSE(r.meta["training"].contains("stream"));
   EXPECT_TRUE(spec_json.contains("seq_mean"));
 }
 

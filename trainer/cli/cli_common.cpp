@@ -36,6 +36,15 @@ void add_rollout_options(CLI::App& app, RolloutConfig& rollout) {
       ->capture_default_str();
 }
 
+void add_stream_options(CLI::App& app, StreamConfig& stream) {
+  app.add_option("--stream-steps", stream.steps,
+                 "racer-s: rows per teacher-forced training stream (its LSTM state carried through\n"
+                 "them, back-propagated through time after a warm-up of --seq rows); 0 trains it on\n"
+                 "windows like racer-m")
+      ->capture_default_str();
+  app.add_option("--stream-batch", stream.starts, "racer-s: streams per optimiser step")->capture_default_str();
+}
+
 void add_data_options(CLI::App& app, DataOptions& opts) {
   app.add_option("data", opts.path,
                  "Trajectory CSV: time_s,lead_speed_mps,follower_speed_mps,spacing_m (10 Hz), a\n"

@@ -25,6 +25,8 @@ void add_data_options(CLI::App& app, DataOptions& opts);
 
 // The rollout-training options (train/rollout_loss.h), shared by train and compare.
 void add_rollout_options(CLI::App& app, RolloutConfig& rollout);
+// The streaming network's options (racer-s, train/rollout_loss.h StreamConfig), shared likewise.
+void add_stream_options(CLI::App& app, StreamConfig& stream);
 
 // Reads opts.path (any format) with the link of --link; a --link that is not a non-negative
 // integer is an InputError naming the option.

@@ -49,7 +49,7 @@ struct CompareOptions {
   OutputOptions output;
   std::string out_dir;
   std::string seeds = "0,1,2";
-  std::string models = "ovrv,nn,pinn,racer,racer-past,racer-m,racer-mi";
+  std::string models = "ovrv,nn,pinn,racer,racer-past,racer-m,racer-mi,racer-s";
   std::string ovrv_objective = "both";
   NetSpec arch;
   TrainConfig train;
@@ -90,11 +90,12 @@ std::vector<std::uint64_t> parse_seeds(const std::string& text) {
 }
 
 std::vector<std::string> parse_models(const std::string& text) {
-  static const std::vector<std::string> known{"ovrv", "nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi"};
+  static const std::vector<std::string> known{"ovrv", "nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi", "racer-s"};
   std::vector<std::string> models;
   for (const auto& m : split_list(text)) {
     if (std::find(known.begin(), known.end(), m) == known.end()) {
-      throw InputError("", 0, "--models", "unknown model '" + m + "' (choose from ovrv,nn,pinn,racer,racer-past,racer-m)");
+      throw InputError("", 0, "--models",
+                       "unknown model '" + m + "' (choose from ovrv,nn,pinn,racer,racer-past,racer-m,racer-mi,racer-s)");
     }
     if (std::find(models.begin(), models.end(), m) != models.end()) {
       throw InputError("", 0, "--models", "'" + m + "' is listed twice");
@@ -109,7 +110,7 @@ std::vector<std::string> parse_models(const std::string& text) {
 // What a compare folder's results depend on, apart from the lists of models and seeds. compare.*
 // are rewritten without --force only when this matches (see the footer of --help).
 json compare_identity(const Trajectory& d, const CompareOptions& o, int k) {
-  return {{"data_fingerprint", fingerprint(d)},
+  json id = {{"data_fingerprint", fingerprint(d)},
           {"rows", d.size()},
           {"accel_interval_s", k * d.dt},
           {"ovrv_objective", o.ovrv_objective},
@@ -127,6 +128,10 @@ json compare_identity(const Trajectory& d, const CompareOptions& o, int k) {
           {"rollout", to_json(o.train.rollout)},
           // certify is wall-clock bounded: a different budget can give different verdicts.
           {"certify_budget_s", o.certify_budget_s}};
+  // Only racer-s reads the stream settings: folders without it keep the identity they had.
+  const auto models = split_list(o.models);
+  if (std::find(models.begin(), models.end(), "racer-s") != models.end()) id["stream"] = to_json(o.train.stream);
+  return id;
 }
 
 // Why an existing net model file does not hold the run we would train ("" when it does).
@@ -167,6 +172,9 @@ std::string net_mismatch(const json& meta, const Trajectory& d, const TrainRunOp
     // Files from before rollout training existed were trained without it.
     const json rollout = t.contains("rollout") ? t.at("rollout") : json{{"steps", 0}};
     if (rollout != to_json(r.train.rollout)) return "its rollout-training settings differ";
+    if (r.model == "racer-s" && (!t.contains("stream") || t.at("stream") != to_json(r.train.stream))) {
+      return "its stream-training settings differ";
+    }
     if (!meta.contains("history") || !meta.at("history").is_array()) return "it has no training history";
   } catch (const json::exception& e) {
     return std::string("its metadata is not what racer-train train writes (") + e.what() + ")";
@@ -543,7 +551,7 @@ const Subcommand kCompare{
                      "Output folder: compare.md, compare.json, models/, traces/, rdc/ (see below)")
           ->required();
       app.add_option("--seeds", o->seeds, "Seeds of the learned models, comma separated")->capture_default_str();
-      app.add_option("--models", o->models, "Models to compare, comma separated, from ovrv,nn,pinn,racer,racer-past,racer-m,racer-mi")
+      app.add_option("--models", o->models, "Models to compare, comma separated, from ovrv,nn,pinn,racer,racer-past,racer-m,racer-mi,racer-s")
           ->capture_default_str();
       app.add_option("--ovrv-objective", o->ovrv_objective,
                      "OVRV calibration objective: accel (the paper's), trajectory, or both (one row each)")
@@ -560,6 +568,7 @@ const Subcommand kCompare{
       app.add_option("--lr", o->train.adam.lr, "Adam learning rate")->capture_default_str();
       app.add_option("--threads", o->train.threads, "Training threads per batch")->capture_default_str();
       add_rollout_options(app, o->train.rollout);
+      add_stream_options(app, o->train.stream);
       app.add_option("--certify-budget", o->certify_budget_s,
                      "Seconds of 'certify' per model over the default box, any history (0 = skip)")
           ->check(CLI::NonNegativeNumber)

@@ -1,4 +1,4 @@
-// racer-train train: learn NN, PINN, RACER or past-only RACER from one trajectory file.
+// racer-train train: learn one of the network kinds (NN, PINN, RACER, ..., racer-s) from one trajectory file.
 #include <csignal>
 #include <iostream>
 #include <memory>
@@ -30,7 +30,7 @@ struct TrainOptions {
   int progress_every = 10;
   // Which loss options were given on the command line (not left at their defaults): an option the
   // chosen model does not use is refused rather than silently ignored.
-  bool given_alpha = false, given_lambda = false, given_derivative = false;
+  bool given_alpha = false, given_lambda = false, given_derivative = false, given_stream = false;
 };
 
 // The loss options each model reads (train_run.cpp): --alpha only PINN; --lambda the RACER family;
@@ -40,17 +40,21 @@ void check_loss_options(const TrainOptions& o) {
   if (o.given_alpha && m != "pinn") {
     throw InputError("", 0, "--alpha", "applies to --model pinn only (the OVRV blend), not to " + m);
   }
-  const bool racer_family = m == "racer" || m == "racer-past" || m == "racer-m";
+  const bool racer_family = m == "racer" || m == "racer-past" || m == "racer-m" || m == "racer-s";
   if (o.given_lambda && !racer_family) {
     throw InputError("", 0, "--lambda",
-                     "applies to racer, racer-past and racer-m only, not to " + m +
+                     "applies to racer, racer-past, racer-m and racer-s only, not to " + m +
                          (m == "racer-mi" ? " (rational by construction for every persistent change of state; it trains "
                                             "on the data loss alone)"
                                           : ""));
   }
+  if (o.given_stream && m != "racer-s") {
+    throw InputError("", 0, "--stream-steps", "and --stream-batch apply to --model racer-s only (the streaming network), not to " + m);
+  }
   if (o.given_derivative && m != "racer") {
     throw InputError("", 0, "--rdc-derivative",
-                     "applies to --model racer only (racer-past penalises phy = total, racer-m the whole window), not to " + m);
+                     "applies to --model racer only (racer-past penalises phy = total, racer-m and racer-s the whole "
+                     "window), not to " + m);
   }
 }
 
@@ -150,7 +154,10 @@ const Subcommand kTrain{
                      "construction: da/dv <= 0, da/ds >= 0, da/dr >= 0 for any history and weights;\n"
                      "its penalties go on the whole-window derivative), racer-mi (monotone X_phy path, and an\n"
                      "LSTM that reads the changes of state instead of the states: rational for every\n"
-                     "persistent change of state, by construction; data loss only, no --lambda)")
+                     "persistent change of state, by construction; data loss only, no --lambda), racer-s\n"
+                     "(racer-m's network streaming: its LSTM state is carried from step to step, one LSTM\n"
+                     "step per simulation step instead of a whole window; trained on teacher-forced streams,\n"
+                     "see --stream-steps, with racer-m's whole-window penalties)")
           ->required()
           ->check(CLI::IsMember(trainable_kinds()));
       app.add_option("--out", o->out, "Model file to write (JSON); refused if it exists unless --force")->required();
@@ -172,7 +179,7 @@ const Subcommand kTrain{
                                           "PINN: weight of the data MSE (1 - alpha on OVRV)")
                                ->capture_default_str();
       CLI::Option* lambda = app.add_option("--lambda", o->lambda,
-                                           "racer, racer-past, racer-m: penalty weights for da/dv, da/ds, da/dr")
+                                           "racer, racer-past, racer-m, racer-s: penalty weights for da/dv, da/ds, da/dr")
                                 ->capture_default_str();
       CLI::Option* derivative = app.add_option("--rdc-derivative", o->derivative,
                      "racer only: penalise the derivative w.r.t. X_phy only (phy, the paper's), the total\n"
@@ -181,6 +188,10 @@ const Subcommand kTrain{
                      "racer-m always window")
           ->capture_default_str();
       add_rollout_options(app, o->run.train.rollout);
+      const std::size_t options_before_stream = app.get_options().size();
+      add_stream_options(app, o->run.train.stream);
+      std::vector<CLI::Option*> stream_options;
+      for (std::size_t i = options_before_stream; i < app.get_options().size(); ++i) stream_options.push_back(app.get_options()[i]);
       app.add_option("--threads", o->run.train.threads,
                      "Threads per batch (results are identical for the same seed AND thread count)")
           ->capture_default_str();
@@ -202,7 +213,8 @@ const Subcommand kTrain{
       app.add_flag("--resume", o->run.resume,
                    "Continue the run interrupted by Ctrl-C from OUT.ckpt (same data and settings)");
       add_output_options(app, o->output);
-      return std::function<int()>([o, alpha, lambda, derivative] {
+      return std::function<int()>([o, alpha, lambda, derivative, stream_options] {
+        for (const CLI::Option* opt : stream_options) o->given_stream = o->given_stream || opt->count() > 0;
         o->given_alpha = alpha->count() > 0;
         o->given_lambda = lambda->count() > 0;
         o->given_derivative = derivative->count() > 0;

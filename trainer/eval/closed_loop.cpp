@@ -21,6 +21,21 @@ nlohmann::json number_or_null(double x) { return std::isfinite(x) ? nlohmann::js
 
 }  // namespace
 
+double RecurrentVehicle::step(std::span<const CfState> window) {
+  if (!model_.recurrent()) return model_.acceleration(window);
+  double* state = state_.data();
+  if (!started_) {
+    model_.start_states(window, std::span<double* const>(&state, 1));
+    started_ = true;
+  }
+  const std::span<const CfState> current(&window.back(), 1);
+  const double* read = state;
+  double a = 0.0;
+  model_.step_accelerations(current, std::span<const double* const>(&read, 1), std::span<double>(&a, 1));
+  model_.advance_states(current, std::span<double* const>(&state, 1));
+  return a;
+}
+
 double rmse_finite(std::span<const double> x, std::span<const double> y) {
   double sum = 0.0;
   std::size_t n = 0;
@@ -51,9 +66,10 @@ ClosedLoopResult closed_loop(const CarFollowingModel& model, const Trajectory& d
   out.warmup = span.warmup;
   out.integrator = to_string(options.integrator);
   std::vector<CfState> states;
+  RecurrentVehicle vehicle(model);
   rollout<double>(
       d, span, options.integrator, options.clamp_v, states,
-      [&model](std::span<const CfState> window) { return model.acceleration(window); },
+      [&vehicle](std::span<const CfState> window) { return vehicle.step(window); },
       [&](std::size_t j, double a, bool finite, const std::vector<CfState>& st) {
         a_sim[j] = a;
         if (!finite) ++out.nonfinite_accel;
@@ -98,12 +114,20 @@ double one_step_accel_rmse(const CarFollowingModel& model, const Trajectory& d, 
   std::vector<CfState> states(d.size());
   for (std::size_t i = 0; i < d.size(); ++i) states[i] = {d.s[i], d.v[i], d.vl[i]};
   std::vector<double> pred(ends.size()), truth(ends.size());
-  for (std::size_t i = 0; i < ends.size(); ++i) {
-    const std::size_t t = ends[i];
-    pred[i] = model.acceleration(std::span<const CfState>(states.data() + t + 1 - static_cast<std::size_t>(h),
-                                                          static_cast<std::size_t>(h)));
-    truth[i] = a_target[t];
+  auto window_at = [&](std::size_t t) {
+    return std::span<const CfState>(states.data() + t + 1 - static_cast<std::size_t>(h), static_cast<std::size_t>(h));
+  };
+  if (model.recurrent()) {
+    RecurrentVehicle vehicle(model);
+    std::size_t i = 0;
+    for (std::size_t t = ends.front(); t <= ends.back(); ++t) {
+      const double a = vehicle.step(window_at(t));
+      if (t == ends[i]) pred[i++] = a;
+    }
+  } else {
+    for (std::size_t i = 0; i < ends.size(); ++i) pred[i] = model.acceleration(window_at(ends[i]));
   }
+  for (std::size_t i = 0; i < ends.size(); ++i) truth[i] = a_target[ends[i]];
   return rmse_finite(pred, truth);
 }
 

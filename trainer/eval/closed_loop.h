@@ -43,6 +43,23 @@ struct ClosedLoopResult {
   std::vector<TraceRow> trace;  // filled when keep_trace
 };
 
+// One vehicle's recurrent model state driven step by step, exactly as the SUMO controller drives
+// each of its vehicles (sumo_cf/control/controller.h): the first step starts the state from its
+// window (CarFollowingModel::start_states, the warm-up rows), every step then reads the current
+// state (the window's last row) with step_accelerations and advances past it. For a model without
+// a state, step() is acceleration(window).
+class RecurrentVehicle {
+ public:
+  explicit RecurrentVehicle(const CarFollowingModel& model) : model_(model), state_(model.recurrent_size()) {}
+  double step(std::span<const CfState> window);
+  void restart() { started_ = false; }  // the next step starts the state from its window again
+
+ private:
+  const CarFollowingModel& model_;
+  std::vector<double> state_;
+  bool started_ = false;
+};
+
 // Closed loop on rows [lo, hi); a_target is the target acceleration of every row of d (NaN where
 // undefined; those steps do not count in accel_rmse). Throws InputError if [lo, hi) is too short
 // for the warm-up plus one step.
@@ -51,7 +68,9 @@ ClosedLoopResult closed_loop(const CarFollowingModel& model, const Trajectory& d
 
 // One-step RMSE: the model reads the TRUE history at each window end t of
 // window_ends(a, lo, hi, window, k) (dataset.h) and is compared with a[t]. window =
-// max(10, history_length()) matches the reference's test windows.
+// max(10, history_length()) matches the reference's test windows. A recurrent model reads it as a
+// stream: its state starts from the window ending at the first end and then advances through
+// every true row up to the last end (teacher forcing), as it would while driving.
 double one_step_accel_rmse(const CarFollowingModel& model, const Trajectory& d, const std::vector<double>& a_target,
                            std::size_t lo, std::size_t hi, int k, int window);
 

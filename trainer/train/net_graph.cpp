@@ -22,6 +22,20 @@ std::string shape(Eigen::Index r, Eigen::Index c) { return std::to_string(r) + "
 
 [[noreturn]] void bad(const std::string& what) { throw std::invalid_argument("net: " + what); }
 
+// The dense head's values: branches, merge, output.
+struct HeadVars {
+  Var zs, zp, m, a;
+};
+template <class S>
+HeadVars head_vars(ad::Tape<S>& t, const WeightVars<S>& w, Var h_last, Var xp) {
+  HeadVars v;
+  v.zs = tanh(t, add_bias(t, matmul(t, w.seq_W, h_last), w.seq_b));
+  v.zp = tanh(t, add_bias(t, matmul(t, w.phy_W, xp), w.phy_b));
+  v.m = tanh(t, add_bias(t, matmul(t, w.merge_W, concat_rows(t, v.zs, v.zp)), w.merge_b));
+  v.a = add_bias(t, matmul(t, w.out_W, v.m), w.out_b);
+  return v;
+}
+
 }  // namespace
 
 void check_batch(const NetSpec& spec, const NetBatch& batch, bool need_target, bool need_ovrv) {
@@ -156,12 +170,12 @@ Outputs<S> record_net_on(ad::Tape<S>& t, const NetSpec& spec, const WeightVars<S
   }
   const Var h_last = h_steps.back(), dh_last = dh_steps.back();
 
-  // Sequence branch.
-  const Var zs = tanh(t, add_bias(t, matmul(t, w.seq_W, h_last), w.seq_b));
+  // Sequence branch, physical branch, merge and output.
+  const HeadVars head = head_vars(t, w, h_last, xp);
+  const Var zs = head.zs, zp = head.zp, m = head.m;
+  Outputs<S> out;
+  out.a = head.a;
   const Var dzs = dh_last.valid() ? ad::tanh_jvp(t, zs, matmul(t, w.seq_W, dh_last), kDirs) : Var{};
-
-  // Physical branch.
-  const Var zp = tanh(t, add_bias(t, matmul(t, w.phy_W, xp), w.phy_b));
   Var dzp;
   if (with_tangent) {
     Var phy_seed;
@@ -170,13 +184,6 @@ Outputs<S> record_net_on(ad::Tape<S>& t, const NetSpec& spec, const WeightVars<S
       for (int f = 0; f < NetSpec::kPhyFeatures; ++f)
         Pd.block(f, j * B, 1, B).setConstant(static_cast<S>(kPhyDir[j][f] / spec.phy_std[static_cast<std::size_t>(f)]));
     dzp = ad::tanh_jvp(t, zp, matmul(t, w.phy_W, phy_seed), kDirs);
-  }
-
-  // Merge and output.
-  const Var m = tanh(t, add_bias(t, matmul(t, w.merge_W, concat_rows(t, zs, zp)), w.merge_b));
-  Outputs<S> out;
-  out.a = add_bias(t, matmul(t, w.out_W, m), w.out_b);
-  if (with_tangent) {
     // Without a sequence tangent only the phy half of merge_W sees a tangent (kPhy: the LSTM and the
     // sequence branch are skipped entirely).
     const Var dpre = dzs.valid() ? matmul(t, w.merge_W, concat_rows(t, dzs, dzp))
@@ -184,6 +191,11 @@ Outputs<S> record_net_on(ad::Tape<S>& t, const NetSpec& spec, const WeightVars<S
     out.da = matmul(t, w.out_W, ad::tanh_jvp(t, m, dpre, kDirs));
   }
   return out;
+}
+
+template <class S>
+Var record_head(ad::Tape<S>& t, const WeightVars<S>& w, Var h_last, Var xp) {
+  return head_vars(t, w, h_last, xp).a;
 }
 
 template <class S>
@@ -209,6 +221,7 @@ void copy_gradients(ad::Tape<S>& t, const WeightVars<S>& w, NetWeights* grad) {
   template WeightVars<S> record_weights<S>(ad::Tape<S>&, const NetWeights&, bool);                               \
   template Outputs<S> record_net<S>(ad::Tape<S>&, const NetSpec&, const WeightVars<S>&, const NetBatch&, Tangent); \
   template Outputs<S> record_net_on<S>(ad::Tape<S>&, const NetSpec&, const WeightVars<S>&, Var, Var, int, Tangent); \
+  template Var record_head<S>(ad::Tape<S>&, const WeightVars<S>&, Var, Var);                                  \
   template void copy_gradients<S>(ad::Tape<S>&, const WeightVars<S>&, NetWeights*);
 RACER_NET_INSTANTIATE(float)
 RACER_NET_INSTANTIATE(double)

@@ -45,6 +45,12 @@ template <class S>
 Outputs<S> record_net_on(ad::Tape<S>& t, const NetSpec& spec, const WeightVars<S>& w, ad::Var x0, ad::Var xp, int B,
                          Tangent tangent);
 
+// The dense head alone (no tangents): a (1 x B) from the last LSTM layer's hidden state h_last
+// (H x B) and the z-scored X_phy xp (3 x B). record_net_on ends with the same head; the streaming
+// records (train/rollout_loss.cpp) call it on the state they carry.
+template <class S>
+ad::Var record_head(ad::Tape<S>& t, const WeightVars<S>& w, ad::Var h_last, ad::Var xp);
+
 // grad (resized like the weights) = d root / d weights after t.backward(root).
 template <class S>
 void copy_gradients(ad::Tape<S>& t, const WeightVars<S>& w, NetWeights* grad);

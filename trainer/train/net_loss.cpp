@@ -102,7 +102,7 @@ LossTerms loss_impl(const NetSpec& spec, const NetWeights& w, const NetBatch& ba
     case LossKind::kMse: break;
     case LossKind::kPinn: total = lincomb(t, mse, S(cfg.alpha), mse_ovrv, S(1.0 - cfg.alpha)); break;
     case LossKind::kRacer:
-      total = lincomb(t, mse, S(1), pv, S(cfg.lambda[0]));
+      total = lincomb(t, mse, S(cfg.mse_weight), pv, S(cfg.lambda[0]));
       total = lincomb(t, total, S(1), ps, S(cfg.lambda[1]));
       total = lincomb(t, total, S(1), pr, S(cfg.lambda[2]));
       break;

@@ -54,6 +54,9 @@ struct LossConfig {
   std::array<double, 3> lambda{1, 1, 1};  // kRacer: weights of the v, s, r penalties
   RdcDerivative derivative = RdcDerivative::kPhy;  // kRacer: which derivative is penalised
   Precision precision = Precision::kDouble;
+  // kRacer: the weight of the batch's own MSE in total. A streaming network (racer-s) sets 0: its
+  // windows then carry only the penalties, and its data term comes from its streams (trainer.h).
+  double mse_weight = 1.0;
 };
 
 // rdc_* = mean ReLU(da/dv), mean ReLU(-da/ds), mean ReLU(-da/dr) with cfg.derivative. They are

@@ -26,6 +26,9 @@ namespace racer {
 // The rows rollouts may use: one contiguous stretch of a trajectory (the train split).
 struct RolloutSet {
   std::vector<double> s, v, vl;  // per row, physical units
+  // The target acceleration per row (NaN where undefined): what teacher-forced streams are scored
+  // on (stream_loss); closed-loop rollouts do not read it.
+  std::vector<double> a;
   double dt = 0.1;
   std::size_t size() const { return s.size(); }
   // Valid start rows for K steps with a window of h states: [h - 1, size() - 1 - K]; empty if none.
@@ -74,8 +77,36 @@ RolloutTrajectory rollout_trajectory(const NetSpec& spec, const NetWeights& w, c
 void release_rollout_tapes();
 
 // `count` start rows drawn uniformly from the valid range for K steps, from a generator seeded by
-// (seed, epoch, batch) alone: a resumed run redraws exactly the starts it would have drawn.
+// (seed, epoch, batch) alone: a resumed run redraws exactly the starts it would have drawn. `salt`
+// keeps the draws of different terms (rollouts, streams) apart.
+inline constexpr std::uint64_t kRolloutSalt = 0x5A17, kStreamSalt = 0x57AE;
 std::vector<std::size_t> draw_rollout_starts(const RolloutSet& set, int h, int K, int count, std::uint64_t seed,
-                                             int epoch, std::size_t batch);
+                                             int epoch, std::size_t batch, std::uint64_t salt = kRolloutSalt);
+
+// Streaming networks (racer-s, NetSpec.streaming) carry their LSTM state from step to step, so
+// their rollouts above carry it too: the true rows before a start row warm the state up from zero
+// (the seq_len rows the evaluator's warm-up gives it), then ONE LSTM step per simulated step.
+//
+// Their data loss is taught on streams as well (instead of windows, which would only ever show the
+// network a state ten steps old): from start row i0 the state is warmed up on rows
+// i0-seq_len .. i0-1 and then carried through the TRUE rows i0 .. i0+steps-1 (teacher forcing),
+// each row's acceleration predicted from the state that has read every row before it, and the loss
+// is the MSE against RolloutSet::a over the rows where it is defined. Back-propagation through
+// time over the whole stretch: the state a stream trains is as old as the stretch is long.
+struct StreamConfig {
+  int steps = 100;  // rows per stream (10 s at 10 Hz); 0 = off (window training)
+  int starts = 8;   // streams per optimiser step
+  bool enabled() const { return steps > 0; }
+};
+
+struct StreamTerms {
+  double mse = 0;         // m^2/s^4, over the scored rows
+  std::size_t rows = 0;   // rows scored (target defined)
+};
+
+// Valid starts for streams of `steps` rows: [seq_len, size() - steps]; std::invalid_argument for
+// others, for a non-streaming spec, or when no row of the streams has a target.
+StreamTerms stream_loss(const NetSpec& spec, const NetWeights& w, const RolloutSet& set,
+                        std::span<const std::size_t> starts, int steps, Precision precision, NetWeights* grad);
 
 }  // namespace racer

@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cmath>
 #include <iostream>
+#include <limits>
 #include <system_error>
 
 #include "calibrate/calibrate.h"
@@ -97,7 +98,7 @@ void check_config(const TrainConfig& c) {
 }  // namespace
 
 const std::vector<std::string>& trainable_kinds() {
-  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi"};
+  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi", "racer-s"};
   return k;
 }
 
@@ -133,6 +134,7 @@ nlohmann::json spec_to_json(const NetSpec& s) {
     j["increment_mean"] = arr(s.inc_mean);
     j["increment_std"] = arr(s.inc_std);
   }
+  if (s.streaming) j["streaming"] = true;  // likewise: only streaming nets record it
   return j;
 }
 
@@ -159,10 +161,15 @@ nlohmann::json to_json(const RolloutConfig& r) {
           {"starts", r.starts},         {"weight", r.weight},           {"max_window_evals", r.max_window_evals}};
 }
 
+nlohmann::json to_json(const StreamConfig& s) {
+  if (!s.enabled()) return {{"steps", 0}};
+  return {{"steps", s.steps}, {"starts", s.starts}};
+}
+
 nlohmann::json run_identity(const Trajectory& tr, const TrainRunOptions& o, const NetSpec& spec,
                             const LossConfig& loss, const std::string& selection) {
   const TrainConfig& c = o.train;
-  return {{"data_fingerprint", fingerprint(tr)},
+  nlohmann::json id = {{"data_fingerprint", fingerprint(tr)},
           {"rows", tr.size()},
           {"accel_interval_s", o.accel_interval_s},
           {"model", o.model},
@@ -178,6 +185,10 @@ nlohmann::json run_identity(const Trajectory& tr, const TrainRunOptions& o, cons
           {"max_epochs", c.max_epochs},
           {"selection", selection},
           {"rollout", to_json(c.rollout)}};
+  // Only streaming nets read the stream settings, so only they record them (identities of every
+  // other kind, and so their checkpoints, stay as they were).
+  if (spec.streaming) id["stream"] = to_json(c.stream);
+  return id;
 }
 
 std::string resolve_selection(const std::string& requested, const std::string& model, int rollout_steps) {
@@ -191,16 +202,18 @@ std::string resolve_selection(const std::string& requested, const std::string& m
 TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   const auto& kinds = trainable_kinds();
   if (std::find(kinds.begin(), kinds.end(), o.model) == kinds.end()) {
-    throw InputError("", 0, "--model", "unknown model '" + o.model + "' (choose nn, pinn, racer, racer-past, racer-m or racer-mi)");
+    throw InputError("", 0, "--model",
+                     "unknown model '" + o.model + "' (choose nn, pinn, racer, racer-past, racer-m, racer-mi or racer-s)");
   }
   check_arch(o.arch);
   TrainConfig config = o.train;
   check_config(config);
   const std::string selection = resolve_selection(o.selection, o.model, config.rollout.steps);
   NetSpec spec = o.arch;
-  spec.seq_sees_current = o.model != "racer-past" && o.model != "racer-m";
-  spec.monotone = o.model == "racer-m" || o.model == "racer-mi";
+  spec.seq_sees_current = o.model != "racer-past" && o.model != "racer-m" && o.model != "racer-s";
+  spec.monotone = o.model == "racer-m" || o.model == "racer-mi" || o.model == "racer-s";
   spec.seq_increments = o.model == "racer-mi";
+  spec.streaming = o.model == "racer-s";
   LossConfig& loss = config.loss;
   loss.kind = o.model == "nn" ? LossKind::kMse : o.model == "pinn" ? LossKind::kPinn : LossKind::kRacer;
   // racer-m is rational by construction w.r.t. the current state (models/net_monotone.h), so its
@@ -220,6 +233,18 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   // (lag-1 autocorrelation of a ~0.995 on the OpenACC files), not an irrational response, so it is
   // not penalised: racer-mi trains on the data loss alone (--lambda does not apply).
   if (o.model == "racer-mi") loss.kind = LossKind::kMse;
+  // racer-s is racer-m's network with its LSTM state carried: rational in the current state by
+  // construction for ANY state, its history branch free. Its data term comes from teacher-forced
+  // streams (the carried state at the age it has when driving); racer-m's penalties on a persistent
+  // change of state (the positive feedback behind closed-loop drift) go on the same windows racer-m
+  // trains on, which for racer-s are the streams' warm-up (the state the window leaves is exactly
+  // the state a stream starts from). Without them racer-s accelerated into its leader on the BMW L
+  // file (2 of 2 seeds crashed, docs/results.md).
+  if (o.model == "racer-s") {
+    loss.derivative = RdcDerivative::kWindow;
+    if (loss.lambda == std::array<double, 3>{0, 0, 0}) loss.kind = LossKind::kMse;
+    if (config.stream.enabled()) loss.mse_weight = 0.0;
+  }
   // Past-only window: the current state enters only through X_phy, so its total derivative IS the
   // X_phy derivative; penalising kPhy is exact and cheaper than kTotal.
   if (o.model == "racer-past") loss.derivative = RdcDerivative::kPhy;
@@ -274,8 +299,33 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   const nlohmann::json identity = run_identity(tr, o, spec, loss, selection);
 
   Trainer trainer(spec, config, data.train.batch, data.val.batch);
-  // Rollouts start from, and are compared with, the train rows only.
-  RolloutSet rollout_set;
+  // Rollouts and streams start from, and are compared with, the train rows only.
+  RolloutSet rollout_set, validation_rows;
+  auto rows_of = [&](std::size_t lo, std::size_t hi, RolloutSet& set) {
+    const auto at = [](std::size_t i) { return static_cast<std::ptrdiff_t>(i); };
+    set.dt = tr.dt;
+    set.s.assign(tr.s.begin() + at(lo), tr.s.begin() + at(hi));
+    set.v.assign(tr.v.begin() + at(lo), tr.v.begin() + at(hi));
+    set.vl.assign(tr.vl.begin() + at(lo), tr.vl.begin() + at(hi));
+    set.a.assign(data.accel.begin() + at(lo), data.accel.begin() + at(hi));
+    // A target that reads rows past the split is undefined inside it (as in window_ends).
+    for (std::size_t i = hi - std::min<std::size_t>(hi - lo, static_cast<std::size_t>(data.k)); i < hi; ++i) {
+      set.a[i - lo] = std::numeric_limits<double>::quiet_NaN();
+    }
+  };
+  const bool streams = spec.streaming && config.stream.enabled();
+  if (streams) {
+    const std::size_t need = static_cast<std::size_t>(spec.seq_len) + static_cast<std::size_t>(config.stream.steps);
+    if (rows.train_end < need) {
+      throw InputError(tr.source, 0, "--stream-steps",
+                       std::to_string(config.stream.steps) + " rows plus a warm-up of " + std::to_string(spec.seq_len) +
+                           " need " + std::to_string(need) + " train rows; this file has " + std::to_string(rows.train_end));
+    }
+    rows_of(0, rows.train_end, rollout_set);
+    rows_of(rows.train_end, rows.val_end, validation_rows);
+    trainer.set_rollout_data(&rollout_set);
+    trainer.set_validation_rows(&validation_rows);
+  }
   if (config.rollout.enabled()) {
     // A K the train rows cannot hold would silently switch the rollout term off mid-curriculum.
     const std::size_t need = static_cast<std::size_t>(spec.history_length()) + static_cast<std::size_t>(config.rollout.steps);
@@ -285,10 +335,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
                            std::to_string(spec.history_length()) + " need " + std::to_string(need) +
                            " train rows; this file has " + std::to_string(rows.train_end));
     }
-    rollout_set.dt = tr.dt;
-    rollout_set.s.assign(tr.s.begin(), tr.s.begin() + static_cast<std::ptrdiff_t>(rows.train_end));
-    rollout_set.v.assign(tr.v.begin(), tr.v.begin() + static_cast<std::ptrdiff_t>(rows.train_end));
-    rollout_set.vl.assign(tr.vl.begin(), tr.vl.begin() + static_cast<std::ptrdiff_t>(rows.train_end));
+    if (!streams) rows_of(0, rows.train_end, rollout_set);
     trainer.set_rollout_data(&rollout_set);
   }
   TrainRunResult result;
@@ -326,8 +373,16 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
 
   const NetWeights best = trainer.best_weights(state);
   const NetModel model(o.model, spec, best);
-  const Eigen::VectorXd pred = net_predict(spec, best, data.test.batch);
-  const double rmse = std::sqrt((pred - data.test.batch.target).squaredNorm() / static_cast<double>(pred.size()));
+  double rmse = 0;
+  if (spec.streaming) {
+    // A streaming net's one-step error is teacher-forced along the test rows, its state carried
+    // (closed_loop.h one_step_accel_rmse), in double like every test metric.
+    const NetModel reference(o.model, spec, best, NetPrecision::kDouble);
+    rmse = one_step_accel_rmse(reference, tr, data.accel, rows.val_end, rows.n, data.k, spec.history_length());
+  } else {
+    const Eigen::VectorXd pred = net_predict(spec, best, data.test.batch);
+    rmse = std::sqrt((pred - data.test.batch.target).squaredNorm() / static_cast<double>(pred.size()));
+  }
   const RdcReport rdc_test = rdc_analysis(spec, best, data.test.batch);
   double train_total = 0;
   for (double t : times) train_total += t;
@@ -359,6 +414,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
                                           {"val", data.val.ends.size()},
                                           {"test", data.test.ends.size()}}}};
   if (pinn) training["ovrv"] = ovrv_json;
+  if (spec.streaming) training["stream"] = to_json(streams ? config.stream : StreamConfig{0});
   result.meta = {{"created_by", o.created_by},
                  {"data", {{"source", tr.source},
                            {"fingerprint", fingerprint(tr)},

@@ -21,7 +21,10 @@ namespace racer {
 // (past-only and monotone by construction, NetSpec.monotone; projected Adam; its RDC penalties go on
 // the whole-window derivative, or none with lambda 0), "racer-mi" (monotone X_phy path with an LSTM
 // that reads the changes of state, NetSpec.seq_increments: rational for every persistent change of
-// state by construction; data loss only).
+// state by construction; data loss only), "racer-s" (racer-m's network with its LSTM state carried
+// from step to step, NetSpec.streaming: one LSTM step per simulation step; trained on teacher-forced
+// streams, TrainConfig.stream, and with --rollout-steps on streaming closed-loop rollouts; data loss
+// only).
 const std::vector<std::string>& trainable_kinds();
 
 // The selection a run uses: `requested` unless it is "auto", which is "val-loss" for racer-m trained
@@ -77,6 +80,7 @@ nlohmann::json run_identity(const Trajectory& trajectory, const TrainRunOptions&
 
 nlohmann::json to_json(const LossConfig& loss);
 nlohmann::json to_json(const RolloutConfig& rollout);  // {"steps": 0} when off
+nlohmann::json to_json(const StreamConfig& stream);    // {"steps": 0} when off
 // The ranges of s, v and r over rows [0, train_end): meta["envelope"], which the SUMO controller
 // clamps its inputs into (sumo_cf/control/envelope.h).
 nlohmann::json training_envelope(const Trajectory& trajectory, std::size_t train_end);

@@ -104,6 +104,8 @@ Trainer::Trainer(NetSpec spec, TrainConfig config, const NetBatch& train, const 
   if (train_.target.size() == 0 || val_.target.size() == 0) {
     throw std::invalid_argument("the train and validation sets must not be empty");
   }
+  streams_ = spec_.streaming && config_.stream.enabled();
+  if (streams_ && config_.stream.starts < 1) throw std::invalid_argument("stream starts must be >= 1");
   pool_ = std::make_unique<WorkerPool>(config_.threads);
   shape_ = zero_weights(spec_);
   step_weights_ = shape_;
@@ -189,26 +191,32 @@ LossTerms Trainer::train_step(TrainState& state, const std::vector<std::size_t>&
     terms_heap.resize(parts);
     terms = terms_heap.data();
   }
-  // Each part runs on its own thread with its own thread_local tape (net_loss.cpp) and its own
-  // batch and gradient buffers, reused across steps so a step allocates nothing.
-  pool_->run([&](int p) {
-    const auto part = static_cast<std::size_t>(p);
-    if (part >= parts) return;
-    const std::size_t lo = begin + rows * part / parts, hi = begin + rows * (part + 1) / parts;
-    gather_rows_into(train_, std::span<const std::size_t>(order.data() + lo, hi - lo), part_batches_[part]);
-    terms[part] = net_loss(spec_, step_weights_, part_batches_[part], config_.loss, &part_grads_[part]);
-  });
-  // Every loss term is a mean over the batch, so the whole batch's mean gradient is the parts'
-  // gradients weighted by their share of the rows.
   Eigen::VectorXd& grad = step_grad_;
   grad.setZero(state.params.size());
   LossTerms batch_terms;
-  for (std::size_t part = 0; part < parts; ++part) {
-    const std::size_t lo = rows * part / parts, hi = rows * (part + 1) / parts;
-    const double share = static_cast<double>(hi - lo) / static_cast<double>(rows);
-    add_flat(part_grads_[part], share, grad);
-    batch_terms = plus(batch_terms, scaled(terms[part], share));
+  // A streaming network's data term comes from its streams; its windows then carry only the RDC
+  // penalties, when there are any (the window network on the batch is the stream's warm-up).
+  const bool windows = !streams_ || config_.loss.kind == LossKind::kRacer;
+  if (windows) {
+    // Each part runs on its own thread with its own thread_local tape (net_loss.cpp) and its own
+    // batch and gradient buffers, reused across steps so a step allocates nothing.
+    pool_->run([&](int p) {
+      const auto part = static_cast<std::size_t>(p);
+      if (part >= parts) return;
+      const std::size_t lo = begin + rows * part / parts, hi = begin + rows * (part + 1) / parts;
+      gather_rows_into(train_, std::span<const std::size_t>(order.data() + lo, hi - lo), part_batches_[part]);
+      terms[part] = net_loss(spec_, step_weights_, part_batches_[part], config_.loss, &part_grads_[part]);
+    });
+    // Every loss term is a mean over the batch, so the whole batch's mean gradient is the parts'
+    // gradients weighted by their share of the rows.
+    for (std::size_t part = 0; part < parts; ++part) {
+      const std::size_t lo = rows * part / parts, hi = rows * (part + 1) / parts;
+      const double share = static_cast<double>(hi - lo) / static_cast<double>(rows);
+      add_flat(part_grads_[part], share, grad);
+      batch_terms = plus(batch_terms, scaled(terms[part], share));
+    }
   }
+  if (streams_) add_stream_step(state, batch_terms, grad);
   if (rollout_set_ != nullptr && config_.rollout.enabled()) add_rollout_step(state, batch_terms, grad);
   if (!std::isfinite(batch_terms.total) || !grad.allFinite()) {
     throw std::runtime_error("training diverged: the loss or its gradient is not finite in epoch " +
@@ -254,6 +262,53 @@ void Trainer::add_rollout_step(const TrainState& state, LossTerms& batch_terms, 
   batch_terms.total += rc.weight * mse;
 }
 
+void Trainer::add_stream_step(const TrainState& state, LossTerms& batch_terms, Eigen::VectorXd& grad) {
+  if (rollout_set_ == nullptr) throw std::logic_error("stream training needs set_rollout_data()");
+  const StreamConfig& sc = config_.stream;
+  const int epoch = state.epochs_done + 1;
+  // A stream needs seq_len warm-up rows before its start: the same room as a rollout's window.
+  const std::vector<std::size_t> starts = draw_rollout_starts(*rollout_set_, spec_.history_length(), sc.steps - 1,
+                                                              sc.starts, config_.seed, epoch, state.batches_done, kStreamSalt);
+  if (starts.empty()) throw std::runtime_error("the train rows are too few for a stream of " + std::to_string(sc.steps) + " rows");
+  const std::size_t n = starts.size();
+  const std::size_t parts = std::min(n, static_cast<std::size_t>(pool_->threads()));
+  if (rollout_grads_.size() < parts) rollout_grads_.resize(parts, shape_);
+  std::vector<StreamTerms> terms(parts);
+  pool_->run([&](int p) {
+    const auto part = static_cast<std::size_t>(p);
+    if (part >= parts) return;
+    const std::size_t lo = n * part / parts, hi = n * (part + 1) / parts;
+    terms[part] = stream_loss(spec_, step_weights_, *rollout_set_, std::span(starts).subspan(lo, hi - lo), sc.steps,
+                              config_.loss.precision, &rollout_grads_[part]);
+  });
+  // Each part's MSE is a mean over its scored rows: weight the parts by their rows.
+  std::size_t rows = 0;
+  for (const auto& t : terms) rows += t.rows;
+  double mse = 0;
+  for (std::size_t part = 0; part < parts; ++part) {
+    const double share = static_cast<double>(terms[part].rows) / static_cast<double>(rows);
+    add_flat(rollout_grads_[part], share, grad);
+    mse += share * terms[part].mse;
+  }
+  // On top of the window part's total, if any (with loss.mse_weight 0 only its penalties); the
+  // data MSE reported is the streams'.
+  batch_terms.total += mse;
+  batch_terms.mse = mse;
+}
+
+LossTerms Trainer::validation_loss(const NetWeights& w) {
+  if (!streams_) return evaluate(w, val_);
+  if (validation_rows_ == nullptr) throw std::logic_error("stream training needs set_validation_rows()");
+  const auto L = static_cast<std::size_t>(spec_.seq_len);
+  if (validation_rows_->size() <= L) throw std::runtime_error("the validation rows are too few for one stream");
+  const std::size_t start = L;
+  const StreamTerms st = stream_loss(spec_, w, *validation_rows_, std::span(&start, 1),
+                                     static_cast<int>(validation_rows_->size() - L), config_.loss.precision, nullptr);
+  LossTerms terms;
+  terms.mse = terms.total = st.mse;
+  return terms;
+}
+
 StopReason Trainer::run(TrainState& state, const std::function<bool()>& should_stop, const EpochCallback& on_epoch) {
   const auto n_params = static_cast<Eigen::Index>(weight_count(shape_));
   if (state.params.size() != n_params) throw std::invalid_argument("training state does not fit the network");
@@ -288,7 +343,7 @@ StopReason Trainer::run(TrainState& state, const std::function<bool()>& should_s
     EpochRecord rec;
     rec.epoch = state.epochs_done + 1;
     rec.train = scaled(state.partial_sum, 1.0 / static_cast<double>(n));
-    rec.val = evaluate(weights(state.params), val_);
+    rec.val = validation_loss(weights(state.params));
     rec.seconds = state.partial_seconds + seconds_since(t0);
     state.epochs_done += 1;
     state.batches_done = 0;

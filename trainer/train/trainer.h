@@ -50,6 +50,15 @@ struct TrainConfig {
   // totals include that term; the validation loss does not (it stays the one-step loss), which is
   // one more reason to select in closed loop (select_score) when training with rollouts.
   RolloutConfig rollout;
+  // How a streaming network (spec.streaming; window networks ignore this) learns its data loss
+  // (train/rollout_loss.h StreamConfig): when enabled, each step's data loss is the teacher-forced
+  // stream MSE from stream.starts random train rows instead of the window batch's (an epoch still
+  // takes as many steps as there are window batches), and the validation loss is one stream
+  // through the validation rows. With loss.kind kRacer the window batch still carries the RDC
+  // penalties (loss.mse_weight should then be 0: the MSE is the streams'). Needs
+  // set_rollout_data() and set_validation_rows(). steps = 0 trains a streaming network on windows,
+  // i.e. as racer-m.
+  StreamConfig stream;
 };
 
 // Batch-size weighted means of the loss terms.
@@ -98,9 +107,15 @@ class Trainer {
   // The rows rollouts start from (the train split); must outlive the trainer. Without it, or with
   // config.rollout.steps == 0, training is one-step only.
   void set_rollout_data(const RolloutSet* set) { rollout_set_ = set; }
+  // The validation rows as one stretch (streaming training validates on one stream through them);
+  // must outlive the trainer.
+  void set_validation_rows(const RolloutSet* set) { validation_rows_ = set; }
 
   // The loss on `batch` (no gradient), split over the threads; chunked to bound memory.
   LossTerms evaluate(const NetWeights& weights, const NetBatch& batch);
+  // What early stopping and val-loss selection watch: evaluate() on the validation windows, or with
+  // streaming training the MSE of one teacher-forced stream through the validation rows.
+  LossTerms validation_loss(const NetWeights& weights);
 
   // Frees every worker thread's autodiff tapes (the memory of training); run() works after it too.
   void release_memory();
@@ -131,7 +146,11 @@ class Trainer {
   Eigen::VectorXd step_grad_;
   // Adds the rollout term of this step (its starts drawn from the seed, epoch and batch index).
   void add_rollout_step(const TrainState& state, LossTerms& batch_terms, Eigen::VectorXd& grad);
+  // The step's data term from teacher-forced streams (config_.stream), into batch_terms and grad.
+  void add_stream_step(const TrainState& state, LossTerms& batch_terms, Eigen::VectorXd& grad);
+  bool streams_ = false;  // config_.stream applies: a streaming network with streams enabled
   const RolloutSet* rollout_set_ = nullptr;
+  const RolloutSet* validation_rows_ = nullptr;
   std::vector<NetWeights> rollout_grads_;
   // spec.monotone: (flat index, +1 for >= 0 / -1 for <= 0) of every sign-constrained weight.
   std::vector<std::pair<Eigen::Index, int>> sign_constraints_;
