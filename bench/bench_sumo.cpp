@@ -1,17 +1,30 @@
 // Steps per second of a platoon study (straight road, sinusoid leader, N followers) for
-//   SUMO alone (SUMO's ACC model drives the followers; only the leader is scripted),
-//   OVRV-controlled and RACER-controlled (a randomly initialised network of the default 2x64
-//   size: speed depends on the sizes, not on the weights' values),
-// each with libsumo (in-process) and libtraci (socket to a spawned sumo), printed side by side.
-//   bench_sumo [--quick]   (--quick: N = 10 and 100 only)
+//   sumo:    SUMO alone (SUMO's ACC model drives the followers; only the leader is scripted),
+//   ovrv:    OVRV-controlled (the controller's own cost: SUMO calls, no model to speak of),
+//   racer:   window RACER (2x64 LSTM re-running its 10-row window per vehicle and step),
+//   racer-s: the streaming racer-s (2x64 LSTM, one LSTM step per vehicle and step, its state
+//            advanced on a background thread while SUMO steps),
+// for N = 10, 100, 1000 with libsumo (in-process) and libtraci (socket to a spawned sumo), each
+// with its ratio to SUMO alone in the same run. The networks are randomly initialised (speed
+// depends on the sizes, not on the weights' values) and run in fp32 with --threads T (default 2).
+// For controlled runs the controller's time per vehicle and step is split into reading SUMO (the
+// libsumo/libtraci calls for speed, leader and speed limit), the model (the batched call, and for
+// racer-s waiting for the previous advance) and commanding the speeds; the rest of a step is SUMO.
+//   bench_sumo [--quick] [--threads T] [--json FILE]   (--quick: N = 10 and 100 only)
+// --json writes {"runs": [{"backend": b, "model": m, "n": n, "steps_per_s": x, ...}], ...}.
 // Only the simulation loop is timed (scenario building and SUMO start-up excluded).
+#include <algorithm>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
+#include <iostream>
 #include <string>
 #include <vector>
 
 #include <unistd.h>
+
+#include <nlohmann/json.hpp>
 
 #include "models/ovrv.h"
 #include "random_net.h"
@@ -23,49 +36,132 @@ namespace {
 using namespace racer;
 using namespace racer::sumo;
 
-double steps_per_s(const CarFollowingModel* model, BackendKind backend, int n, int steps, const std::filesystem::path& dir) {
+struct Measured {
+  double steps_per_s = 0;
+  // Controller seconds per vehicle-step (read, model, command); zero for SUMO alone.
+  double read_us = 0, model_us = 0, command_us = 0;
+  int fallbacks = 0, collisions = 0;
+};
+
+Measured run(const CarFollowingModel* model, BackendKind backend, int n, int steps, int threads,
+             const std::filesystem::path& dir) {
   PlatoonOptions o;
   o.common.session.backend = backend;
   o.common.work_dir = dir;
   o.common.record = false;
   o.common.warn = [](const std::string&) {};
+  o.common.threads = threads;
   o.followers = n;
-  o.warmup_s = 0.1;
+  // The warm-up fills the windows (11 rows for racer-s) before the timed part is controlled.
+  o.warmup_s = 1.2;
   DisturbanceSpec d;
-  d.start_s = 1.0;
+  d.start_s = 1.5;
   d.duration_s = 0.1 * steps;
   o.profile = builtin_profile(d, 0.1);
   const StudyResult r = run_platoon(model, o);
-  return static_cast<double>(r.steps) / r.wall_s;
+  Measured m;
+  m.steps_per_s = static_cast<double>(r.steps) / r.wall_s;
+  m.collisions = r.metrics.value("collisions", 0);
+  m.fallbacks = r.metrics.value("fallbacks", 0);
+  if (r.metrics.contains("controller_seconds")) {
+    const auto& c = r.metrics["controller_seconds"];
+    const double per = 1e6 / (static_cast<double>(r.steps) * n);
+    m.read_us = c["read"].get<double>() * per;
+    m.model_us = c["model"].get<double>() * per;
+    m.command_us = c["command"].get<double>() * per;
+  }
+  return m;
+}
+
+std::string load_average() {
+  std::ifstream in("/proc/loadavg");
+  std::string a, b, c;
+  in >> a >> b >> c;
+  return a.empty() ? "unknown" : a + " " + b + " " + c;
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  const bool quick = argc > 1 && std::strcmp(argv[1], "--quick") == 0;
+  bool quick = false;
+  int threads = 2;
+  std::string json_path;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--quick") {
+      quick = true;
+    } else if (a == "--threads" && i + 1 < argc) {
+      threads = std::max(1, std::atoi(argv[++i]));
+    } else if (a == "--json" && i + 1 < argc) {
+      json_path = argv[++i];
+    } else {
+      std::fprintf(stderr, "usage: bench_sumo [--quick] [--threads T] [--json FILE|-]\n");
+      return 2;
+    }
+  }
+  std::FILE* table = json_path == "-" ? stderr : stdout;
   const auto dir = std::filesystem::temp_directory_path() / ("racer_bench_sumo_" + std::to_string(::getpid()));
   const OvrvModel ovrv({0.1, 0.8, 5.0, 1.2});
-  // Small weights keep the random network's accelerations small, so the platoon stays ordered.
-  const NetModel racer_net = racer::bench::random_racer_model(2, 64, 0.02);
+  // Small weights keep the random networks' accelerations small, so the platoon stays ordered.
+  const NetModel racer_net = racer::bench::random_model("racer", 2, 64, 0.02);
+  const NetModel stream_net = racer::bench::random_model("racer-s", 2, 64, 0.02);
+  struct Model {
+    const char* name;
+    const CarFollowingModel* model;
+  };
+  const Model models[] = {{"sumo", nullptr}, {"ovrv", &ovrv}, {"racer", &racer_net}, {"racer-s", &stream_net}};
   std::vector<int> sizes{10, 100};
   if (!quick) sizes.push_back(1000);
-  std::printf("steps/s of a platoon study (dt 0.1 s); N followers; RACER = 2x64 LSTM, seq 10, one batched call per step\n");
-  std::printf("%6s | %12s %12s %12s | %12s %12s %12s | %s\n", "N", "libsumo:SUMO", "OVRV", "RACER", "libtraci:SUMO",
-              "OVRV", "RACER", "RACER/SUMO (libsumo)");
-  for (int n : sizes) {
-    double r[2][3];
-    for (int b = 0; b < 2; ++b) {
-      const BackendKind backend = b == 0 ? BackendKind::kLibsumo : BackendKind::kLibtraci;
-      const int steps = backend == BackendKind::kLibsumo ? (n >= 1000 ? 300 : 600) : (n >= 1000 ? 50 : n >= 100 ? 150 : 300);
-      r[b][0] = steps_per_s(nullptr, backend, n, steps, dir / "sumo");
-      r[b][1] = steps_per_s(&ovrv, backend, n, steps, dir / "ovrv");
-      r[b][2] = steps_per_s(&racer_net, backend, n, n >= 1000 ? std::min(steps, 100) : steps, dir / "racer");
+  std::fprintf(table,
+               "bench_sumo: steps/s of a platoon study (dt 0.1 s), N followers; racer = 2x64 LSTM window of 10 rows,\n"
+               "racer-s = the same net streaming (one LSTM step per vehicle and step); fp32, %d model thread(s);\n"
+               "load average %s\n",
+               threads, load_average().c_str());
+  std::fprintf(table, "%-8s %5s | %9s %9s %9s %9s | %6s %6s %7s | %s\n", "backend", "N", "sumo", "ovrv", "racer",
+               "racer-s", "ovrv/", "racer/", "racer-s/", "controller us per vehicle-step: read / model / command");
+  nlohmann::json runs = nlohmann::json::array();
+  bool unclean = false;
+  for (const int n : sizes) {
+    for (const BackendKind backend : {BackendKind::kLibsumo, BackendKind::kLibtraci}) {
+      const bool lib = backend == BackendKind::kLibsumo;
+      const int steps = lib ? (n >= 1000 ? 300 : 600) : (n >= 1000 ? 50 : n >= 100 ? 150 : 300);
+      Measured m[4];
+      for (int k = 0; k < 4; ++k) {
+        // The window RACER at N = 1000 costs ~1 GFLOP per step: fewer steps keep the run short.
+        const int s = k == 2 && n >= 1000 ? std::min(steps, 100) : steps;
+        m[k] = run(models[k].model, backend, n, s, threads, dir / models[k].name);
+        unclean = unclean || m[k].fallbacks > 0;
+        runs.push_back({{"backend", lib ? "libsumo" : "libtraci"},
+                        {"model", models[k].name},
+                        {"n", n},
+                        {"steps_per_s", m[k].steps_per_s},
+                        {"ratio_to_sumo", m[k].steps_per_s / m[0].steps_per_s},
+                        {"controller_us_per_vehicle_step",
+                         {{"read", m[k].read_us}, {"model", m[k].model_us}, {"command", m[k].command_us}}},
+                        {"fallbacks", m[k].fallbacks},
+                        {"collisions", m[k].collisions}});
+      }
+      std::fprintf(table, "%-8s %5d | %9.0f %9.0f %9.1f %9.0f | %6.2f %6.3f %7.2f | ", lib ? "libsumo" : "libtraci", n,
+                   m[0].steps_per_s, m[1].steps_per_s, m[2].steps_per_s, m[3].steps_per_s,
+                   m[1].steps_per_s / m[0].steps_per_s, m[2].steps_per_s / m[0].steps_per_s,
+                   m[3].steps_per_s / m[0].steps_per_s);
+      for (int k = 1; k < 4; ++k) {
+        std::fprintf(table, "%s %.2f/%.2f/%.2f%s", models[k].name, m[k].read_us, m[k].model_us, m[k].command_us,
+                     k < 3 ? ", " : "\n");
+      }
+      std::fflush(table);
     }
-    std::printf("%6d | %12.0f %12.0f %12.0f | %12.0f %12.0f %12.0f | %.2f\n", n, r[0][0], r[0][1], r[0][2], r[1][0],
-                r[1][1], r[1][2], r[0][2] / r[0][0]);
-    std::fflush(stdout);
   }
+  if (unclean) std::fprintf(table, "note: some runs released vehicles to SUMO (a random net's NaN); see the JSON\n");
   std::error_code ec;
   std::filesystem::remove_all(dir, ec);
+  if (!json_path.empty()) {
+    const nlohmann::json j = {{"runs", runs}, {"threads", threads}, {"load_average", load_average()}};
+    if (json_path == "-") {
+      std::cout << j.dump(1) << "\n";
+    } else {
+      std::ofstream(json_path) << j.dump(1) << "\n";
+    }
+  }
   return 0;
 }

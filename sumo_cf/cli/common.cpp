@@ -38,6 +38,11 @@ void add_common_options(CLI::App& app, CommonOptions& o) {
                  "SUMO car-following model for vehicles racer does not drive (and after a safety fallback)")
       ->check(CLI::IsMember({"ACC", "CACC", "Krauss", "IDM", "EIDM"}))
       ->capture_default_str();
+  app.add_option("--threads", o.threads,
+                 "Threads the learned model may split a step's vehicles over (pays from about a hundred\n"
+                 "controlled vehicles; 2 on a 2-core machine). Results do not depend on it")
+      ->check(CLI::Range(1, 64))
+      ->capture_default_str();
 }
 
 Prepared prepare(const CommonOptions& o) {
@@ -59,6 +64,7 @@ Prepared prepare(const CommonOptions& o) {
   p.common.type.length_m = o.vehicle_length;
   p.common.type.min_gap_m = o.min_gap;
   p.common.type.car_follow_model = o.sumo_model;
+  p.common.threads = o.threads;
   // Absolute: SUMO resolves relative paths inside scenario files against the file that names them,
   // not against our working directory.
   p.common.work_dir = std::filesystem::absolute(out) / "sumo";

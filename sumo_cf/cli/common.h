@@ -36,6 +36,7 @@ struct CommonOptions {
   double vehicle_length = 5.0;
   double min_gap = 2.5;
   std::string sumo_model = "ACC";
+  int threads = 1;
 };
 void add_common_options(CLI::App& app, CommonOptions& o);
 

@@ -61,6 +61,10 @@ struct ControlledVehicle {
   double accel = 0.0;          // model output (after the guard) at the last step; NaN if released then
   double commanded_speed = 0.0;
   double speed_cap = std::numeric_limits<double>::infinity();  // the ACC set speed (lane limit)
+  // Recurrent models (CarFollowingModel::recurrent()): the state carried from step to step, and
+  // whether it has been started (from `history`'s window) since the vehicle was last controlled.
+  std::vector<double> recurrent;
+  bool recurrent_started = false;
 };
 
 }  // namespace racer::sumo

@@ -33,6 +33,7 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
     ControllerOptions co;
     co.dt = dt;
     co.envelope = o.common.envelope;
+    co.threads = o.common.threads;
     co.warn = o.common.warn;
     co.zones = {SpeedZone{"upstream", edge_lengths(sc.net_file, {"upstream"}).front(), o.road.neck_speed_limit}};
     ctl = std::make_unique<Controller>(*model, co);

@@ -102,6 +102,7 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
     ControllerOptions co;
     co.dt = dt;
     co.envelope = o.common.envelope;
+    co.threads = o.common.threads;
     co.warn = o.common.warn;
     ctl = std::make_unique<Controller>(*model, co);
     for (std::size_t i = 1; i < ids.size(); ++i) {

@@ -61,6 +61,7 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
     ControllerOptions co;
     co.dt = dt;
     co.envelope = o.common.envelope;
+    co.threads = o.common.threads;
     // getLeader on a ring finds the leader across the edge ends only when the look-ahead covers
     // the ring (measured on 1.15), so look a whole lap ahead.
     co.lookahead_m = sc.route_length_m;

@@ -32,6 +32,7 @@ struct StudyCommon {
   // with model == nullptr, by `type`, e.g. SUMO's ACC); the rest are humans (see study/mixed.h).
   // Traces then carry the role "controlled" (model), "equipped" (SUMO's `type`) or "human".
   MixedTraffic mixed;
+  int threads = 1;  // threads one batched model call may use (ControllerOptions::threads)
 };
 
 struct StudyResult {

@@ -1,5 +1,5 @@
 // The controller's SUMO-free parts: history windows, envelope clamping, the batched call, the
-// integrator and the NaN guard.
+// integrator, the NaN guard and a streaming model's per-vehicle state.
 #include <cmath>
 #include <limits>
 
@@ -9,8 +9,12 @@
 #include "control/controller.h"
 #include "control/envelope.h"
 #include "control/vehicle_state.h"
+#include "eval/closed_loop.h"
 #include "eval/integrator.h"
+#include "models/net_monotone.h"
 #include "models/ovrv.h"
+#include "runtime/net_model.h"
+#include "runtime/net_test_util.h"
 
 namespace racer::sumo {
 namespace {
@@ -156,6 +160,61 @@ TEST(Controller, SpeedNeverNegative) {
   ctl.compute(ptrs, cmd);
   EXPECT_EQ(cmd[0], 0.0);
   EXPECT_DOUBLE_EQ(v.accel, 1.0 * (1.0 - 5.0 - 0.5) + 1.0 * (0.0 - 0.5));
+}
+
+// A small random streaming network (racer-s) with realistic normalisation.
+NetModel streaming_model(unsigned seed) {
+  NetSpec spec = racer::test::small_spec(2, 8, 4, 5, 6, false);
+  spec.monotone = true;
+  spec.streaming = true;
+  NetWeights w = racer::test::random_weights(spec, seed);
+  project_monotone(w);
+  return NetModel("racer-s", spec, std::move(w));
+}
+
+// The controller drives a streaming model's states exactly as the offline evaluator's
+// RecurrentVehicle does (started from the history window at the first controlled step, then
+// carried), with the advance overlapped or not, and restart_state() starts it afresh.
+TEST(Controller, CarriesARecurrentStatePerVehicleAsTheEvaluatorDoes) {
+  const NetModel model = streaming_model(3);
+  const std::size_t h = static_cast<std::size_t>(model.history_length());
+  for (const bool overlap : {true, false}) {
+    ControllerOptions o;
+    o.overlap_state_advance = overlap;
+    Controller ctl(model, o);
+    const std::size_t n = 3, steps = 40;
+    std::vector<ControlledVehicle> vs(n);
+    std::vector<ControlledVehicle*> ptrs;
+    std::vector<RecurrentVehicle> offline;
+    std::vector<std::vector<CfState>> rows(n);
+    for (std::size_t i = 0; i < n; ++i) {
+      vs[i].history = HistoryBuffer(h);
+      ptrs.push_back(&vs[i]);
+      offline.emplace_back(model);
+    }
+    std::vector<double> cmd(n);
+    for (std::size_t k = 0; k < steps; ++k) {
+      for (std::size_t i = 0; i < n; ++i) {
+        const double t = 0.1 * static_cast<double>(k);
+        vs[i].state = {20.0 + 5.0 * static_cast<double>(i) + std::sin(t), 12.0 + 0.5 * std::cos(t + static_cast<double>(i)), 12.3};
+        vs[i].has_leader = true;
+        vs[i].history.push(vs[i].state);
+        rows[i].push_back(vs[i].state);
+      }
+      if (k == 25) {
+        // As restart_state() does for a vehicle in vehicles(): vehicle 1 starts afresh.
+        vs[1].recurrent_started = false;
+        offline[1].restart();
+      }
+      if (k + 1 < h) continue;  // the warm-up fills the history first
+      ctl.compute(ptrs, cmd);
+      for (std::size_t i = 0; i < n; ++i) {
+        const std::span<const CfState> window(rows[i].data() + rows[i].size() - h, h);
+        EXPECT_EQ(vs[i].accel, offline[i].step(window)) << "vehicle " << i << " step " << k << " overlap " << overlap;
+      }
+    }
+    ctl.finish_state_advance();
+  }
 }
 
 }  // namespace

@@ -1,5 +1,6 @@
 // Parity: the offline closed-loop evaluator in its SUMO-integrator mode and SUMO itself, driving one
-// follower with the same model behind the same lead speeds, agree to 1e-6 m at every step. Both use
+// follower with the same model (OVRV, or the streaming racer-s with its carried state) behind the
+// same lead speeds, agree to 1e-6 m at every step. Both use
 // racer::integrate_step(kSumoEuler), and SUMO applies setSpeed in the next step, so the only
 // differences left are floating-point rounding.
 #include <cmath>
@@ -9,6 +10,10 @@
 #include <gtest/gtest.h>
 
 #include "eval/closed_loop.h"
+#include "models/net_monotone.h"
+#include "runtime/model_file.h"
+#include "runtime/net_model.h"
+#include "runtime/net_test_util.h"
 #include "study/study.h"
 #include "sumo_test_util.h"
 
@@ -79,6 +84,46 @@ TEST(SumoParity, RealLeadTrajectoryAgreesToMicrometres) {
   auto model = test::ovrv_through_file(dir.path());
   LeaderProfile p = profile_from_file(file, 0.1);
   const auto [ds, dv] = parity(p, *model, dir.path(), 10);
+  EXPECT_LT(ds, 1e-6);
+  EXPECT_LT(dv, 1e-9);
+}
+
+// A streaming network (racer-s) whose monotone X_phy path holds a smooth, OVRV-like law (a rises
+// with s and r, falls with v) and whose LSTM and sequence branch are random but weak: a controller
+// that keeps one follower on the road, carrying a state that matters.
+std::unique_ptr<CarFollowingModel> streaming_through_file(const std::filesystem::path& dir) {
+  NetSpec spec = racer::test::small_spec(2, 16, 10, 4, 4, false);
+  spec.monotone = true;
+  spec.streaming = true;
+  NetWeights w = racer::test::random_weights(spec, 5);
+  w.phy_W << -1.0, 0.0, 0.0,  //
+      0.0, 1.0, 0.0,          //
+      0.0, 0.0, 1.0,          //
+      -0.5, 0.5, 0.5;
+  w.phy_b.setZero();
+  w.merge_W.leftCols(4) *= 0.2;  // the sequence branch's half: random, weak
+  w.merge_W.rightCols(4) = 0.5 * Eigen::MatrixXd::Identity(4, 4);
+  w.merge_b.setZero();
+  w.out_W << 0.5, 0.5, 0.5, 0.25;
+  w.out_b.setZero();
+  const auto file = dir / "racer_s.json";
+  save_model(file, NetModel("racer-s", spec, std::move(w)), nlohmann::json::object(), Overwrite::kYes);
+  return load_model(file).model;
+}
+
+TEST(SumoParity, StreamingNetworkCarriesItsStateStepForStep) {
+  // The controller starts the state from the warm-up rows and advances it while SUMO steps (on its
+  // background thread); the evaluator does the same in its own loop. Same trajectory.
+  ScratchDir dir;
+  const auto model = streaming_through_file(dir.path());
+  ASSERT_TRUE(model->recurrent());
+  DisturbanceSpec d;
+  d.kind = Disturbance::kSinusoid;
+  d.amplitude = 4.0;
+  d.period_s = 12.0;
+  d.start_s = 3.0;
+  d.duration_s = 60.0;
+  const auto [ds, dv] = parity(builtin_profile(d, 0.1), *model, dir.path(), model->history_length());
   EXPECT_LT(ds, 1e-6);
   EXPECT_LT(dv, 1e-9);
 }
