@@ -3,6 +3,7 @@
 // client of a separate sumo/sumo-gui) share one C++ API in two namespaces; backend_impl.cpp is
 // compiled once against each (libraries racer_sumo_libsumo and racer_sumo_libtraci), so the
 // controller, scenarios and studies are written once and pick the backend at run time.
+#include <functional>
 #include <memory>
 #include <string>
 #include <utility>
@@ -21,15 +22,20 @@ struct CollisionReading {
   std::string collider, victim;
 };
 
+struct SumoStart {
+  std::string binary;              // libtraci: the program started (sumo, sumo-gui); libsumo: argv[0] only
+  std::vector<std::string> args;   // SUMO's command line without the binary; Session builds it
+  std::string log_file;            // libtraci: sumo's stdout and stderr go here
+  std::function<int()> choose_port;  // libtraci: the TraCI port to try next (empty: free_tcp_port)
+};
+
 class SumoBackend {
  public:
   virtual ~SumoBackend() = default;
   virtual std::string name() const = 0;  // "libsumo" | "libtraci"
 
-  // sumo_args: the full sumo command line without the binary (libsumo) or with it in front of
-  // nothing else (libtraci spawns args[0]); see Session, which builds it. Throws on failure.
-  virtual void start(const std::string& sumo_binary, const std::vector<std::string>& sumo_args,
-                     const std::string& log_file) = 0;
+  // Throws InputError (with SUMO's log) on failure.
+  virtual void start(const SumoStart& start) = 0;
   virtual void close() noexcept = 0;
   virtual bool running() const = 0;
 
@@ -40,7 +46,9 @@ class SumoBackend {
   virtual std::vector<std::string> departed_ids() = 0;  // entered the network in the last step
   virtual std::vector<std::string> arrived_ids() = 0;   // left it in the last step
   virtual std::vector<CollisionReading> collisions() = 0;  // this step; empty where unsupported
-  virtual bool reports_collisions() const = 0;             // libsumo only in 1.15
+  // libsumo only: 1.15's TraCI answers getCollisions with an empty list even in a step where sumo
+  // logs one (tried with libtraci), so over libtraci the collision output file is the only record.
+  virtual bool reports_collisions() const = 0;
 
   virtual double speed(const std::string& id) = 0;
   virtual double odometer(const std::string& id) = 0;  // distance driven since departure, m

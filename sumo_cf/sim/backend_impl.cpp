@@ -14,7 +14,6 @@ namespace api = libsumo;
 #endif
 
 #include <csignal>
-#include <thread>
 
 #include "common/error.h"
 #include "sim/backend.h"
@@ -30,49 +29,42 @@ class Backend final : public SumoBackend {
   ~Backend() override { close(); }
   std::string name() const override { return RACER_SUMO_BACKEND_NAME; }
 
-  void start(const std::string& sumo_binary, const std::vector<std::string>& sumo_args,
-             const std::string& log_file) override {
+  void start(const SumoStart& start) override {
 #ifdef RACER_SUMO_LIBTRACI
     // A dead socket peer must surface as an exception, not kill us with SIGPIPE.
     std::signal(SIGPIPE, SIG_IGN);
     // We spawn sumo ourselves (rather than Simulation::start, which backgrounds it through a
     // shell and retries for up to a minute) so that we know its pid, see it die at once when the
-    // scenario is broken, and never leave it behind.
-    const int port = free_tcp_port();
-    std::vector<std::string> argv{require_executable(sumo_binary, "the sumo binary").string()};
-    argv.insert(argv.end(), sumo_args.begin(), sumo_args.end());
-    argv.push_back("--remote-port");
-    argv.push_back(std::to_string(port));
-    child_ = ChildProcess(argv, log_file);
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
-    while (!port_is_listening(port)) {
-      if (!child_.alive()) {
-        throw InputError("sumo exited while loading the scenario (status " +
-                         std::to_string(child_.exit_status().value_or(-1)) + "):\n" + tail_of_file(log_file));
-      }
-      if (std::chrono::steady_clock::now() > deadline) {
-        child_.terminate();
-        throw InputError("sumo did not open its TraCI port within 30 s; log:\n" + tail_of_file(log_file));
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
+    // scenario is broken, check that the TraCI peer is this very process, and never leave it behind.
+    std::vector<std::string> argv{require_executable(start.binary, "the sumo binary").string()};
+    argv.insert(argv.end(), start.args.begin(), start.args.end());
+    server_ = start_traci_server(argv, start.log_file, start.choose_port ? start.choose_port : free_tcp_port,
+                                 std::chrono::seconds(30));
     try {
-      api::Simulation::init(port, 2);
+      // 127.0.0.1, where sumo listens (INADDR_ANY, IPv4 only), not whatever "localhost" resolves to.
+      api::Simulation::init(server_.port, 2, "127.0.0.1");
     } catch (const std::exception& e) {
-      child_.terminate();
-      throw InputError(std::string("cannot connect to sumo over TraCI: ") + e.what() + "\n" + tail_of_file(log_file));
+      server_.process.terminate();
+      throw InputError(std::string("cannot connect to sumo over TraCI: ") + e.what() + "\n" +
+                       tail_of_file(start.log_file));
+    }
+    running_ = true;
+    if (!connected_to_process(server_.process.pid(), server_.port)) {
+      close();
+      throw InputError("the TraCI connection on port " + std::to_string(server_.port) +
+                       " does not lead to the sumo racer started (another program holds the port)");
     }
 #else
-    std::vector<std::string> argv{sumo_binary};
-    argv.insert(argv.end(), sumo_args.begin(), sumo_args.end());
+    std::vector<std::string> argv{start.binary};
+    argv.insert(argv.end(), start.args.begin(), start.args.end());
     try {
       api::Simulation::start(argv);
     } catch (const std::exception& e) {
       throw InputError(std::string("libsumo could not load the scenario (") + e.what() + "):\n" +
-                       tail_of_file(log_file));
+                       tail_of_file(start.log_file));
     }
-#endif
     running_ = true;
+#endif
   }
 
   void close() noexcept override {
@@ -84,8 +76,8 @@ class Backend final : public SumoBackend {
       // Closing a simulation whose peer already died: nothing left to release but the process.
     }
 #ifdef RACER_SUMO_LIBTRACI
-    child_.wait_for(std::chrono::milliseconds(2000));
-    child_.terminate();
+    server_.process.wait_for(std::chrono::milliseconds(2000));
+    server_.process.terminate();
 #endif
   }
   bool running() const override { return running_; }
@@ -131,7 +123,7 @@ class Backend final : public SumoBackend {
  private:
   bool running_ = false;
 #ifdef RACER_SUMO_LIBTRACI
-  ChildProcess child_;
+  TraciServer server_;
 #endif
 };
 

@@ -57,7 +57,7 @@ Session::Session(const SessionOptions& options) : options_(options) {
   args_.insert(args_.end(), options.extra_args.begin(), options.extra_args.end());
   backend_ = make_backend(options.backend);
   try {
-    backend_->start(options.sumo_binary, args_, log_file_.string());
+    backend_->start({options.sumo_binary, args_, log_file_.string(), options.choose_traci_port});
   } catch (const InputError& e) {
     // Name the scenario: SUMO's own message may not (libsumo writes its errors to stderr only).
     throw InputError(options.net_file.string(), 0, "", std::string("SUMO could not run this scenario: ") + e.what());

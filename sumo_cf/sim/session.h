@@ -3,6 +3,7 @@
 // collision log read back afterwards. Construction-to-close is one simulation; the destructor
 // closes it (and, over libtraci, stops and reaps the sumo process) on every path.
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -19,6 +20,7 @@ std::unique_ptr<SumoBackend> make_backend(BackendKind kind);
 struct SessionOptions {
   BackendKind backend = BackendKind::kLibsumo;
   std::string sumo_binary = "sumo";  // libtraci: what is spawned (e.g. sumo-gui); libsumo: argv[0] only
+  std::function<int()> choose_traci_port;  // libtraci; empty: free_tcp_port (tests inject others)
   double step_length_s = 0.1;        // SUMO's default is 1 s: always pass it
   int seed = 42;
   std::filesystem::path net_file;
