@@ -7,6 +7,7 @@ PACKAGES=(
   libeigen3-dev libceres-dev libcli11-dev nlohmann-json3-dev libpugixml-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   sumo sumo-tools
+  xvfb
   python3 python3-matplotlib python3-numpy
 )
 SUDO=""

@@ -22,7 +22,16 @@ void add_common_options(CLI::App& app, CommonOptions& o) {
       ->check(CLI::IsMember({"libsumo", "libtraci"}))
       ->capture_default_str();
   app.add_option("--sumo-binary", o.sumo_binary,
-                 "With --backend libtraci: the program to start, e.g. sumo-gui to watch the run")
+                 "With --backend libtraci: the program to start, e.g. sumo-gui to watch the run (it starts "
+                 "on its own and its window closes at the end)")
+      ->capture_default_str();
+  app.add_flag("--keep-gui-open", o.keep_gui_open,
+               "With --sumo-binary sumo-gui: leave the window open at the end to look at the final state; "
+               "racer-sumo writes its results once you close it (SUMO writes its outputs as it exits)");
+  app.add_option("--gui-delay", o.gui_delay_ms,
+                 "With sumo-gui: its Delay, ms of wall time per simulated second (1000 = real time, 0 = as fast "
+                 "as it can)")
+      ->check(CLI::Range(0.0, 1e6))
       ->capture_default_str();
   app.add_option("--netconvert", o.netconvert, "SUMO's network builder (used to build the road)")->capture_default_str();
   app.add_flag("--no-trajectory", o.no_trajectory, "Do not write trajectory.csv (metrics only)");
@@ -53,6 +62,8 @@ Prepared prepare(const CommonOptions& o) {
   }
   p.common.session.backend = parse_backend(o.backend);
   p.common.session.sumo_binary = o.sumo_binary;
+  p.common.session.keep_gui_open = o.keep_gui_open;
+  p.common.session.gui_delay_ms = o.gui_delay_ms;
   p.common.session.seed = o.seed;
   p.common.session.step_length_s = o.step_length;
   p.common.netconvert = o.netconvert;

@@ -27,6 +27,8 @@ struct CommonOptions {
   std::string model_path;  // "" = SUMO alone (its --sumo-model drives everyone)
   std::string backend = "libsumo";
   std::string sumo_binary = "sumo";
+  bool keep_gui_open = false;
+  double gui_delay_ms = 1000.0;  // real time
   std::string netconvert = "netconvert";
   std::string out_dir;
   bool force = false;

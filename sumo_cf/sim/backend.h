@@ -3,8 +3,10 @@
 // client of a separate sumo/sumo-gui) share one C++ API in two namespaces; backend_impl.cpp is
 // compiled once against each (libraries racer_sumo_libsumo and racer_sumo_libtraci), so the
 // controller, scenarios and studies are written once and pick the backend at run time.
+#include <chrono>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -36,7 +38,11 @@ class SumoBackend {
 
   // Throws InputError (with SUMO's log) on failure.
   virtual void start(const SumoStart& start) = 0;
-  virtual void close() noexcept = 0;
+  // Ends the simulation; returns SUMO's exit status once it has closed its outputs, nullopt if it
+  // had to be stopped first (its outputs are then incomplete). libsumo closes them in close()
+  // (status 0); a sumo process when it exits, which close() waits up to `exit_timeout` for
+  // (ChildProcess::kForever for a sumo-gui that stays open until the user closes its window).
+  virtual std::optional<int> close(std::chrono::milliseconds exit_timeout) noexcept = 0;
   virtual bool running() const = 0;
 
   virtual void step() = 0;

@@ -26,7 +26,8 @@ namespace {
 // connection is the "default" label). Sessions are used one after another, never concurrently.
 class Backend final : public SumoBackend {
  public:
-  ~Backend() override { close(); }
+  // A run that ends by an exception: SUMO's outputs will not be read, so do not wait on them.
+  ~Backend() override { close(std::chrono::milliseconds(2000)); }
   std::string name() const override { return RACER_SUMO_BACKEND_NAME; }
 
   void start(const SumoStart& start) override {
@@ -50,7 +51,7 @@ class Backend final : public SumoBackend {
     }
     running_ = true;
     if (!connected_to_process(server_.process.pid(), server_.port)) {
-      close();
+      close(std::chrono::milliseconds(0));
       throw InputError("the TraCI connection on port " + std::to_string(server_.port) +
                        " does not lead to the sumo racer started (another program holds the port)");
     }
@@ -67,8 +68,8 @@ class Backend final : public SumoBackend {
 #endif
   }
 
-  void close() noexcept override {
-    if (!running_) return;
+  std::optional<int> close([[maybe_unused]] std::chrono::milliseconds exit_timeout) noexcept override {
+    if (!running_) return std::nullopt;
     running_ = false;
     try {
       api::Simulation::close();
@@ -76,8 +77,11 @@ class Backend final : public SumoBackend {
       // Closing a simulation whose peer already died: nothing left to release but the process.
     }
 #ifdef RACER_SUMO_LIBTRACI
-    server_.process.wait_for(std::chrono::milliseconds(2000));
+    const auto status = server_.process.wait_for(exit_timeout);
     server_.process.terminate();
+    return status;
+#else
+    return 0;
 #endif
   }
   bool running() const override { return running_; }

@@ -1,6 +1,7 @@
 #include "sim/session.h"
 
 #include <cstdlib>
+#include <iostream>
 #include <set>
 
 #include <pugixml.hpp>
@@ -22,9 +23,27 @@ std::unique_ptr<SumoBackend> make_backend(BackendKind kind) {
   return kind == BackendKind::kLibsumo ? make_libsumo_backend() : make_libtraci_backend();
 }
 
-Session::Session(const SessionOptions& options) : options_(options) {
+namespace {
+// How long a sumo process may take to write its outputs and exit after the TraCI close.
+constexpr std::chrono::milliseconds kSumoExitTimeout{60000};
+}  // namespace
+
+bool is_sumo_gui(const std::string& binary) {
+  return std::filesystem::path(binary).filename().string().rfind("sumo-gui", 0) == 0;
+}
+
+Session::Session(const SessionOptions& options) : options_(options), gui_(is_sumo_gui(options.sumo_binary)) {
   ensure_sumo_home();
   if (options.step_length_s <= 0.0) throw InputError("the SUMO step length must be > 0 s");
+  if (gui_ && options.backend == BackendKind::kLibsumo) {
+    throw InputError("'" + options.sumo_binary + "' needs the libtraci backend: libsumo runs SUMO inside racer, without a window");
+  }
+  if (options.keep_gui_open && !gui_) {
+    throw InputError("keeping the GUI open needs sumo-gui as the SUMO binary, not '" + options.sumo_binary + "'");
+  }
+  if (!options_.notice) {
+    options_.notice = [](const std::string& message) { std::cerr << "racer-sumo: " << message << std::endl; };
+  }
   std::error_code ec;
   std::filesystem::create_directories(options.work_dir, ec);
   if (ec) throw InputError(options.work_dir.string(), 0, "", "cannot create the SUMO work folder: " + ec.message());
@@ -54,8 +73,19 @@ Session::Session(const SessionOptions& options) : options_(options) {
                              "--seed", std::to_string(options.seed),
                              "--no-step-log", "true",
                              "--duration-log.disable", "true"});
+  // sumo-gui would otherwise wait for someone to press play, and stay open after the run with its
+  // outputs unwritten (it writes them as it exits).
+  if (gui_) args_.push_back("--start");
+  if (gui_ && !options.keep_gui_open) args_.push_back("--quit-on-end");
+  if (gui_) args_.insert(args_.end(), {"--delay", std::to_string(options.gui_delay_ms)});
   args_.insert(args_.end(), options.extra_args.begin(), options.extra_args.end());
   backend_ = make_backend(options.backend);
+  if (gui_) {
+    // Kept open, sumo-gui shows a scenario it cannot load in its window and waits there (with
+    // --quit-on-end it exits, and racer reports SUMO's message).
+    options_.notice(std::string("waiting for sumo-gui to open and load the scenario; the run starts on its own") +
+                    (options.keep_gui_open ? " (should its window show an error instead, close it)" : ""));
+  }
   try {
     backend_->start({options.sumo_binary, args_, log_file_.string(), options.choose_traci_port});
   } catch (const InputError& e) {
@@ -65,13 +95,33 @@ Session::Session(const SessionOptions& options) : options_(options) {
 }
 
 Session::~Session() {
-  if (!closed_ && backend_) backend_->close();
+  if (!closed_ && backend_) backend_->close(std::chrono::milliseconds(2000));
 }
 
 std::vector<CollisionEvent> Session::close() {
-  if (closed_) return read_collision_output(collision_file_);
-  closed_ = true;
-  backend_->close();
+  if (!closed_) {
+    closed_ = true;
+    // A sumo process writes its outputs as it exits, so they are read only once it has; sumo and a
+    // sumo-gui started with --quit-on-end exit right after the TraCI close.
+    const auto exit_timeout = options_.keep_gui_open ? ChildProcess::kForever : kSumoExitTimeout;
+    if (options_.keep_gui_open) {
+      options_.notice("the run is over and sumo-gui stays open: close its window to finish "
+                      "(SUMO writes its outputs only as it exits; the results follow)");
+    }
+    exit_status_ = backend_->close(exit_timeout);
+  }
+  if (!exit_status_) {
+    throw InputError(collision_file_.string(), 0, "",
+                     "SUMO did not exit within " + std::to_string(kSumoExitTimeout.count() / 1000) +
+                         " s of the end of the run and was stopped, so it never finished this collision output; "
+                         "the run's collisions are unknown (log: " + log_file_.string() + ")");
+  }
+  if (*exit_status_ != 0) {
+    throw InputError(collision_file_.string(), 0, "",
+                     "SUMO exited with status " + std::to_string(*exit_status_) +
+                         " after the run, so this collision output may be incomplete; log " + log_file_.string() +
+                         ":\n" + tail_of_file(log_file_));
+  }
   return read_collision_output(collision_file_);
 }
 

@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -20,7 +21,15 @@ std::unique_ptr<SumoBackend> make_backend(BackendKind kind);
 struct SessionOptions {
   BackendKind backend = BackendKind::kLibsumo;
   std::string sumo_binary = "sumo";  // libtraci: what is spawned (e.g. sumo-gui); libsumo: argv[0] only
-  std::function<int()> choose_traci_port;  // libtraci; empty: free_tcp_port (tests inject others)
+  // sumo-gui (a binary named sumo-gui*, libtraci only) starts the run on its own (--start) and quits
+  // at its end (--quit-on-end) unless kept open for the user to look at the final state; close()
+  // then waits until the user closes the window, since SUMO writes its outputs only as it exits.
+  bool keep_gui_open = false;
+  // sumo-gui's --delay, so a person can follow the run: ms of wall time per simulated second (measured
+  // on 1.15, whatever the step length), 1000 = real time, 0 = as fast as it can.
+  double gui_delay_ms = 0.0;
+  std::function<void(const std::string&)> notice;  // what racer waits for; default: "racer-sumo: ..." on stderr
+  std::function<int()> choose_traci_port;          // libtraci; empty: free_tcp_port (tests inject others)
   double step_length_s = 0.1;        // SUMO's default is 1 s: always pass it
   int seed = 42;
   std::filesystem::path net_file;
@@ -49,8 +58,10 @@ class Session {
   double time() { return backend_->time(); }
   double dt() const { return options_.step_length_s; }
 
-  // Closes the simulation (flushing SUMO's outputs) and returns the collisions it logged: one
-  // event per colliding pair (SUMO repeats a pair every step they overlap; counted once).
+  // Closes the simulation, waits until SUMO has closed its outputs, and returns the collisions it
+  // logged: one event per colliding pair (SUMO repeats a pair every step they overlap; counted
+  // once). Throws InputError naming the collision output if SUMO did not close it (it had to be
+  // stopped, or exited with an error).
   std::vector<CollisionEvent> close();
 
   // The full command line given to SUMO (for logs and reproducibility).
@@ -61,8 +72,13 @@ class Session {
   std::vector<std::string> args_;
   std::unique_ptr<SumoBackend> backend_;
   std::filesystem::path collision_file_, log_file_;
+  bool gui_ = false;
   bool closed_ = false;
+  std::optional<int> exit_status_;  // SUMO's, once close() has ended the run
 };
+
+// Whether `binary` is SUMO's GUI (sumo-gui, by its file name).
+bool is_sumo_gui(const std::string& binary);
 
 // Collision events in a --collision-output file, one per pair.
 std::vector<CollisionEvent> read_collision_output(const std::filesystem::path& path);
