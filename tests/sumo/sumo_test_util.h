@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -12,6 +13,7 @@
 
 #include <gtest/gtest.h>
 
+#include "common/error.h"
 #include "models/ovrv.h"
 #include "runtime/model_file.h"
 #include "study/study.h"
@@ -70,6 +72,38 @@ inline StudyCommon common_options(const std::filesystem::path& dir, BackendKind 
   c.session.backend = backend;
   c.work_dir = dir / "sumo";
   return c;
+}
+
+// A platoon behind a built-in leader (disturbance at 10 s, 60 s long, 2 s warm-up).
+inline PlatoonOptions short_platoon(const std::filesystem::path& dir, int followers, Disturbance kind,
+                                    BackendKind backend = BackendKind::kLibsumo) {
+  PlatoonOptions o;
+  o.common = common_options(dir, backend);
+  o.followers = followers;
+  DisturbanceSpec d;
+  d.kind = kind;
+  d.start_s = 10.0;
+  d.duration_s = 60.0;
+  o.profile = builtin_profile(d, 0.1);
+  o.warmup_s = 2.0;
+  return o;
+}
+
+// Starts a Session of `so` on a truncated network file in `dir`: it must fail within `within_s`
+// with an InputError naming the file.
+inline void expect_broken_scenario_reported(SessionOptions so, const std::filesystem::path& dir, double within_s) {
+  const auto net = dir / "broken.net.xml";
+  std::ofstream(net) << "<net><edge id=\"x\"><lane id=\"x_0\" length=\"-1\"";  // truncated
+  so.net_file = net;
+  so.work_dir = dir / "sumo";
+  const auto t0 = std::chrono::steady_clock::now();
+  try {
+    Session session(so);
+    ADD_FAILURE() << "expected InputError";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("broken.net.xml"), std::string::npos) << e.what();
+  }
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), within_s);
 }
 
 // Child processes of this test process still alive (zombies count: they were not reaped).

@@ -172,56 +172,35 @@ TEST_F(SumoGui, KeptOpenTheResultsComeOnceTheWindowIsClosed) {
 // sumo-gui shows a scenario it cannot load in its window and would wait there; with --quit-on-end
 // it exits, and racer reports SUMO's message at once, leaving no window behind.
 TEST_F(SumoGui, ABrokenScenarioGivesSumosMessageWithinSecondsAndNoWindowLeft) {
-  const auto net = dir_.path() / "broken.net.xml";
-  std::ofstream(net) << "<net><edge id=\"x\"><lane id=\"x_0\" length=\"-1\"";  // truncated
   SessionOptions so;
   so.backend = BackendKind::kLibtraci;
   so.sumo_binary = "sumo-gui";
-  so.net_file = net;
-  so.work_dir = dir_.path() / "sumo";
   so.notice = [](const std::string&) {};
   ::setenv("DISPLAY", display_->display().c_str(), 1);
-  const auto t0 = std::chrono::steady_clock::now();
-  try {
-    Session session(so);
-    FAIL() << "expected InputError";
-  } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("broken.net.xml"), std::string::npos) << e.what();
-  }
+  test::expect_broken_scenario_reported(so, dir_.path(), 20.0);
   ::unsetenv("DISPLAY");
-  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 20.0);
   EXPECT_EQ(test::child_processes(), 1);  // Xvfb only
 }
 
 TEST(SumoGuiOptions, SumoGuiNeedsLibtraciAndKeepingItOpenNeedsSumoGui) {
   ScratchDir dir;
-  SessionOptions so;
-  so.net_file = dir.path() / "unused.net.xml";
-  so.work_dir = dir.path() / "sumo";
-  so.sumo_binary = "/usr/bin/sumo-gui";
-  EXPECT_THROW(
-      {
-        try {
-          Session s(so);
-        } catch (const InputError& e) {
-          EXPECT_NE(std::string(e.what()).find("needs the libtraci backend"), std::string::npos) << e.what();
-          throw;
-        }
-      },
-      InputError);
-  so.backend = BackendKind::kLibtraci;
-  so.sumo_binary = "sumo";
-  so.keep_gui_open = true;
-  EXPECT_THROW(
-      {
-        try {
-          Session s(so);
-        } catch (const InputError& e) {
-          EXPECT_NE(std::string(e.what()).find("needs sumo-gui"), std::string::npos) << e.what();
-          throw;
-        }
-      },
-      InputError);
+  auto error_of = [&](BackendKind backend, const std::string& binary, bool keep_open) -> std::string {
+    SessionOptions so;
+    so.backend = backend;
+    so.sumo_binary = binary;
+    so.keep_gui_open = keep_open;
+    so.net_file = dir.path() / "unused.net.xml";
+    so.work_dir = dir.path() / "sumo";
+    try {
+      Session s(so);
+    } catch (const InputError& e) {
+      return e.what();
+    }
+    return "no error";
+  };
+  EXPECT_NE(error_of(BackendKind::kLibsumo, "/usr/bin/sumo-gui", false).find("needs the libtraci backend"),
+            std::string::npos);
+  EXPECT_NE(error_of(BackendKind::kLibtraci, "sumo", true).find("needs sumo-gui"), std::string::npos);
   EXPECT_TRUE(is_sumo_gui("sumo-gui"));
   EXPECT_TRUE(is_sumo_gui("/opt/sumo/bin/sumo-gui"));
   EXPECT_FALSE(is_sumo_gui("/opt/sumo-gui/bin/sumo"));

@@ -27,19 +27,7 @@ namespace {
 
 using test::ScratchDir;
 
-PlatoonOptions short_platoon(const std::filesystem::path& dir, int followers, Disturbance kind,
-                             BackendKind backend = BackendKind::kLibsumo) {
-  PlatoonOptions o;
-  o.common = test::common_options(dir, backend);
-  o.followers = followers;
-  DisturbanceSpec d;
-  d.kind = kind;
-  d.start_s = 10.0;
-  d.duration_s = 60.0;
-  o.profile = builtin_profile(d, 0.1);
-  o.warmup_s = 2.0;
-  return o;
-}
+using test::short_platoon;
 
 TEST(SumoPlatoon, TenOvrvFollowersNoCollisionAndFullMetrics) {
   ScratchDir dir;
@@ -209,20 +197,9 @@ class BrokenScenario : public ::testing::TestWithParam<BackendKind> {};
 
 TEST_P(BrokenScenario, GivesSumosMessageWithinSecondsAndNoProcessLeft) {
   ScratchDir dir;
-  const auto net = dir.path() / "broken.net.xml";
-  std::ofstream(net) << "<net><edge id=\"x\"><lane id=\"x_0\" length=\"-1\"";  // truncated
   SessionOptions so;
   so.backend = GetParam();
-  so.net_file = net;
-  so.work_dir = dir.path() / "sumo";
-  const auto t0 = std::chrono::steady_clock::now();
-  try {
-    Session session(so);
-    FAIL() << "expected InputError";
-  } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("broken.net.xml"), std::string::npos) << e.what();
-  }
-  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 10.0);
+  test::expect_broken_scenario_reported(so, dir.path(), 10.0);
   EXPECT_EQ(test::child_processes(), 0);
 }
 

@@ -82,18 +82,9 @@ class ForeignListener {
   std::thread thread_;
 };
 
-// A 20 s platoon behind a speed dip, two OVRV followers, over libtraci.
+// Two OVRV followers behind a speed dip, over libtraci.
 PlatoonOptions traci_platoon(const std::filesystem::path& dir) {
-  PlatoonOptions o;
-  o.common = test::common_options(dir, BackendKind::kLibtraci);
-  o.followers = 2;
-  DisturbanceSpec d;
-  d.kind = Disturbance::kDip;
-  d.start_s = 5.0;
-  d.duration_s = 20.0;
-  o.profile = builtin_profile(d, 0.1);
-  o.warmup_s = 2.0;
-  return o;
+  return test::short_platoon(dir, 2, Disturbance::kDip, BackendKind::kLibtraci);
 }
 
 TEST(TraciPeer, ListeningAndConnectionOwnersComeFromTheProcessesOwnSockets) {
@@ -131,7 +122,7 @@ TEST(TraciPort, APortTakenByAnotherProgramIsRetriedAndTheStrangerNeverContacted)
   const StudyResult r = run_platoon(model.get(), o);
   EXPECT_EQ(chosen, 2);  // the taken port, then a free one
   EXPECT_EQ(stranger.accepted(), 0);
-  EXPECT_EQ(r.steps, 200u);
+  EXPECT_EQ(r.steps, 600u);
   EXPECT_EQ(r.metrics["collisions"], 0);
   EXPECT_EQ(test::child_processes(), 0);
 }
@@ -168,7 +159,7 @@ TEST(TraciPort, ASumoStartedByAWrapperScriptIsRecognisedAsOurs) {
   PlatoonOptions o = traci_platoon(dir.path());
   o.common.session.sumo_binary = wrapper.string();
   const StudyResult r = run_platoon(nullptr, o);
-  EXPECT_EQ(r.steps, 200u);
+  EXPECT_EQ(r.steps, 600u);
   EXPECT_EQ(test::child_processes(), 0);
 }
 
