@@ -152,6 +152,14 @@ TEST_F(SumoGui, KeptOpenTheResultsComeOnceTheWindowIsClosed) {
   ChildProcess racer(platoon_argv(kept, {"--sumo-binary", "sumo-gui", "--gui-delay", "0", "--keep-gui-open"}),
                      kept.string() + ".log");
   ::unsetenv("DISPLAY");
+  // Should an assertion end the test early, stopping racer-sumo would orphan its sumo-gui, which
+  // waits for ever: stop that first.
+  struct StopGuiFirst {
+    ChildProcess& racer;
+    ~StopGuiFirst() {
+      if (const int gui = child_named(racer.pid(), "sumo-gui"); gui > 0) ::kill(gui, SIGKILL);
+    }
+  } stop_gui_first{racer};
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
   while (read_text(kept.string() + ".log").find("close its window") == std::string::npos) {
     ASSERT_TRUE(racer.alive()) << read_text(kept.string() + ".log");
