@@ -23,6 +23,10 @@ Controller::Controller(const CarFollowingModel& model, ControllerOptions options
   if (!(options_.dt > 0.0)) throw InputError("the controller step must be > 0 s");
   if (options_.threads < 1) throw InputError("the controller needs at least one thread for the model");
   model_->set_threads(options_.threads);
+  if (model_->recurrent() && options_.overlap_state_advance) {
+    advance_model_ = model_->clone();
+    advance_model_->set_threads(1);
+  }
   h_ = static_cast<std::size_t>(std::max(1, model_->history_length()));
   options_.lookahead_m = std::max(options_.lookahead_m, options_.envelope.s_max);
   if (!options_.warn) {
@@ -138,11 +142,10 @@ void Controller::compute_recurrent(std::span<ControlledVehicle* const> vehicles)
   if (!start_states_.empty()) model_->start_states(windows_, start_states_);
   model_->step_accelerations(current_, read_states_, accel_);
   // Only the next step reads the advanced states, so SUMO may move the vehicles meanwhile.
-  auto advance = [this] { model_->advance_states(current_, states_); };
-  if (options_.overlap_state_advance) {
-    advance_.start(advance);
+  if (advance_model_) {
+    advance_.start([this] { advance_model_->advance_states(current_, states_); });
   } else {
-    advance();
+    model_->advance_states(current_, states_);
   }
 }
 

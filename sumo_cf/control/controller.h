@@ -130,6 +130,9 @@ class Controller {
   void compute_recurrent(std::span<ControlledVehicle* const> vehicles);
 
   std::unique_ptr<CarFollowingModel> model_;
+  // Recurrent models with overlap_state_advance: the copy that advances the states beside the
+  // simulation, on its one background thread (a second thread there would only compete with SUMO's).
+  std::unique_ptr<CarFollowingModel> advance_model_;
   ControllerOptions options_;
   std::size_t h_;
   std::vector<ControlledVehicle> vehicles_;

@@ -36,9 +36,12 @@ CertifyOptions quick() {
 }
 
 TEST(Certify, SignProjectedPastOnlyNetIsProvedAtTheRootBox) {
-  for (int layers : {1, 2}) {
-    const NetSpec spec = test::small_spec(layers, 8, 5, 6, 5, /*sees_current=*/false);
-    const NetModel model("racer-past", spec, sign_projected(spec, 11 + static_cast<unsigned>(layers)));
+  // ... and a streaming one (racer-s), bounded for every LSTM state.
+  for (const auto& [layers, streaming] : {std::pair{1, false}, std::pair{2, false}, std::pair{2, true}}) {
+    NetSpec spec = test::small_spec(layers, 8, 5, 6, 5, /*sees_current=*/false);
+    spec.streaming = streaming;
+    spec.monotone = streaming;  // racer-s must say so; racer-past may not
+    const NetModel model(streaming ? "racer-s" : "racer-past", spec, sign_projected(spec, 11 + static_cast<unsigned>(layers)));
     for (HistoryClaim claim : {HistoryClaim::kAny, HistoryClaim::kBox}) {
       CertifyOptions o = quick();
       o.history = claim;
@@ -46,6 +49,7 @@ TEST(Certify, SignProjectedPastOnlyNetIsProvedAtTheRootBox) {
       ASSERT_EQ(rep.verdicts.size(), 6u);
       EXPECT_TRUE(rep.all_proved());
       EXPECT_EQ(rep.boxes, 1u);
+      EXPECT_EQ(rep.claim.find("every LSTM state") != std::string::npos, spec.streaming) << rep.claim;
       for (const auto& v : rep.verdicts) {
         EXPECT_EQ(v.status, ConstraintVerdict::kProved) << v.constraint << " " << v.derivative;
         EXPECT_EQ(v.boxes, 1u);
@@ -71,22 +75,6 @@ TEST(Certify, ChangeReadingMonotoneNetIsProvedForXphyAndSaysItIsThePersistentDer
     EXPECT_TRUE(rep.all_proved());
     EXPECT_EQ(rep.boxes, 1u);
     EXPECT_NE(rep.claim.find("persistent change of state"), std::string::npos) << rep.claim;
-  }
-}
-
-TEST(Certify, StreamingNetIsProvedForEveryLstmState) {
-  NetSpec spec = test::small_spec(2, 8, 5, 6, 5, false);
-  spec.monotone = true;
-  spec.streaming = true;
-  const NetModel model("racer-s", spec, sign_projected(spec, 19));
-  for (HistoryClaim claim : {HistoryClaim::kAny, HistoryClaim::kBox}) {
-    CertifyOptions o = quick();
-    o.history = claim;
-    const CertifyReport rep = certify(model, o);
-    ASSERT_EQ(rep.verdicts.size(), 6u);
-    EXPECT_TRUE(rep.all_proved());
-    EXPECT_EQ(rep.boxes, 1u);
-    EXPECT_NE(rep.claim.find("every LSTM state"), std::string::npos) << rep.claim;
   }
 }
 

@@ -208,19 +208,24 @@ TEST(NetForward, NonFiniteInputGivesNonFiniteOutputWithoutThrowing) {
 }
 
 TEST(NetForward, ConcurrentCallsAgreeWithSerial) {
-  const NetSpec spec = small_spec(2, 12, 6, 8, 8, true);
-  const NetModel model("nn", spec, random_weights(spec, 8), NetPrecision::kDouble);
-  const std::size_t n = 200, hl = static_cast<std::size_t>(model.history_length());
-  const std::vector<CfState> histories = random_states(n * hl, 4);
-  std::vector<double> serial(n);
-  model.acceleration_batch(histories, serial);
-  std::vector<double> a(n), b(n);
-  std::thread ta([&] { for (int k = 0; k < 20; ++k) model.acceleration_batch(histories, a); });
-  std::thread tb([&] { for (int k = 0; k < 20; ++k) model.acceleration_batch(histories, b); });
-  ta.join();
-  tb.join();
-  EXPECT_EQ(a, serial);
-  EXPECT_EQ(b, serial);
+  // Both precisions; the fp32 model also with a worker pool the two callers contend for (one of
+  // them then runs its call on its own thread).
+  for (const NetPrecision precision : {NetPrecision::kDouble, NetPrecision::kFloat}) {
+    const NetSpec spec = small_spec(2, 16, 6, 8, 8, true);
+    NetModel model("nn", spec, random_weights(spec, 8), precision);
+    if (precision == NetPrecision::kFloat) model.set_threads(2);
+    const std::size_t n = 400, hl = static_cast<std::size_t>(model.history_length());
+    const std::vector<CfState> histories = random_states(n * hl, 4);
+    std::vector<double> serial(n);
+    model.acceleration_batch(histories, serial);
+    std::vector<double> a(n), b(n);
+    std::thread ta([&] { for (int k = 0; k < 20; ++k) model.acceleration_batch(histories, a); });
+    std::thread tb([&] { for (int k = 0; k < 20; ++k) model.acceleration_batch(histories, b); });
+    ta.join();
+    tb.join();
+    EXPECT_EQ(a, serial);
+    EXPECT_EQ(b, serial);
+  }
 }
 
 TEST(NetForward, CloneAndAccessors) {

@@ -8,7 +8,6 @@
 #include <cstdio>
 #include <limits>
 #include <string>
-#include <thread>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -114,23 +113,6 @@ TEST(NetFp32, EachVehicleIsIndependentOfItsBatchAndOfTheThreadCount) {
   std::vector<double> again(n);
   copy.acceleration_batch(h, again);
   EXPECT_EQ(again, batch);
-}
-
-TEST(NetFp32, ConcurrentCallersShareThePoolSafely) {
-  const NetSpec spec = small_spec(2, 16, 6, 8, 8, true);
-  NetModel model("nn", spec, random_weights(spec, 8));
-  model.set_threads(2);
-  const std::size_t n = 400, hl = static_cast<std::size_t>(model.history_length());
-  const std::vector<CfState> histories = random_states(n * hl, 4);
-  std::vector<double> serial(n);
-  model.acceleration_batch(histories, serial);
-  std::vector<double> a(n), b(n);
-  std::thread ta([&] { for (int k = 0; k < 20; ++k) model.acceleration_batch(histories, a); });
-  std::thread tb([&] { for (int k = 0; k < 20; ++k) model.acceleration_batch(histories, b); });
-  ta.join();
-  tb.join();
-  EXPECT_EQ(a, serial);
-  EXPECT_EQ(b, serial);
 }
 
 TEST(NetFp32, ANonFiniteInputStaysInItsOwnColumn) {

@@ -44,19 +44,24 @@ TEST(RolloutLoss, TheTapeRolloutIsTheEvaluatorsClosedLoop) {
   const Trajectory tr = test::ovrv_trajectory(600);
   const RolloutSet set = set_from(tr, tr.size());
   const std::vector<double> a_target = target_acceleration(tr, 1);
-  for (const int layout : {0, 1, 2}) {  // the LSTM reads the current row too, past rows only, the changes
-    const bool sees_current = layout != 1;
+  // The LSTM reads the current row too, past rows only, the changes, or (racer-s) carries its state.
+  for (const int layout : {0, 1, 2, 3}) {
+    const bool sees_current = layout == 0 || layout == 2;
     NetSpec spec = spec_for(sees_current);
     if (layout == 2) {
       spec = test::increments_spec(2, 6, 4, 5, 4);
       spec.monotone = true;
       spec.inc_std = {0.2, 0.05, 0.05, 0.06};  // changes over 0.1 s of a smooth trajectory
     }
+    spec.monotone = spec.monotone || layout == 3;
+    spec.streaming = layout == 3;
     NetWeights w = weights_for(spec, 11);
-    if (layout == 2) project_monotone(w);
-    const NetModel model(layout == 0 ? "nn" : layout == 1 ? "racer-past" : "racer-mi", spec, w, NetPrecision::kDouble);
+    if (spec.monotone) project_monotone(w);
+    const char* kinds[] = {"nn", "racer-past", "racer-mi", "racer-s"};
+    const NetModel model(kinds[layout], spec, w, NetPrecision::kDouble);
     const std::vector<std::size_t> starts{20, 133, 400};
-    const int K = 60;
+    // For racer-s far longer than the warm-up window: the state is carried, not re-read.
+    const int K = layout == 3 ? 150 : 60;
     const RolloutTrajectory sim = rollout_trajectory(spec, w, set, starts, K);
     ClosedLoopOptions o;
     o.keep_trace = true;
@@ -290,30 +295,6 @@ RolloutSet set_with_targets(const Trajectory& tr) {
   RolloutSet set = set_from(tr, tr.size());
   set.a = target_acceleration(tr, 1);
   return set;
-}
-
-TEST(StreamLoss, TheTapeRolloutCarriesTheStateAsTheEvaluatorDoes) {
-  const Trajectory tr = test::ovrv_trajectory(600);
-  const RolloutSet set = set_from(tr, tr.size());
-  const std::vector<double> a_target = target_acceleration(tr, 1);
-  const NetSpec spec = streaming_spec();
-  const NetWeights w = streaming_weights(spec, 11);
-  const NetModel model("racer-s", spec, w, NetPrecision::kDouble);
-  const std::vector<std::size_t> starts{20, 133, 400};
-  const int K = 150;  // far longer than the warm-up window: the state is carried, not re-read
-  const RolloutTrajectory sim = rollout_trajectory(spec, w, set, starts, K);
-  ClosedLoopOptions o;
-  o.keep_trace = true;
-  o.min_warmup = spec.history_length();
-  for (std::size_t b = 0; b < starts.size(); ++b) {
-    const std::size_t lo = starts[b] + 1 - static_cast<std::size_t>(spec.history_length());
-    const ClosedLoopResult cl = closed_loop(model, tr, a_target, lo, starts[b] + K + 1, o);
-    for (int k = 0; k < K; ++k) {
-      const TraceRow& row = cl.trace[static_cast<std::size_t>(spec.history_length() + k)];
-      ASSERT_NEAR(sim.s(k, static_cast<Eigen::Index>(b)), row.s, 1e-9) << "start " << starts[b] << " step " << k;
-      ASSERT_NEAR(sim.v(k, static_cast<Eigen::Index>(b)), row.v, 1e-9) << "start " << starts[b] << " step " << k;
-    }
-  }
 }
 
 TEST(StreamLoss, IsTheMseOfTheRuntimesTeacherForcedStream) {

@@ -18,8 +18,9 @@ void add_rollout_options(CLI::App& app, RolloutConfig& rollout) {
   app.add_option("--rollout-steps", rollout.steps,
                  "Rollout training: also minimise the spacing error of K-step closed-loop rollouts\n"
                  "from random train rows, back-propagated through the simulation (0 = off; 80 is the\n"
-                 "measured recipe for a model meant to drive, see docs/results.md). K grows\n"
-                 "from --rollout-start, doubling every --rollout-grow-every epochs, up to this")
+                 "measured recipe for a window model meant to drive, see docs/results.md). K grows\n"
+                 "from --rollout-start, doubling every --rollout-grow-every epochs, up to this.\n"
+                 "-1 (the default): the model's own, 200 from K = 20 for racer-s, off for the others")
       ->capture_default_str();
   app.add_option("--rollout-start", rollout.steps_start, "Rollout training: K in the first epoch")
       ->capture_default_str();

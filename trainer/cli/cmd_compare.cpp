@@ -166,12 +166,13 @@ std::string net_mismatch(const json& meta, const Trajectory& d, const TrainRunOp
       return "its RACER lambda differs";
     }
     // The epoch kept depends on the selection, and "auto" resolves per model (train_run.h).
-    const std::string selection = resolve_selection(r.selection, r.model, r.train.rollout.steps);
+    const RolloutConfig rollout_used = resolve_rollout(r.train.rollout, r.model);
+    const std::string selection = resolve_selection(r.selection, r.model, rollout_used.steps);
     if (!t.contains("selection")) return "it records no model selection (made before --select)";
     if (t.at("selection") != selection) return "its model selection differs";
     // Files from before rollout training existed were trained without it.
     const json rollout = t.contains("rollout") ? t.at("rollout") : json{{"steps", 0}};
-    if (rollout != to_json(r.train.rollout)) return "its rollout-training settings differ";
+    if (rollout != to_json(rollout_used)) return "its rollout-training settings differ";
     if (r.model == "racer-s" && (!t.contains("stream") || t.at("stream") != to_json(r.train.stream))) {
       return "its stream-training settings differ";
     }

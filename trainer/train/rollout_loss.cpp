@@ -44,6 +44,31 @@ struct RecordedRollout {
   std::vector<Var> s, v;  // 1 x B after each step
 };
 
+// One step of the paper's explicit Euler on the tape, as integrate_step(kPaperEuler, clamp_v =
+// true): spacing moves with the old speeds, the new speed is clamped at 0; the step is recorded.
+template <class S>
+void euler_step(ad::Tape<S>& t, double dt, Var a, Var vl, Var& s, Var& v, RecordedRollout<S>& rec) {
+  const Var s_next = lincomb(t, s, S(1), sub(t, vl, v), static_cast<S>(dt));
+  v = relu(t, lincomb(t, v, S(1), a, static_cast<S>(dt)));
+  s = s_next;
+  rec.s.push_back(s);
+  rec.v.push_back(v);
+}
+
+// rec.spacing_mse: the spacing errors after steps 1..K against the true states, all starts at once.
+template <class S>
+void score_spacing(ad::Tape<S>& t, const RolloutSet& set, std::span<const std::size_t> starts, int K,
+                   RecordedRollout<S>& rec) {
+  const int B = static_cast<int>(starts.size());
+  Var s_true;
+  auto& St = t.leaf_in_place(1, K * B, false, &s_true);
+  for (int k = 0; k < K; ++k)
+    for (int b = 0; b < B; ++b)
+      St(0, k * B + b) = static_cast<S>(set.s[starts[static_cast<std::size_t>(b)] + static_cast<std::size_t>(k + 1)]);
+  const Var s_all = K == 1 ? rec.s[0] : concat_cols(t, rec.s);
+  rec.spacing_mse = mean(t, square(t, sub(t, s_all, s_true)));
+}
+
 template <class S>
 RecordedRollout<S> record_rollout(ad::Tape<S>& t, const NetSpec& spec, const net_graph::WeightVars<S>& wv,
                                   const RolloutSet& set, std::span<const std::size_t> starts, int K) {
@@ -104,26 +129,11 @@ RecordedRollout<S> record_rollout(ad::Tape<S>& t, const NetSpec& spec, const net
     const Var xp = concat_rows(t, concat_rows(t, z(v, spec.phy_mean[0], spec.phy_std[0]), z(s, spec.phy_mean[1], spec.phy_std[1])),
                                z(sub(t, vl, v), spec.phy_mean[2], spec.phy_std[2]));
     const Var a = net_graph::record_net_on(t, spec, wv, x0, xp, B, net_graph::Tangent::kNone).a;
-    // The paper's explicit Euler, as integrate_step(kPaperEuler, clamp_v = true): spacing moves
-    // with the old speeds, the new speed is clamped at 0.
-    const Var s_next = lincomb(t, s, S(1), sub(t, vl, v), static_cast<S>(dt));
-    const Var v_next = relu(t, lincomb(t, v, S(1), a, static_cast<S>(dt)));
-    const Var vl_next = row_leaf(set.vl, k + 1);
-    s = s_next;
-    v = v_next;
-    vl = vl_next;
-    rec.s.push_back(s);
-    rec.v.push_back(v);
+    euler_step(t, dt, a, vl, s, v, rec);
+    vl = row_leaf(set.vl, k + 1);
     push_row(s, v, vl);
   }
-  // Spacing errors against the true states after steps 1..K, all starts at once.
-  Var s_true;
-  auto& St = t.leaf_in_place(1, K * B, false, &s_true);
-  for (int k = 0; k < K; ++k)
-    for (int b = 0; b < B; ++b)
-      St(0, k * B + b) = static_cast<S>(set.s[starts[static_cast<std::size_t>(b)] + static_cast<std::size_t>(k + 1)]);
-  const Var s_all = K == 1 ? rec.s[0] : concat_cols(t, rec.s);
-  rec.spacing_mse = mean(t, square(t, sub(t, s_all, s_true)));
+  score_spacing(t, set, starts, K, rec);
   return rec;
 }
 
@@ -233,22 +243,10 @@ RecordedRollout<S> record_stream_rollout(ad::Tape<S>& t, const NetSpec& spec, co
     const Var a = net_graph::record_head(t, wv, state.h.back(), stream_phy(t, spec, s, v, vl));
     // The state moves past the current row; the last step's new state would never be read.
     if (k + 1 < K) stream_step(t, spec, wv, stream_features(t, spec, s, v, vl), state);
-    // The paper's explicit Euler, as in record_rollout.
-    const Var s_next = lincomb(t, s, S(1), sub(t, vl, v), static_cast<S>(dt));
-    const Var v_next = relu(t, lincomb(t, v, S(1), a, static_cast<S>(dt)));
-    s = s_next;
-    v = v_next;
+    euler_step(t, dt, a, vl, s, v, rec);
     vl = row_leaf(set.vl, k + 1);
-    rec.s.push_back(s);
-    rec.v.push_back(v);
   }
-  Var s_true;
-  auto& St = t.leaf_in_place(1, K * B, false, &s_true);
-  for (int k = 0; k < K; ++k)
-    for (int b = 0; b < B; ++b)
-      St(0, k * B + b) = static_cast<S>(set.s[starts[static_cast<std::size_t>(b)] + static_cast<std::size_t>(k + 1)]);
-  const Var s_all = K == 1 ? rec.s[0] : concat_cols(t, rec.s);
-  rec.spacing_mse = mean(t, square(t, sub(t, s_all, s_true)));
+  score_spacing(t, set, starts, K, rec);
   return rec;
 }
 

@@ -39,7 +39,10 @@ struct RolloutSet {
 
 // How rollout training is mixed into the one-step loss (train/trainer.h).
 struct RolloutConfig {
-  int steps = 0;           // K at the end of the curriculum; 0 = no rollout loss
+  // K at the end of the curriculum; 0 = no rollout loss; kAuto = the model's default, which a
+  // training run resolves (train_run.h resolve_rollout) before anything reads it.
+  static constexpr int kAuto = -1;
+  int steps = kAuto;
   // Defaults: the recipe measured on the OpenACC files (docs/results.md), used with steps = 80.
   int steps_start = 10;    // K in the first epoch
   int grow_every = 3;      // K doubles every this many epochs, up to `steps`

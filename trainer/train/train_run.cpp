@@ -85,7 +85,7 @@ void check_config(const TrainConfig& c) {
   need(std::isfinite(c.adam.lr) && c.adam.lr > 0, "--lr", "must be a positive number");
   need(c.threads >= 1 && c.threads <= 256, "--threads", "must be 1..256");
   const RolloutConfig& r = c.rollout;
-  need(r.steps >= 0 && r.steps <= 10000, "--rollout-steps", "must be 0 (off) .. 10000");
+  need(r.steps >= 0 && r.steps <= 10000, "--rollout-steps", "must be 0 (off) .. 10000");  // after resolve_rollout
   need(r.steps_start >= 1, "--rollout-start", "must be >= 1");
   need(r.grow_every >= 1, "--rollout-grow-every", "must be >= 1");
   need(r.starts >= 1, "--rollout-batch", "must be >= 1");
@@ -166,9 +166,19 @@ nlohmann::json to_json(const StreamConfig& s) {
   return {{"steps", s.steps}, {"starts", s.starts}};
 }
 
+RolloutConfig resolve_rollout(const RolloutConfig& requested, const std::string& model) {
+  if (requested.steps != RolloutConfig::kAuto) return requested;
+  RolloutConfig r = requested;
+  r.steps = 0;
+  if (model == "racer-s") {
+    r.steps = 200;
+    r.steps_start = 20;
+  }
+  return r;
+}
+
 nlohmann::json run_identity(const Trajectory& tr, const TrainRunOptions& o, const NetSpec& spec,
-                            const LossConfig& loss, const std::string& selection) {
-  const TrainConfig& c = o.train;
+                            const LossConfig& loss, const std::string& selection, const TrainConfig& c) {
   nlohmann::json id = {{"data_fingerprint", fingerprint(tr)},
           {"rows", tr.size()},
           {"accel_interval_s", o.accel_interval_s},
@@ -207,6 +217,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   }
   check_arch(o.arch);
   TrainConfig config = o.train;
+  config.rollout = resolve_rollout(config.rollout, o.model);
   check_config(config);
   const std::string selection = resolve_selection(o.selection, o.model, config.rollout.steps);
   NetSpec spec = o.arch;
@@ -296,7 +307,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
       return closed_loop(candidate, tr, a_target, rows.train_end, rows.val_end).spacing_rmse;
     };
   }
-  const nlohmann::json identity = run_identity(tr, o, spec, loss, selection);
+  const nlohmann::json identity = run_identity(tr, o, spec, loss, selection, config);
 
   Trainer trainer(spec, config, data.train.batch, data.val.batch);
   // Rollouts and streams start from, and are compared with, the train rows only.

@@ -43,6 +43,13 @@ const std::vector<std::string>& trainable_kinds();
 // InputError for a value other than auto, closed-loop or val-loss.
 std::string resolve_selection(const std::string& requested, const std::string& model, int rollout_steps);
 
+// The rollout training a run uses: `requested`, unless its steps are RolloutConfig::kAuto (the
+// default), which resolves per model: 200 steps (K from 20, doubling every 3 epochs) for racer-s,
+// whose rollouts cost one LSTM step per simulated step and which with them drives the BMW L file
+// without drifting (docs/results.md); off for the window models, whose rollouts re-run the window
+// at every step (--rollout-steps 80 is their measured recipe, see docs/results.md).
+RolloutConfig resolve_rollout(const RolloutConfig& requested, const std::string& model);
+
 struct TrainRunOptions {
   std::string model = "racer";
   NetSpec arch;          // sizes only; the normalisation is fitted here
@@ -74,9 +81,10 @@ struct TrainRunResult {
 // force, or --resume finds no usable checkpoint.
 TrainRunResult run_training(const Trajectory& trajectory, const TrainRunOptions& options);
 
-// The identity a checkpoint must match to be resumed (see checkpoint.h).
+// The identity a checkpoint must match to be resumed (see checkpoint.h), from the options and the
+// spec, loss, selection and training settings the run resolved them to.
 nlohmann::json run_identity(const Trajectory& trajectory, const TrainRunOptions& options, const NetSpec& spec,
-                            const LossConfig& loss);
+                            const LossConfig& loss, const std::string& selection, const TrainConfig& config);
 
 nlohmann::json to_json(const LossConfig& loss);
 nlohmann::json to_json(const RolloutConfig& rollout);  // {"steps": 0} when off
