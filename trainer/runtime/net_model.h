@@ -127,8 +127,8 @@ class NetModel final : public CarFollowingModel {
   NetSpec spec_;
   NetWeights weights_;
   NetPrecision precision_;
-  // Derived once from weights_ so that each LSTM step is one product: [W_ih W_hh] * [x; h_prev].
-  // The cell-candidate (g) rows of both are scaled by 2 (exact), see net_model.cpp.
+  // kDouble only, derived once from weights_ so that each LSTM step is one product:
+  // [W_ih W_hh] * [x; h_prev]. The cell-candidate (g) rows are scaled by 2 (exact), see net_model.cpp.
   std::vector<Eigen::MatrixXd> lstm_w_cat_;
   std::vector<Eigen::VectorXd> lstm_b_;
   std::shared_ptr<const FloatNet> float_;  // kFloat only; immutable, so copies may share it
