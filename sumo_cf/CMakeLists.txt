@@ -19,12 +19,15 @@ target_link_libraries(racer_sumo_libtraci PUBLIC racer_sumo_process SUMO::libtra
 
 add_library(racer_sumo STATIC
   sim/session.cpp
+  sim/xml.cpp
   sim/scenario.cpp
+  sim/user_scenario.cpp
   control/envelope.cpp
   control/controller.cpp
   study/leader_profile.cpp
   study/trace.cpp
   study/metrics.cpp
+  study/emissions.cpp
   study/mixed.cpp
   study/run_metrics.cpp
   study/string_stability.cpp
@@ -32,6 +35,7 @@ add_library(racer_sumo STATIC
   study/platoon.cpp
   study/ring.cpp
   study/bottleneck.cpp
+  study/scenario_run.cpp
 )
 target_link_libraries(racer_sumo PUBLIC racer_sumo_libsumo racer_sumo_libtraci racer_runtime racer_eval racer_data
   pugixml::pugixml PRIVATE racer_warnings)

@@ -17,6 +17,13 @@ constexpr int kSpeedModeDefault = 31;   // SUMO's default: all checks (safe spee
 
 }  // namespace
 
+double free_road_speed(double v, double v_set, double accel_max, double decel_max, double gain, double dt) {
+  const double a = std::clamp(gain * (v_set - v), -std::abs(decel_max), std::max(0.0, accel_max));
+  double s = 0.0, v_next = v;
+  integrate_step(Integrator::kSumoEuler, dt, a, v_set, v_set, s, v_next);
+  return v_next;
+}
+
 Controller::Controller(const CarFollowingModel& model, ControllerOptions options)
     : model_(model.clone()), options_(std::move(options)) {
   if (!(options_.dt > 0.0)) throw InputError("the controller step must be > 0 s");
@@ -35,6 +42,8 @@ void Controller::add(SumoBackend& api, const std::string& id, Mode mode) {
   v.history = HistoryBuffer(h_);
   v.mode = mode;
   v.scripted_speed = api.speed(id);
+  v.accel_max = api.accel(id);
+  v.decel_max = api.decel(id);
   api.set_speed_mode(id, kSpeedModeNone);
   index_[id] = vehicles_.size();
   vehicles_.push_back(std::move(v));
@@ -57,6 +66,8 @@ nlohmann::json Controller::metrics_json() const {
   return {{"fallbacks", fallbacks_},
           {"inference_calls", inference_calls_},
           {"model_calls", model_calls_},
+          {"free_road_steps", free_road_steps_},
+          {"leader_changes", leader_changes_},
           {"envelope_clamped", {{"s", clamped_.s}, {"v", clamped_.v}, {"r", clamped_.r}, {"any", clamped_.any}}},
           {"envelope_clamped_fraction", calls > 0 ? static_cast<double>(clamped_.any) / calls : 0.0}};
 }
@@ -123,6 +134,8 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
 
 void Controller::step(SumoBackend& api) {
   batch_.clear();
+  free_.clear();
+  const double now = api.time();
   // Speeds first, so that a leader which is itself controlled costs no second call (over libtraci
   // every call is a round trip).
   for (auto& veh : vehicles_) {
@@ -134,7 +147,7 @@ void Controller::step(SumoBackend& api) {
     x.v = veh.state.v;
     const LeaderReading lead = api.leader(veh.id, options_.lookahead_m);
     veh.has_leader = !lead.id.empty();
-    veh.leader = lead.id;
+    std::string leader = lead.id;
     if (veh.has_leader) {
       x.s = lead.gap_minus_min_gap + veh.min_gap;
       const auto it = index_.find(lead.id);
@@ -144,28 +157,70 @@ void Controller::step(SumoBackend& api) {
       x.s = options_.envelope.s_max;
       x.vl = api.allowed_speed(veh.id);
     }
+    const CfState measured = x;
     veh.speed_cap = options_.cap_at_speed_limit ? (veh.has_leader ? api.allowed_speed(veh.id) : x.vl)
                                                 : std::numeric_limits<double>::infinity();
+    bool zone_leader = false;
     for (const SpeedZone& z : options_.zones) {
       if (x.v <= z.limit || api.road_id(veh.id) != z.approach_edge) continue;
       const double d = z.approach_edge_length - api.lane_position(veh.id);
       if (d < (veh.has_leader ? x.s : options_.envelope.s_max)) {
         x.s = std::max(d, 0.0);
         x.vl = z.limit;
+        zone_leader = true;
+        leader = "zone:" + z.approach_edge;  // a virtual leader of its own for the leader-change rule
       }
     }
+    // What racer drove, for the per-vehicle summary: realised deceleration, gaps, time to collision.
+    ControlledStats& st = veh.stats;
+    if (st.steps > 0) {
+      const double a_real = (x.v - veh.last_speed) / options_.dt;
+      st.min_accel_mps2 = std::min(st.min_accel_mps2, a_real);
+      const bool hard = a_real < -kHardBrakeMps2;
+      if (hard && !st.braking_hard) ++st.hard_brakes;
+      st.braking_hard = hard;
+    }
+    if (st.first_time_s < 0) st.first_time_s = now;
+    st.last_time_s = now;
+    if (veh.has_leader) {
+      st.min_gap_m = std::min(st.min_gap_m, measured.s);
+      const double closing = measured.v - measured.vl;
+      if (closing > 1e-9) st.min_ttc_s = std::min(st.min_ttc_s, std::max(0.0, measured.s) / closing);
+    }
+    ++st.steps;
+    const bool following = veh.has_leader || zone_leader;
+    veh.leader_changed = following && veh.history.size() > 0 && leader != veh.leader;
+    veh.leader = leader;
     veh.state = x;
+    veh.last_speed = x.v;
     veh.history.push(x);
+    if (veh.leader_changed) {
+      veh.history.rebase_to_latest_leader(options_.dt);
+      ++st.leader_changes;
+      ++leader_changes_;
+    }
+    veh.free_road = !following && options_.free_road_rule;
     if (veh.mode == Mode::kScripted) {
       veh.accel = (veh.scripted_speed - x.v) / options_.dt;
       veh.commanded_speed = veh.scripted_speed;
       api.set_speed(veh.id, veh.scripted_speed);
+    } else if (veh.free_road) {
+      ++st.free_road_steps;
+      ++free_road_steps_;
+      free_.push_back(&veh);
     } else {
       batch_.push_back(&veh);
     }
   }
   commanded_.resize(batch_.size());
   compute(batch_, commanded_);
+  for (ControlledVehicle* veh : free_) {
+    const double v_next = free_road_speed(veh->state.v, veh->state.vl, veh->accel_max, veh->decel_max,
+                                          options_.free_road_gain, options_.dt);
+    veh->accel = (v_next - veh->state.v) / options_.dt;
+    batch_.push_back(veh);
+    commanded_.push_back(std::min(v_next, veh->speed_cap));
+  }
   for (std::size_t i = 0; i < batch_.size(); ++i) {
     ControlledVehicle& veh = *batch_[i];
     if (std::isnan(commanded_[i])) {

@@ -10,9 +10,19 @@
 // vType's minGap back to get the bumper-to-bumper spacing the models were trained on.
 // Speed limit: the commanded speed is capped at the lane's limit (cap_at_speed_limit), and a lower
 // limit ahead is seen as a virtual leader (SpeedZone).
-// Free road (no leader within the look-ahead): the model sees a virtual leader at the envelope's
-// s_max driving at the vehicle's allowed speed (the lane's limit), i.e. "far ahead, road clear";
-// a well-trained model then converges to the limit instead of seeing an input it never saw.
+// Free road (no leader within the look-ahead, which is at least the envelope's s_max): a car-following
+// model has nothing to follow, and an ACC then runs its set-speed controller. So does racer:
+//   a = clamp(free_road_gain (v_set - v), -decel, accel),  v_set = Vehicle.getAllowedSpeed
+// (the lane's limit times the car's speedFactor, capped by the vType's maxSpeed), bounded by the
+// vType's accel and decel; the model is not called. Its history keeps being pushed with a virtual
+// leader at s_max driving at v_set, and when a leader appears the leader-change rule below rebases it.
+// Leader changes (a cut-in, a cut-out, the car's own lane change, a merge; in SUMO each is one step):
+// the window the model reads was recorded behind another vehicle. The rule: when the leader's id
+// differs from the last step's, the older rows are rewritten as if the new leader had been there
+// all along at its current speed: the follower's own past speeds stay (they are true), the leader's
+// past speed becomes its current one, the past spacings are integrated backwards from the current
+// one (HistoryBuffer::rebase_to_latest_leader). A memoryless model is unaffected; a window model
+// sees a consistent, steady leader instead of a jump in spacing inside its window.
 // Safety: a non-finite model output releases the vehicle to SUMO's own model (setSpeed -1, speed
 // mode 31) for the rest of the run and logs a warning; the run continues. It stays released: a
 // model that produced NaN/inf once is outside its domain, and flipping control back and forth would
@@ -51,8 +61,13 @@ struct ControllerOptions {
   // (Vehicle.getAllowedSpeed). Without it a model fed a clamped "far" spacing can keep
   // accelerating (a linear law at s = 150 m wants 120 m/s).
   bool cap_at_speed_limit = true;
+  bool free_road_rule = true;   // off: the model reads the virtual leader at s_max instead
+  double free_road_gain = 0.4;  // 1/s: a typical ACC speed-control gain (reaches v_set in ~ 5-10 s)
   std::function<void(const std::string&)> warn;  // default: "racer-sumo: warning: ..." on stderr
 };
+
+// The free-road rule's speed after one step dt from speed v towards v_set (see above).
+double free_road_speed(double v, double v_set, double accel_max, double decel_max, double gain, double dt);
 
 class Controller {
  public:
@@ -84,6 +99,8 @@ class Controller {
     std::size_t s = 0, v = 0, r = 0, any = 0;
   };
   std::size_t model_calls() const { return model_calls_; }
+  std::size_t free_road_steps() const { return free_road_steps_; }
+  std::size_t leader_changes() const { return leader_changes_; }
   const ClampCounts& clamped() const { return clamped_; }
   // fallbacks, inference_calls, model_calls and the clamp counts and fraction, for a study's metrics.
   nlohmann::json metrics_json() const;
@@ -98,9 +115,10 @@ class Controller {
   std::size_t fallbacks_ = 0;
   std::size_t inference_calls_ = 0;
   std::size_t model_calls_ = 0;
+  std::size_t free_road_steps_ = 0, leader_changes_ = 0;
   ClampCounts clamped_;
   // Scratch reused every step (no allocation in steady state).
-  std::vector<ControlledVehicle*> batch_;
+  std::vector<ControlledVehicle*> batch_, free_;
   std::vector<CfState> windows_;
   std::vector<double> accel_, commanded_;
 };

@@ -1,6 +1,8 @@
 #pragma once
 // What the controller keeps per controlled vehicle: the last states (for LSTM windows) and whether
 // racer or SUMO drives it.
+#include <algorithm>
+#include <cmath>
 #include <cstddef>
 #include <limits>
 #include <string>
@@ -36,6 +38,24 @@ class HistoryBuffer {
   }
   const CfState& latest() const { return states_[(next_ + states_.size() - 1) % states_.size()]; }
 
+  // The leader-change rule (see controller.h): after the current state with a NEW leader was
+  // pushed, the older rows are rewritten as if that leader had been there all along, driving at its
+  // current speed. The follower's own past speeds stay; the leader's past speed becomes its current
+  // one; the past spacings follow backwards from the current one by the update the controller
+  // integrates with (SUMO's Euler: s_k = s_{k+1} - (vl - v_{k+1}) dt), never below min_gap_m.
+  void rebase_to_latest_leader(double dt, double min_gap_m = 0.1) {
+    const std::size_t n = states_.size(), have = size();
+    if (have < 2) return;
+    const CfState now = latest();
+    std::size_t newer = (next_ + n - 1) % n;
+    for (std::size_t back = 1; back < have; ++back) {
+      const std::size_t k = (next_ + n - 1 - back) % n;
+      states_[k].vl = now.vl;
+      states_[k].s = std::max(min_gap_m, states_[newer].s - (now.vl - states_[newer].v) * dt);
+      newer = k;
+    }
+  }
+
  private:
   std::vector<CfState> states_;
   std::size_t next_ = 0;
@@ -47,6 +67,22 @@ enum class Mode {
   kControlled,  // racer's model drives it
   kReleased,    // handed back to SUMO's own model after a non-finite model output
 };
+
+// Per-vehicle totals over the steps racer drove it (the per-vehicle summary of `racer-sumo run`).
+struct ControlledStats {
+  std::size_t steps = 0;           // control steps (model or free-road rule)
+  std::size_t free_road_steps = 0; // no leader within the look-ahead: the free-road rule drove
+  std::size_t leader_changes = 0;  // the leader differed from the previous step's (cut-in, cut-out, lane change, merge)
+  std::size_t hard_brakes = 0;     // onsets of a realised deceleration harder than kHardBrakeMps2
+  double min_gap_m = std::numeric_limits<double>::infinity();
+  double min_ttc_s = std::numeric_limits<double>::infinity();
+  double min_accel_mps2 = std::numeric_limits<double>::infinity();  // realised, (v_k - v_{k-1}) / dt
+  double first_time_s = -1.0, last_time_s = -1.0;
+  bool braking_hard = false;
+};
+
+// "Hard braking" as naturalistic-driving studies count it: about 0.3 g.
+inline constexpr double kHardBrakeMps2 = 3.0;
 
 struct ControlledVehicle {
   std::string id;
@@ -61,6 +97,11 @@ struct ControlledVehicle {
   double accel = 0.0;          // model output (after the guard) at the last step; NaN if released then
   double commanded_speed = 0.0;
   double speed_cap = std::numeric_limits<double>::infinity();  // the ACC set speed (lane limit)
+  double last_speed = 0.0;       // the speed read at the previous control step
+  bool leader_changed = false;  // this step's leader is not the last step's (the window was rebased)
+  bool free_road = false;       // no leader within the look-ahead this step (free-road rule)
+  double accel_max = 2.6, decel_max = 4.5;  // the vType's, read when control starts (free-road bounds)
+  ControlledStats stats;
 };
 
 }  // namespace racer::sumo

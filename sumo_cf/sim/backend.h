@@ -42,6 +42,12 @@ class SumoBackend {
   virtual std::vector<CollisionReading> collisions() = 0;  // this step; empty where unsupported
   virtual bool reports_collisions() const = 0;             // libsumo only in 1.15
 
+  // Over libtraci, the per-step reads below (speed, leader, allowed_speed) come from TraCI
+  // subscriptions: the first read of a vehicle is a round trip that also subscribes it, later steps
+  // read the values SUMO sent with the step's answer. Off: every read is a round trip (as before
+  // subscriptions; bench/bench_run compares the two). libsumo ignores it.
+  virtual void set_subscriptions(bool on) = 0;
+
   virtual double speed(const std::string& id) = 0;
   virtual double odometer(const std::string& id) = 0;  // distance driven since departure, m
   virtual double lane_position(const std::string& id) = 0;
@@ -52,6 +58,20 @@ class SumoBackend {
   virtual LeaderReading leader(const std::string& id, double lookahead_m) = 0;
   virtual void set_speed(const std::string& id, double speed) = 0;  // -1 releases
   virtual void set_speed_mode(const std::string& id, int mode) = 0;
+
+  // vTypes: the vehicle's type (the drawn member when its type came from a vTypeDistribution),
+  // switching it, and copying a type under a new id (penetration without editing the scenario).
+  virtual std::string type_id(const std::string& id) = 0;
+  virtual void set_type(const std::string& id, const std::string& type) = 0;
+  virtual void copy_type(const std::string& from, const std::string& to) = 0;
+  virtual std::vector<std::string> type_ids() = 0;
+  virtual double accel(const std::string& id) = 0;  // the vType's maximum acceleration, m/s^2
+  virtual double decel(const std::string& id) = 0;  // the vType's comfortable deceleration, m/s^2 (> 0)
+  virtual std::string emission_class(const std::string& type) = 0;  // e.g. "HBEFA3/PC_G_EU4"
+
+  // A SUMO option as SUMO resolved it (e.g. "step-length", "tripinfo-output"), and the end time.
+  virtual std::string option(const std::string& name) = 0;
+  virtual double end_time() = 0;
 
   virtual std::vector<std::string> detector_vehicle_ids(const std::string& detector) = 0;
 };

@@ -14,7 +14,10 @@ namespace api = libsumo;
 #endif
 
 #include <csignal>
+#include <cmath>
+#include <limits>
 #include <thread>
+#include <unordered_map>
 
 #include "common/error.h"
 #include "sim/backend.h"
@@ -90,7 +93,12 @@ class Backend final : public SumoBackend {
   }
   bool running() const override { return running_; }
 
-  void step() override { api::Simulation::step(); }
+  void step() override {
+    api::Simulation::step();
+#ifdef RACER_SUMO_LIBTRACI
+    refresh_subscriptions();
+#endif
+  }
   double time() override { return api::Simulation::getTime(); }
   int min_expected_vehicles() override { return api::Simulation::getMinExpectedNumber(); }
   std::vector<std::string> vehicle_ids() override { return api::Vehicle::getIDList(); }
@@ -111,27 +119,136 @@ class Backend final : public SumoBackend {
 #endif
   }
 
+#ifdef RACER_SUMO_LIBTRACI
+  void set_subscriptions(bool on) override {
+    subscriptions_ = on;
+    cache_.clear();
+  }
+  double speed(const std::string& id) override {
+    if (Values* c = cached(id); c && c->has(kSpeed)) return c->speed;
+    const double v = api::Vehicle::getSpeed(id);
+    want(id, kSpeed, 0.0);
+    return v;
+  }
+  double allowed_speed(const std::string& id) override {
+    if (Values* c = cached(id); c && c->has(kAllowed)) return c->allowed;
+    const double v = api::Vehicle::getAllowedSpeed(id);
+    want(id, kAllowed, 0.0);
+    return v;
+  }
+  LeaderReading leader(const std::string& id, double lookahead_m) override {
+    if (Values* c = cached(id); c && c->has(kLeader) && c->lookahead == lookahead_m) return c->leader;
+    const auto r = api::Vehicle::getLeader(id, lookahead_m);
+    want(id, kLeader, lookahead_m);
+    return {r.first, r.second};
+  }
+#else
+  void set_subscriptions(bool) override {}
   double speed(const std::string& id) override { return api::Vehicle::getSpeed(id); }
-  double odometer(const std::string& id) override { return api::Vehicle::getDistance(id); }
-  double lane_position(const std::string& id) override { return api::Vehicle::getLanePosition(id); }
-  std::string road_id(const std::string& id) override { return api::Vehicle::getRoadID(id); }
-  double min_gap(const std::string& id) override { return api::Vehicle::getMinGap(id); }
-  double length(const std::string& id) override { return api::Vehicle::getLength(id); }
   double allowed_speed(const std::string& id) override { return api::Vehicle::getAllowedSpeed(id); }
   LeaderReading leader(const std::string& id, double lookahead_m) override {
     const auto r = api::Vehicle::getLeader(id, lookahead_m);
     return {r.first, r.second};
   }
+#endif
+  double odometer(const std::string& id) override { return api::Vehicle::getDistance(id); }
+  double lane_position(const std::string& id) override { return api::Vehicle::getLanePosition(id); }
+  std::string road_id(const std::string& id) override { return api::Vehicle::getRoadID(id); }
+  double min_gap(const std::string& id) override { return api::Vehicle::getMinGap(id); }
+  double length(const std::string& id) override { return api::Vehicle::getLength(id); }
   void set_speed(const std::string& id, double speed) override { api::Vehicle::setSpeed(id, speed); }
   void set_speed_mode(const std::string& id, int mode) override { api::Vehicle::setSpeedMode(id, mode); }
   std::vector<std::string> detector_vehicle_ids(const std::string& detector) override {
     return api::InductionLoop::getLastStepVehicleIDs(detector);
   }
 
+  std::string type_id(const std::string& id) override { return api::Vehicle::getTypeID(id); }
+  void set_type(const std::string& id, const std::string& type) override { api::Vehicle::setType(id, type); }
+  void copy_type(const std::string& from, const std::string& to) override { api::VehicleType::copy(from, to); }
+  std::vector<std::string> type_ids() override { return api::VehicleType::getIDList(); }
+  double accel(const std::string& id) override { return api::Vehicle::getAccel(id); }
+  double decel(const std::string& id) override { return api::Vehicle::getDecel(id); }
+  std::string emission_class(const std::string& type) override { return api::VehicleType::getEmissionClass(type); }
+  std::string option(const std::string& name) override { return api::Simulation::getOption(name); }
+  double end_time() override { return api::Simulation::getEndTime(); }
+
  private:
   bool running_ = false;
 #ifdef RACER_SUMO_LIBTRACI
   ChildProcess child_;
+
+  // The subscription cache: what SUMO sent with the last step's answer, per vehicle.
+  enum Var : unsigned { kSpeed = 1, kLeader = 2, kAllowed = 4 };
+  struct Values {
+    unsigned present = 0;
+    double speed = 0.0, allowed = 0.0, lookahead = -1.0;
+    LeaderReading leader;
+    bool has(Var v) const { return (present & v) != 0; }
+  };
+  struct Wanted {
+    unsigned vars = 0;
+    double lookahead = 0.0;
+  };
+  bool subscriptions_ = true;
+  std::unordered_map<std::string, Values> cache_;
+  std::unordered_map<std::string, Wanted> wanted_;
+
+  Values* cached(const std::string& id) {
+    if (!subscriptions_) return nullptr;
+    auto it = cache_.find(id);
+    return it == cache_.end() ? nullptr : &it->second;
+  }
+
+  // Adds `var` to the vehicle's subscription (one subscription per vehicle: SUMO replaces the
+  // variable list on every subscribe, so the whole list is sent again).
+  void want(const std::string& id, Var var, double lookahead) {
+    if (!subscriptions_) return;
+    Wanted& w = wanted_[id];
+    if ((w.vars & var) && (var != kLeader || w.lookahead == lookahead)) return;
+    w.vars |= var;
+    if (var == kLeader) w.lookahead = lookahead;
+    std::vector<int> vars;
+    libsumo::TraCIResults params;
+    if (w.vars & kSpeed) vars.push_back(libsumo::VAR_SPEED);
+    if (w.vars & kAllowed) vars.push_back(libsumo::VAR_ALLOWED_SPEED);
+    if (w.vars & kLeader) {
+      vars.push_back(libsumo::VAR_LEADER);
+      params[libsumo::VAR_LEADER] = std::make_shared<libsumo::TraCIDouble>(w.lookahead);
+    }
+    api::Vehicle::subscribe(id, vars, libsumo::INVALID_DOUBLE_VALUE, libsumo::INVALID_DOUBLE_VALUE, params);
+  }
+
+  // After a step: the new values of every subscribed vehicle (SUMO drops the subscriptions of
+  // vehicles that left; so do we).
+  void refresh_subscriptions() {
+    cache_.clear();
+    if (!subscriptions_ || wanted_.empty()) return;
+    const libsumo::SubscriptionResults all = api::Vehicle::getAllSubscriptionResults();
+    for (auto it = wanted_.begin(); it != wanted_.end();) {
+      const auto r = all.find(it->first);
+      if (r == all.end()) {
+        it = wanted_.erase(it);
+        continue;
+      }
+      Values v;
+      for (const auto& [var, value] : r->second) {
+        if (var == libsumo::VAR_SPEED) {
+          if (const auto* d = dynamic_cast<const libsumo::TraCIDouble*>(value.get())) { v.speed = d->value; v.present |= kSpeed; }
+        } else if (var == libsumo::VAR_ALLOWED_SPEED) {
+          if (const auto* d = dynamic_cast<const libsumo::TraCIDouble*>(value.get())) { v.allowed = d->value; v.present |= kAllowed; }
+        } else if (var == libsumo::VAR_LEADER) {
+          // libtraci 1.15 hands the (leader id, gap) pair over as a TraCIRoadPosition.
+          if (const auto* p = dynamic_cast<const libsumo::TraCIRoadPosition*>(value.get())) {
+            v.leader = {p->edgeID, p->pos};
+            v.lookahead = it->second.lookahead;
+            v.present |= kLeader;
+          }
+        }
+      }
+      cache_.emplace(it->first, v);
+      ++it;
+    }
+  }
 #endif
 };
 

@@ -28,39 +28,60 @@ Session::Session(const SessionOptions& options) : options_(options) {
   std::error_code ec;
   std::filesystem::create_directories(options.work_dir, ec);
   if (ec) throw InputError(options.work_dir.string(), 0, "", "cannot create the SUMO work folder: " + ec.message());
-  if (!std::filesystem::is_regular_file(options.net_file)) {
-    throw InputError(options.net_file.string(), 0, "", "the SUMO network file does not exist");
+  const bool config = !options.config_file.empty();
+  const std::filesystem::path& input = config ? options.config_file : options.net_file;
+  if (!std::filesystem::is_regular_file(input)) {
+    throw InputError(input.string(), 0, "", config ? "the SUMO configuration does not exist" : "the SUMO network file does not exist");
   }
-  collision_file_ = options.work_dir / "collisions.xml";
-  log_file_ = options.work_dir / "sumo.log";
-  std::filesystem::remove(collision_file_, ec);
-  std::filesystem::remove(log_file_, ec);
+  auto or_default = [&](const std::filesystem::path& p, const char* name) { return p.empty() ? options.work_dir / name : p; };
+  collision_file_ = or_default(options.collision_file, "collisions.xml");
+  tripinfo_file_ = or_default(options.tripinfo_file, "tripinfo.xml");
+  log_file_ = or_default(options.log_file, "sumo.log");
+  for (const auto* f : {&collision_file_, &tripinfo_file_, &log_file_}) {
+    std::filesystem::create_directories(f->parent_path(), ec);
+    std::filesystem::remove(*f, ec);
+  }
   auto join = [](const std::vector<std::filesystem::path>& files) {
     std::string s;
     for (const auto& f : files) s += (s.empty() ? "" : ",") + f.string();
     return s;
   };
-  args_ = {"-n", options.net_file.string()};
+  if (config) {
+    args_ = {"-c", options.config_file.string()};
+  } else {
+    args_ = {"-n", options.net_file.string()};
+  }
   if (!options.route_files.empty()) args_.insert(args_.end(), {"-r", join(options.route_files)});
   if (!options.additional_files.empty()) args_.insert(args_.end(), {"-a", join(options.additional_files)});
   // Collisions are logged, not resolved (so a bad controller shows as a count instead of vanishing
-  // vehicles), a touching pair counts (mingap-factor 0) and nothing is ever teleported.
+  // vehicles), a touching pair counts (mingap-factor 0) and nothing is ever teleported. Every
+  // vehicle carries an emissions device and its trip is recorded, also when it is still driving at
+  // the end, so every study reports fuel and CO2 from SUMO's own emission model.
   args_.insert(args_.end(), {"--step-length", std::to_string(options.step_length_s),
                              "--collision.action", "warn",
                              "--collision.mingap-factor", "0",
                              "--time-to-teleport", "-1",
                              "--collision-output", collision_file_.string(),
+                             "--tripinfo-output", tripinfo_file_.string(),
+                             "--tripinfo-output.write-unfinished", "true",
+                             "--device.emissions.probability", "1",
                              "--error-log", log_file_.string(),
-                             "--seed", std::to_string(options.seed),
                              "--no-step-log", "true",
                              "--duration-log.disable", "true"});
+  if (options.set_seed) args_.insert(args_.end(), {"--seed", std::to_string(options.seed)});
   args_.insert(args_.end(), options.extra_args.begin(), options.extra_args.end());
   backend_ = make_backend(options.backend);
   try {
     backend_->start(options.sumo_binary, args_, log_file_.string());
   } catch (const InputError& e) {
     // Name the scenario: SUMO's own message may not (libsumo writes its errors to stderr only).
-    throw InputError(options.net_file.string(), 0, "", std::string("SUMO could not run this scenario: ") + e.what());
+    throw InputError(input.string(), 0, "", std::string("SUMO could not run this scenario: ") + e.what());
+  }
+  try {
+    const std::string v = backend_->option("emissions.volumetric-fuel");
+    fuel_in_ml_ = v == "true" || v == "1";
+  } catch (const std::exception&) {
+    fuel_in_ml_ = false;  // an older SUMO without the option reports mg
   }
 }
 
@@ -69,10 +90,17 @@ Session::~Session() {
 }
 
 std::vector<CollisionEvent> Session::close() {
-  if (closed_) return read_collision_output(collision_file_);
+  if (closed_) return collisions_;
   closed_ = true;
+  try {
+    for (const auto& type : backend_->type_ids()) emission_classes_[type] = backend_->emission_class(type);
+  } catch (const std::exception&) {
+    // A simulation whose peer died: the trips still name their types; fuel then uses the default density.
+  }
   backend_->close();
-  return read_collision_output(collision_file_);
+  collisions_ = read_collision_output(collision_file_);
+  trips_ = read_tripinfo(tripinfo_file_);
+  return collisions_;
 }
 
 std::vector<CollisionEvent> read_collision_output(const std::filesystem::path& path) {
@@ -86,6 +114,37 @@ std::vector<CollisionEvent> read_collision_output(const std::filesystem::path& p
     CollisionEvent e{c.attribute("time").as_double(), c.attribute("collider").as_string(),
                      c.attribute("victim").as_string()};
     if (seen.insert({e.collider, e.victim}).second) out.push_back(e);
+  }
+  return out;
+}
+
+}  // namespace racer::sumo
+
+namespace racer::sumo {
+
+std::vector<TripRecord> read_tripinfo(const std::filesystem::path& path) {
+  std::vector<TripRecord> out;
+  if (!std::filesystem::exists(path)) return out;
+  pugi::xml_document doc;
+  const auto result = doc.load_file(path.c_str());
+  if (!result) throw InputError(path.string(), 0, "", std::string("unreadable tripinfo output: ") + result.description());
+  for (const auto& t : doc.child("tripinfos").children("tripinfo")) {
+    TripRecord r;
+    r.id = t.attribute("id").as_string();
+    r.vtype = t.attribute("vType").as_string();
+    r.depart_s = t.attribute("depart").as_double();
+    r.arrival_s = t.attribute("arrival").as_double(-1.0);
+    // write-unfinished marks a vehicle still driving at the end with arrival -1 and vaporized="end".
+    r.arrived = r.arrival_s >= 0.0 && std::string(t.attribute("vaporized").as_string()) != "end";
+    r.duration_s = t.attribute("duration").as_double();
+    r.route_length_m = t.attribute("routeLength").as_double();
+    r.time_loss_s = t.attribute("timeLoss").as_double();
+    if (const auto e = t.child("emissions")) {
+      r.has_emissions = true;
+      r.fuel = e.attribute("fuel_abs").as_double();
+      r.co2_mg = e.attribute("CO2_abs").as_double();
+    }
+    out.push_back(std::move(r));
   }
   return out;
 }

@@ -3,6 +3,7 @@
 // collision log read back afterwards. Construction-to-close is one simulation; the destructor
 // closes it (and, over libtraci, stops and reaps the sumo process) on every path.
 #include <filesystem>
+#include <map>
 #include <memory>
 #include <string>
 #include <vector>
@@ -21,16 +22,36 @@ struct SessionOptions {
   std::string sumo_binary = "sumo";  // libtraci: what is spawned (e.g. sumo-gui); libsumo: argv[0] only
   double step_length_s = 0.1;        // SUMO's default is 1 s: always pass it
   int seed = 42;
+  bool set_seed = true;  // false: SUMO keeps the configuration's seed (a user scenario run without --seed)
+  // Either a SUMO configuration (-c; a user's scenario, as sim/user_scenario.h derives it) or the
+  // network and its route and additional files.
+  std::filesystem::path config_file;
   std::filesystem::path net_file;
   std::vector<std::filesystem::path> route_files;
   std::vector<std::filesystem::path> additional_files;
   std::filesystem::path work_dir;  // logs and the collision output go here
+  // Where SUMO writes the collisions, the trip records and its messages ("": in work_dir). A user's
+  // configuration that names them keeps its files (redirected into racer's output folder).
+  std::filesystem::path collision_file, tripinfo_file, log_file;
   std::vector<std::string> extra_args;
 };
 
 struct CollisionEvent {
   double time_s = 0.0;
   std::string collider, victim;
+};
+
+// One vehicle's trip as SUMO's tripinfo output records it, with the totals of its emissions device
+// (every session equips every vehicle with one, so fuel and CO2 come from SUMO's own emission model
+// and the vType's emissionClass). Vehicles still driving when the run ends are written too
+// (--tripinfo-output.write-unfinished): arrived = false, distance and duration up to the end.
+struct TripRecord {
+  std::string id, vtype;
+  double depart_s = 0.0, arrival_s = -1.0, duration_s = 0.0, route_length_m = 0.0, time_loss_s = 0.0;
+  bool arrived = false;
+  double fuel = 0.0;  // SUMO's fuel_abs: mg, or ml when the scenario sets emissions.volumetric-fuel
+  double co2_mg = 0.0;
+  bool has_emissions = false;
 };
 
 class Session {
@@ -50,6 +71,12 @@ class Session {
   // Closes the simulation (flushing SUMO's outputs) and returns the collisions it logged: one
   // event per colliding pair (SUMO repeats a pair every step they overlap; counted once).
   std::vector<CollisionEvent> close();
+  // After close(): every vehicle's trip (tripinfo), and whether fuel is in ml (volumetric) or mg.
+  const std::vector<TripRecord>& trips() const { return trips_; }
+  bool fuel_in_ml() const { return fuel_in_ml_; }
+  // The emissionClass of every vType, read just before closing (copies made during the run too).
+  const std::map<std::string, std::string>& emission_classes() const { return emission_classes_; }
+  const std::filesystem::path& tripinfo_file() const { return tripinfo_file_; }
 
   // The full command line given to SUMO (for logs and reproducibility).
   const std::vector<std::string>& command_line() const { return args_; }
@@ -58,11 +85,18 @@ class Session {
   SessionOptions options_;
   std::vector<std::string> args_;
   std::unique_ptr<SumoBackend> backend_;
-  std::filesystem::path collision_file_, log_file_;
+  std::filesystem::path collision_file_, tripinfo_file_, log_file_;
   bool closed_ = false;
+  bool fuel_in_ml_ = false;
+  std::vector<CollisionEvent> collisions_;
+  std::vector<TripRecord> trips_;
+  std::map<std::string, std::string> emission_classes_;
 };
 
 // Collision events in a --collision-output file, one per pair.
 std::vector<CollisionEvent> read_collision_output(const std::filesystem::path& path);
+
+// The trips of a --tripinfo-output file (empty if it does not exist).
+std::vector<TripRecord> read_tripinfo(const std::filesystem::path& path);
 
 }  // namespace racer::sumo

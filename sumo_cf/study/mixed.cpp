@@ -1,20 +1,12 @@
 #include "study/mixed.h"
 
 #include <cmath>
-#include <sstream>
 
-#include "common/atomic_file.h"
 #include "common/error.h"
+#include "sim/xml.h"
 
 namespace racer::sumo {
 namespace {
-
-std::string num(double x) {
-  std::ostringstream os;
-  os.precision(10);
-  os << x;
-  return os.str();
-}
 
 // splitmix64: tiny, well mixed and fully specified (std::uniform_int_distribution is not).
 std::uint64_t next(std::uint64_t& state) {
@@ -41,25 +33,42 @@ std::vector<bool> mixed_assignment(std::size_t n, double share, std::uint64_t se
   return out;
 }
 
+double penetration_draw(const std::string& vehicle_id, std::uint64_t seed) {
+  std::uint64_t h = 1469598103934665603ULL;  // FNV-1a of the id, then mixed with the seed
+  for (unsigned char c : vehicle_id) {
+    h ^= c;
+    h *= 1099511628211ULL;
+  }
+  std::uint64_t state = h ^ (seed * 0x9E3779B97F4A7C15ULL) ^ 0x5241434552ULL;
+  return static_cast<double>(next(state) >> 11) * 0x1.0p-53;
+}
+
 std::vector<bool> MixedTraffic::assignment(std::size_t n) const {
   return enabled ? mixed_assignment(n, share, seed) : std::vector<bool>(n, true);
 }
 
-std::string human_vtype_xml(const VehicleTypeSpec& t, const MixedTraffic& mix) {
+VehicleTypeSpec human_vtype(const VehicleTypeSpec& base, const MixedTraffic& mix) {
   if (!(mix.sigma >= 0.0 && mix.sigma <= 1.0)) throw InputError("the human drivers' sigma must be within [0, 1]");
-  return "  <vType id=\"human\" length=\"" + num(t.length_m) + "\" minGap=\"" + num(t.min_gap_m) + "\" accel=\"" +
-         num(t.accel) + "\" decel=\"" + num(t.decel) + "\" emergencyDecel=\"" + num(t.emergency_decel) +
-         "\" maxSpeed=\"" + num(t.max_speed) + "\" sigma=\"" + num(mix.sigma) + "\" speedFactor=\"1\" carFollowModel=\"" +
-         mix.human_model + "\"/>\n";
+  VehicleTypeSpec h = base;
+  h.id = "human";
+  h.car_follow_model = mix.human_model;
+  h.sigma = mix.sigma;
+  return h;
 }
 
 namespace {
 
-// Inserts the human vType right after the <routes> line.
-void insert_human_type(std::string& text, const Scenario& sc, const VehicleTypeSpec& base, const MixedTraffic& mix) {
-  const auto at = text.find("<routes>\n");
-  if (at == std::string::npos) throw InputError(sc.route_file.string(), 0, "", "no <routes> element to add the human vType to");
-  text.insert(at + 9, human_vtype_xml(base, mix));
+// The route file as sim/scenario.cpp wrote it, with the human vType inserted first (SUMO reads a
+// vType before the vehicles that use it).
+pugi::xml_node load_routes_with_human_type(pugi::xml_document& doc, const Scenario& sc, const VehicleTypeSpec& base,
+                                           const MixedTraffic& mix) {
+  load_xml(doc, sc.route_file, "the scenario's route file");
+  auto routes = doc.child("routes");
+  if (!routes) throw InputError(sc.route_file.string(), 0, "", "no <routes> element to add the human vType to");
+  pugi::xml_document tmp;
+  append_vtype(tmp.append_child("routes"), human_vtype(base, mix));
+  routes.prepend_copy(tmp.child("routes").child("vType"));
+  return routes;
 }
 
 }  // namespace
@@ -67,38 +76,41 @@ void insert_human_type(std::string& text, const Scenario& sc, const VehicleTypeS
 void apply_mixed_vehicles(const Scenario& sc, const VehicleTypeSpec& base, const MixedTraffic& mix,
                           const std::vector<std::string>& ids, const std::vector<bool>& equipped) {
   if (!mix.enabled) return;
-  std::string text = read_file(sc.route_file);
-  insert_human_type(text, sc, base, mix);
+  pugi::xml_document doc;
+  auto routes = load_routes_with_human_type(doc, sc, base, mix);
   for (std::size_t i = 0; i < ids.size(); ++i) {
     if (i < equipped.size() && equipped[i]) continue;
-    const std::string from = "<vehicle id=\"" + ids[i] + "\" type=\"" + base.id + "\"";
-    const auto at = text.find(from);
-    if (at == std::string::npos) throw InputError(sc.route_file.string(), 0, ids[i], "vehicle not found in the route file");
-    text.replace(at, from.size(), "<vehicle id=\"" + ids[i] + "\" type=\"human\"");
+    auto v = routes.find_child_by_attribute("vehicle", "id", ids[i].c_str());
+    if (!v || std::string(v.attribute("type").as_string()) != base.id) {
+      throw InputError(sc.route_file.string(), 0, ids[i], "vehicle of type '" + base.id + "' not found in the route file");
+    }
+    set_attr(v, "type", "human");
   }
-  write_file_atomically(sc.route_file, text, Overwrite::kYes);
+  save_xml(doc, sc.route_file);
 }
 
 std::vector<bool> apply_mixed_flow(const Scenario& sc, const VehicleTypeSpec& base, const MixedTraffic& mix,
                                    const BottleneckSpec& spec) {
   if (!mix.enabled) return {};
-  std::string text = read_file(sc.route_file);
-  const auto b = text.find("  <flow ");
-  const auto e = b == std::string::npos ? b : text.find("/>\n", b);
-  if (e == std::string::npos) throw InputError(sc.route_file.string(), 0, "flow", "no <flow> element to replace");
+  pugi::xml_document doc;
+  auto routes = load_routes_with_human_type(doc, sc, base, mix);
+  auto flow = routes.child("flow");
+  if (!flow) throw InputError(sc.route_file.string(), 0, "flow", "no <flow> element to replace");
   const double period = 3600.0 / spec.vehicles_per_hour;
   std::size_t count = 0;
   while (static_cast<double>(count) * period < spec.duration_s) ++count;
   const std::vector<bool> equipped = mix.assignment(count);
-  std::string vehicles;
   for (std::size_t n = 0; n < count; ++n) {
-    vehicles += "  <vehicle id=\"flow." + std::to_string(n) + "\" type=\"" + (equipped[n] ? base.id : "human") +
-                "\" route=\"r\" depart=\"" + num(static_cast<double>(n) * period) + "\" departSpeed=\"" +
-                num(spec.depart_speed) + "\" departPos=\"base\"/>\n";
+    auto v = routes.insert_child_before("vehicle", flow);
+    set_attr(v, "id", "flow." + std::to_string(n));
+    set_attr(v, "type", equipped[n] ? base.id : std::string("human"));
+    set_attr(v, "route", "r");
+    set_attr(v, "depart", static_cast<double>(n) * period);
+    set_attr(v, "departSpeed", spec.depart_speed);
+    set_attr(v, "departPos", "base");
   }
-  text.replace(b, e + 3 - b, vehicles);
-  insert_human_type(text, sc, base, mix);
-  write_file_atomically(sc.route_file, text, Overwrite::kYes);
+  routes.remove_child(flow);
+  save_xml(doc, sc.route_file);
   return equipped;
 }
 

@@ -25,8 +25,14 @@ struct MixedTraffic {
 // own generator, so the order is the same with every standard library).
 std::vector<bool> mixed_assignment(std::size_t n, double share, std::uint64_t seed);
 
-// The human vType's XML line: `base` with another id ("human"), car-following model and sigma.
-std::string human_vtype_xml(const VehicleTypeSpec& base, const MixedTraffic& mix);
+// For vehicles that appear one by one (a user's flows): a number in [0, 1) fixed by the vehicle id
+// and the seed alone. A vehicle is equipped at share P when its draw is below P, so the draws do not
+// depend on departure order, a vehicle equipped at 20 % is also equipped at 40 % (the penetration
+// levels of a sweep are nested), and every model of a sweep gets the same equipped vehicles.
+double penetration_draw(const std::string& vehicle_id, std::uint64_t seed);
+
+// The human vType: `base` with another id ("human"), car-following model and sigma.
+VehicleTypeSpec human_vtype(const VehicleTypeSpec& base, const MixedTraffic& mix);
 
 // Rewrites a scenario's route file (as sim/scenario.cpp writes it) so that the vehicles not
 // equipped use the human vType. Throws InputError if a vehicle is not found in the file.

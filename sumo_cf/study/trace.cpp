@@ -3,6 +3,8 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <memory>
+#include <unordered_map>
 
 namespace racer::sumo {
 
@@ -14,6 +16,15 @@ void VehicleTrace::push(double ti, double xi, double vi, double dt, double si, d
   s.push_back(si);
   vl.push_back(vli);
   mode.push_back(m);
+}
+
+std::function<std::string(const std::string&)> trace_roles(const std::vector<VehicleTrace>& traces) {
+  auto roles = std::make_shared<std::unordered_map<std::string, std::string>>();
+  for (const auto& tr : traces) (*roles)[tr.id] = tr.role;
+  return [roles](const std::string& id) {
+    const auto it = roles->find(id);
+    return it == roles->end() ? std::string() : it->second;
+  };
 }
 
 std::string traces_csv(const std::vector<VehicleTrace>& traces) {

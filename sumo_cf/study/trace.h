@@ -1,6 +1,7 @@
 #pragma once
 // Per-vehicle time series recorded during a study, and their CSV form (long format: one row per
 // vehicle per step), which scripts/plot_platoon.py reads.
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -8,7 +9,7 @@ namespace racer::sumo {
 
 struct VehicleTrace {
   std::string id;
-  std::string role;          // "leader" | "controlled" | "sumo"
+  std::string role;          // "leader" | "controlled" | "sumo" | "equipped" | "human"
   std::vector<double> t;     // s
   std::vector<double> x;     // m along the route from the road start (grows past the ring length)
   std::vector<double> v;     // m/s
@@ -18,6 +19,9 @@ struct VehicleTrace {
   std::vector<int> mode;     // 0 scripted, 1 controlled, 2 released to SUMO, 3 SUMO's own vehicle
   void push(double ti, double xi, double vi, double dt, double si, double vli, int m);
 };
+
+// id -> role of the traced vehicles ("" for any other), e.g. for the fuel numbers by role.
+std::function<std::string(const std::string&)> trace_roles(const std::vector<VehicleTrace>& traces);
 
 // time_s,vehicle,role,position_m,speed_mps,accel_mps2,gap_m,leader_speed_mps,mode (undefined = empty)
 std::string traces_csv(const std::vector<VehicleTrace>& traces);

@@ -8,7 +8,9 @@ std::string format_location(const std::string& file, std::size_t line, const std
   if (line > 0) out += ":" + std::to_string(line);
   // CSV problems sit in a column; model files and checkpoints (JSON) have fields.
   const bool json = file.size() >= 5 && (file.ends_with(".json") || file.ends_with(".ckpt"));
-  if (!field.empty()) out += (json ? ": field '" : ": column '") + field + "'";
+  // ...and SUMO's XML files (networks, routes, configurations) attributes or options.
+  const bool xml = file.ends_with(".xml") || file.ends_with(".sumocfg") || file.ends_with(".cfg");
+  if (!field.empty()) out += (json ? ": field '" : xml ? ": '" : ": column '") + field + "'";
   out += ": " + message;
   return out;
 }

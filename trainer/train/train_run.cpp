@@ -363,6 +363,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
                  {"data", {{"source", tr.source},
                            {"fingerprint", fingerprint(tr)},
                            {"rows", tr.size()},
+                           {"dt", tr.dt},
                            {"accel_interval", o.accel_interval_s}}},
                  {"training", training},
                  {"envelope", training_envelope(tr, rows.train_end)},

@@ -1,0 +1,464 @@
+#include "study/scenario_run.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <limits>
+#include <set>
+#include <sstream>
+#include <unordered_map>
+
+#include <pugixml.hpp>
+
+#include "common/error.h"
+#include "control/controller.h"
+#include "runtime/model_file.h"
+#include "sim/user_scenario.h"
+#include "sim/xml.h"
+#include "study/emissions.h"
+#include "study/metrics.h"
+#include "study/mixed.h"
+
+namespace racer::sumo {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+std::string fmt(double x, int digits = 1) {
+  char buf[48];
+  std::snprintf(buf, sizeof(buf), "%.*f", digits, x);
+  return buf;
+}
+
+double finite_or_nan(double x) { return std::isfinite(x) ? x : kNaN; }
+
+// The vType SUMO's ACC drives in a penetration study: the source type's own XML element (or SUMO's
+// defaults for a type the scenario does not write out) with another id and carFollowModel="ACC".
+std::filesystem::path write_sumo_acc_type(const UserScenario& sc, const std::string& from_type, const std::string& id,
+                                          const std::filesystem::path& dir) {
+  pugi::xml_document doc;
+  auto add = doc.append_child("additional");
+  pugi::xml_node t;
+  const auto it = sc.vtypes.find(from_type);
+  if (it != sc.vtypes.end() && !it->second.element_xml.empty()) {
+    pugi::xml_document src;
+    if (src.load_string(it->second.element_xml.c_str())) t = add.append_copy(src.document_element());
+  }
+  if (!t) t = add.append_child("vType");
+  set_attr(t, "id", id);
+  set_attr(t, "carFollowModel", "ACC");
+  // Nested car-following definitions (the old <carFollowing-Krauss .../> form) belong to the source model.
+  for (pugi::xml_node c = t.first_child(); c;) {
+    pugi::xml_node next = c.next_sibling();
+    if (std::string(c.name()).rfind("carFollowing-", 0) == 0) t.remove_child(c);
+    c = next;
+  }
+  t.remove_attribute("probability");
+  const auto file = dir / "racer_sumo_acc.add.xml";
+  save_xml(doc, file);
+  return file;
+}
+
+struct FleetRuntime {
+  FleetEntry entry;
+  std::unique_ptr<Controller> controller;  // nullptr: SUMO's ACC
+  std::size_t departed = 0, arrived = 0;
+};
+
+}  // namespace
+
+FleetEntry load_fleet_entry(const std::string& type, const std::filesystem::path& model_file) {
+  LoadedModel loaded = load_model(model_file);
+  FleetEntry e;
+  e.type = type;
+  e.source = model_file.string();
+  e.model = std::shared_ptr<const CarFollowingModel>(std::move(loaded.model));
+  e.envelope = Envelope::from_meta(loaded.meta, model_file.string());
+  const auto& meta = loaded.meta;
+  if (meta.is_object() && meta.contains("data") && meta["data"].is_object() && meta["data"].contains("dt") &&
+      meta["data"]["dt"].is_number()) {
+    e.data_step_s = meta["data"]["dt"].get<double>();
+    e.data_step_known = true;
+    if (!(e.data_step_s > 0.0)) throw InputError(model_file.string(), 0, "meta.data.dt", "the data step must be > 0 s");
+  }
+  return e;
+}
+
+ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
+  auto warn = o.warn ? o.warn : [](const std::string& m) { std::cerr << "racer-sumo: warning: " << m << "\n"; };
+  auto note = o.note ? o.note : [](const std::string& m) { std::cerr << "racer-sumo: " << m << "\n"; };
+  std::vector<std::string> warnings;
+  auto warn_and_keep = [&](const std::string& m) {
+    warnings.push_back(m);
+    warn(m);
+  };
+
+  // --- Who drives whom, checked against the scenario before anything runs ---------------------
+  if (o.share >= 0.0 && !(o.share <= 1.0)) throw InputError("--share must be within [0, 1] (got " + fmt(o.share, 3) + ")");
+  if (o.share < 0.0 && !o.from_type.empty()) throw InputError("--from-type needs --share P (the fraction of its vehicles to switch)");
+  if (o.share >= 0.0 && o.from_type.empty()) throw InputError("--share needs --from-type T (the vType whose vehicles are switched)");
+  UserScenarioOptions uo;
+  uo.sumo_binary = o.session.sumo_binary;
+  uo.work_dir = o.work_dir;
+  UserScenario sc = read_user_scenario(o.sumocfg, uo);
+  const bool penetration = o.share >= 0.0;
+  std::string target;  // the penetration target's type id
+  std::map<std::string, std::size_t> fleet_of_type;  // vType -> fleet index (direct mappings, members resolved)
+  std::set<std::string> seen_names;
+  for (std::size_t i = 0; i < o.fleet.size(); ++i) {
+    const FleetEntry& f = o.fleet[i];
+    if (!seen_names.insert(f.type).second) throw InputError("--control " + f.type + " is given twice");
+    if (sc.defines(f.type)) {
+      if (!f.model) throw InputError("SUMO's ACC can only drive a penetration target, not the scenario's type '" + f.type + "'");
+      for (const auto& m : sc.member_types(f.type)) {
+        if (!fleet_of_type.emplace(m, i).second) {
+          throw InputError("--control " + f.type + ": vType '" + m + "' is already driven by another --control");
+        }
+      }
+      continue;
+    }
+    if (!penetration) {
+      throw InputError(sc.config.string(), 0, "", "--control " + f.type + ": no route or additional file of this scenario defines a vType or vTypeDistribution '" +
+                                                      f.type + "' (defined: " + sc.defined_types_text() +
+                                                      "); to drive a share of a type's vehicles with a new type, add --share P --from-type T");
+    }
+    if (!target.empty()) throw InputError("--share switches vehicles to one new type; both '" + target + "' and '" + f.type + "' are not types of the scenario");
+    if (!is_valid_sumo_id(f.type)) {
+      throw InputError("--control " + f.type + ": not a valid SUMO vType id (no spaces, nor any of | \\ ' \" ; , < > &)");
+    }
+    target = f.type;
+  }
+  if (penetration) {
+    if (target.empty()) throw InputError("--share P --from-type T needs a --control NAME=MODEL whose NAME is not a type of the scenario (the new type)");
+    if (!sc.defines(o.from_type)) {
+      throw InputError(sc.config.string(), 0, "", "--from-type " + o.from_type + ": the scenario defines no such vType (defined: " + sc.defined_types_text() + ")");
+    }
+    if (sc.is_distribution(o.from_type)) {
+      throw InputError("--from-type " + o.from_type + " is a vTypeDistribution; name one of its vTypes (" +
+                       [&] { std::string s; for (const auto& m : sc.member_types(o.from_type)) s += (s.empty() ? "" : ", ") + m; return s; }() + ")");
+    }
+    if (fleet_of_type.count(o.from_type)) throw InputError("--from-type " + o.from_type + " is also driven by a --control of its own");
+  }
+
+  // --- Step length --------------------------------------------------------------------------
+  double model_step = 0.0;
+  for (const auto& f : o.fleet) {
+    if (!f.model) continue;
+    if (model_step > 0.0 && std::abs(model_step - f.data_step_s) > 1e-9 && !(o.step_length_s > 0.0)) {
+      throw InputError("the fleet's models were trained at different steps (" + fmt(model_step, 3) + " s and " + fmt(f.data_step_s, 3) +
+                       " s); give --step-length to choose one");
+    }
+    model_step = f.data_step_s;
+  }
+  double dt = sc.step_length_s;
+  std::string step_note;
+  if (o.step_length_s > 0.0) {
+    dt = o.step_length_s;
+    step_note = "the run uses the step length given, " + fmt(dt, 3) + " s";
+    for (const auto& f : o.fleet) {
+      if (f.model && std::abs(f.data_step_s - dt) > 1e-9) {
+        warn_and_keep("model " + f.source + " learned from data at " + fmt(f.data_step_s, 3) + " s steps, the run steps " + fmt(dt, 3) +
+                      " s: its window then spans " + fmt(dt / f.data_step_s, 2) + "x the time it learned from");
+      }
+    }
+  } else if (model_step > 0.0) {
+    dt = model_step;
+    step_note = std::abs(dt - sc.step_length_s) > 1e-9
+                    ? "the scenario steps " + fmt(sc.step_length_s, 3) + " s" + (sc.step_length_set ? "" : " (SUMO's default)") +
+                          "; racer runs it at the models' data step, " + fmt(dt, 3) + " s (--step-length " +
+                          fmt(sc.step_length_s, 3) + " forces the scenario's)"
+                    : "the run uses the scenario's step, " + fmt(dt, 3) + " s, which is the models' data step";
+  } else {
+    step_note = "the run uses the scenario's step, " + fmt(dt, 3) + " s";
+  }
+  for (const auto& f : o.fleet) {
+    if (f.model && !f.data_step_known) {
+      note("model " + f.source + " records no data step; racer assumes 0.1 s (the step of racer's data)");
+    }
+  }
+  note(step_note);
+
+  // --- Envelope check: the fastest lane against each model's training speeds ----------------------
+  for (const auto& f : o.fleet) {
+    if (!f.model) continue;
+    const std::vector<std::string> types = f.type == target ? std::vector<std::string>{o.from_type} : sc.member_types(f.type);
+    double factor = 0.0;
+    for (const auto& t : types) {
+      const auto it = sc.vtypes.find(t);
+      factor = std::max(factor, it == sc.vtypes.end() ? 1.0 : it->second.speed_factor);
+    }
+    const double desired = sc.max_speed_limit_mps * factor;
+    if (desired > f.envelope.v_max + 0.5) {
+      std::string m = "model " + f.source + " was trained on speeds " + fmt(f.envelope.v_min) + "-" + fmt(f.envelope.v_max) +
+                      " m/s (its envelope), but this scenario's roads allow " + fmt(sc.max_speed_limit_mps) + " m/s (edge '" +
+                      sc.fastest_edge + "'), " + fmt(desired) + " m/s with the speedFactor " + fmt(factor, 2) + " of '" + f.type +
+                      "': above " + fmt(f.envelope.v_max) + " m/s the model answers for states it never saw (see "
+                      "envelope_clamped_fraction in metrics.json)";
+      if (f.envelope.v_max < 20.0) m += "; a model trained on an OpenACC dynamic run (16-18 m/s at most) says nothing about a motorway";
+      warn_and_keep(m);
+    }
+  }
+
+  // --- Start SUMO -----------------------------------------------------------------------------
+  std::vector<FleetRuntime> fleet(o.fleet.size());
+  std::filesystem::path acc_file;
+  for (std::size_t i = 0; i < o.fleet.size(); ++i) {
+    fleet[i].entry = o.fleet[i];
+    if (!o.fleet[i].model) acc_file = write_sumo_acc_type(sc, o.from_type, o.fleet[i].type, std::filesystem::absolute(o.work_dir) / "scenario");
+  }
+  if (!acc_file.empty()) {
+    uo.extra_additional_files = {acc_file};
+    sc = read_user_scenario(o.sumocfg, uo);  // the derived configuration then loads it too
+  }
+  SessionOptions so = o.session;
+  so.config_file = sc.derived;
+  so.net_file.clear();
+  so.route_files.clear();
+  so.additional_files.clear();
+  so.work_dir = std::filesystem::absolute(o.work_dir);
+  so.step_length_s = dt;
+  so.set_seed = o.sumo_seed_set;
+  so.seed = static_cast<int>(o.seed);
+  so.collision_file = sc.collision_file;
+  so.tripinfo_file = sc.tripinfo_file;
+  so.log_file = sc.log_file;
+  const double end = o.end_s > 0.0 ? o.end_s : sc.end_s;
+  if (o.end_s > 0.0) so.extra_args.insert(so.extra_args.end(), {"--end", xml_number(o.end_s)});
+  Session session(so);
+  SumoBackend& api = session.api();
+  for (auto& f : fleet) {
+    if (f.entry.type == target && f.entry.model) api.copy_type(o.from_type, target);
+    if (!f.entry.model) continue;
+    ControllerOptions co;
+    co.dt = dt;
+    co.envelope = f.entry.envelope;
+    co.warn = warn;
+    f.controller = std::make_unique<Controller>(*f.entry.model, co);
+  }
+  std::size_t target_index = fleet.size();
+  for (std::size_t i = 0; i < fleet.size(); ++i) {
+    if (fleet[i].entry.type == target) target_index = i;
+  }
+
+  // --- The loop -------------------------------------------------------------------------------
+  std::unordered_map<std::string, RunVehicle> vehicles;
+  std::unordered_map<std::string, std::size_t> fleet_of;  // controlled vehicle -> fleet index
+  std::unordered_map<std::string, std::size_t> trace_of;
+  std::map<std::string, std::size_t> departed_by_type;
+  std::size_t candidates = 0, switched = 0, departed = 0, arrived = 0;
+  ScenarioRunResult res;
+  const auto start = std::chrono::steady_clock::now();
+  auto finish_controlled = [&](const std::string& id) {
+    const auto it = fleet_of.find(id);
+    if (it == fleet_of.end()) return;
+    FleetRuntime& f = fleet[it->second];
+    if (f.controller && f.controller->has(id)) {
+      vehicles[id].stats = f.controller->vehicle(id).stats;
+      f.controller->remove(id);
+    }
+  };
+  for (;;) {
+    session.step();
+    ++res.steps;
+    const double t = api.time();
+    for (const auto& id : api.arrived_ids()) {
+      ++arrived;
+      const auto it = fleet_of.find(id);
+      if (it != fleet_of.end()) {
+        ++fleet[it->second].arrived;
+        finish_controlled(id);
+        fleet_of.erase(it);
+      }
+    }
+    for (const auto& id : api.departed_ids()) {
+      ++departed;
+      RunVehicle v;
+      v.id = id;
+      v.departed_type = api.type_id(id);
+      v.vtype = v.departed_type;
+      ++departed_by_type[v.departed_type];
+      std::size_t fi = fleet.size();
+      if (const auto d = fleet_of_type.find(v.departed_type); d != fleet_of_type.end()) {
+        fi = d->second;
+      } else if (penetration && v.departed_type == o.from_type) {
+        ++candidates;
+        if (penetration_draw(id, o.seed) < o.share) {
+          api.set_type(id, target);
+          v.vtype = target;
+          ++switched;
+          fi = target_index;
+        }
+      }
+      if (fi < fleet.size()) {
+        FleetRuntime& f = fleet[fi];
+        ++f.departed;
+        v.model = f.entry.source.empty() ? "sumo:ACC" : f.entry.source;
+        if (f.controller) {
+          v.role = "controlled";
+          v.controlled = true;
+          f.controller->add(api, id, Mode::kControlled);
+        } else {
+          v.role = "equipped";
+        }
+        fleet_of[id] = fi;
+        if (o.record_trajectories && v.controlled) {
+          trace_of[id] = res.traces.size();
+          res.traces.push_back({});
+          res.traces.back().id = id;
+          res.traces.back().role = v.role;
+        }
+      } else {
+        v.role = "human";
+      }
+      vehicles.emplace(id, std::move(v));
+    }
+    for (auto& f : fleet) {
+      if (f.controller) f.controller->step(api);
+    }
+    if (o.record_trajectories) {
+      for (auto& f : fleet) {
+        if (!f.controller) continue;
+        for (const auto& cv : f.controller->vehicles()) {
+          auto& tr = res.traces[trace_of[cv.id]];
+          tr.push(t, api.odometer(cv.id), cv.state.v, dt, cv.has_leader ? cv.state.s : kNaN, cv.has_leader ? cv.state.vl : kNaN,
+                  cv.mode == Mode::kControlled ? 1 : cv.mode == Mode::kReleased ? 2 : 0);
+        }
+      }
+    }
+    if (o.progress && res.steps % 500 == 0) o.progress(t, end);
+    if (end >= 0.0 ? t >= end - 1e-9 : api.min_expected_vehicles() == 0) break;
+  }
+  res.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  for (auto& f : fleet) {
+    if (!f.controller) continue;
+    for (const auto& cv : f.controller->vehicles()) vehicles[cv.id].stats = cv.stats;
+  }
+  const auto collisions = session.close();
+
+  // --- Metrics --------------------------------------------------------------------------------
+  nlohmann::json m;
+  m["scenario"] = "run";
+  m["sumocfg"] = sc.config.string();
+  m["derived_config"] = sc.derived.string();
+  m["backend"] = to_string(so.backend);
+  m["dt_s"] = dt;
+  m["scenario_step_length_s"] = sc.step_length_s;
+  m["step_length_note"] = step_note;
+  m["begin_s"] = sc.begin_s;
+  m["end_s"] = number_or_null(end);
+  m["steps"] = res.steps;
+  m["duration_s"] = dt * static_cast<double>(res.steps);
+  m["wall_time_s"] = res.wall_s;
+  m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
+  m["sumo_seed"] = o.sumo_seed_set ? nlohmann::json(o.seed) : nlohmann::json("the configuration's");
+  m["departed"] = departed;
+  m["arrived"] = arrived;
+  m["departed_by_type"] = departed_by_type;
+  if (penetration) {
+    m["penetration"] = {{"from_type", o.from_type}, {"target", target}, {"share", o.share}, {"seed", o.seed},
+                        {"candidates", candidates}, {"switched", switched},
+                        {"realised_share", number_or_null(candidates ? static_cast<double>(switched) / static_cast<double>(candidates) : kNaN)}};
+  }
+  // What racer drove, over every controlled vehicle.
+  std::set<std::string> controlled_ids;
+  ControlledStats total;
+  std::size_t controlled = 0, hard = 0, steps = 0, free_steps = 0, changes = 0;
+  for (const auto& [id, v] : vehicles) {
+    if (!v.controlled) continue;
+    controlled_ids.insert(id);
+    ++controlled;
+    hard += v.stats.hard_brakes;
+    steps += v.stats.steps;
+    free_steps += v.stats.free_road_steps;
+    changes += v.stats.leader_changes;
+    total.min_gap_m = std::min(total.min_gap_m, v.stats.min_gap_m);
+    total.min_ttc_s = std::min(total.min_ttc_s, v.stats.min_ttc_s);
+  }
+  std::size_t involving = 0;
+  for (const auto& c : collisions) {
+    if (controlled_ids.count(c.collider) || controlled_ids.count(c.victim)) ++involving;
+  }
+  m["collisions"] = collisions.size();
+  m["collisions_involving_controlled"] = involving;
+  nlohmann::json events = collisions_json(collisions);
+  if (events.size() > 100) events.erase(events.begin() + 100, events.end());
+  m["collision_events"] = events;  // the first 100
+  m["controlled_vehicles"] = controlled;
+  m["controlled_steps"] = steps;
+  m["min_gap_m"] = number_or_null(finite_or_nan(total.min_gap_m));
+  m["min_ttc_s"] = number_or_null(finite_or_nan(total.min_ttc_s));
+  m["hard_brakes"] = hard;
+  m["hard_brake_threshold_mps2"] = kHardBrakeMps2;
+  m["free_road_share"] = number_or_null(steps ? static_cast<double>(free_steps) / static_cast<double>(steps) : kNaN);
+  m["leader_changes"] = changes;
+  std::size_t model_calls = 0, clamped = 0, fallbacks = 0;
+  nlohmann::json fleet_json = nlohmann::json::array();
+  for (const auto& f : fleet) {
+    nlohmann::json e{{"type", f.entry.type}, {"model", f.entry.model ? f.entry.source : "sumo:ACC"},
+                     {"kind", f.entry.model ? f.entry.model->kind() : "sumo-acc"},
+                     {"envelope", f.entry.envelope.to_json()}, {"data_step_s", f.entry.data_step_s},
+                     {"departed", f.departed}, {"arrived", f.arrived}};
+    if (f.controller) {
+      e.update(f.controller->metrics_json());
+      model_calls += f.controller->model_calls();
+      clamped += f.controller->clamped().any;
+      fallbacks += f.controller->fallbacks();
+    }
+    fleet_json.push_back(e);
+  }
+  m["fleet"] = fleet_json;
+  m["model_calls"] = model_calls;
+  m["fallbacks"] = fallbacks;
+  m["envelope_clamped_fraction"] = model_calls ? static_cast<double>(clamped) / static_cast<double>(model_calls) : 0.0;
+  const auto role_of = [&](const std::string& id) {
+    const auto it = vehicles.find(id);
+    return it == vehicles.end() ? std::string("human") : it->second.role;
+  };
+  const auto fuel = vehicle_fuel(session.trips(), session.emission_classes(), session.fuel_in_ml(), role_of);
+  m["fuel"] = fuel_json(fuel, session.emission_classes());
+  m["trip_records"] = session.trips().size();
+  nlohmann::json outputs = nlohmann::json::array();
+  for (const auto& out : sc.outputs) outputs.push_back({{"what", out.what}, {"original", out.original.string()}, {"written", out.redirected.string()}});
+  m["outputs"] = outputs;
+
+  // Types the fleet names that never departed: said after the run, when it is known.
+  for (const auto& f : fleet) {
+    if (f.departed > 0) continue;
+    std::string m2 = f.entry.type == target
+                         ? "no vehicle of type '" + o.from_type + "' was switched to '" + target + "' (" + std::to_string(candidates) +
+                               " departed with --share " + fmt(o.share, 3) + ")"
+                         : "--control " + f.entry.type + ": the scenario defines this type, but no vehicle of it departed during the run";
+    warn_and_keep(m2);
+  }
+  m["warnings"] = warnings;
+
+  // Per-vehicle summary.
+  std::ostringstream csv;
+  csv << "vehicle,role,vtype,departed_type,model,depart_s,arrival_s,arrived,distance_m,travel_time_s,time_loss_s,fuel_l,fuel_g,"
+         "fuel_l_per_100km,co2_g,co2_g_per_km,controlled_steps,free_road_steps,leader_changes,hard_brakes,min_gap_m,min_ttc_s,"
+         "min_accel_mps2\n";
+  auto num = [](double x, int digits) { return std::isfinite(x) ? fmt(x, digits) : std::string(); };
+  for (const auto& fv : fuel) {
+    const auto it = vehicles.find(fv.id);
+    const RunVehicle* v = it == vehicles.end() ? nullptr : &it->second;
+    csv << fv.id << "," << fv.role << "," << fv.vtype << "," << (v ? v->departed_type : "") << "," << (v ? v->model : "") << ","
+        << num(fv.depart_s, 2) << "," << (fv.arrived ? num(fv.arrival_s, 2) : "") << "," << (fv.arrived ? 1 : 0) << ","
+        << num(fv.distance_m, 2) << "," << num(fv.travel_time_s, 2) << "," << num(fv.time_loss_s, 2) << "," << num(fv.fuel_l, 6)
+        << "," << num(fv.fuel_g, 3) << "," << num(fv.fuel_l_per_100km(), 3) << "," << num(fv.co2_g, 3) << ","
+        << num(fv.co2_g_per_km(), 3);
+    if (v && v->controlled) {
+      csv << "," << v->stats.steps << "," << v->stats.free_road_steps << "," << v->stats.leader_changes << "," << v->stats.hard_brakes
+          << "," << num(v->stats.min_gap_m, 3) << "," << num(v->stats.min_ttc_s, 3) << "," << num(v->stats.min_accel_mps2, 3);
+    } else {
+      csv << ",,,,,,,";
+    }
+    csv << "\n";
+  }
+  res.vehicles_csv = csv.str();
+  res.metrics = std::move(m);
+  return res;
+}
+
+}  // namespace racer::sumo

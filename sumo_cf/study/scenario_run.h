@@ -1,0 +1,98 @@
+#pragma once
+// `racer-sumo run`: racer's models drive the ACC cars of any SUMO scenario (a user's .sumocfg, or
+// the built-in on-ramp road), everything else stays SUMO's.
+//
+// Who is driven. A fleet is a list of (vType, model): every vehicle that departs with one of the
+// fleet's vTypes (also when the type was drawn from a vTypeDistribution the mapping names) is driven
+// by that type's model from the step it departs to the step it arrives, one Controller per model
+// (one batched inference call per model and step). Penetration without editing the scenario: with
+// a share P and a source type T, a fleet entry whose type the scenario does not define becomes a
+// copy of T (VehicleType.copy, so every parameter, the emission class and the car-following model
+// SUMO falls back to are T's), and every departing vehicle of type T whose penetration_draw(id,
+// seed) < P is switched to it (Vehicle.setType) and driven; the rest stay as they are. A penetration
+// target may also be SUMO's ACC (a vType derived from T's XML with carFollowModel="ACC", the
+// reference of a sweep): those vehicles are switched but SUMO drives them.
+//
+// Step length: the run uses the models' data step (meta.data.dt; 0.1 s for files that predate it),
+// whatever the scenario's step, unless the caller forces one (then a model trained at another step
+// is warned about). Without models it keeps the scenario's step.
+//
+// Lane changing stays SUMO's (LC2013, or the scenario's model) for controlled cars too. racer sets
+// the speed mode (Controller: 0, every SUMO check off, so the command is exactly what the model
+// wants) and never the lane-change mode, which stays SUMO's default 0b011001010101: strategic,
+// cooperative, speed-gain and keep-right changes, each only where it does not conflict with others'
+// safe gaps. Two consequences: a controlled car changes lanes as SUMO's own cars do (the gap check
+// uses the car's actual speed, which racer commands), and the speed adjustments LC2013 asks for
+// around a lane change (slowing to let a merging car in, or to fit into a gap) are replaced by the
+// model's command, since setSpeed overrides them: racer's cars make room only by changing lanes,
+// as an ACC that knows nothing of its neighbours would. The merge still happens when a gap opens; a
+// car that reaches the end of an acceleration lane without one is stopped there by SUMO only when
+// SUMO's safe speed bounds the command (the safety layer).
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "control/envelope.h"
+#include "control/vehicle_state.h"
+#include "models/car_following_model.h"
+#include "sim/session.h"
+#include "study/trace.h"
+
+namespace racer::sumo {
+
+struct FleetEntry {
+  std::string type;    // the vType (or vTypeDistribution) it drives, or the penetration target's name
+  std::string source;  // the model file (for messages and metrics)
+  std::shared_ptr<const CarFollowingModel> model;  // nullptr: SUMO's ACC drives (penetration target only)
+  Envelope envelope;
+  double data_step_s = 0.1;
+  bool data_step_known = false;  // the model file records its data step (meta.data.dt)
+};
+
+// Loads a model file as a fleet entry (envelope and data step from its meta).
+FleetEntry load_fleet_entry(const std::string& type, const std::filesystem::path& model_file);
+
+struct ScenarioRunOptions {
+  std::filesystem::path sumocfg;
+  std::vector<FleetEntry> fleet;
+  // Penetration: share in [0, 1] of the departing vehicles of from_type switched to the fleet entry
+  // the scenario does not define (at most one). share < 0: off.
+  double share = -1.0;
+  std::string from_type;
+  std::uint64_t seed = 0;     // the penetration draw (and SUMO's seed when sumo_seed_set)
+  bool sumo_seed_set = false; // false: SUMO keeps the configuration's seed
+  SessionOptions session;     // backend, sumo binary (configuration, step, seed filled in here)
+  double step_length_s = 0.0; // > 0: forced; 0: the models' data step (the scenario's without models)
+  double end_s = -1.0;        // > 0: stop there instead of the configuration's end
+  std::filesystem::path work_dir;  // OUT/sumo: derived scenario, SUMO's outputs, logs
+  bool record_trajectories = false;  // per-step traces of the controlled vehicles
+  std::function<void(const std::string&)> warn;    // default: stderr
+  std::function<void(const std::string&)> note;    // what racer decided (step length, ...); default: stderr
+  std::function<void(double t, double end)> progress;  // every few hundred steps (the CLI's ETA line)
+};
+
+// One vehicle of the run: who drove it, its trip and fuel, and (controlled ones) racer's numbers.
+struct RunVehicle {
+  std::string id, role, vtype, model;  // role: controlled | equipped | human; model: the fleet entry's source
+  std::string departed_type;          // the type it departed with (before a penetration switch)
+  bool controlled = false;
+  ControlledStats stats;
+};
+
+struct ScenarioRunResult {
+  nlohmann::json metrics;
+  std::string vehicles_csv;            // one row per vehicle (see run_vehicles_csv)
+  std::vector<VehicleTrace> traces;    // controlled vehicles, when recorded
+  std::size_t steps = 0;
+  double wall_s = 0.0;
+};
+
+ScenarioRunResult run_scenario(const ScenarioRunOptions& options);
+
+}  // namespace racer::sumo
