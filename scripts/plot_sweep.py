@@ -1,6 +1,7 @@
 #!/usr/bin/python3
 """Plots of a racer-sumo sweep folder: each metric against penetration, one line per model with its
-95 % CI band (from aggregate.csv), and time-space diagrams of the kept trajectories.
+95 % CI band (from aggregate.csv), fuel by role against penetration (one figure per scenario: all,
+equipped and human vehicles, one colour per model), and time-space diagrams of the kept trajectories.
 
     /usr/bin/python3 scripts/plot_sweep.py SWEEP_DIR      # writes SWEEP_DIR/plots/*.png
 """
@@ -27,7 +28,15 @@ LABELS = {
     "min_ttc_s": "minimum TTC (s, capped at 60)",
     "min_gap_m": "minimum gap (m)",
     "fallbacks": "safety fallbacks",
+    "fuel_l_100km": "fuel, all vehicles (l/100 km)",
+    "fuel_l_100km_equipped": "fuel, equipped vehicles (l/100 km)",
+    "fuel_l_100km_human": "fuel, human drivers (l/100 km)",
+    "co2_g_km": "CO2, all vehicles (g/km)",
+    "co2_g_km_equipped": "CO2, equipped vehicles (g/km)",
+    "co2_g_km_human": "CO2, human drivers (g/km)",
 }
+
+ROLE_STYLES = [("fuel_l_100km", "all", "-"), ("fuel_l_100km_equipped", "equipped", "--"), ("fuel_l_100km_human", "human", ":")]
 
 
 def number(text):
@@ -80,6 +89,50 @@ def plot_metrics(folder, out):
     return written
 
 
+def plot_fuel_by_role(folder, out):
+    """Fuel against penetration, one panel per role (all, equipped, human), one line per model."""
+    with open(os.path.join(folder, "aggregate.csv"), newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows or "fuel_l_100km_mean" not in rows[0]:
+        return 0
+    written = 0
+    models = list(dict.fromkeys(r["model"] for r in rows))
+    for sc in sorted({r["scenario"] for r in rows}):
+        fig, axes = plt.subplots(1, len(ROLE_STYLES), figsize=(12, 3.8), sharex=True, sharey=True)
+        drawn = False
+        for ax, (metric, role, _) in zip(axes, ROLE_STYLES):
+            for model in models:
+                pts = sorted(
+                    (int(r["penetration"]), number(r[metric + "_mean"]), number(r[metric + "_ci95"]))
+                    for r in rows
+                    if r["scenario"] == sc and r["model"] == model and int(r["runs"]) > 0
+                )
+                pts = [p for p in pts if math.isfinite(p[1])]
+                if not pts:
+                    continue
+                x = [p[0] for p in pts]
+                y = [p[1] for p in pts]
+                ci = [p[2] if math.isfinite(p[2]) else 0.0 for p in pts]
+                (line,) = ax.plot(x, y, marker="o", markersize=3, label=model)
+                ax.fill_between(x, [a - b for a, b in zip(y, ci)], [a + b for a, b in zip(y, ci)],
+                                color=line.get_color(), alpha=0.15, linewidth=0)
+                drawn = True
+            ax.set_title(f"{role} vehicles")
+            ax.set_xlabel("penetration (% equipped)")
+            ax.grid(alpha=0.3)
+        if not drawn:
+            plt.close(fig)
+            continue
+        axes[0].set_ylabel("fuel (l/100 km, SUMO's emission model)")
+        axes[0].legend(fontsize=8)
+        fig.suptitle(f"{sc}: fuel by role, mean and 95 % CI over seeds")
+        fig.tight_layout()
+        fig.savefig(os.path.join(out, f"{sc}_fuel_by_role.png"), dpi=110)
+        plt.close(fig)
+        written += 1
+    return written
+
+
 def plot_time_space(folder, out):
     tdir = os.path.join(folder, "trajectories")
     if not os.path.isdir(tdir):
@@ -129,8 +182,9 @@ def main():
     out = os.path.join(folder, "plots")
     os.makedirs(out, exist_ok=True)
     n = plot_metrics(folder, out)
+    f = plot_fuel_by_role(folder, out)
     m = plot_time_space(folder, out)
-    print(f"wrote {n} metric plots and {m} time-space diagrams to {out}")
+    print(f"wrote {n} metric plots, {f} fuel-by-role plots and {m} time-space diagrams to {out}")
 
 
 if __name__ == "__main__":

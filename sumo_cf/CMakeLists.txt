@@ -36,6 +36,7 @@ add_library(racer_sumo STATIC
   study/ring.cpp
   study/bottleneck.cpp
   study/scenario_run.cpp
+  study/onramp.cpp
 )
 target_link_libraries(racer_sumo PUBLIC racer_sumo_libsumo racer_sumo_libtraci racer_runtime racer_eval racer_data
   pugixml::pugixml PRIVATE racer_warnings)

@@ -55,6 +55,7 @@ int run_cmd(const RunCliOptions& o) {
   ro.from_type = o.from_type;
   ro.seed = o.seed >= 0 ? static_cast<std::uint64_t>(o.seed) : 0;
   ro.sumo_seed_set = o.seed >= 0;
+  ro.session.seed = static_cast<int>(o.seed >= 0 ? o.seed % 2147483647 : 0);
   ro.session.backend = parse_backend(o.backend);
   ro.session.sumo_binary = o.sumo_binary;
   ro.step_length_s = o.step_length;
@@ -95,11 +96,7 @@ int run_cmd(const RunCliOptions& o) {
     std::cout << "  current state outside the training envelope (clamped) in " << num(nlohmann::json(100.0 * m["envelope_clamped_fraction"].get<double>()), 2)
               << " % of model calls\n";
   }
-  for (const auto& [role, f] : m["fuel"]["by_role"].items()) {
-    std::cout << "  " << role << ": " << f["vehicles"].get<std::size_t>() << " vehicles, fuel " << num(f["fuel_l_per_100km"], 2)
-              << " l/100 km (" << num(f["fuel_l"], 2) << " l), CO2 " << num(f["co2_g_per_km"], 1) << " g/km, mean travel time "
-              << num(f["mean_travel_time_s"], 1) << " s\n";
-  }
+  print_fuel(m);
   std::cout << "  wrote " << (out / "metrics.json").string() << ", " << (out / "vehicles.csv").string()
             << (o.trajectory ? ", " + (out / "trajectory.csv").string() : "") << "; SUMO's outputs in " << (out / "sumo" / "outputs").string()
             << "\n";

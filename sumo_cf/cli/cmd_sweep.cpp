@@ -17,6 +17,7 @@
 #include "cli/common.h"
 #include "common/error.h"
 #include "sim/process.h"
+#include "sim/user_scenario.h"
 #include "study/sweep.h"
 
 namespace racer::sumo::cli {
@@ -26,7 +27,8 @@ struct SweepCliOptions {
   SweepConfig config;
   std::vector<std::string> models;  // NAME=FILE or FILE
   bool no_sumo_acc = false;
-  std::string scenarios = "ring,bottleneck";
+  std::string scenarios = "ring,bottleneck,onramp";
+  bool scenarios_given = false;
   std::string penetrations = "0,20,40,60,80,100";
   int seeds = 5;
   int first_seed = 0;
@@ -97,10 +99,19 @@ std::string duration_text(double s) {
 SweepConfig build_config(const SweepCliOptions& o) {
   SweepConfig c = o.config;
   c.scenarios = split_list(o.scenarios);
-  if (c.scenarios.empty()) throw InputError("--scenarios: name at least one of ring, bottleneck, platoon");
   for (const auto& s : c.scenarios) {
-    if (s != "ring" && s != "bottleneck" && s != "platoon") throw InputError("--scenarios: unknown scenario '" + s + "'");
+    if (!is_builtin_scenario(s)) throw InputError("--scenarios: unknown scenario '" + s + "' (ring, bottleneck, platoon, onramp)");
   }
+  if (!c.sumocfg.empty()) {
+    // The user's scenario, and the built-in roads only where --scenarios names them.
+    if (c.from_type.empty()) throw InputError("--sumocfg needs --from-type T: the vType whose vehicles are equipped");
+    c.sumocfg = std::filesystem::absolute(c.sumocfg);
+    if (!o.scenarios_given) c.scenarios.clear();
+    c.scenarios.push_back(c.user_scenario_name());
+  } else if (!c.from_type.empty()) {
+    throw InputError("--from-type is for a user's scenario (--sumocfg FILE)");
+  }
+  if (c.scenarios.empty()) throw InputError("--scenarios: name at least one of ring, bottleneck, platoon, onramp");
   c.penetrations.clear();
   for (const auto& p : split_list(o.penetrations)) {
     int v = -1;
@@ -163,17 +174,33 @@ void report(const SweepConfig& c, const std::string& plot_script) {
   else std::cerr << "racer-sumo sweep: plots in " << (c.out_dir / "plots").string() << "\n";
 }
 
+// The user's scenario is read once here, so that a missing file, a broken one or a --from-type it
+// does not define is an error before any run starts (exit 2), not one failed run per job.
+void check_user_scenario(const SweepConfig& c) {
+  UserScenarioOptions uo;
+  uo.work_dir = c.out_dir / "work" / "check";
+  const UserScenario sc = read_user_scenario(c.sumocfg, uo);
+  if (!sc.defines(c.from_type)) {
+    throw InputError(sc.config.string(), 0, "", "--from-type " + c.from_type + ": the scenario defines no such vType (defined: " +
+                                                    sc.defined_types_text() + ")");
+  }
+  if (sc.is_distribution(c.from_type)) throw InputError("--from-type " + c.from_type + " is a vTypeDistribution; name one of its vTypes");
+  std::error_code ec;
+  std::filesystem::remove_all(uo.work_dir, ec);
+}
+
 int run_sweep_cmd(const SweepCliOptions& o) {
   const SweepConfig c = build_config(o);
   std::filesystem::create_directories(c.out_dir);
   const auto csv = c.out_dir / "runs.csv";
   if (!o.job.empty()) {
-    const SweepJob job = parse_job(o.job);
+    const SweepJob job = parse_job(o.job, &c);
     ResultRow row{job, run_sweep_job(c, job)};
     append_result(csv, config_fingerprint(c, job.scenario, job.model), row);
     return 0;
   }
   const auto all = sweep_jobs(c);
+  if (!c.sumocfg.empty() && !o.report_only) check_user_scenario(c);
   if (o.report_only) {
     report(c, o.plot_script);
     return 0;
@@ -269,7 +296,23 @@ const Subcommand kSweep{"sweep", "ACC-penetration study: scenario x model x pene
   app.add_flag("--no-sumo-acc", o->no_sumo_acc, "Leave out SUMO's built-in ACC (the reference model, named sumo-acc)");
   app.add_option("--out", c.out_dir, "Output folder: runs.csv, aggregate.csv, string_stability.csv, report.md, plots/")
       ->required();
-  app.add_option("--scenarios", o->scenarios, "Comma-separated: ring, bottleneck, platoon")->capture_default_str();
+  app.add_option("--scenarios", o->scenarios, "Comma-separated: ring, bottleneck, platoon, onramp (with --sumocfg: "
+                                              "only those named here besides the user's)")
+      ->capture_default_str()
+      ->each([o](const std::string&) { o->scenarios_given = true; });
+  app.add_option("--sumocfg", c.sumocfg, "A user's SUMO scenario to sweep (named by its file stem); never modified");
+  app.add_option("--from-type", c.from_type, "With --sumocfg: the vType whose departing vehicles are equipped (a share "
+                                             "switched to a copy driven by each model, or to SUMO's ACC)");
+  app.add_option("--scenario-end", c.scenario_end_s, "With --sumocfg: stop each run here, s (0: the configuration's end)")
+      ->check(CLI::Range(0.0, 1e7))->capture_default_str();
+  app.add_option("--scenario-warmup", c.scenario_warmup_s, "With --sumocfg: the traffic statistics count from here, s")
+      ->check(CLI::Range(0.0, 1e7))->capture_default_str();
+  app.add_option("--onramp-lanes", c.onramp_lanes, "On-ramp motorway lanes")->check(CLI::Range(1, 6))->capture_default_str();
+  app.add_option("--onramp-demand", c.onramp_demand, "On-ramp motorway demand, veh/h")->check(CLI::Range(1.0, 20000.0))->capture_default_str();
+  app.add_option("--onramp-ramp-demand", c.onramp_ramp_demand, "On-ramp ramp demand, veh/h")
+      ->check(CLI::Range(0.0, 5000.0))->capture_default_str();
+  app.add_option("--onramp-duration", c.onramp_duration_s, "On-ramp run length, s")->check(CLI::Range(1.0, 1e6))->capture_default_str();
+  app.add_option("--onramp-warmup", c.onramp_warmup_s, "On-ramp statistics start here, s")->check(CLI::Range(0.0, 1e6))->capture_default_str();
   app.add_option("--penetrations", o->penetrations, "Comma-separated percentages of equipped vehicles")->capture_default_str();
   app.add_option("--seeds", o->seeds, "Number of seeds (first-seed, first-seed + 1, ...)")
       ->check(CLI::Range(1, 100000))->capture_default_str();

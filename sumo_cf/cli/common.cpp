@@ -1,6 +1,7 @@
 #include "cli/common.h"
 
 #include <cmath>
+#include <cstdio>
 #include <iostream>
 
 #include "common/atomic_file.h"
@@ -45,6 +46,7 @@ Prepared prepare(const CommonOptions& o) {
   const Overwrite ow = o.force ? Overwrite::kYes : Overwrite::kNo;
   if (!o.no_trajectory) check_can_write(out / "trajectory.csv", ow);
   check_can_write(out / "metrics.json", ow);
+  check_can_write(out / "vehicles.csv", ow);
   Prepared p;
   if (!o.model_path.empty()) {
     LoadedModel loaded = load_model(o.model_path);
@@ -66,11 +68,27 @@ Prepared prepare(const CommonOptions& o) {
   return p;
 }
 
+void print_fuel(const nlohmann::json& m) {
+  if (!m.contains("fuel") || !m["fuel"].contains("by_role")) return;
+  auto num = [](const nlohmann::json& j, int digits) -> std::string {
+    if (!j.is_number()) return "n/a";
+    char buf[40];
+    std::snprintf(buf, sizeof(buf), "%.*f", digits, j.get<double>());
+    return buf;
+  };
+  for (const auto& [role, f] : m["fuel"]["by_role"].items()) {
+    std::cout << "  " << role << ": " << f["vehicles"].get<std::size_t>() << " vehicles, fuel " << num(f["fuel_l_per_100km"], 2)
+              << " l/100 km (" << num(f["fuel_l"], 3) << " l), CO2 " << num(f["co2_g_per_km"], 1) << " g/km, mean travel time "
+              << num(f["mean_travel_time_s"], 1) << " s\n";
+  }
+}
+
 void write_outputs(const CommonOptions& o, const StudyResult& r) {
   const std::filesystem::path out(o.out_dir);
   const Overwrite ow = o.force ? Overwrite::kYes : Overwrite::kNo;
   if (!o.no_trajectory) write_file_atomically(out / "trajectory.csv", traces_csv(r.traces), ow);
   write_file_atomically(out / "metrics.json", r.metrics.dump(2) + "\n", ow);
+  if (!r.vehicles_csv.empty()) write_file_atomically(out / "vehicles.csv", r.vehicles_csv, ow);
   const auto& m = r.metrics;
   auto num = [&](const char* key) -> std::string {
     if (!m.contains(key) || m.at(key).is_null()) return "n/a";
@@ -97,8 +115,9 @@ void write_outputs(const CommonOptions& o, const StudyResult& r) {
     std::cout << "  detector: " << m["detector"]["vehicles"].get<int>() << " vehicles, flow "
               << m["detector"]["flow_veh_per_h"].get<double>() << " veh/h\n";
   }
+  print_fuel(m);
   std::cout << "  wrote " << (o.no_trajectory ? "" : (out / "trajectory.csv").string() + ", ")
-            << (out / "metrics.json").string() << "\n";
+            << (out / "metrics.json").string() << (r.vehicles_csv.empty() ? "" : ", " + (out / "vehicles.csv").string()) << "\n";
 }
 
 }  // namespace racer::sumo::cli

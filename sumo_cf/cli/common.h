@@ -47,6 +47,9 @@ struct Prepared {
 };
 Prepared prepare(const CommonOptions& o);
 
+// Prints fuel, CO2 and travel time by role (metrics["fuel"]), one line per role.
+void print_fuel(const nlohmann::json& metrics);
+
 // Writes <out>/trajectory.csv (unless --no-trajectory) and <out>/metrics.json, prints a summary.
 void write_outputs(const CommonOptions& o, const StudyResult& result);
 

@@ -312,6 +312,30 @@ Scenario build_onramp(const std::filesystem::path& dir, const OnRampSpec& spec, 
     set_attr(f, "departLane", lane);
     set_attr(f, "departPos", "base");
   };
+  if (spec.initial_density_veh_per_km > 0.0) {
+    // Placed vehicles first (SUMO wants its route file sorted by departure), all departing at 0.
+    const double gap = 1000.0 / spec.initial_density_veh_per_km;
+    if (gap <= type.length_m + type.min_gap_m) throw InputError("the on-ramp road's initial density leaves no room between vehicles");
+    const auto lengths = edge_lengths(sc.net_file, {"main_up", "main_down"});
+    auto r = root.append_child("route");
+    set_attr(r, "id", "main_down_only");
+    set_attr(r, "edges", "main_down");
+    for (int e = 0; e < 2; ++e) {
+      for (int l = 0; l < spec.lanes; ++l) {
+        // Lanes staggered by half a gap, so neighbours do not drive side by side.
+        for (double x = lengths[e] - 1.0 - 0.5 * gap * (l % 2); x > type.length_m; x -= gap) {
+          auto v = root.append_child("vehicle");
+          set_attr(v, "id", std::string("pre.") + (e ? "down." : "up.") + std::to_string(l) + "." + std::to_string(static_cast<long>(x)));
+          set_attr(v, "type", type.id);
+          set_attr(v, "route", e ? "main_down_only" : "main");
+          set_attr(v, "depart", "0");
+          set_attr(v, "departLane", std::to_string(l));
+          set_attr(v, "departPos", x);
+          set_attr(v, "departSpeed", spec.depart_speed_fraction * spec.speed_limit);
+        }
+      }
+    }
+  }
   flow("main", "main", spec.main_vehicles_per_hour, spec.depart_speed_fraction * spec.speed_limit, "best");
   flow("ramp", "ramp", spec.ramp_vehicles_per_hour, spec.depart_speed_fraction * spec.ramp_speed_limit, "0");
   save_xml(routes, sc.route_file);

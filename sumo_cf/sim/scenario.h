@@ -92,6 +92,10 @@ struct OnRampSpec {
   double duration_s = 600.0;
   double step_length_s = 0.1;
   double detector_pos_m = 300.0;  // on main_down
+  // > 0: the motorway (main_up and main_down) starts filled at this density per lane, evenly
+  // spaced at depart_speed_fraction x the limit (vehicles "pre.<lane>.<k>"), so a study or a
+  // benchmark starts with traffic on the road instead of waiting for the flows to fill it.
+  double initial_density_veh_per_km = 0.0;
 };
 
 // Fixed-position vehicles (platoon, ring) are listed in the route file with insertion checks off,

@@ -139,6 +139,8 @@ std::vector<TripRecord> read_tripinfo(const std::filesystem::path& path) {
     r.duration_s = t.attribute("duration").as_double();
     r.route_length_m = t.attribute("routeLength").as_double();
     r.time_loss_s = t.attribute("timeLoss").as_double();
+    r.waiting_time_s = t.attribute("waitingTime").as_double();
+    r.waiting_count = t.attribute("waitingCount").as_int();
     if (const auto e = t.child("emissions")) {
       r.has_emissions = true;
       r.fuel = e.attribute("fuel_abs").as_double();

@@ -48,6 +48,8 @@ struct CollisionEvent {
 struct TripRecord {
   std::string id, vtype;
   double depart_s = 0.0, arrival_s = -1.0, duration_s = 0.0, route_length_m = 0.0, time_loss_s = 0.0;
+  double waiting_time_s = 0.0;  // time spent (nearly) stopped, < 0.1 m/s
+  int waiting_count = 0;        // how often it stopped
   bool arrived = false;
   double fuel = 0.0;  // SUMO's fuel_abs: mg, or ml when the scenario sets emissions.volumetric-fuel
   double co2_mg = 0.0;

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 
 #include "study/metrics.h"
@@ -51,6 +52,8 @@ std::vector<VehicleFuel> vehicle_fuel(const std::vector<TripRecord>& trips, cons
     v.distance_m = t.route_length_m;
     v.travel_time_s = t.duration_s;
     v.time_loss_s = t.time_loss_s;
+    v.waiting_time_s = t.waiting_time_s;
+    v.stops = t.waiting_count;
     const auto cls = classes.find(t.vtype);
     const double density = fuel_density_g_per_l(cls == classes.end() ? "HBEFA3/PC_G_EU4" : cls->second);
     if (fuel_in_ml) {
@@ -139,9 +142,35 @@ double fleet_fuel_l_per_100km(const nlohmann::json& fuel, const std::string& rol
 }
 double fleet_co2_g_per_km(const nlohmann::json& fuel, const std::string& role) { return role_number(fuel, role, "co2_g_per_km"); }
 
-void add_fuel_metrics(nlohmann::json& metrics, const Session& session, const std::function<std::string(const std::string&)>& role_of) {
-  const auto vehicles = vehicle_fuel(session.trips(), session.emission_classes(), session.fuel_in_ml(), role_of);
+std::vector<VehicleFuel> add_fuel_metrics(nlohmann::json& metrics, const Session& session,
+                                          const std::function<std::string(const std::string&)>& role_of) {
+  auto vehicles = vehicle_fuel(session.trips(), session.emission_classes(), session.fuel_in_ml(), role_of);
   metrics["fuel"] = fuel_json(vehicles, session.emission_classes());
+  return vehicles;
+}
+
+std::string fuel_csv_header() {
+  return "vehicle,role,vtype,depart_s,arrival_s,arrived,distance_m,travel_time_s,time_loss_s,stops,fuel_l,fuel_g,"
+         "fuel_l_per_100km,co2_g,co2_g_per_km";
+}
+
+std::string fuel_csv_fields(const VehicleFuel& v) {
+  auto num = [](double x, int digits) {
+    if (!std::isfinite(x)) return std::string();
+    char buf[48];
+    std::snprintf(buf, sizeof(buf), "%.*f", digits, x);
+    return std::string(buf);
+  };
+  return v.id + "," + v.role + "," + v.vtype + "," + num(v.depart_s, 2) + "," + (v.arrived ? num(v.arrival_s, 2) : "") + "," +
+         (v.arrived ? "1" : "0") + "," + num(v.distance_m, 2) + "," + num(v.travel_time_s, 2) + "," + num(v.time_loss_s, 2) + "," +
+         std::to_string(v.stops) + "," + num(v.fuel_l, 6) + "," + num(v.fuel_g, 3) + "," + num(v.fuel_l_per_100km(), 3) + "," +
+         num(v.co2_g, 3) + "," + num(v.co2_g_per_km(), 3);
+}
+
+std::string vehicles_csv(const std::vector<VehicleFuel>& vehicles) {
+  std::string out = fuel_csv_header() + "\n";
+  for (const auto& v : vehicles) out += fuel_csv_fields(v) + "\n";
+  return out;
 }
 
 }  // namespace racer::sumo

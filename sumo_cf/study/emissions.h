@@ -26,7 +26,8 @@ struct VehicleFuel {
   std::string id, role, vtype;
   double depart_s = 0.0, arrival_s = -1.0;
   bool arrived = false;
-  double distance_m = 0.0, travel_time_s = 0.0, time_loss_s = 0.0;
+  double distance_m = 0.0, travel_time_s = 0.0, time_loss_s = 0.0, waiting_time_s = 0.0;
+  int stops = 0;
   double fuel_g = 0.0, fuel_l = 0.0, co2_g = 0.0;
   double fuel_l_per_100km() const;  // NaN for a vehicle that drove less than 1 m
   double co2_g_per_km() const;
@@ -47,8 +48,14 @@ nlohmann::json fuel_json(const std::vector<VehicleFuel>& vehicles, const std::ma
 double fleet_fuel_l_per_100km(const nlohmann::json& fuel, const std::string& role);  // NaN if absent
 double fleet_co2_g_per_km(const nlohmann::json& fuel, const std::string& role);
 
+// The per-vehicle CSV every study writes (vehicles.csv): these columns, one row per vehicle.
+std::string fuel_csv_header();  // vehicle,role,vtype,depart_s,...,co2_g_per_km (no newline)
+std::string fuel_csv_fields(const VehicleFuel& v);
+std::string vehicles_csv(const std::vector<VehicleFuel>& vehicles);
+
 // The same fuel numbers, computed from a study's trips, into metrics["fuel"]; role_of as above.
-void add_fuel_metrics(nlohmann::json& metrics, const Session& session,
-                      const std::function<std::string(const std::string& id)>& role_of);
+// Returns the per-vehicle rows (for vehicles.csv).
+std::vector<VehicleFuel> add_fuel_metrics(nlohmann::json& metrics, const Session& session,
+                                          const std::function<std::string(const std::string& id)>& role_of);
 
 }  // namespace racer::sumo

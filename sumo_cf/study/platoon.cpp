@@ -227,7 +227,7 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   m["envelope"] = o.common.envelope.to_json();
   m["wall_time_s"] = res.wall_s;
   m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
-  add_fuel_metrics(m, session, trace_roles(traces));
+  res.vehicles_csv = vehicles_csv(add_fuel_metrics(m, session, trace_roles(traces)));
   if (ref && o.common.record) {
     nlohmann::json rm = nlohmann::json::array();
     for (std::size_t i = 0; i < n && i < ref->followers(); ++i) {

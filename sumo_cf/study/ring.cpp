@@ -180,7 +180,7 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
   }
   m["wall_time_s"] = res.wall_s;
   m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
-  add_fuel_metrics(m, session, trace_roles(traces));
+  res.vehicles_csv = vehicles_csv(add_fuel_metrics(m, session, trace_roles(traces)));
   res.metrics = std::move(m);
   res.traces = std::move(traces);
   return res;

@@ -4,6 +4,8 @@
 #include <cmath>
 #include <limits>
 
+#include "study/emissions.h"
+
 namespace racer::sumo {
 namespace {
 
@@ -47,7 +49,8 @@ void crossings(const VehicleTrace& tr, const RunMetricsOptions& o, std::vector<d
 const std::vector<std::string>& run_metric_names() {
   static const std::vector<std::string> names{
       "throughput_veh_h", "max_flow_veh_h", "mean_speed_mps", "speed_sd_mps", "stop_share", "stops_per_vehicle",
-      "amplification", "max_amplification", "collisions", "min_ttc_s", "min_gap_m", "fallbacks"};
+      "amplification", "max_amplification", "collisions", "min_ttc_s", "min_gap_m", "fallbacks",
+      "fuel_l_100km", "fuel_l_100km_equipped", "fuel_l_100km_human", "co2_g_km", "co2_g_km_equipped", "co2_g_km_human"};
   return names;
 }
 
@@ -102,8 +105,8 @@ std::vector<double> run_metrics(const StudyResult& r, const RunMetricsOptions& o
     }
     if (seen) ++vehicles;
   }
-  const double mean = n ? sum / static_cast<double>(n) : kNaN;
-  const double sd = n ? std::sqrt(std::max(0.0, sum2 / static_cast<double>(n) - mean * mean)) : kNaN;
+  double mean = n ? sum / static_cast<double>(n) : kNaN;
+  double sd = n ? std::sqrt(std::max(0.0, sum2 / static_cast<double>(n) - mean * mean)) : kNaN;
 
   // Amplification along the equipped vehicles: each against the vehicle right ahead of it.
   double log_sum = 0.0, worst = kNaN;
@@ -129,19 +132,39 @@ std::vector<double> run_metrics(const StudyResult& r, const RunMetricsOptions& o
   const double amplification = links ? std::exp(log_sum / static_cast<double>(links)) : kNaN;
   double ttc = json_number(m, "min_ttc_s", o.ttc_cap_s);
   ttc = std::min(ttc, o.ttc_cap_s);
-
+  double stop_share = n ? static_cast<double>(stopped) / static_cast<double>(n) : kNaN;
+  double stops_per_vehicle = vehicles ? static_cast<double>(stops) / static_cast<double>(vehicles) : kNaN;
+  double amp = amplification;
+  if (m.contains("traffic") && m["traffic"].is_object()) {
+    const auto& tr = m["traffic"];
+    throughput = json_number(tr, "throughput_veh_h", kNaN);
+    max_flow = json_number(tr, "max_flow_veh_h", kNaN);
+    mean = json_number(tr, "mean_speed_mps", kNaN);
+    sd = kNaN;
+    stop_share = json_number(tr, "stop_share", kNaN);
+    stops_per_vehicle = json_number(tr, "stops_per_vehicle", kNaN);
+    amp = kNaN;
+    worst = kNaN;
+  }
+  const nlohmann::json fuel = m.contains("fuel") ? m["fuel"] : nlohmann::json();
   return {throughput,
           max_flow,
           mean,
           sd,
-          n ? static_cast<double>(stopped) / static_cast<double>(n) : kNaN,
-          vehicles ? static_cast<double>(stops) / static_cast<double>(vehicles) : kNaN,
-          amplification,
+          stop_share,
+          stops_per_vehicle,
+          amp,
           worst,
           json_number(m, "collisions", kNaN),
           ttc,
           json_number(m, "min_gap_m", kNaN),
-          json_number(m, "fallbacks", 0.0)};
+          json_number(m, "fallbacks", 0.0),
+          fleet_fuel_l_per_100km(fuel, "all"),
+          fleet_fuel_l_per_100km(fuel, "equipped"),
+          fleet_fuel_l_per_100km(fuel, "human"),
+          fleet_co2_g_per_km(fuel, "all"),
+          fleet_co2_g_per_km(fuel, "equipped"),
+          fleet_co2_g_per_km(fuel, "human")};
 }
 
 }  // namespace racer::sumo

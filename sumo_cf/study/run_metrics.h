@@ -39,6 +39,14 @@ const std::vector<std::string>& run_metric_names();
 //                    common time after from_s; > 1: disturbances grow along the equipped vehicles
 // max_amplification  the largest of those link ratios
 // collisions, min_ttc_s (capped), min_gap_m, fallbacks
+// fuel_l_100km, co2_g_km             fleet fuel (l/100 km) and CO2 (g/km) over every vehicle, then
+// ..._equipped, ..._human            over the equipped (model-driven or SUMO's ACC) and the human ones
+//                                    (totals over total distance, SUMO's emission model)
+// Runs of study/scenario_run.h (the on-ramp, a user's scenario) carry metrics["traffic"], computed
+// from every vehicle's trip: throughput (arrivals per hour after from_s), max flow (arrivals), mean
+// speed (distance over time), stop share (time below 0.1 m/s) and stops per vehicle come from
+// there; their speed spread and amplification are NaN (the traces hold only the model-driven
+// vehicles, and on several lanes "the vehicle ahead" is no fixed chain).
 std::vector<double> run_metrics(const StudyResult& result, const RunMetricsOptions& options);
 
 }  // namespace racer::sumo

@@ -219,8 +219,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   so.additional_files.clear();
   so.work_dir = std::filesystem::absolute(o.work_dir);
   so.step_length_s = dt;
-  so.set_seed = o.sumo_seed_set;
-  so.seed = static_cast<int>(o.seed);
+  so.set_seed = o.sumo_seed_set;  // SUMO's seed: o.session.seed
   so.collision_file = sc.collision_file;
   so.tripinfo_file = sc.tripinfo_file;
   so.log_file = sc.log_file;
@@ -228,6 +227,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   if (o.end_s > 0.0) so.extra_args.insert(so.extra_args.end(), {"--end", xml_number(o.end_s)});
   Session session(so);
   SumoBackend& api = session.api();
+  api.set_subscriptions(o.subscriptions);
   for (auto& f : fleet) {
     if (f.entry.type == target && f.entry.model) api.copy_type(o.from_type, target);
     if (!f.entry.model) continue;
@@ -272,7 +272,16 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
         fleet_of.erase(it);
       }
     }
-    for (const auto& id : api.departed_ids()) {
+    std::vector<std::string> new_ids = api.departed_ids();
+    if (res.steps == 1) {
+      // Vehicles already in the network at the start (a configuration that loads a saved state)
+      // never depart: they are taken on at the first step like the ones that do.
+      std::set<std::string> now(new_ids.begin(), new_ids.end());
+      for (const auto& id : api.vehicle_ids()) {
+        if (!now.count(id)) new_ids.push_back(id);
+      }
+    }
+    for (const auto& id : new_ids) {
       ++departed;
       RunVehicle v;
       v.id = id;
@@ -347,12 +356,14 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   m["scenario_step_length_s"] = sc.step_length_s;
   m["step_length_note"] = step_note;
   m["begin_s"] = sc.begin_s;
+  m["max_speed_limit_mps"] = sc.max_speed_limit_mps;
+  m["fastest_edge"] = sc.fastest_edge;
   m["end_s"] = number_or_null(end);
   m["steps"] = res.steps;
   m["duration_s"] = dt * static_cast<double>(res.steps);
   m["wall_time_s"] = res.wall_s;
   m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
-  m["sumo_seed"] = o.sumo_seed_set ? nlohmann::json(o.seed) : nlohmann::json("the configuration's");
+  m["sumo_seed"] = o.sumo_seed_set ? nlohmann::json(o.session.seed) : nlohmann::json("the configuration's");
   m["departed"] = departed;
   m["arrived"] = arrived;
   m["departed_by_type"] = departed_by_type;
@@ -418,6 +429,37 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   };
   const auto fuel = vehicle_fuel(session.trips(), session.emission_classes(), session.fuel_in_ml(), role_of);
   m["fuel"] = fuel_json(fuel, session.emission_classes());
+  // Traffic after the warm-up, from the trips: arrivals per hour (and the best 60 s window), the
+  // distance-weighted mean speed, the share of time stopped and stops per vehicle.
+  {
+    std::vector<double> arrivals;
+    double dist = 0.0, time = 0.0, waiting = 0.0, stops = 0.0;
+    std::size_t trips = 0;
+    for (const auto& fv : fuel) {
+      if (fv.arrived && fv.arrival_s >= o.warmup_s) arrivals.push_back(fv.arrival_s);
+      if (fv.depart_s < o.warmup_s) continue;
+      ++trips;
+      dist += fv.distance_m;
+      time += fv.travel_time_s;
+      waiting += fv.waiting_time_s;
+      stops += fv.stops;
+    }
+    std::sort(arrivals.begin(), arrivals.end());
+    const double t_end = sc.begin_s + dt * static_cast<double>(res.steps);
+    const double observed = t_end - std::max(o.warmup_s, sc.begin_s);
+    std::size_t best = 0, lo = 0;
+    for (std::size_t hi = 0; hi < arrivals.size(); ++hi) {
+      while (arrivals[hi] - arrivals[lo] >= 60.0) ++lo;
+      best = std::max(best, hi - lo + 1);
+    }
+    m["traffic"] = {{"from_s", o.warmup_s},
+                    {"throughput_veh_h", number_or_null(observed > 0 ? 3600.0 * static_cast<double>(arrivals.size()) / observed : kNaN)},
+                    {"max_flow_veh_h", number_or_null(observed >= 60.0 ? 60.0 * static_cast<double>(best) : kNaN)},
+                    {"mean_speed_mps", number_or_null(time > 0 ? dist / time : kNaN)},
+                    {"stop_share", number_or_null(time > 0 ? waiting / time : kNaN)},
+                    {"stops_per_vehicle", number_or_null(trips ? stops / static_cast<double>(trips) : kNaN)},
+                    {"trips", trips}};
+  }
   m["trip_records"] = session.trips().size();
   nlohmann::json outputs = nlohmann::json::array();
   for (const auto& out : sc.outputs) outputs.push_back({{"what", out.what}, {"original", out.original.string()}, {"written", out.redirected.string()}});
@@ -434,20 +476,15 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   }
   m["warnings"] = warnings;
 
-  // Per-vehicle summary.
+  // Per-vehicle summary: the trip and fuel columns every study writes, then who drove and racer's numbers.
   std::ostringstream csv;
-  csv << "vehicle,role,vtype,departed_type,model,depart_s,arrival_s,arrived,distance_m,travel_time_s,time_loss_s,fuel_l,fuel_g,"
-         "fuel_l_per_100km,co2_g,co2_g_per_km,controlled_steps,free_road_steps,leader_changes,hard_brakes,min_gap_m,min_ttc_s,"
-         "min_accel_mps2\n";
+  csv << fuel_csv_header()
+      << ",departed_type,model,controlled_steps,free_road_steps,leader_changes,hard_brakes,min_gap_m,min_ttc_s,min_accel_mps2\n";
   auto num = [](double x, int digits) { return std::isfinite(x) ? fmt(x, digits) : std::string(); };
   for (const auto& fv : fuel) {
     const auto it = vehicles.find(fv.id);
     const RunVehicle* v = it == vehicles.end() ? nullptr : &it->second;
-    csv << fv.id << "," << fv.role << "," << fv.vtype << "," << (v ? v->departed_type : "") << "," << (v ? v->model : "") << ","
-        << num(fv.depart_s, 2) << "," << (fv.arrived ? num(fv.arrival_s, 2) : "") << "," << (fv.arrived ? 1 : 0) << ","
-        << num(fv.distance_m, 2) << "," << num(fv.travel_time_s, 2) << "," << num(fv.time_loss_s, 2) << "," << num(fv.fuel_l, 6)
-        << "," << num(fv.fuel_g, 3) << "," << num(fv.fuel_l_per_100km(), 3) << "," << num(fv.co2_g, 3) << ","
-        << num(fv.co2_g_per_km(), 3);
+    csv << fuel_csv_fields(fv) << "," << (v ? v->departed_type : "") << "," << (v ? v->model : "");
     if (v && v->controlled) {
       csv << "," << v->stats.steps << "," << v->stats.free_road_steps << "," << v->stats.leader_changes << "," << v->stats.hard_brakes
           << "," << num(v->stats.min_gap_m, 3) << "," << num(v->stats.min_ttc_s, 3) << "," << num(v->stats.min_accel_mps2, 3);

@@ -65,13 +65,15 @@ struct ScenarioRunOptions {
   // the scenario does not define (at most one). share < 0: off.
   double share = -1.0;
   std::string from_type;
-  std::uint64_t seed = 0;     // the penetration draw (and SUMO's seed when sumo_seed_set)
-  bool sumo_seed_set = false; // false: SUMO keeps the configuration's seed
+  std::uint64_t seed = 0;     // the penetration draw
+  bool sumo_seed_set = false; // true: SUMO's seed is session.seed; false: the configuration's
   SessionOptions session;     // backend, sumo binary (configuration, step, seed filled in here)
   double step_length_s = 0.0; // > 0: forced; 0: the models' data step (the scenario's without models)
   double end_s = -1.0;        // > 0: stop there instead of the configuration's end
+  double warmup_s = 0.0;      // metrics["traffic"] counts trips departing / arriving after this
   std::filesystem::path work_dir;  // OUT/sumo: derived scenario, SUMO's outputs, logs
   bool record_trajectories = false;  // per-step traces of the controlled vehicles
+  bool subscriptions = true;  // libtraci: per-step reads through TraCI subscriptions (off: a round trip each)
   std::function<void(const std::string&)> warn;    // default: stderr
   std::function<void(const std::string&)> note;    // what racer decided (step length, ...); default: stderr
   std::function<void(double t, double end)> progress;  // every few hundred steps (the CLI's ETA line)

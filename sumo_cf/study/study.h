@@ -1,6 +1,6 @@
 #pragma once
-// The three studies racer-sumo runs: a platoon behind a scripted leader, a ring road, a bottleneck
-// road. Each builds its scenario, starts a Session, drives the chosen vehicles with a Controller
+// The four studies racer-sumo runs on its own roads: a platoon behind a scripted leader, a ring
+// road, a bottleneck road, a multi-lane motorway with an on-ramp. Each builds its scenario, starts a Session, drives the chosen vehicles with a Controller
 // (or leaves them to SUMO: model == nullptr is the SUMO-alone baseline) and returns the recorded
 // trajectories and the metrics JSON.
 #include <filesystem>
@@ -36,6 +36,7 @@ struct StudyCommon {
 
 struct StudyResult {
   std::vector<VehicleTrace> traces;
+  std::string vehicles_csv;  // one row per vehicle: trip, fuel, CO2 (study/emissions.h)
   std::vector<CollisionEvent> collisions;
   nlohmann::json metrics;
   std::size_t steps = 0;
@@ -75,5 +76,18 @@ struct BottleneckOptions {
   double warmup_s = 60.0;         // the detector counts after this
 };
 StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptions& options);
+
+// The on-ramp motorway (sim/scenario.h, build_onramp), run like any user scenario through
+// study/scenario_run.h: the flows' vType is `common.type` (or, in mixed traffic, the human vType),
+// and the model drives a share of the departing vehicles (controlled_share, or the mixed share
+// drawn per vehicle id from the seed), switched to a copy of that type. Without a model in mixed
+// traffic the equipped share is switched to SUMO's ACC. Traces: the model-driven vehicles.
+struct OnRampOptions {
+  StudyCommon common;
+  OnRampSpec road;
+  double controlled_share = 1.0;  // without mixed traffic
+  double warmup_s = 120.0;        // the traffic statistics count from here
+};
+StudyResult run_onramp(const CarFollowingModel* model, const OnRampOptions& options);
 
 }  // namespace racer::sumo

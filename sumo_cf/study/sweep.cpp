@@ -17,7 +17,9 @@
 #include "common/atomic_file.h"
 #include "common/error.h"
 #include "runtime/model_file.h"
+#include "sim/xml.h"
 #include "study/run_metrics.h"
+#include "study/scenario_run.h"
 #include "study/string_stability.h"
 
 namespace racer::sumo {
@@ -93,10 +95,32 @@ const SweepModel* find_model(const SweepConfig& c, const std::string& name) {
   return nullptr;
 }
 
+// FNV-1a over the configuration and the network, route and additional files it names (read the
+// simple way, without SUMO's option table: the usual option names and their short synonyms).
+std::uint64_t user_scenario_hash(const std::filesystem::path& sumocfg) {
+  std::uint64_t h = fnv1a(read_file(sumocfg));
+  pugi::xml_document doc;
+  load_xml(doc, sumocfg, "the SUMO configuration");
+  const auto dir = std::filesystem::absolute(sumocfg).parent_path();
+  static const std::set<std::string> files{"net-file", "n", "net", "route-files", "r", "routes", "additional-files", "a", "additional"};
+  for (pugi::xml_node section : doc.document_element().children()) {
+    for (pugi::xml_node o : section.children()) {
+      if (!files.count(o.name())) continue;
+      for (const auto& part : split(o.attribute("value").as_string(), ',')) {
+        if (part.empty()) continue;
+        const std::filesystem::path p(part);
+        const auto f = p.is_absolute() ? p : dir / p;
+        if (std::filesystem::is_regular_file(f)) h = fnv1a(read_file(f), h);
+      }
+    }
+  }
+  return h;
+}
+
 // What changes a run of `scenario` besides the model: the shared settings and that scenario's own.
 std::string run_parameters(const SweepConfig& c, const std::string& scenario) {
   std::ostringstream os;
-  os << "metrics-v2|" << c.human_model << "|" << exact(c.sigma) << "|" << c.backend << "|" << exact(c.step_length) << "|"
+  os << "metrics-v3|" << c.human_model << "|" << exact(c.sigma) << "|" << c.backend << "|" << exact(c.step_length) << "|"
      << scenario;
   if (scenario == "ring") {
     os << " " << c.ring_vehicles << " " << exact(c.ring_length_m) << " " << exact(c.ring_duration_s) << " "
@@ -105,8 +129,15 @@ std::string run_parameters(const SweepConfig& c, const std::string& scenario) {
     os << " " << exact(c.bottleneck_length_m) << " " << exact(c.bottleneck_neck_start_m) << " "
        << exact(c.bottleneck_neck_end_m) << " " << exact(c.bottleneck_demand) << " " << exact(c.bottleneck_duration_s) << " "
        << exact(c.bottleneck_warmup_s);
-  } else {
+  } else if (scenario == "onramp") {
+    os << " " << c.onramp_lanes << " " << exact(c.onramp_demand) << " " << exact(c.onramp_ramp_demand) << " "
+       << exact(c.onramp_duration_s) << " " << exact(c.onramp_warmup_s);
+  } else if (scenario == "platoon") {
     os << " " << c.platoon_followers << " " << exact(c.platoon_duration_s);
+  } else {
+    // A user's scenario: its files' contents (a changed route file must not reuse old rows).
+    os << " " << c.from_type << " " << exact(c.scenario_end_s) << " " << exact(c.scenario_warmup_s) << " "
+       << std::hex << user_scenario_hash(c.sumocfg) << std::dec;
   }
   return os.str();
 }
@@ -117,12 +148,25 @@ std::string SweepJob::key() const {
   return scenario + ":" + model + ":" + std::to_string(penetration) + ":" + std::to_string(seed);
 }
 
-SweepJob parse_job(const std::string& key) {
+bool is_builtin_scenario(const std::string& name) {
+  return name == "ring" || name == "bottleneck" || name == "platoon" || name == "onramp";
+}
+
+std::string SweepConfig::user_scenario_name() const {
+  if (sumocfg.empty()) return "";
+  std::string name = sumocfg.stem().string();
+  for (char& ch : name) {
+    if (!valid_name(std::string(1, ch))) ch = '_';
+  }
+  return is_builtin_scenario(name) ? name + "_user" : name;
+}
+
+SweepJob parse_job(const std::string& key, const SweepConfig* config) {
   const auto parts = split(key, ':');
   SweepJob j;
-  if (parts.size() != 4 || !valid_name(parts[1]) || !parse_int(parts[2], j.penetration) || j.penetration > 100 ||
-      !parse_int(parts[3], j.seed) ||
-      (parts[0] != "ring" && parts[0] != "bottleneck" && parts[0] != "platoon")) {
+  const bool known = parts.size() == 4 && (is_builtin_scenario(parts[0]) || (config && !config->sumocfg.empty() &&
+                                                                             parts[0] == config->user_scenario_name()));
+  if (!known || !valid_name(parts[1]) || !parse_int(parts[2], j.penetration) || j.penetration > 100 || !parse_int(parts[3], j.seed)) {
     throw InputError("malformed job '" + key + "' (scenario:model:penetration:seed, e.g. ring:ovrv:40:3)");
   }
   j.scenario = parts[0];
@@ -209,7 +253,8 @@ std::vector<ResultRow> read_results(const std::filesystem::path& csv, const Swee
     auto it = fingerprints.find(which);
     if (it == fingerprints.end()) {
       const bool known = (r.job.model == kHumanModel || find_model(config, r.job.model)) &&
-                         (r.job.scenario == "ring" || r.job.scenario == "bottleneck" || r.job.scenario == "platoon");
+                         (is_builtin_scenario(r.job.scenario) ||
+                          (!config.sumocfg.empty() && r.job.scenario == config.user_scenario_name()));
       it = fingerprints.emplace(which, known ? config_fingerprint(config, r.job.scenario, r.job.model) : "").first;
     }
     if (it->second.empty() || f[0] != it->second) continue;
@@ -310,6 +355,48 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
     mo.from_s = o.warmup_s;
     // Traces start at 0 with the front one vehicle length into the road ("base" departures).
     mo.loop_x_m = o.road.neck_end_m + o.road.detector_pos_m - common.type.length_m;
+  } else if (job.scenario == "onramp") {
+    OnRampOptions o;
+    o.common = common;
+    o.road.lanes = c.onramp_lanes;
+    o.road.main_vehicles_per_hour = c.onramp_demand;
+    o.road.ramp_vehicles_per_hour = c.onramp_ramp_demand;
+    o.road.duration_s = c.onramp_duration_s;
+    o.warmup_s = c.onramp_warmup_s;
+    r = run_onramp(model.get(), o);
+    mo.from_s = o.warmup_s;
+  } else if (job.scenario != "platoon") {
+    // The user's scenario: its own vehicles are the humans; a share of from_type's is switched.
+    ScenarioRunOptions o;
+    o.sumocfg = c.sumocfg;
+    o.session = common.session;
+    o.sumo_seed_set = true;
+    o.seed = static_cast<std::uint64_t>(job.seed);
+    o.step_length_s = c.step_length;
+    o.end_s = c.scenario_end_s > 0.0 ? c.scenario_end_s : -1.0;
+    o.warmup_s = c.scenario_warmup_s;
+    o.work_dir = work / "run";
+    o.warn = common.warn;
+    o.note = [](const std::string&) {};
+    if (job.model != kHumanModel && job.penetration > 0) {
+      FleetEntry e;
+      e.type = "racer_" + job.model;
+      if (model) {
+        e.model = std::shared_ptr<const CarFollowingModel>(std::move(model));
+        e.source = find_model(c, job.model)->path;
+        e.envelope = common.envelope;
+      }
+      e.data_step_s = c.step_length;
+      e.data_step_known = true;
+      o.fleet.push_back(e);
+      o.share = job.penetration / 100.0;
+      o.from_type = c.from_type;
+    }
+    ScenarioRunResult sr = run_scenario(o);
+    r.metrics = std::move(sr.metrics);
+    r.steps = sr.steps;
+    r.wall_s = sr.wall_s;
+    mo.from_s = c.scenario_warmup_s;
   } else {
     PlatoonOptions o;
     o.common = common;
@@ -325,7 +412,7 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
     // Half-way along the leader's drive, where the road's induction loop is.
     mo.loop_x_m = r.traces.empty() || r.traces[0].x.empty() ? 0.0 : 0.5 * (r.traces[0].x.front() + r.traces[0].x.back());
   }
-  if (c.trajectories && !c.seeds.empty() && job.seed == c.seeds.front() && !c.penetrations.empty() &&
+  if (c.trajectories && !r.traces.empty() && !c.seeds.empty() && job.seed == c.seeds.front() && !c.penetrations.empty() &&
       (job.penetration == *std::min_element(c.penetrations.begin(), c.penetrations.end()) ||
        job.penetration == *std::max_element(c.penetrations.begin(), c.penetrations.end()))) {
     write_file_atomically(std::filesystem::path(c.out_dir) / "trajectories" / (dir_name + ".csv"), traces_csv(r.traces),
@@ -448,9 +535,14 @@ void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows
      << "(stop-and-go), disturbance amplification along the equipped vehicles (geometric mean of their speed "
      << "standard deviation over their predecessor's; > 1 means disturbances grow; on the ring over the first 40 s "
      << "after vehicle 0's braking, along the chain behind it), collisions, minimum "
-     << "time-to-collision (capped at 60 s).\n\n";
+     << "time-to-collision (capped at 60 s), and fuel (l/100 km) and CO2 (g/km) from SUMO's emission model "
+     << "(HBEFA3/PC_G_EU4 for racer's roads; a user's scenario keeps its vTypes' classes) over all, the equipped "
+     << "and the human vehicles (total fuel over total distance; `plots/<scenario>_fuel_by_role.png`). On the "
+     << "on-ramp and a user's scenario the traffic numbers come from every vehicle's trip (arrivals per hour, "
+     << "distance over time, time stopped) and amplification is not measured.\n\n";
   const std::vector<std::string> shown{"throughput_veh_h", "mean_speed_mps", "speed_sd_mps", "stops_per_vehicle",
-                                       "amplification", "collisions", "min_ttc_s"};
+                                       "amplification", "collisions", "min_ttc_s", "fuel_l_100km",
+                                       "fuel_l_100km_equipped", "fuel_l_100km_human", "co2_g_km"};
   for (const auto& sc : c.scenarios) {
     md << "## " << sc << "\n\n";
     for (const auto& metric : shown) {

@@ -23,7 +23,8 @@ struct SweepModel {
 };
 
 struct SweepConfig {
-  std::vector<std::string> scenarios{"ring", "bottleneck"};  // ring | bottleneck | platoon
+  // ring | bottleneck | platoon | onramp, or the user's scenario (sumocfg, named by user_scenario_name())
+  std::vector<std::string> scenarios{"ring", "bottleneck", "onramp"};
   std::vector<int> penetrations{0, 20, 40, 60, 80, 100};     // percent
   std::vector<SweepModel> models;                            // sumo-acc included as a model without a path
   std::vector<int> seeds{0, 1, 2, 3, 4};
@@ -43,6 +44,15 @@ struct SweepConfig {
   double bottleneck_demand = 1800.0, bottleneck_duration_s = 600.0, bottleneck_warmup_s = 120.0;
   int platoon_followers = 10;
   double platoon_duration_s = 90.0;
+  int onramp_lanes = 2;
+  double onramp_demand = 3000.0, onramp_ramp_demand = 600.0, onramp_duration_s = 480.0, onramp_warmup_s = 120.0;
+  // A user's scenario: its configuration, the vType whose vehicles are equipped (a share of its
+  // departing vehicles is switched to a copy, driven by the model; or to SUMO's ACC), when to stop
+  // (<= 0: the configuration's end) and from when the traffic statistics count.
+  std::filesystem::path sumocfg;
+  std::string from_type;
+  double scenario_end_s = 0.0, scenario_warmup_s = 0.0;
+  std::string user_scenario_name() const;  // the configuration's file stem, as a valid name
   std::filesystem::path out_dir;
   bool trajectories = true;  // keep trajectory CSVs of the first seed at the lowest and highest penetration
 };
@@ -53,7 +63,9 @@ struct SweepJob {
   int seed = 0;
   std::string key() const;  // "scenario:model:penetration:seed" (the --job argument)
 };
-SweepJob parse_job(const std::string& key);  // InputError on a malformed key
+// InputError on a malformed key; `config` adds its user scenario's name to the built-in ones.
+SweepJob parse_job(const std::string& key, const SweepConfig* config = nullptr);
+bool is_builtin_scenario(const std::string& name);  // ring, bottleneck, platoon, onramp
 
 // Every run of the sweep, in a fixed order. The 0 % runs have no equipped vehicle and so do not
 // depend on the model: they run once, as model "human", and count for every model.
