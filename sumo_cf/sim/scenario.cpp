@@ -1,5 +1,6 @@
 #include "sim/scenario.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <numbers>
@@ -209,7 +210,7 @@ Scenario build_ring(const std::filesystem::path& dir, const RingSpec& spec, cons
   pugi::xml_document routes;
   auto root = routes_with_type(routes, type, "q0 q1 q2 q3");
   // repeat keeps every vehicle circulating for the whole run (a lap per repetition).
-  set_attr(root.child("route"), "repeat", "100000");
+  set_attr(root.child("route"), "repeat", std::to_string(std::max(1, spec.laps)));
   append_vehicles(root, type, vehicles);
   save_xml(routes, sc.route_file);
   write_detectors(sc, {{"q0_0", 1.0}});

@@ -58,6 +58,9 @@ struct RingSpec {
   double circumference_m = 260.0;  // Sugiyama et al. 2008 used 230 m with 22 cars
   double speed_limit = 30.0;
   int arc_points = 12;  // shape points per quarter circle
+  // Laps in the route (its repeat count). SUMO builds the repeated route edge by edge when it loads
+  // it, in time quadratic in its length: 100000 laps took ~10 s to load, so studies size it to the run.
+  int laps = 100000;
 };
 
 struct BottleneckSpec {

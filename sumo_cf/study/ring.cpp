@@ -38,7 +38,10 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
   }
   // The real lane lengths differ from the drawn quarter circles by millimetres; positions are
   // validated against the built network.
-  const Scenario sc = build_ring(o.common.work_dir / "scenario", o.ring, o.common.type, placements, o.common.netconvert);
+  // Enough laps for the fastest a vehicle may drive (its vType's maxSpeed) for the whole run, plus two.
+  RingSpec ring = o.ring;
+  ring.laps = std::min(ring.laps, static_cast<int>(std::ceil(o.duration_s * o.common.type.max_speed / o.ring.circumference_m)) + 2);
+  const Scenario sc = build_ring(o.common.work_dir / "scenario", ring, o.common.type, placements, o.common.netconvert);
   const MixedTraffic& mix = o.common.mixed;
   const std::vector<bool> equipped = mix.assignment(ids.size());
   apply_mixed_vehicles(sc, o.common.type, mix, ids, equipped);

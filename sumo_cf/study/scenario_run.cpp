@@ -479,17 +479,19 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   // Per-vehicle summary: the trip and fuel columns every study writes, then who drove and racer's numbers.
   std::ostringstream csv;
   csv << fuel_csv_header()
-      << ",departed_type,model,controlled_steps,free_road_steps,leader_changes,hard_brakes,min_gap_m,min_ttc_s,min_accel_mps2\n";
+      << ",departed_type,model,control_from_s,control_to_s,controlled_steps,free_road_steps,leader_changes,hard_brakes,min_gap_m,"
+         "min_ttc_s,min_accel_mps2\n";
   auto num = [](double x, int digits) { return std::isfinite(x) ? fmt(x, digits) : std::string(); };
   for (const auto& fv : fuel) {
     const auto it = vehicles.find(fv.id);
     const RunVehicle* v = it == vehicles.end() ? nullptr : &it->second;
     csv << fuel_csv_fields(fv) << "," << (v ? v->departed_type : "") << "," << (v ? v->model : "");
     if (v && v->controlled) {
-      csv << "," << v->stats.steps << "," << v->stats.free_road_steps << "," << v->stats.leader_changes << "," << v->stats.hard_brakes
+      csv << "," << num(v->stats.first_time_s, 2) << "," << num(v->stats.last_time_s, 2) << "," << v->stats.steps << ","
+          << v->stats.free_road_steps << "," << v->stats.leader_changes << "," << v->stats.hard_brakes
           << "," << num(v->stats.min_gap_m, 3) << "," << num(v->stats.min_ttc_s, 3) << "," << num(v->stats.min_accel_mps2, 3);
     } else {
-      csv << ",,,,,,,";
+      csv << ",,,,,,,,,";
     }
     csv << "\n";
   }

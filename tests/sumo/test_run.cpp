@@ -1,0 +1,453 @@
+// `racer-sumo run` on scenarios nobody here wrote (Debian's sumo-tools: $SUMO_HOME/tools/game) and
+// on the built-in on-ramp road: every departing vehicle of a controlled type is driven from its
+// departure to its arrival (counted against SUMO's own tripinfo), fleets, penetration, SUMO's
+// configured outputs redirected, fuel in every study, and the bad inputs (exit 2, no SUMO process
+// left, the user's files byte for byte unchanged).
+#include <sys/wait.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <map>
+#include <set>
+#include <sstream>
+
+#include <gtest/gtest.h>
+
+#include "common/atomic_file.h"
+#include "common/error.h"
+#include "sim/process.h"
+#include "sim/session.h"
+#include "study/scenario_run.h"
+#include "study/study.h"
+#include "sumo_test_util.h"
+
+namespace racer::sumo {
+namespace {
+
+namespace fs = std::filesystem;
+using test::ScratchDir;
+
+fs::path game(const std::string& file) {
+  ensure_sumo_home();
+  return fs::path(std::getenv("SUMO_HOME")) / "tools" / "game" / file;
+}
+
+// Rows of a CSV as column -> value maps.
+std::vector<std::map<std::string, std::string>> csv_rows(const std::string& text) {
+  std::vector<std::map<std::string, std::string>> rows;
+  std::istringstream in(text);
+  std::string line;
+  std::vector<std::string> header;
+  auto split = [](const std::string& l) {
+    std::vector<std::string> f;
+    std::string cur;
+    for (char c : l + ",") {
+      if (c == ',') {
+        f.push_back(cur);
+        cur.clear();
+      } else {
+        cur += c;
+      }
+    }
+    return f;
+  };
+  while (std::getline(in, line)) {
+    if (header.empty()) {
+      header = split(line);
+      continue;
+    }
+    const auto f = split(line);
+    std::map<std::string, std::string> row;
+    for (std::size_t i = 0; i < header.size() && i < f.size(); ++i) row[header[i]] = f[i];
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+fs::path ovrv_file(const fs::path& dir, const nlohmann::json& meta = nlohmann::json::object(), const char* name = "ovrv.json") {
+  const auto file = dir / name;
+  save_model(file, OvrvModel(test::stable_ovrv()), meta, Overwrite::kYes);
+  return file;
+}
+
+ScenarioRunOptions run_options(const fs::path& dir, const fs::path& sumocfg, double end_s) {
+  ScenarioRunOptions o;
+  o.sumocfg = sumocfg;
+  o.end_s = end_s;
+  o.work_dir = dir / "sumo";
+  o.warn = [](const std::string&) {};
+  o.note = [](const std::string&) {};
+  return o;
+}
+
+// Checks the run's core promise against SUMO's own tripinfo: the vehicles racer drove are exactly
+// those that departed with `type`, each from the step it departed to the step before it arrived.
+void expect_driven_from_departure_to_arrival(const ScenarioRunResult& r, const fs::path& tripinfo, const std::string& type,
+                                             double dt) {
+  const auto trips = read_tripinfo(tripinfo);
+  std::size_t of_type = 0, arrived_of_type = 0;
+  for (const auto& t : trips) {
+    if (t.vtype != type) continue;
+    ++of_type;
+    arrived_of_type += t.arrived;
+  }
+  ASSERT_GT(of_type, 10u);
+  const auto rows = csv_rows(r.vehicles_csv);
+  std::size_t controlled = 0, arrived = 0;
+  for (const auto& row : rows) {
+    const bool is_type = row.at("vtype") == type;
+    EXPECT_EQ(row.at("role") == "controlled", is_type) << row.at("vehicle");
+    if (!is_type) continue;
+    ++controlled;
+    const double depart = std::stod(row.at("depart_s")), from = std::stod(row.at("control_from_s")), to = std::stod(row.at("control_to_s"));
+    // SUMO inserts a vehicle at the end of its departure step: racer commands its first move (the
+    // step at depart + dt) and every one after, up to the step in which it arrives.
+    EXPECT_NEAR(from, depart + dt, 1e-6) << row.at("vehicle");
+    if (row.at("arrived") == "1") {
+      ++arrived;
+      EXPECT_NEAR(to, std::stod(row.at("arrival_s")), 1e-6) << row.at("vehicle");
+    }
+    EXPECT_NEAR(std::stod(row.at("controlled_steps")), std::round((to - from) / dt) + 1, 0.5) << row.at("vehicle");
+    for (const char* col : {"fuel_l_per_100km", "co2_g_per_km", "distance_m"}) {
+      ASSERT_FALSE(row.at(col).empty()) << col;
+      EXPECT_TRUE(std::isfinite(std::stod(row.at(col)))) << col;
+    }
+  }
+  EXPECT_EQ(controlled, of_type);
+  EXPECT_EQ(arrived, arrived_of_type);
+  EXPECT_EQ(r.metrics["controlled_vehicles"].get<std::size_t>(), of_type);
+}
+
+void expect_finite_metrics(const nlohmann::json& m) {
+  for (const char* k : {"min_gap_m", "min_ttc_s", "steps_per_s", "free_road_share", "envelope_clamped_fraction"}) {
+    ASSERT_TRUE(m.contains(k)) << k;
+    EXPECT_TRUE(m[k].is_number() && std::isfinite(m[k].get<double>())) << k << " = " << m[k];
+  }
+  for (const auto& [role, f] : m["fuel"]["by_role"].items()) {
+    for (const char* k : {"fuel_l_per_100km", "co2_g_per_km", "fuel_l"}) {
+      EXPECT_TRUE(f[k].is_number() && std::isfinite(f[k].get<double>())) << role << " " << k;
+    }
+    // A car on a motorway: SUMO's HBEFA3 passenger class burns a few litres per 100 km, not 0 or 100.
+    EXPECT_GT(f["fuel_l_per_100km"].get<double>(), 2.0) << role;
+    EXPECT_LT(f["fuel_l_per_100km"].get<double>(), 40.0) << role;
+  }
+  for (const char* k : {"throughput_veh_h", "mean_speed_mps"}) EXPECT_TRUE(m["traffic"][k].is_number()) << k;
+}
+
+TEST(Run, HighwayEveryPassengerCarIsDrivenFromDepartureToArrival) {
+  ScratchDir dir;
+  ScenarioRunOptions o = run_options(dir.path(), game("highway.sumocfg"), 150.0);
+  o.fleet.push_back(load_fleet_entry("passenger", ovrv_file(dir.path())));
+  std::vector<std::string> notes;
+  o.note = [&](const std::string& n) { notes.push_back(n); };
+  const ScenarioRunResult r = run_scenario(o);
+  const auto& m = r.metrics;
+  // The scenario steps 0.2 s; racer runs it at the model's 0.1 s and says so.
+  EXPECT_DOUBLE_EQ(m["dt_s"].get<double>(), 0.1);
+  EXPECT_DOUBLE_EQ(m["scenario_step_length_s"].get<double>(), 0.2);
+  EXPECT_EQ(r.steps, 1500u);
+  ASSERT_FALSE(notes.empty());
+  EXPECT_NE(notes.back().find("steps 0.200 s; racer runs it at the models' data step, 0.100 s"), std::string::npos) << notes.back();
+  // highway's flows have no type: they draw from its DEFAULT_VEHTYPE distribution, whose one member is "passenger".
+  EXPECT_EQ(m["departed_by_type"]["passenger"], m["departed"]);
+  expect_driven_from_departure_to_arrival(r, dir.path() / "sumo" / "tripinfo.xml", "passenger", 0.1);
+  expect_finite_metrics(m);
+  // Its additional file writes netstate.xml and tlsstate.xml next to itself: here, into racer's folder.
+  EXPECT_TRUE(fs::exists(dir.path() / "sumo" / "outputs" / "netstate.xml"));
+  EXPECT_TRUE(fs::exists(dir.path() / "sumo" / "outputs" / "tlsstate.xml"));
+  EXPECT_EQ(m["outputs"].size(), 2u);
+  EXPECT_GT(m["leader_changes"].get<int>(), 0);  // two merging flows: cut-ins and lane changes happen
+}
+
+TEST(Run, RampPassengersAreDrivenTrucksStaySumosAndAFleetDrivesBoth) {
+  ScratchDir dir;
+  {
+    ScenarioRunOptions o = run_options(dir.path() / "one", game("ramp.sumocfg"), 150.0);
+    o.fleet.push_back(load_fleet_entry("passenger", ovrv_file(dir.path())));
+    const ScenarioRunResult r = run_scenario(o);
+    expect_driven_from_departure_to_arrival(r, dir.path() / "one" / "sumo" / "tripinfo.xml", "passenger", 0.1);
+    expect_finite_metrics(r.metrics);
+    EXPECT_GT(r.metrics["departed_by_type"]["truck"].get<int>(), 0);
+    EXPECT_GT(r.metrics["fuel"]["by_role"]["human"]["vehicles"].get<int>(), 0);  // the trucks
+  }
+  // A fleet: one model per vType, each its own controller.
+  ScenarioRunOptions o = run_options(dir.path() / "fleet", game("ramp.sumocfg"), 150.0);
+  o.fleet.push_back(load_fleet_entry("passenger", ovrv_file(dir.path())));
+  o.fleet.push_back(load_fleet_entry("truck", ovrv_file(dir.path(), nlohmann::json::object(), "truck.json")));
+  const ScenarioRunResult r = run_scenario(o);
+  const auto& fleet = r.metrics["fleet"];
+  ASSERT_EQ(fleet.size(), 2u);
+  EXPECT_EQ(fleet[0]["departed"], r.metrics["departed_by_type"]["passenger"]);
+  EXPECT_EQ(fleet[1]["departed"], r.metrics["departed_by_type"]["truck"]);
+  EXPECT_GT(fleet[1]["inference_calls"].get<int>(), 0);
+  EXPECT_EQ(r.metrics["controlled_vehicles"], r.metrics["departed"]);
+}
+
+TEST(Run, PenetrationSwitchesAReproducibleNestedShareToACopyOfTheType) {
+  ScratchDir dir;
+  const auto model = ovrv_file(dir.path());
+  auto run = [&](double share, std::uint64_t seed, const std::string& name) {
+    ScenarioRunOptions o = run_options(dir.path() / name, game("ramp.sumocfg"), 150.0);
+    o.fleet.push_back(load_fleet_entry("acc", model));
+    o.share = share;
+    o.from_type = "passenger";
+    o.seed = seed;
+    o.sumo_seed_set = true;
+    return run_scenario(o);
+  };
+  const ScenarioRunResult half = run(0.5, 3, "half"), fifth = run(0.2, 3, "fifth"), again = run(0.5, 3, "again");
+  const auto& p = half.metrics["penetration"];
+  EXPECT_GT(p["candidates"].get<int>(), 100);
+  EXPECT_NEAR(p["realised_share"].get<double>(), 0.5, 0.1);
+  auto switched = [](const ScenarioRunResult& r) {
+    std::set<std::string> ids;
+    for (const auto& row : csv_rows(r.vehicles_csv)) {
+      if (row.at("role") == "controlled") {
+        EXPECT_EQ(row.at("vtype"), "acc");  // SUMO's tripinfo names the copy
+        EXPECT_EQ(row.at("departed_type"), "passenger");
+        ids.insert(row.at("vehicle"));
+      } else {
+        EXPECT_NE(row.at("vtype"), "acc");
+      }
+    }
+    return ids;
+  };
+  const auto a = switched(half), b = switched(fifth);
+  EXPECT_EQ(a, switched(again));  // the same seed, the same vehicles
+  EXPECT_EQ(a.size(), p["switched"].get<std::size_t>());
+  // Nested: a vehicle equipped at 20 % is equipped at 50 % (when both runs saw it depart).
+  std::size_t common = 0;
+  for (const auto& id : b) common += a.count(id);
+  EXPECT_GE(common, b.size() * 9 / 10);
+  expect_finite_metrics(half.metrics);
+}
+
+TEST(Run, OnRampRoadMergesAndEveryCarIsDriven) {
+  ScratchDir dir;
+  auto model = test::ovrv_through_file(dir.path());
+  OnRampOptions o;
+  o.common = test::common_options(dir.path());
+  o.road.duration_s = 200.0;
+  o.warmup_s = 60.0;
+  const StudyResult r = run_onramp(model.get(), o);
+  const auto& m = r.metrics;
+  EXPECT_EQ(m["scenario"], "onramp");
+  EXPECT_EQ(m["controlled_vehicles"], m["departed"]);
+  EXPECT_GT(m["departed"].get<int>(), 100);
+  EXPECT_GT(m["leader_changes"].get<int>(), 0);
+  expect_finite_metrics(m);
+  // Ramp vehicles do merge: some of them reach the end of the motorway.
+  std::size_t ramp_arrived = 0;
+  for (const auto& row : csv_rows(r.vehicles_csv)) ramp_arrived += row.at("vehicle").rfind("ramp", 0) == 0 && row.at("arrived") == "1";
+  EXPECT_GT(ramp_arrived, 5u);
+  EXPECT_FALSE(r.traces.empty());
+}
+
+TEST(Run, ConfiguredOutputsAreProducedInRacersFolderAndItsTripinfoIsReadBack) {
+  ScratchDir dir;
+  const fs::path scen = dir.path() / "scenario";
+  fs::create_directories(scen);
+  std::ofstream(scen / "my.sumocfg") << "<configuration>\n  <input>\n    <net-file value=\"" << game("ramp/ramp.net.xml").string()
+                                     << "\"/>\n    <route-files value=\"" << game("ramp/ramp.rou.xml").string()
+                                     << "\"/>\n  </input>\n  <output>\n    <fcd-output value=\"fcd.xml\"/>\n"
+                                        "    <tripinfo-output value=\"out/trips.xml\"/>\n    <summary value=\"summary.xml\"/>\n"
+                                        "  </output>\n  <time>\n    <end value=\"60\"/>\n  </time>\n</configuration>\n";
+  ScenarioRunOptions o = run_options(dir.path(), scen / "my.sumocfg", -1.0);
+  o.fleet.push_back(load_fleet_entry("passenger", ovrv_file(dir.path())));
+  const ScenarioRunResult r = run_scenario(o);
+  const fs::path out = dir.path() / "sumo" / "outputs";
+  for (const auto& f : {out / "fcd.xml", out / "out" / "trips.xml", out / "summary.xml"}) EXPECT_TRUE(fs::exists(f)) << f;
+  EXPECT_FALSE(fs::exists(scen / "fcd.xml"));
+  EXPECT_FALSE(fs::exists(scen / "out"));
+  EXPECT_EQ(std::distance(fs::directory_iterator(scen), fs::directory_iterator()), 1);  // only my.sumocfg
+  EXPECT_FALSE(fs::exists(dir.path() / "sumo" / "tripinfo.xml"));  // racer read the configured one
+  EXPECT_GT(r.metrics["trip_records"].get<int>(), 10);
+  EXPECT_EQ(r.steps, 600u);  // the configuration's end
+  expect_driven_from_departure_to_arrival(r, out / "out" / "trips.xml", "passenger", 0.1);
+}
+
+TEST(Run, ForcedStepLengthWarnsAboutAModelTrainedAtAnother) {
+  ScratchDir dir;
+  ScenarioRunOptions o = run_options(dir.path(), game("ramp.sumocfg"), 30.0);
+  o.fleet.push_back(load_fleet_entry("passenger", ovrv_file(dir.path(), {{"data", {{"dt", 0.1}}}})));
+  o.step_length_s = 0.2;
+  std::vector<std::string> warnings;
+  o.warn = [&](const std::string& w) { warnings.push_back(w); };
+  const ScenarioRunResult r = run_scenario(o);
+  EXPECT_DOUBLE_EQ(r.metrics["dt_s"].get<double>(), 0.2);
+  EXPECT_EQ(r.steps, 150u);
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_NE(warnings[0].find("learned from data at 0.100 s steps, the run steps 0.200 s"), std::string::npos) << warnings[0];
+}
+
+TEST(Run, LibtraciWithSubscriptionsDrivesTheSameRunAsLibsumo) {
+  ScratchDir dir;
+  const auto model = ovrv_file(dir.path());
+  auto run = [&](BackendKind backend, bool subscriptions, const std::string& name) {
+    ScenarioRunOptions o = run_options(dir.path() / name, game("ramp.sumocfg"), 60.0);
+    o.fleet.push_back(load_fleet_entry("passenger", model));
+    o.session.backend = backend;
+    o.subscriptions = subscriptions;
+    o.sumo_seed_set = true;
+    return run_scenario(o);
+  };
+  const auto a = run(BackendKind::kLibsumo, true, "a"), b = run(BackendKind::kLibtraci, true, "b"),
+             c = run(BackendKind::kLibtraci, false, "c");
+  EXPECT_EQ(a.vehicles_csv, b.vehicles_csv);
+  EXPECT_EQ(a.vehicles_csv, c.vehicles_csv);
+  EXPECT_EQ(test::child_processes(), 0);
+}
+
+TEST(Run, EveryStudyReportsFuelByRole) {
+  ScratchDir dir;
+  auto model = test::ovrv_through_file(dir.path());
+  PlatoonOptions p;
+  p.common = test::common_options(dir.path() / "platoon");
+  p.followers = 4;
+  DisturbanceSpec d;
+  d.kind = Disturbance::kDip;
+  d.start_s = 5.0;
+  d.duration_s = 40.0;
+  p.profile = builtin_profile(d, 0.1);
+  p.warmup_s = 1.0;
+  const StudyResult pr = run_platoon(model.get(), p);
+  const auto& roles = pr.metrics["fuel"]["by_role"];
+  EXPECT_EQ(roles["controlled"]["vehicles"], 4);
+  EXPECT_EQ(roles["leader"]["vehicles"], 1);
+  EXPECT_GT(roles["controlled"]["fuel_l_per_100km"].get<double>(), 2.0);
+  EXPECT_LT(roles["controlled"]["fuel_l_per_100km"].get<double>(), 30.0);
+  EXPECT_EQ(csv_rows(pr.vehicles_csv).size(), 5u);
+  RingOptions ro;
+  ro.common = test::common_options(dir.path() / "ring");
+  ro.common.mixed.enabled = true;
+  ro.common.mixed.share = 0.5;
+  ro.vehicles = 10;
+  ro.ring.circumference_m = 300.0;
+  ro.duration_s = 30.0;
+  ro.perturb_at_s = 5.0;
+  const StudyResult rr = run_ring(model.get(), ro);
+  // Ring vehicles never arrive: their trips are the unfinished ones, written at the end.
+  EXPECT_EQ(rr.metrics["fuel"]["by_role"]["controlled"]["vehicles"], 5);
+  EXPECT_EQ(rr.metrics["fuel"]["by_role"]["human"]["vehicles"], 5);
+  EXPECT_GT(rr.metrics["fuel"]["by_role"]["all"]["distance_km"].get<double>(), 1.0);
+}
+
+// The executable: bad inputs give exit 2 and a clear message, no SUMO process is left behind, and
+// the user's scenario folder (with '&', '<', '"' and spaces in its path) is never written to.
+class RunCli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    scen_ = dir_.path() / "user scenario & <x> \"q\"";
+    fs::create_directories(scen_ / "ramp");
+    for (const char* f : {"ramp/ramp.net.xml", "ramp/ramp.rou.xml", "ramp/ramp_settings.xml", "input_additional.add.xml"}) {
+      fs::copy_file(game(f), scen_ / f);
+    }
+    std::string cfg = read_file(game("ramp.sumocfg"));
+    std::ofstream(scen_ / "ramp.sumocfg") << cfg;
+    // A vType defined but never used by any vehicle, and a broken configuration next to it.
+    std::string routes = read_file(scen_ / "ramp/ramp.rou.xml");
+    routes.replace(routes.find("<vTypeDistribution"), 0, "<vType id=\"bus\" length=\"12\" vClass=\"bus\"/>\n    ");
+    std::ofstream(scen_ / "ramp/ramp.rou.xml") << routes;
+    std::ofstream(scen_ / "broken.sumocfg") << cfg.substr(0, cfg.find("<time>"));
+    model_ = ovrv_file(dir_.path());
+    slow_model_ = ovrv_file(dir_.path(), {{"envelope", {{"s", {2.0, 60.0}}, {"v", {0.0, 17.5}}, {"r", {-5.0, 5.0}}}}}, "slow.json");
+    before_ = snapshot();
+  }
+  void TearDown() override {
+    EXPECT_EQ(snapshot(), before_) << "the user's scenario folder changed";
+    EXPECT_EQ(test::child_processes(), 0);
+  }
+  std::map<std::string, std::string> snapshot() const {
+    std::map<std::string, std::string> files;
+    for (const auto& e : fs::recursive_directory_iterator(scen_)) {
+      if (e.is_regular_file()) files[e.path().string()] = read_file(e.path());
+    }
+    return files;
+  }
+  static std::string quote(const fs::path& p) {
+    std::string out = "'";
+    for (char c : p.string()) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
+    return out + "'";
+  }
+  int run(const std::string& args, const std::string& name) {
+    log_ = dir_.path() / (name + ".log");
+    const std::string cmd = std::string(RACER_SUMO_CLI) + " run " + args + " --out " + quote(dir_.path() / name) + " > " +
+                            quote(log_) + " 2>&1";
+    const int rc = std::system(cmd.c_str());
+    return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+  }
+  std::string log() const { return read_file(log_); }
+  ScratchDir dir_;
+  fs::path scen_, model_, slow_model_, log_;
+  std::map<std::string, std::string> before_;
+};
+
+TEST_F(RunCli, RunsAScenarioInAFolderWithSpecialCharacters) {
+  ASSERT_EQ(run("--sumocfg " + quote(scen_ / "ramp.sumocfg") + " --control passenger=" + quote(model_) + " --end 40", "ok"), 0) << log();
+  const auto m = nlohmann::json::parse(read_file(dir_.path() / "ok" / "metrics.json"));
+  EXPECT_GT(m["controlled_vehicles"].get<int>(), 10);
+  EXPECT_TRUE(fs::exists(dir_.path() / "ok" / "sumo" / "outputs" / "netstate.xml"));
+  EXPECT_TRUE(fs::exists(dir_.path() / "ok" / "vehicles.csv"));
+  EXPECT_NE(log().find("controlled:"), std::string::npos) << log();
+  // --force protects the outputs.
+  EXPECT_EQ(run("--sumocfg " + quote(scen_ / "ramp.sumocfg") + " --control passenger=" + quote(model_) + " --end 40", "ok"), 2);
+  EXPECT_NE(log().find("exists"), std::string::npos) << log();
+}
+
+TEST_F(RunCli, BadInputIsAClearErrorBeforeTheRun) {
+  const std::string cfg = " --sumocfg " + quote(scen_ / "ramp.sumocfg");
+  struct Case {
+    std::string args, expect;
+  };
+  const std::vector<Case> cases{
+      {" --sumocfg " + quote(scen_ / "missing.sumocfg") + " --control passenger=" + quote(model_), "does not exist"},
+      {" --sumocfg " + quote(scen_ / "broken.sumocfg") + " --control passenger=" + quote(model_), "broken.sumocfg:"},
+      {cfg + " --control lorry=" + quote(model_), "defines a vType or vTypeDistribution 'lorry' (defined: bus, passenger (in DEFAULT_VEHTYPE)"},
+      {cfg + " --control acc=" + quote(model_) + " --share 1.5 --from-type passenger", "--share must be within [0, 1]"},
+      {cfg + " --control acc=" + quote(model_) + " --share 0.5 --from-type lorry", "--from-type lorry: the scenario defines no such vType"},
+      {cfg + " --control acc=" + quote(model_) + " --share 0.5 --from-type DEFAULT_VEHTYPE", "is a vTypeDistribution"},
+      {cfg + " --control passenger", "expected TYPE=MODEL.json"},
+      {cfg + " --control passenger=" + quote(dir_.path() / "none.json"), "no such model file"},
+  };
+  for (std::size_t i = 0; i < cases.size(); ++i) {
+    const auto t0 = std::chrono::steady_clock::now();
+    EXPECT_EQ(run(cases[i].args, "bad" + std::to_string(i)), 2) << cases[i].args << "\n" << log();
+    EXPECT_NE(log().find(cases[i].expect), std::string::npos) << cases[i].args << "\n" << log();
+    EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 20.0);
+    EXPECT_FALSE(fs::exists(dir_.path() / ("bad" + std::to_string(i)) / "metrics.json"));
+    EXPECT_FALSE(fs::exists(dir_.path() / ("bad" + std::to_string(i)) / "sumo" / "tripinfo.xml")) << "SUMO ran: " << cases[i].args;
+  }
+  // The broken configuration's message names the line.
+  EXPECT_EQ(run(" --sumocfg " + quote(scen_ / "broken.sumocfg") + " --control passenger=" + quote(model_), "broken"), 2);
+  EXPECT_NE(log().find("not well-formed XML"), std::string::npos) << log();
+}
+
+TEST_F(RunCli, SumoRejectingTheScenarioIsExit2AndLeavesNoProcessOverLibtraci) {
+  // A route over an edge the network lacks: only SUMO finds that out, when it loads.
+  std::ofstream(scen_ / "bad.rou.xml") << "<routes>\n  <route id=\"r\" edges=\"no_such_edge\"/>\n  <vehicle id=\"v\" route=\"r\" depart=\"0\"/>\n</routes>\n";
+  std::ofstream(scen_ / "bad.sumocfg") << "<configuration><input><net-file value=\"ramp/ramp.net.xml\"/><route-files value=\"bad.rou.xml\"/>"
+                                          "</input></configuration>\n";
+  before_ = snapshot();
+  EXPECT_EQ(run("--sumocfg " + quote(scen_ / "bad.sumocfg") + " --backend libtraci --control DEFAULT_VEHTYPE=" + quote(model_), "sumo"), 2);
+  EXPECT_NE(log().find("no_such_edge"), std::string::npos) << log();
+}
+
+TEST_F(RunCli, WarnsAboutATypeThatNeverDepartedAndAModelTooSlowForTheRoads) {
+  ASSERT_EQ(run("--sumocfg " + quote(scen_ / "ramp.sumocfg") + " --control bus=" + quote(model_) + " --control passenger=" +
+                    quote(slow_model_) + " --end 20",
+                "warn"),
+            0)
+      << log();
+  EXPECT_NE(log().find("--control bus: the scenario defines this type, but no vehicle of it departed"), std::string::npos) << log();
+  // The envelope check, with the numbers: trained up to 17.5 m/s, roads at 33.3 m/s.
+  EXPECT_NE(log().find("was trained on speeds 0.0-17.5 m/s (its envelope), but this scenario's roads allow 33.3 m/s"), std::string::npos)
+      << log();
+  EXPECT_NE(log().find("OpenACC"), std::string::npos) << log();
+  const auto m = nlohmann::json::parse(read_file(dir_.path() / "warn" / "metrics.json"));
+  EXPECT_EQ(m["warnings"].size(), 2u);
+}
+
+}  // namespace
+}  // namespace racer::sumo
