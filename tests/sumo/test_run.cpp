@@ -451,3 +451,46 @@ TEST_F(RunCli, WarnsAboutATypeThatNeverDepartedAndAModelTooSlowForTheRoads) {
 
 }  // namespace
 }  // namespace racer::sumo
+
+namespace racer::sumo {
+namespace {
+
+TEST_F(RunCli, SweepOnTheUsersScenarioRunsPenetrationByModelBySeedWithFuel) {
+  const auto out = dir_.path() / "sweep";
+  const std::string cmd = std::string(RACER_SUMO_CLI) + " sweep --sumocfg " + quote(scen_ / "ramp.sumocfg") +
+                          " --from-type passenger --model ovrv=" + quote(model_) +
+                          " --penetrations 0,50 --seeds 1 --scenario-end 90 --plot-script none --jobs 2 --out " + quote(out);
+  auto sh = [&](const std::string& c, const std::string& name) {
+    log_ = dir_.path() / (name + ".log");
+    const int rc = std::system((c + " > " + quote(log_) + " 2>&1").c_str());
+    return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+  };
+  ASSERT_EQ(sh(cmd + " --dry-run", "dry"), 0) << log();
+  const std::string dry = log();
+  for (const char* job : {"ramp:human:0:0", "ramp:ovrv:50:0", "ramp:sumo-acc:50:0"}) EXPECT_NE(dry.find(job), std::string::npos) << dry;
+  ASSERT_EQ(sh(cmd, "sweep"), 0) << log();
+  const auto rows = csv_rows(read_file(out / "runs.csv"));
+  ASSERT_EQ(rows.size(), 3u);
+  for (const auto& r : rows) {
+    EXPECT_EQ(r.at("scenario"), "ramp");
+    EXPECT_GT(std::stod(r.at("fuel_l_100km")), 2.0) << r.at("model");
+    EXPECT_GT(std::stod(r.at("throughput_veh_h")), 500.0) << r.at("model");
+    if (r.at("model") != "human") {
+      EXPECT_GT(std::stod(r.at("fuel_l_100km_equipped")), 2.0) << r.at("model");
+    }
+  }
+  EXPECT_NE(read_file(out / "aggregate.csv").find("fuel_l_100km_human_mean"), std::string::npos);
+  EXPECT_NE(read_file(out / "report.md").find("### fuel_l_100km"), std::string::npos);
+  // Resumed: nothing left to do.
+  ASSERT_EQ(sh(cmd + " --dry-run", "dry2"), 0);
+  EXPECT_EQ(log(), "");
+  // A --from-type the scenario lacks: an error before any run.
+  const std::string bad = std::string(RACER_SUMO_CLI) + " sweep --sumocfg " + quote(scen_ / "ramp.sumocfg") + " --from-type lorry --model ovrv=" +
+                          quote(model_) + " --plot-script none --out " + quote(dir_.path() / "bad_sweep");
+  EXPECT_EQ(sh(bad, "bad_sweep"), 2) << log();
+  EXPECT_NE(log().find("--from-type lorry"), std::string::npos) << log();
+  EXPECT_FALSE(fs::exists(dir_.path() / "bad_sweep" / "runs.csv"));
+}
+
+}  // namespace
+}  // namespace racer::sumo
