@@ -300,6 +300,24 @@ TEST(Run, LibtraciWithSubscriptionsDrivesTheSameRunAsLibsumo) {
   EXPECT_EQ(test::child_processes(), 0);
 }
 
+TEST(Run, RacersOwnRoadsWorkInAFolderWithSpecialCharacters) {
+  // The platoon's route, detector and network files all name paths inside this folder.
+  ScratchDir dir;
+  auto model = test::ovrv_through_file(dir.path());
+  PlatoonOptions p;
+  p.common = test::common_options(dir.path() / "a & b <c> \"d\"");
+  p.followers = 2;
+  DisturbanceSpec d;
+  d.duration_s = 10.0;
+  p.profile = builtin_profile(d, 0.1);
+  p.common.mixed.enabled = true;  // the route file is then edited (the human vType) as well
+  p.common.mixed.share = 0.5;
+  const StudyResult r = run_platoon(model.get(), p);
+  EXPECT_EQ(r.steps, 100u);
+  EXPECT_EQ(r.metrics["collisions"], 0);
+  EXPECT_TRUE(fs::exists(p.common.work_dir / "scenario" / "detector.xml"));
+}
+
 TEST(Run, EveryStudyReportsFuelByRole) {
   ScratchDir dir;
   auto model = test::ovrv_through_file(dir.path());
@@ -409,6 +427,7 @@ TEST_F(RunCli, BadInputIsAClearErrorBeforeTheRun) {
       {cfg + " --control acc=" + quote(model_) + " --share 0.5 --from-type lorry", "--from-type lorry: the scenario defines no such vType"},
       {cfg + " --control acc=" + quote(model_) + " --share 0.5 --from-type DEFAULT_VEHTYPE", "is a vTypeDistribution"},
       {cfg + " --control passenger", "expected TYPE=MODEL.json"},
+      {cfg + " --control " + quote("my acc=" + model_.string()) + " --share 0.5 --from-type passenger", "not a valid SUMO vType id"},
       {cfg + " --control passenger=" + quote(dir_.path() / "none.json"), "no such model file"},
   };
   for (std::size_t i = 0; i < cases.size(); ++i) {
