@@ -20,6 +20,7 @@ struct RunCliOptions {
   long long seed = -1;
   double step_length = 0.0;
   double end = -1.0;
+  double warmup = 0.0;
   std::string backend = "libsumo";
   std::string sumo_binary = "sumo";
   std::string out_dir;
@@ -60,6 +61,7 @@ int run_cmd(const RunCliOptions& o) {
   ro.session.sumo_binary = o.sumo_binary;
   ro.step_length_s = o.step_length;
   ro.end_s = o.end;
+  ro.warmup_s = o.warmup;
   ro.work_dir = std::filesystem::absolute(out) / "sumo";
   ro.record_trajectories = o.trajectory;
   const bool tty = ::isatty(STDERR_FILENO) != 0;
@@ -119,6 +121,8 @@ const Subcommand kRun{"run", "Drive the ACC cars of any SUMO scenario (.sumocfg)
   app.add_option("--step-length", o->step_length,
                  "Force the simulation step, s (default: the models' data step, whatever the scenario's)");
   app.add_option("--end", o->end, "Stop at this simulation time, s (default: the configuration's end)");
+  app.add_option("--warmup", o->warmup, "The traffic statistics (throughput, mean speed, stops) count from here, s")
+      ->capture_default_str();
   app.add_option("--backend", o->backend, "libsumo (in-process, fast) or libtraci (a separate sumo/sumo-gui)")
       ->check(CLI::IsMember({"libsumo", "libtraci"}))
       ->capture_default_str();
