@@ -136,11 +136,17 @@ int main(int argc, char** argv) {
   // libtraci: a smaller fill, since every step is a socket exchange.
   const int small = std::max(50, vehicles / 10), tsteps = std::max(50, steps / 3);
   const Road road_small = build(dir / "road_small", small, 0.1 * (tsteps + 10));
-  const double with_subs = run(road_small, dir / "traci_subs", model, BackendKind::kLibtraci, true, tsteps);
-  const double without = run(road_small, dir / "traci_calls", model, BackendKind::kLibtraci, false, tsteps);
-  std::printf("libtraci, %d vehicles, every car OVRV-controlled, %d steps\n", small, tsteps);
-  std::printf("  one round trip per read (before)  %8.0f steps/s\n", without);
-  std::printf("  subscriptions (now)               %8.0f steps/s   %.2fx\n", with_subs, with_subs / without);
+  std::vector<double> with_subs, without, gain;
+  for (int r = 0; r < rounds; ++r) {
+    without.push_back(run(road_small, dir / "traci_calls", model, BackendKind::kLibtraci, false, tsteps));
+    with_subs.push_back(run(road_small, dir / "traci_subs", model, BackendKind::kLibtraci, true, tsteps));
+    gain.push_back(with_subs.back() / without.back());
+  }
+  std::printf("libtraci, %d vehicles, every car OVRV-controlled, %d steps, median of %d interleaved rounds\n", small, tsteps, rounds);
+  std::printf("  one round trip per read (before)  %8.0f steps/s\n", median(without));
+  std::printf("  subscriptions (now)               %8.0f steps/s   %.2fx (per round:", median(with_subs), median(with_subs) / median(without));
+  for (double x : gain) std::printf(" %.2f", x);
+  std::printf(")\n");
   std::error_code ec;
   std::filesystem::remove_all(dir, ec);
   return 0;

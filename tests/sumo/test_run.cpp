@@ -183,6 +183,13 @@ TEST(Run, RampPassengersAreDrivenTrucksStaySumosAndAFleetDrivesBoth) {
   EXPECT_EQ(fleet[1]["departed"], r.metrics["departed_by_type"]["truck"]);
   EXPECT_GT(fleet[1]["inference_calls"].get<int>(), 0);
   EXPECT_EQ(r.metrics["controlled_vehicles"], r.metrics["departed"]);
+  // Naming the distribution drives every type drawn from it.
+  ScenarioRunOptions d = run_options(dir.path() / "dist", game("ramp.sumocfg"), 60.0);
+  d.fleet.push_back(load_fleet_entry("DEFAULT_VEHTYPE", ovrv_file(dir.path())));
+  const ScenarioRunResult rd = run_scenario(d);
+  EXPECT_EQ(rd.metrics["controlled_vehicles"], rd.metrics["departed"]);
+  EXPECT_GT(rd.metrics["departed_by_type"]["truck"].get<int>(), 0);
+  EXPECT_GT(rd.metrics["departed_by_type"]["passenger"].get<int>(), 0);
 }
 
 TEST(Run, PenetrationSwitchesAReproducibleNestedShareToACopyOfTheType) {
