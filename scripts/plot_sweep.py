@@ -36,7 +36,7 @@ LABELS = {
     "co2_g_km_human": "CO2, human drivers (g/km)",
 }
 
-ROLE_STYLES = [("fuel_l_100km", "all", "-"), ("fuel_l_100km_equipped", "equipped", "--"), ("fuel_l_100km_human", "human", ":")]
+FUEL_BY_ROLE = [("fuel_l_100km", "all"), ("fuel_l_100km_equipped", "equipped"), ("fuel_l_100km_human", "human")]
 
 
 def number(text):
@@ -45,6 +45,29 @@ def number(text):
     except ValueError:
         return math.nan
     return x
+
+
+def series(rows, scenario, model, metric):
+    """(penetration, mean, ci95) of one model's metric, sorted, runs with a value only."""
+    pts = sorted(
+        (int(r["penetration"]), number(r[metric + "_mean"]), number(r[metric + "_ci95"]))
+        for r in rows
+        if r["scenario"] == scenario and r["model"] == model and int(r["runs"]) > 0
+    )
+    return [p for p in pts if math.isfinite(p[1])]
+
+
+def draw_series(ax, pts, label, alpha, markersize=None):
+    """The mean as a line and its 95 % CI as a band; False when there is nothing to draw."""
+    if not pts:
+        return False
+    x = [p[0] for p in pts]
+    y = [p[1] for p in pts]
+    ci = [p[2] if math.isfinite(p[2]) else 0.0 for p in pts]
+    (line,) = ax.plot(x, y, marker="o", markersize=markersize, label=label)
+    ax.fill_between(x, [a - b for a, b in zip(y, ci)], [a + b for a, b in zip(y, ci)],
+                    color=line.get_color(), alpha=alpha, linewidth=0)
+    return True
 
 
 def plot_metrics(folder, out):
@@ -60,20 +83,7 @@ def plot_metrics(folder, out):
         for metric in metrics:
             fig, ax = plt.subplots(figsize=(6, 4))
             for model in models:
-                pts = sorted(
-                    (int(r["penetration"]), number(r[metric + "_mean"]), number(r[metric + "_ci95"]))
-                    for r in rows
-                    if r["scenario"] == sc and r["model"] == model and int(r["runs"]) > 0
-                )
-                pts = [p for p in pts if math.isfinite(p[1])]
-                if not pts:
-                    continue
-                x = [p[0] for p in pts]
-                y = [p[1] for p in pts]
-                ci = [p[2] if math.isfinite(p[2]) else 0.0 for p in pts]
-                (line,) = ax.plot(x, y, marker="o", label=model)
-                ax.fill_between(x, [a - b for a, b in zip(y, ci)], [a + b for a, b in zip(y, ci)],
-                                color=line.get_color(), alpha=0.2, linewidth=0)
+                draw_series(ax, series(rows, sc, model, metric), model, alpha=0.2)
             if metric == "amplification":
                 ax.axhline(1.0, color="grey", linewidth=0.8, linestyle="--")
             ax.set_xlabel("penetration (% equipped)")
@@ -98,25 +108,11 @@ def plot_fuel_by_role(folder, out):
     written = 0
     models = list(dict.fromkeys(r["model"] for r in rows))
     for sc in sorted({r["scenario"] for r in rows}):
-        fig, axes = plt.subplots(1, len(ROLE_STYLES), figsize=(12, 3.8), sharex=True, sharey=True)
+        fig, axes = plt.subplots(1, len(FUEL_BY_ROLE), figsize=(12, 3.8), sharex=True, sharey=True)
         drawn = False
-        for ax, (metric, role, _) in zip(axes, ROLE_STYLES):
+        for ax, (metric, role) in zip(axes, FUEL_BY_ROLE):
             for model in models:
-                pts = sorted(
-                    (int(r["penetration"]), number(r[metric + "_mean"]), number(r[metric + "_ci95"]))
-                    for r in rows
-                    if r["scenario"] == sc and r["model"] == model and int(r["runs"]) > 0
-                )
-                pts = [p for p in pts if math.isfinite(p[1])]
-                if not pts:
-                    continue
-                x = [p[0] for p in pts]
-                y = [p[1] for p in pts]
-                ci = [p[2] if math.isfinite(p[2]) else 0.0 for p in pts]
-                (line,) = ax.plot(x, y, marker="o", markersize=3, label=model)
-                ax.fill_between(x, [a - b for a, b in zip(y, ci)], [a + b for a, b in zip(y, ci)],
-                                color=line.get_color(), alpha=0.15, linewidth=0)
-                drawn = True
+                drawn |= draw_series(ax, series(rows, sc, model, metric), model, alpha=0.15, markersize=3)
             ax.set_title(f"{role} vehicles")
             ax.set_xlabel("penetration (% equipped)")
             ax.grid(alpha=0.3)
