@@ -28,13 +28,6 @@ struct RunCliOptions {
   bool trajectory = false;
 };
 
-std::string eta_text(double s) {
-  char buf[32];
-  const long t = static_cast<long>(s + 0.5);
-  std::snprintf(buf, sizeof(buf), "%ldm%02lds", t / 60, t % 60);
-  return buf;
-}
-
 int run_cmd(const RunCliOptions& o) {
   const std::filesystem::path out(o.out_dir);
   const Overwrite ow = o.force ? Overwrite::kYes : Overwrite::kNo;
@@ -70,7 +63,7 @@ int run_cmd(const RunCliOptions& o) {
     if (!tty) return;
     const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     if (end > 0 && t > 0) {
-      std::fprintf(stderr, "\r  t = %.0f / %.0f s, ETA %s   ", t, end, eta_text(wall / t * (end - t)).c_str());
+      std::fprintf(stderr, "\r  t = %.0f / %.0f s, ETA %s   ", t, end, duration_text(wall / t * (end - t)).c_str());
     } else {
       std::fprintf(stderr, "\r  t = %.0f s   ", t);
     }

@@ -88,14 +88,6 @@ std::vector<std::string> child_argv(const std::string& job) {
   return out;
 }
 
-std::string duration_text(double s) {
-  char buf[32];
-  const long t = static_cast<long>(s + 0.5);
-  if (t >= 3600) std::snprintf(buf, sizeof(buf), "%ldh%02ldm", t / 3600, (t % 3600) / 60);
-  else std::snprintf(buf, sizeof(buf), "%ldm%02lds", t / 60, t % 60);
-  return buf;
-}
-
 SweepConfig build_config(const SweepCliOptions& o) {
   SweepConfig c = o.config;
   c.scenarios = split_list(o.scenarios);

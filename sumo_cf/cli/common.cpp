@@ -68,6 +68,14 @@ Prepared prepare(const CommonOptions& o) {
   return p;
 }
 
+std::string duration_text(double s) {
+  char buf[32];
+  const long t = static_cast<long>(s + 0.5);
+  if (t >= 3600) std::snprintf(buf, sizeof(buf), "%ldh%02ldm", t / 3600, (t % 3600) / 60);
+  else std::snprintf(buf, sizeof(buf), "%ldm%02lds", t / 60, t % 60);
+  return buf;
+}
+
 void print_fuel(const nlohmann::json& m) {
   if (!m.contains("fuel") || !m["fuel"].contains("by_role")) return;
   auto num = [](const nlohmann::json& j, int digits) -> std::string {

@@ -47,6 +47,9 @@ struct Prepared {
 };
 Prepared prepare(const CommonOptions& o);
 
+// "4m05s", "1h02m": elapsed times and ETAs on the progress lines.
+std::string duration_text(double seconds);
+
 // Prints fuel, CO2 and travel time by role (metrics["fuel"]), one line per role.
 void print_fuel(const nlohmann::json& metrics);
 
