@@ -93,17 +93,25 @@ class Backend final : public SumoBackend {
   }
   bool running() const override { return running_; }
 
+#ifdef RACER_SUMO_LIBTRACI
   void step() override {
     api::Simulation::step();
-#ifdef RACER_SUMO_LIBTRACI
     refresh_subscriptions();
-#endif
   }
+  // The simulation's own per-step values come with the step's answer too (a subscription of the
+  // simulation domain), so a step costs one exchange plus the commands.
+  double time() override { return sim_.valid ? sim_.time : api::Simulation::getTime(); }
+  int min_expected_vehicles() override { return sim_.valid ? sim_.min_expected : api::Simulation::getMinExpectedNumber(); }
+  std::vector<std::string> departed_ids() override { return sim_.valid ? sim_.departed : api::Simulation::getDepartedIDList(); }
+  std::vector<std::string> arrived_ids() override { return sim_.valid ? sim_.arrived : api::Simulation::getArrivedIDList(); }
+#else
+  void step() override { api::Simulation::step(); }
   double time() override { return api::Simulation::getTime(); }
   int min_expected_vehicles() override { return api::Simulation::getMinExpectedNumber(); }
-  std::vector<std::string> vehicle_ids() override { return api::Vehicle::getIDList(); }
   std::vector<std::string> departed_ids() override { return api::Simulation::getDepartedIDList(); }
   std::vector<std::string> arrived_ids() override { return api::Simulation::getArrivedIDList(); }
+#endif
+  std::vector<std::string> vehicle_ids() override { return api::Vehicle::getIDList(); }
   std::vector<CollisionReading> collisions() override {
     std::vector<CollisionReading> out;
 #ifndef RACER_SUMO_LIBTRACI
@@ -123,6 +131,7 @@ class Backend final : public SumoBackend {
   void set_subscriptions(bool on) override {
     subscriptions_ = on;
     cache_.clear();
+    sim_.valid = false;
   }
   double speed(const std::string& id) override {
     if (Values* c = cached(id); c && c->has(kSpeed)) return c->speed;
@@ -190,6 +199,13 @@ class Backend final : public SumoBackend {
     double lookahead = 0.0;
   };
   bool subscriptions_ = true;
+  bool sim_subscribed_ = false;
+  struct SimulationValues {
+    bool valid = false;
+    double time = 0.0;
+    int min_expected = 0;
+    std::vector<std::string> departed, arrived;
+  } sim_;
   std::unordered_map<std::string, Values> cache_;
   std::unordered_map<std::string, Wanted> wanted_;
 
@@ -222,7 +238,30 @@ class Backend final : public SumoBackend {
   // vehicles that left; so do we).
   void refresh_subscriptions() {
     cache_.clear();
-    if (!subscriptions_ || wanted_.empty()) return;
+    sim_.valid = false;
+    if (!subscriptions_) return;
+    if (!sim_subscribed_) {
+      // From the next step on; this one's values come by round trip.
+      api::Simulation::subscribe(std::vector<int>{libsumo::VAR_TIME, libsumo::VAR_MIN_EXPECTED_VEHICLES,
+                                                  libsumo::VAR_DEPARTED_VEHICLES_IDS, libsumo::VAR_ARRIVED_VEHICLES_IDS});
+      sim_subscribed_ = true;
+    } else {
+      const libsumo::TraCIResults r = api::Simulation::getSubscriptionResults();
+      unsigned got = 0;
+      for (const auto& [var, value] : r) {
+        if (var == libsumo::VAR_TIME) {
+          if (const auto* d = dynamic_cast<const libsumo::TraCIDouble*>(value.get())) { sim_.time = d->value; got |= 1; }
+        } else if (var == libsumo::VAR_MIN_EXPECTED_VEHICLES) {
+          if (const auto* i = dynamic_cast<const libsumo::TraCIInt*>(value.get())) { sim_.min_expected = i->value; got |= 2; }
+        } else if (var == libsumo::VAR_DEPARTED_VEHICLES_IDS) {
+          if (const auto* l = dynamic_cast<const libsumo::TraCIStringList*>(value.get())) { sim_.departed = l->value; got |= 4; }
+        } else if (var == libsumo::VAR_ARRIVED_VEHICLES_IDS) {
+          if (const auto* l = dynamic_cast<const libsumo::TraCIStringList*>(value.get())) { sim_.arrived = l->value; got |= 8; }
+        }
+      }
+      sim_.valid = got == 15;  // anything missing: the round trips answer
+    }
+    if (wanted_.empty()) return;
     const libsumo::SubscriptionResults all = api::Vehicle::getAllSubscriptionResults();
     for (auto it = wanted_.begin(); it != wanted_.end();) {
       const auto r = all.find(it->first);
