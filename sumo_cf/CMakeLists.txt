@@ -20,7 +20,7 @@ target_link_libraries(racer_sumo_libtraci PUBLIC racer_sumo_process SUMO::libtra
 add_library(racer_sumo STATIC
   sim/session.cpp
   sim/scenario.cpp
-  control/envelope.cpp
+  control/safety.cpp
   control/controller.cpp
   study/leader_profile.cpp
   study/trace.cpp
@@ -28,6 +28,8 @@ add_library(racer_sumo STATIC
   study/mixed.cpp
   study/run_metrics.cpp
   study/string_stability.cpp
+  study/envelope_check.cpp
+  study/study_common.cpp
   study/sweep.cpp
   study/platoon.cpp
   study/ring.cpp

@@ -38,6 +38,7 @@ int run_platoon_cmd(const PlatoonCliOptions& o) {
 
 const Subcommand kPlatoon{"platoon", "N followers behind a scripted leader on a straight road", [](CLI::App& app) {
   auto o = std::make_shared<PlatoonCliOptions>();
+  o->common.safety = "off";  // model evaluation: the model's command exactly
   add_common_options(app, o->common);
   app.add_option("--vehicles", o->vehicles, "Number of followers behind the leader (all driven by --model)")
       ->check(CLI::Range(1, 100000))

@@ -18,7 +18,7 @@ int run_ring_cmd(const RingCliOptions& o) {
   return 0;
 }
 
-const Subcommand kRing{"ring", "Sugiyama ring road (about 260 m, 22 vehicles): stop-and-go waves?", [](CLI::App& app) {
+const Subcommand kRing{"ring", "Sugiyama-style ring road (400 m, 22 vehicles): stop-and-go waves?", [](CLI::App& app) {
   auto o = std::make_shared<RingCliOptions>();
   add_common_options(app, o->common);
   app.add_option("--vehicles", o->ring.vehicles, "Vehicles on the ring (all driven by --model)")

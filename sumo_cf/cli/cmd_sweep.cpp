@@ -34,6 +34,7 @@ struct SweepCliOptions {
   bool dry_run = false, report_only = false, no_trajectories = false;
   std::string job;
   std::string plot_script;
+  std::string safety = "sumo";
 };
 
 std::vector<std::string> split_list(const std::string& s) {
@@ -134,6 +135,7 @@ SweepConfig build_config(const SweepCliOptions& o) {
   if (c.models.empty()) throw InputError("no models: give --model files or leave SUMO's ACC in (no --no-sumo-acc)");
   c.out_dir = o.config.out_dir;
   c.trajectories = !o.no_trajectories;
+  c.safety.mode = parse_safety(o.safety);
   return c;
 }
 
@@ -285,6 +287,7 @@ const Subcommand kSweep{"sweep", "ACC-penetration study: scenario x model x pene
   app.add_option("--sigma", c.sigma, "Human driver imperfection (> 0: stochastic)")->check(CLI::Range(0.0, 1.0))->capture_default_str();
   app.add_option("--backend", c.backend, "libsumo or libtraci")->check(CLI::IsMember({"libsumo", "libtraci"}))->capture_default_str();
   app.add_option("--netconvert", c.netconvert, "SUMO's network builder")->capture_default_str();
+  add_safety_options(app, o->safety, c.safety);
   app.add_option("--step-length", c.step_length, "Simulation step, s")->check(CLI::Range(0.001, 10.0))->capture_default_str();
   app.add_option("--ring-vehicles", c.ring_vehicles, "Vehicles on the ring")->check(CLI::Range(2, 10000))->capture_default_str();
   app.add_option("--ring-length", c.ring_length_m, "Ring circumference, m")->check(CLI::Range(40.0, 1e6))->capture_default_str();

@@ -38,6 +38,23 @@ void add_common_options(CLI::App& app, CommonOptions& o) {
                  "SUMO car-following model for vehicles racer does not drive (and after a safety fallback)")
       ->check(CLI::IsMember({"ACC", "CACC", "Krauss", "IDM", "EIDM"}))
       ->capture_default_str();
+  add_safety_options(app, o.safety, o.safety_options);
+}
+
+void add_safety_options(CLI::App& app, std::string& mode, SafetyOptions& s) {
+  app.add_option("--safety", mode,
+                 "Driver/AEB layer behind the model: sumo (SUMO's safe speed bounds every command, counted as "
+                 "interventions; outside the model's training envelope SUMO's model of the vType drives, counted as "
+                 "hand-over) or off (the model's command exactly)")
+      ->check(CLI::IsMember({"off", "sumo"}))
+      ->capture_default_str();
+  app.add_option("--safety-headway", s.headway_s, "--safety sumo: reaction time in SUMO's safe speed, s (>= the step)")
+      ->check(CLI::Range(0.001, 10.0))
+      ->capture_default_str();
+  app.add_option("--safety-decel", s.decel,
+                 "--safety sumo: the braking SUMO's safe speed assumes, and the hardest a command may brake, m/s^2")
+      ->check(CLI::Range(0.5, 20.0))
+      ->capture_default_str();
 }
 
 Prepared prepare(const CommonOptions& o) {
@@ -63,6 +80,8 @@ Prepared prepare(const CommonOptions& o) {
   // not against our working directory.
   p.common.work_dir = std::filesystem::absolute(out) / "sumo";
   p.common.record = true;  // metrics such as amplification need the traces
+  p.common.safety = o.safety_options;
+  p.common.safety.mode = parse_safety(o.safety);
   return p;
 }
 
@@ -84,6 +103,12 @@ void write_outputs(const CommonOptions& o, const StudyResult& r) {
             << " steps/s)\n"
             << "  collisions " << m.value("collisions", 0) << ", min gap " << num("min_gap_m") << " m, min TTC "
             << num("min_ttc_s") << " s, safety fallbacks " << m.value("fallbacks", 0) << "\n";
+  if (m.value("safety", "") == "sumo") {
+    std::cout << "  driver layer (--safety sumo): " << num("safety_interventions")
+              << " interventions per 1000 vehicle-steps, handed over to SUMO in " << 100.0 * m.value("handover_share", 0.0)
+              << " % of them, the model's own command in "
+              << (m["own_command_share"].is_number() ? 100.0 * m["own_command_share"].get<double>() : 0.0) << " %\n";
+  }
   if (m.contains("envelope_clamped_fraction") && m["envelope_clamped_fraction"].get<double>() > 0) {
     // Outside the training envelope the model answers for a state it never saw: say how often.
     std::cout << "  current state outside the training envelope (clamped) in "

@@ -36,8 +36,14 @@ struct CommonOptions {
   double vehicle_length = 5.0;
   double min_gap = 2.5;
   std::string sumo_model = "ACC";
+  // The driver layer (control/safety.h); each command sets its default before add_common_options:
+  // off for platoon (model evaluation), sumo for ring and bottleneck (traffic studies).
+  std::string safety = "sumo";
+  SafetyOptions safety_options;
 };
 void add_common_options(CLI::App& app, CommonOptions& o);
+// --safety, --safety-headway, --safety-decel (also used by sweep).
+void add_safety_options(CLI::App& app, std::string& mode, SafetyOptions& options);
 
 // Loaded model (nullptr without --model) and the StudyCommon built from the options; checks that
 // the outputs may be written (--force) before anything runs.

@@ -12,8 +12,8 @@
 namespace racer::sumo {
 namespace {
 
-constexpr int kSpeedModeNone = 0;       // no safety checks: the commanded speed is applied exactly
-constexpr int kSpeedModeDefault = 31;   // SUMO's default: all checks (safe speed, accel/decel limits)
+// A command SUMO applied differs from racer's by more than rounding: an intervention.
+constexpr double kInterventionTolerance = 1e-6;  // m/s
 
 }  // namespace
 
@@ -21,7 +21,12 @@ Controller::Controller(const CarFollowingModel& model, ControllerOptions options
     : model_(model.clone()), options_(std::move(options)) {
   if (!(options_.dt > 0.0)) throw InputError("the controller step must be > 0 s");
   h_ = static_cast<std::size_t>(std::max(1, model_->history_length()));
+  policy_ = EnvelopePolicy(options_.envelope, options_.safety.handover);
+  hold_steps_ = policy_.hold_steps(static_cast<int>(h_));
   options_.lookahead_m = std::max(options_.lookahead_m, options_.envelope.s_max);
+  if (options_.safety.on() && options_.guard_type.empty()) {
+    throw std::invalid_argument("Controller: the safety layer needs the guard vType (ControllerOptions::guard_type)");
+  }
   if (!options_.warn) {
     options_.warn = [](const std::string& message) { std::cerr << "racer-sumo: warning: " << message << "\n"; };
   }
@@ -32,10 +37,16 @@ void Controller::add(SumoBackend& api, const std::string& id, Mode mode) {
   ControlledVehicle v;
   v.id = id;
   v.min_gap = api.min_gap(id);
+  v.own_type = api.type_id(id);
   v.history = HistoryBuffer(h_);
   v.mode = mode;
   v.scripted_speed = api.speed(id);
-  api.set_speed_mode(id, kSpeedModeNone);
+  if (options_.safety.on()) {
+    api.set_type(id, options_.guard_type);
+    api.set_speed_mode(id, kGuardSpeedMode);
+  } else {
+    api.set_speed_mode(id, kSpeedModeExact);
+  }
   index_[id] = vehicles_.size();
   vehicles_.push_back(std::move(v));
 }
@@ -54,11 +65,20 @@ void Controller::remove(const std::string& id) {
 
 nlohmann::json Controller::metrics_json() const {
   const double calls = static_cast<double>(model_calls_);
+  const double steps = static_cast<double>(driver_.vehicle_steps);
+  const auto per = [&](std::size_t n, double scale) { return steps > 0 ? scale * static_cast<double>(n) / steps : 0.0; };
   return {{"fallbacks", fallbacks_},
           {"inference_calls", inference_calls_},
           {"model_calls", model_calls_},
           {"envelope_clamped", {{"s", clamped_.s}, {"v", clamped_.v}, {"r", clamped_.r}, {"any", clamped_.any}}},
-          {"envelope_clamped_fraction", calls > 0 ? static_cast<double>(clamped_.any) / calls : 0.0}};
+          {"envelope_clamped_fraction", calls > 0 ? static_cast<double>(clamped_.any) / calls : 0.0},
+          {"safety", to_string(options_.safety.mode)},
+          {"responsible_vehicle_steps", driver_.vehicle_steps},
+          {"interventions", driver_.interventions},
+          {"safety_interventions", per(driver_.interventions, 1000.0)},
+          {"handovers", driver_.handovers},
+          {"handover_share", per(driver_.handover_steps, 1.0)},
+          {"own_command_share", per(driver_.model_steps - driver_.interventions, 1.0)}};
 }
 
 const ControlledVehicle& Controller::vehicle(const std::string& id) const {
@@ -77,18 +97,51 @@ void Controller::set_mode(const std::string& id, Mode mode) {
   auto it = index_.find(id);
   if (it == index_.end()) throw std::out_of_range("not a controlled vehicle: " + id);
   auto& v = vehicles_[it->second];
-  if (v.mode == Mode::kReleased) return;  // released for good (see controller.h)
+  if (v.mode == Mode::kReleased || mode == Mode::kHandedOver || mode == Mode::kReleased) return;  // ours to decide
+  // A handed-over vehicle the caller scripts or hands back is taken back in the next step();
+  // the latch starts afresh.
+  if (v.mode == Mode::kHandedOver) {
+    v.take_back_pending = true;
+    v.latch.reset();
+  }
   v.mode = mode;
+}
+
+void Controller::hand_over(SumoBackend& api, ControlledVehicle& veh) {
+  api.set_type(veh.id, veh.own_type);
+  api.set_speed(veh.id, -1.0);
+  api.set_speed_mode(veh.id, kSpeedModeSumo);
+  veh.mode = Mode::kHandedOver;
+  ++driver_.handovers;
+}
+
+void Controller::take_back(SumoBackend& api, ControlledVehicle& veh) {
+  api.set_type(veh.id, options_.guard_type);
+  api.set_speed_mode(veh.id, kGuardSpeedMode);
+  veh.take_back_pending = false;
 }
 
 void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span<double> commanded) {
   const std::size_t n = vehicles.size();
-  windows_.resize(n * h_);
-  accel_.resize(n);
+  // Windows 0..n-1: each vehicle's; then one more per vehicle in a speed zone, whose current state
+  // is the zone's virtual leader (zone_of_[j] = the vehicle it belongs to).
+  zone_of_.clear();
+  for (std::size_t i = 0; i < n; ++i) {
+    if (vehicles[i]->in_zone) zone_of_.push_back(i);
+  }
+  const std::size_t calls = n + zone_of_.size();
+  windows_.resize(calls * h_);
+  accel_.resize(calls);
+  for (std::size_t j = 0; j < zone_of_.size(); ++j) {
+    CfState* w = windows_.data() + (n + j) * h_;
+    vehicles[zone_of_[j]]->history.window(w);
+    w[h_ - 1] = vehicles[zone_of_[j]]->zone_state;
+    policy_.feed(std::span<CfState>(w, h_));
+  }
   for (std::size_t i = 0; i < n; ++i) {
     CfState* w = windows_.data() + i * h_;
     vehicles[i]->history.window(w);
-    for (std::size_t k = 0; k < h_; ++k) w[k] = options_.envelope.clamp(w[k]);
+    policy_.feed(std::span<CfState>(w, h_));
     // Count the vehicle-steps whose CURRENT state is outside the envelope: there the model answers
     // for a state it never saw, and a study's numbers are about the clamp as much as the model.
     // A vehicle without a leader reads a virtual one (controller.h), not a measured state.
@@ -101,9 +154,14 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
     if (fed.s != now.s || fed.v != now.v || fed.r() != now.r()) ++clamped_.any;
   }
   model_calls_ += n;
-  if (n > 0) {
+  if (calls > 0) {
     model_->acceleration_batch(windows_, accel_);
     ++inference_calls_;
+  }
+  for (std::size_t j = 0; j < zone_of_.size(); ++j) {
+    double& a = accel_[zone_of_[j]];
+    const double a_zone = accel_[n + j];
+    if (std::isfinite(a) && (a_zone < a || !std::isfinite(a_zone))) a = a_zone;  // NaN from either releases
   }
   for (std::size_t i = 0; i < n; ++i) {
     ControlledVehicle& veh = *vehicles[i];
@@ -123,13 +181,18 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
 
 void Controller::step(SumoBackend& api) {
   batch_.clear();
+  const bool safety = options_.safety.on();
   // Speeds first, so that a leader which is itself controlled costs no second call (over libtraci
   // every call is a round trip).
   for (auto& veh : vehicles_) {
     if (veh.mode != Mode::kReleased) veh.state.v = api.speed(veh.id);
   }
   for (auto& veh : vehicles_) {
-    if (veh.mode == Mode::kReleased) continue;
+    if (veh.mode == Mode::kReleased) {
+      ++driver_.vehicle_steps;
+      ++driver_.handover_steps;
+      continue;
+    }
     CfState x;
     x.v = veh.state.v;
     const LeaderReading lead = api.leader(veh.id, options_.lookahead_m);
@@ -146,23 +209,43 @@ void Controller::step(SumoBackend& api) {
     }
     veh.speed_cap = options_.cap_at_speed_limit ? (veh.has_leader ? api.allowed_speed(veh.id) : x.vl)
                                                 : std::numeric_limits<double>::infinity();
+    veh.in_zone = false;
     for (const SpeedZone& z : options_.zones) {
       if (x.v <= z.limit || api.road_id(veh.id) != z.approach_edge) continue;
       const double d = z.approach_edge_length - api.lane_position(veh.id);
-      if (d < (veh.has_leader ? x.s : options_.envelope.s_max)) {
-        x.s = std::max(d, 0.0);
-        x.vl = z.limit;
+      if (d < options_.lookahead_m && (!veh.in_zone || d < veh.zone_state.s)) {
+        veh.in_zone = true;
+        veh.zone_state = {std::max(d, 0.0), x.v, z.limit};
       }
     }
+    // Last step's command against the speed SUMO gave the vehicle.
+    if (veh.check_command && std::abs(x.v - veh.commanded_speed) > kInterventionTolerance) ++driver_.interventions;
+    veh.check_command = false;
     veh.state = x;
     veh.history.push(x);
+    if (veh.take_back_pending) take_back(api, veh);
     if (veh.mode == Mode::kScripted) {
       veh.accel = (veh.scripted_speed - x.v) / options_.dt;
       veh.commanded_speed = veh.scripted_speed;
       api.set_speed(veh.id, veh.scripted_speed);
-    } else {
-      batch_.push_back(&veh);
+      continue;
     }
+    ++driver_.vehicle_steps;
+    if (safety) {
+      const bool model_drives = veh.latch.update(policy_, x, hold_steps_);
+      if (!model_drives) {
+        if (veh.mode != Mode::kHandedOver) hand_over(api, veh);
+        ++driver_.handover_steps;
+        veh.accel = std::numeric_limits<double>::quiet_NaN();
+        veh.commanded_speed = std::numeric_limits<double>::quiet_NaN();
+        continue;
+      }
+      if (veh.mode == Mode::kHandedOver) {
+        take_back(api, veh);
+        veh.mode = Mode::kControlled;
+      }
+    }
+    batch_.push_back(&veh);
   }
   commanded_.resize(batch_.size());
   compute(batch_, commanded_);
@@ -171,8 +254,10 @@ void Controller::step(SumoBackend& api) {
     if (std::isnan(commanded_[i])) {
       veh.mode = Mode::kReleased;
       ++fallbacks_;
+      ++driver_.handover_steps;
+      if (safety) api.set_type(veh.id, veh.own_type);
       api.set_speed(veh.id, -1.0);
-      api.set_speed_mode(veh.id, kSpeedModeDefault);
+      api.set_speed_mode(veh.id, kSpeedModeSumo);
       std::ostringstream msg;
       msg << "t=" << api.time() << " s: model gave a non-finite acceleration for vehicle '" << veh.id
           << "' (s=" << veh.state.s << " m, v=" << veh.state.v << " m/s, vl=" << veh.state.vl
@@ -180,7 +265,9 @@ void Controller::step(SumoBackend& api) {
       options_.warn(msg.str());
       continue;
     }
+    ++driver_.model_steps;
     veh.commanded_speed = commanded_[i];
+    veh.check_command = safety;
     api.set_speed(veh.id, commanded_[i]);
   }
 }

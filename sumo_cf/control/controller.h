@@ -1,10 +1,20 @@
 #pragma once
 // Drives chosen SUMO vehicles with a CarFollowingModel, one step at a time:
 //   read every vehicle (speed, leader, gap) -> push its history -> ONE batched inference call for
-//   all controlled vehicles -> v' = max(0, v + a dt) through racer::integrate_step (kSumoEuler, the
-//   offline evaluator's SUMO mode) -> Vehicle.setSpeed(v') with speed mode 0.
+//   all controlled vehicles, each window fed through the envelope policy (eval/envelope.h) ->
+//   v' = max(0, v + a dt) through racer::integrate_step (kSumoEuler, the offline evaluator's SUMO
+//   mode) -> Vehicle.setSpeed(v').
 // SUMO applies a setSpeed during the NEXT simulation step (measured on 1.15), which is exactly the
 // Euler update "choose a at state k, move to k+1"; so offline rollouts and SUMO agree step for step.
+//
+// API (stable; other studies build on it):
+//   Controller(model, options)     options.envelope: the model file's; options.safety: the driver layer
+//   add(api, id, mode)             start driving (or scripting) a vehicle that is in the network
+//   remove(id)                     it left the network (no SUMO call)
+//   set_mode / set_scripted_speed  warm-ups and scripted disturbances
+//   step(api)                      once per simulation step, before Simulation.step()
+//   compute(vehicles, commanded)   the pure part of step(): feed, one model call, integrate
+//   metrics_json()                 counts for a study's metrics.json (see there)
 //
 // Leader and gap: getLeader(id, look-ahead) returns the gap minus the follower's minGap; we add the
 // vType's minGap back to get the bumper-to-bumper spacing the models were trained on.
@@ -13,10 +23,16 @@
 // Free road (no leader within the look-ahead): the model sees a virtual leader at the envelope's
 // s_max driving at the vehicle's allowed speed (the lane's limit), i.e. "far ahead, road clear";
 // a well-trained model then converges to the limit instead of seeing an input it never saw.
-// Safety: a non-finite model output releases the vehicle to SUMO's own model (setSpeed -1, speed
-// mode 31) for the rest of the run and logs a warning; the run continues. It stays released: a
-// model that produced NaN/inf once is outside its domain, and flipping control back and forth would
-// add jerks no real vehicle has.
+// Envelope: every window row is fed through EnvelopePolicy::feed (s, v, r each clamped, vl = v + r),
+// which keeps a rational model rational in the state the car is really in.
+// Driver layer (options.safety, control/safety.h): with SafetyMode::kSumo SUMO's safe speed bounds
+// every command (counted as an intervention whenever it changed it), and a vehicle whose current
+// state leaves the envelope's hand-over bounds is driven by SUMO's model of its own vType until the
+// policy's hysteresis takes it back (HandoverLatch). Its history keeps being recorded meanwhile, so
+// the model resumes on the states the vehicle really lived.
+// Non-finite model output: the vehicle is released to SUMO's own model (setSpeed -1, speed mode 31)
+// for the rest of the run and a warning is logged; the run continues. It stays released: a model
+// that produced NaN/inf once is outside its domain.
 #include <functional>
 #include <memory>
 #include <span>
@@ -24,18 +40,20 @@
 #include <unordered_map>
 #include <vector>
 
-#include "control/envelope.h"
+#include "control/safety.h"
 #include "control/vehicle_state.h"
+#include "eval/envelope.h"
 #include "models/car_following_model.h"
 #include "sim/backend.h"
 
 namespace racer::sumo {
 
 // A lower speed limit ahead (the bottleneck's slow section). Models know nothing of speed limits,
-// so a vehicle on `approach_edge` that is faster than `limit` sees a virtual leader standing at the
-// end of that edge and driving at `limit` whenever it is closer than its real leader: it slows down
-// before the section like a driver who sees the sign. (For LSTM models the window's earlier states
-// keep the real leader; only the current state is replaced.)
+// so a vehicle on `approach_edge` that is faster than `limit` also sees a virtual leader standing at
+// the end of that edge and driving at `limit`, within the look-ahead; the model is asked for both
+// (one batched call) and the lower acceleration is applied, as a driver who sees the sign brakes for
+// whichever asks more. (For LSTM models the virtual leader replaces only the current state of the
+// window; the earlier states keep the real leader.)
 struct SpeedZone {
   std::string approach_edge;
   double approach_edge_length = 0.0;
@@ -45,6 +63,8 @@ struct SpeedZone {
 struct ControllerOptions {
   double dt = 0.1;
   Envelope envelope;
+  SafetyOptions safety;        // off: racer's command is applied exactly, nothing takes over
+  std::string guard_type;      // with safety on: the guard vType's id (write_guard_vtype)
   double lookahead_m = 200.0;  // raised to at least envelope.s_max; on a ring pass >= its length
   std::vector<SpeedZone> zones;
   // An ACC is gap control under a set speed: the commanded speed never exceeds the lane's limit
@@ -85,23 +105,44 @@ class Controller {
   };
   std::size_t model_calls() const { return model_calls_; }
   const ClampCounts& clamped() const { return clamped_; }
-  // fallbacks, inference_calls, model_calls and the clamp counts and fraction, for a study's metrics.
+  // The driver layer's counts over the vehicle-steps the model was responsible for (every step of a
+  // vehicle not scripted: controlled, handed over or released).
+  struct DriverCounts {
+    std::size_t vehicle_steps = 0;   // responsible vehicle-steps
+    std::size_t model_steps = 0;     // of those, the model's command was issued
+    std::size_t interventions = 0;   // of those, SUMO's safe speed applied something else
+    std::size_t handover_steps = 0;  // of those, SUMO's model drove (handed over or released)
+    std::size_t handovers = 0;       // hand-over events
+  };
+  const DriverCounts& driver() const { return driver_; }
+  // For a study's metrics.json: fallbacks, inference_calls, model_calls, the clamp counts and
+  // fraction, safety (off | sumo), safety_interventions (per 1000 responsible vehicle-steps),
+  // interventions, handover_share, handovers, own_command_share (neither intervened on nor handed
+  // over), responsible_vehicle_steps.
   nlohmann::json metrics_json() const;
   const ControllerOptions& options() const { return options_; }
+  const EnvelopePolicy& policy() const { return policy_; }
 
  private:
+  void hand_over(SumoBackend& api, ControlledVehicle& veh);
+  void take_back(SumoBackend& api, ControlledVehicle& veh);
+
   std::unique_ptr<CarFollowingModel> model_;
   ControllerOptions options_;
+  EnvelopePolicy policy_;
   std::size_t h_;
+  int hold_steps_ = 1;
   std::vector<ControlledVehicle> vehicles_;
   std::unordered_map<std::string, std::size_t> index_;
   std::size_t fallbacks_ = 0;
   std::size_t inference_calls_ = 0;
   std::size_t model_calls_ = 0;
   ClampCounts clamped_;
+  DriverCounts driver_;
   // Scratch reused every step (no allocation in steady state).
   std::vector<ControlledVehicle*> batch_;
   std::vector<CfState> windows_;
+  std::vector<std::size_t> zone_of_;
   std::vector<double> accel_, commanded_;
 };
 

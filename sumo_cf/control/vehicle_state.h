@@ -6,6 +6,7 @@
 #include <string>
 #include <vector>
 
+#include "eval/envelope.h"
 #include "models/car_following_model.h"
 
 namespace racer::sumo {
@@ -45,17 +46,36 @@ class HistoryBuffer {
 enum class Mode {
   kScripted,    // the caller sets its speed (a warm-up, or a replayed real follower)
   kControlled,  // racer's model drives it
-  kReleased,    // handed back to SUMO's own model after a non-finite model output
+  kHandedOver,  // --safety sumo: outside the model's envelope; SUMO's model of its vType drives until
+                // the envelope policy takes it back (eval/envelope.h, HandoverLatch)
+  kReleased,    // handed back to SUMO's own model for good after a non-finite model output
 };
+
+// The trace's mode column (study/trace.h): 0 scripted, 1 controlled, 2 released, 4 handed over.
+inline int trace_mode(Mode m) {
+  switch (m) {
+    case Mode::kScripted: return 0;
+    case Mode::kControlled: return 1;
+    case Mode::kReleased: return 2;
+    case Mode::kHandedOver: return 4;
+  }
+  return 3;
+}
 
 struct ControlledVehicle {
   std::string id;
   double min_gap = 0.0;  // the vType's; added back to getLeader's gap
+  std::string own_type;  // the vType it was inserted with (SUMO's model of it drives after a hand-over)
   HistoryBuffer history;
   Mode mode = Mode::kControlled;
+  HandoverLatch latch;           // the envelope policy's hysteresis
+  bool check_command = false;    // a model command was issued last step: compare it with what SUMO did
+  bool take_back_pending = false;  // set_mode() moved it off kHandedOver: restore the guard next step
   double scripted_speed = 0.0;
   // Last reading and command (for recording).
   CfState state;
+  bool in_zone = false;  // a lower speed limit ahead applies: zone_state is its virtual leader
+  CfState zone_state;
   bool has_leader = false;
   std::string leader;
   double accel = 0.0;          // model output (after the guard) at the last step; NaN if released then

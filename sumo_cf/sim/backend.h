@@ -52,6 +52,8 @@ class SumoBackend {
   virtual LeaderReading leader(const std::string& id, double lookahead_m) = 0;
   virtual void set_speed(const std::string& id, double speed) = 0;  // -1 releases
   virtual void set_speed_mode(const std::string& id, int mode) = 0;
+  virtual std::string type_id(const std::string& id) = 0;                        // its vType
+  virtual void set_type(const std::string& id, const std::string& type_id) = 0;  // e.g. the safety guard's
 
   virtual std::vector<std::string> detector_vehicle_ids(const std::string& detector) = 0;
 };

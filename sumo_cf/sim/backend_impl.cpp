@@ -124,6 +124,8 @@ class Backend final : public SumoBackend {
   }
   void set_speed(const std::string& id, double speed) override { api::Vehicle::setSpeed(id, speed); }
   void set_speed_mode(const std::string& id, int mode) override { api::Vehicle::setSpeedMode(id, mode); }
+  std::string type_id(const std::string& id) override { return api::Vehicle::getTypeID(id); }
+  void set_type(const std::string& id, const std::string& type_id) override { api::Vehicle::setType(id, type_id); }
   std::vector<std::string> detector_vehicle_ids(const std::string& detector) override {
     return api::InductionLoop::getLastStepVehicleIDs(detector);
   }

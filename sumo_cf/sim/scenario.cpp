@@ -26,10 +26,12 @@ void write(const std::filesystem::path& path, const std::string& text) {
 }
 
 std::string vtype_xml(const VehicleTypeSpec& t) {
-  // sigma 0: no random dawdling, so SUMO-controlled runs are deterministic too.
+  // sigma 0 and speedDev 0: no random dawdling and no random speed factor (SUMO's default speedDev
+  // is 0.1), so SUMO-controlled runs are deterministic too and every equipped car's set speed is the
+  // lane's limit.
   return "  <vType id=\"" + t.id + "\" length=\"" + num(t.length_m) + "\" minGap=\"" + num(t.min_gap_m) +
          "\" accel=\"" + num(t.accel) + "\" decel=\"" + num(t.decel) + "\" emergencyDecel=\"" +
-         num(t.emergency_decel) + "\" maxSpeed=\"" + num(t.max_speed) + "\" sigma=\"0\" speedFactor=\"1\" carFollowModel=\"" +
+         num(t.emergency_decel) + "\" maxSpeed=\"" + num(t.max_speed) + "\" sigma=\"0\" speedFactor=\"1\" speedDev=\"0\" carFollowModel=\"" +
          t.car_follow_model + "\"/>\n";
 }
 

@@ -44,7 +44,11 @@ struct StraightSpec {
 };
 
 struct RingSpec {
-  double circumference_m = 260.0;  // Sugiyama et al. 2008 used 230 m with 22 cars
+  // Sugiyama et al. 2008 drove 22 cars on 230 m (human drivers at ~0.7 s time gaps, 8 m/s). ACC
+  // followers keep longer gaps: on 400 m the uniform flow of models trained on the built-in data
+  // (about 1.2 s) runs at 9-10 m/s, inside their training envelope (4.7-32 m/s), where on 260 m it
+  // would be 3.4 m/s, below it (and SUMO's own ACC stands still there, docs/results.md).
+  double circumference_m = 400.0;
   double speed_limit = 30.0;
   int arc_points = 12;  // shape points per quarter circle
 };

@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -17,6 +18,11 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
     throw InputError("the controlled share must be within [0, 1]");
   }
   const double dt = o.common.session.step_length_s;
+  const nlohmann::json envelope_check =
+      model ? report_envelope_check(check_bottleneck(*model, o.common.envelope, o.road.speed_limit, o.road.neck_speed_limit,
+                                                     o.road.vehicles_per_hour, o.common.type.length_m),
+                                    o.common)
+            : nlohmann::json(nullptr);
   const Scenario sc = build_bottleneck(o.common.work_dir / "scenario", o.road, o.common.type, o.common.netconvert);
   const MixedTraffic& mix = o.common.mixed;
   const std::vector<bool> equipped = apply_mixed_flow(sc, o.common.type, mix, o.road);
@@ -25,15 +31,12 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
   so.route_files = {sc.route_file};
   so.additional_files = {sc.additional_file};
   so.work_dir = o.common.work_dir;
+  ControllerOptions co = model ? controller_options(o.common, so) : ControllerOptions{};
   Session session(so);
   SumoBackend& api = session.api();
 
   std::unique_ptr<Controller> ctl;
   if (model) {
-    ControllerOptions co;
-    co.dt = dt;
-    co.envelope = o.common.envelope;
-    co.warn = o.common.warn;
     co.zones = {SpeedZone{"upstream", edge_lengths(sc.net_file, {"upstream"}).front(), o.road.neck_speed_limit}};
     ctl = std::make_unique<Controller>(*model, co);
   }
@@ -45,6 +48,13 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
   std::size_t inserted = 0;
   double credit = 0.0;  // every-k-th selection with a fractional k (Bresenham style)
   const auto rows = static_cast<std::size_t>(std::llround(o.road.duration_s / dt));
+  // The braking pulse: from row p0 (inclusive) to p1 (exclusive) of the loop below.
+  const double perturb_at = o.perturb_at_s < 0.0 ? o.warmup_s : o.perturb_at_s;
+  const auto p0 = static_cast<std::size_t>(std::llround(perturb_at / dt));
+  const auto p1 = p0 + static_cast<std::size_t>(std::llround(std::max(0.0, o.perturb_s) / dt));
+  const double neck_middle = 0.5 * (o.road.neck_end_m - o.road.neck_start_m);  // on the neck edge
+  std::string pulsed;
+  double pulsed_speed = 0.0, pulsed_from = kNaN;
   const auto start = std::chrono::steady_clock::now();
   for (std::size_t k = 0; k < rows; ++k) {
     session.step();
@@ -76,6 +86,34 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
         traces.back().role = controlled ? "controlled" : !mix.enabled ? "sumo" : is_equipped ? "equipped" : "human";
       }
     }
+    if (o.perturb_decel > 0.0 && k == p0) {
+      double best = std::numeric_limits<double>::infinity();
+      for (const auto& id : active) {
+        if (api.road_id(id) != "neck") continue;
+        const double d = std::abs(api.lane_position(id) - neck_middle);
+        if (d < best) { best = d; pulsed = id; }
+      }
+      if (!pulsed.empty()) {
+        pulsed_speed = api.speed(pulsed);
+        pulsed_from = api.odometer(pulsed);
+        if (ctl && ctl->has(pulsed)) ctl->set_mode(pulsed, Mode::kScripted);
+        else api.set_speed_mode(pulsed, 0);
+      }
+    }
+    const bool pulse_on = !pulsed.empty() && k >= p0 && k < p1 && std::find(active.begin(), active.end(), pulsed) != active.end();
+    if (pulse_on) {
+      pulsed_speed = std::max(0.0, pulsed_speed - o.perturb_decel * dt);
+      if (ctl && ctl->has(pulsed)) ctl->set_scripted_speed(pulsed, pulsed_speed);
+      else api.set_speed(pulsed, pulsed_speed);
+    }
+    if (!pulsed.empty() && k == p1 && std::find(active.begin(), active.end(), pulsed) != active.end()) {
+      if (ctl && ctl->has(pulsed)) {
+        ctl->set_mode(pulsed, Mode::kControlled);
+      } else {
+        api.set_speed(pulsed, -1.0);
+        api.set_speed_mode(pulsed, 31);
+      }
+    }
     if (ctl) ctl->step(api);
     if (o.common.record) {
       for (const auto& id : active) {
@@ -83,7 +121,7 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
         int mode = 3;
         if (ctl && ctl->has(id) && ctl->vehicle(id).mode != Mode::kReleased) {
           const auto& cv = ctl->vehicle(id);
-          mode = 1;
+          mode = trace_mode(cv.mode);
           if (cv.has_leader) { s = cv.state.s; vl = cv.state.vl; }
         } else {
           if (ctl && ctl->has(id)) mode = 2;
@@ -110,6 +148,10 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
     m["human_model"] = mix.human_model;
     m["human_sigma"] = mix.sigma;
   }
+  m["envelope_check"] = envelope_check;
+  m["perturbation"] = {{"vehicle", pulsed.empty() ? nlohmann::json(nullptr) : nlohmann::json(pulsed)},
+                       {"at_s", perturb_at}, {"for_s", o.perturb_s}, {"decel_mps2", o.perturb_decel},
+                       {"odometer_m", number_or_null(pulsed_from)}};
   m["controlled_share"] = model ? (mix.enabled ? mix.share : o.controlled_share) : 0.0;
   m["inserted"] = inserted;
   m["dt_s"] = dt;
@@ -119,12 +161,7 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
   m["min_gap_m"] = number_or_null(safety.min_gap_m);
   m["min_ttc_s"] = number_or_null(safety.min_ttc_s);
   m["detector"] = detector.to_json(o.road.duration_s - o.warmup_s);
-  if (ctl) {
-    m.update(ctl->metrics_json());
-  } else {  // SUMO drives everything: nothing was asked of a model
-    m["fallbacks"] = 0;
-    m["inference_calls"] = 0;
-  }
+  m.update(ctl ? ctl->metrics_json() : no_controller_metrics());
   m["wall_time_s"] = res.wall_s;
   m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
   res.metrics = std::move(m);

@@ -41,6 +41,12 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   const double dt = o.common.session.step_length_s;
   if (std::abs(prof.dt - dt) > 1e-9) throw InputError("the leader profile's step differs from the SUMO step");
   const Platoon* ref = prof.reference ? &*prof.reference : nullptr;
+  const nlohmann::json envelope_check =
+      model ? report_envelope_check(check_platoon(*model, o.common.envelope,
+                                                  *std::min_element(prof.speed.begin(), prof.speed.end()),
+                                                  *std::max_element(prof.speed.begin(), prof.speed.end())),
+                                    o.common)
+            : nlohmann::json(nullptr);
   const std::size_t rows = prof.speed.size();
   const auto n = static_cast<std::size_t>(o.followers);
   const double len = o.common.type.length_m;
@@ -89,6 +95,7 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   so.route_files = {sc.route_file};
   so.additional_files = {sc.additional_file};
   so.work_dir = o.common.work_dir;
+  const ControllerOptions co = model ? controller_options(o.common, so) : ControllerOptions{};
   Session session(so);
   SumoBackend& api = session.api();
   session.step();  // inserts everyone at their depart positions: row 0
@@ -99,10 +106,6 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
 
   std::unique_ptr<Controller> ctl;
   if (model) {
-    ControllerOptions co;
-    co.dt = dt;
-    co.envelope = o.common.envelope;
-    co.warn = o.common.warn;
     ctl = std::make_unique<Controller>(*model, co);
     for (std::size_t i = 1; i < ids.size(); ++i) {
       if (equipped[i]) ctl->add(api, ids[i], Mode::kScripted);
@@ -157,7 +160,7 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
         } else if (ctl && ctl->has(ids[i])) {
           const auto& cv = ctl->vehicle(ids[i]);
           v = cv.state.v;
-          mode = cv.mode == Mode::kScripted ? 0 : cv.mode == Mode::kControlled ? 1 : 2;
+          mode = trace_mode(cv.mode);
           if (cv.mode == Mode::kReleased) {
             v = api.speed(ids[i]);
             const auto lead = api.leader(ids[i], 1000.0);
@@ -217,13 +220,9 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   m["min_ttc_s"] = number_or_null(safety.min_ttc_s);
   if (o.common.record) m["amplification"] = amplification_json(traces, o.warmup_s);
   m["detector"] = detector.to_json(dt * static_cast<double>(res.steps) - o.warmup_s);
-  if (ctl) {
-    m.update(ctl->metrics_json());
-  } else {  // SUMO drives everything: nothing was asked of a model
-    m["fallbacks"] = 0;
-    m["inference_calls"] = 0;
-  }
+  m.update(ctl ? ctl->metrics_json() : no_controller_metrics());
   m["envelope"] = o.common.envelope.to_json();
+  m["envelope_check"] = envelope_check;
   m["wall_time_s"] = res.wall_s;
   m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
   if (ref && o.common.record) {

@@ -21,6 +21,11 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
                      std::to_string(o.common.type.length_m) + " m");
   }
   if (!(o.duration_s > 0.0)) throw InputError("the ring duration must be > 0 s");
+  const nlohmann::json envelope_check =
+      model ? report_envelope_check(check_ring(*model, o.common.envelope, o.ring.circumference_m, o.vehicles,
+                                               o.common.type.length_m),
+                                    o.common)
+            : nlohmann::json(nullptr);
   // Evenly spaced, vehicle 0 ahead: vehicle i's front is i spacings behind vehicle 0's.
   const double quarter = o.ring.circumference_m / 4.0;
   std::vector<VehiclePlacement> placements;
@@ -50,6 +55,7 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
   so.route_files = {sc.route_file};
   so.additional_files = {sc.additional_file};
   so.work_dir = o.common.work_dir;
+  ControllerOptions co = model ? controller_options(o.common, so) : ControllerOptions{};
   Session session(so);
   SumoBackend& api = session.api();
   session.step();
@@ -58,13 +64,9 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
   }
   std::unique_ptr<Controller> ctl;
   if (model) {
-    ControllerOptions co;
-    co.dt = dt;
-    co.envelope = o.common.envelope;
     // getLeader on a ring finds the leader across the edge ends only when the look-ahead covers
     // the ring (measured on 1.15), so look a whole lap ahead.
     co.lookahead_m = sc.route_length_m;
-    co.warn = o.common.warn;
     ctl = std::make_unique<Controller>(*model, co);
     for (std::size_t i = 0; i < ids.size(); ++i) {
       if (!equipped[i]) continue;
@@ -118,7 +120,7 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
         int mode = 3;
         if (ctl && ctl->has(ids[i]) && ctl->vehicle(ids[i]).mode != Mode::kReleased) {
           const auto& cv = ctl->vehicle(ids[i]);
-          mode = cv.mode == Mode::kScripted ? 0 : 1;
+          mode = trace_mode(cv.mode);
           if (cv.has_leader) { s = cv.state.s; vl = cv.state.vl; }
         } else {
           if (ctl && ctl->has(ids[i])) mode = 2;
@@ -161,6 +163,7 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
     m["human_sigma"] = mix.sigma;
   }
   m["ring_length_m"] = sc.route_length_m;
+  m["envelope_check"] = envelope_check;
   m["dt_s"] = dt;
   m["steps"] = res.steps;
   m["collisions"] = safety.collisions;
@@ -171,12 +174,7 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
                       {"speed_std_mps", number_or_null(cnt ? std::sqrt(std::max(0.0, sum2 / cnt - mean * mean)) : kNaN)},
                       {"min_speed_mps", number_or_null(vmin)}};
   m["detector"] = detector.to_json(dt * static_cast<double>(res.steps));
-  if (ctl) {
-    m.update(ctl->metrics_json());
-  } else {  // SUMO drives everything: nothing was asked of a model
-    m["fallbacks"] = 0;
-    m["inference_calls"] = 0;
-  }
+  m.update(ctl ? ctl->metrics_json() : no_controller_metrics());
   m["wall_time_s"] = res.wall_s;
   m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
   res.metrics = std::move(m);

@@ -18,11 +18,27 @@ struct RunMetricsOptions {
   double flow_window_s = 60.0;  // "maximum sustained flow": the best window of this length
   double stop_below_mps = 1.0, moving_above_mps = 3.0;  // a stop: below after having been above
   double ttc_cap_s = 60.0;      // no conflict counts as this (keeps means and CIs finite)
-  // Amplification window [from_s, amplification_until_s] (0: to the end). On a ring a disturbance
-  // keeps circulating and every vehicle ends up with the same spread, so the ring measures the
-  // first pass of the perturbation only, along the chain upstream of the perturbed vehicle 0
-  // (whose own link, closing the loop, is left out: around the full loop the ratios multiply to 1).
-  double amplification_until_s = 0.0;
+  // How "amplification" is measured (each is a per-vehicle factor, > 1: disturbances grow):
+  //  kLinks        (platoon) geometric mean over equipped vehicles of their speed standard deviation
+  //                over their predecessor's, over [from_s, end].
+  //  kRingGrowth   (ring) a closed ring has no first and last vehicle: around the loop the link
+  //                ratios multiply to 1 and, once the pulse has gone round, every vehicle has the
+  //                same spread. What grows or decays is the disturbance itself: the spread of speeds
+  //                across all vehicles, sigma(t). Its growth rate g (least squares on ln sigma over
+  //                [growth_from_s, end]) times the time T the disturbance takes to pass from one
+  //                vehicle to the next (median lag of the cross-correlation of consecutive vehicles'
+  //                speeds) gives the factor exp(g T).
+  //  kPulseFollowers (bottleneck) the followers of the pulsed vehicle (traces in insertion order,
+  //                single lane): D_k = RMS over the section [section_x0, section_x1] (trace positions)
+  //                of v_k(x) - v_ref(x), v_ref the pointwise median of the 3 vehicles ahead of the
+  //                pulsed one (the unperturbed flow); the factor is exp(slope) of ln D_k against k
+  //                over the pulsed vehicle and its next `followers` followers.
+  enum class Amplification { kLinks, kRingGrowth, kPulseFollowers };
+  Amplification amplification = Amplification::kLinks;
+  double growth_from_s = 0.0;
+  std::string pulsed_vehicle;
+  double section_x0 = 0.0, section_x1 = 0.0;
+  int followers = 20;
 };
 
 // Column names, in the order run_metrics() returns them.
@@ -34,11 +50,15 @@ const std::vector<std::string>& run_metric_names();
 // mean_speed_mps, speed_sd_mps  over all vehicle-steps after from_s
 // stop_share         share of vehicle-steps slower than stop_below_mps
 // stops_per_vehicle  stop events per vehicle (stop-and-go indicator)
-// amplification      geometric mean over equipped vehicles (role controlled/equipped) of the
-//                    ratio of their speed standard deviation to their predecessor's over the
-//                    common time after from_s; > 1: disturbances grow along the equipped vehicles
-// max_amplification  the largest of those link ratios
+// amplification      per-vehicle growth factor of a disturbance (options.amplification, above);
+//                    > 1: disturbances grow. NaN where there was no disturbance to measure.
+// max_amplification  kLinks: the largest link ratio; kPulseFollowers: the largest D_{k+1}/D_k;
+//                    kRingGrowth: the factor over the first half of the window (early growth)
 // collisions, min_ttc_s (capped), min_gap_m, fallbacks
+// safety_interventions  per 1000 vehicle-steps of the model's vehicles, steps where SUMO's safe speed
+//                    changed the model's command (--safety sumo; 0 with it off or without a model)
+// handover_share     fraction of those vehicle-steps SUMO's model drove (outside the envelope, or released)
+// own_command_share  fraction that were the model's own command (NaN without a model)
 std::vector<double> run_metrics(const StudyResult& result, const RunMetricsOptions& options);
 
 }  // namespace racer::sumo

@@ -33,6 +33,21 @@ double equilibrium_spacing(const CarFollowingModel& model, double v, const Strin
   return 0.5 * (lo + hi);
 }
 
+double equilibrium_speed(const CarFollowingModel& model, double s, double v_hi) {
+  double lo = 0.0, hi = v_hi;
+  const double a_lo = steady_acceleration(model, s, lo, lo), a_hi = steady_acceleration(model, s, hi, hi);
+  if (!std::isfinite(a_lo) || !std::isfinite(a_hi)) return kNaN;
+  if (a_lo <= 0.0) return 0.0;  // too close to move at all
+  if (a_hi > 0.0) return kNaN;  // still accelerating at v_hi: no equilibrium in range
+  for (int it = 0; it < 100 && hi - lo > 1e-9; ++it) {
+    const double mid = 0.5 * (lo + hi);
+    const double a = steady_acceleration(model, s, mid, mid);
+    if (!std::isfinite(a)) return kNaN;
+    (a > 0.0 ? lo : hi) = mid;
+  }
+  return 0.5 * (lo + hi);
+}
+
 StringStabilityPoint string_stability_at(const CarFollowingModel& model, double v, const StringStabilityOptions& o) {
   StringStabilityPoint p;
   p.v = v;

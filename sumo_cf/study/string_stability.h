@@ -32,6 +32,10 @@ double steady_acceleration(const CarFollowingModel& model, double s, double v, d
 // acceleration does not change sign there).
 double equilibrium_spacing(const CarFollowingModel& model, double v, const StringStabilityOptions& o = {});
 
+// Equilibrium speed at spacing s: bisection on a(s, v, v) = 0 over v in [0, v_hi] (NaN when the
+// acceleration does not change sign there; 0 when the model brakes even at standstill).
+double equilibrium_speed(const CarFollowingModel& model, double s, double v_hi = 45.0);
+
 StringStabilityPoint string_stability_at(const CarFollowingModel& model, double v, const StringStabilityOptions& o = {});
 std::vector<StringStabilityPoint> string_stability(const CarFollowingModel& model, const std::vector<double>& speeds,
                                                    const StringStabilityOptions& o = {});

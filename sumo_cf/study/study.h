@@ -10,9 +10,12 @@
 
 #include <nlohmann/json.hpp>
 
-#include "control/envelope.h"
+#include "control/controller.h"
+#include "control/safety.h"
+#include "eval/envelope.h"
 #include "models/car_following_model.h"
 #include "sim/scenario.h"
+#include "study/envelope_check.h"
 #include "sim/session.h"
 #include "study/leader_profile.h"
 #include "study/mixed.h"
@@ -25,6 +28,7 @@ struct StudyCommon {
   std::string netconvert = "netconvert";
   VehicleTypeSpec type;
   Envelope envelope;
+  SafetyOptions safety;                // the driver layer (control/safety.h); off by default
   std::filesystem::path work_dir;      // scenario files and SUMO's logs
   bool record = true;                  // keep per-vehicle traces (off for benchmarks)
   std::function<void(const std::string&)> warn;  // controller warnings (default: stderr)
@@ -33,6 +37,16 @@ struct StudyCommon {
   // Traces then carry the role "controlled" (model), "equipped" (SUMO's `type`) or "human".
   MixedTraffic mixed;
 };
+
+// The controller's options for a study: its step, the model's envelope, the warnings and the
+// driver layer; with the layer on, the guard vType is written into the work folder and added to
+// the session's additional files.
+ControllerOptions controller_options(const StudyCommon& common, SessionOptions& session);
+// Says plainly (common.warn, else stderr) where the scenario's equilibrium lies outside the
+// model's envelope; returns metrics.json's "envelope_check".
+nlohmann::json report_envelope_check(const EnvelopeCheck& check, const StudyCommon& common);
+// What a study without a model (SUMO drives everyone) reports in the controller's place.
+nlohmann::json no_controller_metrics();
 
 struct StudyResult {
   std::vector<VehicleTrace> traces;
@@ -73,6 +87,10 @@ struct BottleneckOptions {
   BottleneckSpec road;
   double controlled_share = 1.0;  // fraction of inserted vehicles the model drives (every k-th)
   double warmup_s = 60.0;         // the detector counts after this
+  // At perturb_at_s (< 0: at warmup_s) the vehicle nearest to the middle of the neck brakes at
+  // perturb_decel for perturb_s (scripted), the disturbance whose growth along its followers is the
+  // bottleneck's string-stability measure (study/run_metrics.h). perturb_decel 0: none.
+  double perturb_at_s = -1.0, perturb_s = 1.0, perturb_decel = 1.0;
 };
 StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptions& options);
 

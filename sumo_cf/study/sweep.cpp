@@ -18,6 +18,7 @@
 #include "common/error.h"
 #include "runtime/model_file.h"
 #include "study/run_metrics.h"
+#include "study/envelope_check.h"
 #include "study/string_stability.h"
 
 namespace racer::sumo {
@@ -96,15 +97,17 @@ const SweepModel* find_model(const SweepConfig& c, const std::string& name) {
 // What changes a run of `scenario` besides the model: the shared settings and that scenario's own.
 std::string run_parameters(const SweepConfig& c, const std::string& scenario) {
   std::ostringstream os;
-  os << "metrics-v2|" << c.human_model << "|" << exact(c.sigma) << "|" << c.backend << "|" << exact(c.step_length) << "|"
-     << scenario;
+  os << "metrics-v3|" << c.human_model << "|" << exact(c.sigma) << "|" << c.backend << "|" << exact(c.step_length) << "|"
+     << to_string(c.safety.mode) << " " << exact(c.safety.headway_s) << " " << exact(c.safety.decel) << " "
+     << exact(c.safety.accel) << " " << exact(c.safety.handover.take_back_margin_v) << " "
+     << exact(c.safety.handover.take_back_margin_s) << " " << c.safety.handover.hold_steps << "|" << scenario;
   if (scenario == "ring") {
     os << " " << c.ring_vehicles << " " << exact(c.ring_length_m) << " " << exact(c.ring_duration_s) << " "
        << exact(c.ring_perturb_at_s) << " " << exact(c.ring_perturb_decel) << " " << exact(c.ring_perturb_s);
   } else if (scenario == "bottleneck") {
     os << " " << exact(c.bottleneck_length_m) << " " << exact(c.bottleneck_neck_start_m) << " "
        << exact(c.bottleneck_neck_end_m) << " " << exact(c.bottleneck_demand) << " " << exact(c.bottleneck_duration_s) << " "
-       << exact(c.bottleneck_warmup_s);
+       << exact(c.bottleneck_warmup_s) << " " << exact(c.bottleneck_perturb_decel) << " " << exact(c.bottleneck_perturb_s);
   } else {
     os << " " << c.platoon_followers << " " << exact(c.platoon_duration_s);
   }
@@ -280,6 +283,7 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
   common.mixed.human_model = c.human_model;
   common.mixed.sigma = c.sigma;
   common.warn = [](const std::string& msg) { std::fprintf(stderr, "racer-sumo: warning: %s\n", msg.c_str()); };
+  common.safety = c.safety;
 
   StudyResult r;
   RunMetricsOptions mo;
@@ -296,7 +300,8 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
     mo.from_s = o.perturb_at_s;
     mo.loop_x_m = 1.0;  // the ring's induction loop: 1 m into q0, where positions start
     mo.ring_length_m = r.metrics.value("ring_length_m", c.ring_length_m);
-    mo.amplification_until_s = o.perturb_at_s + 40.0;  // about one pass of the wave down 22 vehicles
+    mo.amplification = RunMetricsOptions::Amplification::kRingGrowth;
+    mo.growth_from_s = o.perturb_at_s + o.perturb_s + 10.0;  // once the pulse has spread to its followers
   } else if (job.scenario == "bottleneck") {
     BottleneckOptions o;
     o.common = common;
@@ -306,10 +311,16 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
     o.road.vehicles_per_hour = c.bottleneck_demand;
     o.road.duration_s = c.bottleneck_duration_s;
     o.warmup_s = c.bottleneck_warmup_s;
+    o.perturb_decel = c.bottleneck_perturb_decel;
+    o.perturb_s = c.bottleneck_perturb_s;
     r = run_bottleneck(model.get(), o);
     mo.from_s = o.warmup_s;
     // Traces start at 0 with the front one vehicle length into the road ("base" departures).
     mo.loop_x_m = o.road.neck_end_m + o.road.detector_pos_m - common.type.length_m;
+    mo.amplification = RunMetricsOptions::Amplification::kPulseFollowers;
+    mo.pulsed_vehicle = r.metrics["perturbation"].value("vehicle", "");
+    mo.section_x0 = o.road.neck_start_m - common.type.length_m;
+    mo.section_x1 = o.road.neck_end_m - common.type.length_m;
   } else {
     PlatoonOptions o;
     o.common = common;
@@ -399,6 +410,125 @@ std::string aggregates_csv(const std::vector<Aggregate>& aggregates) {
   return out;
 }
 
+namespace {
+
+std::size_t metric_index(const std::string& name) {
+  const auto& names = run_metric_names();
+  return static_cast<std::size_t>(std::find(names.begin(), names.end(), name) - names.begin());
+}
+
+// The driver layer's numbers per run, and every run where it acted (or where a car collided).
+std::string driver_layer_section(const SweepConfig& c, const std::vector<ResultRow>& rows,
+                                 const std::vector<Aggregate>& aggs) {
+  const std::size_t ci = metric_index("collisions"), ii = metric_index("safety_interventions"),
+                    hi = metric_index("handover_share"), oi = metric_index("own_command_share");
+  std::ostringstream md;
+  md << "## Driver layer: collisions, interventions, hand-overs\n\n"
+     << "Safety layer `" << to_string(c.safety.mode) << "`"
+     << (c.safety.on() ? " (SUMO's safe speed bounds every model command; outside a model's training envelope SUMO's "
+                         "model of the vehicle type drives)."
+                       : " (the models' commands are applied exactly).")
+     << " Per model and penetration: collisions / interventions per 1000 model vehicle-steps / share of those "
+        "steps handed to SUMO / share that were the model's own command (means over seeds).\n\n";
+  for (const auto& sc : c.scenarios) {
+    md << "### " << sc << "\n\n| penetration |";
+    for (const auto& m : c.models) md << " " << m.name << " |";
+    md << "\n|---|";
+    for (std::size_t i = 0; i < c.models.size(); ++i) md << "---|";
+    md << "\n";
+    for (int p : c.penetrations) {
+      md << "| " << p << " % |";
+      for (const auto& m : c.models) {
+        const Aggregate* a = nullptr;
+        for (const auto& x : aggs) {
+          if (x.scenario == sc && x.model == m.name && x.penetration == p) a = &x;
+        }
+        if (!a || a->runs == 0) {
+          md << " — |";
+        } else if (p == 0 || m.path.empty()) {  // no model drove: only collisions mean something
+          md << " " << fixed(a->mean[ci], 1) << " / — / — / — |";
+        } else {
+          md << " " << fixed(a->mean[ci], 1) << " / " << fixed(a->mean[ii], 1) << " / " << fixed(100.0 * a->mean[hi], 1)
+             << " % / " << fixed(100.0 * a->mean[oi], 1) << " % |";
+        }
+      }
+      md << "\n";
+    }
+    md << "\n";
+  }
+  std::ostringstream flagged;
+  std::size_t with_interventions = 0, with_collisions = 0;
+  for (const auto& r : rows) {
+    const double interventions = r.values[ii], collisions = r.values[ci];
+    if (!(interventions > 0.0) && !(collisions > 0.0)) continue;
+    with_interventions += interventions > 0.0;
+    with_collisions += collisions > 0.0;
+    const bool bug = collisions > 0.0 && c.safety.on() && find_model(c, r.job.model) && !find_model(c, r.job.model)->path.empty();
+    flagged << "| " << r.job.scenario << " | " << r.job.model << " | " << r.job.penetration << " % | " << r.job.seed << " | "
+            << fixed(collisions, 0) << (bug ? " **(with the safety layer on: a bug, please report it)**" : "") << " | "
+            << fixed(interventions, 2) << " | " << fixed(100.0 * r.values[hi], 1) << " % |\n";
+  }
+  md << "**" << with_interventions << " of " << rows.size() << " runs had safety interventions, " << with_collisions
+     << " had collisions.**";
+  if (with_interventions + with_collisions > 0) {
+    md << " Their numbers describe the model together with the layer that kept it from crashing:\n\n"
+       << "| scenario | model | penetration | seed | collisions | interventions / 1000 | hand-over |\n"
+       << "|---|---|---|---|---|---|---|\n"
+       << flagged.str();
+  }
+  md << "\n\n";
+  return md.str();
+}
+
+// Where each scenario puts each model, against the states the model was trained on.
+std::string envelope_section(const SweepConfig& c) {
+  std::ostringstream md;
+  md << "## Scenarios against the models' training envelopes\n\n"
+     << "Each scenario's equilibrium states (ring: the uniform flow at its spacing; bottleneck: free flow at the "
+        "limit and the neck; platoon: the leader's slowest and fastest speed), at the model's own equilibrium, "
+        "against the speeds and spacings its training data covered. Outside, a model answers by extrapolation, "
+        "and with the safety layer on those vehicles are handed to SUMO's model (the hand-over share above).\n\n"
+     << "| model | trained v (m/s) | trained s (m) |";
+  for (const auto& sc : c.scenarios) md << " " << sc << " |";
+  md << "\n|---|---|---|";
+  for (std::size_t i = 0; i < c.scenarios.size(); ++i) md << "---|";
+  md << "\n";
+  const VehicleTypeSpec type;
+  const BottleneckSpec road;
+  for (const auto& m : c.models) {
+    if (m.path.empty()) continue;
+    const LoadedModel loaded = load_model(m.path);
+    const Envelope e = Envelope::from_meta(loaded.meta, m.path);
+    md << "| " << m.name << " | " << fixed(e.v_min, 1) << "–" << fixed(e.v_max, 1)
+       << (e.from_model ? "" : " (no envelope in the file)") << " | " << fixed(e.s_min, 1) << "–" << fixed(e.s_max, 1) << " |";
+    for (const auto& sc : c.scenarios) {
+      EnvelopeCheck check;
+      if (sc == "ring") {
+        check = check_ring(*loaded.model, e, c.ring_length_m, c.ring_vehicles, type.length_m);
+      } else if (sc == "bottleneck") {
+        check = check_bottleneck(*loaded.model, e, road.speed_limit, road.neck_speed_limit, c.bottleneck_demand, type.length_m);
+      } else {
+        const DisturbanceSpec d;
+        check = check_platoon(*loaded.model, e, d.base_speed - d.amplitude, d.base_speed);
+      }
+      std::string cell;
+      for (const auto& p : check.points) {
+        const std::string why = describe_exits(p.exits & EnvelopePolicy::kHandOverExits);
+        cell += (cell.empty() ? "" : "; ") + p.what + ": " +
+                (std::isfinite(p.v) && std::isfinite(p.s) ? fixed(p.v, 1) + " m/s at " + fixed(p.s, 1) + " m"
+                                                          : std::string("no equilibrium")) +
+                (p.inside() ? "" : " **outside**" + (why.empty() ? std::string() : " (" + why + ")"));
+      }
+      md << " " << cell << " |";
+    }
+    md << "\n";
+  }
+  md << "\n";
+  return md.str();
+}
+
+}  // namespace
+
 void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows) {
   const std::filesystem::path out(c.out_dir);
   const auto aggs = aggregate(c, rows);
@@ -449,8 +579,10 @@ void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows
      << "standard deviation over their predecessor's; > 1 means disturbances grow; on the ring over the first 40 s "
      << "after vehicle 0's braking, along the chain behind it), collisions, minimum "
      << "time-to-collision (capped at 60 s).\n\n";
+  md << driver_layer_section(c, rows, aggs) << envelope_section(c);
   const std::vector<std::string> shown{"throughput_veh_h", "mean_speed_mps", "speed_sd_mps", "stops_per_vehicle",
-                                       "amplification", "collisions", "min_ttc_s"};
+                                       "amplification", "collisions", "min_ttc_s", "safety_interventions",
+                                       "handover_share", "own_command_share"};
   for (const auto& sc : c.scenarios) {
     md << "## " << sc << "\n\n";
     for (const auto& metric : shown) {

@@ -32,15 +32,20 @@ struct SweepConfig {
   std::string backend = "libsumo";
   std::string netconvert = "netconvert";
   double step_length = 0.1;
+  // The driver layer behind the models (control/safety.h): on by default, so no study number
+  // comes from cars driving into each other; interventions and hand-overs are reported per run.
+  SafetyOptions safety = [] { SafetyOptions s; s.mode = SafetyMode::kSumo; return s; }();
   // Run lengths: short enough that the default sweep fits in 30 minutes on 2 cores.
   int ring_vehicles = 22;
-  double ring_length_m = 260.0, ring_duration_s = 300.0, ring_perturb_at_s = 20.0;
+  double ring_length_m = RingSpec{}.circumference_m, ring_duration_s = 300.0, ring_perturb_at_s = 20.0;
   // A small braking pulse (1 m/s below the initial speed): large enough to measure, small enough
   // to stay in the linear regime the analytic condition describes (a full stop saturates the
   // speed spreads at 0 and hides the growth).
   double ring_perturb_decel = 1.0, ring_perturb_s = 1.0;
   double bottleneck_length_m = 1500.0, bottleneck_neck_start_m = 700.0, bottleneck_neck_end_m = 1000.0;
   double bottleneck_demand = 1800.0, bottleneck_duration_s = 600.0, bottleneck_warmup_s = 120.0;
+  // The bottleneck's braking pulse at the end of the warm-up (study.h BottleneckOptions).
+  double bottleneck_perturb_decel = 1.0, bottleneck_perturb_s = 1.0;
   int platoon_followers = 10;
   double platoon_duration_s = 90.0;
   std::filesystem::path out_dir;

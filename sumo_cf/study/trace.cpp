@@ -17,7 +17,7 @@ void VehicleTrace::push(double ti, double xi, double vi, double dt, double si, d
 }
 
 std::string traces_csv(const std::vector<VehicleTrace>& traces) {
-  static const char* kModes[] = {"scripted", "controlled", "released", "sumo"};
+  static const char* kModes[] = {"scripted", "controlled", "released", "sumo", "handed_over"};
   std::string out = "time_s,vehicle,role,position_m,speed_mps,accel_mps2,gap_m,leader_speed_mps,mode\n";
   char buf[96];
   auto field = [&](double x) {
@@ -39,7 +39,7 @@ std::string traces_csv(const std::vector<VehicleTrace>& traces) {
       field(tr.s[k]);
       field(tr.vl[k]);
       out += ",";
-      out += kModes[tr.mode[k] < 0 || tr.mode[k] > 3 ? 3 : tr.mode[k]];
+      out += kModes[tr.mode[k] < 0 || tr.mode[k] > 4 ? 3 : tr.mode[k]];
       out += "\n";
     }
   }

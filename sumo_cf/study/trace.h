@@ -15,7 +15,8 @@ struct VehicleTrace {
   std::vector<double> a;     // m/s^2, (v[k] - v[k-1]) / dt; NaN at the first row
   std::vector<double> s;     // m, bumper-to-bumper gap to the leader; NaN with no leader in sight
   std::vector<double> vl;    // m/s, the leader's speed; NaN with none
-  std::vector<int> mode;     // 0 scripted, 1 controlled, 2 released to SUMO, 3 SUMO's own vehicle
+  std::vector<int> mode;     // 0 scripted, 1 controlled, 2 released to SUMO, 3 SUMO's own vehicle,
+                             // 4 handed over to SUMO outside the model's envelope (--safety sumo)
   void push(double ti, double xi, double vi, double dt, double si, double vli, int m);
 };
 

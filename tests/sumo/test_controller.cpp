@@ -7,10 +7,13 @@
 
 #include "common/error.h"
 #include "control/controller.h"
-#include "control/envelope.h"
+#include "eval/envelope.h"
 #include "control/vehicle_state.h"
 #include "eval/integrator.h"
+#include "models/net_monotone.h"
 #include "models/ovrv.h"
+#include "runtime/net_model.h"
+#include "runtime/net_test_util.h"
 
 namespace racer::sumo {
 namespace {
@@ -36,19 +39,93 @@ TEST(HistoryBuffer, PadsWithOldestThenSlides) {
   EXPECT_EQ(h.latest().s, 14);
 }
 
-TEST(Envelope, ClampsSpacingSpeedAndRelativeSpeed) {
+TEST(Envelope, FeedClampsSpacingSpeedAndRelativeSpeed) {
   Envelope e;
   e.s_max = 100;
   e.v_max = 30;
   e.r_min = -5;
   e.r_max = 5;
-  const CfState c = e.clamp({400.0, 35.0, 10.0});
+  const EnvelopePolicy p(e);
+  const CfState c = p.feed({400.0, 35.0, 10.0});
   EXPECT_DOUBLE_EQ(c.s, 100.0);
   EXPECT_DOUBLE_EQ(c.v, 30.0);
   EXPECT_DOUBLE_EQ(c.r(), -5.0);
-  const CfState inside = e.clamp({20.0, 10.0, 12.0});
+  const CfState inside = p.feed({20.0, 10.0, 12.0});
   EXPECT_DOUBLE_EQ(inside.s, 20.0);
   EXPECT_DOUBLE_EQ(inside.vl, 12.0);
+}
+
+// The clamp defect of the controller before the policy (it clamped vl and v separately): below
+// v_min the fed r = clamp(vl) - v_min grew with v at fixed r, so even racer-m commanded more
+// acceleration the faster it drove, and a closing leader (v = 2, vl = 1, v_min = 4.7) was fed r = 0.
+// Under the policy a racer-m (random weights on its sign pattern) keeps every RDC sign at low
+// speeds, short and long gaps, inside and beyond the spacing bounds.
+TEST(EnvelopePolicy, RacerMKeepsTheRdcSignsOutsideTheEnvelope) {
+  NetSpec spec = test::small_spec(1, 8, 5, 8, 8, false);
+  spec.monotone = true;
+  NetWeights w = test::random_weights(spec, 7);
+  sign_initial_weights(w);
+  const NetModel m("racer-m", spec, w);
+  Envelope e;
+  e.s_min = 5;
+  e.s_max = 90;
+  e.v_min = 4.7;
+  e.v_max = 32;
+  e.r_min = -6;
+  e.r_max = 6;
+  const EnvelopePolicy p(e);
+  // The commanded acceleration with a fixed history and the current state (s, v, r).
+  auto a = [&](double s, double v, double r) {
+    std::vector<CfState> win(static_cast<std::size_t>(m.history_length()), CfState{20.0, 8.0, 8.0});
+    win.back() = {s, v, v + r};
+    p.feed(win);
+    return m.acceleration(win);
+  };
+  const double h = 1e-3;
+  int checked = 0, moved = 0;
+  for (double v : {0.5, 1.5, 2.5, 3.5, 10.0})
+    for (double s : {3.0, 8.0, 60.0, 120.0})
+      for (double r : {-8.0, -2.0, -0.5, 0.0, 1.0, 3.0}) {
+        const double a0 = a(s, v, r);
+        EXPECT_LE(a(s, v + h, r) - a0, 1e-12) << "da/dv > 0 at s=" << s << " v=" << v << " r=" << r;
+        EXPECT_GE(a(s + h, v, r) - a0, -1e-12) << "da/ds < 0 at s=" << s << " v=" << v << " r=" << r;
+        EXPECT_GE(a(s, v, r + h) - a0, -1e-12) << "da/dr < 0 at s=" << s << " v=" << v << " r=" << r;
+        moved += a(s, v, r + h) != a0;
+        checked += 3;
+      }
+  EXPECT_EQ(checked, 5 * 4 * 6 * 3);
+  EXPECT_GT(moved, 20);  // r inside its range does move the command: the signs are not vacuous
+  const CfState fed = p.feed({20.0, 2.0, 1.0});
+  EXPECT_DOUBLE_EQ(fed.v, 4.7);
+  EXPECT_DOUBLE_EQ(fed.r(), -1.0) << "a closing leader is fed as closing";
+}
+
+TEST(EnvelopePolicy, HandsOverOutsideAndTakesBackWithHysteresis) {
+  Envelope e;
+  e.s_min = 5;
+  e.s_max = 90;
+  e.v_min = 4.0;
+  e.v_max = 30;
+  const EnvelopePolicy p(e, {0.5, 1.0, 10});
+  EXPECT_FALSE(p.hands_over({20.0, 10.0, 10.0}));
+  EXPECT_TRUE(p.hands_over({20.0, 3.9, 4.0}));
+  EXPECT_TRUE(p.hands_over({4.9, 10.0, 10.0}));
+  EXPECT_TRUE(p.hands_over({20.0, 30.5, 30.0}));
+  EXPECT_FALSE(p.hands_over({200.0, 10.0, 10.0}));   // far: fed s_max
+  EXPECT_FALSE(p.hands_over({20.0, 10.0, 40.0}));    // r beyond its range: clamped
+  EXPECT_EQ(describe_exits(envelope_exits(e, {4.0, 3.0, 3.0})), "s < s_min, v < v_min");
+  EXPECT_EQ(p.hold_steps(25), 25);  // at least the model's history
+  HandoverLatch latch;
+  EXPECT_TRUE(latch.update(p, {20.0, 10.0, 10.0}, 10));
+  EXPECT_FALSE(latch.update(p, {20.0, 3.9, 4.0}, 10));
+  // Back inside but within the margin: still handed over, however long.
+  for (int k = 0; k < 30; ++k) EXPECT_FALSE(latch.update(p, {20.0, 4.3, 4.3}, 10));
+  // Inside the margin for 9 steps, one dip, then 10 steps: taken back at the 10th.
+  for (int k = 0; k < 9; ++k) EXPECT_FALSE(latch.update(p, {20.0, 5.0, 5.0}, 10));
+  EXPECT_FALSE(latch.update(p, {20.0, 4.2, 5.0}, 10));
+  for (int k = 0; k < 9; ++k) EXPECT_FALSE(latch.update(p, {20.0, 5.0, 5.0}, 10));
+  EXPECT_TRUE(latch.update(p, {20.0, 5.0, 5.0}, 10));
+  EXPECT_FALSE(latch.handed_over());
 }
 
 TEST(Envelope, ReadsModelMetaAndRejectsBadRanges) {
@@ -58,6 +135,8 @@ TEST(Envelope, ReadsModelMetaAndRejectsBadRanges) {
   EXPECT_EQ(e.s_max, 80);
   EXPECT_EQ(e.v_max, 33);
   EXPECT_EQ(e.r_max, Envelope{}.r_max);  // absent range keeps the default
+  EXPECT_TRUE(e.from_model);
+  EXPECT_FALSE(Envelope::from_meta(nlohmann::json::object(), "m.json").from_model);
   const auto bad = nlohmann::json::parse(R"({"training": {"envelope": {"s": [80, 2]}}})");
   try {
     Envelope::from_meta(bad, "m.json");

@@ -1,7 +1,9 @@
 // Parity: the offline closed-loop evaluator in its SUMO-integrator mode and SUMO itself, driving one
 // follower with the same model behind the same lead speeds, agree to 1e-6 m at every step. Both use
-// racer::integrate_step(kSumoEuler), and SUMO applies setSpeed in the next step, so the only
-// differences left are floating-point rounding.
+// racer::integrate_step(kSumoEuler), SUMO applies setSpeed in the next step, and both feed the model
+// through the same envelope policy (eval/envelope.h), so the only differences left are
+// floating-point rounding. Covered: OVRV, and learned window models (RACER, racer-m) under an
+// envelope the run leaves, behind a synthetic and a real lead.
 #include <cmath>
 #include <filesystem>
 #include <limits>
@@ -9,6 +11,11 @@
 #include <gtest/gtest.h>
 
 #include "eval/closed_loop.h"
+#include "eval/envelope.h"
+#include "models/net_monotone.h"
+#include "runtime/model_file.h"
+#include "runtime/net_model.h"
+#include "runtime/net_test_util.h"
 #include "study/study.h"
 #include "sumo_test_util.h"
 
@@ -20,9 +27,10 @@ using test::ScratchDir;
 // Runs the lead profile through SUMO and through closed_loop; returns the worst spacing and speed
 // differences over the simulated rows.
 std::pair<double, double> parity(const LeaderProfile& profile, const CarFollowingModel& model, const std::filesystem::path& dir,
-                                 int warmup_rows) {
+                                 int warmup_rows, const Envelope& envelope = {}) {
   PlatoonOptions o;
   o.common = test::common_options(dir);
+  o.common.envelope = envelope;
   o.followers = 1;
   o.profile = profile;
   o.warmup_s = warmup_rows * 0.1;
@@ -45,6 +53,7 @@ std::pair<double, double> parity(const LeaderProfile& profile, const CarFollowin
   co.integrator = Integrator::kSumoEuler;
   co.min_warmup = warmup_rows;
   co.keep_trace = true;
+  co.envelope = EnvelopePolicy(envelope);
   const std::vector<double> a_target(d.size(), std::numeric_limits<double>::quiet_NaN());
   const ClosedLoopResult off = closed_loop(model, d, a_target, 0, d.size(), co);
   EXPECT_EQ(off.nonfinite_accel, 0u);
@@ -54,8 +63,85 @@ std::pair<double, double> parity(const LeaderProfile& profile, const CarFollowin
     ds = std::max(ds, std::abs(off.trace[k].s - f.s[k]));
     dv = std::max(dv, std::abs(off.trace[k].v - f.v[k]));
   }
+  // The offline loop saw the same states outside the envelope as SUMO's controller clamped.
+  // (SUMO's controller also reads the last row, whose command acts after the run: one call more.)
+  if (envelope.from_model) {
+    const auto sumo_clamped = r.metrics["envelope_clamped"]["any"].get<std::size_t>();
+    EXPECT_GT(off.envelope_clamped, 20u);
+    EXPECT_GE(sumo_clamped, off.envelope_clamped);
+    EXPECT_LE(sumo_clamped, off.envelope_clamped + 1);
+  }
   return {ds, dv};
 }
+
+// A learned window model of `kind` (racer: LSTM over the window incl. the current state; racer-m:
+// past-only, sign-constrained), random weights on racer-m's sign pattern with the output bias set
+// so that a = 0 at (s 20 m, v 9 m/s, r 0): a following law with an equilibrium, whatever the
+// seed. Saved with `envelope` in its meta and loaded back, as racer-sumo loads it.
+LoadedModel window_model(const std::string& kind, const std::filesystem::path& dir, const Envelope& envelope) {
+  NetSpec spec = racer::test::small_spec(1, 16, 10, 16, 16, kind == "racer");
+  spec.monotone = kind == "racer-m";
+  NetWeights w = racer::test::random_weights(spec, 11);
+  sign_initial_weights(w);
+  const NetModel raw(kind, spec, w);
+  const std::vector<CfState> nominal(static_cast<std::size_t>(raw.history_length()), CfState{20.0, 9.0, 9.0});
+  w.out_b(0) -= raw.acceleration(nominal);
+  const auto file = dir / (kind + ".json");
+  nlohmann::json env = envelope.to_json();
+  env.erase("from_model");
+  save_model(file, NetModel(kind, spec, w), {{"envelope", env}}, Overwrite::kYes);
+  return load_model(file);
+}
+
+// Tight enough that the follower leaves it (and the policy clamps) during the runs.
+Envelope parity_envelope() {
+  Envelope e;
+  e.s_min = 8.0;
+  e.s_max = 40.0;
+  e.v_min = 6.0;
+  e.v_max = 12.0;
+  e.r_min = -1.5;
+  e.r_max = 1.5;
+  e.from_model = true;
+  return e;
+}
+
+LeaderProfile synthetic_lead() {
+  DisturbanceSpec d;
+  d.kind = Disturbance::kSinusoid;
+  d.base_speed = 9.0;
+  d.amplitude = 4.0;
+  d.period_s = 20.0;
+  d.start_s = 3.0;
+  d.duration_s = 90.0;
+  return builtin_profile(d, 0.1);
+}
+
+class LearnedParity : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(LearnedParity, SyntheticLeadAgreesToMicrometresUnderTheEnvelopePolicy) {
+  ScratchDir dir;
+  const LoadedModel m = window_model(GetParam(), dir.path(), parity_envelope());
+  const Envelope e = Envelope::from_meta(m.meta, "model");
+  const auto [ds, dv] = parity(synthetic_lead(), *m.model, dir.path(), 12, e);
+  EXPECT_LT(ds, 1e-6);
+  EXPECT_LT(dv, 1e-9);
+}
+
+TEST_P(LearnedParity, RealLeadAgreesToMicrometresUnderTheEnvelopePolicy) {
+  const std::filesystem::path file =
+      std::filesystem::path(RACER_SHARED_DATA) / "openacc_zalazone" / "dyn_p01_S_pos2_BMW_I3.csv";
+  if (!std::filesystem::exists(file)) GTEST_SKIP() << "real data not found at " << file;
+  ScratchDir dir;
+  const LoadedModel m = window_model(GetParam(), dir.path(), parity_envelope());
+  const Envelope e = Envelope::from_meta(m.meta, "model");
+  const auto [ds, dv] = parity(profile_from_file(file, 0.1), *m.model, dir.path(), 12, e);
+  EXPECT_LT(ds, 1e-6);
+  EXPECT_LT(dv, 1e-9);
+}
+
+INSTANTIATE_TEST_SUITE_P(Models, LearnedParity, ::testing::Values("racer", "racer-m"),
+                         [](const auto& p) { return p.param == "racer" ? std::string("racer") : std::string("racer_m"); });
 
 TEST(SumoParity, SyntheticLeadAgreesToMicrometres) {
   ScratchDir dir;

@@ -85,8 +85,12 @@ TEST(SumoPlatoon, NanOutputFallsBackToSumoAndRunContinues) {
   const StudyResult r = run_platoon(&model, o);
   EXPECT_EQ(r.steps, 600u);  // ran to the end
   EXPECT_EQ(r.metrics["fallbacks"], 4);
-  ASSERT_EQ(warnings.size(), 4u);
-  EXPECT_NE(warnings[0].find("non-finite"), std::string::npos);
+  // One warning per released vehicle (besides the envelope check's: the model has no equilibrium
+  // below 18 m/s, where the dip goes).
+  const auto nonfinite = std::count_if(warnings.begin(), warnings.end(),
+                                       [](const std::string& w) { return w.find("non-finite") != std::string::npos; });
+  EXPECT_EQ(nonfinite, 4);
+  EXPECT_EQ(warnings.size(), 5u);
   EXPECT_EQ(r.metrics["collisions"], 0);
   for (std::size_t i = 1; i < r.traces.size(); ++i) {
     const auto& tr = r.traces[i];
@@ -126,11 +130,11 @@ TEST(SumoRing, TwentyTwoOvrvVehiclesNoCollision) {
   o.perturb_at_s = 10.0;
   const StudyResult r = run_ring(model.get(), o);
   const auto& m = r.metrics;
-  EXPECT_NEAR(m["ring_length_m"].get<double>(), 260.0, 1.0);
+  EXPECT_NEAR(m["ring_length_m"].get<double>(), 400.0, 1.0);
   EXPECT_EQ(m["collisions"], 0);
   EXPECT_EQ(m["fallbacks"], 0);
   ASSERT_EQ(r.traces.size(), 22u);
-  // Every vehicle sees its leader, also across the ends of the four edges: 260/22 - 5 m at t = 0.
+  // Every vehicle sees its leader, also across the ends of the four edges: 400/22 - 5 m at t = 0.
   const double expected_gap = m["ring_length_m"].get<double>() / 22.0 - 5.0;
   for (const auto& tr : r.traces) {
     ASSERT_TRUE(std::isfinite(tr.s[0])) << tr.id;

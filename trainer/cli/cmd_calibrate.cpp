@@ -139,6 +139,8 @@ int run_calibrate(const CalibrateOptions& o) {
             {"rmse", f.calibration.rmse},
             {"iterations", f.calibration.iterations},
             {"seconds", f.calibration.seconds}}},
+          // The states the fit saw: racer-sumo feeds the law through them and hands over beyond.
+          {"envelope", training_envelope(d, split.train_end)},
           {"metrics", metrics}};
       save_model(f.model_file, *f.calibration.model, meta, o.out.overwrite());
       std::printf("saved %s\n", f.model_file.c_str());

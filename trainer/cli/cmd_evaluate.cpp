@@ -1,5 +1,6 @@
 // racer-train evaluate: run a saved model as the follower's controller (closed loop, paper §6.1)
 // on the test split of a trajectory, with the PyTorch reference's protocol, and report how it did.
+#include <algorithm>
 #include <cstdio>
 #include <memory>
 #include <string>
@@ -10,6 +11,7 @@
 #include "data/dataset.h"
 #include "data/readers.h"
 #include "eval/closed_loop.h"
+#include "eval/envelope.h"
 #include "runtime/model_file.h"
 
 namespace racer::cli {
@@ -20,6 +22,7 @@ struct EvaluateOptions {
   OutputOptions out;
   std::string model_path;
   std::string integrator = "paper";
+  std::string envelope = "off";
   std::string trace_path;
 };
 
@@ -31,6 +34,7 @@ int run_evaluate(const EvaluateOptions& o) {
   eopt.keep_trace = !o.trace_path.empty();
 
   const LoadedModel loaded = load_model(o.model_path);
+  if (o.envelope == "model") eopt.envelope = EnvelopePolicy(Envelope::from_meta(loaded.meta, o.model_path));
   const Trajectory d = load_trajectory(o.data);
   const int k = target_steps(d, o.data.accel_interval_s);
   const std::vector<double> a = target_acceleration(d, k);
@@ -53,6 +57,14 @@ int run_evaluate(const EvaluateOptions& o) {
     std::printf("  crash                    no\n");
   }
   std::printf("  steps                    %zu\n", cl.steps);
+  if (cl.envelope_policy) {
+    const double calls = static_cast<double>(std::max<std::size_t>(cl.steps, 1));
+    std::printf("  envelope policy          %s; current state clamped in %.1f %% of steps, outside the\n"
+                "                           hand-over bounds (SUMO's driver layer would take over) in %.1f %%\n",
+                cl.envelope.from_model ? "the model file's training envelope" : "no envelope in the model file (wide defaults)",
+                100.0 * static_cast<double>(cl.envelope_clamped) / calls,
+                100.0 * static_cast<double>(cl.envelope_handover) / calls);
+  }
   if (cl.nonfinite_accel > 0) {
     std::printf("  WARNING: %zu steps had a non-finite acceleration, applied as 0\n", cl.nonfinite_accel);
   }
@@ -82,6 +94,11 @@ const Subcommand kEvaluate{
                      "Closed-loop step: paper (explicit Euler, spacing moves with the old speeds; the\n"
                      "default, as the paper and the reference) or sumo (SUMO's default update)")
           ->check(CLI::IsMember({"paper", "sumo"}));
+      app.add_option("--envelope", o->envelope,
+                     "off (the paper's protocol, default) or model: feed the model through its file's\n"
+                     "training envelope with racer-sumo's policy (s, v, r each clamped, vl = v + r), as in\n"
+                     "SUMO, and count the steps where SUMO's driver layer would hand the car over")
+          ->check(CLI::IsMember({"off", "model"}));
       app.add_option("--trace", o->trace_path,
                      "Write the per-step trace (simulated and true spacing, speed, acceleration, leader\n"
                      "speed) as CSV, for plots");

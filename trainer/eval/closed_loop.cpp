@@ -50,10 +50,23 @@ ClosedLoopResult closed_loop(const CarFollowingModel& model, const Trajectory& d
   ClosedLoopResult out;
   out.warmup = span.warmup;
   out.integrator = to_string(options.integrator);
-  std::vector<CfState> states;
+  std::vector<CfState> states, fed;
+  const EnvelopePolicy* policy = options.envelope ? &*options.envelope : nullptr;
+  if (policy) {
+    out.envelope_policy = true;
+    out.envelope = policy->envelope();
+  }
+  auto accel = [&](std::span<const CfState> window) {
+    if (!policy) return model.acceleration(window);
+    fed.assign(window.begin(), window.end());
+    policy->feed(fed);
+    const CfState& now = window.back();
+    if (fed.back().s != now.s || fed.back().v != now.v || fed.back().r() != now.r()) ++out.envelope_clamped;
+    if (policy->hands_over(now)) ++out.envelope_handover;
+    return model.acceleration(fed);
+  };
   rollout<double>(
-      d, span, options.integrator, options.clamp_v, states,
-      [&model](std::span<const CfState> window) { return model.acceleration(window); },
+      d, span, options.integrator, options.clamp_v, states, accel,
       [&](std::size_t j, double a, bool finite, const std::vector<CfState>& st) {
         a_sim[j] = a;
         if (!finite) ++out.nonfinite_accel;
@@ -120,7 +133,7 @@ SplitMetrics evaluate_split(const CarFollowingModel& model, const Trajectory& d,
 }
 
 nlohmann::json to_json(const ClosedLoopResult& r) {
-  return {{"cl_accel_rmse", number_or_null(r.accel_rmse)},
+  nlohmann::json j{{"cl_accel_rmse", number_or_null(r.accel_rmse)},
           {"cl_speed_rmse", number_or_null(r.speed_rmse)},
           {"cl_spacing_rmse", number_or_null(r.spacing_rmse)},
           {"crash", r.crash},
@@ -130,6 +143,12 @@ nlohmann::json to_json(const ClosedLoopResult& r) {
           {"nonfinite_accel_steps", r.nonfinite_accel},
           {"warmup_rows", r.warmup},
           {"integrator", r.integrator}};
+  if (r.envelope_policy) {
+    j["envelope"] = r.envelope.to_json();
+    j["envelope_clamped_steps"] = r.envelope_clamped;
+    j["envelope_handover_steps"] = r.envelope_handover;
+  }
+  return j;
 }
 
 nlohmann::json to_json(const SplitMetrics& m) {

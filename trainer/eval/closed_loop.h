@@ -4,6 +4,7 @@
 // (../shared/reference/README.md), so numbers compare one to one with it.
 #include <cstddef>
 #include <limits>
+#include <optional>
 #include <span>
 #include <string>
 #include <vector>
@@ -11,6 +12,7 @@
 #include <nlohmann/json.hpp>
 
 #include "data/trajectory.h"
+#include "eval/envelope.h"
 #include "eval/integrator.h"
 #include "models/car_following_model.h"
 
@@ -21,6 +23,10 @@ struct ClosedLoopOptions {
   int min_warmup = 10;    // true history rows; the warm-up is max(min_warmup, history_length())
   bool clamp_v = true;    // v >= 0, as the reference does
   bool keep_trace = false;
+  // The SUMO controller's envelope policy (eval/envelope.h): the model reads its window fed
+  // through it. Off by default (the paper's protocol). Offline nothing can take over, so the
+  // steps where SUMO's driver layer would hand the vehicle over are counted, not acted on.
+  std::optional<EnvelopePolicy> envelope;
 };
 
 // One row of the per-step trace, for plots. Simulated a is NaN where nothing was simulated (the
@@ -40,6 +46,10 @@ struct ClosedLoopResult {
   std::size_t nonfinite_accel = 0;  // steps where the model returned NaN/inf (applied as 0)
   int warmup = 0;
   std::string integrator;
+  bool envelope_policy = false;       // options.envelope was set; then:
+  std::size_t envelope_clamped = 0;   // model calls whose current state the policy moved
+  std::size_t envelope_handover = 0;  // model calls whose current state asks for a hand-over
+  Envelope envelope;
   std::vector<TraceRow> trace;  // filled when keep_trace
 };
 

@@ -136,23 +136,6 @@ nlohmann::json spec_to_json(const NetSpec& s) {
   return j;
 }
 
-nlohmann::json training_envelope(const Trajectory& tr, std::size_t train_end) {
-  double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
-  for (std::size_t i = 0; i < train_end; ++i) {
-    const double x[3] = {tr.s[i], tr.v[i], tr.r(i)};
-    for (int k = 0; k < 3; ++k) {
-      lo[k] = std::min(lo[k], x[k]);
-      hi[k] = std::max(hi[k], x[k]);
-    }
-  }
-  for (int k = 0; k < 3; ++k)
-    if (!(lo[k] < hi[k])) {  // a constant column: a range of zero width is not a valid envelope
-      lo[k] -= 0.5;
-      hi[k] += 0.5;
-    }
-  return {{"s", {lo[0], hi[0]}}, {"v", {lo[1], hi[1]}}, {"r", {lo[2], hi[2]}}, {"rows", "train"}};
-}
-
 nlohmann::json to_json(const RolloutConfig& r) {
   if (!r.enabled()) return {{"steps", 0}};
   return {{"steps", r.steps},           {"steps_start", r.steps_start}, {"grow_every", r.grow_every},
@@ -363,6 +346,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
                  {"data", {{"source", tr.source},
                            {"fingerprint", fingerprint(tr)},
                            {"rows", tr.size()},
+                           {"dt", tr.dt},
                            {"accel_interval", o.accel_interval_s}}},
                  {"training", training},
                  {"envelope", training_envelope(tr, rows.train_end)},

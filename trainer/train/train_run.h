@@ -77,9 +77,6 @@ nlohmann::json run_identity(const Trajectory& trajectory, const TrainRunOptions&
 
 nlohmann::json to_json(const LossConfig& loss);
 nlohmann::json to_json(const RolloutConfig& rollout);  // {"steps": 0} when off
-// The ranges of s, v and r over rows [0, train_end): meta["envelope"], which the SUMO controller
-// clamps its inputs into (sumo_cf/control/envelope.h).
-nlohmann::json training_envelope(const Trajectory& trajectory, std::size_t train_end);
 nlohmann::json spec_to_json(const NetSpec& spec);  // sizes and the normalisation
 
 }  // namespace racer

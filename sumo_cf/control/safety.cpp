@@ -1,0 +1,52 @@
+#include "control/safety.h"
+
+#include <sstream>
+
+#include <pugixml.hpp>
+
+#include "common/atomic_file.h"
+#include "common/error.h"
+
+namespace racer::sumo {
+
+SafetyMode parse_safety(const std::string& name) {
+  if (name == "off") return SafetyMode::kOff;
+  if (name == "sumo") return SafetyMode::kSumo;
+  throw InputError("unknown safety layer '" + name + "' (use off or sumo)");
+}
+
+std::string to_string(SafetyMode mode) { return mode == SafetyMode::kOff ? "off" : "sumo"; }
+
+std::string guard_type_id(const VehicleTypeSpec& base) { return base.id + "_guard"; }
+
+std::filesystem::path write_guard_vtype(const std::filesystem::path& dir, const VehicleTypeSpec& base,
+                                        const SafetyOptions& safety, double step_s) {
+  if (!(safety.headway_s >= step_s - 1e-9)) {
+    throw InputError("the safety headway (" + std::to_string(safety.headway_s) +
+                     " s) must be at least the simulation step (" + std::to_string(step_s) +
+                     " s): SUMO's safe speed is collision-free only then");
+  }
+  if (!(safety.decel > 0.0) || !(safety.accel > 0.0)) throw InputError("the safety layer's decel and accel must be > 0");
+  pugi::xml_document doc;
+  auto type = doc.append_child("additional").append_child("vType");
+  type.append_attribute("id") = guard_type_id(base).c_str();
+  type.append_attribute("length") = base.length_m;
+  type.append_attribute("minGap") = base.min_gap_m;  // the same: getLeader's gap must not change with the type
+  type.append_attribute("maxSpeed") = base.max_speed;
+  type.append_attribute("speedFactor") = 1.0;
+  type.append_attribute("speedDev") = 0.0;  // a type change must not draw a new speed factor
+  type.append_attribute("carFollowModel") = "Krauss";
+  type.append_attribute("sigma") = 0.0;
+  type.append_attribute("tau") = safety.headway_s;
+  type.append_attribute("accel") = safety.accel;
+  type.append_attribute("decel") = safety.decel;
+  type.append_attribute("emergencyDecel") = safety.decel;
+  std::ostringstream os;
+  doc.save(os, "  ");
+  const auto path = dir / "guard_vtype.add.xml";
+  std::filesystem::create_directories(dir);
+  write_file_atomically(path, os.str(), Overwrite::kYes);
+  return path;
+}
+
+}  // namespace racer::sumo

@@ -1,0 +1,53 @@
+#pragma once
+// The driver / emergency-braking layer behind racer's controller (--safety). Real ACC cars have a
+// driver and AEB behind the controller; a penetration study whose model cars crash into each other
+// measures the crashes, not the traffic. With --safety sumo:
+//   * Bound: a controlled car drives as the "guard" vType (guard_type_id: the scenario's vType with
+//     SUMO's Krauss safe speed, tau = headway_s, decel = emergencyDecel = decel, sigma 0) under
+//     speed mode kGuardSpeedMode. SUMO then caps every racer command at its safe speed (the
+//     fastest speed from which the car can still stop behind its leader, braking at `decel` after
+//     headway_s, even if the leader brakes as hard) and keeps its deceleration within `decel`, so a
+//     controlled car cannot collide (SUMO's collision-freedom of its safe speed). Every step where
+//     SUMO applied another speed than racer commanded counts as an intervention.
+//     (Why not the scenario's own vType: SUMO's safe speed is its car-following model's followSpeed,
+//     and for the ACC model that is the ACC law itself; bounding by it would replace the model by
+//     SUMO's ACC whenever that is slower.)
+//   * Hand-over: where the current state leaves the model's training envelope (eval/envelope.h:
+//     below its slowest or above its fastest trained speed, or closer than its shortest trained
+//     gap), the car is handed to SUMO's model of its own vType (setType back, setSpeed -1, speed
+//     mode 31) and taken back by the policy's hysteresis (HandoverLatch); counted per step.
+// With --safety off (model evaluation: platoon replays, parity) racer's command is applied exactly
+// (speed mode 0) and the model is always fed the policy's clamped state.
+#include <filesystem>
+#include <string>
+
+#include "eval/envelope.h"
+#include "sim/scenario.h"
+
+namespace racer::sumo {
+
+enum class SafetyMode { kOff, kSumo };
+SafetyMode parse_safety(const std::string& name);  // "off" | "sumo"; InputError otherwise
+std::string to_string(SafetyMode mode);
+
+struct SafetyOptions {
+  SafetyMode mode = SafetyMode::kOff;
+  double headway_s = 0.3;  // the guard's reaction time in SUMO's safe speed (>= the step)
+  double decel = 9.0;      // the braking it assumes available, and the hardest braking a command may ask
+  double accel = 10.0;     // the guard's accel: far above any ACC command, so it bounds nothing
+  EnvelopePolicyOptions handover;  // take-back margins and hold (eval/envelope.h)
+  bool on() const { return mode != SafetyMode::kOff; }
+};
+
+// SUMO speed modes: bit 0 safe speed, 1 max accel, 2 max decel, 3 junction priority, 4 red light.
+inline constexpr int kSpeedModeExact = 0;     // racer's command exactly (no checks)
+inline constexpr int kSpeedModeSumo = 31;     // SUMO's default: all checks (SUMO drives, or bounds)
+inline constexpr int kGuardSpeedMode = 1 | 4 | 8 | 16;  // all but max accel: the guard bounds, never slows acceleration
+
+std::string guard_type_id(const VehicleTypeSpec& base);  // base.id + "_guard"
+// Writes the guard vType as a SUMO additional file into dir (for SessionOptions::additional_files)
+// and returns its path. Throws InputError for headway_s < step_s or decel <= 0.
+std::filesystem::path write_guard_vtype(const std::filesystem::path& dir, const VehicleTypeSpec& base,
+                                        const SafetyOptions& safety, double step_s);
+
+}  // namespace racer::sumo

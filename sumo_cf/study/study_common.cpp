@@ -1,0 +1,36 @@
+#include "study/study.h"
+
+#include <iostream>
+
+namespace racer::sumo {
+
+ControllerOptions controller_options(const StudyCommon& common, SessionOptions& session) {
+  ControllerOptions co;
+  co.dt = session.step_length_s;
+  co.envelope = common.envelope;
+  co.warn = common.warn;
+  co.safety = common.safety;
+  if (common.safety.on()) {
+    session.additional_files.push_back(
+        write_guard_vtype(common.work_dir / "scenario", common.type, common.safety, session.step_length_s));
+    co.guard_type = guard_type_id(common.type);
+  }
+  return co;
+}
+
+nlohmann::json report_envelope_check(const EnvelopeCheck& check, const StudyCommon& common) {
+  for (const auto& msg : check.problems(common.safety.on())) {
+    if (common.warn) common.warn(msg);
+    else std::cerr << "racer-sumo: warning: " << msg << "\n";
+  }
+  return check.to_json();
+}
+
+nlohmann::json no_controller_metrics() {
+  // SUMO drives everything: nothing was asked of a model, nothing was handed over.
+  return {{"fallbacks", 0},          {"inference_calls", 0},  {"model_calls", 0},          {"safety", "n/a"},
+          {"responsible_vehicle_steps", 0}, {"interventions", 0}, {"safety_interventions", 0.0},
+          {"handovers", 0},          {"handover_share", 0.0}, {"own_command_share", nullptr}};
+}
+
+}  // namespace racer::sumo
