@@ -22,7 +22,7 @@ add_library(racer_sumo STATIC
   sim/xml.cpp
   sim/scenario.cpp
   sim/user_scenario.cpp
-  control/envelope.cpp
+  control/safety.cpp
   control/controller.cpp
   study/leader_profile.cpp
   study/trace.cpp
@@ -31,6 +31,8 @@ add_library(racer_sumo STATIC
   study/mixed.cpp
   study/run_metrics.cpp
   study/string_stability.cpp
+  study/envelope_check.cpp
+  study/study_common.cpp
   study/sweep.cpp
   study/platoon.cpp
   study/ring.cpp

@@ -26,6 +26,8 @@ struct RunCliOptions {
   std::string out_dir;
   bool force = false;
   bool trajectory = false;
+  std::string safety = "sumo";
+  SafetyOptions safety_options;
 };
 
 int run_cmd(const RunCliOptions& o) {
@@ -52,6 +54,8 @@ int run_cmd(const RunCliOptions& o) {
   ro.session.seed = static_cast<int>(o.seed >= 0 ? o.seed % 2147483647 : 0);
   ro.session.backend = parse_backend(o.backend);
   ro.session.sumo_binary = o.sumo_binary;
+  ro.safety = o.safety_options;
+  ro.safety.mode = parse_safety(o.safety);
   ro.step_length_s = o.step_length;
   ro.end_s = o.end;
   ro.warmup_s = o.warmup;
@@ -87,6 +91,11 @@ int run_cmd(const RunCliOptions& o) {
             << " driven by racer; collisions " << m["collisions"].get<std::size_t>() << " (" << m["collisions_involving_controlled"].get<std::size_t>()
             << " involving them), min gap " << num(m["min_gap_m"], 2) << " m, min TTC " << num(m["min_ttc_s"], 2) << " s, hard brakes "
             << m["hard_brakes"].get<std::size_t>() << "\n";
+  if (m["safety"] == "sumo") {
+    std::cout << "  driver layer (--safety sumo): " << num(m["safety_interventions"], 2) << " interventions per 1000 vehicle-steps, "
+              << m["handovers"].get<std::size_t>() << " hand-overs, " << num(nlohmann::json(100.0 * m["handover_share"].get<double>()), 1)
+              << " % of the steps driven by SUMO's model\n";
+  }
   if (m["envelope_clamped_fraction"].get<double>() > 0) {
     std::cout << "  current state outside the training envelope (clamped) in " << num(nlohmann::json(100.0 * m["envelope_clamped_fraction"].get<double>()), 2)
               << " % of model calls\n";
@@ -123,6 +132,7 @@ const Subcommand kRun{"run", "Drive the ACC cars of any SUMO scenario (.sumocfg)
   app.add_option("--out", o->out_dir, "Output folder: metrics.json, vehicles.csv, sumo/ (derived scenario, SUMO's outputs, logs)")
       ->required();
   app.add_flag("--force", o->force, "Replace outputs that already exist in --out");
+  add_safety_options(app, o->safety, o->safety_options);
   app.add_flag("--trajectory", o->trajectory, "Also write trajectory.csv of the vehicles racer drives (large for big scenarios)");
   return std::function<int()>([o] { return run_cmd(*o); });
 }, 25};

@@ -60,9 +60,10 @@ class SumoBackend {
   virtual void set_speed_mode(const std::string& id, int mode) = 0;
 
   // vTypes: the vehicle's type (the drawn member when its type came from a vTypeDistribution),
-  // switching it, and copying a type under a new id (penetration without editing the scenario).
+  // switching it (the safety guard's; a penetration study's copy), and copying a type under a new
+  // id (penetration without editing the scenario).
   virtual std::string type_id(const std::string& id) = 0;
-  virtual void set_type(const std::string& id, const std::string& type) = 0;
+  virtual void set_type(const std::string& id, const std::string& type_id) = 0;
   virtual void copy_type(const std::string& from, const std::string& to) = 0;
   virtual std::vector<std::string> type_ids() = 0;
   virtual double accel(const std::string& id) = 0;  // the vType's maximum acceleration, m/s^2

@@ -141,6 +141,7 @@ void append_vtype(pugi::xml_node parent, const VehicleTypeSpec& t) {
   set_attr(v, "maxSpeed", t.max_speed);
   set_attr(v, "sigma", t.sigma);
   set_attr(v, "speedFactor", "1");
+  if (t.speed_dev >= 0.0) set_attr(v, "speedDev", t.speed_dev);
   set_attr(v, "carFollowModel", t.car_follow_model);
   set_attr(v, "emissionClass", t.emission_class);
 }

@@ -24,6 +24,9 @@ struct VehicleTypeSpec {
   double max_speed = 50.0;
   std::string car_follow_model = "ACC";  // SUMO's built-in ACC; "Krauss", "IDM", ...
   double sigma = 0.0;  // driver imperfection; 0: no random dawdling, so SUMO-driven runs are deterministic
+  // The spread of the speedFactor SUMO draws per vehicle. 0: none, so every equipped car's set speed
+  // is the lane's limit; < 0: SUMO's default (0.1; the human drivers of a mixed study).
+  double speed_dev = 0.0;
   // SUMO's default for passenger cars, written out so fuel and CO2 never depend on a SUMO default
   // changing: a Euro 4 gasoline car of the HBEFA 3.1 model.
   std::string emission_class = "HBEFA3/PC_G_EU4";
@@ -55,7 +58,11 @@ struct StraightSpec {
 };
 
 struct RingSpec {
-  double circumference_m = 260.0;  // Sugiyama et al. 2008 used 230 m with 22 cars
+  // Sugiyama et al. 2008 drove 22 cars on 230 m (human drivers at ~0.7 s time gaps, 8 m/s). ACC
+  // followers keep longer gaps: on 400 m the uniform flow of models trained on the built-in data
+  // (about 1.2 s) runs at 9-10 m/s, inside their training envelope (4.7-32 m/s), where on 260 m it
+  // would be 3.4 m/s, below it (and SUMO's own ACC stands still there, docs/results.md).
+  double circumference_m = 400.0;
   double speed_limit = 30.0;
   int arc_points = 12;  // shape points per quarter circle
   // Laps in the route (its repeat count). SUMO builds the repeated route edge by edge when it loads

@@ -216,16 +216,7 @@ class Preparer {
     if (sc_.net_file.empty()) throw InputError(sc_.config.string(), 0, "net-file", "the configuration names no network");
     std::vector<std::string> additional;
     for (std::size_t i = 0; i < sc_.additional_files.size(); ++i) additional.push_back(prepare_additional(sc_.additional_files[i], i).string());
-    for (const auto& f : options_.extra_additional_files) additional.push_back(fs::absolute(f).string());
-    if (!additional.empty()) {
-      if (!additional_option) {
-        pugi::xml_node input = root.child("input");
-        if (!input) input = root.prepend_child("input");
-        additional_option = input.append_child("additional-files");
-        additional_option.append_attribute("value");
-      }
-      additional_option.attribute("value").set_value(join_list(additional).c_str());
-    }
+    if (additional_option) additional_option.attribute("value").set_value(join_list(additional).c_str());
     for (const auto& f : sc_.route_files) read_types(f, "a route file of the configuration");
     for (const auto& f : sc_.additional_files) read_types(f, "an additional file of the configuration");
     read_speed_limits();
@@ -416,6 +407,26 @@ std::string UserScenario::defined_types_text() const {
     out += (out.empty() ? "" : ", ") + std::string("DEFAULT_VEHTYPE (SUMO's default)");
   }
   return out;
+}
+
+void add_additional_file(const UserScenario& sc, const std::filesystem::path& file) {
+  pugi::xml_document doc;
+  load_xml(doc, sc.derived, "racer's derived configuration");
+  pugi::xml_node root = doc.document_element(), option;
+  for (pugi::xml_node o : option_nodes(root)) {
+    const std::string name = o.name();
+    if (name == "additional-files" || name == "additional" || name == "a") option = o;
+  }
+  if (!option) {
+    pugi::xml_node input = root.child("input");
+    if (!input) input = root.prepend_child("input");
+    option = input.append_child("additional-files");
+    option.append_attribute("value");
+  }
+  std::vector<std::string> parts = split_list(option.attribute("value").as_string());
+  parts.push_back(fs::absolute(file).string());
+  option.attribute("value").set_value(join_list(parts).c_str());
+  save_xml(doc, sc.derived);
 }
 
 UserScenario read_user_scenario(const std::filesystem::path& sumocfg, const UserScenarioOptions& options) {

@@ -87,13 +87,14 @@ struct UserScenario {
 struct UserScenarioOptions {
   std::string sumo_binary = "sumo";
   std::filesystem::path work_dir;  // derived files in work_dir/scenario, outputs in work_dir/outputs
-  // racer's own additional files (e.g. the vType SUMO's ACC drives in a penetration sweep), loaded
-  // after the user's.
-  std::vector<std::filesystem::path> extra_additional_files;
 };
 
 // Reads `sumocfg` and everything it names (InputError naming the file and line for a missing or
 // broken file) and writes the derived configuration. Never writes outside work_dir.
 UserScenario read_user_scenario(const std::filesystem::path& sumocfg, const UserScenarioOptions& options);
+
+// Adds racer's own additional file (the vTypes it defines: safety guards, SUMO's ACC of a sweep) to
+// the derived configuration, after the user's, so the user's vTypes exist when it is read.
+void add_additional_file(const UserScenario& scenario, const std::filesystem::path& file);
 
 }  // namespace racer::sumo

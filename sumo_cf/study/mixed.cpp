@@ -53,6 +53,7 @@ VehicleTypeSpec human_vtype(const VehicleTypeSpec& base, const MixedTraffic& mix
   h.id = "human";
   h.car_follow_model = mix.human_model;
   h.sigma = mix.sigma;
+  h.speed_dev = -1.0;  // humans keep SUMO's speed spread
   return h;
 }
 

@@ -18,6 +18,7 @@ StudyResult run_onramp(const CarFollowingModel* model, const OnRampOptions& o) {
   ScenarioRunOptions ro;
   ro.sumocfg = sc.config_file;
   ro.session = o.common.session;
+  ro.safety = o.common.safety;
   ro.sumo_seed_set = true;
   ro.seed = mix.enabled ? mix.seed : 0;
   ro.step_length_s = o.common.session.step_length_s;

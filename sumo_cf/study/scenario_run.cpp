@@ -14,6 +14,7 @@
 
 #include "common/error.h"
 #include "control/controller.h"
+#include "control/safety.h"
 #include "runtime/model_file.h"
 #include "sim/user_scenario.h"
 #include "sim/xml.h"
@@ -34,19 +35,21 @@ std::string fmt(double x, int digits = 1) {
 
 double finite_or_nan(double x) { return std::isfinite(x) ? x : kNaN; }
 
-// The vType SUMO's ACC drives in a penetration study: the source type's own XML element (or SUMO's
-// defaults for a type the scenario does not write out) with another id and carFollowModel="ACC".
-std::filesystem::path write_sumo_acc_type(const UserScenario& sc, const std::string& from_type, const std::string& id,
-                                          const std::filesystem::path& dir) {
-  pugi::xml_document doc;
-  auto add = doc.append_child("additional");
-  pugi::xml_node t;
-  const auto it = sc.vtypes.find(from_type);
-  if (it != sc.vtypes.end() && !it->second.element_xml.empty()) {
-    pugi::xml_document src;
-    if (src.load_string(it->second.element_xml.c_str())) t = add.append_copy(src.document_element());
+// A user's <vType> element as racer read it (empty for SUMO's default types, which no file writes).
+pugi::xml_node user_vtype(const UserScenario& sc, const std::string& type, pugi::xml_document& holder) {
+  const auto it = sc.vtypes.find(type);
+  if (it == sc.vtypes.end() || it->second.element_xml.empty() || !holder.load_string(it->second.element_xml.c_str())) {
+    return pugi::xml_node();
   }
-  if (!t) t = add.append_child("vType");
+  return holder.document_element();
+}
+
+// The vType SUMO's ACC drives in a penetration sweep: the source type's own element (or SUMO's
+// defaults for a type the scenario does not write out) with another id and carFollowModel="ACC".
+void append_sumo_acc_type(pugi::xml_node parent, const UserScenario& sc, const std::string& from_type, const std::string& id) {
+  pugi::xml_document holder;
+  const pugi::xml_node src = user_vtype(sc, from_type, holder);
+  pugi::xml_node t = src ? parent.append_copy(src) : parent.append_child("vType");
   set_attr(t, "id", id);
   set_attr(t, "carFollowModel", "ACC");
   // Nested car-following definitions (the old <carFollowing-Krauss .../> form) belong to the source model.
@@ -56,9 +59,6 @@ std::filesystem::path write_sumo_acc_type(const UserScenario& sc, const std::str
     c = next;
   }
   t.remove_attribute("probability");
-  const auto file = dir / "racer_sumo_acc.add.xml";
-  save_xml(doc, file);
-  return file;
 }
 
 struct FleetRuntime {
@@ -102,7 +102,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   UserScenarioOptions uo;
   uo.sumo_binary = o.session.sumo_binary;
   uo.work_dir = o.work_dir;
-  UserScenario sc = read_user_scenario(o.sumocfg, uo);
+  const UserScenario sc = read_user_scenario(o.sumocfg, uo);
   const bool penetration = o.share >= 0.0;
   std::string target;  // the penetration target's type id
   std::map<std::string, std::size_t> fleet_of_type;  // vType -> fleet index (direct mappings, members resolved)
@@ -201,17 +201,34 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
     }
   }
 
-  // --- Start SUMO -----------------------------------------------------------------------------
+  // --- racer's own vTypes: SUMO's ACC of a sweep, and with the safety layer each driven type's guard ---
   std::vector<FleetRuntime> fleet(o.fleet.size());
-  std::filesystem::path acc_file;
+  pugi::xml_document racer_types;
+  auto racer_root = racer_types.append_child("additional");
+  std::vector<std::map<std::string, std::string>> guards(o.fleet.size());  // per entry: own vType -> guard
   for (std::size_t i = 0; i < o.fleet.size(); ++i) {
     fleet[i].entry = o.fleet[i];
-    if (!o.fleet[i].model) acc_file = write_sumo_acc_type(sc, o.from_type, o.fleet[i].type, std::filesystem::absolute(o.work_dir) / "scenario");
+    const FleetEntry& f = o.fleet[i];
+    if (!f.model) {
+      append_sumo_acc_type(racer_root, sc, o.from_type, f.type);
+      continue;
+    }
+    if (!o.safety.on()) continue;
+    for (const auto& t : f.type == target ? std::vector<std::string>{target} : sc.member_types(f.type)) {
+      std::string guard = t + "_guard";
+      while (sc.defines(guard)) guard += "_racer";
+      pugi::xml_document holder;
+      append_guard_vtype(racer_root, guard, user_vtype(sc, t == target ? o.from_type : t, holder), o.safety, dt);
+      guards[i][t] = guard;
+    }
   }
-  if (!acc_file.empty()) {
-    uo.extra_additional_files = {acc_file};
-    sc = read_user_scenario(o.sumocfg, uo);  // the derived configuration then loads it too
+  if (racer_root.first_child()) {
+    const auto file = std::filesystem::absolute(o.work_dir) / "scenario" / "racer_vtypes.add.xml";
+    save_xml(racer_types, file);
+    add_additional_file(sc, file);
   }
+
+  // --- Start SUMO -----------------------------------------------------------------------------
   SessionOptions so = o.session;
   so.config_file = sc.derived;
   so.net_file.clear();
@@ -228,13 +245,16 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   Session session(so);
   SumoBackend& api = session.api();
   api.set_subscriptions(o.subscriptions);
-  for (auto& f : fleet) {
+  for (std::size_t i = 0; i < fleet.size(); ++i) {
+    FleetRuntime& f = fleet[i];
     if (f.entry.type == target && f.entry.model) api.copy_type(o.from_type, target);
     if (!f.entry.model) continue;
     ControllerOptions co;
     co.dt = dt;
     co.envelope = f.entry.envelope;
     co.warn = warn;
+    co.safety = o.safety;
+    co.guard_types = guards[i];
     f.controller = std::make_unique<Controller>(*f.entry.model, co);
   }
   std::size_t target_index = fleet.size();
@@ -422,6 +442,27 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   m["fleet"] = fleet_json;
   m["model_calls"] = model_calls;
   m["fallbacks"] = fallbacks;
+  // The driver layer over every controlled vehicle-step (control/safety.h; as Controller::metrics_json).
+  Controller::DriverCounts d;
+  for (const auto& f : fleet) {
+    if (!f.controller) continue;
+    const auto& c = f.controller->driver();
+    d.vehicle_steps += c.vehicle_steps;
+    d.model_steps += c.model_steps;
+    d.interventions += c.interventions;
+    d.handover_steps += c.handover_steps;
+    d.handovers += c.handovers;
+  }
+  const auto per = [&](std::size_t n, double scale) {
+    return d.vehicle_steps ? scale * static_cast<double>(n) / static_cast<double>(d.vehicle_steps) : 0.0;
+  };
+  m["safety"] = to_string(o.safety.mode);
+  m["responsible_vehicle_steps"] = d.vehicle_steps;
+  m["interventions"] = d.interventions;
+  m["safety_interventions"] = per(d.interventions, 1000.0);
+  m["handovers"] = d.handovers;
+  m["handover_share"] = per(d.handover_steps, 1.0);
+  m["own_command_share"] = d.vehicle_steps ? nlohmann::json(per(d.model_steps - d.interventions, 1.0)) : nlohmann::json(nullptr);
   m["envelope_clamped_fraction"] = model_calls ? static_cast<double>(clamped) / static_cast<double>(model_calls) : 0.0;
   const auto role_of = [&](const std::string& id) {
     const auto it = vehicles.find(id);
@@ -482,9 +523,10 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
       << ",departed_type,model,control_from_s,control_to_s,controlled_steps,free_road_steps,leader_changes,hard_brakes,min_gap_m,"
          "min_ttc_s,min_accel_mps2\n";
   auto num = [](double x, int digits) { return std::isfinite(x) ? fmt(x, digits) : std::string(); };
-  for (const auto& fv : fuel) {
+  for (VehicleFuel fv : fuel) {
     const auto it = vehicles.find(fv.id);
     const RunVehicle* v = it == vehicles.end() ? nullptr : &it->second;
+    if (v) fv.vtype = v->vtype;  // its own type, not the safety guard it may have arrived as
     csv << fuel_csv_fields(fv) << "," << (v ? v->departed_type : "") << "," << (v ? v->model : "");
     if (v && v->controlled) {
       csv << "," << num(v->stats.first_time_s, 2) << "," << num(v->stats.last_time_s, 2) << "," << v->stats.steps << ","

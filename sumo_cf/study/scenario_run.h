@@ -38,7 +38,8 @@
 
 #include <nlohmann/json.hpp>
 
-#include "control/envelope.h"
+#include "eval/envelope.h"
+#include "control/safety.h"
 #include "control/vehicle_state.h"
 #include "models/car_following_model.h"
 #include "sim/session.h"
@@ -68,6 +69,10 @@ struct ScenarioRunOptions {
   std::uint64_t seed = 0;     // the penetration draw
   bool sumo_seed_set = false; // true: SUMO's seed is session.seed; false: the configuration's
   SessionOptions session;     // backend, sumo binary (configuration, step, seed filled in here)
+  // The driver layer (control/safety.h): with sumo, every driven vType gets its guard (derived from
+  // its own element: append_guard_vtype), SUMO's safe speed bounds every command and a car outside
+  // its model's envelope is handed to SUMO's model of its own type.
+  SafetyOptions safety;
   double step_length_s = 0.0; // > 0: forced; 0: the models' data step (the scenario's without models)
   double end_s = -1.0;        // > 0: stop there instead of the configuration's end
   double warmup_s = 0.0;      // metrics["traffic"] counts trips departing / arriving after this

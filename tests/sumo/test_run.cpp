@@ -14,6 +14,7 @@
 #include <sstream>
 
 #include <gtest/gtest.h>
+#include <pugixml.hpp>
 
 #include "common/atomic_file.h"
 #include "common/error.h"
@@ -83,13 +84,14 @@ ScenarioRunOptions run_options(const fs::path& dir, const fs::path& sumocfg, dou
 }
 
 // Checks the run's core promise against SUMO's own tripinfo: the vehicles racer drove are exactly
-// those that departed with `type`, each from the step it departed to the step before it arrived.
+// those that departed with `type`, each from its first move to its arrival. (With the safety layer
+// a car racer drives carries its type's guard, TYPE_guard, which SUMO's tripinfo then names.)
 void expect_driven_from_departure_to_arrival(const ScenarioRunResult& r, const fs::path& tripinfo, const std::string& type,
                                              double dt) {
   const auto trips = read_tripinfo(tripinfo);
   std::size_t of_type = 0, arrived_of_type = 0;
   for (const auto& t : trips) {
-    if (t.vtype != type) continue;
+    if (t.vtype != type && t.vtype != type + "_guard") continue;
     ++of_type;
     arrived_of_type += t.arrived;
   }
@@ -140,6 +142,7 @@ TEST(Run, HighwayEveryPassengerCarIsDrivenFromDepartureToArrival) {
   ScratchDir dir;
   ScenarioRunOptions o = run_options(dir.path(), game("highway.sumocfg"), 150.0);
   o.fleet.push_back(load_fleet_entry("passenger", ovrv_file(dir.path())));
+  o.safety.mode = SafetyMode::kSumo;
   std::vector<std::string> notes;
   o.note = [&](const std::string& n) { notes.push_back(n); };
   const ScenarioRunResult r = run_scenario(o);
@@ -159,6 +162,10 @@ TEST(Run, HighwayEveryPassengerCarIsDrivenFromDepartureToArrival) {
   EXPECT_TRUE(fs::exists(dir.path() / "sumo" / "outputs" / "tlsstate.xml"));
   EXPECT_EQ(m["outputs"].size(), 2u);
   EXPECT_GT(m["leader_changes"].get<int>(), 0);  // two merging flows: cut-ins and lane changes happen
+  // The safety layer on: no collision, and its counts are reported.
+  EXPECT_EQ(m["collisions"], 0);
+  EXPECT_EQ(m["safety"], "sumo");
+  for (const char* k : {"safety_interventions", "handover_share", "own_command_share"}) EXPECT_TRUE(m[k].is_number()) << k;
 }
 
 TEST(Run, RampPassengersAreDrivenTrucksStaySumosAndAFleetDrivesBoth) {
@@ -166,17 +173,30 @@ TEST(Run, RampPassengersAreDrivenTrucksStaySumosAndAFleetDrivesBoth) {
   {
     ScenarioRunOptions o = run_options(dir.path() / "one", game("ramp.sumocfg"), 150.0);
     o.fleet.push_back(load_fleet_entry("passenger", ovrv_file(dir.path())));
+    o.safety.mode = SafetyMode::kSumo;
     const ScenarioRunResult r = run_scenario(o);
+    EXPECT_EQ(r.metrics["collisions"], 0);
     expect_driven_from_departure_to_arrival(r, dir.path() / "one" / "sumo" / "tripinfo.xml", "passenger", 0.1);
     expect_finite_metrics(r.metrics);
     EXPECT_GT(r.metrics["departed_by_type"]["truck"].get<int>(), 0);
     EXPECT_GT(r.metrics["fuel"]["by_role"]["human"]["vehicles"].get<int>(), 0);  // the trucks
   }
-  // A fleet: one model per vType, each its own controller.
+  // A fleet: one model per vType, each its own controller; each type guarded as itself.
   ScenarioRunOptions o = run_options(dir.path() / "fleet", game("ramp.sumocfg"), 150.0);
   o.fleet.push_back(load_fleet_entry("passenger", ovrv_file(dir.path())));
   o.fleet.push_back(load_fleet_entry("truck", ovrv_file(dir.path(), nlohmann::json::object(), "truck.json")));
+  o.safety.mode = SafetyMode::kSumo;
   const ScenarioRunResult r = run_scenario(o);
+  EXPECT_EQ(r.metrics["collisions"], 0);
+  pugi::xml_document guards;
+  ASSERT_TRUE(guards.load_file((dir.path() / "fleet" / "sumo" / "scenario" / "racer_vtypes.add.xml").c_str()));
+  const auto truck = guards.child("additional").find_child_by_attribute("vType", "id", "truck_guard");
+  ASSERT_TRUE(truck);
+  EXPECT_STREQ(truck.attribute("length").as_string(), "12.0");  // the truck's own, as in ramp.rou.xml
+  EXPECT_STREQ(truck.attribute("maxSpeed").as_string(), "27.78");
+  EXPECT_STREQ(truck.attribute("carFollowModel").as_string(), "Krauss");
+  EXPECT_FALSE(truck.attribute("probability"));
+  EXPECT_TRUE(guards.child("additional").find_child_by_attribute("vType", "id", "passenger_guard"));
   const auto& fleet = r.metrics["fleet"];
   ASSERT_EQ(fleet.size(), 2u);
   EXPECT_EQ(fleet[0]["departed"], r.metrics["departed_by_type"]["passenger"]);
@@ -236,6 +256,7 @@ TEST(Run, OnRampRoadMergesAndEveryCarIsDriven) {
   auto model = test::ovrv_through_file(dir.path());
   OnRampOptions o;
   o.common = test::common_options(dir.path());
+  o.common.safety.mode = SafetyMode::kSumo;
   o.road.duration_s = 200.0;
   o.warmup_s = 60.0;
   const StudyResult r = run_onramp(model.get(), o);
@@ -244,6 +265,7 @@ TEST(Run, OnRampRoadMergesAndEveryCarIsDriven) {
   EXPECT_EQ(m["controlled_vehicles"], m["departed"]);
   EXPECT_GT(m["departed"].get<int>(), 100);
   EXPECT_GT(m["leader_changes"].get<int>(), 0);
+  EXPECT_EQ(m["collisions"], 0);
   expect_finite_metrics(m);
   // Ramp vehicles do merge: some of them reach the end of the motorway.
   std::size_t ramp_arrived = 0;
