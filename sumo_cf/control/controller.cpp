@@ -213,7 +213,7 @@ void Controller::step(SumoBackend& api) {
     }
     CfState x;
     x.v = veh.state.v;
-    const LeaderReading lead = api.leader(veh.id, options_.lookahead_m);
+    LeaderReading lead = api.leader(veh.id, options_.lookahead_m);
     veh.has_leader = !lead.id.empty();
     if (veh.has_leader) {
       x.s = lead.gap_minus_min_gap + veh.min_gap;
@@ -259,7 +259,7 @@ void Controller::step(SumoBackend& api) {
     // virtual one of the free road, which a zone's window also starts from).
     const bool model_reads = veh.has_leader || veh.in_zone;
     veh.leader_changed = model_reads && veh.history.size() > 0 && lead.id != veh.leader;
-    veh.leader = lead.id;
+    if (lead.id != veh.leader) veh.leader = std::move(lead.id);  // (no copy while the leader stays)
     veh.state = x;
     veh.last_speed = x.v;
     veh.history.push(x);

@@ -147,17 +147,17 @@ class Backend final : public SumoBackend {
   }
   LeaderReading leader(const std::string& id, double lookahead_m) override {
     if (Values* c = cached(id); c && c->has(kLeader) && c->lookahead == lookahead_m) return c->leader;
-    const auto r = api::Vehicle::getLeader(id, lookahead_m);
+    auto r = api::Vehicle::getLeader(id, lookahead_m);
     want(id, kLeader, lookahead_m);
-    return {r.first, r.second};
+    return {std::move(r.first), r.second};
   }
 #else
   void set_subscriptions(bool) override {}
   double speed(const std::string& id) override { return api::Vehicle::getSpeed(id); }
   double allowed_speed(const std::string& id) override { return api::Vehicle::getAllowedSpeed(id); }
   LeaderReading leader(const std::string& id, double lookahead_m) override {
-    const auto r = api::Vehicle::getLeader(id, lookahead_m);
-    return {r.first, r.second};
+    auto r = api::Vehicle::getLeader(id, lookahead_m);
+    return {std::move(r.first), r.second};
   }
 #endif
   double odometer(const std::string& id) override { return api::Vehicle::getDistance(id); }

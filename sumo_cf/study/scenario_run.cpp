@@ -1,5 +1,7 @@
 #include "study/scenario_run.h"
 
+#include <time.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -34,6 +36,12 @@ std::string fmt(double x, int digits = 1) {
 }
 
 double finite_or_nan(double x) { return std::isfinite(x) ? x : kNaN; }
+
+double process_cpu_s() {
+  timespec ts{};
+  ::clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
 
 // A user's <vType> element as racer read it (empty for SUMO's default types, which no file writes).
 pugi::xml_node user_vtype(const UserScenario& sc, const std::string& type, pugi::xml_document& holder) {
@@ -270,6 +278,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   std::size_t candidates = 0, switched = 0, departed = 0, arrived = 0;
   ScenarioRunResult res;
   const auto start = std::chrono::steady_clock::now();
+  const double cpu_start = process_cpu_s();
   auto finish_controlled = [&](const std::string& id) {
     const auto it = fleet_of.find(id);
     if (it == fleet_of.end()) return;
@@ -360,6 +369,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
     if (end >= 0.0 ? t >= end - 1e-9 : api.min_expected_vehicles() == 0) break;
   }
   res.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  res.cpu_s = process_cpu_s() - cpu_start;
   for (auto& f : fleet) {
     if (!f.controller) continue;
     for (const auto& cv : f.controller->vehicles()) vehicles[cv.id].stats = cv.stats;
@@ -383,6 +393,9 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   m["duration_s"] = dt * static_cast<double>(res.steps);
   m["wall_time_s"] = res.wall_s;
   m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
+  // CPU time of this process over the loop (libsumo runs in it): on a shared machine a steadier
+  // measure of the cost than the wall clock.
+  m["cpu_time_s"] = res.cpu_s;
   m["sumo_seed"] = o.sumo_seed_set ? nlohmann::json(o.session.seed) : nlohmann::json("the configuration's");
   m["departed"] = departed;
   m["arrived"] = arrived;

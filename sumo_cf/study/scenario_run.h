@@ -97,7 +97,8 @@ struct ScenarioRunResult {
   std::string vehicles_csv;            // one row per vehicle (see run_vehicles_csv)
   std::vector<VehicleTrace> traces;    // controlled vehicles, when recorded
   std::size_t steps = 0;
-  double wall_s = 0.0;
+  double wall_s = 0.0;  // the loop only (reading the scenario and starting SUMO excluded)
+  double cpu_s = 0.0;   // this process's CPU time over the loop
 };
 
 ScenarioRunResult run_scenario(const ScenarioRunOptions& options);
