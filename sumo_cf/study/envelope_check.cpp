@@ -74,6 +74,13 @@ EnvelopeCheck check_bottleneck(const CarFollowingModel& model, const Envelope& e
            point(e, "bottleneck neck", neck_speed_limit, s_neck)}};
 }
 
+EnvelopeCheck check_speeds(const CarFollowingModel& model, const Envelope& e,
+                           const std::vector<std::pair<std::string, double>>& speeds) {
+  EnvelopeCheck check{e, {}};
+  for (const auto& [what, v] : speeds) check.points.push_back(point(e, what, v, equilibrium_spacing(model, v)));
+  return check;
+}
+
 EnvelopeCheck check_platoon(const CarFollowingModel& model, const Envelope& e, double leader_v_min, double leader_v_max) {
   return {e,
           {point(e, "platoon at the leader's slowest speed", leader_v_min, equilibrium_spacing(model, leader_v_min)),

@@ -6,6 +6,7 @@
 // study outside it says so plainly (a warning, and metrics.json "envelope_check"), and with
 // --safety sumo those vehicles are handed to SUMO's model instead.
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -42,6 +43,10 @@ EnvelopeCheck check_ring(const CarFollowingModel& model, const Envelope& e, doub
 // that cannot carry the demand queues at that state).
 EnvelopeCheck check_bottleneck(const CarFollowingModel& model, const Envelope& e, double speed_limit,
                                double neck_speed_limit, double demand_veh_h, double vehicle_length);
+// Roads driven at given speeds (the on-ramp motorway and its ramp at their limits; a user's
+// scenario at its fastest lane's desired speed): the model's equilibrium spacing at each.
+EnvelopeCheck check_speeds(const CarFollowingModel& model, const Envelope& e,
+                           const std::vector<std::pair<std::string, double>>& speeds);
 // The platoon: the model's equilibrium spacing at the leader's slowest and fastest speed.
 EnvelopeCheck check_platoon(const CarFollowingModel& model, const Envelope& e, double leader_v_min, double leader_v_max);
 

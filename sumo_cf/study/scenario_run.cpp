@@ -21,6 +21,7 @@
 #include "sim/user_scenario.h"
 #include "sim/xml.h"
 #include "study/emissions.h"
+#include "study/envelope_check.h"
 #include "study/metrics.h"
 #include "study/mixed.h"
 
@@ -188,8 +189,11 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   }
   note(step_note);
 
-  // --- Envelope check: the fastest lane against each model's training speeds ----------------------
-  for (const auto& f : o.fleet) {
+  // --- Envelope check: the fastest lane, at the driven type's desired speed, against each model's
+  // training envelope (study/envelope_check.h, as every study checks its equilibria) -------------
+  std::vector<nlohmann::json> envelope_checks(o.fleet.size());
+  for (std::size_t i = 0; i < o.fleet.size(); ++i) {
+    const FleetEntry& f = o.fleet[i];
     if (!f.model) continue;
     const std::vector<std::string> types = f.type == target ? std::vector<std::string>{o.from_type} : sc.member_types(f.type);
     double factor = 0.0;
@@ -197,13 +201,12 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
       const auto it = sc.vtypes.find(t);
       factor = std::max(factor, it == sc.vtypes.end() ? 1.0 : it->second.speed_factor);
     }
-    const double desired = sc.max_speed_limit_mps * factor;
-    if (desired > f.envelope.v_max + 0.5) {
-      std::string m = "model " + f.source + " was trained on speeds " + fmt(f.envelope.v_min) + "-" + fmt(f.envelope.v_max) +
-                      " m/s (its envelope), but this scenario's roads allow " + fmt(sc.max_speed_limit_mps) + " m/s (edge '" +
-                      sc.fastest_edge + "'), " + fmt(desired) + " m/s with the speedFactor " + fmt(factor, 2) + " of '" + f.type +
-                      "': above " + fmt(f.envelope.v_max) + " m/s the model answers for states it never saw (see "
-                      "envelope_clamped_fraction in metrics.json)";
+    const std::string where = "this scenario's fastest lane (edge '" + sc.fastest_edge + "', " + fmt(sc.max_speed_limit_mps) +
+                              " m/s) at the desired speed of '" + f.type + "' (speedFactor " + fmt(factor, 2) + ")";
+    const EnvelopeCheck check = check_speeds(*f.model, f.envelope, {{where, sc.max_speed_limit_mps * factor}});
+    envelope_checks[i] = check.to_json();
+    for (const auto& problem : check.problems(o.safety.on())) {
+      std::string m = "model " + f.source + ": " + problem;
       if (f.envelope.v_max < 20.0) m += "; a model trained on an OpenACC dynamic run (16-18 m/s at most) says nothing about a motorway";
       warn_and_keep(m);
     }
@@ -444,6 +447,9 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
                      {"kind", f.entry.model ? f.entry.model->kind() : "sumo-acc"},
                      {"envelope", f.entry.envelope.to_json()}, {"data_step_s", f.entry.data_step_s},
                      {"departed", f.departed}, {"arrived", f.arrived}};
+    if (!envelope_checks[static_cast<std::size_t>(&f - fleet.data())].is_null()) {
+      e["envelope_check"] = envelope_checks[static_cast<std::size_t>(&f - fleet.data())];
+    }
     if (f.controller) {
       e.update(f.controller->metrics_json());
       model_calls += f.controller->model_calls();

@@ -17,6 +17,7 @@
 #include "common/atomic_file.h"
 #include "common/error.h"
 #include "runtime/model_file.h"
+#include "sim/user_scenario.h"
 #include "sim/xml.h"
 #include "study/run_metrics.h"
 #include "study/envelope_check.h"
@@ -573,7 +574,8 @@ std::string envelope_section(const SweepConfig& c) {
   std::ostringstream md;
   md << "## Scenarios against the models' training envelopes\n\n"
      << "Each scenario's equilibrium states (ring: the uniform flow at its spacing; bottleneck: free flow at the "
-        "limit and the neck; platoon: the leader's slowest and fastest speed), at the model's own equilibrium, "
+        "limit and the neck; platoon: the leader's slowest and fastest speed; on-ramp: the motorway and the ramp at "
+        "their limits; a user's scenario: its fastest lane at the equipped type's desired speed), at the model's own equilibrium, "
         "against the speeds and spacings its training data covered. Outside, a model answers by extrapolation, "
         "and with the safety layer on those vehicles are handed to SUMO's model (the hand-over share above).\n\n"
      << "| model | trained v (m/s) | trained s (m) |";
@@ -583,6 +585,20 @@ std::string envelope_section(const SweepConfig& c) {
   md << "\n";
   const VehicleTypeSpec type;
   const BottleneckSpec road;
+  const OnRampSpec onramp;
+  // A user's scenario: its fastest lane at the desired speed of the equipped type.
+  double user_speed = 0.0;
+  std::string user_where;
+  if (!c.sumocfg.empty()) {
+    UserScenarioOptions uo;
+    uo.work_dir = c.out_dir / "work" / "report";
+    const UserScenario sc = read_user_scenario(c.sumocfg, uo);
+    const auto t = sc.vtypes.find(c.from_type);
+    user_speed = sc.max_speed_limit_mps * (t == sc.vtypes.end() ? 1.0 : t->second.speed_factor);
+    user_where = "fastest lane (edge " + sc.fastest_edge + ")";
+    std::error_code ec;
+    std::filesystem::remove_all(uo.work_dir, ec);
+  }
   for (const auto& m : c.models) {
     if (m.path.empty()) continue;
     const LoadedModel loaded = load_model(m.path);
@@ -595,6 +611,10 @@ std::string envelope_section(const SweepConfig& c) {
         check = check_ring(*loaded.model, e, c.ring_length_m, c.ring_vehicles, type.length_m);
       } else if (sc == "bottleneck") {
         check = check_bottleneck(*loaded.model, e, road.speed_limit, road.neck_speed_limit, c.bottleneck_demand, type.length_m);
+      } else if (sc == "onramp") {
+        check = check_speeds(*loaded.model, e, {{"motorway at its limit", onramp.speed_limit}, {"ramp at its limit", onramp.ramp_speed_limit}});
+      } else if (sc != "platoon") {
+        check = check_speeds(*loaded.model, e, {{user_where, user_speed}});
       } else {
         const DisturbanceSpec d;
         check = check_platoon(*loaded.model, e, d.base_speed - d.amplitude, d.base_speed);

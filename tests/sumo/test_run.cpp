@@ -490,8 +490,10 @@ TEST_F(RunCli, WarnsAboutATypeThatNeverDepartedAndAModelTooSlowForTheRoads) {
       << log();
   EXPECT_NE(log().find("--control bus: the scenario defines this type, but no vehicle of it departed"), std::string::npos) << log();
   // The envelope check, with the numbers: trained up to 17.5 m/s, roads at 33.3 m/s.
-  EXPECT_NE(log().find("was trained on speeds 0.0-17.5 m/s (its envelope), but this scenario's roads allow 33.3 m/s"), std::string::npos)
+  EXPECT_NE(log().find("fastest lane (edge 'gneE11', 33.3 m/s) at the desired speed of 'passenger' (speedFactor 1.00): v = 33.3 m/s"),
+            std::string::npos)
       << log();
+  EXPECT_NE(log().find("trained v 0.0-17.5 m/s"), std::string::npos) << log();
   EXPECT_NE(log().find("OpenACC"), std::string::npos) << log();
   const auto m = nlohmann::json::parse(read_file(dir_.path() / "warn" / "metrics.json"));
   EXPECT_EQ(m["warnings"].size(), 2u);
