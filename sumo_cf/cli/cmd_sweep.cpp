@@ -75,7 +75,10 @@ std::string shell_quote(const std::string& s) {
 // The child's command line: our own, without the options that only concern the parent.
 std::vector<std::string> child_argv(const std::string& job) {
   auto argv = own_argv();
-  std::vector<std::string> out{std::filesystem::canonical("/proc/self/exe").string()};
+  // Resolved once, at the first job: a racer-sumo rebuilt during a long sweep leaves /proc/self/exe
+  // pointing at a deleted file, which canonical() cannot resolve.
+  static const std::string self = std::filesystem::canonical("/proc/self/exe").string();
+  std::vector<std::string> out{self};
   for (std::size_t i = 1; i < argv.size(); ++i) {
     const std::string& a = argv[i];
     if (a == "--dry-run" || a == "--report-only") continue;

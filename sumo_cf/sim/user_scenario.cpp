@@ -290,6 +290,7 @@ class Preparer {
       d.line = line_of_offset(file, t.offset_debug());
       d.distribution = distribution;
       d.speed_factor = speed_factor_mean(t.attribute("speedFactor").as_string());
+      d.max_speed = t.attribute("maxSpeed").as_double(1e9);
       std::ostringstream xml;
       t.print(xml, "", pugi::format_raw);
       d.element_xml = xml.str();

@@ -48,6 +48,7 @@ struct VTypeDefinition {
   std::size_t line = 0;
   std::string distribution;  // the vTypeDistribution it is defined in ("" at the top level)
   double speed_factor = 1.0;  // the mean of its speedFactor (SUMO's default for cars: 1)
+  double max_speed = 1e9;     // its maxSpeed (unbounded when the element does not set one)
   std::string element_xml;    // the <vType> element as written (to derive a vType from it)
 };
 

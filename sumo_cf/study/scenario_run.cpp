@@ -196,17 +196,27 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
     const FleetEntry& f = o.fleet[i];
     if (!f.model) continue;
     const std::vector<std::string> types = f.type == target ? std::vector<std::string>{o.from_type} : sc.member_types(f.type);
-    double factor = 0.0;
+    // The fastest of the driven types: the lane's limit times its speedFactor, at most its maxSpeed.
+    double desired = 0.0, factor = 1.0;
     for (const auto& t : types) {
       const auto it = sc.vtypes.find(t);
-      factor = std::max(factor, it == sc.vtypes.end() ? 1.0 : it->second.speed_factor);
+      const double k = it == sc.vtypes.end() ? 1.0 : it->second.speed_factor;
+      const double v = std::min(sc.max_speed_limit_mps * k, it == sc.vtypes.end() ? 1e9 : it->second.max_speed);
+      if (v > desired) {
+        desired = v;
+        factor = k;
+      }
     }
     const std::string where = "this scenario's fastest lane (edge '" + sc.fastest_edge + "', " + fmt(sc.max_speed_limit_mps) +
-                              " m/s) at the desired speed of '" + f.type + "' (speedFactor " + fmt(factor, 2) + ")";
-    const EnvelopeCheck check = check_speeds(*f.model, f.envelope, {{where, sc.max_speed_limit_mps * factor}});
+                              " m/s) at the desired speed of '" + f.type + "' (speedFactor " + fmt(factor, 2) + ", maxSpeed included)";
+    const EnvelopeCheck check = check_speeds(*f.model, f.envelope, {{where, desired}});
     envelope_checks[i] = check.to_json();
     for (const auto& problem : check.problems(o.safety.on())) {
       std::string m = "model " + f.source + ": " + problem;
+      if (problem.find("trained v") == std::string::npos) {
+        m += " (it was trained on v " + fmt(f.envelope.v_min) + "-" + fmt(f.envelope.v_max) + " m/s, s " + fmt(f.envelope.s_min) +
+             "-" + fmt(f.envelope.s_max) + " m)";
+      }
       if (f.envelope.v_max < 20.0) m += "; a model trained on an OpenACC dynamic run (16-18 m/s at most) says nothing about a motorway";
       warn_and_keep(m);
     }

@@ -594,7 +594,8 @@ std::string envelope_section(const SweepConfig& c) {
     uo.work_dir = c.out_dir / "work" / "report";
     const UserScenario sc = read_user_scenario(c.sumocfg, uo);
     const auto t = sc.vtypes.find(c.from_type);
-    user_speed = sc.max_speed_limit_mps * (t == sc.vtypes.end() ? 1.0 : t->second.speed_factor);
+    user_speed = t == sc.vtypes.end() ? sc.max_speed_limit_mps
+                                      : std::min(sc.max_speed_limit_mps * t->second.speed_factor, t->second.max_speed);
     user_where = "fastest lane (edge " + sc.fastest_edge + ")";
     std::error_code ec;
     std::filesystem::remove_all(uo.work_dir, ec);

@@ -490,7 +490,7 @@ TEST_F(RunCli, WarnsAboutATypeThatNeverDepartedAndAModelTooSlowForTheRoads) {
       << log();
   EXPECT_NE(log().find("--control bus: the scenario defines this type, but no vehicle of it departed"), std::string::npos) << log();
   // The envelope check, with the numbers: trained up to 17.5 m/s, roads at 33.3 m/s.
-  EXPECT_NE(log().find("fastest lane (edge 'gneE11', 33.3 m/s) at the desired speed of 'passenger' (speedFactor 1.00): v = 33.3 m/s"),
+  EXPECT_NE(log().find("fastest lane (edge 'gneE11', 33.3 m/s) at the desired speed of 'passenger' (speedFactor 1.00, maxSpeed included): v = 33.3 m/s"),
             std::string::npos)
       << log();
   EXPECT_NE(log().find("trained v 0.0-17.5 m/s"), std::string::npos) << log();
