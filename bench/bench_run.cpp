@@ -129,6 +129,12 @@ int main(int argc, char** argv) {
     const Rate x = only == "alone" ? bare_sumo(road, dir / "alone", steps, in_network)
                                    : run(road, dir / "ovrv", model, BackendKind::kLibsumo, true, steps);
     std::printf("%s: %.0f steps/s (%.0f per CPU second)\n", only.c_str(), x.wall, x.cpu);
+    if (only != "alone") {
+      nlohmann::json m;
+      run(road, dir / "ovrv2", model, BackendKind::kLibsumo, true, steps, &m);
+      std::printf("  of the loop's %.2f s wall, %.2f s in the controllers\n", m["wall_time_s"].get<double>(),
+                  m["controller_wall_s"].get<double>());
+    }
     std::error_code ec;
     std::filesystem::remove_all(dir, ec);
     return 0;

@@ -217,9 +217,14 @@ void Controller::step(SumoBackend& api) {
     veh.has_leader = !lead.id.empty();
     if (veh.has_leader) {
       x.s = lead.gap_minus_min_gap + veh.min_gap;
-      const auto it = index_.find(lead.id);
-      x.vl = it != index_.end() && vehicles_[it->second].mode != Mode::kReleased ? vehicles_[it->second].state.v
-                                                                                : api.speed(lead.id);
+      // The leader's slot from the last step, while it is the same car (no hash lookup; remove()
+      // moves slots, so the id is compared).
+      if (veh.leader_slot >= vehicles_.size() || vehicles_[veh.leader_slot].id != lead.id) {
+        const auto it = index_.find(lead.id);
+        veh.leader_slot = it == index_.end() ? vehicles_.size() : it->second;
+      }
+      const bool ours = veh.leader_slot < vehicles_.size() && vehicles_[veh.leader_slot].mode != Mode::kReleased;
+      x.vl = ours ? vehicles_[veh.leader_slot].state.v : api.speed(lead.id);
     } else {
       x.s = options_.envelope.s_max;
       x.vl = api.allowed_speed(veh.id);

@@ -118,6 +118,7 @@ struct ControlledVehicle {
   double commanded_speed = 0.0;
   double speed_cap = std::numeric_limits<double>::infinity();  // the ACC set speed (lane limit)
   double last_speed = 0.0;       // the speed read at the previous control step
+  std::size_t leader_slot = static_cast<std::size_t>(-1);  // the leader's slot in its controller, if it drives it
   bool leader_changed = false;  // this step's leader is not the last step's (the window was rebased)
   bool free_road = false;       // no leader within the look-ahead this step (free-road rule)
   double accel_max = 2.6, decel_max = 4.5;  // the vType's, read when control starts (free-road bounds)

@@ -292,6 +292,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   ScenarioRunResult res;
   const auto start = std::chrono::steady_clock::now();
   const double cpu_start = process_cpu_s();
+  double control_s = 0.0;  // wall time in the controllers (their reads, model calls and commands)
   auto finish_controlled = [&](const std::string& id) {
     const auto it = fleet_of.find(id);
     if (it == fleet_of.end()) return;
@@ -365,9 +366,11 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
       }
       vehicles.emplace(id, std::move(v));
     }
+    const auto c0 = std::chrono::steady_clock::now();
     for (auto& f : fleet) {
       if (f.controller) f.controller->step(api);
     }
+    control_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - c0).count();
     if (o.record_trajectories) {
       for (auto& f : fleet) {
         if (!f.controller) continue;
@@ -409,6 +412,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   // CPU time of this process over the loop (libsumo runs in it): on a shared machine a steadier
   // measure of the cost than the wall clock.
   m["cpu_time_s"] = res.cpu_s;
+  m["controller_wall_s"] = control_s;
   m["sumo_seed"] = o.sumo_seed_set ? nlohmann::json(o.session.seed) : nlohmann::json("the configuration's");
   m["departed"] = departed;
   m["arrived"] = arrived;
