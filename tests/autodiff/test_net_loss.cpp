@@ -1,7 +1,7 @@
 // The network and its losses (train/net_loss.h): predictions against an independent scalar
 // implementation and a hand-computed case, input derivatives against central differences of
 // net_predict, and the full NN / PINN / RACER loss gradient w.r.t. every weight against central
-// differences, for both RDC derivatives and both window layouts.
+// differences, for every RDC derivative (X_phy, total, whole window) and every window layout.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -12,6 +12,7 @@
 #include <string>
 
 #include "grad_check.h"
+#include "models/net_monotone.h"
 #include "train/net_loss.h"
 
 namespace racer {
@@ -301,12 +302,14 @@ struct GradCase {
   RdcDerivative derivative;
   bool sees_current;
   bool increments = false;
+  bool monotone = false;  // racer-m's sign pattern on the X_phy path (models/net_monotone.h)
 };
 
 std::string case_name(const GradCase& c) {
   const char* k = c.kind == LossKind::kMse ? "mse" : c.kind == LossKind::kPinn ? "pinn" : "racer";
-  return std::string(k) + (c.derivative == RdcDerivative::kPhy ? "_phy" : "_total") +
-         (c.increments ? "_increments" : c.sees_current ? "_sees_current" : "_past_only");
+  const char* d = c.derivative == RdcDerivative::kPhy ? "_phy" : c.derivative == RdcDerivative::kTotal ? "_total" : "_window";
+  return std::string(k) + d +
+         (c.increments ? "_increments" : c.sees_current ? "_sees_current" : "_past_only") + (c.monotone ? "_monotone" : "");
 }
 
 // Readable test names in ctest output instead of a byte dump.
@@ -318,6 +321,13 @@ TEST_P(NetLossGradient, MatchesCentralDifferencesForEveryWeight) {
   const GradCase c = GetParam();
   const NetSpec s = small_spec(c.sees_current, c.increments);
   NetWeights w = random_weights(s, 21);
+  if (c.monotone) {
+    // A stronger history branch, so some window derivatives violate although the X_phy path is
+    // rational by construction (where racer-m's penalty acts).
+    for (auto& l : w.lstm) l.W_ih *= 3.0;
+    w.seq_W *= 3.0;
+    sign_initial_weights(w);
+  }
   const NetBatch b = random_batch(s, 6, 22);
   LossConfig cfg;
   cfg.kind = c.kind;
@@ -327,7 +337,9 @@ TEST_P(NetLossGradient, MatchesCentralDifferencesForEveryWeight) {
 
   // The check is only meaningful away from the ReLU kinks, and for RACER only if some penalties
   // are active: assert both about this fixed random point.
-  const auto which = c.derivative == RdcDerivative::kPhy ? InputDerivative::kPhy : InputDerivative::kTotal;
+  const auto which = c.derivative == RdcDerivative::kPhy     ? InputDerivative::kPhy
+                     : c.derivative == RdcDerivative::kTotal ? InputDerivative::kTotal
+                                                             : InputDerivative::kWindow;
   const Eigen::MatrixXd da = net_input_derivatives(s, w, b, which);
   ASSERT_GT(da.cwiseAbs().minCoeff(), 1e-4) << "a derivative sits on a ReLU kink";
   NetWeights g;
@@ -368,7 +380,13 @@ INSTANTIATE_TEST_SUITE_P(
                       GradCase{LossKind::kRacer, RdcDerivative::kPhy, false},
                       GradCase{LossKind::kRacer, RdcDerivative::kTotal, false},
                       GradCase{LossKind::kMse, RdcDerivative::kPhy, true, true},
-                      GradCase{LossKind::kRacer, RdcDerivative::kTotal, true, true}),
+                      GradCase{LossKind::kRacer, RdcDerivative::kTotal, true, true},
+                      // The whole-window derivative: racer-m's penalty (past-only window) and RACER's
+                      // --rdc-derivative window. Every LSTM step carries a tangent, so the multi-step
+                      // tangent terms (W_hh dh, f dc_prev) reach the weights only here.
+                      GradCase{LossKind::kRacer, RdcDerivative::kWindow, false, false, true},
+                      GradCase{LossKind::kRacer, RdcDerivative::kWindow, false},
+                      GradCase{LossKind::kRacer, RdcDerivative::kWindow, true}),
     [](const ::testing::TestParamInfo<GradCase>& i) { return case_name(i.param); });
 
 TEST(NetLoss, TermsMatchTheirDefinitions) {
