@@ -178,6 +178,11 @@ TEST_P(RealOpenAcc, TrajectoryFitBeatsAccelFitInClosedLoop) {
   // The accel fit on the train rows is SciPy's problem with a unique optimum: the test-split
   // closed loop must land where SciPy's did (same protocol, same data).
   EXPECT_NEAR(acc_test.spacing_rmse, GetParam().scipy_accel_test_s, 0.03);
+  // The trajectory fit is SciPy's trajectory problem (one rollout over the train split, the same
+  // bounds): its test-split closed loop must land where SciPy's did too. That objective is not
+  // convex, so this also says that multi-start found SciPy's basin. Same tolerance as above: the
+  // yardstick is given to 0.01 m, and the largest gap measured here is 0.025 m (BMW L, both fits).
+  EXPECT_NEAR(traj_test.spacing_rmse, GetParam().scipy_traj_test_s, 0.03);
   EXPECT_FALSE(traj_test.crash);
 }
 
