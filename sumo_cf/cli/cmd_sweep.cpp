@@ -16,6 +16,7 @@
 
 #include "cli/common.h"
 #include "common/error.h"
+#include "runtime/model_file.h"
 #include "sim/process.h"
 #include "study/sweep.h"
 
@@ -124,6 +125,8 @@ SweepConfig build_config(const SweepCliOptions& o) {
     m.path = eq == std::string::npos ? spec : spec.substr(eq + 1);
     m.name = eq == std::string::npos ? std::filesystem::path(spec).stem().string() : spec.substr(0, eq);
     if (!std::filesystem::is_regular_file(m.path)) throw InputError(m.path, 0, "", "--model: no such model file");
+    // Loaded once here so a bad file stops the sweep before any run (each child would fail on it).
+    (void)load_model(m.path);
     m.path = std::filesystem::absolute(m.path).string();
     for (const auto& other : c.models) {
       if (other.name == m.name) throw InputError("--model: two models named '" + m.name + "' (use NAME=FILE)");

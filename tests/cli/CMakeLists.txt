@@ -1,4 +1,7 @@
-# racer-train's commands as a user runs them (the executable as a subprocess): compare, and the
-# plot script on its output.
-racer_add_test(test_cli SOURCES test_compare.cpp LIBS racer_data LABELS cli)
+# racer-train's and racer-sumo's commands as a user runs them (the executables as subprocesses):
+# compare and the plot script on its output, and the exit status and message of bad input.
+racer_add_test(test_cli SOURCES test_compare.cpp test_bad_input.cpp LIBS racer_data racer_runtime LABELS cli)
 add_dependencies(test_cli racer-train)
+if(TARGET racer-sumo)
+  add_dependencies(test_cli racer-sumo)
+endif()

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <exception>
+#include <filesystem>
 #include <iostream>
 #include <utility>
 
@@ -29,15 +30,26 @@ int run_subcommands(CLI::App& app, std::vector<SubcommandEntry>& entries, std::s
     auto run_fn = entry.setup(*sub);
     sub->callback([&run, run_fn] { run = run_fn; });
   }
+  // CLI11's own errors (a missing or unreadable file, a value its validators reject, an unknown
+  // option) are bad input like any InputError: the same "<tool>: error:" line, and exit status 2
+  // instead of CLI11's per-error codes (105, 106, ...). --help and --version stay 0.
+  app.failure_message([tool = std::string(tool)](const CLI::App* a, const CLI::Error& e) {
+    return tool + ": error: " + CLI::FailureMessage::simple(a, e);
+  });
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    return app.exit(e) == static_cast<int>(CLI::ExitCodes::Success) ? 0 : 2;
   }
   if (before_run) before_run();
   try {
     return run ? run() : 1;
   } catch (const racer::InputError& e) {
+    std::cerr << tool << ": error: " << e.what() << "\n";
+    return 2;
+  } catch (const std::filesystem::filesystem_error& e) {
+    // A path the user named cannot be used (e.g. an output folder under a regular file): bad input,
+    // and what() names the path.
     std::cerr << tool << ": error: " << e.what() << "\n";
     return 2;
   } catch (const std::exception& e) {

@@ -30,9 +30,10 @@ struct SubcommandEntry {
 std::vector<SubcommandEntry>& subcommands();
 
 // The body of a tool's main(): adds `entries` to `app` as subcommands in `order`, parses argv
-// (a CLI11 parse error or --help/--version: app.exit's message and code), then runs the chosen
-// command and returns its exit code. An InputError it throws is exit code 2, any other
-// std::exception 1, each printed to stderr as "<tool>: error: <what>". before_run, when given,
+// (--help/--version: printed, exit code 0; any other CLI11 parse error, e.g. a missing file or a
+// value out of range: exit code 2), then runs the chosen command and returns its exit code. An
+// InputError or std::filesystem::filesystem_error it throws is exit code 2, any other
+// std::exception 1; errors are printed to stderr as "<tool>: error: <what>". before_run, when given,
 // runs after a successful parse and before the command (racer-train's "--json -" stdout switch).
 int run_subcommands(CLI::App& app, std::vector<SubcommandEntry>& entries, std::string_view tool, int argc,
                     char** argv, const std::function<void()>& before_run = {});

@@ -4,6 +4,8 @@ namespace racer {
 namespace {
 std::string format_location(const std::string& file, std::size_t line, const std::string& field,
                             const std::string& message) {
+  // Without a file the field is a command-line option ("--epochs: must be >= 1").
+  if (file.empty()) return field.empty() ? message : field + ": " + message;
   std::string out = file;
   if (line > 0) out += ":" + std::to_string(line);
   // CSV problems sit in a column; model files and checkpoints (JSON) have fields.
