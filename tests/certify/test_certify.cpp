@@ -12,6 +12,7 @@
 #include "models/ovrv.h"
 #include "runtime/net_model.h"
 #include "runtime/net_test_util.h"
+#include "certify_test_nets.h"
 
 namespace racer {
 namespace {
@@ -157,6 +158,96 @@ TEST(Certify, BoxHistoryCounterexamplesKeepTheirHistoryInTheBox) {
         EXPECT_TRUE(r[1] >= 2 && r[1] <= 30);
         EXPECT_TRUE(r[2] - r[1] >= -3 - 1e-9 && r[2] - r[1] <= 3 + 1e-9);
       }
+}
+
+// ---- beyond the root box ----
+
+TEST(Certify, ProofThatNeedsSplittingIsFoundBelowTheRootBox) {
+  const NetModel model = test::split_needing_net();
+  CertifyOptions o = quick();
+  // The root box's own bound is inconclusive for da/ds (and exact 0 for da/dv, da/dr)...
+  NetBounder bounder(model.spec(), model.weights(), o.history, o.box);
+  const NetDerivativeBounds root = bounder.bounds(o.box);
+  ASSERT_LT(root.d[kTotalDerivative][1].lo, 0.0);
+  EXPECT_EQ(root.d[kTotalDerivative][0].hi, 0.0);
+  EXPECT_EQ(root.d[kTotalDerivative][2].lo, 0.0);
+  // ...while the exact derivative is positive everywhere (a grid over s).
+  for (double s = 2; s <= 120; s += 0.5) {
+    const std::vector<CfState> win(4, CfState{s, 20, 20});
+    ASSERT_GT(window_derivatives(model.spec(), model.weights(), win, kTotalDerivative)(0, 1), 0.0) << s;
+  }
+  const CertifyReport rep = certify(model, o);
+  EXPECT_TRUE(rep.all_proved());
+  EXPECT_GT(rep.boxes, 1u);
+  for (const auto& v : rep.verdicts) {
+    EXPECT_EQ(v.status, ConstraintVerdict::kProved) << v.constraint << " " << v.derivative;
+    EXPECT_EQ(v.proved_fraction, 1.0);
+    EXPECT_FALSE(v.counterexample.has_value());
+    if (v.constraint == "da/ds>=0") {
+      EXPECT_GT(v.boxes, 1u) << v.derivative;  // decided below the root box
+      EXPECT_GE(v.bound, 0.0);
+      EXPECT_GE(v.box_bound, 0.0);  // every leaf proved: the bound over the whole box holds
+    } else {
+      EXPECT_EQ(v.boxes, 1u) << v.constraint;  // proved at the root box
+    }
+  }
+}
+
+TEST(Certify, BoxLimitAndBudgetLeaveTheVerdictUnknownNotProved) {
+  const NetModel model = test::split_needing_net();
+  CertifyOptions boxes = quick();
+  boxes.max_boxes = 3;  // the root and one split: not enough
+  CertifyOptions budget = quick();
+  budget.budget_s = 1e-6;  // the search's first batch runs, branch-and-bound never starts
+  for (const CertifyOptions& o : {boxes, budget}) {
+    const CertifyReport rep = certify(model, o);
+    EXPECT_FALSE(rep.all_proved());
+    EXPECT_FALSE(rep.any_refuted());
+    EXPECT_LE(rep.boxes, o.max_boxes);
+    for (const auto& v : rep.verdicts) {
+      if (v.constraint != "da/ds>=0") {
+        EXPECT_EQ(v.status, ConstraintVerdict::kProved) << v.constraint;
+        continue;
+      }
+      EXPECT_EQ(v.status, ConstraintVerdict::kUnknown) << v.derivative;
+      EXPECT_LT(v.proved_fraction, 1.0);
+      EXPECT_LT(v.box_bound, 0.0);  // the bound over the unproved leaves is what fails
+      EXPECT_GT(v.centre_bound, 0.0);  // ... and the centre alone proves: splitting further would help
+      EXPECT_FALSE(v.counterexample.has_value());
+    }
+  }
+}
+
+TEST(Certify, InBoxHistoryClaimProvesWhatAnyHistoryCannot) {
+  const NetModel model = test::history_sign_net();
+  CertifyOptions o = quick();
+  o.box = parse_state_box("s=10:40,v=5:25,r=-2:2");
+  o.derivatives = DerivativeSet::kTotal;
+  o.max_boxes = 400;
+
+  o.history = HistoryClaim::kBox;
+  const CertifyReport in_box = certify(model, o);
+  EXPECT_TRUE(in_box.all_proved());
+  for (const auto& v : in_box.verdicts) EXPECT_EQ(v.status, ConstraintVerdict::kProved) << v.constraint;
+
+  o.history = HistoryClaim::kAny;
+  const CertifyReport any = certify(model, o);
+  EXPECT_FALSE(any.all_proved());
+  for (const auto& v : any.verdicts) {
+    if (v.constraint != "da/ds>=0") {
+      EXPECT_EQ(v.status, ConstraintVerdict::kProved) << v.constraint;  // the LSTM does not read v, vl, r
+      continue;
+    }
+    EXPECT_NE(v.status, ConstraintVerdict::kProved);
+    // Even at the box's centre state alone the bound fails: the history, not the box, is the limit.
+    EXPECT_LT(v.centre_bound, 0.0);
+  }
+  // And the claim is not just loose: an out-of-box history (s far below the box, so g < 0 and the
+  // cell state negative) really makes da/ds negative at an in-box state.
+  std::vector<CfState> win{{-400, 15, 15}, {-400, 15, 15}, {25, 15, 15}, {25, 15, 15}};
+  EXPECT_LT(window_derivatives(model.spec(), model.weights(), win, kTotalDerivative)(0, 1), 0.0);
+  win = {{25, 15, 15}, {25, 15, 15}, {25, 15, 15}, {25, 15, 15}};
+  EXPECT_GT(window_derivatives(model.spec(), model.weights(), win, kTotalDerivative)(0, 1), 0.0);
 }
 
 TEST(Certify, OtherKindsAreAnInputError) {

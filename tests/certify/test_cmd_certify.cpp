@@ -1,6 +1,7 @@
 // racer-train certify as a user runs it: exit codes, the JSON document (to a file and as pure
 // stdout), no silent overwrite, and bad input named.
 #include <string>
+#include <vector>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -11,6 +12,7 @@
 #include "runtime/model_file.h"
 #include "runtime/net_model.h"
 #include "runtime/net_test_util.h"
+#include "certify_test_nets.h"
 
 namespace racer {
 namespace {
@@ -89,6 +91,49 @@ TEST(CmdCertify, ProvedRefutedAndBadInput) {
   r = test::run_program(kBinary, {"certify", p("idm.json")}, dir.path());
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("certify supports ovrv and network models"), std::string::npos) << r.err;
+}
+
+// Exit 4 (unknown) when the box limit or the budget stops a proof that needs splitting, 0 when it
+// may split; for a net whose proof needs the in-box history claim, 0 with it and 4 without.
+TEST(CmdCertify, UnknownIsExitFourAndSplittingOrTheHistoryClaimProves) {
+  const test::TempDir dir;
+  const auto p = [&](const std::string& name) { return (dir.path() / name).string(); };
+  save_model(p("split.json"), test::split_needing_net(), {}, Overwrite::kNo);
+  save_model(p("history.json"), test::history_sign_net(), {}, Overwrite::kNo);
+  const auto run = [&](std::vector<std::string> args) {
+    args.insert(args.begin(), "certify");
+    args.insert(args.end(), {"--samples", "256", "--json", "-"});
+    return test::run_program(kBinary, args, dir.path());
+  };
+
+  auto r = run({p("split.json")});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  json doc = json::parse(r.out);
+  EXPECT_TRUE(doc["all_proved"].get<bool>());
+  EXPECT_GT(doc["boxes"].get<int>(), 1);
+
+  for (const std::vector<std::string>& limit : {std::vector<std::string>{"--max-boxes", "3"}, {"--budget", "1e-6"}}) {
+    std::vector<std::string> args{p("split.json")};
+    args.insert(args.end(), limit.begin(), limit.end());
+    r = run(args);
+    EXPECT_EQ(r.exit_code, 4) << limit[0] << "\n" << r.err;
+    doc = json::parse(r.out);
+    EXPECT_FALSE(doc["all_proved"].get<bool>());
+    for (const auto& v : doc["verdicts"])
+      EXPECT_EQ(v["status"], v["constraint"] == "da/ds>=0" ? "unknown" : "proved") << limit[0] << v.dump();
+  }
+
+  const std::vector<std::string> small_box{"--box", "s=10:40,v=5:25,r=-2:2", "--derivative", "total"};
+  std::vector<std::string> args{p("history.json"), "--history", "box"};
+  args.insert(args.end(), small_box.begin(), small_box.end());
+  r = run(args);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  args = {p("history.json"), "--history", "any", "--max-boxes", "200"};
+  args.insert(args.end(), small_box.begin(), small_box.end());
+  r = run(args);
+  EXPECT_EQ(r.exit_code, 4) << r.err;
+  // The table (on stderr with --json -) says why splitting cannot help and what to try.
+  EXPECT_NE(r.err.find("the history bound is the limit (try --history box"), std::string::npos) << r.err;
 }
 
 TEST(CmdCertify, OvrvRefutedWithNegativeRelativeSpeedGain) {

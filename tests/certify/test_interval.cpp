@@ -135,6 +135,62 @@ TEST(Interval, UnboundedInputsGiveUnboundedRowsOnly) {
   EXPECT_EQ(g.hi, 1.0);
 }
 
+// Infinite bounds are handled, not absorbed: a NaN from 0 * inf or from the midpoint of
+// [-inf, inf] used to pass only because std::max(0.0, NaN) happens to return 0.0.
+TEST(Interval, ProductsWithInfiniteBoundsAreExactNeverNaN) {
+  const auto same = [](Interval a, Interval b) { return a.lo == b.lo && a.hi == b.hi; };
+  const Interval all{-INFINITY, INFINITY};
+  EXPECT_TRUE(same(iv::mul(Interval{0, 1}, all), all));
+  EXPECT_TRUE(same(iv::mul(all, Interval{-1, 0}), all));
+  EXPECT_TRUE(same(iv::mul(Interval{0, 2}, Interval{1, INFINITY}), Interval{0, INFINITY}));
+  EXPECT_TRUE(same(iv::mul(Interval{-1, 0}, Interval{1, INFINITY}), Interval{-INFINITY, 0}));
+  EXPECT_TRUE(same(iv::mul(Interval{0, 0}, all), Interval{0, 0}));
+  const Interval neg = iv::mul(Interval{0.5, 1}, Interval{-INFINITY, -1});
+  EXPECT_EQ(neg.lo, -INFINITY);
+  EXPECT_TRUE(neg.contains(-0.5) && neg.hi < -0.49 && neg.hi <= 0);
+
+  // The matrix product: column 0 of x is (x0, x1, x2) = ((-inf, inf), [0.2, 0.3], [-1, 1]) with
+  // the bias, column 1 (a tangent, no bias) is ([1, inf), 2, 1). Only rows that give an unbounded
+  // entry a non-zero weight become unbounded; the others keep tight finite bounds.
+  Eigen::MatrixXd W(4, 3);
+  W << 1.0, 0.5, 0.0,  //
+      0.0, 2.0, -1.0,  //
+      0.0, 0.0, 3.0,   //
+      0.0, -1.5, 0.0;
+  const Eigen::VectorXd b = Eigen::Vector4d(0.1, -0.2, 0.3, 0.0);
+  iv::IMat x, out;
+  x.resize(3, 2);
+  x.lo << -INFINITY, 1, 0.2, 2, -1, 1;
+  x.hi << INFINITY, INFINITY, 0.3, 2, 1, 1;
+  iv::MatMul mm;
+  mm(W, W.cwiseAbs(), x, &b, out);
+  EXPECT_FALSE(out.lo.array().isNaN().any()) << out.lo;
+  EXPECT_FALSE(out.hi.array().isNaN().any()) << out.hi;
+  EXPECT_EQ(out.lo(0, 0), -INFINITY);
+  EXPECT_EQ(out.hi(0, 0), INFINITY);
+  const Interval r1{2 * 0.2 - 1 - 0.2, 2 * 0.3 + 1 - 0.2}, r2{-3 + 0.3, 3 + 0.3}, r3{-1.5 * 0.3, -1.5 * 0.2};
+  for (const auto& [row, want] : {std::pair{1, r1}, std::pair{2, r2}, std::pair{3, r3}}) {
+    EXPECT_LE(out.lo(row, 0), want.lo) << row;
+    EXPECT_GE(out.hi(row, 0), want.hi) << row;
+    EXPECT_GT(out.lo(row, 0), want.lo - 1e-12) << row;  // tight: the rounding margin only
+    EXPECT_LT(out.hi(row, 0), want.hi + 1e-12) << row;
+  }
+  EXPECT_LE(out.lo(0, 1), 2.0);
+  EXPECT_GT(out.lo(0, 1), 2.0 - 1e-12);
+  EXPECT_EQ(out.hi(0, 1), INFINITY);
+  for (const auto& [row, want] : {std::pair{1, 3.0}, std::pair{2, 3.0}, std::pair{3, -3.0}}) {
+    EXPECT_TRUE((Interval{out.lo(row, 1), out.hi(row, 1)}.contains(want))) << row;
+    EXPECT_LT(out.hi(row, 1) - out.lo(row, 1), 1e-12) << row;
+  }
+  // The endpoint form agrees with the scalar matvec on the unbounded column.
+  std::vector<Interval> col{{-INFINITY, INFINITY}, {0.2, 0.3}, {-1, 1}}, ref(4);
+  iv::matvec(W, col.data(), &b, ref.data());
+  for (int i = 0; i < 4; ++i) {
+    EXPECT_EQ(out.lo(i, 0), ref[static_cast<std::size_t>(i)].lo) << i;
+    EXPECT_EQ(out.hi(i, 0), ref[static_cast<std::size_t>(i)].hi) << i;
+  }
+}
+
 }  // namespace
 }  // namespace racer
 

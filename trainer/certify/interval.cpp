@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cfloat>
 #include <cmath>
+#include <vector>
 
 namespace racer::iv {
 namespace {
@@ -46,10 +47,15 @@ double up(double x, double rel, double abs) { return std::isfinite(x) ? x + std:
 // A sum has no underflow error (a tiny sum is exact), so relative widening suffices and keeps signs.
 Interval add(Interval a, Interval b) { return {down(a.lo + b.lo, kRel, 0), up(a.hi + b.hi, kRel, 0)}; }
 
+// A corner product of an enclosure: an endpoint 0 times an infinite endpoint is 0, not NaN (every
+// element of an interval is a finite real, and 0 times any of them is 0; the unbounded side comes
+// from the other corners).
+double corner(double x, double y) { return x == 0 || y == 0 ? 0.0 : x * y; }
+
 Interval mul(Interval a, Interval b) {
   const bool zero = (a.lo == 0 && a.hi == 0) || (b.lo == 0 && b.hi == 0);
   if (zero) return {0, 0};
-  const double p1 = a.lo * b.lo, p2 = a.lo * b.hi, p3 = a.hi * b.lo, p4 = a.hi * b.hi;
+  const double p1 = corner(a.lo, b.lo), p2 = corner(a.lo, b.hi), p3 = corner(a.hi, b.lo), p4 = corner(a.hi, b.hi);
   double lo = down(std::min(std::min(p1, p2), std::min(p3, p4)), kRel, kTiny);
   double hi = up(std::max(std::max(p1, p2), std::max(p3, p4)), kRel, kTiny);
   // Signs the factors fix exactly survive the widening.
@@ -156,8 +162,40 @@ void dsigmoid(CRef lo, CRef hi, VRef olo, VRef ohi) {
 void MatMul::operator()(const Eigen::MatrixXd& W, const Eigen::MatrixXd& absW, const IMat& x,
                         const Eigen::VectorXd* b, IMat& out) {
   const Eigen::Index R = W.rows(), C = W.cols(), K = x.lo.cols();
+  // A column with an infinite bound (a change-reading LSTM's input under "any history") has no
+  // midpoint: it goes through the endpoint form below, where a zero weight contributes exactly 0
+  // and only the rows that read an unbounded entry become unbounded. The midpoint form runs on the
+  // finite columns only (those columns are zeroed in its copy).
+  infinite_cols_.clear();
+  for (Eigen::Index k = 0; k < K; ++k)
+    if (!x.lo.col(k).allFinite() || !x.hi.col(k).allFinite()) infinite_cols_.push_back(k);
+  const IMat* xs = &x;
+  if (!infinite_cols_.empty()) {
+    finite_ = x;
+    for (Eigen::Index k : infinite_cols_) {
+      finite_.lo.col(k).setZero();
+      finite_.hi.col(k).setZero();
+    }
+    xs = &finite_;
+  }
+  midpoint_form(W, absW, *xs, b, out);
+  for (Eigen::Index k : infinite_cols_) {
+    col_in_.resize(static_cast<std::size_t>(C));
+    col_out_.resize(static_cast<std::size_t>(R));
+    for (Eigen::Index c = 0; c < C; ++c) col_in_[static_cast<std::size_t>(c)] = {x.lo(c, k), x.hi(c, k)};
+    matvec(W, col_in_.data(), k == 0 ? b : nullptr, col_out_.data());
+    for (Eigen::Index i = 0; i < R; ++i) {
+      out.lo(i, k) = col_out_[static_cast<std::size_t>(i)].lo;
+      out.hi(i, k) = col_out_[static_cast<std::size_t>(i)].hi;
+    }
+  }
+}
+
+void MatMul::midpoint_form(const Eigen::MatrixXd& W, const Eigen::MatrixXd& absW, const IMat& x,
+                           const Eigen::VectorXd* b, IMat& out) {
+  const Eigen::Index R = W.rows(), C = W.cols(), K = x.lo.cols();
   // Midpoint and radius with [xc - xr, xc + xr] containing [lo, hi] despite rounding (a point
-  // interval stays a point: its midpoint is exact and its radius 0).
+  // interval stays a point: its midpoint is exact and its radius 0). Finite bounds only.
   xc_ = 0.5 * (x.lo + x.hi);
   xr_ = (x.hi - xc_).cwiseMax(xc_ - x.lo) * (1 + 2 * DBL_EPSILON);
   xm_ = xc_.cwiseAbs() + xr_;

@@ -9,6 +9,8 @@
 //
 // Scalar ops (Interval) serve the once-per-run history bounds and the tests; the array/matrix ops
 // (vectors, IMat) serve the per-box propagation; the matrix products go through Eigen.
+#include <vector>
+
 #include <Eigen/Core>
 
 namespace racer::iv {
@@ -23,6 +25,7 @@ double down(double x, double rel, double abs);
 double up(double x, double rel, double abs);
 
 Interval add(Interval a, Interval b);
+// Four-corner product; infinite bounds allowed (an endpoint 0 times an infinite one counts 0).
 Interval mul(Interval a, Interval b);
 Interval mul(double w, Interval a);
 // Both enclose the same set, so the intersection does too (never empty for sound inputs).
@@ -65,14 +68,22 @@ struct IMat {
 
 // out = W x (+ b on column 0 when b != nullptr) for a point matrix W and interval matrix x, in
 // midpoint-radius form (exact range for a point matrix, then widened by the dot products' rounding
-// error bound). absW = |W| (precomputed by the caller). Scratch members avoid per-call allocation.
+// error bound). Columns with an infinite bound have no midpoint and go through the endpoint form
+// of matvec (zero weights skipped, so 0 * inf never occurs). absW = |W| (precomputed by the
+// caller). Scratch members avoid per-call allocation.
 class MatMul {
  public:
   void operator()(const Eigen::MatrixXd& W, const Eigen::MatrixXd& absW, const IMat& x, const Eigen::VectorXd* b,
                   IMat& out);
 
  private:
+  void midpoint_form(const Eigen::MatrixXd& W, const Eigen::MatrixXd& absW, const IMat& x, const Eigen::VectorXd* b,
+                     IMat& out);
+
   Eigen::MatrixXd mid_, rad_, xc_, xr_, xm_, mag_;
+  std::vector<Eigen::Index> infinite_cols_;
+  IMat finite_;
+  std::vector<Interval> col_in_, col_out_;
 };
 
 }  // namespace racer::iv
