@@ -454,6 +454,15 @@ TEST(ReadersFormats, OpenAccErrors) {
   expect_input_error([&] { parse_trajectory_text(join_lines(lead_hole), "acc.csv", {}, 0); }, 10, "Speed1",
                      "empty value");
   EXPECT_NO_THROW(parse_trajectory_text(join_lines(lead_hole), "acc.csv", {}, 1));
+  // Found by fuzz_readers: a header whose Speed2 (or IVS1) is damaged leaves a chain of the leader
+  // alone; read as a platoon it came back with no follower at all (Platoon promises >= 1), now it
+  // names the column that is missing.
+  auto no_speed2 = lines;
+  no_speed2[6].replace(no_speed2[6].find("Speed2"), 6, "Speed?");
+  expect_input_error([&] { parse_platoon_text(join_lines(no_speed2), "acc.csv"); }, 7, "Speed2",
+                     "missing required column 'Speed2'");
+  expect_input_error([&] { parse_platoon_text(join_lines(no_ivs1), "acc.csv"); }, 7, "IVS1",
+                     "missing required column 'IVS1'");
 }
 
 }  // namespace

@@ -169,6 +169,9 @@ std::vector<Column> layout(const CsvTable& table, const Header& h, int link) {
       // lack the columns of a car that had no data in a run.
       std::size_t n = 1;
       while (h.find("Speed" + std::to_string(n + 1)) && h.find("IVS" + std::to_string(n))) ++n;
+      // A chain of the leader alone is no car-following data (a Platoon has >= 1 follower): asking
+      // for its first follower names the column that is missing.
+      if (n < 2) n = 2;
       // A link past that chain still names its columns, so the error can say which one is missing.
       if (link >= 0 && static_cast<std::size_t>(link) + 1 >= n) {
         if (link >= 1000) {
