@@ -75,8 +75,8 @@ if(RACER_BUILD_BENCH)
   find_package(benchmark QUIET)
   add_subdirectory(bench)
 endif()
-# libFuzzer target for the model-file loader: only with clang (configure a separate build with
-# -DCMAKE_CXX_COMPILER=clang++); with GCC the folder adds nothing.
+# libFuzzer targets for the model-file loader and the CSV readers: only with clang (configure a
+# separate build with -DCMAKE_CXX_COMPILER=clang++); with GCC the folder adds nothing.
 if(CMAKE_CXX_COMPILER_ID MATCHES "Clang")
   add_subdirectory(fuzz)
 endif()

@@ -2,7 +2,7 @@
 // validated exactly as load_model() does after reading a file. The contract under test: a file is
 // either a valid model, which then evaluates without crashing, or an InputError; any other
 // exception, crash, sanitizer report, leak or hang is a bug.
-//   fuzz_model_loader -max_total_time=60 CORPUS_DIR fuzz/seeds
+//   fuzz_model_loader -max_total_time=60 CORPUS_DIR fuzz/seeds/model_loader
 #include <cstddef>
 #include <cstdint>
 #include <vector>

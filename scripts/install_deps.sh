@@ -8,6 +8,9 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   sumo sumo-tools
   python3 python3-matplotlib python3-numpy
+  # The fuzz stage of .ci/run: libFuzzer needs clang, and Debian 12 ships its runtime (with the
+  # sanitizers' clang runtimes) in a package that clang only suggests.
+  clang libclang-rt-14-dev
 )
 SUDO=""
 if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
