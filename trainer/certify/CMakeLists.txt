@@ -6,6 +6,7 @@ add_library(racer_certify STATIC
   state_box.cpp
   net_bounds.cpp
   counterexample_search.cpp
+  branch_and_bound.cpp
   certify.cpp
 )
 target_link_libraries(racer_certify

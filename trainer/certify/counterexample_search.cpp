@@ -6,6 +6,7 @@
 
 #include "certify/certify.h"
 #include "certify/net_bounds.h"
+#include "runtime/net_model.h"
 #include "train/net_loss.h"
 #include "train/rng.h"
 
@@ -109,12 +110,9 @@ class Generator {
   TrainRng rng_;
 };
 
-}  // namespace
-
-double violation(int direction, double d) { return direction == 0 ? d : -d; }
-
-Eigen::MatrixXd window_derivatives(const NetSpec& spec, const NetWeights& weights, const std::vector<CfState>& windows,
-                                   int derivative) {
+// The network's inputs for windows of history_length() states each: rows [s, v, vl, r] oldest
+// first, X_phy = (v, s, r) of the last one.
+NetBatch window_batch(const NetSpec& spec, const std::vector<CfState>& windows) {
   const auto n = static_cast<std::size_t>(spec.history_length());
   const auto B = static_cast<Eigen::Index>(windows.size() / n);
   NetBatch batch;
@@ -134,7 +132,67 @@ Eigen::MatrixXd window_derivatives(const NetSpec& spec, const NetWeights& weight
     batch.phy(b, 1) = cur.s;
     batch.phy(b, 2) = cur.r();
   }
-  return net_input_derivatives(spec, weights, batch,
+  return batch;
+}
+
+constexpr double kFdStep = 1e-3;  // physical units; the network varies on the scale of its stds
+
+// The derivative of the model's acceleration along `direction` (0 v, 1 s, 2 r) at the window's
+// current state, by central differences. total: the runtime model with its current row moved
+// (X_phy and, when the LSTM sees it, the window row); phy: the trainer's network with X_phy moved
+// alone when the LSTM also reads the current row (the runtime cannot separate the two).
+double finite_difference(const CarFollowingModel& model, const std::vector<CfState>& window, int direction,
+                         int derivative, std::string* method) {
+  const auto* net = dynamic_cast<const NetModel*>(&model);
+  auto moved = [&](double h) {
+    std::vector<CfState> w = window;
+    CfState& c = w.back();
+    if (direction == 0) {
+      c.v += h;
+      c.vl += h;
+    } else if (direction == 1) {
+      c.s += h;
+    } else {
+      c.vl += h;
+    }
+    return w;
+  };
+  if (net != nullptr && derivative == kPhyDerivative && net->spec().seq_sees_current) {
+    *method = "central difference of the network (net_predict) with X_phy moved alone, step 1e-3";
+    std::vector<CfState> twice = window;
+    twice.insert(twice.end(), window.begin(), window.end());
+    NetBatch batch = window_batch(net->spec(), twice);
+    batch.phy(0, direction) += kFdStep;  // X_phy is (v, s, r): the directions' order
+    batch.phy(1, direction) += -kFdStep;
+    const Eigen::VectorXd a = net_predict(net->spec(), net->weights(), batch);
+    return (a(0) - a(1)) / (2 * kFdStep);
+  }
+  *method = "central difference of the runtime model's acceleration with the current state moved, step 1e-3";
+  const auto plus = moved(kFdStep), minus = moved(-kFdStep);
+  return (model.acceleration(plus) - model.acceleration(minus)) / (2 * kFdStep);
+}
+
+}  // namespace
+
+Counterexample make_counterexample(const CarFollowingModel& model, const std::vector<CfState>& window, int direction,
+                                   int derivative, double exact) {
+  Counterexample ce;
+  const CfState& c = window.back();
+  ce.s = c.s;
+  ce.v = c.v;
+  ce.r = c.r();
+  for (const auto& st : window) ce.window.push_back({st.s, st.v, st.vl});
+  ce.derivative = exact;
+  ce.fd_derivative = finite_difference(model, window, direction, derivative, &ce.fd_method);
+  ce.fd_agrees = violation(direction, ce.fd_derivative) > 0;
+  return ce;
+}
+
+double violation(int direction, double d) { return direction == 0 ? d : -d; }
+
+Eigen::MatrixXd window_derivatives(const NetSpec& spec, const NetWeights& weights, const std::vector<CfState>& windows,
+                                   int derivative) {
+  return net_input_derivatives(spec, weights, window_batch(spec, windows),
                                derivative == kTotalDerivative ? InputDerivative::kTotal : InputDerivative::kPhy);
 }
 

@@ -9,11 +9,15 @@
 // 0.1 s, the paper's Euler step), stationary ones (every row the current state), and, for
 // HistoryClaim::kAny, rows drawn from a wide range around the box. For HistoryClaim::kBox every row
 // is clipped into the box.
+//
+// Every counterexample certify() reports, whoever found it, is built by make_counterexample, which
+// re-checks the exact derivative with a central finite difference of the model itself.
 #include <array>
 #include <chrono>
 #include <cstdint>
 #include <vector>
 
+#include "certify/certify.h"
 #include "certify/state_box.h"
 #include "models/car_following_model.h"
 #include "models/net_spec.h"
@@ -39,6 +43,13 @@ std::vector<SearchBest> search_counterexamples(const NetSpec& spec, const NetWei
                                                HistoryClaim claim, const std::vector<SearchTarget>& targets,
                                                int samples, std::uint64_t seed,
                                                std::chrono::steady_clock::time_point deadline);
+
+// The counterexample at `window` (history_length() states, oldest first) whose exact derivative
+// along `direction` is `exact`, re-checked by a central finite difference (step 1e-3) of the
+// model's acceleration: total moves the current state, phy moves X_phy alone (through the trainer's
+// network when the LSTM also reads the current row). fd_agrees: the difference violates too.
+Counterexample make_counterexample(const CarFollowingModel& model, const std::vector<CfState>& window, int direction,
+                                   int derivative, double exact);
 
 // The exact derivatives (B x 3: da/dv, da/ds, da/dr) of windows (B * history_length() states).
 Eigen::MatrixXd window_derivatives(const NetSpec& spec, const NetWeights& weights, const std::vector<CfState>& windows,
