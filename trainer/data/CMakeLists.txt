@@ -4,6 +4,8 @@ add_library(racer_data STATIC
   csv_table.cpp
   readers.cpp
   dataset.cpp
+  deterministic.cpp
+  synth_lead.cpp
   synth.cpp
   writers.cpp
 )
