@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "common/xoshiro.h"
+
 // Fused multiply-adds round differently from a multiply then an add. GCC does not contract in ISO
 // C++ mode (-std=c++20); Clang does unless told not to, here.
 #if defined(__clang__)
@@ -33,16 +35,6 @@ constexpr std::array<double, 13> kSinFactor = [] {  // 1 / ((2n)(2n+1))
   for (int n = 1; n < 13; ++n) c[n] = 1.0 / ((2.0 * n) * (2.0 * n + 1.0));
   return c;
 }();
-
-std::uint64_t splitmix64(std::uint64_t& x) {
-  x += 0x9E3779B97F4A7C15ULL;
-  std::uint64_t z = x;
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
-  return z ^ (z >> 31);
-}
-
-std::uint64_t rotl(std::uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
 
 }  // namespace
 
@@ -94,17 +86,7 @@ Rng::Rng(std::uint64_t seed, std::uint64_t stream) {
   for (auto& w : s_) w = splitmix64(h);
 }
 
-std::uint64_t Rng::next() {
-  const std::uint64_t result = rotl(s_[1] * 5, 7) * 9;
-  const std::uint64_t t = s_[1] << 17;
-  s_[2] ^= s_[0];
-  s_[3] ^= s_[1];
-  s_[1] ^= s_[2];
-  s_[0] ^= s_[3];
-  s_[2] ^= t;
-  s_[3] = rotl(s_[3], 45);
-  return result;
-}
+std::uint64_t Rng::next() { return xoshiro256ss_next(s_); }
 
 double Rng::uniform01() { return (static_cast<double>(next() >> 11) + 0.5) * 0x1.0p-53; }
 

@@ -3,9 +3,8 @@
 // the same seed writes the same bytes anywhere). libm's exp/log/sin are not required to be
 // correctly rounded, so glibc, musl and macOS may differ in the last bit; these are built from
 // exactly rounded operations only (+, -, *, /, sqrt, floor, frexp, ldexp), accurate to ~1e-16
-// relative. The random numbers are xoshiro256** seeded through splitmix64 (both public domain,
-// Blackman & Vigna): small, fast and fully specified, unlike std:: engines' seeding and std::
-// distributions.
+// relative. The random numbers are the project's xoshiro256** core (common/xoshiro.h) with their
+// own seeding, uniform and normal draws.
 #include <array>
 #include <cstddef>
 #include <cstdint>

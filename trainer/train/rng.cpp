@@ -2,20 +2,13 @@
 
 #include <numeric>
 
+#include "common/xoshiro.h"
+
 namespace racer {
 namespace {
 
-std::uint64_t splitmix64(std::uint64_t& x) {
-  std::uint64_t z = (x += 0x9E3779B97F4A7C15ULL);
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
-  return z ^ (z >> 31);
-}
-
 // __extension__ keeps -Wpedantic quiet about the GCC/Clang 128-bit type Lemire's method needs.
 __extension__ typedef unsigned __int128 U128;
-
-std::uint64_t rotl(std::uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
 
 }  // namespace
 
@@ -25,17 +18,7 @@ TrainRng::TrainRng(std::uint64_t seed) {
   for (auto& word : s_) word = splitmix64(x);
 }
 
-std::uint64_t TrainRng::next_u64() {
-  const std::uint64_t result = rotl(s_[1] * 5, 7) * 9;
-  const std::uint64_t t = s_[1] << 17;
-  s_[2] ^= s_[0];
-  s_[3] ^= s_[1];
-  s_[1] ^= s_[2];
-  s_[0] ^= s_[3];
-  s_[2] ^= t;
-  s_[3] = rotl(s_[3], 45);
-  return result;
-}
+std::uint64_t TrainRng::next_u64() { return xoshiro256ss_next(s_); }
 
 double TrainRng::uniform() { return static_cast<double>(next_u64() >> 11) * 0x1.0p-53; }
 
