@@ -50,7 +50,9 @@ Interval add(Interval a, Interval b) { return {down(a.lo + b.lo, kRel, 0), up(a.
 // A corner product of an enclosure: an endpoint 0 times an infinite endpoint is 0, not NaN (every
 // element of an interval is a finite real, and 0 times any of them is 0; the unbounded side comes
 // from the other corners).
+namespace {
 double corner(double x, double y) { return x == 0 || y == 0 ? 0.0 : x * y; }
+}  // namespace
 
 Interval mul(Interval a, Interval b) {
   const bool zero = (a.lo == 0 && a.hi == 0) || (b.lo == 0 && b.hi == 0);
