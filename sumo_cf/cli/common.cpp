@@ -65,6 +65,7 @@ Prepared prepare(const CommonOptions& o) {
   Prepared p;
   if (!o.model_path.empty()) {
     LoadedModel loaded = load_model(o.model_path);
+    check_model_step(loaded.meta, o.model_path, o.step_length);
     p.model = std::move(loaded.model);
     p.common.envelope = Envelope::from_meta(loaded.meta, o.model_path);
   }

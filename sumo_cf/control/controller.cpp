@@ -64,21 +64,44 @@ void Controller::remove(const std::string& id) {
 }
 
 nlohmann::json Controller::metrics_json() const {
-  const double calls = static_cast<double>(model_calls_);
-  const double steps = static_cast<double>(driver_.vehicle_steps);
+  const Controller* self = this;
+  return metrics_json(std::span<const Controller* const>(&self, 1));
+}
+
+nlohmann::json Controller::metrics_json(std::span<const Controller* const> controllers) {
+  std::size_t fallbacks = 0, inference_calls = 0, model_calls = 0;
+  ClampCounts clamped;
+  DriverCounts d;
+  for (const Controller* c : controllers) {
+    fallbacks += c->fallbacks_;
+    inference_calls += c->inference_calls_;
+    model_calls += c->model_calls_;
+    clamped.s += c->clamped_.s;
+    clamped.v += c->clamped_.v;
+    clamped.r += c->clamped_.r;
+    clamped.any += c->clamped_.any;
+    d.vehicle_steps += c->driver_.vehicle_steps;
+    d.model_steps += c->driver_.model_steps;
+    d.interventions += c->driver_.interventions;
+    d.handover_steps += c->driver_.handover_steps;
+    d.handovers += c->driver_.handovers;
+  }
+  const double calls = static_cast<double>(model_calls);
+  const double steps = static_cast<double>(d.vehicle_steps);
   const auto per = [&](std::size_t n, double scale) { return steps > 0 ? scale * static_cast<double>(n) / steps : 0.0; };
-  return {{"fallbacks", fallbacks_},
-          {"inference_calls", inference_calls_},
-          {"model_calls", model_calls_},
-          {"envelope_clamped", {{"s", clamped_.s}, {"v", clamped_.v}, {"r", clamped_.r}, {"any", clamped_.any}}},
-          {"envelope_clamped_fraction", calls > 0 ? static_cast<double>(clamped_.any) / calls : 0.0},
-          {"safety", to_string(options_.safety.mode)},
-          {"responsible_vehicle_steps", driver_.vehicle_steps},
-          {"interventions", driver_.interventions},
-          {"safety_interventions", per(driver_.interventions, 1000.0)},
-          {"handovers", driver_.handovers},
-          {"handover_share", per(driver_.handover_steps, 1.0)},
-          {"own_command_share", per(driver_.model_steps - driver_.interventions, 1.0)}};
+  const SafetyMode mode = controllers.empty() ? SafetyMode::kOff : controllers.front()->options_.safety.mode;
+  return {{"fallbacks", fallbacks},
+          {"inference_calls", inference_calls},
+          {"model_calls", model_calls},
+          {"envelope_clamped", {{"s", clamped.s}, {"v", clamped.v}, {"r", clamped.r}, {"any", clamped.any}}},
+          {"envelope_clamped_fraction", calls > 0 ? static_cast<double>(clamped.any) / calls : 0.0},
+          {"safety", to_string(mode)},
+          {"responsible_vehicle_steps", d.vehicle_steps},
+          {"interventions", d.interventions},
+          {"safety_interventions", per(d.interventions, 1000.0)},
+          {"handovers", d.handovers},
+          {"handover_share", per(d.handover_steps, 1.0)},
+          {"own_command_share", per(d.model_steps - d.interventions, 1.0)}};
 }
 
 const ControlledVehicle& Controller::vehicle(const std::string& id) const {

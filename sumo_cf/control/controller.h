@@ -120,6 +120,8 @@ class Controller {
   // interventions, handover_share, handovers, own_command_share (neither intervened on nor handed
   // over), responsible_vehicle_steps.
   nlohmann::json metrics_json() const;
+  // The same over several controllers (a heterogeneous platoon: one per follower model), summed.
+  static nlohmann::json metrics_json(std::span<const Controller* const> controllers);
   const ControllerOptions& options() const { return options_; }
   const EnvelopePolicy& policy() const { return policy_; }
 

@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "common/error.h"
+#include "data/dataset.h"
 #include "data/readers.h"
 
 namespace racer::sumo {
@@ -64,19 +65,65 @@ LeaderProfile builtin_profile(const DisturbanceSpec& spec, double dt) {
   return p;
 }
 
-LeaderProfile profile_from_file(const std::filesystem::path& path, double dt) {
-  Platoon platoon = read_platoon(path);
+namespace {
+
+void check_step(const Platoon& platoon, const std::string& where, double dt) {
   if (std::abs(platoon.dt - dt) > 1e-6) {
     std::ostringstream msg;
     msg << "the file's time step is " << platoon.dt << " s but the simulation step is " << dt
         << " s; resample the file or pass --step-length " << platoon.dt;
-    throw InputError(path.string(), 0, "time", msg.str());
+    throw InputError(where, 0, "time", msg.str());
   }
+}
+
+LeaderProfile from_platoon(Platoon platoon, std::size_t test_from, double dt) {
   LeaderProfile p;
-  p.source = path.string();
+  p.source = platoon.source;
   p.dt = dt;
   p.speed = platoon.speed.at(0);
+  p.test_from = test_from;
   p.reference = std::move(platoon);
+  return p;
+}
+
+}  // namespace
+
+LeaderProfile profile_from_file(const std::filesystem::path& path, double dt) {
+  Platoon platoon = read_platoon(path);
+  check_step(platoon, path.string(), dt);
+  const std::size_t test_from = chronological_split(platoon.size()).val_end;
+  platoon.source = path.string();
+  return from_platoon(std::move(platoon), test_from, dt);
+}
+
+LeaderProfile profile_from_files(const std::vector<std::filesystem::path>& paths, double dt) {
+  if (paths.size() == 1) return profile_from_file(paths.front(), dt);
+  PlatoonChain chain = read_platoon_chain(paths);
+  check_step(chain.platoon, paths.front().string(), dt);
+  // The first chain row inside every file's own test split.
+  std::size_t test_from = 0;
+  for (std::size_t i = 0; i < paths.size(); ++i) {
+    const std::size_t val_end = chronological_split(chain.file_rows[i]).val_end;
+    if (val_end > chain.first_row[i]) test_from = std::max(test_from, val_end - chain.first_row[i]);
+  }
+  return from_platoon(std::move(chain.platoon), test_from, dt);
+}
+
+LeaderProfile slice_profile(const LeaderProfile& profile, std::size_t from) {
+  if (from + 2 > profile.speed.size()) {
+    throw InputError(profile.source, 0, "", "fewer than 2 rows of the leader profile remain from row " + std::to_string(from));
+  }
+  LeaderProfile p = profile;
+  const auto cut = [from](std::vector<double>& x) { x.erase(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(from)); };
+  cut(p.speed);
+  p.test_from = profile.test_from > from ? profile.test_from - from : 0;
+  if (p.reference) {
+    Platoon& r = *p.reference;
+    cut(r.t);
+    for (double& t : r.t) t -= profile.dt * static_cast<double>(from);
+    for (auto& v : r.speed) cut(v);
+    for (auto& g : r.gap) cut(g);
+  }
   return p;
 }
 

@@ -32,6 +32,23 @@ double rmse(const std::vector<double>& sim, const std::vector<double>& ref, std:
   return n ? std::sqrt(sum / static_cast<double>(n)) : kNaN;
 }
 
+// Standard deviation of x[from..] (NaN with fewer than 2 finite values).
+double speed_std(const std::vector<double>& x, std::size_t from) {
+  double sum = 0.0, sum2 = 0.0;
+  std::size_t n = 0;
+  for (std::size_t k = from; k < x.size(); ++k) {
+    if (!std::isfinite(x[k])) continue;
+    sum += x[k];
+    sum2 += x[k] * x[k];
+    ++n;
+  }
+  if (n < 2) return kNaN;
+  const double mean = sum / static_cast<double>(n);
+  return std::sqrt(std::max(0.0, sum2 / static_cast<double>(n) - mean * mean));
+}
+
+double ratio_or_nan(double num, double den) { return den > 1e-9 ? num / den : kNaN; }
+
 }  // namespace
 
 StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o) {
@@ -41,14 +58,34 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   const double dt = o.common.session.step_length_s;
   if (std::abs(prof.dt - dt) > 1e-9) throw InputError("the leader profile's step differs from the SUMO step");
   const Platoon* ref = prof.reference ? &*prof.reference : nullptr;
-  const nlohmann::json envelope_check =
-      model ? report_envelope_check(check_platoon(*model, o.common.envelope,
-                                                  *std::min_element(prof.speed.begin(), prof.speed.end()),
-                                                  *std::max_element(prof.speed.begin(), prof.speed.end())),
-                                    o.common)
-            : nlohmann::json(nullptr);
   const std::size_t rows = prof.speed.size();
   const auto n = static_cast<std::size_t>(o.followers);
+  // Who drives follower i (index i + 1 below): one model for all, or one per follower.
+  std::vector<PlatoonOptions::FollowerModel> drivers;
+  if (!o.follower_models.empty()) {
+    if (o.follower_models.size() != n) {
+      throw InputError(std::to_string(o.follower_models.size()) + " follower models for a platoon of " + std::to_string(n) +
+                       " followers: give one model per follower, in platoon order");
+    }
+    drivers = o.follower_models;
+  } else if (model) {
+    drivers.assign(n, {model, o.common.envelope, ""});
+  }
+  nlohmann::json envelope_check = nullptr;
+  {
+    const double v_lo = *std::min_element(prof.speed.begin(), prof.speed.end());
+    const double v_hi = *std::max_element(prof.speed.begin(), prof.speed.end());
+    if (!o.follower_models.empty()) {
+      envelope_check = nlohmann::json::array();
+      for (const auto& d : drivers) {
+        StudyCommon c = o.common;
+        c.envelope = d.envelope;
+        envelope_check.push_back(report_envelope_check(check_platoon(*d.model, d.envelope, v_lo, v_hi), c));
+      }
+    } else if (model) {
+      envelope_check = report_envelope_check(check_platoon(*model, o.common.envelope, v_lo, v_hi), o.common);
+    }
+  }
   const double len = o.common.type.length_m;
 
   // Initial speeds and gaps: the reference's row 0 where it has that follower.
@@ -95,7 +132,7 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   so.route_files = {sc.route_file};
   so.additional_files = {sc.additional_file};
   so.work_dir = o.common.work_dir;
-  const ControllerOptions co = model ? controller_options(o.common, so) : ControllerOptions{};
+  const ControllerOptions co = drivers.empty() ? ControllerOptions{} : controller_options(o.common, so);
   Session session(so);
   SumoBackend& api = session.api();
   session.step();  // inserts everyone at their depart positions: row 0
@@ -104,12 +141,24 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   }
   api.set_speed_mode("leader", 0);
 
-  std::unique_ptr<Controller> ctl;
-  if (model) {
-    ctl = std::make_unique<Controller>(*model, co);
-    for (std::size_t i = 1; i < ids.size(); ++i) {
-      if (equipped[i]) ctl->add(api, ids[i], Mode::kScripted);
+  // One controller per distinct model (a homogeneous platoon has one); ctl_of[i] drives vehicle i.
+  std::vector<std::unique_ptr<Controller>> ctls;
+  std::vector<Controller*> ctl_of(ids.size(), nullptr);
+  for (std::size_t i = 1; i < ids.size(); ++i) {
+    if (drivers.empty() || !equipped[i]) continue;
+    const auto& d = drivers[i - 1];
+    Controller* c = nullptr;
+    for (std::size_t j = 1; j < i && !c; ++j) {
+      if (ctl_of[j] && drivers[j - 1].model == d.model) c = ctl_of[j];
     }
+    if (!c) {
+      ControllerOptions dco = co;
+      dco.envelope = d.envelope;
+      ctls.push_back(std::make_unique<Controller>(*d.model, dco));
+      c = ctls.back().get();
+    }
+    c->add(api, ids[i], Mode::kScripted);
+    ctl_of[i] = c;
   }
   const auto warmup_rows = static_cast<std::size_t>(std::llround(std::max(0.0, o.warmup_s) / dt));
 
@@ -118,9 +167,9 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   for (std::size_t i = 0; i < ids.size(); ++i) {
     traces[i].id = ids[i];
     traces[i].role = i == 0 ? "leader"
-                     : !mix.enabled ? (model ? "controlled" : "sumo")
+                     : !mix.enabled ? (ctl_of[i] ? "controlled" : "sumo")
                      : !equipped[i] ? "human"
-                     : model ? "controlled" : "equipped";
+                     : ctl_of[i] ? "controlled" : "equipped";
   }
   DetectorCounter detector(sc.detectors.front());
   // A follower that drove through its leader (the collision is only warned about) can reach the end
@@ -131,24 +180,18 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   const auto start = std::chrono::steady_clock::now();
   for (std::size_t k = 0;; ++k) {
     const double t = static_cast<double>(k) * dt;
-    if (ctl) {
-      // Rows [0, warmup_rows) are the warm-up ("true history" of the offline evaluator): the
-      // command issued at row k acts at row k+1, so the model's first command is issued at row
-      // warmup_rows - 1, exactly where the evaluator's rollout starts (eval/rollout.h).
-      if (k + 1 == std::max<std::size_t>(warmup_rows, 1)) {
-        for (std::size_t i = 1; i < ids.size(); ++i) {
-          if (equipped[i] && !gone[i]) ctl->set_mode(ids[i], Mode::kControlled);
-        }
-      }
+    // Rows [0, warmup_rows) are the warm-up ("true history" of the offline evaluator): the command
+    // issued at row k acts at row k+1, so the model's first command is issued at row
+    // warmup_rows - 1, exactly where the evaluator's rollout starts (eval/rollout.h).
+    for (std::size_t i = 1; i < ids.size(); ++i) {
+      if (!ctl_of[i] || gone[i]) continue;
+      if (k + 1 == std::max<std::size_t>(warmup_rows, 1)) ctl_of[i]->set_mode(ids[i], Mode::kControlled);
       if (k + 1 < warmup_rows && k + 1 < rows) {
-        for (std::size_t i = 1; i < ids.size(); ++i) {
-          if (!equipped[i] || gone[i]) continue;
-          const bool in_ref = ref && i - 1 < ref->followers();
-          ctl->set_scripted_speed(ids[i], in_ref ? ref->speed[i][k + 1] : v0[i]);
-        }
+        const bool in_ref = ref && i - 1 < ref->followers();
+        ctl_of[i]->set_scripted_speed(ids[i], in_ref ? ref->speed[i][k + 1] : v0[i]);
       }
-      ctl->step(api);  // reads row k and commands row k+1
     }
+    for (auto& c : ctls) c->step(api);  // reads row k and commands row k+1
     if (o.common.record) {
       for (std::size_t i = 0; i < ids.size(); ++i) {
         if (gone[i]) continue;
@@ -157,8 +200,8 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
         if (i == 0) {
           v = api.speed(ids[0]);
           mode = 0;
-        } else if (ctl && ctl->has(ids[i])) {
-          const auto& cv = ctl->vehicle(ids[i]);
+        } else if (ctl_of[i]) {
+          const auto& cv = ctl_of[i]->vehicle(ids[i]);
           v = cv.state.v;
           mode = trace_mode(cv.mode);
           if (cv.mode == Mode::kReleased) {
@@ -189,7 +232,8 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
       if (gone[i]) continue;
       gone[i] = true;
       ++left_road;
-      if (ctl && ctl->has(id)) ctl->remove(id);
+      if (ctl_of[i]) ctl_of[i]->remove(id);
+      ctl_of[i] = nullptr;
       if (o.common.warn) o.common.warn("vehicle '" + id + "' left the road at t = " + std::to_string(t + dt) + " s");
     }
     if (gone[0]) break;  // the leader's profile is over
@@ -201,7 +245,13 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   nlohmann::json m;
   m["scenario"] = "platoon";
   m["backend"] = to_string(so.backend);
-  m["model"] = model ? model->kind() : "sumo:" + o.common.type.car_follow_model;
+  if (!o.follower_models.empty()) {
+    m["model"] = "per follower";
+    m["follower_models"] = nlohmann::json::array();
+    for (const auto& d : drivers) m["follower_models"].push_back({{"kind", d.model->kind()}, {"file", d.source}});
+  } else {
+    m["model"] = model ? model->kind() : "sumo:" + o.common.type.car_follow_model;
+  }
   m["leader"] = prof.source;
   m["vehicles_left_road"] = left_road;
   m["followers"] = o.followers;
@@ -220,19 +270,29 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   m["min_ttc_s"] = number_or_null(safety.min_ttc_s);
   if (o.common.record) m["amplification"] = amplification_json(traces, o.warmup_s);
   m["detector"] = detector.to_json(dt * static_cast<double>(res.steps) - o.warmup_s);
-  m.update(ctl ? ctl->metrics_json() : no_controller_metrics());
+  std::vector<const Controller*> all;
+  for (const auto& c : ctls) all.push_back(c.get());
+  m.update(all.empty() ? no_controller_metrics() : Controller::metrics_json(all));
   m["envelope"] = o.common.envelope.to_json();
   m["envelope_check"] = envelope_check;
   m["wall_time_s"] = res.wall_s;
   m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
   if (ref && o.common.record) {
+    // Per follower against the measured one, over the rows after the warm-up: the error, and the
+    // link's amplification (speed std over its leader's) measured and simulated on the same rows.
     nlohmann::json rm = nlohmann::json::array();
     for (std::size_t i = 0; i < n && i < ref->followers(); ++i) {
+      const double measured = ratio_or_nan(speed_std(ref->speed[i + 1], warmup_rows), speed_std(ref->speed[i], warmup_rows));
+      const double simulated = ratio_or_nan(speed_std(traces[i + 1].v, warmup_rows), speed_std(traces[i].v, warmup_rows));
       rm.push_back({{"vehicle", ids[i + 1]},
+                    {"model", drivers.empty() ? nlohmann::json(nullptr) : nlohmann::json(drivers[i].model->kind())},
                     {"speed_rmse_mps", number_or_null(rmse(traces[i + 1].v, ref->speed[i + 1], warmup_rows))},
-                    {"gap_rmse_m", number_or_null(rmse(traces[i + 1].s, ref->gap[i], warmup_rows))}});
+                    {"gap_rmse_m", number_or_null(rmse(traces[i + 1].s, ref->gap[i], warmup_rows))},
+                    {"amplification_measured", number_or_null(measured)},
+                    {"amplification_simulated", number_or_null(simulated)}});
     }
-    m["replay_rmse"] = rm;
+    m["replay"] = rm;
+    m["replay_from_row"] = warmup_rows;
   }
   res.metrics = std::move(m);
   res.traces = std::move(traces);

@@ -45,6 +45,10 @@ ControllerOptions controller_options(const StudyCommon& common, SessionOptions& 
 // Says plainly (common.warn, else stderr) where the scenario's equilibrium lies outside the
 // model's envelope; returns metrics.json's "envelope_check".
 nlohmann::json report_envelope_check(const EnvelopeCheck& check, const StudyCommon& common);
+// A model drives in steps of the data it was trained on: InputError naming the file and
+// meta.data.dt when the model file records a step other than the simulation's (files without one
+// predate the field and pass).
+void check_model_step(const nlohmann::json& meta, const std::string& source, double step_s);
 // What a study without a model (SUMO drives everyone) reports in the controller's place.
 nlohmann::json no_controller_metrics();
 
@@ -66,7 +70,19 @@ struct PlatoonOptions {
   // For the first warmup_s the followers are scripted (the reference followers' real speeds, or
   // constant speed) while their history buffers fill; then the model takes over.
   double warmup_s = 5.0;
+  // A heterogeneous platoon: follower i is driven by follower_models[i] (each with the envelope of
+  // its own file), e.g. each real car of a replayed run by the model trained on its own link. Must
+  // then hold exactly `followers` entries, and run_platoon's model is ignored.
+  struct FollowerModel {
+    const CarFollowingModel* model = nullptr;
+    Envelope envelope;
+    std::string source;  // for metrics.json
+  };
+  std::vector<FollowerModel> follower_models;
 };
+// With a reference platoon (a replayed file), metrics.json's "replay" holds per follower the speed
+// and spacing RMSE against the measured follower after the warm-up, and the measured and simulated
+// amplification of its link (speed std over its leader's, over the same rows).
 StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& options);
 
 struct RingOptions {

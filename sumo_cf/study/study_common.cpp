@@ -1,6 +1,10 @@
 #include "study/study.h"
 
+#include <cmath>
 #include <iostream>
+#include <sstream>
+
+#include "common/error.h"
 
 namespace racer::sumo {
 
@@ -24,6 +28,19 @@ nlohmann::json report_envelope_check(const EnvelopeCheck& check, const StudyComm
     else std::cerr << "racer-sumo: warning: " << msg << "\n";
   }
   return check.to_json();
+}
+
+void check_model_step(const nlohmann::json& meta, const std::string& source, double step_s) {
+  if (!meta.is_object() || !meta.contains("data") || !meta["data"].is_object() || !meta["data"].contains("dt")) return;
+  const auto& dt = meta["data"]["dt"];
+  if (!dt.is_number() || !(dt.get<double>() > 0.0)) throw InputError(source, 0, "meta.data.dt", "expected a step > 0 s");
+  if (std::abs(dt.get<double>() - step_s) > 1e-9) {
+    std::ostringstream msg;
+    msg << "the model was trained on data with a " << dt.get<double>() << " s step but the simulation step is " << step_s
+        << " s: its history window and its acceleration target mean other times here (pass --step-length "
+        << dt.get<double>() << ", or train on data at " << step_s << " s)";
+    throw InputError(source, 0, "meta.data.dt", msg.str());
+  }
 }
 
 nlohmann::json no_controller_metrics() {

@@ -261,6 +261,7 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
     if (!m) throw InputError("job '" + job.key() + "': no model of that name in this sweep");
     if (!m->path.empty()) {
       LoadedModel loaded = load_model(m->path);
+      check_model_step(loaded.meta, m->path, c.step_length);
       model = std::move(loaded.model);
       common.envelope = Envelope::from_meta(loaded.meta, m->path);
     }

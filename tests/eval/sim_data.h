@@ -9,6 +9,7 @@
 #include <functional>
 #include <numbers>
 #include <string>
+#include <vector>
 
 #include "data/trajectory.h"
 #include "eval/integrator.h"
@@ -41,6 +42,24 @@ inline Trajectory simulate_follower(const Law& law, std::size_t rows, double s0,
     d.s.push_back(s);
     const double a = law(s, v, vl);
     integrate_step(method, dt, a, vl, lead_speed(t + dt), s, v);
+  }
+  return d;
+}
+
+// The same behind a given leader speed series (e.g. another simulated follower: a platoon).
+inline Trajectory simulate_behind(const Law& law, const std::vector<double>& lead, double s0, double v0,
+                                  Integrator method = Integrator::kPaperEuler, double dt = 0.1) {
+  Trajectory d;
+  d.source = "test:simulated";
+  d.dt = dt;
+  double s = s0, v = v0;
+  for (std::size_t i = 0; i < lead.size(); ++i) {
+    d.t.push_back(static_cast<double>(i) * dt);
+    d.vl.push_back(lead[i]);
+    d.v.push_back(v);
+    d.s.push_back(s);
+    const double a = law(s, v, lead[i]);
+    integrate_step(method, dt, a, lead[i], i + 1 < lead.size() ? lead[i + 1] : lead[i], s, v);
   }
   return d;
 }

@@ -3,6 +3,7 @@ add_library(racer_data STATIC
   trajectory.cpp
   csv_table.cpp
   readers.cpp
+  platoon_chain.cpp
   dataset.cpp
   synth.cpp
   writers.cpp

@@ -21,6 +21,7 @@
 #include <cstddef>
 #include <filesystem>
 #include <string>
+#include <vector>
 
 #include "data/trajectory.h"
 
@@ -49,6 +50,20 @@ Trajectory read_trajectory(const std::filesystem::path& path, const ReadOptions&
 
 // platoon3 or openacc files (a pair file is a platoon of one follower).
 Platoon read_platoon(const std::filesystem::path& path, const ReadOptions& options = {});
+
+// One platoon from the pair files of its links, in platoon order: file i's follower is file i+1's
+// leader (e.g. the per-follower files of one OpenACC run, cut from the source at slightly different
+// times). Consecutive files are aligned by the vehicle they share: the row offset, within
+// +-max_offset_rows, at which file i's follower speed matches file i+1's leader speed (RMS at most
+// tolerance_mps over an overlap of at least half the shorter file); then every file is cut to the
+// rows all of them cover. An InputError names the two files that do not chain, or a step that differs.
+struct PlatoonChain {
+  Platoon platoon;                    // source "a.csv,b.csv,...", t from 0
+  std::vector<std::size_t> first_row; // platoon row k is row k + first_row[i] of file i
+  std::vector<std::size_t> file_rows; // rows of each file
+};
+PlatoonChain read_platoon_chain(const std::vector<std::filesystem::path>& files, const ReadOptions& options = {},
+                                int max_offset_rows = 100, double tolerance_mps = 0.02);
 
 // The text reader behind the file readers, for tests and in-memory data: `name` is used in errors.
 Platoon parse_platoon_text(const std::string& text, const std::string& name, const ReadOptions& options = {});
