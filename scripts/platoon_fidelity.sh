@@ -9,7 +9,7 @@
 #   scripts/platoon_fidelity.sh OUT [RUN ...]        RUN: an OpenACC run prefix, default dyn_p01_S dyn_p02_L
 #
 # Resumable: models and replays already in OUT are kept. Long (about 2 h on one core); runs under
-# nice with one thread per training. DATA (default ../shared/data/real/openacc_zalazone) holds the
+# nice with one thread per training, JOBS (default 1) at a time. DATA (default ../shared/data/real/openacc_zalazone) holds the
 # pair files; BIN the executables (default build/bin); TRAIN_ONLY=1 stops after training. The table
 # goes to OUT/fidelity.md.
 set -euo pipefail
@@ -26,26 +26,32 @@ mkdir -p "$OUT"
 [ -d "$DATA" ] || { echo "platoon_fidelity: no data at $DATA" >&2; exit 2; }
 
 files_of() { ls "$DATA"/"$1"_pos*.csv | sort -V; }
-for run in "${RUNS[@]}"; do  # 1. the models, one per link
+# 1. The models, one per link: a job list (skipping what exists), run JOBS at a time.
+jobs_file="$OUT/train_jobs.txt"
+: >"$jobs_file"
+for run in "${RUNS[@]}"; do
   mapfile -t files < <(files_of "$run")
   [ ${#files[@]} -ge 2 ] || { echo "platoon_fidelity: fewer than 2 files for $run in $DATA" >&2; exit 2; }
   for f in "${files[@]}"; do
     link="$(basename "$f" .csv)"
     dir="$OUT/models/$link"
     mkdir -p "$dir"
-    if [ ! -e "$dir/ovrv_trajectory.json" ]; then
-      $NICE "$BIN/racer-train" calibrate "$f" --model ovrv --objective trajectory --save-dir "$dir" >"$dir/calibrate.log"
-    fi
+    [ -e "$dir/ovrv_trajectory.json" ] ||
+      echo "$NICE '$BIN/racer-train' calibrate '$f' --model ovrv --objective trajectory --save-dir '$dir' >'$dir/calibrate.log' 2>&1" >>"$jobs_file"
     for model in racer racer-m racer-mi; do
       for seed in $SEEDS; do
         m="$dir/${model}_s$seed.json"
         [ -e "$m" ] && continue
-        echo "platoon_fidelity: training $model seed $seed on $link" >&2
-        $NICE "$BIN/racer-train" train "$f" --model "$model" --seed "$seed" --threads 1 --out "$m" >"$dir/${model}_s$seed.log" 2>&1
+        # Every learned model is kept as a controller (--select closed-loop: the epoch with the lowest
+        # closed-loop validation spacing error), racer-m too: its default val-loss selection trains
+        # about 4x the epochs, hours more for 30 models, for a one-step gain (docs/results.md).
+        echo "$NICE '$BIN/racer-train' train '$f' --model $model --seed $seed --select closed-loop --threads 1 --out '$m' >'${m%.json}.log' 2>&1" >>"$jobs_file"
       done
     done
   done
 done
+echo "platoon_fidelity: $(wc -l <"$jobs_file") trainings to do on ${JOBS:-1} workers" >&2
+xargs -P "${JOBS:-1}" -I{} -d '\n' sh -c '{}' <"$jobs_file"
 [ "${TRAIN_ONLY:-0}" = 1 ] && exit 0
 for run in "${RUNS[@]}"; do  # 2. the replays: one model per follower, the run's test part
   mapfile -t files < <(files_of "$run")

@@ -82,8 +82,6 @@ int run_platoon_cmd(const PlatoonCliOptions& o) {
       po.follower_models.push_back({loaded.back().model.get(), Envelope::from_meta(loaded.back().meta, f), f});
     }
     po.followers = static_cast<int>(files.size());
-  } else if (ref && !o.vehicles_given) {
-    po.followers = static_cast<int>(ref->followers());  // the file's platoon, one model for all
   }
   const StudyResult r = run_platoon(p.model.get(), po);
   write_outputs(o.common, r);
@@ -95,8 +93,7 @@ const Subcommand kPlatoon{"platoon", "N followers behind a scripted leader on a 
   o->common.safety = "off";  // model evaluation: the model's command exactly
   add_common_options(app, o->common);
   app.add_option("--vehicles", o->vehicles,
-                 "Number of followers behind the leader (all driven by --model); with a leader file its followers "
-                 "by default")
+                 "Number of followers behind the leader (all driven by --model; with --models, one per model)")
       ->check(CLI::Range(1, 100000))
       ->capture_default_str()
       ->each([o](const std::string&) { o->vehicles_given = true; });

@@ -68,10 +68,14 @@ EnvelopeCheck check_bottleneck(const CarFollowingModel& model, const Envelope& e
                                double neck_speed_limit, double demand_veh_h, double vehicle_length) {
   const auto demand_spacing = [&](double v) { return 3600.0 * v / demand_veh_h - vehicle_length; };
   const double s_neck_model = equilibrium_spacing(model, neck_speed_limit);
-  const double s_neck = std::isfinite(s_neck_model) ? std::max(demand_spacing(neck_speed_limit), s_neck_model) : s_neck_model;
-  return {e,
-          {point(e, "bottleneck free flow", speed_limit, demand_spacing(speed_limit)),
-           point(e, "bottleneck neck", neck_speed_limit, s_neck)}};
+  const double s_demand = demand_spacing(neck_speed_limit);
+  const double s_neck = std::isfinite(s_neck_model) ? std::max(s_demand, s_neck_model) : s_neck_model;
+  // Saturated: the demand fills the neck, whose cars follow at the model's equilibrium spacing (and
+  // queue upstream when it is longer than the demand's); otherwise they drive at the limit with slack.
+  const std::string neck = !std::isfinite(s_neck_model) ? "bottleneck neck"
+                           : s_neck_model >= s_demand  ? "bottleneck neck (saturated)"
+                                                       : "bottleneck neck (not saturated)";
+  return {e, {point(e, "bottleneck free flow", speed_limit, demand_spacing(speed_limit)), point(e, neck, neck_speed_limit, s_neck)}};
 }
 
 EnvelopeCheck check_platoon(const CarFollowingModel& model, const Envelope& e, double leader_v_min, double leader_v_max) {

@@ -203,7 +203,8 @@ void pulse_followers(const std::vector<VehicleTrace>& traces, const RunMetricsOp
     }
     if (cnt < grid.size() * 9 / 10) break;  // it did not drive through the whole section (run ended)
     const double d = std::max(std::sqrt(ss / static_cast<double>(cnt)), 1e-6);
-    if (std::isfinite(prev)) worst = std::isfinite(worst) ? std::max(worst, d / prev) : d / prev;
+    // (A link whose input had all but vanished gives a ratio of noise: not a worst case.)
+    if (prev > 0.01) worst = std::isfinite(worst) ? std::max(worst, d / prev) : d / prev;
     prev = d;
     rank.push_back(static_cast<double>(k - p));
     ln_d.push_back(std::log(d));

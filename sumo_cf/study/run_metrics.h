@@ -32,7 +32,10 @@ struct RunMetricsOptions {
   //                single lane): D_k = RMS over the section [section_x0, section_x1] (trace positions)
   //                of v_k(x) - v_ref(x), v_ref the pointwise median of the 3 vehicles ahead of the
   //                pulsed one (the unperturbed flow); the factor is exp(slope) of ln D_k against k
-  //                over the pulsed vehicle and its next `followers` followers.
+  //                over the pulsed vehicle and its next `followers` followers. This is string
+  //                stability where the neck is saturated (its vehicles follow at equilibrium spacing);
+  //                in a neck the demand does not fill, the followers drive at the speed limit with
+  //                slack and damp the pulse whatever the model (envelope_check says which).
   enum class Amplification { kLinks, kRingGrowth, kPulseFollowers };
   Amplification amplification = Amplification::kLinks;
   double growth_from_s = 0.0;
@@ -52,7 +55,8 @@ const std::vector<std::string>& run_metric_names();
 // stops_per_vehicle  stop events per vehicle (stop-and-go indicator)
 // amplification      per-vehicle growth factor of a disturbance (options.amplification, above);
 //                    > 1: disturbances grow. NaN where there was no disturbance to measure.
-// max_amplification  kLinks: the largest link ratio; kPulseFollowers: the largest D_{k+1}/D_k;
+// max_amplification  kLinks: the largest link ratio; kPulseFollowers: the largest D_{k+1}/D_k
+//                    (over links whose D_k > 0.01 m/s);
 //                    kRingGrowth: the factor over the first half of the window (early growth)
 // collisions, min_ttc_s (capped), min_gap_m, fallbacks
 // safety_interventions  per 1000 vehicle-steps of the model's vehicles, steps where SUMO's safe speed

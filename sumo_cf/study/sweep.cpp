@@ -576,10 +576,13 @@ void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows
      << "equipped vehicle and are shared by every model.\n\n"
      << "Metrics: throughput at the induction loop (veh/h), maximum flow over 60 s, mean speed and speed "
      << "standard deviation over all vehicles, share of time stopped (< 1 m/s) and stops per vehicle "
-     << "(stop-and-go), disturbance amplification along the equipped vehicles (geometric mean of their speed "
-     << "standard deviation over their predecessor's; > 1 means disturbances grow; on the ring over the first 40 s "
-     << "after vehicle 0's braking, along the chain behind it), collisions, minimum "
-     << "time-to-collision (capped at 60 s).\n\n";
+     << "(stop-and-go), amplification: the per-vehicle growth factor of a small braking pulse (> 1: disturbances "
+     << "grow; ring: vehicle v00 brakes at 20 s, and the spread of speeds across the ring grows or decays, per vehicle "
+     << "the disturbance passes; bottleneck: the car nearest the middle of the neck brakes at the end of the "
+     << "warm-up, and its followers' deviation from the unperturbed flow through the neck grows or decays from car to "
+     << "car: string stability where the neck is saturated, see the envelope table; platoon: the followers' speed "
+     << "spread over their leaders'), collisions, minimum time-to-collision (capped at 60 s), and the driver layer's "
+     << "interventions per 1000 model vehicle-steps, hand-over share and own-command share.\n\n";
   md << driver_layer_section(c, rows, aggs) << envelope_section(c);
   const std::vector<std::string> shown{"throughput_veh_h", "mean_speed_mps", "speed_sd_mps", "stops_per_vehicle",
                                        "amplification", "collisions", "min_ttc_s", "safety_interventions",
