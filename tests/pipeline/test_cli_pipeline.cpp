@@ -85,6 +85,20 @@ TEST_F(CliPipeline, SynthCalibrateEvaluateEndToEnd) {
   // 10% of 3000 rows is the test split: a header plus one trace row per test row.
   const std::string t = slurp(trace);
   EXPECT_EQ(std::count(t.begin(), t.end(), '\n'), 301) << t.substr(0, 200);
+  EXPECT_FALSE(ev.at("result").contains("envelope"));  // the paper's protocol by default
+
+  // --envelope model: the calibration stored its data's envelope, the loop is fed through it (as
+  // racer-sumo does) and says how often the state was outside.
+  const auto model_doc = nlohmann::json::parse(slurp(models / "ovrv_trajectory.json"));
+  ASSERT_TRUE(model_doc.at("meta").contains("envelope"));
+  o = racer({"evaluate", data.string(), "--model", (models / "ovrv_trajectory.json").string(), "--envelope", "model",
+             "--json", "-"});
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  const auto env = nlohmann::json::parse(o.out).at("result");
+  EXPECT_TRUE(env.at("envelope").at("from_model").get<bool>());
+  EXPECT_EQ(env.at("envelope").at("v"), model_doc.at("meta").at("envelope").at("v"));
+  EXPECT_LE(env.at("envelope_clamped_steps").get<int>(), env.at("cl_steps").get<int>());
+  EXPECT_NE(o.err.find("envelope policy"), std::string::npos) << o.err;
 }
 
 TEST_F(CliPipeline, NeverOverwritesWithoutForce) {
