@@ -219,7 +219,7 @@ const std::vector<std::string>& run_metric_names() {
   static const std::vector<std::string> names{
       "throughput_veh_h", "max_flow_veh_h", "mean_speed_mps", "speed_sd_mps", "stop_share", "stops_per_vehicle",
       "amplification", "max_amplification", "collisions", "min_ttc_s", "min_gap_m", "fallbacks",
-      "safety_interventions", "handover_share", "own_command_share"};
+      "safety_interventions", "handover_share", "own_command_share", "model_vehicle_steps"};
   return names;
 }
 
@@ -300,7 +300,8 @@ std::vector<double> run_metrics(const StudyResult& r, const RunMetricsOptions& o
           json_number(m, "fallbacks", 0.0),
           json_number(m, "safety_interventions", 0.0),
           json_number(m, "handover_share", 0.0),
-          json_number(m, "own_command_share", kNaN)};
+          json_number(m, "own_command_share", kNaN),
+          json_number(m, "responsible_vehicle_steps", 0.0)};
 }
 
 }  // namespace racer::sumo

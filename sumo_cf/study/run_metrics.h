@@ -63,6 +63,7 @@ const std::vector<std::string>& run_metric_names();
 //                    changed the model's command (--safety sumo; 0 with it off or without a model)
 // handover_share     fraction of those vehicle-steps SUMO's model drove (outside the envelope, or released)
 // own_command_share  fraction that were the model's own command (NaN without a model)
+// model_vehicle_steps  those vehicle-steps (the weight of the shares when runs are pooled)
 std::vector<double> run_metrics(const StudyResult& result, const RunMetricsOptions& options);
 
 }  // namespace racer::sumo

@@ -97,7 +97,7 @@ const SweepModel* find_model(const SweepConfig& c, const std::string& name) {
 // What changes a run of `scenario` besides the model: the shared settings and that scenario's own.
 std::string run_parameters(const SweepConfig& c, const std::string& scenario) {
   std::ostringstream os;
-  os << "metrics-v3|" << c.human_model << "|" << exact(c.sigma) << "|" << c.backend << "|" << exact(c.step_length) << "|"
+  os << "metrics-v4|" << c.human_model << "|" << exact(c.sigma) << "|" << c.backend << "|" << exact(c.step_length) << "|"
      << to_string(c.safety.mode) << " " << exact(c.safety.headway_s) << " " << exact(c.safety.decel) << " "
      << exact(c.safety.accel) << " " << exact(c.safety.handover.take_back_margin_v) << " "
      << exact(c.safety.handover.take_back_margin_s) << " " << c.safety.handover.hold_steps << "|" << scenario;
@@ -418,6 +418,35 @@ std::size_t metric_index(const std::string& name) {
   return static_cast<std::size_t>(std::find(names.begin(), names.end(), name) - names.begin());
 }
 
+// A Markdown table of one scenario: a row per penetration, a column per model, cell(aggregate) in
+// each cell ("—" where no run has that combination).
+template <class Cell>
+std::string penetration_table(const SweepConfig& c, const std::string& scenario, const std::vector<Aggregate>& aggs,
+                              Cell&& cell) {
+  std::ostringstream md;
+  md << "| penetration |";
+  for (const auto& m : c.models) md << " " << m.name << " |";
+  md << "\n|---|";
+  for (std::size_t i = 0; i < c.models.size(); ++i) md << "---|";
+  md << "\n";
+  for (int p : c.penetrations) {
+    md << "| " << p << " % |";
+    for (const auto& m : c.models) {
+      const Aggregate* a = nullptr;
+      for (const auto& x : aggs) {
+        if (x.scenario == scenario && x.model == m.name && x.penetration == p) a = &x;
+      }
+      md << " " << (a && a->runs ? cell(*a, m, p) : std::string("—")) << " |";
+    }
+    md << "\n";
+  }
+  return md.str();
+}
+
+std::string mean_ci(const Aggregate& a, std::size_t i) {
+  return fixed(a.mean[i], 3) + (std::isfinite(a.ci95[i]) ? " ± " + fixed(a.ci95[i], 3) : "");
+}
+
 // The driver layer's numbers per run, and every run where it acted (or where a car collided).
 std::string driver_layer_section(const SweepConfig& c, const std::vector<ResultRow>& rows,
                                  const std::vector<Aggregate>& aggs) {
@@ -432,30 +461,14 @@ std::string driver_layer_section(const SweepConfig& c, const std::vector<ResultR
      << " Per model and penetration: collisions / interventions per 1000 model vehicle-steps / share of those "
         "steps handed to SUMO / share that were the model's own command (means over seeds).\n\n";
   for (const auto& sc : c.scenarios) {
-    md << "### " << sc << "\n\n| penetration |";
-    for (const auto& m : c.models) md << " " << m.name << " |";
-    md << "\n|---|";
-    for (std::size_t i = 0; i < c.models.size(); ++i) md << "---|";
-    md << "\n";
-    for (int p : c.penetrations) {
-      md << "| " << p << " % |";
-      for (const auto& m : c.models) {
-        const Aggregate* a = nullptr;
-        for (const auto& x : aggs) {
-          if (x.scenario == sc && x.model == m.name && x.penetration == p) a = &x;
-        }
-        if (!a || a->runs == 0) {
-          md << " — |";
-        } else if (p == 0 || m.path.empty()) {  // no model drove: only collisions mean something
-          md << " " << fixed(a->mean[ci], 1) << " / — / — / — |";
-        } else {
-          md << " " << fixed(a->mean[ci], 1) << " / " << fixed(a->mean[ii], 1) << " / " << fixed(100.0 * a->mean[hi], 1)
-             << " % / " << fixed(100.0 * a->mean[oi], 1) << " % |";
-        }
-      }
-      md << "\n";
-    }
-    md << "\n";
+    md << "### " << sc << "\n\n"
+       << penetration_table(c, sc, aggs,
+                            [&](const Aggregate& a, const SweepModel& m, int p) {
+                              if (p == 0 || m.path.empty()) return fixed(a.mean[ci], 1) + " / — / — / —";  // no model drove
+                              return fixed(a.mean[ci], 1) + " / " + fixed(a.mean[ii], 1) + " / " +
+                                     fixed(100.0 * a.mean[hi], 1) + " % / " + fixed(100.0 * a.mean[oi], 1) + " %";
+                            })
+       << "\n";
   }
   std::ostringstream flagged;
   std::size_t with_interventions = 0, with_collisions = 0;
@@ -469,7 +482,26 @@ std::string driver_layer_section(const SweepConfig& c, const std::vector<ResultR
             << fixed(collisions, 0) << (bug ? " **(with the safety layer on: a bug, please report it)**" : "") << " | "
             << fixed(interventions, 2) << " | " << fixed(100.0 * r.values[hi], 1) << " % |\n";
   }
-  md << "**" << with_interventions << " of " << rows.size() << " runs had safety interventions, " << with_collisions
+  // Pooled over the whole sweep, weighted by each run's model vehicle-steps.
+  const std::size_t wi = metric_index("model_vehicle_steps");
+  md << "Over the whole sweep (every scenario and penetration, pooled by vehicle-steps):\n\n"
+     << "| model | model vehicle-steps | own command | interventions / 1000 | handed over |\n|---|---|---|---|---|\n";
+  for (const auto& m : c.models) {
+    if (m.path.empty()) continue;
+    double steps = 0.0, own = 0.0, interventions = 0.0, handed = 0.0;
+    for (const auto& r : rows) {
+      const double w = r.values[wi];
+      if (r.job.model != m.name || !(w > 0.0)) continue;
+      steps += w;
+      own += w * r.values[oi];
+      interventions += w * r.values[ii] / 1000.0;
+      handed += w * r.values[hi];
+    }
+    md << "| " << m.name << " | " << fixed(steps, 0) << " | " << (steps > 0 ? fixed(100.0 * own / steps, 1) + " %" : "—")
+       << " | " << (steps > 0 ? fixed(1000.0 * interventions / steps, 2) : "—") << " | "
+       << (steps > 0 ? fixed(100.0 * handed / steps, 1) + " %" : "—") << " |\n";
+  }
+  md << "\n**" << with_interventions << " of " << rows.size() << " runs had safety interventions, " << with_collisions
      << " had collisions.**";
   if (with_interventions + with_collisions > 0) {
     md << " Their numbers describe the model together with the layer that kept it from crashing:\n\n"
@@ -534,7 +566,6 @@ void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows
   const std::filesystem::path out(c.out_dir);
   const auto aggs = aggregate(c, rows);
   write_file_atomically(out / "aggregate.csv", aggregates_csv(aggs), Overwrite::kYes);
-  const auto& names = run_metric_names();
 
   // Analytic string stability of every model file over a grid of equilibrium speeds.
   std::vector<double> speeds;
@@ -590,23 +621,9 @@ void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows
   for (const auto& sc : c.scenarios) {
     md << "## " << sc << "\n\n";
     for (const auto& metric : shown) {
-      const auto mi = static_cast<std::size_t>(std::find(names.begin(), names.end(), metric) - names.begin());
-      md << "### " << metric << "\n\n| penetration |";
-      for (const auto& m : c.models) md << " " << m.name << " |";
-      md << "\n|---|";
-      for (std::size_t i = 0; i < c.models.size(); ++i) md << "---|";
-      md << "\n";
-      for (int p : c.penetrations) {
-        md << "| " << p << " % |";
-        for (const auto& m : c.models) {
-          for (const auto& a : aggs) {
-            if (a.scenario != sc || a.model != m.name || a.penetration != p) continue;
-            md << " " << (a.runs ? fixed(a.mean[mi], 3) + (std::isfinite(a.ci95[mi]) ? " ± " + fixed(a.ci95[mi], 3) : "") : "—")
-               << " |";
-          }
-        }
-        md << "\n";
-      }
+      const std::size_t mi = metric_index(metric);
+      md << "### " << metric << "\n\n"
+         << penetration_table(c, sc, aggs, [&](const Aggregate& a, const SweepModel&, int) { return mean_ci(a, mi); });
       md << "\n![" << sc << " " << metric << "](plots/" << sc << "_" << metric << ".png)\n\n";
     }
   }
@@ -622,14 +639,13 @@ void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows
   for (std::size_t i = 0; i < c.scenarios.size(); ++i) md << "---|";
   md << "\n";
   const int top = c.penetrations.empty() ? 100 : *std::max_element(c.penetrations.begin(), c.penetrations.end());
-  const auto ai = static_cast<std::size_t>(std::find(names.begin(), names.end(), "amplification") - names.begin());
+  const std::size_t ai = metric_index("amplification");
   for (const auto& m : c.models) {
     md << "| " << m.name << " |";
     for (const auto& sc : c.scenarios) {
       for (const auto& a : aggs) {
         if (a.scenario == sc && a.model == m.name && a.penetration == top) {
-          md << " " << (a.runs ? fixed(a.mean[ai], 3) + (std::isfinite(a.ci95[ai]) ? " ± " + fixed(a.ci95[ai], 3) : "") : "—")
-             << " |";
+          md << " " << (a.runs ? mean_ci(a, ai) : "—") << " |";
         }
       }
     }
