@@ -3,8 +3,10 @@
 // collision log read back afterwards. Construction-to-close is one simulation; the destructor
 // closes it (and, over libtraci, stops and reaps the sumo process) on every path.
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -20,6 +22,15 @@ std::unique_ptr<SumoBackend> make_backend(BackendKind kind);
 struct SessionOptions {
   BackendKind backend = BackendKind::kLibsumo;
   std::string sumo_binary = "sumo";  // libtraci: what is spawned (e.g. sumo-gui); libsumo: argv[0] only
+  // sumo-gui (a binary named sumo-gui*, libtraci only) starts the run on its own (--start) and quits
+  // at its end (--quit-on-end) unless kept open for the user to look at the final state; close()
+  // then waits until the user closes the window, since SUMO writes its outputs only as it exits.
+  bool keep_gui_open = false;
+  // sumo-gui's --delay, so a person can follow the run: ms of wall time per simulated second (measured
+  // on 1.15, whatever the step length), 1000 = real time, 0 = as fast as it can.
+  double gui_delay_ms = 0.0;
+  std::function<void(const std::string&)> notice;  // what racer waits for; default: "racer-sumo: ..." on stderr
+  std::function<int()> choose_traci_port;          // libtraci; empty: free_tcp_port (tests inject others)
   double step_length_s = 0.1;        // SUMO's default is 1 s: always pass it
   int seed = 42;
   bool set_seed = true;  // false: SUMO keeps the configuration's seed (a user scenario run without --seed)
@@ -70,8 +81,10 @@ class Session {
   double time() { return backend_->time(); }
   double dt() const { return options_.step_length_s; }
 
-  // Closes the simulation (flushing SUMO's outputs) and returns the collisions it logged: one
-  // event per colliding pair (SUMO repeats a pair every step they overlap; counted once).
+  // Closes the simulation, waits until SUMO has closed its outputs, and returns the collisions it
+  // logged: one event per colliding pair (SUMO repeats a pair every step they overlap; counted
+  // once). Throws InputError naming the collision output if SUMO did not close it (it had to be
+  // stopped, or exited with an error).
   std::vector<CollisionEvent> close();
   // After close(): every vehicle's trip (tripinfo), and whether fuel is in ml (volumetric) or mg.
   const std::vector<TripRecord>& trips() const { return trips_; }
@@ -88,12 +101,18 @@ class Session {
   std::vector<std::string> args_;
   std::unique_ptr<SumoBackend> backend_;
   std::filesystem::path collision_file_, tripinfo_file_, log_file_;
+  bool gui_ = false;
   bool closed_ = false;
+  bool outputs_read_ = false;
   bool fuel_in_ml_ = false;
+  std::optional<int> exit_status_;  // SUMO's, once close() has ended the run
   std::vector<CollisionEvent> collisions_;
   std::vector<TripRecord> trips_;
   std::map<std::string, std::string> emission_classes_;
 };
+
+// Whether `binary` is SUMO's GUI (sumo-gui, by its file name).
+bool is_sumo_gui(const std::string& binary);
 
 // Collision events in a --collision-output file, one per pair.
 std::vector<CollisionEvent> read_collision_output(const std::filesystem::path& path);

@@ -205,7 +205,8 @@ void pulse_followers(const std::vector<VehicleTrace>& traces, const RunMetricsOp
     }
     if (cnt < grid.size() * 9 / 10) break;  // it did not drive through the whole section (run ended)
     const double d = std::max(std::sqrt(ss / static_cast<double>(cnt)), 1e-6);
-    if (std::isfinite(prev)) worst = std::isfinite(worst) ? std::max(worst, d / prev) : d / prev;
+    // (A link whose input had all but vanished gives a ratio of noise: not a worst case.)
+    if (prev > 0.01) worst = std::isfinite(worst) ? std::max(worst, d / prev) : d / prev;
     prev = d;
     rank.push_back(static_cast<double>(k - p));
     ln_d.push_back(std::log(d));
@@ -220,7 +221,7 @@ const std::vector<std::string>& run_metric_names() {
   static const std::vector<std::string> names{
       "throughput_veh_h", "max_flow_veh_h", "mean_speed_mps", "speed_sd_mps", "stop_share", "stops_per_vehicle",
       "amplification", "max_amplification", "collisions", "min_ttc_s", "min_gap_m", "fallbacks",
-      "safety_interventions", "handover_share", "own_command_share",
+      "safety_interventions", "handover_share", "own_command_share", "model_vehicle_steps",
       "fuel_l_100km", "fuel_l_100km_equipped", "fuel_l_100km_human", "co2_g_km", "co2_g_km_equipped", "co2_g_km_human"};
   return names;
 }
@@ -317,6 +318,7 @@ std::vector<double> run_metrics(const StudyResult& r, const RunMetricsOptions& o
           json_number(m, "safety_interventions", 0.0),
           json_number(m, "handover_share", 0.0),
           json_number(m, "own_command_share", kNaN),
+          json_number(m, "responsible_vehicle_steps", 0.0),
           fleet_fuel_l_per_100km(fuel, "all"),
           fleet_fuel_l_per_100km(fuel, "equipped"),
           fleet_fuel_l_per_100km(fuel, "human"),

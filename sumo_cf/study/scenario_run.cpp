@@ -454,7 +454,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   m["hard_brake_threshold_mps2"] = kHardBrakeMps2;
   m["free_road_share"] = number_or_null(steps ? static_cast<double>(free_steps) / static_cast<double>(steps) : kNaN);
   m["leader_changes"] = changes;
-  std::size_t model_calls = 0, clamped = 0, fallbacks = 0;
+  std::vector<const Controller*> controllers;
   nlohmann::json fleet_json = nlohmann::json::array();
   for (const auto& f : fleet) {
     nlohmann::json e{{"type", f.entry.type}, {"model", f.entry.model ? f.entry.source : "sumo:ACC"},
@@ -466,37 +466,19 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
     }
     if (f.controller) {
       e.update(f.controller->metrics_json());
-      model_calls += f.controller->model_calls();
-      clamped += f.controller->clamped().any;
-      fallbacks += f.controller->fallbacks();
+      controllers.push_back(f.controller.get());
     }
     fleet_json.push_back(e);
   }
   m["fleet"] = fleet_json;
-  m["model_calls"] = model_calls;
-  m["fallbacks"] = fallbacks;
-  // The driver layer over every controlled vehicle-step (control/safety.h; as Controller::metrics_json).
-  Controller::DriverCounts d;
-  for (const auto& f : fleet) {
-    if (!f.controller) continue;
-    const auto& c = f.controller->driver();
-    d.vehicle_steps += c.vehicle_steps;
-    d.model_steps += c.model_steps;
-    d.interventions += c.interventions;
-    d.handover_steps += c.handover_steps;
-    d.handovers += c.handovers;
+  // The driver layer and the model calls over every controlled vehicle-step of the whole fleet.
+  const nlohmann::json all = Controller::metrics_json(controllers);
+  for (const char* key : {"model_calls", "fallbacks", "responsible_vehicle_steps", "interventions",
+                          "safety_interventions", "handovers", "handover_share", "envelope_clamped_fraction"}) {
+    m[key] = all[key];
   }
-  const auto per = [&](std::size_t n, double scale) {
-    return d.vehicle_steps ? scale * static_cast<double>(n) / static_cast<double>(d.vehicle_steps) : 0.0;
-  };
   m["safety"] = to_string(o.safety.mode);
-  m["responsible_vehicle_steps"] = d.vehicle_steps;
-  m["interventions"] = d.interventions;
-  m["safety_interventions"] = per(d.interventions, 1000.0);
-  m["handovers"] = d.handovers;
-  m["handover_share"] = per(d.handover_steps, 1.0);
-  m["own_command_share"] = d.vehicle_steps ? nlohmann::json(per(d.model_steps - d.interventions, 1.0)) : nlohmann::json(nullptr);
-  m["envelope_clamped_fraction"] = model_calls ? static_cast<double>(clamped) / static_cast<double>(model_calls) : 0.0;
+  m["own_command_share"] = all["responsible_vehicle_steps"].get<std::size_t>() ? all["own_command_share"] : nlohmann::json(nullptr);
   const auto role_of = [&](const std::string& id) {
     const auto it = vehicles.find(id);
     return it == vehicles.end() ? std::string("human") : it->second.role;

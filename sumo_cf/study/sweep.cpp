@@ -307,6 +307,7 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
     if (!m) throw InputError("job '" + job.key() + "': no model of that name in this sweep");
     if (!m->path.empty()) {
       LoadedModel loaded = load_model(m->path);
+      check_model_step(loaded.meta, m->path, c.step_length);
       model = std::move(loaded.model);
       common.envelope = Envelope::from_meta(loaded.meta, m->path);
     }
@@ -506,6 +507,35 @@ std::size_t metric_index(const std::string& name) {
   return static_cast<std::size_t>(std::find(names.begin(), names.end(), name) - names.begin());
 }
 
+// A Markdown table of one scenario: a row per penetration, a column per model, cell(aggregate) in
+// each cell ("—" where no run has that combination).
+template <class Cell>
+std::string penetration_table(const SweepConfig& c, const std::string& scenario, const std::vector<Aggregate>& aggs,
+                              Cell&& cell) {
+  std::ostringstream md;
+  md << "| penetration |";
+  for (const auto& m : c.models) md << " " << m.name << " |";
+  md << "\n|---|";
+  for (std::size_t i = 0; i < c.models.size(); ++i) md << "---|";
+  md << "\n";
+  for (int p : c.penetrations) {
+    md << "| " << p << " % |";
+    for (const auto& m : c.models) {
+      const Aggregate* a = nullptr;
+      for (const auto& x : aggs) {
+        if (x.scenario == scenario && x.model == m.name && x.penetration == p) a = &x;
+      }
+      md << " " << (a && a->runs ? cell(*a, m, p) : std::string("—")) << " |";
+    }
+    md << "\n";
+  }
+  return md.str();
+}
+
+std::string mean_ci(const Aggregate& a, std::size_t i) {
+  return fixed(a.mean[i], 3) + (std::isfinite(a.ci95[i]) ? " ± " + fixed(a.ci95[i], 3) : "");
+}
+
 // The driver layer's numbers per run, and every run where it acted (or where a car collided).
 std::string driver_layer_section(const SweepConfig& c, const std::vector<ResultRow>& rows,
                                  const std::vector<Aggregate>& aggs) {
@@ -520,30 +550,14 @@ std::string driver_layer_section(const SweepConfig& c, const std::vector<ResultR
      << " Per model and penetration: collisions / interventions per 1000 model vehicle-steps / share of those "
         "steps handed to SUMO / share that were the model's own command (means over seeds).\n\n";
   for (const auto& sc : c.scenarios) {
-    md << "### " << sc << "\n\n| penetration |";
-    for (const auto& m : c.models) md << " " << m.name << " |";
-    md << "\n|---|";
-    for (std::size_t i = 0; i < c.models.size(); ++i) md << "---|";
-    md << "\n";
-    for (int p : c.penetrations) {
-      md << "| " << p << " % |";
-      for (const auto& m : c.models) {
-        const Aggregate* a = nullptr;
-        for (const auto& x : aggs) {
-          if (x.scenario == sc && x.model == m.name && x.penetration == p) a = &x;
-        }
-        if (!a || a->runs == 0) {
-          md << " — |";
-        } else if (p == 0 || m.path.empty()) {  // no model drove: only collisions mean something
-          md << " " << fixed(a->mean[ci], 1) << " / — / — / — |";
-        } else {
-          md << " " << fixed(a->mean[ci], 1) << " / " << fixed(a->mean[ii], 1) << " / " << fixed(100.0 * a->mean[hi], 1)
-             << " % / " << fixed(100.0 * a->mean[oi], 1) << " % |";
-        }
-      }
-      md << "\n";
-    }
-    md << "\n";
+    md << "### " << sc << "\n\n"
+       << penetration_table(c, sc, aggs,
+                            [&](const Aggregate& a, const SweepModel& m, int p) {
+                              if (p == 0 || m.path.empty()) return fixed(a.mean[ci], 1) + " / — / — / —";  // no model drove
+                              return fixed(a.mean[ci], 1) + " / " + fixed(a.mean[ii], 1) + " / " +
+                                     fixed(100.0 * a.mean[hi], 1) + " % / " + fixed(100.0 * a.mean[oi], 1) + " %";
+                            })
+       << "\n";
   }
   std::ostringstream flagged;
   std::size_t with_interventions = 0, with_collisions = 0;
@@ -557,7 +571,26 @@ std::string driver_layer_section(const SweepConfig& c, const std::vector<ResultR
             << fixed(collisions, 0) << (bug ? " **(with the safety layer on: a bug, please report it)**" : "") << " | "
             << fixed(interventions, 2) << " | " << fixed(100.0 * r.values[hi], 1) << " % |\n";
   }
-  md << "**" << with_interventions << " of " << rows.size() << " runs had safety interventions, " << with_collisions
+  // Pooled over the whole sweep, weighted by each run's model vehicle-steps.
+  const std::size_t wi = metric_index("model_vehicle_steps");
+  md << "Over the whole sweep (every scenario and penetration, pooled by vehicle-steps):\n\n"
+     << "| model | model vehicle-steps | own command | interventions / 1000 | handed over |\n|---|---|---|---|---|\n";
+  for (const auto& m : c.models) {
+    if (m.path.empty()) continue;
+    double steps = 0.0, own = 0.0, interventions = 0.0, handed = 0.0;
+    for (const auto& r : rows) {
+      const double w = r.values[wi];
+      if (r.job.model != m.name || !(w > 0.0)) continue;
+      steps += w;
+      own += w * r.values[oi];
+      interventions += w * r.values[ii] / 1000.0;
+      handed += w * r.values[hi];
+    }
+    md << "| " << m.name << " | " << fixed(steps, 0) << " | " << (steps > 0 ? fixed(100.0 * own / steps, 1) + " %" : "—")
+       << " | " << (steps > 0 ? fixed(1000.0 * interventions / steps, 2) : "—") << " | "
+       << (steps > 0 ? fixed(100.0 * handed / steps, 1) + " %" : "—") << " |\n";
+  }
+  md << "\n**" << with_interventions << " of " << rows.size() << " runs had safety interventions, " << with_collisions
      << " had collisions.**";
   if (with_interventions + with_collisions > 0) {
     md << " Their numbers describe the model together with the layer that kept it from crashing:\n\n"
@@ -642,7 +675,6 @@ void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows
   const std::filesystem::path out(c.out_dir);
   const auto aggs = aggregate(c, rows);
   write_file_atomically(out / "aggregate.csv", aggregates_csv(aggs), Overwrite::kYes);
-  const auto& names = run_metric_names();
 
   // Analytic string stability of every model file over a grid of equilibrium speeds.
   std::vector<double> speeds;
@@ -684,14 +716,18 @@ void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows
      << "equipped vehicle and are shared by every model.\n\n"
      << "Metrics: throughput at the induction loop (veh/h), maximum flow over 60 s, mean speed and speed "
      << "standard deviation over all vehicles, share of time stopped (< 1 m/s) and stops per vehicle "
-     << "(stop-and-go), disturbance amplification along the equipped vehicles (geometric mean of their speed "
-     << "standard deviation over their predecessor's; > 1 means disturbances grow; on the ring over the first 40 s "
-     << "after vehicle 0's braking, along the chain behind it), collisions, minimum "
-     << "time-to-collision (capped at 60 s), and fuel (l/100 km) and CO2 (g/km) from SUMO's emission model "
-     << "(HBEFA3/PC_G_EU4 for racer's roads; a user's scenario keeps its vTypes' classes) over all, the equipped "
-     << "and the human vehicles (total fuel over total distance; `plots/<scenario>_fuel_by_role.png`). On the "
-     << "on-ramp and a user's scenario the traffic numbers come from every vehicle's trip (arrivals per hour, "
-     << "distance over time, time stopped) and amplification is not measured.\n\n";
+     << "(stop-and-go), amplification: the per-vehicle growth factor of a small braking pulse (> 1: disturbances "
+     << "grow; ring: vehicle v00 brakes at 20 s, and the spread of speeds across the ring grows or decays, per vehicle "
+     << "the disturbance passes; bottleneck: the car nearest the middle of the neck brakes at the end of the "
+     << "warm-up, and its followers' deviation from the unperturbed flow through the neck grows or decays from car to "
+     << "car: string stability where the neck is saturated, see the envelope table; platoon: the followers' speed "
+     << "spread over their leaders'), collisions, minimum time-to-collision (capped at 60 s), and the driver layer's "
+     << "interventions per 1000 model vehicle-steps, hand-over share and own-command share, and fuel (l/100 km) "
+     << "and CO2 (g/km) from SUMO's emission model (HBEFA3/PC_G_EU4 for racer's roads; a user's scenario keeps "
+     << "its vTypes' classes) over all, the equipped and the human vehicles (total fuel over total distance; "
+     << "`plots/<scenario>_fuel_by_role.png`). On the on-ramp and a user's scenario the traffic numbers come from "
+     << "every vehicle's trip (arrivals per hour, distance over time, time stopped) and amplification is not "
+     << "measured.\n\n";
   md << driver_layer_section(c, rows, aggs) << envelope_section(c);
   const std::vector<std::string> shown{"throughput_veh_h", "mean_speed_mps", "speed_sd_mps", "stops_per_vehicle",
                                        "amplification", "collisions", "min_ttc_s", "safety_interventions",
@@ -700,23 +736,9 @@ void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows
   for (const auto& sc : c.scenarios) {
     md << "## " << sc << "\n\n";
     for (const auto& metric : shown) {
-      const auto mi = static_cast<std::size_t>(std::find(names.begin(), names.end(), metric) - names.begin());
-      md << "### " << metric << "\n\n| penetration |";
-      for (const auto& m : c.models) md << " " << m.name << " |";
-      md << "\n|---|";
-      for (std::size_t i = 0; i < c.models.size(); ++i) md << "---|";
-      md << "\n";
-      for (int p : c.penetrations) {
-        md << "| " << p << " % |";
-        for (const auto& m : c.models) {
-          for (const auto& a : aggs) {
-            if (a.scenario != sc || a.model != m.name || a.penetration != p) continue;
-            md << " " << (a.runs ? fixed(a.mean[mi], 3) + (std::isfinite(a.ci95[mi]) ? " ± " + fixed(a.ci95[mi], 3) : "") : "—")
-               << " |";
-          }
-        }
-        md << "\n";
-      }
+      const std::size_t mi = metric_index(metric);
+      md << "### " << metric << "\n\n"
+         << penetration_table(c, sc, aggs, [&](const Aggregate& a, const SweepModel&, int) { return mean_ci(a, mi); });
       md << "\n![" << sc << " " << metric << "](plots/" << sc << "_" << metric << ".png)\n\n";
     }
   }
@@ -732,14 +754,13 @@ void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows
   for (std::size_t i = 0; i < c.scenarios.size(); ++i) md << "---|";
   md << "\n";
   const int top = c.penetrations.empty() ? 100 : *std::max_element(c.penetrations.begin(), c.penetrations.end());
-  const auto ai = static_cast<std::size_t>(std::find(names.begin(), names.end(), "amplification") - names.begin());
+  const std::size_t ai = metric_index("amplification");
   for (const auto& m : c.models) {
     md << "| " << m.name << " |";
     for (const auto& sc : c.scenarios) {
       for (const auto& a : aggs) {
         if (a.scenario == sc && a.model == m.name && a.penetration == top) {
-          md << " " << (a.runs ? fixed(a.mean[ai], 3) + (std::isfinite(a.ci95[ai]) ? " ± " + fixed(a.ci95[ai], 3) : "") : "—")
-             << " |";
+          md << " " << (a.runs ? mean_ci(a, ai) : "—") << " |";
         }
       }
     }

@@ -2,7 +2,9 @@
 // A SumoBackend without SUMO: the test sets each vehicle's speed, leader and allowed speed, and reads
 // back the speeds the controller commanded. For the controller's per-step rules (free road, leader
 // changes) where a real scenario would make the case hard to stage.
+#include <chrono>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -22,8 +24,8 @@ class FakeBackend final : public SumoBackend {
   double now = 0.0;
 
   std::string name() const override { return "fake"; }
-  void start(const std::string&, const std::vector<std::string>&, const std::string&) override {}
-  void close() noexcept override {}
+  void start(const SumoStart&) override {}
+  std::optional<int> close(std::chrono::milliseconds) noexcept override { return 0; }
   bool running() const override { return true; }
   void step() override { now += 0.1; }
   double time() override { return now; }
