@@ -19,19 +19,26 @@ target_link_libraries(racer_sumo_libtraci PUBLIC racer_sumo_process SUMO::libtra
 
 add_library(racer_sumo STATIC
   sim/session.cpp
+  sim/xml.cpp
   sim/scenario.cpp
-  control/envelope.cpp
+  sim/user_scenario.cpp
+  control/safety.cpp
   control/controller.cpp
   study/leader_profile.cpp
   study/trace.cpp
   study/metrics.cpp
+  study/emissions.cpp
   study/mixed.cpp
   study/run_metrics.cpp
   study/string_stability.cpp
+  study/envelope_check.cpp
+  study/study_common.cpp
   study/sweep.cpp
   study/platoon.cpp
   study/ring.cpp
   study/bottleneck.cpp
+  study/scenario_run.cpp
+  study/onramp.cpp
 )
 target_link_libraries(racer_sumo PUBLIC racer_sumo_libsumo racer_sumo_libtraci racer_runtime racer_eval racer_data
   pugixml::pugixml PRIVATE racer_warnings)

@@ -39,8 +39,14 @@ struct CommonOptions {
   double min_gap = 2.5;
   std::string sumo_model = "ACC";
   int threads = 1;
+  // The driver layer (control/safety.h); each command sets its default before add_common_options:
+  // off for platoon (model evaluation), sumo for ring and bottleneck (traffic studies).
+  std::string safety = "sumo";
+  SafetyOptions safety_options;
 };
 void add_common_options(CLI::App& app, CommonOptions& o);
+// --safety, --safety-headway, --safety-decel (also used by sweep).
+void add_safety_options(CLI::App& app, std::string& mode, SafetyOptions& options);
 
 // Loaded model (nullptr without --model) and the StudyCommon built from the options; checks that
 // the outputs may be written (--force) before anything runs.
@@ -49,6 +55,12 @@ struct Prepared {
   StudyCommon common;
 };
 Prepared prepare(const CommonOptions& o);
+
+// "4m05s", "1h02m": elapsed times and ETAs on the progress lines.
+std::string duration_text(double seconds);
+
+// Prints fuel, CO2 and travel time by role (metrics["fuel"]), one line per role.
+void print_fuel(const nlohmann::json& metrics);
 
 // Writes <out>/trajectory.csv (unless --no-trajectory) and <out>/metrics.json, prints a summary.
 void write_outputs(const CommonOptions& o, const StudyResult& result);

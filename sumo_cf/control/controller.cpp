@@ -13,10 +13,17 @@
 namespace racer::sumo {
 namespace {
 
-constexpr int kSpeedModeNone = 0;       // no safety checks: the commanded speed is applied exactly
-constexpr int kSpeedModeDefault = 31;   // SUMO's default: all checks (safe speed, accel/decel limits)
+// A command SUMO applied differs from racer's by more than rounding: an intervention.
+constexpr double kInterventionTolerance = 1e-6;  // m/s
 
 }  // namespace
+
+double free_road_speed(double v, double v_set, double accel_max, double decel_max, double gain, double dt) {
+  const double a = std::clamp(gain * (v_set - v), -std::abs(decel_max), std::max(0.0, accel_max));
+  double s = 0.0, v_next = v;
+  integrate_step(Integrator::kSumoEuler, dt, a, v_set, v_set, s, v_next);
+  return v_next;
+}
 
 Controller::Controller(const CarFollowingModel& model, ControllerOptions options)
     : model_(model.clone()), options_(std::move(options)) {
@@ -28,7 +35,12 @@ Controller::Controller(const CarFollowingModel& model, ControllerOptions options
     advance_model_->set_threads(1);
   }
   h_ = static_cast<std::size_t>(std::max(1, model_->history_length()));
+  policy_ = EnvelopePolicy(options_.envelope, options_.safety.handover);
+  hold_steps_ = policy_.hold_steps(static_cast<int>(h_));
   options_.lookahead_m = std::max(options_.lookahead_m, options_.envelope.s_max);
+  if (options_.safety.on() && options_.guard_type.empty() && options_.guard_types.empty()) {
+    throw std::invalid_argument("Controller: the safety layer needs the guard vType (ControllerOptions::guard_type)");
+  }
   if (!options_.warn) {
     options_.warn = [](const std::string& message) { std::cerr << "racer-sumo: warning: " << message << "\n"; };
   }
@@ -46,17 +58,30 @@ void Controller::finish_state_advance() { advance_.wait(); }
 
 void Controller::add(SumoBackend& api, const std::string& id, Mode mode) {
   if (has(id)) return;
-  finish_state_advance();
+  finish_state_advance();  // vehicles_ may grow, and the advance in flight writes its states
   ControlledVehicle v;
   v.id = id;
   v.min_gap = api.min_gap(id);
+  v.own_type = api.type_id(id);
   v.history = HistoryBuffer(h_);
   v.recurrent.assign(model_->recurrent_size(), 0.0);
   v.mode = mode;
   v.scripted_speed = api.speed(id);
-  api.set_speed_mode(id, kSpeedModeNone);
+  v.accel_max = api.accel(id);  // of its own vType (the free-road rule's bounds), before any guard type
+  v.decel_max = api.decel(id);
+  if (options_.safety.on()) {
+    api.set_type(id, guard_of(v));
+    api.set_speed_mode(id, kGuardSpeedMode);
+  } else {
+    api.set_speed_mode(id, kSpeedModeExact);
+  }
   index_[id] = vehicles_.size();
   vehicles_.push_back(std::move(v));
+}
+
+const std::string& Controller::guard_of(const ControlledVehicle& veh) const {
+  const auto it = options_.guard_types.find(veh.own_type);
+  return it == options_.guard_types.end() ? options_.guard_type : it->second;
 }
 
 void Controller::remove(const std::string& id) {
@@ -73,14 +98,53 @@ void Controller::remove(const std::string& id) {
 }
 
 nlohmann::json Controller::metrics_json() const {
-  const double calls = static_cast<double>(model_calls_);
-  return {{"fallbacks", fallbacks_},
-          {"inference_calls", inference_calls_},
-          {"model_calls", model_calls_},
-          {"envelope_clamped", {{"s", clamped_.s}, {"v", clamped_.v}, {"r", clamped_.r}, {"any", clamped_.any}}},
-          {"envelope_clamped_fraction", calls > 0 ? static_cast<double>(clamped_.any) / calls : 0.0},
-          {"controller_seconds",
-           {{"read", step_seconds_.read}, {"model", step_seconds_.model}, {"command", step_seconds_.command}}}};
+  const Controller* self = this;
+  return metrics_json(std::span<const Controller* const>(&self, 1));
+}
+
+nlohmann::json Controller::metrics_json(std::span<const Controller* const> controllers) {
+  std::size_t fallbacks = 0, inference_calls = 0, model_calls = 0, free_road_steps = 0, leader_changes = 0;
+  ClampCounts clamped;
+  DriverCounts d;
+  StepSeconds t;
+  for (const Controller* c : controllers) {
+    t.read += c->step_seconds_.read;
+    t.model += c->step_seconds_.model;
+    t.command += c->step_seconds_.command;
+    fallbacks += c->fallbacks_;
+    inference_calls += c->inference_calls_;
+    model_calls += c->model_calls_;
+    free_road_steps += c->free_road_steps_;
+    leader_changes += c->leader_changes_;
+    clamped.s += c->clamped_.s;
+    clamped.v += c->clamped_.v;
+    clamped.r += c->clamped_.r;
+    clamped.any += c->clamped_.any;
+    d.vehicle_steps += c->driver_.vehicle_steps;
+    d.model_steps += c->driver_.model_steps;
+    d.interventions += c->driver_.interventions;
+    d.handover_steps += c->driver_.handover_steps;
+    d.handovers += c->driver_.handovers;
+  }
+  const double calls = static_cast<double>(model_calls);
+  const double steps = static_cast<double>(d.vehicle_steps);
+  const auto per = [&](std::size_t n, double scale) { return steps > 0 ? scale * static_cast<double>(n) / steps : 0.0; };
+  const SafetyMode mode = controllers.empty() ? SafetyMode::kOff : controllers.front()->options_.safety.mode;
+  return {{"fallbacks", fallbacks},
+          {"inference_calls", inference_calls},
+          {"model_calls", model_calls},
+          {"free_road_steps", free_road_steps},
+          {"leader_changes", leader_changes},
+          {"envelope_clamped", {{"s", clamped.s}, {"v", clamped.v}, {"r", clamped.r}, {"any", clamped.any}}},
+          {"envelope_clamped_fraction", calls > 0 ? static_cast<double>(clamped.any) / calls : 0.0},
+          {"safety", to_string(mode)},
+          {"responsible_vehicle_steps", d.vehicle_steps},
+          {"interventions", d.interventions},
+          {"safety_interventions", per(d.interventions, 1000.0)},
+          {"handovers", d.handovers},
+          {"handover_share", per(d.handover_steps, 1.0)},
+          {"own_command_share", per(d.model_steps - d.interventions, 1.0)},
+          {"controller_seconds", {{"read", t.read}, {"model", t.model}, {"command", t.command}}}};
 }
 
 const ControlledVehicle& Controller::vehicle(const std::string& id) const {
@@ -99,10 +163,23 @@ void Controller::set_mode(const std::string& id, Mode mode) {
   auto it = index_.find(id);
   if (it == index_.end()) throw std::out_of_range("not a controlled vehicle: " + id);
   auto& v = vehicles_[it->second];
-  if (v.mode == Mode::kReleased) return;  // released for good (see controller.h)
-  // A recurrent state is only carried while the model drives the vehicle (controller.h).
-  if (v.mode != mode) v.recurrent_started = false;
+  if (v.mode == Mode::kReleased || mode == Mode::kHandedOver || mode == Mode::kReleased) return;  // ours to decide
+  // A handed-over vehicle the caller scripts or hands back is taken back in the next step();
+  // the latch starts afresh.
+  if (v.mode == Mode::kHandedOver) {
+    v.take_back_pending = true;
+    v.latch.reset();
+  }
+  if (v.mode != mode) v.recurrent_started = false;  // a state is carried only while the model drives
   v.mode = mode;
+}
+
+void Controller::hand_over(SumoBackend& api, ControlledVehicle& veh) {
+  api.set_type(veh.id, veh.own_type);
+  api.set_speed(veh.id, -1.0);
+  api.set_speed_mode(veh.id, kSpeedModeSumo);
+  veh.mode = Mode::kHandedOver;
+  ++driver_.handovers;
 }
 
 void Controller::restart_state(const std::string& id) {
@@ -111,12 +188,18 @@ void Controller::restart_state(const std::string& id) {
   vehicles_[it->second].recurrent_started = false;
 }
 
+void Controller::take_back(SumoBackend& api, ControlledVehicle& veh) {
+  api.set_type(veh.id, guard_of(veh));
+  api.set_speed_mode(veh.id, kGuardSpeedMode);
+  veh.take_back_pending = false;
+}
+
 void Controller::compute_recurrent(std::span<ControlledVehicle* const> vehicles) {
   finish_state_advance();
-  const std::size_t n = vehicles.size();
-  current_.resize(n);
+  const std::size_t n = vehicles.size(), calls = n + zone_of_.size();
+  current_.resize(calls);
   states_.resize(n);
-  read_states_.resize(n);
+  read_states_.resize(calls);
   windows_.clear();
   start_states_.clear();
   for (std::size_t i = 0; i < n; ++i) {
@@ -125,7 +208,7 @@ void Controller::compute_recurrent(std::span<ControlledVehicle* const> vehicles)
       veh.recurrent.assign(model_->recurrent_size(), 0.0);
       veh.recurrent_started = false;
     }
-    current_[i] = options_.envelope.clamp(veh.history.latest());
+    current_[i] = policy_.feed(veh.history.latest());
     states_[i] = veh.recurrent.data();
     read_states_[i] = states_[i];
     if (!veh.recurrent_started) {
@@ -133,35 +216,54 @@ void Controller::compute_recurrent(std::span<ControlledVehicle* const> vehicles)
       windows_.resize(windows_.size() + h_);
       CfState* w = windows_.data() + windows_.size() - h_;
       veh.history.window(w);
-      for (std::size_t k = 0; k < h_; ++k) w[k] = options_.envelope.clamp(w[k]);
+      policy_.feed(std::span<CfState>(w, h_));
       start_states_.push_back(states_[i]);
       veh.recurrent_started = true;
     }
+  }
+  // A speed zone's virtual leader replaces the current state only, read from the vehicle's state.
+  for (std::size_t j = 0; j < zone_of_.size(); ++j) {
+    current_[n + j] = policy_.feed(vehicles[zone_of_[j]]->zone_state);
+    read_states_[n + j] = states_[zone_of_[j]];
   }
   if (n == 0) return;
   if (!start_states_.empty()) model_->start_states(windows_, start_states_);
   model_->step_accelerations(current_, read_states_, accel_);
   // Only the next step reads the advanced states, so SUMO may move the vehicles meanwhile.
+  const std::span<const CfState> advance_rows(current_.data(), n);
   if (advance_model_) {
-    advance_.start([this] { advance_model_->advance_states(current_, states_); });
+    advance_.start([this, advance_rows] { advance_model_->advance_states(advance_rows, states_); });
   } else {
-    model_->advance_states(current_, states_);
+    model_->advance_states(advance_rows, states_);
   }
 }
 
 void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span<double> commanded) {
   const std::size_t n = vehicles.size();
-  accel_.resize(n);
+  // Windows 0..n-1: each vehicle's; then one more per vehicle in a speed zone, whose current state
+  // is the zone's virtual leader (zone_of_[j] = the vehicle it belongs to).
+  zone_of_.clear();
+  for (std::size_t i = 0; i < n; ++i) {
+    if (vehicles[i]->in_zone) zone_of_.push_back(i);
+  }
+  const std::size_t calls = n + zone_of_.size();
+  accel_.resize(calls);
   if (model_->recurrent()) {
     compute_recurrent(vehicles);
   } else {
-    windows_.resize(n * h_);
+    windows_.resize(calls * h_);
+    for (std::size_t j = 0; j < zone_of_.size(); ++j) {
+      CfState* w = windows_.data() + (n + j) * h_;
+      vehicles[zone_of_[j]]->history.window(w);
+      w[h_ - 1] = vehicles[zone_of_[j]]->zone_state;
+      policy_.feed(std::span<CfState>(w, h_));
+    }
     for (std::size_t i = 0; i < n; ++i) {
       CfState* w = windows_.data() + i * h_;
       vehicles[i]->history.window(w);
-      for (std::size_t k = 0; k < h_; ++k) w[k] = options_.envelope.clamp(w[k]);
+      policy_.feed(std::span<CfState>(w, h_));
     }
-    if (n > 0) model_->acceleration_batch(windows_, accel_);
+    if (calls > 0) model_->acceleration_batch(windows_, accel_);
   }
   for (std::size_t i = 0; i < n; ++i) {
     // Count the vehicle-steps whose CURRENT state is outside the envelope: there the model answers
@@ -176,7 +278,12 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
     if (fed.s != now.s || fed.v != now.v || fed.r() != now.r()) ++clamped_.any;
   }
   model_calls_ += n;
-  if (n > 0) ++inference_calls_;
+  if (calls > 0) ++inference_calls_;
+  for (std::size_t j = 0; j < zone_of_.size(); ++j) {
+    double& a = accel_[zone_of_[j]];
+    const double a_zone = accel_[n + j];
+    if (std::isfinite(a) && (a_zone < a || !std::isfinite(a_zone))) a = a_zone;  // NaN from either releases
+  }
   for (std::size_t i = 0; i < n; ++i) {
     ControlledVehicle& veh = *vehicles[i];
     const double a = accel_[i];
@@ -197,43 +304,113 @@ void Controller::step(SumoBackend& api) {
   using Clock = std::chrono::steady_clock;
   const auto t_read = Clock::now();
   batch_.clear();
+  free_.clear();
+  const bool safety = options_.safety.on();
+  const double now = api.time();
   // Speeds first, so that a leader which is itself controlled costs no second call (over libtraci
   // every call is a round trip).
   for (auto& veh : vehicles_) {
     if (veh.mode != Mode::kReleased) veh.state.v = api.speed(veh.id);
   }
   for (auto& veh : vehicles_) {
-    if (veh.mode == Mode::kReleased) continue;
+    if (veh.mode == Mode::kReleased) {
+      ++driver_.vehicle_steps;
+      ++driver_.handover_steps;
+      continue;
+    }
     CfState x;
     x.v = veh.state.v;
-    const LeaderReading lead = api.leader(veh.id, options_.lookahead_m);
+    LeaderReading lead = api.leader(veh.id, options_.lookahead_m);
     veh.has_leader = !lead.id.empty();
-    veh.leader = lead.id;
     if (veh.has_leader) {
       x.s = lead.gap_minus_min_gap + veh.min_gap;
-      const auto it = index_.find(lead.id);
-      x.vl = it != index_.end() && vehicles_[it->second].mode != Mode::kReleased ? vehicles_[it->second].state.v
-                                                                                : api.speed(lead.id);
+      // The leader's slot from the last step, while it is the same car (no hash lookup; remove()
+      // moves slots, so the id is compared).
+      if (veh.leader_slot >= vehicles_.size() || vehicles_[veh.leader_slot].id != lead.id) {
+        const auto it = index_.find(lead.id);
+        veh.leader_slot = it == index_.end() ? vehicles_.size() : it->second;
+      }
+      const bool ours = veh.leader_slot < vehicles_.size() && vehicles_[veh.leader_slot].mode != Mode::kReleased;
+      x.vl = ours ? vehicles_[veh.leader_slot].state.v : api.speed(lead.id);
     } else {
       x.s = options_.envelope.s_max;
       x.vl = api.allowed_speed(veh.id);
     }
     veh.speed_cap = options_.cap_at_speed_limit ? (veh.has_leader ? api.allowed_speed(veh.id) : x.vl)
                                                 : std::numeric_limits<double>::infinity();
+    veh.in_zone = false;
     for (const SpeedZone& z : options_.zones) {
       if (x.v <= z.limit || api.road_id(veh.id) != z.approach_edge) continue;
       const double d = z.approach_edge_length - api.lane_position(veh.id);
-      if (d < (veh.has_leader ? x.s : options_.envelope.s_max)) {
-        x.s = std::max(d, 0.0);
-        x.vl = z.limit;
+      if (d < options_.lookahead_m && (!veh.in_zone || d < veh.zone_state.s)) {
+        veh.in_zone = true;
+        veh.zone_state = {std::max(d, 0.0), x.v, z.limit};
       }
     }
+    // Last step's command against the speed SUMO gave the vehicle.
+    if (veh.check_command && std::abs(x.v - veh.commanded_speed) > kInterventionTolerance) ++driver_.interventions;
+    veh.check_command = false;
+    // What racer drove, for the per-vehicle summary: realised deceleration, gaps, time to collision.
+    ControlledStats& st = veh.stats;
+    if (st.steps > 0) {
+      const double a_real = (x.v - veh.last_speed) / options_.dt;
+      st.min_accel_mps2 = std::min(st.min_accel_mps2, a_real);
+      const bool hard = a_real < -kHardBrakeMps2;
+      if (hard && !st.braking_hard) ++st.hard_brakes;
+      st.braking_hard = hard;
+    }
+    if (st.first_time_s < 0) st.first_time_s = now;
+    st.last_time_s = now;
+    if (veh.has_leader) {
+      st.min_gap_m = std::min(st.min_gap_m, x.s);
+      const double closing = x.v - x.vl;
+      if (closing > 1e-9) st.min_ttc_s = std::min(st.min_ttc_s, std::max(0.0, x.s) / closing);
+    }
+    ++st.steps;
+    // The leader-change rule: the window the model reads follows the current leader ("" is the
+    // virtual one of the free road, which a zone's window also starts from).
+    const bool model_reads = veh.has_leader || veh.in_zone;
+    veh.leader_changed = model_reads && veh.history.size() > 0 && lead.id != veh.leader;
+    if (lead.id != veh.leader) veh.leader = std::move(lead.id);  // (no copy while the leader stays)
     veh.state = x;
+    veh.last_speed = x.v;
     veh.history.push(x);
+    if (veh.leader_changed) {
+      veh.history.rebase_to_latest_leader(options_.dt);
+      veh.recurrent_started = false;  // a recurrent state starts again from the rebased window
+      ++st.leader_changes;
+      ++leader_changes_;
+    }
+    if (veh.take_back_pending) take_back(api, veh);
     if (veh.mode == Mode::kScripted) {
+      veh.recurrent_started = false;  // (controller.h: a state is carried only while the model drives)
       veh.accel = (veh.scripted_speed - x.v) / options_.dt;
       veh.commanded_speed = veh.scripted_speed;
       api.set_speed(veh.id, veh.scripted_speed);
+      continue;
+    }
+    ++driver_.vehicle_steps;
+    if (safety) {
+      const bool model_drives = veh.latch.update(policy_, x, hold_steps_);
+      if (!model_drives) {
+        if (veh.mode != Mode::kHandedOver) hand_over(api, veh);
+        ++driver_.handover_steps;
+        veh.recurrent_started = false;
+        veh.accel = std::numeric_limits<double>::quiet_NaN();
+        veh.commanded_speed = std::numeric_limits<double>::quiet_NaN();
+        continue;
+      }
+      if (veh.mode == Mode::kHandedOver) {
+        take_back(api, veh);
+        veh.mode = Mode::kControlled;
+      }
+    }
+    veh.free_road = !model_reads && options_.free_road_rule;
+    if (veh.free_road) {
+      ++st.free_road_steps;
+      ++free_road_steps_;
+      veh.recurrent_started = false;
+      free_.push_back(&veh);
     } else {
       batch_.push_back(&veh);
     }
@@ -242,13 +419,23 @@ void Controller::step(SumoBackend& api) {
   const auto t_model = Clock::now();
   compute(batch_, commanded_);
   const auto t_command = Clock::now();
+  // The free-road rule's commands join the model's: the same guard, counts and setSpeed.
+  for (ControlledVehicle* veh : free_) {
+    const double v_next = free_road_speed(veh->state.v, veh->state.vl, veh->accel_max, veh->decel_max,
+                                          options_.free_road_gain, options_.dt);
+    veh->accel = (v_next - veh->state.v) / options_.dt;
+    batch_.push_back(veh);
+    commanded_.push_back(std::min(v_next, veh->speed_cap));
+  }
   for (std::size_t i = 0; i < batch_.size(); ++i) {
     ControlledVehicle& veh = *batch_[i];
     if (std::isnan(commanded_[i])) {
       veh.mode = Mode::kReleased;
       ++fallbacks_;
+      ++driver_.handover_steps;
+      if (safety) api.set_type(veh.id, veh.own_type);
       api.set_speed(veh.id, -1.0);
-      api.set_speed_mode(veh.id, kSpeedModeDefault);
+      api.set_speed_mode(veh.id, kSpeedModeSumo);
       std::ostringstream msg;
       msg << "t=" << api.time() << " s: model gave a non-finite acceleration for vehicle '" << veh.id
           << "' (s=" << veh.state.s << " m, v=" << veh.state.v << " m/s, vl=" << veh.state.vl
@@ -256,7 +443,9 @@ void Controller::step(SumoBackend& api) {
       options_.warn(msg.str());
       continue;
     }
+    ++driver_.model_steps;  // racer's command (the model's or the free-road rule's) was issued
     veh.commanded_speed = commanded_[i];
+    veh.check_command = safety;
     api.set_speed(veh.id, commanded_[i]);
   }
   const auto t_end = Clock::now();

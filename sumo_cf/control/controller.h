@@ -1,34 +1,61 @@
 #pragma once
 // Drives chosen SUMO vehicles with a CarFollowingModel, one step at a time:
 //   read every vehicle (speed, leader, gap) -> push its history -> ONE batched inference call for
-//   all controlled vehicles -> v' = max(0, v + a dt) through racer::integrate_step (kSumoEuler, the
-//   offline evaluator's SUMO mode) -> Vehicle.setSpeed(v') with speed mode 0.
+//   all controlled vehicles, each window fed through the envelope policy (eval/envelope.h) ->
+//   v' = max(0, v + a dt) through racer::integrate_step (kSumoEuler, the offline evaluator's SUMO
+//   mode) -> Vehicle.setSpeed(v').
 // SUMO applies a setSpeed during the NEXT simulation step (measured on 1.15), which is exactly the
 // Euler update "choose a at state k, move to k+1"; so offline rollouts and SUMO agree step for step.
+//
+// API (stable; other studies build on it):
+//   Controller(model, options)     options.envelope: the model file's; options.safety: the driver layer
+//   add(api, id, mode)             start driving (or scripting) a vehicle that is in the network
+//   remove(id)                     it left the network (no SUMO call)
+//   set_mode / set_scripted_speed  warm-ups and scripted disturbances
+//   step(api)                      once per simulation step, before Simulation.step()
+//   compute(vehicles, commanded)   the pure part of step(): feed, one model call, integrate
+//   metrics_json()                 counts for a study's metrics.json (see there)
 //
 // Leader and gap: getLeader(id, look-ahead) returns the gap minus the follower's minGap; we add the
 // vType's minGap back to get the bumper-to-bumper spacing the models were trained on.
 // Speed limit: the commanded speed is capped at the lane's limit (cap_at_speed_limit), and a lower
 // limit ahead is seen as a virtual leader (SpeedZone).
-// Free road (no leader within the look-ahead): the model sees a virtual leader at the envelope's
-// s_max driving at the vehicle's allowed speed (the lane's limit), i.e. "far ahead, road clear";
-// a well-trained model then converges to the limit instead of seeing an input it never saw.
+// Free road (no leader within the look-ahead, which is at least the envelope's s_max): a car-following
+// model has nothing to follow, and an ACC then runs its set-speed controller. So does racer:
+//   a = clamp(free_road_gain (v_set - v), -decel, accel),  v_set = Vehicle.getAllowedSpeed
+// (the lane's limit times the car's speedFactor, capped by the vType's maxSpeed), bounded by the
+// vType's accel and decel; the model is not called. Its history keeps being pushed with a virtual
+// leader at s_max driving at v_set, and when a leader appears the leader-change rule below rebases it.
+// Leader changes (a cut-in, a cut-out, the car's own lane change, a merge; in SUMO each is one step):
+// the window the model reads was recorded behind another vehicle. The rule: when the leader's id
+// differs from the last step's, the older rows are rewritten as if the new leader had been there
+// all along at its current speed: the follower's own past speeds stay (they are true), the leader's
+// past speed becomes its current one, the past spacings are integrated backwards from the current
+// one (HistoryBuffer::rebase_to_latest_leader). A memoryless model is unaffected; a window model
+// sees a consistent, steady leader instead of a jump in spacing inside its window.
 // Recurrent models (the streaming racer-s) carry a state per vehicle: it is started from the
-// vehicle's history window (the warm-up, CarFollowingModel::start_states) at its first controlled
-// step, the same rows the offline evaluator's warm-up gives it, and from then on each step reads
-// only the current state and advances the state past it; so a vehicle's trajectory is the
-// evaluator's step for step (tests/sumo/test_parity.cpp). The advance is not needed until the
-// next step, so it runs on a background thread while SUMO moves the vehicles
-// (overlap_state_advance). A vehicle that stops being controlled (scripted, released) keeps no
-// state: it starts afresh when it is controlled again. At a LEADER CHANGE the state simply carries
-// on: like the window of a window model, it has read the old leader's states and sees the new
-// spacing and relative speed from the current step on; restart_state() is the hook for a policy
-// that instead rebases the history and starts the state from it.
-// Safety: a non-finite model output releases the vehicle to SUMO's own model (setSpeed -1, speed
-// mode 31) for the rest of the run and logs a warning; the run continues. It stays released: a
-// model that produced NaN/inf once is outside its domain, and flipping control back and forth would
-// add jerks no real vehicle has.
+// vehicle's history window (the warm-up, CarFollowingModel::start_states) at its first step driven
+// by the model, the same rows the offline evaluator's warm-up gives it, and from then on each step
+// reads only the current state and advances the state past it; so a vehicle's trajectory is the
+// evaluator's step for step (tests/sumo/test_parity.cpp). The advance is not needed until the next
+// step, so it runs on a background thread while SUMO moves the vehicles (overlap_state_advance).
+// The state is carried only while the model drives the vehicle step after step: a step where it
+// does not (scripted, free road, handed over) or a leader change (whose rule rebases the history)
+// starts it afresh from the history window at the next model step, so a recurrent model reads
+// exactly what a window model would.
+// Envelope: every window row is fed through EnvelopePolicy::feed (s, v, r each clamped, vl = v + r),
+// which keeps a rational model rational in the state the car is really in.
+// Driver layer (options.safety, control/safety.h): with SafetyMode::kSumo SUMO's safe speed bounds
+// every command (counted as an intervention whenever it changed it), and a vehicle whose current
+// state leaves the envelope's hand-over bounds is driven by SUMO's model of its own vType until the
+// policy's hysteresis takes it back (HandoverLatch). Its history keeps being recorded meanwhile, so
+// the model resumes on the states the vehicle really lived. The free-road rule's command is bounded
+// the same way.
+// Non-finite model output: the vehicle is released to SUMO's own model (setSpeed -1, speed mode 31)
+// for the rest of the run and a warning is logged; the run continues. It stays released: a model
+// that produced NaN/inf once is outside its domain.
 #include <functional>
+#include <map>
 #include <memory>
 #include <span>
 #include <string>
@@ -36,18 +63,20 @@
 #include <vector>
 
 #include "common/worker_pool.h"
-#include "control/envelope.h"
+#include "control/safety.h"
 #include "control/vehicle_state.h"
+#include "eval/envelope.h"
 #include "models/car_following_model.h"
 #include "sim/backend.h"
 
 namespace racer::sumo {
 
 // A lower speed limit ahead (the bottleneck's slow section). Models know nothing of speed limits,
-// so a vehicle on `approach_edge` that is faster than `limit` sees a virtual leader standing at the
-// end of that edge and driving at `limit` whenever it is closer than its real leader: it slows down
-// before the section like a driver who sees the sign. (For LSTM models the window's earlier states
-// keep the real leader; only the current state is replaced.)
+// so a vehicle on `approach_edge` that is faster than `limit` also sees a virtual leader standing at
+// the end of that edge and driving at `limit`, within the look-ahead; the model is asked for both
+// (one batched call) and the lower acceleration is applied, as a driver who sees the sign brakes for
+// whichever asks more. (For LSTM models the virtual leader replaces only the current state of the
+// window; the earlier states keep the real leader.)
 struct SpeedZone {
   std::string approach_edge;
   double approach_edge_length = 0.0;
@@ -57,12 +86,20 @@ struct SpeedZone {
 struct ControllerOptions {
   double dt = 0.1;
   Envelope envelope;
+  SafetyOptions safety;        // off: racer's command is applied exactly, nothing takes over
+  std::string guard_type;      // with safety on: the guard vType's id (write_guard_vtype)
+  // With safety on, per vType the vehicles depart with: its own guard (racer-sumo run drives several
+  // types of a user's scenario with one model, each guarded with its own length, vClass, emission
+  // class; append_guard_vtype). A type not listed uses guard_type.
+  std::map<std::string, std::string> guard_types;
   double lookahead_m = 200.0;  // raised to at least envelope.s_max; on a ring pass >= its length
   std::vector<SpeedZone> zones;
   // An ACC is gap control under a set speed: the commanded speed never exceeds the lane's limit
   // (Vehicle.getAllowedSpeed). Without it a model fed a clamped "far" spacing can keep
   // accelerating (a linear law at s = 150 m wants 120 m/s).
   bool cap_at_speed_limit = true;
+  bool free_road_rule = true;   // off: the model reads the virtual leader at s_max instead
+  double free_road_gain = 0.4;  // 1/s: a typical ACC speed-control gain (reaches v_set in ~ 5-10 s)
   std::function<void(const std::string&)> warn;  // default: "racer-sumo: warning: ..." on stderr
   // Threads one batched model call may use (CarFollowingModel::set_threads; the network splits
   // large batches of vehicles over them).
@@ -71,6 +108,9 @@ struct ControllerOptions {
   // are the same either way; off runs the advance inside step()).
   bool overlap_state_advance = true;
 };
+
+// The free-road rule's speed after one step dt from speed v towards v_set (see above).
+double free_road_speed(double v, double v_set, double accel_max, double decel_max, double gain, double dt);
 
 class Controller {
  public:
@@ -87,9 +127,8 @@ class Controller {
   // A scripted vehicle's speed for the coming step; switch a vehicle between scripted and controlled.
   void set_scripted_speed(const std::string& id, double speed);
   void set_mode(const std::string& id, Mode mode);
-  // Recurrent models: start the vehicle's state again from its history window at its next
-  // controlled step instead of carrying it on (e.g. after a leader change, once the caller has
-  // rebased the vehicle's history). A no-op for models without a state.
+  // Recurrent models: start the vehicle's state again from its history window at its next model
+  // step instead of carrying it on. A no-op for models without a state.
   void restart_state(const std::string& id);
 
   // One control step (call once per simulation step, before Simulation.step()).
@@ -110,7 +149,19 @@ class Controller {
     std::size_t s = 0, v = 0, r = 0, any = 0;
   };
   std::size_t model_calls() const { return model_calls_; }
+  std::size_t free_road_steps() const { return free_road_steps_; }
+  std::size_t leader_changes() const { return leader_changes_; }
   const ClampCounts& clamped() const { return clamped_; }
+  // The driver layer's counts over the vehicle-steps the model was responsible for (every step of a
+  // vehicle not scripted: controlled, handed over or released).
+  struct DriverCounts {
+    std::size_t vehicle_steps = 0;   // responsible vehicle-steps
+    std::size_t model_steps = 0;     // of those, the model's command was issued
+    std::size_t interventions = 0;   // of those, SUMO's safe speed applied something else
+    std::size_t handover_steps = 0;  // of those, SUMO's model drove (handed over or released)
+    std::size_t handovers = 0;       // hand-over events
+  };
+  const DriverCounts& driver() const { return driver_; }
   // Wall-clock seconds step() spent, summed over the run: reading the vehicles from SUMO (speeds,
   // leaders, limits), the model (the batched call and, for a recurrent model, waiting for the last
   // step's advance), and commanding the speeds. What bench_sumo reports per vehicle and step.
@@ -118,35 +169,50 @@ class Controller {
     double read = 0, model = 0, command = 0;
   };
   const StepSeconds& step_seconds() const { return step_seconds_; }
-  // fallbacks, inference_calls, model_calls and the clamp counts and fraction, for a study's metrics.
+  // For a study's metrics.json: fallbacks, inference_calls, model_calls, the clamp counts and
+  // fraction, safety (off | sumo), safety_interventions (per 1000 responsible vehicle-steps),
+  // interventions, handover_share, handovers, own_command_share (neither intervened on nor handed
+  // over), responsible_vehicle_steps, controller_seconds (step_seconds).
   nlohmann::json metrics_json() const;
+  // The same over several controllers (a heterogeneous platoon: one per follower model), summed.
+  static nlohmann::json metrics_json(std::span<const Controller* const> controllers);
   const ControllerOptions& options() const { return options_; }
+  const EnvelopePolicy& policy() const { return policy_; }
   // Waits for the recurrent states' advance launched by the last step (every member that reads
   // or changes vehicles does this first; callers reading vehicles()' states call it too).
   void finish_state_advance();
 
  private:
-  // Recurrent models: starts the batch's new states, the accelerations into accel_, then the advance.
+  // Recurrent models: starts the batch's new states, the accelerations into accel_ (the n vehicles,
+  // then their speed zones' virtual leaders read from the same states), then the advance of the n.
   void compute_recurrent(std::span<ControlledVehicle* const> vehicles);
+  const std::string& guard_of(const ControlledVehicle& veh) const;
+  void hand_over(SumoBackend& api, ControlledVehicle& veh);
+  void take_back(SumoBackend& api, ControlledVehicle& veh);
 
   std::unique_ptr<CarFollowingModel> model_;
   // Recurrent models with overlap_state_advance: the copy that advances the states beside the
   // simulation, on its one background thread (a second thread there would only compete with SUMO's).
   std::unique_ptr<CarFollowingModel> advance_model_;
   ControllerOptions options_;
+  EnvelopePolicy policy_;
   std::size_t h_;
+  int hold_steps_ = 1;
   std::vector<ControlledVehicle> vehicles_;
   std::unordered_map<std::string, std::size_t> index_;
   std::size_t fallbacks_ = 0;
   std::size_t inference_calls_ = 0;
   std::size_t model_calls_ = 0;
+  std::size_t free_road_steps_ = 0, leader_changes_ = 0;
   ClampCounts clamped_;
+  DriverCounts driver_;
   StepSeconds step_seconds_;
   // Scratch reused every step (no allocation in steady state).
-  std::vector<ControlledVehicle*> batch_;
+  std::vector<ControlledVehicle*> batch_, free_;
   std::vector<CfState> windows_;
+  std::vector<std::size_t> zone_of_;
   std::vector<double> accel_, commanded_;
-  // Recurrent models: the batch's (clamped) current states and state pointers, the windows of the
+  // Recurrent models: the batch's (fed) current states and state pointers, the windows of the
   // states to start, and the thread that advances the states between steps.
   std::vector<CfState> current_;
   std::vector<double*> states_, start_states_;

@@ -6,6 +6,7 @@
 
 #include "common/error.h"
 #include "control/controller.h"
+#include "study/emissions.h"
 #include "study/metrics.h"
 #include "study/study.h"
 
@@ -21,6 +22,11 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
                      std::to_string(o.common.type.length_m) + " m");
   }
   if (!(o.duration_s > 0.0)) throw InputError("the ring duration must be > 0 s");
+  const nlohmann::json envelope_check =
+      model ? report_envelope_check(check_ring(*model, o.common.envelope, o.ring.circumference_m, o.vehicles,
+                                               o.common.type.length_m),
+                                    o.common)
+            : nlohmann::json(nullptr);
   // Evenly spaced, vehicle 0 ahead: vehicle i's front is i spacings behind vehicle 0's.
   const double quarter = o.ring.circumference_m / 4.0;
   std::vector<VehiclePlacement> placements;
@@ -37,7 +43,10 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
   }
   // The real lane lengths differ from the drawn quarter circles by millimetres; positions are
   // validated against the built network.
-  const Scenario sc = build_ring(o.common.work_dir / "scenario", o.ring, o.common.type, placements, o.common.netconvert);
+  // Enough laps for the fastest a vehicle may drive (its vType's maxSpeed) for the whole run, plus two.
+  RingSpec ring = o.ring;
+  ring.laps = std::min(ring.laps, static_cast<int>(std::ceil(o.duration_s * o.common.type.max_speed / o.ring.circumference_m)) + 2);
+  const Scenario sc = build_ring(o.common.work_dir / "scenario", ring, o.common.type, placements, o.common.netconvert);
   const MixedTraffic& mix = o.common.mixed;
   const std::vector<bool> equipped = mix.assignment(ids.size());
   apply_mixed_vehicles(sc, o.common.type, mix, ids, equipped);
@@ -50,6 +59,7 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
   so.route_files = {sc.route_file};
   so.additional_files = {sc.additional_file};
   so.work_dir = o.common.work_dir;
+  ControllerOptions co = model ? controller_options(o.common, so) : ControllerOptions{};
   Session session(so);
   SumoBackend& api = session.api();
   session.step();
@@ -58,14 +68,9 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
   }
   std::unique_ptr<Controller> ctl;
   if (model) {
-    ControllerOptions co;
-    co.dt = dt;
-    co.envelope = o.common.envelope;
-    co.threads = o.common.threads;
     // getLeader on a ring finds the leader across the edge ends only when the look-ahead covers
     // the ring (measured on 1.15), so look a whole lap ahead.
     co.lookahead_m = sc.route_length_m;
-    co.warn = o.common.warn;
     ctl = std::make_unique<Controller>(*model, co);
     for (std::size_t i = 0; i < ids.size(); ++i) {
       if (!equipped[i]) continue;
@@ -119,7 +124,7 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
         int mode = 3;
         if (ctl && ctl->has(ids[i]) && ctl->vehicle(ids[i]).mode != Mode::kReleased) {
           const auto& cv = ctl->vehicle(ids[i]);
-          mode = cv.mode == Mode::kScripted ? 0 : 1;
+          mode = trace_mode(cv.mode);
           if (cv.has_leader) { s = cv.state.s; vl = cv.state.vl; }
         } else {
           if (ctl && ctl->has(ids[i])) mode = 2;
@@ -162,6 +167,7 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
     m["human_sigma"] = mix.sigma;
   }
   m["ring_length_m"] = sc.route_length_m;
+  m["envelope_check"] = envelope_check;
   m["dt_s"] = dt;
   m["steps"] = res.steps;
   m["collisions"] = safety.collisions;
@@ -172,14 +178,10 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
                       {"speed_std_mps", number_or_null(cnt ? std::sqrt(std::max(0.0, sum2 / cnt - mean * mean)) : kNaN)},
                       {"min_speed_mps", number_or_null(vmin)}};
   m["detector"] = detector.to_json(dt * static_cast<double>(res.steps));
-  if (ctl) {
-    m.update(ctl->metrics_json());
-  } else {  // SUMO drives everything: nothing was asked of a model
-    m["fallbacks"] = 0;
-    m["inference_calls"] = 0;
-  }
+  m.update(ctl ? ctl->metrics_json() : no_controller_metrics());
   m["wall_time_s"] = res.wall_s;
   m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
+  res.vehicles_csv = vehicles_csv(add_fuel_metrics(m, session, trace_roles(traces)));
   res.metrics = std::move(m);
   res.traces = std::move(traces);
   return res;

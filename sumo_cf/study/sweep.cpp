@@ -17,7 +17,11 @@
 #include "common/atomic_file.h"
 #include "common/error.h"
 #include "runtime/model_file.h"
+#include "sim/user_scenario.h"
+#include "sim/xml.h"
 #include "study/run_metrics.h"
+#include "study/envelope_check.h"
+#include "study/scenario_run.h"
 #include "study/string_stability.h"
 
 namespace racer::sumo {
@@ -93,20 +97,51 @@ const SweepModel* find_model(const SweepConfig& c, const std::string& name) {
   return nullptr;
 }
 
+// FNV-1a over the configuration and the network, route and additional files it names (read the
+// simple way, without SUMO's option table: the usual option names and their short synonyms).
+std::uint64_t user_scenario_hash(const std::filesystem::path& sumocfg) {
+  std::uint64_t h = fnv1a(read_file(sumocfg));
+  pugi::xml_document doc;
+  load_xml(doc, sumocfg, "the SUMO configuration");
+  const auto dir = std::filesystem::absolute(sumocfg).parent_path();
+  static const std::set<std::string> files{"net-file", "n", "net", "route-files", "r", "routes", "additional-files", "a", "additional"};
+  for (pugi::xml_node section : doc.document_element().children()) {
+    for (pugi::xml_node o : section.children()) {
+      if (!files.count(o.name())) continue;
+      for (const auto& part : split(o.attribute("value").as_string(), ',')) {
+        if (part.empty()) continue;
+        const std::filesystem::path p(part);
+        const auto f = p.is_absolute() ? p : dir / p;
+        if (std::filesystem::is_regular_file(f)) h = fnv1a(read_file(f), h);
+      }
+    }
+  }
+  return h;
+}
+
 // What changes a run of `scenario` besides the model: the shared settings and that scenario's own.
 std::string run_parameters(const SweepConfig& c, const std::string& scenario) {
   std::ostringstream os;
-  os << "metrics-v2|" << c.human_model << "|" << exact(c.sigma) << "|" << c.backend << "|" << exact(c.step_length) << "|"
-     << scenario;
+  os << "metrics-v4|" << c.human_model << "|" << exact(c.sigma) << "|" << c.backend << "|" << exact(c.step_length) << "|"
+     << to_string(c.safety.mode) << " " << exact(c.safety.headway_s) << " " << exact(c.safety.decel) << " "
+     << exact(c.safety.accel) << " " << exact(c.safety.handover.take_back_margin_v) << " "
+     << exact(c.safety.handover.take_back_margin_s) << " " << c.safety.handover.hold_steps << "|" << scenario;
   if (scenario == "ring") {
     os << " " << c.ring_vehicles << " " << exact(c.ring_length_m) << " " << exact(c.ring_duration_s) << " "
        << exact(c.ring_perturb_at_s) << " " << exact(c.ring_perturb_decel) << " " << exact(c.ring_perturb_s);
   } else if (scenario == "bottleneck") {
     os << " " << exact(c.bottleneck_length_m) << " " << exact(c.bottleneck_neck_start_m) << " "
        << exact(c.bottleneck_neck_end_m) << " " << exact(c.bottleneck_demand) << " " << exact(c.bottleneck_duration_s) << " "
-       << exact(c.bottleneck_warmup_s);
-  } else {
+       << exact(c.bottleneck_warmup_s) << " " << exact(c.bottleneck_perturb_decel) << " " << exact(c.bottleneck_perturb_s);
+  } else if (scenario == "onramp") {
+    os << " " << c.onramp_lanes << " " << exact(c.onramp_demand) << " " << exact(c.onramp_ramp_demand) << " "
+       << exact(c.onramp_duration_s) << " " << exact(c.onramp_warmup_s);
+  } else if (scenario == "platoon") {
     os << " " << c.platoon_followers << " " << exact(c.platoon_duration_s);
+  } else {
+    // A user's scenario: its files' contents (a changed route file must not reuse old rows).
+    os << " " << c.from_type << " " << exact(c.scenario_end_s) << " " << exact(c.scenario_warmup_s) << " "
+       << std::hex << user_scenario_hash(c.sumocfg) << std::dec;
   }
   return os.str();
 }
@@ -117,12 +152,25 @@ std::string SweepJob::key() const {
   return scenario + ":" + model + ":" + std::to_string(penetration) + ":" + std::to_string(seed);
 }
 
-SweepJob parse_job(const std::string& key) {
+bool is_builtin_scenario(const std::string& name) {
+  return name == "ring" || name == "bottleneck" || name == "platoon" || name == "onramp";
+}
+
+std::string SweepConfig::user_scenario_name() const {
+  if (sumocfg.empty()) return "";
+  std::string name = sumocfg.stem().string();
+  for (char& ch : name) {
+    if (!valid_name(std::string(1, ch))) ch = '_';
+  }
+  return is_builtin_scenario(name) ? name + "_user" : name;
+}
+
+SweepJob parse_job(const std::string& key, const SweepConfig* config) {
   const auto parts = split(key, ':');
   SweepJob j;
-  if (parts.size() != 4 || !valid_name(parts[1]) || !parse_int(parts[2], j.penetration) || j.penetration > 100 ||
-      !parse_int(parts[3], j.seed) ||
-      (parts[0] != "ring" && parts[0] != "bottleneck" && parts[0] != "platoon")) {
+  const bool known = parts.size() == 4 && (is_builtin_scenario(parts[0]) || (config && !config->sumocfg.empty() &&
+                                                                             parts[0] == config->user_scenario_name()));
+  if (!known || !valid_name(parts[1]) || !parse_int(parts[2], j.penetration) || j.penetration > 100 || !parse_int(parts[3], j.seed)) {
     throw InputError("malformed job '" + key + "' (scenario:model:penetration:seed, e.g. ring:ovrv:40:3)");
   }
   j.scenario = parts[0];
@@ -209,7 +257,8 @@ std::vector<ResultRow> read_results(const std::filesystem::path& csv, const Swee
     auto it = fingerprints.find(which);
     if (it == fingerprints.end()) {
       const bool known = (r.job.model == kHumanModel || find_model(config, r.job.model)) &&
-                         (r.job.scenario == "ring" || r.job.scenario == "bottleneck" || r.job.scenario == "platoon");
+                         (is_builtin_scenario(r.job.scenario) ||
+                          (!config.sumocfg.empty() && r.job.scenario == config.user_scenario_name()));
       it = fingerprints.emplace(which, known ? config_fingerprint(config, r.job.scenario, r.job.model) : "").first;
     }
     if (it->second.empty() || f[0] != it->second) continue;
@@ -258,6 +307,7 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
     if (!m) throw InputError("job '" + job.key() + "': no model of that name in this sweep");
     if (!m->path.empty()) {
       LoadedModel loaded = load_model(m->path);
+      check_model_step(loaded.meta, m->path, c.step_length);
       model = std::move(loaded.model);
       common.envelope = Envelope::from_meta(loaded.meta, m->path);
     }
@@ -280,6 +330,7 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
   common.mixed.human_model = c.human_model;
   common.mixed.sigma = c.sigma;
   common.warn = [](const std::string& msg) { std::fprintf(stderr, "racer-sumo: warning: %s\n", msg.c_str()); };
+  common.safety = c.safety;
 
   StudyResult r;
   RunMetricsOptions mo;
@@ -296,7 +347,8 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
     mo.from_s = o.perturb_at_s;
     mo.loop_x_m = 1.0;  // the ring's induction loop: 1 m into q0, where positions start
     mo.ring_length_m = r.metrics.value("ring_length_m", c.ring_length_m);
-    mo.amplification_until_s = o.perturb_at_s + 40.0;  // about one pass of the wave down 22 vehicles
+    mo.amplification = RunMetricsOptions::Amplification::kRingGrowth;
+    mo.growth_from_s = o.perturb_at_s + o.perturb_s + 10.0;  // once the pulse has spread to its followers
   } else if (job.scenario == "bottleneck") {
     BottleneckOptions o;
     o.common = common;
@@ -306,10 +358,59 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
     o.road.vehicles_per_hour = c.bottleneck_demand;
     o.road.duration_s = c.bottleneck_duration_s;
     o.warmup_s = c.bottleneck_warmup_s;
+    o.perturb_decel = c.bottleneck_perturb_decel;
+    o.perturb_s = c.bottleneck_perturb_s;
     r = run_bottleneck(model.get(), o);
     mo.from_s = o.warmup_s;
     // Traces start at 0 with the front one vehicle length into the road ("base" departures).
     mo.loop_x_m = o.road.neck_end_m + o.road.detector_pos_m - common.type.length_m;
+    mo.amplification = RunMetricsOptions::Amplification::kPulseFollowers;
+    mo.pulsed_vehicle = r.metrics["perturbation"].value("vehicle", "");
+    mo.section_x0 = o.road.neck_start_m - common.type.length_m;
+    mo.section_x1 = o.road.neck_end_m - common.type.length_m;
+  } else if (job.scenario == "onramp") {
+    OnRampOptions o;
+    o.common = common;
+    o.road.lanes = c.onramp_lanes;
+    o.road.main_vehicles_per_hour = c.onramp_demand;
+    o.road.ramp_vehicles_per_hour = c.onramp_ramp_demand;
+    o.road.duration_s = c.onramp_duration_s;
+    o.warmup_s = c.onramp_warmup_s;
+    r = run_onramp(model.get(), o);
+    mo.from_s = o.warmup_s;
+  } else if (job.scenario != "platoon") {
+    // The user's scenario: its own vehicles are the humans; a share of from_type's is switched.
+    ScenarioRunOptions o;
+    o.sumocfg = c.sumocfg;
+    o.session = common.session;
+    o.safety = common.safety;
+    o.sumo_seed_set = true;
+    o.seed = static_cast<std::uint64_t>(job.seed);
+    o.step_length_s = c.step_length;
+    o.end_s = c.scenario_end_s > 0.0 ? c.scenario_end_s : -1.0;
+    o.warmup_s = c.scenario_warmup_s;
+    o.work_dir = work / "run";
+    o.warn = common.warn;
+    o.note = [](const std::string&) {};
+    if (job.model != kHumanModel && job.penetration > 0) {
+      FleetEntry e;
+      e.type = "racer_" + job.model;
+      if (model) {
+        e.model = std::shared_ptr<const CarFollowingModel>(std::move(model));
+        e.source = find_model(c, job.model)->path;
+        e.envelope = common.envelope;
+      }
+      e.data_step_s = c.step_length;
+      e.data_step_known = true;
+      o.fleet.push_back(e);
+      o.share = job.penetration / 100.0;
+      o.from_type = c.from_type;
+    }
+    ScenarioRunResult sr = run_scenario(o);
+    r.metrics = std::move(sr.metrics);
+    r.steps = sr.steps;
+    r.wall_s = sr.wall_s;
+    mo.from_s = c.scenario_warmup_s;
   } else {
     PlatoonOptions o;
     o.common = common;
@@ -325,7 +426,7 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
     // Half-way along the leader's drive, where the road's induction loop is.
     mo.loop_x_m = r.traces.empty() || r.traces[0].x.empty() ? 0.0 : 0.5 * (r.traces[0].x.front() + r.traces[0].x.back());
   }
-  if (c.trajectories && !c.seeds.empty() && job.seed == c.seeds.front() && !c.penetrations.empty() &&
+  if (c.trajectories && !r.traces.empty() && !c.seeds.empty() && job.seed == c.seeds.front() && !c.penetrations.empty() &&
       (job.penetration == *std::min_element(c.penetrations.begin(), c.penetrations.end()) ||
        job.penetration == *std::max_element(c.penetrations.begin(), c.penetrations.end()))) {
     write_file_atomically(std::filesystem::path(c.out_dir) / "trajectories" / (dir_name + ".csv"), traces_csv(r.traces),
@@ -399,11 +500,181 @@ std::string aggregates_csv(const std::vector<Aggregate>& aggregates) {
   return out;
 }
 
+namespace {
+
+std::size_t metric_index(const std::string& name) {
+  const auto& names = run_metric_names();
+  return static_cast<std::size_t>(std::find(names.begin(), names.end(), name) - names.begin());
+}
+
+// A Markdown table of one scenario: a row per penetration, a column per model, cell(aggregate) in
+// each cell ("—" where no run has that combination).
+template <class Cell>
+std::string penetration_table(const SweepConfig& c, const std::string& scenario, const std::vector<Aggregate>& aggs,
+                              Cell&& cell) {
+  std::ostringstream md;
+  md << "| penetration |";
+  for (const auto& m : c.models) md << " " << m.name << " |";
+  md << "\n|---|";
+  for (std::size_t i = 0; i < c.models.size(); ++i) md << "---|";
+  md << "\n";
+  for (int p : c.penetrations) {
+    md << "| " << p << " % |";
+    for (const auto& m : c.models) {
+      const Aggregate* a = nullptr;
+      for (const auto& x : aggs) {
+        if (x.scenario == scenario && x.model == m.name && x.penetration == p) a = &x;
+      }
+      md << " " << (a && a->runs ? cell(*a, m, p) : std::string("—")) << " |";
+    }
+    md << "\n";
+  }
+  return md.str();
+}
+
+std::string mean_ci(const Aggregate& a, std::size_t i) {
+  return fixed(a.mean[i], 3) + (std::isfinite(a.ci95[i]) ? " ± " + fixed(a.ci95[i], 3) : "");
+}
+
+// The driver layer's numbers per run, and every run where it acted (or where a car collided).
+std::string driver_layer_section(const SweepConfig& c, const std::vector<ResultRow>& rows,
+                                 const std::vector<Aggregate>& aggs) {
+  const std::size_t ci = metric_index("collisions"), ii = metric_index("safety_interventions"),
+                    hi = metric_index("handover_share"), oi = metric_index("own_command_share");
+  std::ostringstream md;
+  md << "## Driver layer: collisions, interventions, hand-overs\n\n"
+     << "Safety layer `" << to_string(c.safety.mode) << "`"
+     << (c.safety.on() ? " (SUMO's safe speed bounds every model command; outside a model's training envelope SUMO's "
+                         "model of the vehicle type drives)."
+                       : " (the models' commands are applied exactly).")
+     << " Per model and penetration: collisions / interventions per 1000 model vehicle-steps / share of those "
+        "steps handed to SUMO / share that were the model's own command (means over seeds).\n\n";
+  for (const auto& sc : c.scenarios) {
+    md << "### " << sc << "\n\n"
+       << penetration_table(c, sc, aggs,
+                            [&](const Aggregate& a, const SweepModel& m, int p) {
+                              if (p == 0 || m.path.empty()) return fixed(a.mean[ci], 1) + " / — / — / —";  // no model drove
+                              return fixed(a.mean[ci], 1) + " / " + fixed(a.mean[ii], 1) + " / " +
+                                     fixed(100.0 * a.mean[hi], 1) + " % / " + fixed(100.0 * a.mean[oi], 1) + " %";
+                            })
+       << "\n";
+  }
+  std::ostringstream flagged;
+  std::size_t with_interventions = 0, with_collisions = 0;
+  for (const auto& r : rows) {
+    const double interventions = r.values[ii], collisions = r.values[ci];
+    if (!(interventions > 0.0) && !(collisions > 0.0)) continue;
+    with_interventions += interventions > 0.0;
+    with_collisions += collisions > 0.0;
+    const bool bug = collisions > 0.0 && c.safety.on() && find_model(c, r.job.model) && !find_model(c, r.job.model)->path.empty();
+    flagged << "| " << r.job.scenario << " | " << r.job.model << " | " << r.job.penetration << " % | " << r.job.seed << " | "
+            << fixed(collisions, 0) << (bug ? " **(with the safety layer on: a bug, please report it)**" : "") << " | "
+            << fixed(interventions, 2) << " | " << fixed(100.0 * r.values[hi], 1) << " % |\n";
+  }
+  // Pooled over the whole sweep, weighted by each run's model vehicle-steps.
+  const std::size_t wi = metric_index("model_vehicle_steps");
+  md << "Over the whole sweep (every scenario and penetration, pooled by vehicle-steps):\n\n"
+     << "| model | model vehicle-steps | own command | interventions / 1000 | handed over |\n|---|---|---|---|---|\n";
+  for (const auto& m : c.models) {
+    if (m.path.empty()) continue;
+    double steps = 0.0, own = 0.0, interventions = 0.0, handed = 0.0;
+    for (const auto& r : rows) {
+      const double w = r.values[wi];
+      if (r.job.model != m.name || !(w > 0.0)) continue;
+      steps += w;
+      own += w * r.values[oi];
+      interventions += w * r.values[ii] / 1000.0;
+      handed += w * r.values[hi];
+    }
+    md << "| " << m.name << " | " << fixed(steps, 0) << " | " << (steps > 0 ? fixed(100.0 * own / steps, 1) + " %" : "—")
+       << " | " << (steps > 0 ? fixed(1000.0 * interventions / steps, 2) : "—") << " | "
+       << (steps > 0 ? fixed(100.0 * handed / steps, 1) + " %" : "—") << " |\n";
+  }
+  md << "\n**" << with_interventions << " of " << rows.size() << " runs had safety interventions, " << with_collisions
+     << " had collisions.**";
+  if (with_interventions + with_collisions > 0) {
+    md << " Their numbers describe the model together with the layer that kept it from crashing:\n\n"
+       << "| scenario | model | penetration | seed | collisions | interventions / 1000 | hand-over |\n"
+       << "|---|---|---|---|---|---|---|\n"
+       << flagged.str();
+  }
+  md << "\n\n";
+  return md.str();
+}
+
+// Where each scenario puts each model, against the states the model was trained on.
+std::string envelope_section(const SweepConfig& c) {
+  std::ostringstream md;
+  md << "## Scenarios against the models' training envelopes\n\n"
+     << "Each scenario's equilibrium states (ring: the uniform flow at its spacing; bottleneck: free flow at the "
+        "limit and the neck; platoon: the leader's slowest and fastest speed; on-ramp: the motorway and the ramp at "
+        "their limits; a user's scenario: its fastest lane at the equipped type's desired speed), at the model's own equilibrium, "
+        "against the speeds and spacings its training data covered. Outside, a model answers by extrapolation, "
+        "and with the safety layer on those vehicles are handed to SUMO's model (the hand-over share above).\n\n"
+     << "| model | trained v (m/s) | trained s (m) |";
+  for (const auto& sc : c.scenarios) md << " " << sc << " |";
+  md << "\n|---|---|---|";
+  for (std::size_t i = 0; i < c.scenarios.size(); ++i) md << "---|";
+  md << "\n";
+  const VehicleTypeSpec type;
+  const BottleneckSpec road;
+  const OnRampSpec onramp;
+  // A user's scenario: its fastest lane at the desired speed of the equipped type.
+  double user_speed = 0.0;
+  std::string user_where;
+  if (!c.sumocfg.empty()) {
+    UserScenarioOptions uo;
+    uo.work_dir = c.out_dir / "work" / "report";
+    const UserScenario sc = read_user_scenario(c.sumocfg, uo);
+    const auto t = sc.vtypes.find(c.from_type);
+    user_speed = t == sc.vtypes.end() ? sc.max_speed_limit_mps
+                                      : std::min(sc.max_speed_limit_mps * t->second.speed_factor, t->second.max_speed);
+    user_where = "fastest lane (edge " + sc.fastest_edge + ")";
+    std::error_code ec;
+    std::filesystem::remove_all(uo.work_dir, ec);
+  }
+  for (const auto& m : c.models) {
+    if (m.path.empty()) continue;
+    const LoadedModel loaded = load_model(m.path);
+    const Envelope e = Envelope::from_meta(loaded.meta, m.path);
+    md << "| " << m.name << " | " << fixed(e.v_min, 1) << "–" << fixed(e.v_max, 1)
+       << (e.from_model ? "" : " (no envelope in the file)") << " | " << fixed(e.s_min, 1) << "–" << fixed(e.s_max, 1) << " |";
+    for (const auto& sc : c.scenarios) {
+      EnvelopeCheck check;
+      if (sc == "ring") {
+        check = check_ring(*loaded.model, e, c.ring_length_m, c.ring_vehicles, type.length_m);
+      } else if (sc == "bottleneck") {
+        check = check_bottleneck(*loaded.model, e, road.speed_limit, road.neck_speed_limit, c.bottleneck_demand, type.length_m);
+      } else if (sc == "onramp") {
+        check = check_speeds(*loaded.model, e, {{"motorway at its limit", onramp.speed_limit}, {"ramp at its limit", onramp.ramp_speed_limit}});
+      } else if (sc != "platoon") {
+        check = check_speeds(*loaded.model, e, {{user_where, user_speed}});
+      } else {
+        const DisturbanceSpec d;
+        check = check_platoon(*loaded.model, e, d.base_speed - d.amplitude, d.base_speed);
+      }
+      std::string cell;
+      for (const auto& p : check.points) {
+        const std::string why = describe_exits(p.exits & EnvelopePolicy::kHandOverExits);
+        cell += (cell.empty() ? "" : "; ") + p.what + ": " +
+                (std::isfinite(p.v) && std::isfinite(p.s) ? fixed(p.v, 1) + " m/s at " + fixed(p.s, 1) + " m"
+                                                          : std::string("no equilibrium")) +
+                (p.inside() ? "" : " **outside**" + (why.empty() ? std::string() : " (" + why + ")"));
+      }
+      md << " " << cell << " |";
+    }
+    md << "\n";
+  }
+  md << "\n";
+  return md.str();
+}
+
+}  // namespace
+
 void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows) {
   const std::filesystem::path out(c.out_dir);
   const auto aggs = aggregate(c, rows);
   write_file_atomically(out / "aggregate.csv", aggregates_csv(aggs), Overwrite::kYes);
-  const auto& names = run_metric_names();
 
   // Analytic string stability of every model file over a grid of equilibrium speeds.
   std::vector<double> speeds;
@@ -445,32 +716,29 @@ void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows
      << "equipped vehicle and are shared by every model.\n\n"
      << "Metrics: throughput at the induction loop (veh/h), maximum flow over 60 s, mean speed and speed "
      << "standard deviation over all vehicles, share of time stopped (< 1 m/s) and stops per vehicle "
-     << "(stop-and-go), disturbance amplification along the equipped vehicles (geometric mean of their speed "
-     << "standard deviation over their predecessor's; > 1 means disturbances grow; on the ring over the first 40 s "
-     << "after vehicle 0's braking, along the chain behind it), collisions, minimum "
-     << "time-to-collision (capped at 60 s).\n\n";
+     << "(stop-and-go), amplification: the per-vehicle growth factor of a small braking pulse (> 1: disturbances "
+     << "grow; ring: vehicle v00 brakes at 20 s, and the spread of speeds across the ring grows or decays, per vehicle "
+     << "the disturbance passes; bottleneck: the car nearest the middle of the neck brakes at the end of the "
+     << "warm-up, and its followers' deviation from the unperturbed flow through the neck grows or decays from car to "
+     << "car: string stability where the neck is saturated, see the envelope table; platoon: the followers' speed "
+     << "spread over their leaders'), collisions, minimum time-to-collision (capped at 60 s), and the driver layer's "
+     << "interventions per 1000 model vehicle-steps, hand-over share and own-command share, and fuel (l/100 km) "
+     << "and CO2 (g/km) from SUMO's emission model (HBEFA3/PC_G_EU4 for racer's roads; a user's scenario keeps "
+     << "its vTypes' classes) over all, the equipped and the human vehicles (total fuel over total distance; "
+     << "`plots/<scenario>_fuel_by_role.png`). On the on-ramp and a user's scenario the traffic numbers come from "
+     << "every vehicle's trip (arrivals per hour, distance over time, time stopped) and amplification is not "
+     << "measured.\n\n";
+  md << driver_layer_section(c, rows, aggs) << envelope_section(c);
   const std::vector<std::string> shown{"throughput_veh_h", "mean_speed_mps", "speed_sd_mps", "stops_per_vehicle",
-                                       "amplification", "collisions", "min_ttc_s"};
+                                       "amplification", "collisions", "min_ttc_s", "safety_interventions",
+                                       "handover_share", "own_command_share", "fuel_l_100km",
+                                       "fuel_l_100km_equipped", "fuel_l_100km_human", "co2_g_km"};
   for (const auto& sc : c.scenarios) {
     md << "## " << sc << "\n\n";
     for (const auto& metric : shown) {
-      const auto mi = static_cast<std::size_t>(std::find(names.begin(), names.end(), metric) - names.begin());
-      md << "### " << metric << "\n\n| penetration |";
-      for (const auto& m : c.models) md << " " << m.name << " |";
-      md << "\n|---|";
-      for (std::size_t i = 0; i < c.models.size(); ++i) md << "---|";
-      md << "\n";
-      for (int p : c.penetrations) {
-        md << "| " << p << " % |";
-        for (const auto& m : c.models) {
-          for (const auto& a : aggs) {
-            if (a.scenario != sc || a.model != m.name || a.penetration != p) continue;
-            md << " " << (a.runs ? fixed(a.mean[mi], 3) + (std::isfinite(a.ci95[mi]) ? " ± " + fixed(a.ci95[mi], 3) : "") : "—")
-               << " |";
-          }
-        }
-        md << "\n";
-      }
+      const std::size_t mi = metric_index(metric);
+      md << "### " << metric << "\n\n"
+         << penetration_table(c, sc, aggs, [&](const Aggregate& a, const SweepModel&, int) { return mean_ci(a, mi); });
       md << "\n![" << sc << " " << metric << "](plots/" << sc << "_" << metric << ".png)\n\n";
     }
   }
@@ -486,14 +754,13 @@ void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows
   for (std::size_t i = 0; i < c.scenarios.size(); ++i) md << "---|";
   md << "\n";
   const int top = c.penetrations.empty() ? 100 : *std::max_element(c.penetrations.begin(), c.penetrations.end());
-  const auto ai = static_cast<std::size_t>(std::find(names.begin(), names.end(), "amplification") - names.begin());
+  const std::size_t ai = metric_index("amplification");
   for (const auto& m : c.models) {
     md << "| " << m.name << " |";
     for (const auto& sc : c.scenarios) {
       for (const auto& a : aggs) {
         if (a.scenario == sc && a.model == m.name && a.penetration == top) {
-          md << " " << (a.runs ? fixed(a.mean[ai], 3) + (std::isfinite(a.ci95[ai]) ? " ± " + fixed(a.ci95[ai], 3) : "") : "—")
-             << " |";
+          md << " " << (a.runs ? mean_ci(a, ai) : "—") << " |";
         }
       }
     }
