@@ -3,7 +3,7 @@
 # itself under a real SIGINT.
 racer_add_test(test_train
   SOURCES test_train_basics.cpp test_windows.cpp test_trainer.cpp test_rdc_analysis.cpp test_train_run.cpp
-          test_cmd_train.cpp test_rollout_loss.cpp
+          test_cmd_train.cpp test_rollout_loss.cpp test_runs.cpp
   LIBS racer_train
   LABELS train)
 # test_cmd_train runs the racer-train executable.

@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "common/error.h"
+#include "data/dataset.h"
 #include "train/rng.h"
 #include "train/trainer.h"
 #include "train/windows.h"
@@ -117,16 +118,17 @@ TEST(Windows, PreparedSplitsStayInsideTheirRows) {
   const Trajectory tr = test::ovrv_trajectory(1000);
   NetSpec spec;
   spec.seq_len = 10;
+  const Runs runs = make_runs({tr}, 0.5);
+  EXPECT_EQ(runs.k, 5);
+  EXPECT_EQ(runs.split.train[0].hi, 800u);
+  EXPECT_EQ(runs.split.test[0].lo, 900u);
   const TrainingData d = prepare_training_data(tr, 0.5, spec, nullptr);
-  EXPECT_EQ(d.k, 5);
-  EXPECT_EQ(d.split.train_end, 800u);
-  EXPECT_EQ(d.split.val_end, 900u);
   // Every row a window touches (t-9 .. t+5) lies in its split; all such windows are there.
-  EXPECT_EQ(d.train.ends.front(), 9u);
-  EXPECT_EQ(d.train.ends.back(), 800u - 1 - 5);
+  EXPECT_EQ(d.train.ends.front().row, 9u);
+  EXPECT_EQ(d.train.ends.back().row, 800u - 1 - 5);
   EXPECT_EQ(d.train.ends.size(), 800u - 9 - 5);
-  EXPECT_EQ(d.val.ends.front(), 809u);
-  EXPECT_EQ(d.test.ends.back(), 1000u - 1 - 5);
+  EXPECT_EQ(d.val.ends.front().row, 809u);
+  EXPECT_EQ(d.test.ends.back().row, 1000u - 1 - 5);
   EXPECT_EQ(d.train.batch.target.size(), static_cast<Eigen::Index>(d.train.ends.size()));
   // a_t = (v_{t+5} - v_t) / 0.5
   EXPECT_NEAR(d.train.batch.target(0), (tr.v[14] - tr.v[9]) / 0.5, 1e-12);

@@ -29,24 +29,27 @@ struct AccelResidual {
 
 // Trajectory objective: residual j = simulated minus true spacing at each simulated row, from the
 // same rollout() the evaluator runs, so its cost is the evaluator's spacing error.
+// Several stretches: one rollout each, their residuals one after the other.
 template <class Law>
 struct TrajectoryResidual {
-  const Trajectory* d;
-  RolloutSpan span;
+  std::vector<std::pair<const Trajectory*, RolloutSpan>> spans;
   Integrator integrator;
   template <class T>
   bool operator()(const T* p, T* r) const {
     std::vector<RolloutState<T>> states;
-    const std::size_t first = static_cast<std::size_t>(span.warmup) - 1;
-    rollout<T>(
-        *d, span, integrator, /*clamp_v=*/true, states,
-        [p](std::span<const RolloutState<T>> window) {
-          const auto& x = window.back();
-          return Law::accel(p, x.s, x.v, x.vl);
-        },
-        [&](std::size_t j, const T&, bool, const std::vector<RolloutState<T>>& st) {
-          r[j - first] = st[j + 1].s - T(d->s[span.lo + j + 1]);
-        });
+    for (const auto& [d, span] : spans) {
+      const std::size_t first = static_cast<std::size_t>(span.warmup) - 1;
+      rollout<T>(
+          *d, span, integrator, /*clamp_v=*/true, states,
+          [p](std::span<const RolloutState<T>> window) {
+            const auto& x = window.back();
+            return Law::accel(p, x.s, x.v, x.vl);
+          },
+          [&](std::size_t j, const T&, bool, const std::vector<RolloutState<T>>& st) {
+            r[j - first] = st[j + 1].s - T(d->s[span.lo + j + 1]);
+          });
+      r += span.hi - span.lo - static_cast<std::size_t>(span.warmup);
+    }
     return true;
   }
 };
@@ -162,11 +165,16 @@ std::vector<std::vector<double>> default_starts_of(const auto& law_starts) {
 }
 
 template <class Law>
-CalibrationResult calibrate_law(Objective objective, const Trajectory& d, const std::vector<double>& a_target,
-                                int k, std::size_t lo, std::size_t hi, const CalibrationOptions& options) {
+CalibrationResult calibrate_law(Objective objective, std::span<const CalibrationSpan> spans, int k,
+                                const CalibrationOptions& options) {
   const auto t0 = std::chrono::steady_clock::now();
-  if (a_target.size() != d.size()) throw std::invalid_argument("calibrate: a_target must have one value per row");
-  if (hi > d.size() || lo >= hi) throw InputError(d.source, 0, "", "calibration rows are out of range");
+  if (spans.empty()) throw std::invalid_argument("calibrate: no rows to calibrate on");
+  for (const CalibrationSpan& sp : spans) {
+    if (sp.d == nullptr || sp.a_target == nullptr) throw std::invalid_argument("calibrate: span without data");
+    if (sp.a_target->size() != sp.d->size()) throw std::invalid_argument("calibrate: a_target must have one value per row");
+    if (sp.hi > sp.d->size() || sp.lo >= sp.hi) throw InputError(sp.d->source, 0, "", "calibration rows are out of range");
+  }
+  const std::string where = spans.size() == 1 ? spans[0].d->source : std::to_string(spans.size()) + " runs";
   std::vector<std::vector<double>> starts =
       options.starts.empty() ? default_starts_of(Law::starts()) : options.starts;
   for (const auto& s : starts) {
@@ -183,15 +191,18 @@ CalibrationResult calibrate_law(Objective objective, const Trajectory& d, const 
 
   // The accel problem: also the trajectory objective's pre-fit.
   AccelResidual<Law> accel;
-  for (std::size_t t = lo; t + static_cast<std::size_t>(k) < hi; ++t) {
-    if (!std::isfinite(a_target[t])) continue;
-    accel.s.push_back(d.s[t]);
-    accel.v.push_back(d.v[t]);
-    accel.vl.push_back(d.vl[t]);
-    accel.a.push_back(a_target[t]);
+  for (const CalibrationSpan& sp : spans) {
+    const Trajectory& d = *sp.d;
+    for (std::size_t t = sp.lo; t + static_cast<std::size_t>(k) < sp.hi; ++t) {
+      if (!std::isfinite((*sp.a_target)[t])) continue;
+      accel.s.push_back(d.s[t]);
+      accel.v.push_back(d.v[t]);
+      accel.vl.push_back(d.vl[t]);
+      accel.a.push_back((*sp.a_target)[t]);
+    }
   }
   if (accel.s.size() < static_cast<std::size_t>(Law::kParams)) {
-    throw InputError(d.source, 0, "",
+    throw InputError(where, 0, "",
                      "only " + std::to_string(accel.s.size()) + " rows with a target acceleration: too few to calibrate " +
                          Law::kKind);
   }
@@ -206,12 +217,19 @@ CalibrationResult calibrate_law(Objective objective, const Trajectory& d, const 
     result.residuals = accel.s.size();
     for (const auto& s : starts) outcomes.push_back(run_accel(s));
   } else {
-    const RolloutSpan span{lo, hi, options.warmup, 1};
-    if (hi - lo < static_cast<std::size_t>(options.warmup) + 1) {
-      throw InputError(d.source, 0, "", "too few rows for a trajectory calibration");
+    TrajectoryResidual<Law> trajectory{{}, options.integrator};
+    for (const CalibrationSpan& sp : spans) {
+      const RolloutSpan span{sp.lo, sp.hi, options.warmup, 1};
+      if (sp.hi - sp.lo < static_cast<std::size_t>(options.warmup) + 1) {
+        throw InputError(sp.d->source, 0, "",
+                         "rows " + std::to_string(sp.lo) + ".." + std::to_string(sp.hi) +
+                             " are too few for a trajectory calibration (" + std::to_string(options.warmup) +
+                             " rows of true history plus one step)");
+      }
+      check_rollout_span(*sp.d, span);
+      trajectory.spans.emplace_back(sp.d, span);
+      result.residuals += sp.hi - sp.lo - static_cast<std::size_t>(options.warmup);
     }
-    check_rollout_span(d, span);
-    result.residuals = hi - lo - static_cast<std::size_t>(options.warmup);
     if (options.start_from_accel_fit) {
       // The best accel fit over all starts, then used as one more trajectory start.
       StartOutcome best_accel;
@@ -225,7 +243,7 @@ CalibrationResult calibrate_law(Objective objective, const Trajectory& d, const 
     }
     for (const auto& s : starts) {
       auto* cost = new ceres::AutoDiffCostFunction<TrajectoryResidual<Law>, ceres::DYNAMIC, Law::kParams>(
-          new TrajectoryResidual<Law>{&d, span, options.integrator}, static_cast<int>(result.residuals));
+          new TrajectoryResidual<Law>(trajectory), static_cast<int>(result.residuals));
       outcomes.push_back(solve_from<Law>(cost, s, options));
     }
   }
@@ -236,7 +254,7 @@ CalibrationResult calibrate_law(Objective objective, const Trajectory& d, const 
     if (o.usable && (best == nullptr || o.cost < best->cost)) best = &o;
   }
   if (best == nullptr) {
-    throw InputError(d.source, 0, "",
+    throw InputError(where, 0, "",
                      std::string("no starting point gave a usable ") + Law::kKind + " " + to_string(objective) +
                          " calibration (the data may not be car following)");
   }
@@ -265,13 +283,26 @@ const std::vector<std::string>& physical_model_kinds() {
   return kinds;
 }
 
+CalibrationResult calibrate(const std::string& kind, Objective objective, std::span<const CalibrationSpan> spans, int k,
+                            const CalibrationOptions& options) {
+  if (kind == OvrvLaw::kKind) return calibrate_law<OvrvLaw>(objective, spans, k, options);
+  if (kind == IdmLaw::kKind) return calibrate_law<IdmLaw>(objective, spans, k, options);
+  if (kind == GippsLaw::kKind) return calibrate_law<GippsLaw>(objective, spans, k, options);
+  throw InputError("model '" + kind + "' cannot be calibrated: use ovrv, idm or gipps");
+}
+
+CalibrationResult calibrate(const std::string& kind, Objective objective, const Runs& runs,
+                            const CalibrationOptions& options) {
+  std::vector<CalibrationSpan> spans;
+  for (const RowSpan& sp : runs.split.train) spans.push_back({&runs.file(sp), &runs.accel[sp.file], sp.lo, sp.hi});
+  return calibrate(kind, objective, spans, runs.k, options);
+}
+
 CalibrationResult calibrate(const std::string& kind, Objective objective, const Trajectory& d,
                             const std::vector<double>& a_target, int k, std::size_t lo, std::size_t hi,
                             const CalibrationOptions& options) {
-  if (kind == OvrvLaw::kKind) return calibrate_law<OvrvLaw>(objective, d, a_target, k, lo, hi, options);
-  if (kind == IdmLaw::kKind) return calibrate_law<IdmLaw>(objective, d, a_target, k, lo, hi, options);
-  if (kind == GippsLaw::kKind) return calibrate_law<GippsLaw>(objective, d, a_target, k, lo, hi, options);
-  throw InputError("model '" + kind + "' cannot be calibrated: use ovrv, idm or gipps");
+  const CalibrationSpan span{&d, &a_target, lo, hi};
+  return calibrate(kind, objective, std::span<const CalibrationSpan>(&span, 1), k, options);
 }
 
 nlohmann::json CalibrationResult::to_json() const {

@@ -9,11 +9,13 @@
 // with the lowest final cost.
 #include <cstddef>
 #include <memory>
+#include <span>
 #include <string>
 #include <vector>
 
 #include <nlohmann/json.hpp>
 
+#include "data/dataset.h"
 #include "data/trajectory.h"
 #include "eval/integrator.h"
 #include "models/car_following_model.h"
@@ -67,6 +69,23 @@ struct CalibrationResult {
 
   nlohmann::json to_json() const;
 };
+
+// One stretch of rows to calibrate on: rows [lo, hi) of *d, whose target acceleration (one value
+// per row of *d, NaN where undefined) is *a_target.
+struct CalibrationSpan {
+  const Trajectory* d = nullptr;
+  const std::vector<double>* a_target = nullptr;
+  std::size_t lo = 0, hi = 0;
+};
+
+// Calibrates `kind` on several stretches at once (several runs of one car): the accel objective
+// over the rows of all of them, the trajectory objective over one closed loop per stretch, each
+// from its own true initial state (a rollout never runs from one file into the next).
+CalibrationResult calibrate(const std::string& kind, Objective objective, std::span<const CalibrationSpan> spans, int k,
+                            const CalibrationOptions& options = {});
+// On the train rows of every file of `runs`.
+CalibrationResult calibrate(const std::string& kind, Objective objective, const Runs& runs,
+                            const CalibrationOptions& options = {});
 
 // Calibrates `kind` on rows [lo, hi) of d. a_target holds the target acceleration of every row of
 // d (NaN where undefined) and k the target interval in rows: the accel objective uses rows t in

@@ -1,10 +1,14 @@
 #include "cli/cli_common.h"
 
+#include <glob.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <csignal>
 #include <cstdio>
+#include <filesystem>
+#include <set>
 #include <iostream>
 #include <sstream>
 #include <stdexcept>
@@ -37,11 +41,16 @@ void add_rollout_options(CLI::App& app, RolloutConfig& rollout) {
 }
 
 void add_data_options(CLI::App& app, DataOptions& opts) {
-  app.add_option("data", opts.path,
-                 "Trajectory CSV: time_s,lead_speed_mps,follower_speed_mps,spacing_m (10 Hz), a\n"
-                 "3-vehicle platoon file or an OpenACC file (see README, 'Data formats')")
-      ->required()
-      ->check(CLI::ExistingFile);
+  app.add_option("data", opts.paths,
+                 "Trajectory CSVs, one or several runs of one car (paths or quoted globs like\n"
+                 "'runs/dyn_*_BMW_I3.csv'): time_s,lead_speed_mps,follower_speed_mps,spacing_m (10 Hz),\n"
+                 "3-vehicle platoon files or OpenACC files (see README, 'Data formats'), all of one\n"
+                 "format and time step. Every file is split 80/10/10 in time order, unless --test-files")
+      ->required();
+  app.add_option("--test-files", opts.test_paths,
+                 "Leave runs out: these files (paths or globs; they may also match the data files) are\n"
+                 "held out whole for the test, and never reach training, validation or the\n"
+                 "normalisation; every other file trains on its first 90 % and validates on the rest");
   app.add_option("--accel-interval", opts.accel_interval_s,
                  "Target acceleration a=(v(t+d)-v(t))/d over d seconds: 0.1 (default) or the paper's\n"
                  "smoother 0.5; must be a whole number of time steps")
@@ -90,7 +99,40 @@ void arm_interrupt() {
 void disarm_interrupt() { std::signal(SIGINT, SIG_DFL); }
 bool interrupt_requested() { return interrupt_flag != 0; }
 
-Trajectory load_trajectory(const DataOptions& opts) {
+std::vector<std::string> expand_data_paths(const std::vector<std::string>& patterns, const std::string& option) {
+  std::vector<std::string> out;
+  std::set<std::string> seen;  // canonical paths
+  auto add = [&](const std::string& path) {
+    std::error_code ec;
+    const std::string key = std::filesystem::weakly_canonical(path, ec).string();
+    if (seen.insert(ec ? path : key).second) out.push_back(path);
+  };
+  for (const std::string& p : patterns) {
+    if (p.find_first_of("*?[") == std::string::npos) {
+      std::error_code ec;
+      if (!std::filesystem::is_regular_file(p, ec)) {
+        throw InputError(p, 0, option, std::filesystem::exists(p, ec) ? "is not a file" : "no such file");
+      }
+      add(p);
+      continue;
+    }
+    glob_t g{};
+    const int rc = ::glob(p.c_str(), 0, nullptr, &g);
+    std::vector<std::string> matches;
+    if (rc == 0) {
+      for (std::size_t i = 0; i < g.gl_pathc; ++i) {
+        std::error_code ec;
+        if (std::filesystem::is_regular_file(g.gl_pathv[i], ec)) matches.emplace_back(g.gl_pathv[i]);
+      }
+    }
+    globfree(&g);
+    if (matches.empty()) throw InputError(p, 0, option, "this pattern matches no file");
+    for (const std::string& m : matches) add(m);
+  }
+  return out;
+}
+
+Runs load_runs(const DataOptions& opts, bool need_train) {
   int link = 0;
   if (!opts.pair.empty()) {
     bool ok = false;
@@ -102,7 +144,38 @@ Trajectory load_trajectory(const DataOptions& opts) {
     }
     if (!ok) throw InputError("", 0, "--link", "'" + opts.pair + "' is not a link number (0, 1, ...)");
   }
-  return read_trajectory(opts.path, {}, link);
+  std::vector<std::string> paths = expand_data_paths(opts.paths, "data");
+  const std::vector<std::string> tests = expand_data_paths(opts.test_paths, "--test-files");
+  std::set<std::string> test_keys;
+  auto key = [](const std::string& p) {
+    std::error_code ec;
+    const std::string k = std::filesystem::weakly_canonical(p, ec).string();
+    return ec ? p : k;
+  };
+  for (const std::string& t : tests) test_keys.insert(key(t));
+  {
+    std::set<std::string> listed;
+    for (const std::string& p : paths) listed.insert(key(p));
+    for (const std::string& t : tests)
+      if (!listed.count(key(t))) paths.push_back(t);
+  }
+  // One model reads one kind of file: a pair file and a platoon file mean different things by
+  // --link, so mixing formats is refused rather than guessed at.
+  const CsvFormat format = detect_format(paths.front());
+  std::vector<Trajectory> files;
+  std::vector<bool> test_flags;
+  for (const std::string& p : paths) {
+    const CsvFormat f = detect_format(p);
+    if (f != format) {
+      throw InputError(p, 0, "",
+                       "is a " + to_string(f) + " file but " + paths.front() + " is a " + to_string(format) +
+                           " file: the runs of one model must all have one format");
+    }
+    files.push_back(read_trajectory(p, {}, link));
+    test_flags.push_back(test_keys.count(key(p)) > 0);
+  }
+  if (tests.empty()) test_flags.clear();
+  return make_runs(std::move(files), opts.accel_interval_s, test_flags, need_train);
 }
 
 void emit_json(const OutputOptions& opts, const nlohmann::json& doc) {

@@ -4,31 +4,43 @@
 // an existing output) and the common data options.
 #include <filesystem>
 #include <string>
+#include <vector>
 
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
 #include "common/atomic_file.h"
+#include "data/dataset.h"
 #include "data/trajectory.h"
 #include "train/rollout_loss.h"
 
 namespace racer::cli {
 
-// Options shared by every command that reads one trajectory: the file, and the
+// Options shared by every command that reads trajectories: the files (one or several runs of a
+// car; paths or globs), the held-out test files of the leave-runs-out protocol, and the
 // acceleration-target interval (0.1 s, or the paper's smoother 0.5 s).
 struct DataOptions {
-  std::string path;
+  std::vector<std::string> paths;
+  std::vector<std::string> test_paths;  // --test-files: empty = split 80/10/10 inside every file
   double accel_interval_s = 0.1;
   std::string pair;  // for multi-vehicle files: which link, e.g. "1" for vehicle 1 -> 2
 };
 void add_data_options(CLI::App& app, DataOptions& opts);
 
+// The files of `patterns` in order: a pattern with * ? or [ is a glob (sorted matches; one that
+// matches nothing is an InputError naming it), anything else a path that must exist. A file given
+// twice (also through two patterns) counts once.
+std::vector<std::string> expand_data_paths(const std::vector<std::string>& patterns, const std::string& option);
+
 // The rollout-training options (train/rollout_loss.h), shared by train and compare.
 void add_rollout_options(CLI::App& app, RolloutConfig& rollout);
 
-// Reads opts.path (any format) with the link of --link; a --link that is not a non-negative
-// integer is an InputError naming the option.
-Trajectory load_trajectory(const DataOptions& opts);
+// Reads the data files and --test-files (test files need not be listed among the data files too),
+// with the link of --link, and makes their targets and split (data/dataset.h make_runs). Every file
+// must have the first file's format and time step. InputError (exit 2) naming the file or the
+// option otherwise, or if --link is not a non-negative integer. need_train: a split must leave a
+// file to train on (train, calibrate, compare), not so for evaluate.
+Runs load_runs(const DataOptions& opts, bool need_train = true);
 
 struct OutputOptions {
   std::string json_path;  // "" = none; "-" = stdout

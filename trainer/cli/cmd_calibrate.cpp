@@ -1,4 +1,4 @@
-// racer-train calibrate: fit the physical models (OVRV, IDM, Gipps) to one trajectory with Ceres,
+// racer-train calibrate: fit the physical models (OVRV, IDM, Gipps) to one or several runs with Ceres,
 // with the one-step acceleration objective, the closed-loop trajectory objective or both; report
 // the parameters and the fit on the train and test splits; optionally save the model files.
 #include <algorithm>
@@ -32,7 +32,7 @@ struct CalibrateOptions {
 
 struct Fit {
   CalibrationResult calibration;
-  SplitMetrics train, test;
+  SpansMetrics train, test;
   std::string model_file;
 };
 
@@ -42,9 +42,23 @@ std::string params_text(const CalibrationResult& r) {
   return out;
 }
 
-void print_table(const std::vector<Fit>& fits, const Trajectory& d, const SplitRows& split) {
-  std::printf("data: %s (%zu rows, dt %.3f s); fitted on train rows [0, %zu), test rows [%zu, %zu)\n\n",
-              d.source.c_str(), d.size(), d.dt, split.train_end, split.val_end, split.n);
+std::string rows_text(const std::vector<RowSpan>& spans) {
+  if (spans.size() == 1) return "rows [" + std::to_string(spans[0].lo) + ", " + std::to_string(spans[0].hi) + ")";
+  std::size_t n = 0;
+  for (const RowSpan& sp : spans) n += sp.size();
+  return std::to_string(n) + " rows of " + std::to_string(spans.size()) + " files";
+}
+
+void print_table(const std::vector<Fit>& fits, const Runs& runs) {
+  const DataSplit& split = runs.split;
+  if (runs.files.size() == 1) {
+    std::printf("data: %s (%zu rows, dt %.3f s); fitted on train %s, test %s\n\n", runs.files[0].source.c_str(),
+                runs.rows(), runs.dt(), rows_text(split.train).c_str(), rows_text(split.test).c_str());
+  } else {
+    std::printf("data: %s (%zu rows, dt %.3f s), protocol %s; fitted on the train %s, test %s\n\n",
+                describe(runs).c_str(), runs.rows(), runs.dt(), to_string(split.protocol).c_str(),
+                rows_text(split.train).c_str(), rows_text(split.test).c_str());
+  }
   int width = 10;
   for (const Fit& f : fits) width = std::max(width, static_cast<int>(params_text(f.calibration).size()));
   std::printf("%-6s %-10s  %-*s  %-13s %6s %8s\n", "model", "objective", width, "parameters", "fit RMSE", "iters",
@@ -56,21 +70,47 @@ void print_table(const std::vector<Fit>& fits, const Trajectory& d, const SplitR
                 params_text(r).c_str(), rmse.c_str(), r.iterations, fmt(r.seconds, 3).c_str());
   }
   std::printf("(fit RMSE: the objective's own residual on the train rows; iters: Ceres iterations, all starts)\n\n");
+  auto cols = [](const SplitMetrics& m) {
+    char buf[128];
+    std::snprintf(buf, sizeof buf, "%7s %7s %7s %7s %5s", fmt(m.one_step_accel_rmse, 3).c_str(),
+                  fmt(m.closed_loop.accel_rmse, 3).c_str(), fmt(m.closed_loop.speed_rmse, 3).c_str(),
+                  fmt(m.closed_loop.spacing_rmse, 3).c_str(), m.closed_loop.crash ? "YES" : "no");
+    return std::string(buf);
+  };
   std::printf("%-17s | %-36s | %-36s\n", "", "train", "test");
   std::printf("%-6s %-10s | %7s %7s %7s %7s %5s | %7s %7s %7s %7s %5s\n", "model", "objective", "1-step", "CL a",
               "CL v", "CL s", "crash", "1-step", "CL a", "CL v", "CL s", "crash");
   for (const Fit& f : fits) {
-    auto cols = [](const SplitMetrics& m) {
-      char buf[128];
-      std::snprintf(buf, sizeof buf, "%7s %7s %7s %7s %5s", fmt(m.one_step_accel_rmse, 3).c_str(),
-                    fmt(m.closed_loop.accel_rmse, 3).c_str(), fmt(m.closed_loop.speed_rmse, 3).c_str(),
-                    fmt(m.closed_loop.spacing_rmse, 3).c_str(), m.closed_loop.crash ? "YES" : "no");
-      return std::string(buf);
-    };
     std::printf("%-6s %-10s | %s | %s\n", f.calibration.kind.c_str(), to_string(f.calibration.objective).c_str(),
-                cols(f.train).c_str(), cols(f.test).c_str());
+                cols(f.train.pooled).c_str(), cols(f.test.pooled).c_str());
   }
-  std::printf("(RMSE: 1-step and closed-loop (CL) acceleration m/s^2, CL speed m/s, CL spacing m)\n");
+  std::printf("(RMSE: 1-step and closed-loop (CL) acceleration m/s^2, CL speed m/s, CL spacing m%s)\n",
+              runs.files.size() > 1 ? "; over the rows of every file together, one closed loop per file" : "");
+  if (split.test.size() > 1) {
+    std::printf("\ntest, per file:\n%-6s %-10s  %-44s | %7s %7s %7s %7s %5s\n", "model", "objective", "file", "1-step",
+                "CL a", "CL v", "CL s", "crash");
+    for (const Fit& f : fits)
+      for (const SplitMetrics& m : f.test.per_span) {
+        std::printf("%-6s %-10s  %-44s | %s\n", f.calibration.kind.c_str(), to_string(f.calibration.objective).c_str(),
+                    std::filesystem::path(m.source).filename().string().c_str(), cols(m).c_str());
+      }
+  }
+}
+
+nlohmann::json spans_json(const std::vector<RowSpan>& spans, const Runs& runs) {
+  nlohmann::json j = nlohmann::json::array();
+  for (const RowSpan& sp : spans) j.push_back({{"source", runs.file(sp).source}, {"rows", {sp.lo, sp.hi}}});
+  return j;
+}
+
+nlohmann::json metrics_json(const SpansMetrics& m) {
+  nlohmann::json j = to_json(m.pooled);
+  if (m.per_span.size() > 1) {
+    nlohmann::json per = nlohmann::json::array();
+    for (const SplitMetrics& x : m.per_span) per.push_back(to_json(x));
+    j["per_file"] = std::move(per);
+  }
+  return j;
 }
 
 int run_calibrate(const CalibrateOptions& o) {
@@ -101,27 +141,34 @@ int run_calibrate(const CalibrateOptions& o) {
     }
   }
 
-  const Trajectory d = load_trajectory(o.data);
-  const int k = target_steps(d, o.data.accel_interval_s);
-  const std::vector<double> a = target_acceleration(d, k);
-  const SplitRows split = chronological_split(d.size());
-  const std::string fp = fingerprint(d);
+  const Runs runs = load_runs(o.data);
+  const int k = runs.k;
 
   std::vector<Fit> fits;
   for (const auto& kind : kinds) {
     for (Objective obj : objectives) {
-      Fit f{calibrate(kind, obj, d, a, k, 0, split.train_end, copt), {}, {}, {}};
-      f.train = evaluate_split(*f.calibration.model, d, a, k, "train", 0, split.train_end, eopt);
-      f.test = evaluate_split(*f.calibration.model, d, a, k, "test", split.val_end, split.n, eopt);
+      Fit f{calibrate(kind, obj, runs, copt), {}, {}, {}};
+      f.train = evaluate_spans(*f.calibration.model, runs, runs.split.train, "train", eopt);
+      f.test = evaluate_spans(*f.calibration.model, runs, runs.split.test, "test", eopt);
       fits.push_back(std::move(f));
     }
   }
-  print_table(fits, d, split);
+  print_table(fits, runs);
 
-  const nlohmann::json data_json{{"source", d.source}, {"fingerprint", fp}, {"rows", d.size()}, {"dt", d.dt}};
+  nlohmann::json data_json{{"source", describe(runs)}, {"fingerprint", fingerprint(runs)}, {"rows", runs.rows()},
+                           {"dt", runs.dt()}};
+  if (runs.files.size() > 1 || runs.split.protocol != SplitProtocol::kPerFile) {
+    data_json["protocol"] = to_string(runs.split.protocol);
+    data_json["train_rows"] = spans_json(runs.split.train, runs);
+    data_json["test_rows"] = spans_json(runs.split.test, runs);
+  }
+  // One file keeps the [0, train_end) form of the model files made before several runs existed.
+  const nlohmann::json train_rows = runs.split.train.size() == 1
+                                        ? nlohmann::json{runs.split.train[0].lo, runs.split.train[0].hi}
+                                        : spans_json(runs.split.train, runs);
   nlohmann::json results = nlohmann::json::array();
   for (Fit& f : fits) {
-    nlohmann::json metrics{{"train", to_json(f.train)}, {"test", to_json(f.test)}};
+    nlohmann::json metrics{{"train", metrics_json(f.train)}, {"test", metrics_json(f.test)}};
     if (!o.save_dir.empty()) {
       f.model_file = model_path(f.calibration.kind, f.calibration.objective);
       nlohmann::json calib = f.calibration.to_json();
@@ -133,8 +180,8 @@ int run_calibrate(const CalibrateOptions& o) {
            {{"method", "ceres"},
             {"objective", to_string(f.calibration.objective)},
             {"integrator", to_string(copt.integrator)},
-            {"accel_interval_s", k * d.dt},
-            {"train_rows", {0, split.train_end}},
+            {"accel_interval_s", k * runs.dt()},
+            {"train_rows", train_rows},
             {"cost", f.calibration.cost},
             {"rmse", f.calibration.rmse},
             {"iterations", f.calibration.iterations},
@@ -147,18 +194,22 @@ int run_calibrate(const CalibrateOptions& o) {
                        {"metrics", metrics},
                        {"model_file", f.model_file.empty() ? nlohmann::json(nullptr) : nlohmann::json(f.model_file)}});
   }
-  emit_json(o.out, {{"command", "calibrate"},
-                    {"data", data_json},
-                    {"accel_interval_s", k * d.dt},
-                    {"split", {{"train_end", split.train_end}, {"val_end", split.val_end}, {"n", split.n}}},
-                    {"integrator", to_string(copt.integrator)},
-                    {"results", results}});
+  nlohmann::json doc{{"command", "calibrate"},
+                     {"data", data_json},
+                     {"accel_interval_s", k * runs.dt()},
+                     {"integrator", to_string(copt.integrator)},
+                     {"results", results}};
+  if (runs.files.size() == 1 && runs.split.protocol == SplitProtocol::kPerFile) {
+    const RowSpan& te = runs.split.test[0];
+    doc["split"] = {{"train_end", runs.split.train[0].hi}, {"val_end", te.lo}, {"n", te.hi}};
+  }
+  emit_json(o.out, doc);
   return 0;
 }
 
 const Subcommand kCalibrate{
     "calibrate",
-    "Fit physical models (OVRV, IDM, Gipps) to a trajectory with Ceres and report their fit",
+    "Fit physical models (OVRV, IDM, Gipps) to one or several runs with Ceres and report their fit",
     [](CLI::App& app) {
       auto o = std::make_shared<CalibrateOptions>();
       add_data_options(app, o->data);
@@ -179,9 +230,11 @@ const Subcommand kCalibrate{
           ->check(CLI::IsMember({"paper", "sumo"}));
       add_output_options(app, o->out);
       app.footer(
-          "Rows are split 80/10/10 in time order; models are fitted on the first 80% and the fit is\n"
-          "reported on the train and the last 10% (test) rows, both as one-step and closed-loop\n"
-          "RMSE. Example: racer-train calibrate data.csv --model all --save-dir models");
+          "Rows are split 80/10/10 in time order in every file; models are fitted on the first 80% of\n"
+          "all files together and the fit is reported on the train and the last 10% (test) rows, both\n"
+          "as one-step and closed-loop RMSE (one closed loop per file). With --test-files the models are\n"
+          "fitted on the other files (their first 90%) and reported on every row of the test files.\n"
+          "Example: racer-train calibrate data.csv --model all --save-dir models");
       return std::function<int()>([o] { return run_calibrate(*o); });
     },
     /*order=*/20};

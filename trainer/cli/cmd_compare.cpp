@@ -1,6 +1,8 @@
-// racer-train compare: the paper's comparison table for one dataset. OVRV is calibrated (Ceres) and
-// each learned model is trained once per seed; every model is then judged the same way on the test
-// split: closed loop (evaluate's protocol), one-step acceleration error and RDC violation rates.
+// racer-train compare: the paper's comparison table for one car's data (one run, or several runs
+// with either split protocol of data/dataset.h). OVRV is calibrated (Ceres) and each learned model is
+// trained once per seed, all on the same train rows; every model is then judged the same way on the
+// test rows of every file: closed loop (evaluate's protocol, one per test file from its own true
+// initial state), one-step acceleration error and RDC violation rates, per test file and pooled.
 // Everything a plot needs is kept in the output folder: the model files (with their loss history),
 // the closed-loop traces and the per-point RDC derivatives.
 #include <algorithm>
@@ -108,10 +110,10 @@ std::vector<std::string> parse_models(const std::string& text) {
 
 // What a compare folder's results depend on, apart from the lists of models and seeds. compare.*
 // are rewritten without --force only when this matches (see the footer of --help).
-json compare_identity(const Trajectory& d, const CompareOptions& o, int k) {
-  return {{"data_fingerprint", fingerprint(d)},
-          {"rows", d.size()},
-          {"accel_interval_s", k * d.dt},
+json compare_identity(const Runs& runs, const CompareOptions& o) {
+  return {{"data_fingerprint", fingerprint(runs)},
+          {"rows", runs.rows()},
+          {"accel_interval_s", runs.k * runs.dt()},
           {"ovrv_objective", o.ovrv_objective},
           {"arch",
            {{"layers", o.arch.layers},
@@ -130,9 +132,9 @@ json compare_identity(const Trajectory& d, const CompareOptions& o, int k) {
 }
 
 // Why an existing net model file does not hold the run we would train ("" when it does).
-std::string net_mismatch(const json& meta, const Trajectory& d, const TrainRunOptions& r) {
+std::string net_mismatch(const json& meta, const Runs& runs, const TrainRunOptions& r) {
   try {
-    if (meta.at("data").at("fingerprint") != fingerprint(d)) return "it was trained on different data";
+    if (meta.at("data").at("fingerprint") != fingerprint(runs)) return "it was trained on different data or split";
     if (std::abs(meta.at("data").at("accel_interval").get<double>() - r.accel_interval_s) > 1e-9) {
       return "its acceleration interval differs";
     }
@@ -174,9 +176,9 @@ std::string net_mismatch(const json& meta, const Trajectory& d, const TrainRunOp
   return "";
 }
 
-std::string ovrv_mismatch(const json& meta, const Trajectory& d, Objective obj, double accel_interval_s) {
+std::string ovrv_mismatch(const json& meta, const Runs& runs, Objective obj, double accel_interval_s) {
   try {
-    if (meta.at("data").at("fingerprint") != fingerprint(d)) return "it was calibrated on different data";
+    if (meta.at("data").at("fingerprint") != fingerprint(runs)) return "it was calibrated on different data or split";
     const json& t = meta.at("training");
     if (t.at("objective") != to_string(obj)) return "its objective differs";
     if (std::abs(t.at("accel_interval_s").get<double>() - accel_interval_s) > 1e-9) {
@@ -194,19 +196,22 @@ std::string ovrv_mismatch(const json& meta, const Trajectory& d, Objective obj, 
                        "); use another --out folder, or --force to retrain everything");
 }
 
-// The per-point RDC derivatives and the predicted acceleration at the test windows, as CSV.
-std::string rdc_csv(const Trajectory& d, const std::vector<std::size_t>& ends, const Eigen::VectorXd& pred,
-                    const std::vector<double>& a, const Eigen::MatrixXd& phy, const Eigen::MatrixXd& total,
-                    const Eigen::MatrixXd& window) {
+// The per-point RDC derivatives and the predicted acceleration at the test windows, as CSV. With
+// several files a last column names the file of each point.
+std::string rdc_csv(const Runs& runs, const std::vector<WindowEnd>& ends, const Eigen::VectorXd& pred,
+                    const Eigen::MatrixXd& phy, const Eigen::MatrixXd& total, const Eigen::MatrixXd& window) {
+  const bool files = runs.files.size() > 1;
   std::string out =
       "time_s,row,speed_mps,spacing_m,rel_speed_mps,pred_accel_mps2,true_accel_mps2,"
-      "dadv_phy,dads_phy,dadr_phy,dadv_total,dads_total,dadr_total,dadv_window,dads_window,dadr_window\n";
+      "dadv_phy,dads_phy,dadr_phy,dadv_total,dads_total,dadr_total,dadv_window,dads_window,dadr_window";
+  out += files ? ",file\n" : "\n";
   char buf[512];
   for (std::size_t i = 0; i < ends.size(); ++i) {
-    const std::size_t t = ends[i];
+    const Trajectory& d = runs.files[ends[i].file];
+    const std::size_t t = ends[i].row;
     const auto ii = static_cast<Eigen::Index>(i);
     std::snprintf(buf, sizeof buf, "%.3f,%zu,%.6g,%.6g,%.6g,%.9g,%.9g", d.t[t], t, d.v[t], d.s[t], d.vl[t] - d.v[t],
-                  pred(ii), a[t]);
+                  pred(ii), runs.accel[ends[i].file][t]);
     out += buf;
     for (const Eigen::MatrixXd* m : {&phy, &total, &window}) {
       for (Eigen::Index c = 0; c < 3; ++c) {
@@ -214,6 +219,7 @@ std::string rdc_csv(const Trajectory& d, const std::vector<std::size_t>& ends, c
         out += buf;
       }
     }
+    if (files) out += "," + fs::path(d.source).stem().string();
     out += "\n";
   }
   return out;
@@ -221,19 +227,19 @@ std::string rdc_csv(const Trajectory& d, const std::vector<std::size_t>& ends, c
 
 struct Context {
   const CompareOptions& o;
-  const Trajectory& d;
-  int k;
-  std::vector<double> a;
-  SplitRows split;
+  const Runs& runs;
 };
 
-// Closed loop (with the trace) and one-step error on the test split, and the trace file.
+// Closed loop (with the trace) and one-step error on every test span, and the trace files.
 void judge(const Context& c, const CarFollowingModel& model, CompareRun& run) {
   ClosedLoopOptions eopt;
   eopt.keep_trace = true;
-  run.test = evaluate_split(model, c.d, c.a, c.k, "test", c.split.val_end, c.split.n, eopt);
+  run.test = evaluate_spans(model, c.runs, c.runs.split.test, "test", eopt);
   // Derived from the model file, so regenerated on every run (see --help).
-  write_file_atomically(run.trace_file, trace_csv(run.test.closed_loop.trace), Overwrite::kYes);
+  for (std::size_t i = 0; i < run.test.per_span.size(); ++i) {
+    write_file_atomically(run.trace_files[i], trace_csv(run.test.per_span[i].closed_loop.trace), Overwrite::kYes);
+    run.test.per_span[i].closed_loop.trace.clear();
+  }
   if (c.o.certify_budget_s > 0) {
     // The paper's rates are at test points; the certificate is over the whole operating envelope.
     CertifyOptions co;
@@ -244,7 +250,6 @@ void judge(const Context& c, const CarFollowingModel& model, CompareRun& run) {
                                                           : run.cert->any_refuted() ? "refuted some" : "inconclusive")
               << " (" << fmt(run.cert->seconds, 1) << " s)\n";
   }
-  run.test.closed_loop.trace.clear();
 }
 
 // The options `train` gets for a learned run (also what an existing model file must match).
@@ -256,7 +261,7 @@ TrainRunOptions train_options(const Context& c, const CompareRun& run) {
   r.train.seed = run.seed;
   // As `train` does by default: float is as accurate here and about 2.5x faster (bench_train.sh).
   r.train.loss.precision = Precision::kFloat;
-  r.accel_interval_s = c.k * c.d.dt;
+  r.accel_interval_s = c.runs.k * c.runs.dt();
   r.out = run.model_file;
   r.force = c.o.output.force;
   r.log = &std::cerr;
@@ -278,11 +283,11 @@ void check_reuse(const Context& c, CompareRun& run) {
     if (!dynamic_cast<const NetModel*>(loaded.model.get())) {
       why = "it is a " + loaded.model->kind() + " model";
     } else {
-      why = net_mismatch(loaded.meta, c.d, train_options(c, run));
+      why = net_mismatch(loaded.meta, c.runs, train_options(c, run));
     }
   } else {
     why = loaded.model->kind() != "ovrv" ? "it is a " + loaded.model->kind() + " model"
-                                         : ovrv_mismatch(loaded.meta, c.d, run.objective, c.k * c.d.dt);
+                                         : ovrv_mismatch(loaded.meta, c.runs, run.objective, c.runs.k * c.runs.dt());
   }
   if (!why.empty()) refuse_stale(run.model_file, why);
   run.reused = true;
@@ -290,7 +295,8 @@ void check_reuse(const Context& c, CompareRun& run) {
 
 void run_ovrv(const Context& c, CompareRun& run) {
   std::unique_ptr<CarFollowingModel> model;
-  const double interval = c.k * c.d.dt;
+  const Runs& runs = c.runs;
+  const double interval = runs.k * runs.dt();
   if (run.reused) {
     LoadedModel loaded = load_model(run.model_file);
     std::cerr << "compare: " << run.id << ": reusing " << run.model_file.string() << " (same data and settings)\n";
@@ -300,20 +306,27 @@ void run_ovrv(const Context& c, CompareRun& run) {
   } else {
     std::cerr << "compare: " << run.id << ": calibrating OVRV with the " << to_string(run.objective)
               << " objective on the train rows\n";
-    const CalibrationResult cal = calibrate("ovrv", run.objective, c.d, c.a, c.k, 0, c.split.train_end);
+    const CalibrationResult cal = calibrate("ovrv", run.objective, runs);
+    json train_rows = json::array();
+    if (runs.split.train.size() == 1) {
+      train_rows = {runs.split.train[0].lo, runs.split.train[0].hi};
+    } else {
+      for (const RowSpan& sp : runs.split.train)
+        train_rows.push_back({{"source", runs.file(sp).source}, {"rows", {sp.lo, sp.hi}}});
+    }
     run.training = {{"method", "ceres"},
                     {"objective", to_string(run.objective)},
                     {"integrator", "paper"},
                     {"accel_interval_s", interval},
-                    {"train_rows", {0, c.split.train_end}},
+                    {"train_rows", train_rows},
                     {"cost", cal.cost},
                     {"rmse", cal.rmse},
                     {"iterations", cal.iterations},
                     {"seconds", cal.seconds}};
-    const json meta{{"created_by", "racer-train compare 0.1.0"},
-                    {"data",
-                     {{"source", c.d.source}, {"fingerprint", fingerprint(c.d)}, {"rows", c.d.size()}, {"dt", c.d.dt}}},
-                    {"training", run.training}};
+    json data = data_json(runs, interval);
+    data.erase("accel_interval");
+    data["dt"] = runs.dt();
+    const json meta{{"created_by", "racer-train compare 0.1.0"}, {"data", data}, {"training", run.training}};
     save_model(run.model_file, *cal.model, meta, Overwrite::kYes);
     run.training["params"] = cal.model->params_json();
     model = cal.model->clone();
@@ -324,18 +337,22 @@ void run_ovrv(const Context& c, CompareRun& run) {
   const auto* ovrv = dynamic_cast<const OvrvModel*>(model.get());
   if (!ovrv) throw InputError(run.model_file.string(), 0, "", "not an OVRV model");
   const OvrvParams& p = ovrv->params();
-  const std::vector<std::size_t> ends = window_ends(c.a, c.split.val_end, c.split.n, 1, c.k);
-  if (ends.empty()) throw InputError(c.d.source, 0, "", "the test split has no row with an acceleration target");
+  std::vector<WindowEnd> ends;
+  for (const RowSpan& sp : runs.split.test) {
+    for (std::size_t t : window_ends(runs.accel[sp.file], sp.lo, sp.hi, 1, runs.k)) ends.push_back({sp.file, t});
+  }
+  if (ends.empty()) throw InputError(describe(runs), 0, "", "the test rows hold no row with an acceleration target");
   const auto n = static_cast<Eigen::Index>(ends.size());
   Eigen::MatrixXd der(n, 3);
   Eigen::VectorXd pred(n);
   for (Eigen::Index i = 0; i < n; ++i) {
-    const std::size_t t = ends[static_cast<std::size_t>(i)];
+    const Trajectory& d = runs.files[ends[static_cast<std::size_t>(i)].file];
+    const std::size_t t = ends[static_cast<std::size_t>(i)].row;
     der.row(i) << -p.k1 * p.tau, p.k1, p.k2;
-    pred(i) = ovrv_acceleration(p.k1, p.k2, p.eta, p.tau, c.d.s[t], c.d.v[t], c.d.vl[t] - c.d.v[t]);
+    pred(i) = ovrv_acceleration(p.k1, p.k2, p.eta, p.tau, d.s[t], d.v[t], d.vl[t] - d.v[t]);
   }
   run.rdc.phy = run.rdc.total = run.rdc.window = rdc_rates(der);
-  write_file_atomically(run.rdc_file, rdc_csv(c.d, ends, pred, c.a, der, der, der), Overwrite::kYes);
+  write_file_atomically(run.rdc_file, rdc_csv(runs, ends, pred, der, der, der), Overwrite::kYes);
 }
 
 // Returns false when interrupted (a checkpoint was saved).
@@ -350,7 +367,7 @@ bool run_net(const Context& c, CompareRun& run) {
     std::cerr << "compare: " << run.id << ": "
               << (r.resume ? "resuming the interrupted training from " + ckpt.string() : std::string("training"))
               << "\n";
-    const TrainRunResult res = run_training(c.d, r);
+    const TrainRunResult res = run_training(c.runs, r);
     if (res.reason == StopReason::kInterrupted) return false;
   }
   const LoadedModel loaded = load_model(run.model_file);
@@ -367,17 +384,16 @@ bool run_net(const Context& c, CompareRun& run) {
                   {"threads", t["threads"]}};
   judge(c, *net, run);
 
-  // The test windows of this network (its own history length; the normalisation it was trained
-  // with is inside its spec, and the windows are in physical units, so a scratch spec is enough).
-  NetSpec scratch = net->spec();
-  const TrainingData data = prepare_training_data(c.d, r.accel_interval_s, scratch, nullptr);
-  const NetBatch& pts = data.test.batch;
+  // The test windows of this network (its own history length; the windows are in physical units and
+  // the network normalises inside, so no normalisation is fitted here).
+  const SplitWindows test = split_windows(c.runs, c.runs.split.test, "test", net->spec(), nullptr);
+  const NetBatch& pts = test.batch;
   const Eigen::MatrixXd phy = net_input_derivatives(net->spec(), net->weights(), pts, InputDerivative::kPhy);
   const Eigen::MatrixXd total = net_input_derivatives(net->spec(), net->weights(), pts, InputDerivative::kTotal);
   const Eigen::MatrixXd window = net_input_derivatives(net->spec(), net->weights(), pts, InputDerivative::kWindow);
   run.rdc = {rdc_rates(phy), rdc_rates(total), rdc_rates(window)};
   const Eigen::VectorXd pred = net_predict(net->spec(), net->weights(), pts);
-  write_file_atomically(run.rdc_file, rdc_csv(c.d, data.test.ends, pred, c.a, phy, total, window), Overwrite::kYes);
+  write_file_atomically(run.rdc_file, rdc_csv(c.runs, test.ends, pred, phy, total, window), Overwrite::kYes);
   return true;
 }
 
@@ -415,12 +431,11 @@ void check_compare_outputs(const fs::path& dir, const json& identity, const std:
 int run_compare(const CompareOptions& o) {
   const std::vector<std::uint64_t> seeds = parse_seeds(o.seeds);
   const std::vector<std::string> models = parse_models(o.models);
-  const Trajectory d = load_trajectory(o.data);
-  const int k = target_steps(d, o.data.accel_interval_s);
+  const Runs runs = load_runs(o.data);
   const fs::path dir = o.out_dir;
-  const Context c{o, d, k, target_acceleration(d, k), chronological_split(d.size())};
+  const Context c{o, runs};
 
-  std::vector<CompareRun> runs;
+  std::vector<CompareRun> compare_runs;
   for (const auto& m : models) {
     if (m == "ovrv") {
       std::vector<Objective> objs;
@@ -431,7 +446,7 @@ int run_compare(const CompareOptions& o) {
         r.model = "ovrv";
         r.objective = obj;
         r.id = "ovrv_" + to_string(obj);
-        runs.push_back(r);
+        compare_runs.push_back(r);
       }
     } else {
       for (std::uint64_t s : seeds) {
@@ -440,18 +455,23 @@ int run_compare(const CompareOptions& o) {
         r.learned = true;
         r.seed = s;
         r.id = m + "_seed" + std::to_string(s);
-        runs.push_back(r);
+        compare_runs.push_back(r);
       }
     }
   }
   std::vector<std::string> ids;
-  for (CompareRun& r : runs) {
+  for (CompareRun& r : compare_runs) {
     ids.push_back(r.id);
     r.model_file = dir / "models" / (r.id + ".json");
-    r.trace_file = dir / "traces" / (r.id + ".csv");
+    // One trace per test file: traces/<run>.csv for a single one, traces/<run>__<file stem>.csv else.
+    for (const RowSpan& sp : runs.split.test) {
+      r.trace_files.push_back(runs.split.test.size() == 1
+                                  ? dir / "traces" / (r.id + ".csv")
+                                  : dir / "traces" / (r.id + "__" + fs::path(runs.file(sp).source).stem().string() + ".csv"));
+    }
     r.rdc_file = dir / "rdc" / (r.id + ".csv");
   }
-  const json identity = compare_identity(d, o, k);
+  const json identity = compare_identity(runs, o);
 
   // Refuse before any work.
   if (fs::exists(dir) && !fs::is_directory(dir)) throw InputError(dir.string(), 0, "--out", "is not a folder");
@@ -468,7 +488,7 @@ int run_compare(const CompareOptions& o) {
       check_can_write(o.output.json_path, Overwrite::kNo);
     }
   }
-  for (CompareRun& r : runs) check_reuse(c, r);
+  for (CompareRun& r : compare_runs) check_reuse(c, r);
   for (const char* sub : {"models", "traces", "rdc"}) {
     std::error_code ec;
     fs::create_directories(dir / sub, ec);
@@ -477,9 +497,9 @@ int run_compare(const CompareOptions& o) {
 
   arm_interrupt();
   std::size_t i = 0;
-  for (CompareRun& r : runs) {
+  for (CompareRun& r : compare_runs) {
     ++i;
-    std::cerr << "compare: [" << i << "/" << runs.size() << "] " << r.id << "\n";
+    std::cerr << "compare: [" << i << "/" << compare_runs.size() << "] " << r.id << "\n";
     if (r.learned) {
       if (!run_net(c, r)) {
         disarm_interrupt();
@@ -491,7 +511,7 @@ int run_compare(const CompareOptions& o) {
     } else {
       run_ovrv(c, r);
     }
-    const auto& cl = r.test.closed_loop;
+    const auto& cl = r.test.pooled.closed_loop;
     std::cerr << "compare: " << r.id << ": test CL RMSE a/v/s " << fmt(cl.accel_rmse, 4) << " / "
               << fmt(cl.speed_rmse, 4) << " / " << fmt(cl.spacing_rmse, 3) << ", crash " << crash_text(r)
               << ", RDC phy % " << fmt(r.rdc.phy.dv_pct, 1) << "/" << fmt(r.rdc.phy.ds_pct, 1) << "/"
@@ -505,20 +525,27 @@ int run_compare(const CompareOptions& o) {
   disarm_interrupt();
 
   json runs_json = json::array();
-  for (const CompareRun& r : runs) runs_json.push_back(compare_run_json(r, dir));
+  for (const CompareRun& r : compare_runs) runs_json.push_back(compare_run_json(r, dir));
   json settings = identity;
   settings["models"] = models;
   settings["seeds"] = seeds;
-  const json doc{{"command", "compare"},
-                 {"version", kCompareFormatVersion},
-                 {"data", {{"source", d.source}, {"fingerprint", fingerprint(d)}, {"rows", d.size()}, {"dt", d.dt}}},
-                 {"accel_interval_s", k * d.dt},
-                 {"split", {{"train_end", c.split.train_end}, {"val_end", c.split.val_end}, {"n", c.split.n}}},
-                 {"identity", identity},
-                 {"settings", settings},
-                 {"runs", runs_json},
-                 {"summary", compare_summary_json(runs)}};
-  const std::string md = compare_markdown(runs, CompareHeader{d, k, c.split, o.arch, o.train, o.certify_budget_s});
+  json data = data_json(runs, runs.k * runs.dt());
+  data.erase("accel_interval");
+  data["dt"] = runs.dt();
+  json doc{{"command", "compare"},
+           {"version", kCompareFormatVersion},
+           {"data", data},
+           {"accel_interval_s", runs.k * runs.dt()}};
+  if (runs.files.size() == 1 && runs.split.protocol == SplitProtocol::kPerFile) {
+    doc["split"] = {{"train_end", runs.split.train[0].hi}, {"val_end", runs.split.test[0].lo}, {"n", runs.split.test[0].hi}};
+  } else {
+    doc["split"] = compare_split_json(runs);
+  }
+  doc["identity"] = identity;
+  doc["settings"] = settings;
+  doc["runs"] = runs_json;
+  doc["summary"] = compare_summary_json(compare_runs, runs);
+  const std::string md = compare_markdown(compare_runs, CompareHeader{runs, o.arch, o.train, o.certify_budget_s});
   // compare.md first: compare.json is what marks the folder as a finished comparison.
   write_file_atomically(dir / "compare.md", md, Overwrite::kYes);
   write_file_atomically(dir / "compare.json", doc.dump(1) + "\n", Overwrite::kYes);

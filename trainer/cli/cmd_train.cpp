@@ -1,4 +1,4 @@
-// racer-train train: learn NN, PINN, RACER or past-only RACER from one trajectory file.
+// racer-train train: learn a network (NN, PINN, the RACER family) from one or several runs of a car.
 #include <csignal>
 #include <iostream>
 #include <memory>
@@ -109,10 +109,10 @@ int run_train(TrainOptions& o) {
   r.log = &std::cerr;
   r.tty = isatty(STDERR_FILENO) == 1;
   r.progress_every = o.progress_every;
-  const Trajectory tr = load_trajectory(o.data);
+  const Runs runs = load_runs(o.data);
   arm_interrupt();
   r.should_stop = [] { return interrupt_requested(); };
-  const TrainRunResult res = run_training(tr, r);
+  const TrainRunResult res = run_training(runs, r);
   disarm_interrupt();
   if (res.reason == StopReason::kInterrupted) {
     std::cerr << "racer-train: interrupted after epoch " << res.state.epochs_done << " (batch "
@@ -139,7 +139,7 @@ int run_train(TrainOptions& o) {
 }
 
 const Subcommand kTrain{
-    "train", "Train an NN, PINN or RACER network (LSTM + dense) on a trajectory file",
+    "train", "Train an NN, PINN or RACER network (LSTM + dense) on one or several runs of a car",
     [](CLI::App& app) {
       auto o = std::make_shared<TrainOptions>();
       add_data_options(app, o->data);

@@ -15,7 +15,8 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 std::string crash_text(const CompareRun& r) {
-  return r.test.closed_loop.crash ? "YES t=" + fmt(r.test.closed_loop.crash_time_s, 1) + "s" : "no";
+  const ClosedLoopResult& cl = r.test.pooled.closed_loop;
+  return cl.crash ? "YES t=" + fmt(cl.crash_time_s, 1) + "s" : "no";
 }
 
 namespace {
@@ -28,10 +29,10 @@ struct Column {
 
 const std::vector<Column>& columns() {
   static const std::vector<Column> cols{
-      {"1-step a", [](const CompareRun& r) { return r.test.one_step_accel_rmse; }, 4},
-      {"CL a", [](const CompareRun& r) { return r.test.closed_loop.accel_rmse; }, 4},
-      {"CL v", [](const CompareRun& r) { return r.test.closed_loop.speed_rmse; }, 4},
-      {"CL s", [](const CompareRun& r) { return r.test.closed_loop.spacing_rmse; }, 3},
+      {"1-step a", [](const CompareRun& r) { return r.test.pooled.one_step_accel_rmse; }, 4},
+      {"CL a", [](const CompareRun& r) { return r.test.pooled.closed_loop.accel_rmse; }, 4},
+      {"CL v", [](const CompareRun& r) { return r.test.pooled.closed_loop.speed_rmse; }, 4},
+      {"CL s", [](const CompareRun& r) { return r.test.pooled.closed_loop.spacing_rmse; }, 3},
       {"phy dv>0", [](const CompareRun& r) { return r.rdc.phy.dv_pct; }, 1},
       {"phy ds<0", [](const CompareRun& r) { return r.rdc.phy.ds_pct; }, 1},
       {"phy dr<0", [](const CompareRun& r) { return r.rdc.phy.dr_pct; }, 1},
@@ -139,23 +140,89 @@ std::string selection_line(const std::vector<CompareRun>& runs) {
   return line + "\n";
 }
 
+// The split in words, for the header.
+std::string split_line(const Runs& d) {
+  const DataSplit& sp = d.split;
+  if (d.files.size() == 1 && sp.protocol == SplitProtocol::kPerFile) {
+    return "- split: train rows [0, " + std::to_string(sp.train[0].hi) + "), validation [" +
+           std::to_string(sp.val[0].lo) + ", " + std::to_string(sp.val[0].hi) + "), test [" +
+           std::to_string(sp.test[0].lo) + ", " + std::to_string(sp.test[0].hi) + ")\n";
+  }
+  if (sp.protocol == SplitProtocol::kPerFile) {
+    return "- split: every file 80/10/10 in time order (train / validation / test rows of each); one closed loop per "
+           "file's test rows\n";
+  }
+  std::string line = "- split: leave runs out: every row of the test files";
+  for (const RowSpan& t : sp.test) line += " `" + fs::path(d.file(t).source).filename().string() + "`";
+  line += "; the " + std::to_string(sp.train.size()) +
+          " other files train on their first 90 % and validate on the rest (the test files never reach training, "
+          "validation or the normalisation); one closed loop per test file from its own true initial state\n";
+  return line;
+}
+
+std::string data_line(const Runs& d, int accel_steps) {
+  std::ostringstream md;
+  if (d.files.size() == 1) {
+    const Trajectory& f = d.files[0];
+    md << "- data: `" << f.source << "` (fingerprint " << fingerprint(d) << ", " << f.size() << " rows, dt " << f.dt
+       << " s), acceleration target over " << fmt(accel_steps * f.dt, 2) << " s\n";
+    return md.str();
+  }
+  md << "- data: " << d.files.size() << " files, " << d.rows() << " rows (fingerprint " << fingerprint(d) << ", dt "
+     << d.dt() << " s), acceleration target over " << fmt(accel_steps * d.dt(), 2) << " s:";
+  for (std::size_t i = 0; i < d.files.size(); ++i) {
+    md << (i ? ", " : " ") << "`" << fs::path(d.files[i].source).filename().string() << "`"
+       << (d.split.test_file[i] ? " (test)" : "") << " " << d.files[i].size();
+  }
+  md << " rows\n";
+  return md.str();
+}
+
+// Closed-loop spacing RMSE per test file: mean ± sd over a model's seeds, crashes counted.
+std::string per_file_markdown(const std::vector<CompareRun>& runs, const Runs& d) {
+  if (d.split.test.size() < 2) return "";
+  std::ostringstream md;
+  md << "\n## Closed-loop spacing RMSE per test file\n\n"
+     << "Mean ± sd over seeds (m); each file's closed loop runs over all its test rows from its own true initial\n"
+     << "state. A crash count c/n means c of the model's n runs crashed on that file. pooled: over the simulated\n"
+     << "rows of every test file together.\n\n| model |";
+  for (const RowSpan& t : d.split.test) md << " " << fs::path(d.file(t).source).stem().string() << " |";
+  md << " pooled |\n|---|";
+  for (std::size_t i = 0; i <= d.split.test.size(); ++i) md << "---:|";
+  md << "\n";
+  for (const auto& [name, members] : groups(runs)) {
+    md << "| " << name << " |";
+    for (std::size_t f = 0; f <= d.split.test.size(); ++f) {
+      std::vector<double> x;
+      int crashes = 0;
+      for (const CompareRun* r : members) {
+        const SplitMetrics& m = f < d.split.test.size() ? r->test.per_span[f] : r->test.pooled;
+        if (!std::isnan(m.closed_loop.spacing_rmse)) x.push_back(m.closed_loop.spacing_rmse);
+        crashes += m.closed_loop.crash ? 1 : 0;
+      }
+      const Stat s = stat(x);
+      md << " " << cell(s.mean, 3) << (std::isnan(s.sd) ? "" : " ± " + fmt(s.sd, 3));
+      if (crashes > 0) md << " (" << crashes << "/" << members.size() << " crashed)";
+      md << " |";
+    }
+    md << "\n";
+  }
+  return md.str();
+}
+
 }  // namespace
 
 std::string compare_markdown(const std::vector<CompareRun>& runs, const CompareHeader& h) {
-  const Trajectory& d = h.data;
   std::ostringstream md;
   const auto& cols = columns();
-  md << "# racer-train compare\n\n"
-     << "- data: `" << d.source << "` (fingerprint " << fingerprint(d) << ", " << d.size() << " rows, dt " << d.dt
-     << " s), acceleration target over " << fmt(h.accel_steps * d.dt, 2) << " s\n"
-     << "- split: train rows [0, " << h.split.train_end << "), validation [" << h.split.train_end << ", "
-     << h.split.val_end << "), test [" << h.split.val_end << ", " << h.split.n << ")\n"
+  md << "# racer-train compare\n\n" << data_line(h.runs, h.runs.k) << split_line(h.runs)
      << "- nets: " << h.arch.layers << "x" << h.arch.hidden << " LSTM, seq " << h.arch.seq_len << ", dense "
      << h.arch.dense << ", merge " << h.arch.merge << "; up to " << h.train.max_epochs << " epochs, patience "
      << h.train.patience << ", batch " << h.train.batch << ", lr " << h.train.adam.lr << ", "
      << h.train.threads << " thread(s)\n"
      << selection_line(runs) << "\n"
-     << "All numbers are on the test split. RMSE: one-step (true history) acceleration m/s^2, closed-loop (CL)\n"
+     << "All numbers are on the test rows" << (h.runs.split.test.size() > 1 ? " (pooled over the test files)" : "")
+     << ". RMSE: one-step (true history) acceleration m/s^2, closed-loop (CL)\n"
      << "acceleration m/s^2, speed m/s, spacing m; a crash is a simulated spacing <= 0 (the run carries on,\n"
      << "so its RMSEs still count). RDC: % of test points violating da/dv<=0, da/ds>=0, da/dr>=0 for the\n"
      << "derivative w.r.t. X_phy (phy), the current state (tot) and the whole window (win). time: training\n"
@@ -170,6 +237,7 @@ std::string compare_markdown(const std::vector<CompareRun>& runs, const CompareH
     for (const auto& col : cols) md << " " << cell(col.get(r), col.digits) << " |";
     md << "\n";
   }
+  md << per_file_markdown(runs, h.runs);
   md << certification_markdown(runs, h.certify_budget_s);
   md << "\n## Mean ± sd over seeds\n\n(sd: sample standard deviation; '-' with a single seed)\n\n";
   md << "| model | runs | crashes |";
@@ -179,7 +247,7 @@ std::string compare_markdown(const std::vector<CompareRun>& runs, const CompareH
   md << "\n";
   for (const auto& [name, members] : groups(runs)) {
     int crashes = 0;
-    for (const CompareRun* r : members) crashes += r->test.closed_loop.crash ? 1 : 0;
+    for (const CompareRun* r : members) crashes += r->test.pooled.closed_loop.crash ? 1 : 0;
     md << "| " << name << " | " << members.size() << " | " << crashes << "/" << members.size() << " |";
     for (const auto& col : cols) {
       std::vector<double> x;
@@ -202,22 +270,43 @@ json compare_run_json(const CompareRun& r, const fs::path& dir) {
          {"seed", r.learned ? json(r.seed) : json(nullptr)},
          {"objective", r.learned ? json(nullptr) : json(to_string(r.objective))},
          {"model_file", rel(r.model_file)},
-         {"trace_file", rel(r.trace_file)},
+         {"trace_file", rel(r.trace_files.front())},
          {"rdc_file", rel(r.rdc_file)},
          {"reused", r.reused},
-         {"test", to_json(r.test)},
+         {"test", to_json(r.test.pooled)},
          {"rdc_test", to_json(r.rdc)},
          {(r.learned ? "training" : "calibration"), r.training}};
+  if (r.test.per_span.size() > 1) {
+    json per = json::array();
+    for (std::size_t i = 0; i < r.test.per_span.size(); ++i) {
+      json m = to_json(r.test.per_span[i]);
+      m["trace_file"] = rel(r.trace_files[i]);
+      per.push_back(std::move(m));
+    }
+    j["test_per_file"] = std::move(per);
+  }
   if (r.cert) j["certify"] = r.cert->to_json();
   return j;
 }
 
-json compare_summary_json(const std::vector<CompareRun>& runs) {
+json compare_split_json(const Runs& data) {
+  auto spans = [&](const std::vector<RowSpan>& v) {
+    json out = json::array();
+    for (const RowSpan& sp : v) out.push_back({{"source", data.file(sp).source}, {"rows", {sp.lo, sp.hi}}});
+    return out;
+  };
+  return {{"protocol", to_string(data.split.protocol)},
+          {"train", spans(data.split.train)},
+          {"val", spans(data.split.val)},
+          {"test", spans(data.split.test)}};
+}
+
+json compare_summary_json(const std::vector<CompareRun>& runs, const Runs& data) {
   json out = json::array();
   for (const auto& [name, members] : groups(runs)) {
     json mean, sd;
     int crashes = 0;
-    for (const CompareRun* r : members) crashes += r->test.closed_loop.crash ? 1 : 0;
+    for (const CompareRun* r : members) crashes += r->test.pooled.closed_loop.crash ? 1 : 0;
     for (const auto& col : columns()) {
       std::vector<double> x;
       for (const CompareRun* r : members) {
@@ -234,8 +323,27 @@ json compare_summary_json(const std::vector<CompareRun>& runs) {
       ++certify_runs;
       certified += r->cert->all_proved() ? 1 : 0;
     }
-    out.push_back({{"model", name}, {"runs", members.size()}, {"crashes", crashes}, {"mean", mean}, {"sd", sd},
-                   {"certified_runs", certify_runs > 0 ? json(certified) : json(nullptr)}});
+    json entry = {{"model", name}, {"runs", members.size()}, {"crashes", crashes}, {"mean", mean}, {"sd", sd},
+                  {"certified_runs", certify_runs > 0 ? json(certified) : json(nullptr)}};
+    if (data.split.test.size() > 1) {
+      json per = json::array();
+      for (std::size_t f = 0; f < data.split.test.size(); ++f) {
+        std::vector<double> x;
+        int file_crashes = 0;
+        for (const CompareRun* r : members) {
+          const ClosedLoopResult& cl = r->test.per_span[f].closed_loop;
+          if (!std::isnan(cl.spacing_rmse)) x.push_back(cl.spacing_rmse);
+          file_crashes += cl.crash ? 1 : 0;
+        }
+        const Stat st = stat(x);
+        per.push_back({{"source", data.file(data.split.test[f]).source},
+                       {"cl_spacing_rmse_mean", std::isnan(st.mean) ? json(nullptr) : json(st.mean)},
+                       {"cl_spacing_rmse_sd", std::isnan(st.sd) ? json(nullptr) : json(st.sd)},
+                       {"crashes", file_crashes}});
+      }
+      entry["per_file"] = std::move(per);
+    }
+    out.push_back(std::move(entry));
   }
   return out;
 }

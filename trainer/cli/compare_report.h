@@ -27,9 +27,10 @@ struct CompareRun {
   bool learned = false;
   std::uint64_t seed = 0;
   Objective objective = Objective::kAccel;
-  std::filesystem::path model_file, trace_file, rdc_file;
+  std::filesystem::path model_file, rdc_file;
+  std::vector<std::filesystem::path> trace_files;  // one per test span
   bool reused = false;
-  SplitMetrics test;
+  SpansMetrics test;  // per test file and pooled
   RdcReport rdc;
   nlohmann::json training;            // nets: epochs, best epoch, times; OVRV: parameters and Ceres figures
   std::optional<CertifyReport> cert;  // when certification ran
@@ -37,9 +38,7 @@ struct CompareRun {
 
 // The settings the markdown's header states.
 struct CompareHeader {
-  const Trajectory& data;
-  int accel_steps;  // the target's interval in rows
-  SplitRows split;
+  const Runs& runs;  // the data, its targets and split
   NetSpec arch;
   TrainConfig train;
   double certify_budget_s;  // 0: certification was skipped (no certification table)
@@ -48,13 +47,18 @@ struct CompareHeader {
 // "YES t=12.3s" or "no".
 std::string crash_text(const CompareRun& r);
 
-// compare.md: every run, the certification table, mean ± sd per model.
+// compare.md: every run, the certification table, mean ± sd per model, and with several test files
+// the closed-loop spacing RMSE per test file.
 std::string compare_markdown(const std::vector<CompareRun>& runs, const CompareHeader& h);
 
 // One entry of compare.json's "runs" (file paths relative to the output folder dir).
 nlohmann::json compare_run_json(const CompareRun& r, const std::filesystem::path& dir);
 
-// compare.json's "summary": per model, mean and sd of every table column, crashes, certified runs.
-nlohmann::json compare_summary_json(const std::vector<CompareRun>& runs);
+// compare.json's "summary": per model, mean and sd of every table column (pooled over the test
+// files), crashes, certified runs, and per test file the closed-loop spacing RMSE and crashes.
+nlohmann::json compare_summary_json(const std::vector<CompareRun>& runs, const Runs& data);
+
+// compare.json's "split" for several files or held-out runs: the protocol and every span.
+nlohmann::json compare_split_json(const Runs& data);
 
 }  // namespace racer::cli

@@ -1,5 +1,6 @@
 #include "data/dataset.h"
 
+#include <algorithm>
 #include <bit>
 #include <cmath>
 #include <cstdint>
@@ -74,24 +75,137 @@ std::vector<std::size_t> window_ends(const std::vector<double>& a, std::size_t l
   return out;
 }
 
-std::string fingerprint(const Trajectory& trajectory) {
-  // FNV-1a 64 over the IEEE bits of dt and every value (t, then vl, v, s), fed least significant
-  // byte first so the fingerprint is the same on any machine.
+namespace {
+
+// FNV-1a 64, fed least significant byte first so a fingerprint is the same on any machine.
+struct Fnv {
   std::uint64_t h = 0xcbf29ce484222325ULL;
-  const auto feed = [&h](double x) {
-    const auto bits = std::bit_cast<std::uint64_t>(x);
-    for (int b = 0; b < 8; ++b) {
-      h ^= (bits >> (8 * b)) & 0xffU;
-      h *= 0x100000001b3ULL;
-    }
-  };
-  feed(trajectory.dt);
-  for (const auto* series : {&trajectory.t, &trajectory.vl, &trajectory.v, &trajectory.s}) {
-    for (double x : *series) feed(x);
+  void byte(unsigned b) {
+    h ^= b & 0xffU;
+    h *= 0x100000001b3ULL;
   }
-  char buf[17];
-  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
-  return buf;
+  void feed(double x) {
+    const auto bits = std::bit_cast<std::uint64_t>(x);
+    for (int b = 0; b < 8; ++b) byte(static_cast<unsigned>(bits >> (8 * b)));
+  }
+  void feed(const std::string& text) {
+    for (char c : text) byte(static_cast<unsigned char>(c));
+    byte(0);
+  }
+  std::string hex() const {
+    char buf[17];
+    std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
+    return buf;
+  }
+};
+
+// Rows [0, floor(f n)) and [floor(f n), n) of a file: the leave-runs-out train / validation cut.
+constexpr double kLeaveRunsOutTrain = 0.9;
+
+}  // namespace
+
+std::string fingerprint(const Trajectory& trajectory) {
+  // Over the IEEE bits of dt and every value (t, then vl, v, s).
+  Fnv f;
+  f.feed(trajectory.dt);
+  for (const auto* series : {&trajectory.t, &trajectory.vl, &trajectory.v, &trajectory.s}) {
+    for (double x : *series) f.feed(x);
+  }
+  return f.hex();
+}
+
+std::string to_string(SplitProtocol protocol) {
+  return protocol == SplitProtocol::kPerFile ? "per-file" : "leave-runs-out";
+}
+
+std::size_t Runs::rows() const {
+  std::size_t n = 0;
+  for (const auto& f : files) n += f.size();
+  return n;
+}
+
+DataSplit split_runs(const std::vector<Trajectory>& files, const std::vector<bool>& test_files, bool need_train) {
+  DataSplit split;
+  const bool held_out = !test_files.empty();
+  if (held_out && test_files.size() != files.size()) {
+    throw std::invalid_argument("split_runs: one test flag per file");
+  }
+  split.protocol = held_out ? SplitProtocol::kLeaveRunsOut : SplitProtocol::kPerFile;
+  split.test_file = held_out ? test_files : std::vector<bool>(files.size(), false);
+  if (held_out) {
+    const auto tests = static_cast<std::size_t>(std::count(test_files.begin(), test_files.end(), true));
+    if (tests == 0) throw InputError("", 0, "--test-files", "none of the data files is a test file");
+    if (tests == files.size() && need_train) {
+      throw InputError("", 0, "--test-files",
+                       "every data file is a test file: leave at least one run to train and validate on");
+    }
+  }
+  for (std::size_t i = 0; i < files.size(); ++i) {
+    const std::size_t n = files[i].size();
+    if (split.test_file[i]) {
+      split.test.push_back({i, 0, n});
+      continue;
+    }
+    // Train fractions as chronological_split computes them (the reference's truncation).
+    const SplitRows rows = held_out ? chronological_split(n, kLeaveRunsOutTrain, 1.0 - kLeaveRunsOutTrain)
+                                    : chronological_split(n);
+    split.train.push_back({i, 0, rows.train_end});
+    split.val.push_back({i, rows.train_end, held_out ? n : rows.val_end});
+    if (!held_out) split.test.push_back({i, rows.val_end, n});
+  }
+  return split;
+}
+
+Runs make_runs(std::vector<Trajectory> files, double accel_interval_s, const std::vector<bool>& test_files,
+               bool need_train) {
+  if (files.empty()) throw InputError("", 0, "data", "no data file given");
+  Runs runs;
+  const double dt = files.front().dt;
+  for (const Trajectory& f : files) {
+    // One model steps at one dt; the readers already hold each file to a uniform step.
+    if (!(std::abs(f.dt - dt) <= 1e-3 * dt)) {
+      throw InputError(f.source, 0, "",
+                       "its time step " + std::to_string(f.dt) + " s differs from the " + std::to_string(dt) +
+                           " s of " + files.front().source + ": runs of one model must share one time step");
+    }
+  }
+  runs.k = target_steps(files.front(), accel_interval_s);
+  for (const Trajectory& f : files) {
+    if (target_steps(f, accel_interval_s) != runs.k) {
+      throw std::logic_error("make_runs: equal time steps gave different target intervals");
+    }
+    runs.accel.push_back(target_acceleration(f, runs.k));
+  }
+  runs.split = split_runs(files, test_files, need_train);
+  runs.files = std::move(files);
+  return runs;
+}
+
+std::string fingerprint(const Runs& runs) {
+  if (runs.files.size() == 1 && runs.split.protocol == SplitProtocol::kPerFile) return fingerprint(runs.files[0]);
+  Fnv f;
+  f.feed(to_string(runs.split.protocol));
+  for (std::size_t i = 0; i < runs.files.size(); ++i) {
+    f.feed(fingerprint(runs.files[i]));
+    f.feed(runs.split.test_file[i] ? std::string("test") : std::string("train"));
+  }
+  return f.hex();
+}
+
+std::string describe(const Runs& runs) {
+  if (runs.files.size() == 1) return runs.files[0].source;
+  const auto tests = std::count(runs.split.test_file.begin(), runs.split.test_file.end(), true);
+  std::string out = std::to_string(runs.files.size()) + " files";
+  if (tests > 0) out += " (" + std::to_string(tests) + " held out for test)";
+  out += ": ";
+  for (std::size_t i = 0; i < runs.files.size(); ++i) {
+    if (i == 3 && runs.files.size() > 4) {
+      out += ", ...";
+      break;
+    }
+    out += (i ? ", " : "") + runs.files[i].source;
+  }
+  return out;
 }
 
 }  // namespace racer

@@ -32,4 +32,58 @@ std::vector<std::size_t> window_ends(const std::vector<double>& a, std::size_t l
 // A short, stable fingerprint of the data (FNV-1a over the values), stored with trained models.
 std::string fingerprint(const Trajectory& trajectory);
 
+// ---- Several runs of one car ----
+// A model of a car learns from all its runs (files) at once. Every window, closed loop, rollout and
+// calibration span lies inside ONE file: a span is rows [lo, hi) of files[file], and nothing ever
+// reads across a file boundary (the end of one run is no history of the next).
+struct RowSpan {
+  std::size_t file = 0;
+  std::size_t lo = 0, hi = 0;  // rows [lo, hi) of that file
+  std::size_t size() const { return hi - lo; }
+};
+
+// The two protocols. kPerFile: every file is split 80/10/10 in time order (chronological_split),
+// today's protocol file by file. kLeaveRunsOut: the test files are held out whole (every row is
+// test, and none of them reaches training, validation or the normalisation); every other file
+// trains on its first 90 % and validates on the rest, in time order.
+enum class SplitProtocol { kPerFile, kLeaveRunsOut };
+std::string to_string(SplitProtocol protocol);  // "per-file" | "leave-runs-out"
+
+struct DataSplit {
+  SplitProtocol protocol = SplitProtocol::kPerFile;
+  std::vector<bool> test_file;  // per file: held out (kLeaveRunsOut only; all false for kPerFile)
+  // At most one span per file in each, in file order; a file with no rows in a split has none.
+  std::vector<RowSpan> train, val, test;
+};
+
+// Several runs with their targets and their split: what train, calibrate, evaluate and compare read.
+struct Runs {
+  std::vector<Trajectory> files;
+  int k = 1;                               // the target interval in rows, the same for every file
+  std::vector<std::vector<double>> accel;  // per file: target_acceleration(files[i], k)
+  DataSplit split;
+
+  double dt() const { return files.front().dt; }
+  std::size_t rows() const;                // over all files
+  const Trajectory& file(const RowSpan& span) const { return files[span.file]; }
+};
+
+// The split of a protocol. test_files (one flag per file) must hold out at least one file and,
+// with need_train, leave at least one to train on (InputError otherwise); empty means kPerFile.
+DataSplit split_runs(const std::vector<Trajectory>& files, const std::vector<bool>& test_files, bool need_train = true);
+
+// Targets and split for `files` (at least one): every file must have the first file's time step
+// (InputError naming the file that differs: a model steps at one dt) and room for the target
+// interval. test_files and need_train as for split_runs.
+Runs make_runs(std::vector<Trajectory> files, double accel_interval_s, const std::vector<bool>& test_files = {},
+               bool need_train = true);
+
+// The fingerprint of the runs AND their split (which rows train, which test). For one file split
+// per file it is fingerprint(file), so model files made before several runs existed still match.
+std::string fingerprint(const Runs& runs);
+
+// A one-line description of the data for logs and reports: the file itself for one file, else
+// "N files (M test): first, ..." .
+std::string describe(const Runs& runs);
+
 }  // namespace racer

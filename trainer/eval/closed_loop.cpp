@@ -21,6 +21,14 @@ nlohmann::json number_or_null(double x) { return std::isfinite(x) ? nlohmann::js
 
 }  // namespace
 
+namespace {
+std::size_t finite_pairs(std::span<const double> x, std::span<const double> y) {
+  std::size_t n = 0;
+  for (std::size_t i = 0; i < std::min(x.size(), y.size()); ++i) n += std::isfinite(x[i]) && std::isfinite(y[i]);
+  return n;
+}
+}  // namespace
+
 double rmse_finite(std::span<const double> x, std::span<const double> y) {
   double sum = 0.0;
   std::size_t n = 0;
@@ -69,6 +77,7 @@ ClosedLoopResult closed_loop(const CarFollowingModel& model, const Trajectory& d
   std::vector<double> a_true(a_target.begin() + static_cast<std::ptrdiff_t>(lo),
                              a_target.begin() + static_cast<std::ptrdiff_t>(hi));
   out.accel_rmse = rmse_finite(std::span(a_sim).subspan(w - 1, m - w), std::span(a_true).subspan(w - 1, m - w));
+  out.accel_points = finite_pairs(std::span(a_sim).subspan(w - 1, m - w), std::span(a_true).subspan(w - 1, m - w));
   std::vector<double> s_sim(m - w), v_sim(m - w);
   for (std::size_t j = w; j < m; ++j) {
     s_sim[j - w] = states[j].s;
@@ -89,12 +98,17 @@ ClosedLoopResult closed_loop(const CarFollowingModel& model, const Trajectory& d
   return out;
 }
 
-double one_step_accel_rmse(const CarFollowingModel& model, const Trajectory& d, const std::vector<double>& a_target,
-                           std::size_t lo, std::size_t hi, int k, int window) {
+namespace {
+struct OneStep {
+  double rmse = kNaN;
+  std::size_t points = 0;
+};
+OneStep one_step(const CarFollowingModel& model, const Trajectory& d, const std::vector<double>& a_target,
+                 std::size_t lo, std::size_t hi, int k, int window) {
   const int h = model.history_length();
   if (window < h) throw std::invalid_argument("one_step_accel_rmse: window shorter than the model's history");
   const std::vector<std::size_t> ends = window_ends(a_target, lo, hi, window, k);
-  if (ends.empty()) return kNaN;
+  if (ends.empty()) return {};
   std::vector<CfState> states(d.size());
   for (std::size_t i = 0; i < d.size(); ++i) states[i] = {d.s[i], d.v[i], d.vl[i]};
   std::vector<double> pred(ends.size()), truth(ends.size());
@@ -104,7 +118,13 @@ double one_step_accel_rmse(const CarFollowingModel& model, const Trajectory& d, 
                                                           static_cast<std::size_t>(h)));
     truth[i] = a_target[t];
   }
-  return rmse_finite(pred, truth);
+  return {rmse_finite(pred, truth), finite_pairs(pred, truth)};
+}
+}  // namespace
+
+double one_step_accel_rmse(const CarFollowingModel& model, const Trajectory& d, const std::vector<double>& a_target,
+                           std::size_t lo, std::size_t hi, int k, int window) {
+  return one_step(model, d, a_target, lo, hi, k, window).rmse;
 }
 
 SplitMetrics evaluate_split(const CarFollowingModel& model, const Trajectory& d, const std::vector<double>& a_target,
@@ -112,11 +132,85 @@ SplitMetrics evaluate_split(const CarFollowingModel& model, const Trajectory& d,
                             const ClosedLoopOptions& options) {
   SplitMetrics m;
   m.split = split;
+  m.source = d.source;
   m.lo = lo;
   m.hi = hi;
-  m.one_step_accel_rmse = one_step_accel_rmse(model, d, a_target, lo, hi, k, warmup_for(model, options));
+  const OneStep os = one_step(model, d, a_target, lo, hi, k, warmup_for(model, options));
+  m.one_step_accel_rmse = os.rmse;
+  m.one_step_points = os.points;
   m.closed_loop = closed_loop(model, d, a_target, lo, hi, options);
   return m;
+}
+
+SplitMetrics pool_metrics(const std::vector<SplitMetrics>& per_span, const std::string& split) {
+  SplitMetrics p;
+  p.split = split;
+  if (per_span.empty()) return p;
+  if (per_span.size() == 1) {  // its own figures, bit for bit (no sqrt of a square)
+    p = per_span[0];
+    p.split = split;
+    p.closed_loop.trace.clear();
+    return p;
+  }
+  // sqrt(sum_i n_i rmse_i^2 / sum_i n_i) over the spans with points: the RMSE over all points.
+  struct Pool {
+    double sq = 0;
+    std::size_t n = 0;
+    void add(double rmse, std::size_t points) {
+      if (points == 0 || !std::isfinite(rmse)) return;
+      sq += rmse * rmse * static_cast<double>(points);
+      n += points;
+    }
+    double value() const { return n == 0 ? kNaN : std::sqrt(sq / static_cast<double>(n)); }
+  } one, acc, spd, spc;
+  ClosedLoopResult& cl = p.closed_loop;
+  cl.min_spacing = std::numeric_limits<double>::infinity();
+  for (const SplitMetrics& m : per_span) {
+    const ClosedLoopResult& c = m.closed_loop;
+    one.add(m.one_step_accel_rmse, m.one_step_points);
+    acc.add(c.accel_rmse, c.accel_points);
+    spd.add(c.speed_rmse, c.steps);
+    spc.add(c.spacing_rmse, c.steps);
+    if (c.crash && !cl.crash) {
+      cl.crash = true;
+      cl.crash_time_s = c.crash_time_s;
+    }
+    if (c.min_spacing < cl.min_spacing) cl.min_spacing = c.min_spacing;
+    cl.steps += c.steps;
+    cl.accel_points += c.accel_points;
+    cl.nonfinite_accel += c.nonfinite_accel;
+    cl.warmup = c.warmup;
+    cl.integrator = c.integrator;
+  }
+  p.one_step_accel_rmse = one.value();
+  p.one_step_points = one.n;
+  cl.accel_rmse = acc.value();
+  cl.speed_rmse = spd.value();
+  cl.spacing_rmse = spc.value();
+  if (!std::isfinite(cl.min_spacing)) cl.min_spacing = kNaN;
+  return p;
+}
+
+SpansMetrics evaluate_spans(const CarFollowingModel& model, const Runs& runs, const std::vector<RowSpan>& spans,
+                            const std::string& split, const ClosedLoopOptions& options) {
+  SpansMetrics out;
+  for (const RowSpan& sp : spans) {
+    out.per_span.push_back(
+        evaluate_split(model, runs.file(sp), runs.accel[sp.file], runs.k, split, sp.lo, sp.hi, options));
+  }
+  out.pooled = pool_metrics(out.per_span, split);
+  return out;
+}
+
+ClosedLoopResult closed_loop_spans(const CarFollowingModel& model, const Runs& runs, const std::vector<RowSpan>& spans,
+                                   const ClosedLoopOptions& options) {
+  std::vector<SplitMetrics> per_span;
+  for (const RowSpan& sp : spans) {
+    SplitMetrics m;
+    m.closed_loop = closed_loop(model, runs.file(sp), runs.accel[sp.file], sp.lo, sp.hi, options);
+    per_span.push_back(std::move(m));
+  }
+  return pool_metrics(per_span, "").closed_loop;
 }
 
 nlohmann::json to_json(const ClosedLoopResult& r) {
@@ -135,6 +229,7 @@ nlohmann::json to_json(const ClosedLoopResult& r) {
 nlohmann::json to_json(const SplitMetrics& m) {
   nlohmann::json j = to_json(m.closed_loop);
   j["split"] = m.split;
+  if (!m.source.empty()) j["source"] = m.source;
   j["rows"] = {m.lo, m.hi};
   j["onestep_accel_rmse"] = number_or_null(m.one_step_accel_rmse);
   return j;

@@ -10,6 +10,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "data/dataset.h"
 #include "data/trajectory.h"
 #include "eval/integrator.h"
 #include "models/car_following_model.h"
@@ -37,6 +38,7 @@ struct ClosedLoopResult {
   double crash_time_s = std::numeric_limits<double>::quiet_NaN();  // time of the first one
   double min_spacing = std::numeric_limits<double>::quiet_NaN();   // over the simulated rows
   std::size_t steps = 0;
+  std::size_t accel_points = 0;     // the steps with a target acceleration (what accel_rmse is over)
   std::size_t nonfinite_accel = 0;  // steps where the model returned NaN/inf (applied as 0)
   int warmup = 0;
   std::string integrator;
@@ -58,13 +60,33 @@ double one_step_accel_rmse(const CarFollowingModel& model, const Trajectory& d, 
 // Both measures on one split: what calibrate and evaluate report per split.
 struct SplitMetrics {
   std::string split;  // "train" | "val" | "test"
+  std::string source;  // the file (d.source); empty for pooled figures
   std::size_t lo = 0, hi = 0;
   double one_step_accel_rmse = std::numeric_limits<double>::quiet_NaN();
+  std::size_t one_step_points = 0;  // the windows one_step_accel_rmse is over
   ClosedLoopResult closed_loop;
 };
 SplitMetrics evaluate_split(const CarFollowingModel& model, const Trajectory& d, const std::vector<double>& a_target,
                             int k, const std::string& split, std::size_t lo, std::size_t hi,
                             const ClosedLoopOptions& options = {});
+
+// Several runs: one closed loop per span, each from its own true initial state (a run's closed loop
+// never continues into the next file), and the figures of all spans pooled.
+struct SpansMetrics {
+  std::vector<SplitMetrics> per_span;  // in span order
+  // Every RMSE over the points of all spans together (sqrt of the point-weighted mean square), a
+  // crash if any span crashed (crash_time_s: the first span's that did), the smallest spacing, the
+  // summed steps. lo = hi = 0, source empty. Trace not kept. With one span: that span's figures.
+  SplitMetrics pooled;
+};
+SpansMetrics evaluate_spans(const CarFollowingModel& model, const Runs& runs, const std::vector<RowSpan>& spans,
+                            const std::string& split, const ClosedLoopOptions& options = {});
+// The pooling alone (also for closed loops run elsewhere, e.g. the closed-loop model selection).
+SplitMetrics pool_metrics(const std::vector<SplitMetrics>& per_span, const std::string& split);
+// The closed loop of every span, pooled as evaluate_spans does (no one-step error): the closed-loop
+// validation score of model selection.
+ClosedLoopResult closed_loop_spans(const CarFollowingModel& model, const Runs& runs, const std::vector<RowSpan>& spans,
+                                   const ClosedLoopOptions& options = {});
 
 // Root mean square of x - y over the pairs where both are finite (NaN if there are none): the
 // reference's rmse().

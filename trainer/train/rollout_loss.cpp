@@ -30,7 +30,7 @@ void check_starts(const NetSpec& spec, const RolloutSet& set, std::span<const st
   if (set.v.size() != set.size() || set.vl.size() != set.size()) throw std::invalid_argument("rollout: s, v, vl sizes differ");
   if (!set.fits(h, K)) throw std::invalid_argument("rollout: the set is too short for the window plus K steps");
   for (const std::size_t i0 : starts) {
-    if (i0 < set.first_start(h) || i0 > set.last_start(K)) {
+    if (!set.valid_start(i0, h, K)) {
       throw std::invalid_argument("rollout: start row " + std::to_string(i0) + " leaves no room for the window (" +
                                   std::to_string(h) + " rows) and " + std::to_string(K) + " steps");
     }
@@ -186,10 +186,65 @@ std::vector<std::size_t> draw_rollout_starts(const RolloutSet& set, int h, int K
   // Distinct odd multipliers keep (seed, epoch, batch) triples from colliding in the seed.
   TrainRng rng(seed * 0x9E3779B97F4A7C15ULL ^ static_cast<std::uint64_t>(epoch) * 0xBF58476D1CE4E5B9ULL ^
                static_cast<std::uint64_t>(batch) * 0x94D049BB133111EBULL ^ 0x5A17ULL);
-  const std::size_t lo = set.first_start(h), hi = set.last_start(K);
+  // The valid starts of all stretches as one range [0, total): index i is start lo_j + (i - before_j).
+  std::vector<std::pair<std::size_t, std::size_t>> ranges;  // (first valid start, how many)
+  std::size_t total = 0;
+  for (const auto& [begin, end] : set.stretches()) {
+    const std::size_t need = static_cast<std::size_t>(h + K);
+    if (end - begin < need) continue;
+    ranges.emplace_back(begin + static_cast<std::size_t>(h - 1), end - begin - need + 1);
+    total += ranges.back().second;
+  }
   std::vector<std::size_t> starts(static_cast<std::size_t>(count));
-  for (auto& i0 : starts) i0 = lo + static_cast<std::size_t>(rng.below(hi - lo + 1));
+  for (auto& i0 : starts) {
+    std::size_t i = static_cast<std::size_t>(rng.below(total));
+    for (const auto& [first, n] : ranges) {
+      if (i < n) {
+        i0 = first + i;
+        break;
+      }
+      i -= n;
+    }
+  }
   return starts;
+}
+
+void RolloutSet::append(const std::vector<double>& s_rows, const std::vector<double>& v_rows,
+                        const std::vector<double>& vl_rows, std::size_t lo, std::size_t hi) {
+  if (lo > hi || hi > s_rows.size() || hi > v_rows.size() || hi > vl_rows.size()) {
+    throw std::invalid_argument("RolloutSet::append: rows outside the series");
+  }
+  if (stretch_ends.empty() && size() > 0) stretch_ends.push_back(size());  // what was there is one stretch
+  const auto b = static_cast<std::ptrdiff_t>(lo), e = static_cast<std::ptrdiff_t>(hi);
+  s.insert(s.end(), s_rows.begin() + b, s_rows.begin() + e);
+  v.insert(v.end(), v_rows.begin() + b, v_rows.begin() + e);
+  vl.insert(vl.end(), vl_rows.begin() + b, vl_rows.begin() + e);
+  stretch_ends.push_back(size());
+}
+
+std::vector<std::pair<std::size_t, std::size_t>> RolloutSet::stretches() const {
+  if (stretch_ends.empty()) return {{0, size()}};
+  std::vector<std::pair<std::size_t, std::size_t>> out;
+  std::size_t begin = 0;
+  for (std::size_t end : stretch_ends) {
+    out.emplace_back(begin, std::min(end, size()));
+    begin = end;
+  }
+  return out;
+}
+
+bool RolloutSet::fits(int h, int K) const {
+  for (const auto& [begin, end] : stretches())
+    if (end - begin >= static_cast<std::size_t>(h + K)) return true;
+  return false;
+}
+
+bool RolloutSet::valid_start(std::size_t i0, int h, int K) const {
+  for (const auto& [begin, end] : stretches()) {
+    if (i0 < begin || i0 >= end) continue;
+    return i0 >= begin + static_cast<std::size_t>(h - 1) && i0 + static_cast<std::size_t>(K) < end;
+  }
+  return false;
 }
 
 void release_rollout_tapes() {

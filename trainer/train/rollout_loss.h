@@ -14,6 +14,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <span>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
@@ -23,15 +24,24 @@
 
 namespace racer {
 
-// The rows rollouts may use: one contiguous stretch of a trajectory (the train split).
+// The rows rollouts may use: contiguous stretches of trajectories (the train span of every file),
+// one after the other. A rollout stays inside one stretch: its window and its K steps never run
+// from the end of one file into the next.
 struct RolloutSet {
-  std::vector<double> s, v, vl;  // per row, physical units
+  std::vector<double> s, v, vl;  // per row, physical units, the stretches concatenated
   double dt = 0.1;
+  // Where each stretch ends (exclusive offsets, increasing, the last = size()); empty = one stretch.
+  std::vector<std::size_t> stretch_ends;
   std::size_t size() const { return s.size(); }
-  // Valid start rows for K steps with a window of h states: [h - 1, size() - 1 - K]; empty if none.
-  std::size_t first_start(int h) const { return static_cast<std::size_t>(h - 1); }
-  std::size_t last_start(int K) const { return size() - 1 - static_cast<std::size_t>(K); }
-  bool fits(int h, int K) const { return size() >= static_cast<std::size_t>(h + K); }
+  // Appends rows [lo, hi) of one trajectory as a new stretch.
+  void append(const std::vector<double>& s_rows, const std::vector<double>& v_rows, const std::vector<double>& vl_rows,
+              std::size_t lo, std::size_t hi);
+  // The stretches as [begin, end) offsets.
+  std::vector<std::pair<std::size_t, std::size_t>> stretches() const;
+  // Valid start rows for K steps with a window of h states: [begin + h - 1, end - 1 - K] in each
+  // stretch. Whether any stretch has one; whether i0 is one.
+  bool fits(int h, int K) const;
+  bool valid_start(std::size_t i0, int h, int K) const;
 };
 
 // How rollout training is mixed into the one-step loss (train/trainer.h).
@@ -73,8 +83,9 @@ RolloutTrajectory rollout_trajectory(const NetSpec& spec, const NetWeights& w, c
 // Frees the calling thread's rollout tapes (the trainer's release_memory()).
 void release_rollout_tapes();
 
-// `count` start rows drawn uniformly from the valid range for K steps, from a generator seeded by
-// (seed, epoch, batch) alone: a resumed run redraws exactly the starts it would have drawn.
+// `count` start rows drawn uniformly from the valid starts for K steps (of all stretches), from a
+// generator seeded by (seed, epoch, batch) alone: a resumed run redraws exactly the starts it would
+// have drawn.
 std::vector<std::size_t> draw_rollout_starts(const RolloutSet& set, int h, int K, int count, std::uint64_t seed,
                                              int epoch, std::size_t batch);
 

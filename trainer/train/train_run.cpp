@@ -136,13 +136,16 @@ nlohmann::json spec_to_json(const NetSpec& s) {
   return j;
 }
 
-nlohmann::json training_envelope(const Trajectory& tr, std::size_t train_end) {
+nlohmann::json training_envelope(const Runs& runs) {
   double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
-  for (std::size_t i = 0; i < train_end; ++i) {
-    const double x[3] = {tr.s[i], tr.v[i], tr.r(i)};
-    for (int k = 0; k < 3; ++k) {
-      lo[k] = std::min(lo[k], x[k]);
-      hi[k] = std::max(hi[k], x[k]);
+  for (const RowSpan& sp : runs.split.train) {
+    const Trajectory& tr = runs.file(sp);
+    for (std::size_t i = sp.lo; i < sp.hi; ++i) {
+      const double x[3] = {tr.s[i], tr.v[i], tr.r(i)};
+      for (int k = 0; k < 3; ++k) {
+        lo[k] = std::min(lo[k], x[k]);
+        hi[k] = std::max(hi[k], x[k]);
+      }
     }
   }
   for (int k = 0; k < 3; ++k)
@@ -153,17 +156,36 @@ nlohmann::json training_envelope(const Trajectory& tr, std::size_t train_end) {
   return {{"s", {lo[0], hi[0]}}, {"v", {lo[1], hi[1]}}, {"r", {lo[2], hi[2]}}, {"rows", "train"}};
 }
 
+nlohmann::json data_json(const Runs& runs, double accel_interval_s) {
+  nlohmann::json j = {{"source", describe(runs)},
+                      {"fingerprint", fingerprint(runs)},
+                      {"rows", runs.rows()},
+                      {"accel_interval", accel_interval_s}};
+  if (runs.files.size() == 1 && runs.split.protocol == SplitProtocol::kPerFile) return j;
+  j["protocol"] = to_string(runs.split.protocol);
+  nlohmann::json files = nlohmann::json::array();
+  for (std::size_t i = 0; i < runs.files.size(); ++i) {
+    const Trajectory& f = runs.files[i];
+    files.push_back({{"source", f.source},
+                     {"fingerprint", fingerprint(f)},
+                     {"rows", f.size()},
+                     {"role", runs.split.test_file[i] ? "test" : "train"}});
+  }
+  j["files"] = std::move(files);
+  return j;
+}
+
 nlohmann::json to_json(const RolloutConfig& r) {
   if (!r.enabled()) return {{"steps", 0}};
   return {{"steps", r.steps},           {"steps_start", r.steps_start}, {"grow_every", r.grow_every},
           {"starts", r.starts},         {"weight", r.weight},           {"max_window_evals", r.max_window_evals}};
 }
 
-nlohmann::json run_identity(const Trajectory& tr, const TrainRunOptions& o, const NetSpec& spec,
+nlohmann::json run_identity(const Runs& runs, const TrainRunOptions& o, const NetSpec& spec,
                             const LossConfig& loss, const std::string& selection) {
   const TrainConfig& c = o.train;
-  return {{"data_fingerprint", fingerprint(tr)},
-          {"rows", tr.size()},
+  return {{"data_fingerprint", fingerprint(runs)},
+          {"rows", runs.rows()},
           {"accel_interval_s", o.accel_interval_s},
           {"model", o.model},
           {"loss", to_json(loss)},
@@ -189,6 +211,10 @@ std::string resolve_selection(const std::string& requested, const std::string& m
 }
 
 TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
+  return run_training(make_runs({tr}, o.accel_interval_s), o);
+}
+
+TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   const auto& kinds = trainable_kinds();
   if (std::find(kinds.begin(), kinds.end(), o.model) == kinds.end()) {
     throw InputError("", 0, "--model", "unknown model '" + o.model + "' (choose nn, pinn, racer, racer-past, racer-m or racer-mi)");
@@ -246,10 +272,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   nlohmann::json ovrv_json;
   const bool pinn = loss.kind == LossKind::kPinn;
   if (pinn) {
-    const int k = target_steps(tr, o.accel_interval_s);
-    const std::vector<double> a = target_acceleration(tr, k);
-    const SplitRows split = chronological_split(tr.size());
-    const CalibrationResult cal = calibrate("ovrv", Objective::kAccel, tr, a, k, 0, split.train_end);
+    const CalibrationResult cal = calibrate("ovrv", Objective::kAccel, runs);
     for (std::size_t i = 0; i < cal.names.size(); ++i) {
       if (cal.names[i] == "k1") ovrv.k1 = cal.params[i];
       if (cal.names[i] == "k2") ovrv.k2 = cal.params[i];
@@ -259,36 +282,41 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
     ovrv_json = {{"k1", ovrv.k1}, {"k2", ovrv.k2}, {"eta", ovrv.eta}, {"tau", ovrv.tau},
                  {"objective", "accel"}, {"train_rmse", cal.rmse}};
   }
-  const TrainingData data = prepare_training_data(tr, o.accel_interval_s, spec, pinn ? &ovrv : nullptr);
+  if (runs.k != target_steps(runs.files.front(), o.accel_interval_s)) {
+    throw std::invalid_argument("run_training: runs.k is not the target interval of accel_interval_s");
+  }
+  const TrainingData data = prepare_training_data(runs, spec, pinn ? &ovrv : nullptr);
   // Closed-loop selection: the candidate weights drive the follower over the validation rows exactly
-  // as `evaluate` drives it over the test rows (true initial state, then its own simulated history).
-  std::vector<double> a_target;
-  const SplitRows rows = chronological_split(tr.size());
+  // as `evaluate` drives it over the test rows (each file's span from its true initial state, then
+  // its own simulated history); the score is the spacing RMSE over all those rows together.
   if (selection == "closed-loop") {
-    a_target = target_acceleration(tr, target_steps(tr, o.accel_interval_s));
     config.select_score = [&](const NetWeights& w) {
       const NetModel candidate(o.model, spec, w);
-      return closed_loop(candidate, tr, a_target, rows.train_end, rows.val_end).spacing_rmse;
+      return closed_loop_spans(candidate, runs, runs.split.val).spacing_rmse;
     };
   }
-  const nlohmann::json identity = run_identity(tr, o, spec, loss, selection);
+  const nlohmann::json identity = run_identity(runs, o, spec, loss, selection);
 
   Trainer trainer(spec, config, data.train.batch, data.val.batch);
   // Rollouts start from, and are compared with, the train rows only.
   RolloutSet rollout_set;
   if (config.rollout.enabled()) {
     // A K the train rows cannot hold would silently switch the rollout term off mid-curriculum.
+    // A rollout stays inside one file's train rows, so some file must hold the window plus K steps.
     const std::size_t need = static_cast<std::size_t>(spec.history_length()) + static_cast<std::size_t>(config.rollout.steps);
-    if (rows.train_end < need) {
-      throw InputError(tr.source, 0, "--rollout-steps",
+    std::size_t longest = 0;
+    rollout_set.dt = runs.dt();
+    for (const RowSpan& sp : runs.split.train) {
+      const Trajectory& tr = runs.file(sp);
+      rollout_set.append(tr.s, tr.v, tr.vl, sp.lo, sp.hi);
+      longest = std::max(longest, sp.size());
+    }
+    if (longest < need) {
+      throw InputError(describe(runs), 0, "--rollout-steps",
                        std::to_string(config.rollout.steps) + " steps plus a window of " +
                            std::to_string(spec.history_length()) + " need " + std::to_string(need) +
-                           " train rows; this file has " + std::to_string(rows.train_end));
+                           " train rows of one file; the longest train span has " + std::to_string(longest));
     }
-    rollout_set.dt = tr.dt;
-    rollout_set.s.assign(tr.s.begin(), tr.s.begin() + static_cast<std::ptrdiff_t>(rows.train_end));
-    rollout_set.v.assign(tr.v.begin(), tr.v.begin() + static_cast<std::ptrdiff_t>(rows.train_end));
-    rollout_set.vl.assign(tr.vl.begin(), tr.vl.begin() + static_cast<std::ptrdiff_t>(rows.train_end));
     trainer.set_rollout_data(&rollout_set);
   }
   TrainRunResult result;
@@ -297,7 +325,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   TrainState& state = result.state;
   if (o.log) {
     *o.log << (o.resume ? "resuming " : "training ") << o.model << " (" << spec.layers << "x" << spec.hidden
-           << ", seq " << spec.seq_len << (spec.seq_sees_current ? "" : " past-only") << ") on " << tr.source
+           << ", seq " << spec.seq_len << (spec.seq_sees_current ? "" : " past-only") << ") on " << describe(runs)
            << ": windows train/val/test " << data.train.ends.size() << "/" << data.val.ends.size() << "/"
            << data.test.ends.size() << ", batch " << config.batch << ", " << config.threads << " thread(s), select "
            << selection;
@@ -360,12 +388,9 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
                                           {"test", data.test.ends.size()}}}};
   if (pinn) training["ovrv"] = ovrv_json;
   result.meta = {{"created_by", o.created_by},
-                 {"data", {{"source", tr.source},
-                           {"fingerprint", fingerprint(tr)},
-                           {"rows", tr.size()},
-                           {"accel_interval", o.accel_interval_s}}},
+                 {"data", data_json(runs, o.accel_interval_s)},
                  {"training", training},
-                 {"envelope", training_envelope(tr, rows.train_end)},
+                 {"envelope", training_envelope(runs)},
                  {"history", history_to_json(state.history)},
                  {"metrics", {{"onestep_accel_rmse_test", rmse}, {"rdc_test", to_json(rdc_test)}}}};
   save_model(o.out, model, result.meta, overwrite);

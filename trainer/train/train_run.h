@@ -10,6 +10,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "data/dataset.h"
 #include "data/trajectory.h"
 #include "models/net_spec.h"
 #include "train/trainer.h"
@@ -67,19 +68,26 @@ struct TrainRunResult {
   TrainState state;
 };
 
-// Throws InputError for bad settings or data (before any training), and if `out` exists without
-// force, or --resume finds no usable checkpoint.
+// Trains on the train spans of `runs` (one or several files, data/dataset.h), selects on their
+// validation spans and reports on their test spans; runs.k must be the target interval of
+// options.accel_interval_s. Throws InputError for bad settings or data (before any training), and
+// if `out` exists without force, or --resume finds no usable checkpoint.
+TrainRunResult run_training(const Runs& runs, const TrainRunOptions& options);
+// One file, split 80/10/10.
 TrainRunResult run_training(const Trajectory& trajectory, const TrainRunOptions& options);
 
 // The identity a checkpoint must match to be resumed (see checkpoint.h).
-nlohmann::json run_identity(const Trajectory& trajectory, const TrainRunOptions& options, const NetSpec& spec,
-                            const LossConfig& loss);
+nlohmann::json run_identity(const Runs& runs, const TrainRunOptions& options, const NetSpec& spec,
+                            const LossConfig& loss, const std::string& selection);
 
 nlohmann::json to_json(const LossConfig& loss);
 nlohmann::json to_json(const RolloutConfig& rollout);  // {"steps": 0} when off
-// The ranges of s, v and r over rows [0, train_end): meta["envelope"], which the SUMO controller
-// clamps its inputs into (sumo_cf/control/envelope.h).
-nlohmann::json training_envelope(const Trajectory& trajectory, std::size_t train_end);
+// The ranges of s, v and r over the train rows of every file: meta["envelope"], which the SUMO
+// controller clamps its inputs into (sumo_cf/control/envelope.h).
+nlohmann::json training_envelope(const Runs& runs);
+// meta["data"] of a model made from `runs`: for one file split per file its source, fingerprint
+// and rows as before several runs existed; otherwise also the protocol and every file with its role.
+nlohmann::json data_json(const Runs& runs, double accel_interval_s);
 nlohmann::json spec_to_json(const NetSpec& spec);  // sizes and the normalisation
 
 }  // namespace racer

@@ -28,45 +28,78 @@ MeanStd mean_std(std::size_t n, F&& value) {
 }
 
 // An InputError naming the first of the four features whose std is not a positive number.
-void require_spread(const Trajectory& tr, const std::array<std::pair<const char*, MeanStd>, 4>& features,
+void require_spread(const std::string& where, const std::array<std::pair<const char*, MeanStd>, 4>& features,
                     const char* why) {
   for (const auto& [name, ms] : features) {
-    if (!(ms.std > 0) || !std::isfinite(ms.std)) throw InputError(tr.source, 0, name, why);
+    if (!(ms.std > 0) || !std::isfinite(ms.std)) throw InputError(where, 0, name, why);
   }
 }
 
 }  // namespace
 
-void fit_normalisation(const Trajectory& tr, std::size_t train_end, NetSpec& spec) {
-  if (train_end == 0 || train_end > tr.size()) {
-    throw InputError(tr.source, 0, "", "the train split has " + std::to_string(train_end) +
-                                           " rows; cannot fit the normalisation");
+void fit_normalisation(const Runs& runs, NetSpec& spec) {
+  const std::vector<RowSpan>& spans = runs.split.train;
+  std::size_t rows = 0, changes = 0;
+  for (const RowSpan& sp : spans) {
+    rows += sp.size();
+    changes += sp.size() > 0 ? sp.size() - 1 : 0;
   }
-  const MeanStd s = mean_std(train_end, [&](std::size_t i) { return tr.s[i]; });
-  const MeanStd v = mean_std(train_end, [&](std::size_t i) { return tr.v[i]; });
-  const MeanStd vl = mean_std(train_end, [&](std::size_t i) { return tr.vl[i]; });
-  const MeanStd r = mean_std(train_end, [&](std::size_t i) { return tr.r(i); });
-  require_spread(tr, {{{"spacing", s}, {"follower speed", v}, {"leader speed", vl}, {"relative speed", r}}},
+  const std::string where = runs.files.size() == 1 ? runs.files[0].source : describe(runs);
+  if (rows == 0) throw InputError(where, 0, "", "the train split has no rows; cannot fit the normalisation");
+  // Row i of the train rows of all files together, in span order.
+  std::vector<std::pair<const Trajectory*, std::size_t>> at;
+  at.reserve(rows);
+  for (const RowSpan& sp : spans)
+    for (std::size_t i = sp.lo; i < sp.hi; ++i) at.emplace_back(&runs.file(sp), i);
+  auto level = [&](auto get) { return mean_std(rows, [&](std::size_t i) { return get(*at[i].first, at[i].second); }); };
+  const MeanStd s = level([](const Trajectory& t, std::size_t i) { return t.s[i]; });
+  const MeanStd v = level([](const Trajectory& t, std::size_t i) { return t.v[i]; });
+  const MeanStd vl = level([](const Trajectory& t, std::size_t i) { return t.vl[i]; });
+  const MeanStd r = level([](const Trajectory& t, std::size_t i) { return t.r(i); });
+  require_spread(where, {{{"spacing", s}, {"follower speed", v}, {"leader speed", vl}, {"relative speed", r}}},
                  "is constant over the train rows (std 0), so it cannot be normalised; the data has no "
                  "car-following dynamics to learn from");
   spec.seq_mean = {s.mean, v.mean, vl.mean, r.mean};
   spec.seq_std = {s.std, v.std, vl.std, r.std};
   spec.phy_mean = {v.mean, s.mean, r.mean};
   spec.phy_std = {v.std, s.std, r.std};
-  // The per-step changes over consecutive train rows: only a change-reading LSTM (racer-mi) reads
-  // them, so other specs keep their defaults (and their files and checkpoint identities omit them).
+  // The per-step changes over consecutive train rows of one span: only a change-reading LSTM
+  // (racer-mi) reads them, so other specs keep their defaults (and their files and checkpoint
+  // identities omit them). The step from the last row of one file to the first of the next is no change.
   if (spec.seq_increments) {
-    const std::size_t n = train_end - 1;
-    const MeanStd ds = mean_std(n, [&](std::size_t i) { return tr.s[i + 1] - tr.s[i]; });
-    const MeanStd dv = mean_std(n, [&](std::size_t i) { return tr.v[i + 1] - tr.v[i]; });
-    const MeanStd dvl = mean_std(n, [&](std::size_t i) { return tr.vl[i + 1] - tr.vl[i]; });
-    const MeanStd dr = mean_std(n, [&](std::size_t i) { return tr.r(i + 1) - tr.r(i); });
-    require_spread(tr, {{{"spacing", ds}, {"follower speed", dv}, {"leader speed", dvl}, {"relative speed", dr}}},
+    if (changes == 0) throw InputError(where, 0, "", "the train split has no two consecutive rows");
+    std::vector<std::pair<const Trajectory*, std::size_t>> step;  // (file, i): the change i -> i + 1
+    step.reserve(changes);
+    for (const RowSpan& sp : spans)
+      for (std::size_t i = sp.lo; i + 1 < sp.hi; ++i) step.emplace_back(&runs.file(sp), i);
+    auto change = [&](auto get) {
+      return mean_std(changes, [&](std::size_t j) {
+        const Trajectory& t = *step[j].first;
+        return get(t, step[j].second + 1) - get(t, step[j].second);
+      });
+    };
+    const MeanStd ds = change([](const Trajectory& t, std::size_t i) { return t.s[i]; });
+    const MeanStd dv = change([](const Trajectory& t, std::size_t i) { return t.v[i]; });
+    const MeanStd dvl = change([](const Trajectory& t, std::size_t i) { return t.vl[i]; });
+    const MeanStd dr = change([](const Trajectory& t, std::size_t i) { return t.r(i); });
+    require_spread(where, {{{"spacing", ds}, {"follower speed", dv}, {"leader speed", dvl}, {"relative speed", dr}}},
                    "never changes from one train row to the next (std of the change 0), so the change-reading "
                    "LSTM of racer-mi has nothing to read");
     spec.inc_mean = {ds.mean, dv.mean, dvl.mean, dr.mean};
     spec.inc_std = {ds.std, dv.std, dvl.std, dr.std};
   }
+}
+
+void fit_normalisation(const Trajectory& tr, std::size_t train_end, NetSpec& spec) {
+  if (train_end == 0 || train_end > tr.size()) {
+    throw InputError(tr.source, 0, "", "the train split has " + std::to_string(train_end) +
+                                           " rows; cannot fit the normalisation");
+  }
+  Runs runs;
+  runs.files = {tr};
+  runs.split.train = {{0, 0, train_end}};
+  runs.split.test_file = {false};
+  fit_normalisation(runs, spec);
 }
 
 NetBatch make_windows(const Trajectory& tr, const std::vector<double>& a, const std::vector<std::size_t>& ends,
@@ -125,33 +158,58 @@ void gather_rows_into(const NetBatch& all, std::span<const std::size_t> rows, Ne
   }
 }
 
+SplitWindows split_windows(const Runs& runs, const std::vector<RowSpan>& spans, const char* split_name,
+                           const NetSpec& spec, const OvrvParams* ovrv) {
+  const int h = spec.history_length();
+  SplitWindows out;
+  std::vector<NetBatch> parts;
+  Eigen::Index total = 0;
+  for (const RowSpan& sp : spans) {
+    const Trajectory& tr = runs.file(sp);
+    const std::vector<std::size_t> ends = window_ends(runs.accel[sp.file], sp.lo, sp.hi, h, runs.k);
+    if (ends.empty()) {
+      throw InputError(tr.source, 0, "",
+                       std::string("the ") + split_name + " rows " + std::to_string(sp.lo) + ".." +
+                           std::to_string(sp.hi) + " of this file hold no complete window of " + std::to_string(h) +
+                           " rows plus the " + std::to_string(runs.k) + "-row target; the file is too short");
+    }
+    for (std::size_t t : ends) out.ends.push_back({sp.file, t});
+    parts.push_back(make_windows(tr, runs.accel[sp.file], ends, spec, ovrv));
+    total += parts.back().seq.rows();
+  }
+  if (parts.size() == 1) {
+    out.batch = std::move(parts[0]);
+    return out;
+  }
+  NetBatch& b = out.batch;
+  b.seq.resize(total, h * NetSpec::kSeqFeatures);
+  b.phy.resize(total, NetSpec::kPhyFeatures);
+  b.target.resize(total);
+  if (ovrv) b.target_ovrv.resize(total);
+  Eigen::Index at = 0;
+  for (const NetBatch& p : parts) {
+    const Eigen::Index n = p.seq.rows();
+    b.seq.middleRows(at, n) = p.seq;
+    b.phy.middleRows(at, n) = p.phy;
+    b.target.segment(at, n) = p.target;
+    if (ovrv) b.target_ovrv.segment(at, n) = p.target_ovrv;
+    at += n;
+  }
+  return out;
+}
+
+TrainingData prepare_training_data(const Runs& runs, NetSpec& spec, const OvrvParams* ovrv) {
+  fit_normalisation(runs, spec);
+  TrainingData d;
+  d.train = split_windows(runs, runs.split.train, "train", spec, ovrv);
+  d.val = split_windows(runs, runs.split.val, "validation", spec, ovrv);
+  d.test = split_windows(runs, runs.split.test, "test", spec, ovrv);
+  return d;
+}
+
 TrainingData prepare_training_data(const Trajectory& tr, double accel_interval_s, NetSpec& spec,
                                    const OvrvParams* ovrv) {
-  TrainingData d;
-  d.k = target_steps(tr, accel_interval_s);
-  d.accel = target_acceleration(tr, d.k);
-  d.split = chronological_split(tr.size());
-  fit_normalisation(tr, d.split.train_end, spec);
-  const int h = spec.history_length();
-  const std::pair<SplitWindows*, std::pair<std::size_t, std::size_t>> splits[] = {
-      {&d.train, {0, d.split.train_end}},
-      {&d.val, {d.split.train_end, d.split.val_end}},
-      {&d.test, {d.split.val_end, d.split.n}}};
-  const char* names[] = {"train", "validation", "test"};
-  int which = 0;
-  for (const auto& [windows, range] : splits) {
-    windows->ends = window_ends(d.accel, range.first, range.second, h, d.k);
-    if (windows->ends.empty()) {
-      throw InputError(tr.source, 0, "",
-                       std::string("the ") + names[which] + " split (rows " + std::to_string(range.first) +
-                           ".." + std::to_string(range.second) + ") holds no complete window of " +
-                           std::to_string(h) + " rows plus the " + std::to_string(d.k) +
-                           "-row target; the file is too short");
-    }
-    windows->batch = make_windows(tr, d.accel, windows->ends, spec, ovrv);
-    ++which;
-  }
-  return d;
+  return prepare_training_data(make_runs({tr}, accel_interval_s), spec, ovrv);
 }
 
 }  // namespace racer
