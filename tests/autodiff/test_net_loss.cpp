@@ -4,6 +4,7 @@
 // differences, for both RDC derivatives and both window layouts.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <ostream>
@@ -19,8 +20,10 @@ namespace {
 
 using racer::test::random_matrix;
 
-// increments: racer-mi's change-reading LSTM (implies sees_current).
-NetSpec small_spec(bool sees_current, bool increments = false) {
+// increments: racer-mi's change-reading LSTM (implies sees_current). physics: racer-phys's head
+// (past-only), with an envelope inside random_batch's states so they fall inside, on the ramps and
+// beyond them.
+NetSpec small_spec(bool sees_current, bool increments = false, bool physics = false) {
   NetSpec s;
   s.layers = 2;
   s.hidden = 5;
@@ -39,15 +42,24 @@ NetSpec small_spec(bool sees_current, bool increments = false) {
     s.inc_mean = {0.3, -0.2, 0.1, 0.3};
     s.inc_std = {12, 8, 8, 3};
   }
+  if (physics) {
+    s.seq_sees_current = false;
+    s.physics = make_physics_head(0.3, 0.6, 5.0, 1.0, 0.8, {10, 18, -1}, {20, 32, 1});
+  }
   return s;
 }
 
-// The three window layouts: LSTM reads the current row, past rows only, or the changes.
+// The window layouts: LSTM reads the current row, past rows only, or the changes; and past-only
+// under racer-phys's physics head.
 struct Layout {
   bool sees_current, increments;
   const char* name;
+  bool physics = false;
 };
-constexpr Layout kLayouts[] = {{true, false, "sees_current"}, {false, false, "past_only"}, {true, true, "increments"}};
+constexpr Layout kLayouts[] = {{true, false, "sees_current"},
+                               {false, false, "past_only"},
+                               {true, true, "increments"},
+                               {false, false, "physics_head", true}};
 
 NetWeights random_weights(const NetSpec& s, unsigned seed, double scale = 0.8) {
   std::mt19937 rng(seed);
@@ -152,13 +164,24 @@ double reference_predict(const NetSpec& s, const NetWeights& w, const NetBatch& 
     for (int k = 0; k < 2 * s.dense; ++k) acc += w.merge_W(mi, k) * cat[static_cast<std::size_t>(k)];
     a += w.out_W(0, mi) * std::tanh(acc);
   }
+  if (s.physics) {  // models/physics_head.h, written out: OVRV + B e_v e_s e_r tanh(a / B)
+    const PhysicsHead& h = *s.physics;
+    const double p[3] = {b.phy(i, 0), b.phy(i, 1), b.phy(i, 2)};
+    double e = 1;
+    for (int k = 0; k < 3; ++k) {
+      const auto ki = static_cast<std::size_t>(k);
+      const double out = std::max({h.lo[ki] - p[k], p[k] - h.hi[ki], 0.0});
+      if (std::isfinite(h.ramp[ki])) e *= std::max(0.0, 1.0 - out / h.ramp[ki]);
+    }
+    a = h.k1 * (p[1] - h.eta - h.tau * p[0]) + h.k2 * p[2] + h.bound * e * std::tanh(a / h.bound);
+  }
   return a;
 }
 
 TEST(NetPredict, MatchesIndependentScalarImplementation) {
   for (const Layout& lay : kLayouts) {
     SCOPED_TRACE(lay.name);
-    const NetSpec s = small_spec(lay.sees_current, lay.increments);
+    const NetSpec s = small_spec(lay.sees_current, lay.increments, lay.physics);
     const NetWeights w = random_weights(s, 3);
     const NetBatch b = random_batch(s, 7, 4);
     const Eigen::VectorXd a = net_predict(s, w, b);
@@ -236,7 +259,7 @@ Eigen::MatrixXd fd_input_derivatives(const NetSpec& s, const NetWeights& w, cons
 TEST(NetInputDerivatives, MatchFiniteDifferences) {
   for (const Layout& lay : kLayouts) {
     const bool sees = lay.sees_current;
-    const NetSpec s = small_spec(lay.sees_current, lay.increments);
+    const NetSpec s = small_spec(lay.sees_current, lay.increments, lay.physics);
     const NetWeights w = random_weights(s, 5);
     const NetBatch b = random_batch(s, 6, 6);
     for (auto which : {InputDerivative::kPhy, InputDerivative::kTotal, InputDerivative::kWindow}) {
@@ -301,12 +324,14 @@ struct GradCase {
   RdcDerivative derivative;
   bool sees_current;
   bool increments = false;
+  bool physics = false;
 };
 
 std::string case_name(const GradCase& c) {
   const char* k = c.kind == LossKind::kMse ? "mse" : c.kind == LossKind::kPinn ? "pinn" : "racer";
-  return std::string(k) + (c.derivative == RdcDerivative::kPhy ? "_phy" : "_total") +
-         (c.increments ? "_increments" : c.sees_current ? "_sees_current" : "_past_only");
+  const char* d = c.derivative == RdcDerivative::kPhy ? "_phy" : c.derivative == RdcDerivative::kTotal ? "_total" : "_window";
+  return std::string(k) + d +
+         (c.physics ? "_physics_head" : c.increments ? "_increments" : c.sees_current ? "_sees_current" : "_past_only");
 }
 
 // Readable test names in ctest output instead of a byte dump.
@@ -316,7 +341,12 @@ class NetLossGradient : public ::testing::TestWithParam<GradCase> {};
 
 TEST_P(NetLossGradient, MatchesCentralDifferencesForEveryWeight) {
   const GradCase c = GetParam();
-  const NetSpec s = small_spec(c.sees_current, c.increments);
+  NetSpec s = small_spec(c.sees_current, c.increments, c.physics);
+  if (c.physics && c.kind == LossKind::kRacer) {
+    // Weak physics (whose slopes random weights can overturn, so the penalty is active) and a
+    // narrow envelope (every window on a ramp, so the fade's share of the tangent is checked too).
+    s.physics = make_physics_head(0.02, 0.05, 5.0, 1.0, 2.0, {14, 24, -0.1}, {16, 26, 0.1});
+  }
   NetWeights w = random_weights(s, 21);
   const NetBatch b = random_batch(s, 6, 22);
   LossConfig cfg;
@@ -327,7 +357,9 @@ TEST_P(NetLossGradient, MatchesCentralDifferencesForEveryWeight) {
 
   // The check is only meaningful away from the ReLU kinks, and for RACER only if some penalties
   // are active: assert both about this fixed random point.
-  const auto which = c.derivative == RdcDerivative::kPhy ? InputDerivative::kPhy : InputDerivative::kTotal;
+  const auto which = c.derivative == RdcDerivative::kPhy     ? InputDerivative::kPhy
+                     : c.derivative == RdcDerivative::kTotal ? InputDerivative::kTotal
+                                                             : InputDerivative::kWindow;
   const Eigen::MatrixXd da = net_input_derivatives(s, w, b, which);
   ASSERT_GT(da.cwiseAbs().minCoeff(), 1e-4) << "a derivative sits on a ReLU kink";
   NetWeights g;
@@ -368,7 +400,10 @@ INSTANTIATE_TEST_SUITE_P(
                       GradCase{LossKind::kRacer, RdcDerivative::kPhy, false},
                       GradCase{LossKind::kRacer, RdcDerivative::kTotal, false},
                       GradCase{LossKind::kMse, RdcDerivative::kPhy, true, true},
-                      GradCase{LossKind::kRacer, RdcDerivative::kTotal, true, true}),
+                      GradCase{LossKind::kRacer, RdcDerivative::kTotal, true, true},
+                      // racer-phys: the physics head on a past-only net, MSE and its window penalty
+                      GradCase{LossKind::kMse, RdcDerivative::kPhy, false, false, true},
+                      GradCase{LossKind::kRacer, RdcDerivative::kWindow, false, false, true}),
     [](const ::testing::TestParamInfo<GradCase>& i) { return case_name(i.param); });
 
 TEST(NetLoss, TermsMatchTheirDefinitions) {

@@ -10,6 +10,7 @@
 #include "common/error.h"
 #include "models/idm.h"
 #include "models/ovrv.h"
+#include "models/physics_head.h"
 #include "runtime/net_model.h"
 #include "runtime/net_test_util.h"
 
@@ -56,6 +57,45 @@ TEST(Certify, SignProjectedPastOnlyNetIsProvedAtTheRootBox) {
       }
     }
   }
+}
+
+// racer-phys: the calibrated OVRV plus racer-m's network as a bounded, fading correction. The
+// proof at the root box holds with margin: half of each physics slope survives the fade.
+TEST(Certify, PhysicsHeadIsProvedAtTheRootBoxWithHalfThePhysicsSlopeToSpare) {
+  for (int layers : {1, 2}) {
+    const NetSpec spec = test::physics_spec(layers, 8, 5, 6, 5);
+    const PhysicsHead& h = *spec.physics;
+    NetWeights w = sign_projected(spec, 31 + static_cast<unsigned>(layers));
+    w.out_b(0) = 3.0;  // a correction pressed against its bound
+    const NetModel model("racer-phys", spec, w);
+    for (HistoryClaim claim : {HistoryClaim::kAny, HistoryClaim::kBox}) {
+      CertifyOptions o = quick();
+      o.history = claim;
+      const CertifyReport rep = certify(model, o);
+      EXPECT_TRUE(rep.all_proved());
+      EXPECT_EQ(rep.boxes, 1u);
+      for (const auto& v : rep.verdicts) {
+        const double margin = v.constraint == "da/dv<=0" ? -v.bound / (h.k1 * h.tau)
+                              : v.constraint == "da/ds>=0" ? v.bound / h.k1
+                                                           : v.bound / h.k2;
+        EXPECT_GE(margin, 1 - kFadeShare - 1e-9) << v.constraint << " " << v.derivative << " bound " << v.bound;
+      }
+    }
+  }
+}
+
+// The control: the same network under ramps ten times steeper than the slope budget (a head no file
+// may carry) is not provable: the bounds see that the gate's slope can beat the physics'.
+TEST(Certify, APhysicsHeadFadingFasterThanThePhysicsAllowsIsNotProvable) {
+  NetSpec spec = test::physics_spec(1, 8, 5, 6, 5);
+  for (double& w : spec.physics->ramp) w /= 10;
+  NetWeights w = sign_projected(spec, 33);
+  w.out_b(0) = 3.0;
+  NetBounder bounder(spec, w, HistoryClaim::kAny, default_state_box());
+  const NetDerivativeBounds b = bounder.bounds(default_state_box());
+  EXPECT_LT(b.d[kTotalDerivative][1].lo, 0.0);  // da/ds >= 0 not shown
+  EXPECT_LT(b.d[kTotalDerivative][2].lo, 0.0);  // da/dr >= 0 not shown
+  EXPECT_GT(b.d[kTotalDerivative][0].hi, 0.0);  // da/dv <= 0 not shown
 }
 
 TEST(Certify, ChangeReadingMonotoneNetIsProvedForXphyAndSaysItIsThePersistentDerivative) {

@@ -41,6 +41,16 @@ inline NetSpec increments_spec(int layers, int hidden, int seq_len, int dense, i
   return spec;
 }
 
+// racer-phys (models/physics_head.h): racer-m's past-only monotone network under a physics head
+// whose envelope lies inside random_states' range, so states fall inside it, on its ramps and
+// beyond them. Ramps (kFadeShare of the slopes): v 5.8 m/s, s 6.4 m, r 2.7 m/s.
+inline NetSpec physics_spec(int layers, int hidden, int seq_len, int dense, int merge) {
+  NetSpec spec = small_spec(layers, hidden, seq_len, dense, merge, false);
+  spec.monotone = true;
+  spec.physics = make_physics_head(0.25, 0.6, 4.0, 1.1, 0.8, {10, 12, -1.5}, {25, 40, 1.5});
+  return spec;
+}
+
 // Uniform(-scale/sqrt(H), scale/sqrt(H)) like PyTorch's default initialisation; scale > 1 drives the
 // gates into saturation so both ends of the activations are tested.
 inline NetWeights random_weights(const NetSpec& spec, unsigned seed, double scale = 1.0) {

@@ -2,6 +2,7 @@
 // initial signing land on the sign pattern, a network on the pattern is monotone in the current
 // state for any history (checked with finite, not just infinitesimal, changes of the state), a
 // network off the pattern is not, and a file cannot claim a guarantee its weights do not have.
+#include <cmath>
 #include <fstream>
 #include <string>
 
@@ -9,6 +10,8 @@
 
 #include "common/error.h"
 #include "models/net_monotone.h"
+#include "models/ovrv.h"
+#include "models/physics_head.h"
 #include "runtime/model_file.h"
 #include "runtime/net_model.h"
 #include "runtime/net_test_util.h"
@@ -239,6 +242,181 @@ TEST(NetMonotone, FilesMustKeepTheirPromise) {
   doc["params"]["spec"].erase("monotone");
   doc["params"]["spec"].erase("seq_input");  // nor the input kind: they read levels
   EXPECT_EQ(model_from_json(doc, "old.json").model->kind(), "racer-past");
+}
+
+// ---- racer-phys: the calibrated OVRV plus racer-m's network as a bounded, fading correction ----
+
+// The network's own output c for a window (the same weights without the head, as racer-m).
+double correction_input(const NetSpec& phys, const NetWeights& w, const std::vector<CfState>& win) {
+  NetSpec plain = phys;
+  plain.physics.reset();
+  return NetModel("racer-m", plain, w).acceleration(win);
+}
+
+std::vector<std::vector<CfState>> windows_of(std::size_t L, std::size_t count, unsigned seed) {
+  const std::vector<CfState> states = random_states(L * count, seed);
+  std::vector<std::vector<CfState>> out;
+  for (std::size_t w = 0; w < count; ++w) {
+    out.emplace_back(states.begin() + static_cast<std::ptrdiff_t>(w * L),
+                     states.begin() + static_cast<std::ptrdiff_t>((w + 1) * L));
+  }
+  return out;
+}
+
+TEST(PhysicsHead, RuntimeIsThePhysicsPlusTheBoundedFadedCorrection) {
+  const NetSpec spec = test::physics_spec(2, 8, 5, 6, 5);
+  NetWeights w = random_weights(spec, 41, 3.0);
+  project_monotone(w);
+  const NetModel model("racer-phys", spec, w);
+  const PhysicsHead& h = *spec.physics;
+  const auto wins = windows_of(static_cast<std::size_t>(model.history_length()), 300, 42);
+  std::vector<CfState> all;
+  for (const auto& win : wins) all.insert(all.end(), win.begin(), win.end());
+  std::vector<double> batch(wins.size());
+  model.acceleration_batch(all, batch);
+  int faded = 0, inside = 0;
+  for (std::size_t i = 0; i < wins.size(); ++i) {
+    const CfState& x = wins[i].back();
+    const double c = correction_input(spec, w, wins[i]);
+    const auto e = envelope_gates(h, x.v, x.s, x.r());
+    const double want = h.k1 * (x.s - h.eta - h.tau * x.v) + h.k2 * x.r() + h.bound * e[0] * e[1] * e[2] * std::tanh(c / h.bound);
+    EXPECT_NEAR(model.acceleration(wins[i]), want, 1e-12) << i;
+    EXPECT_NEAR(batch[i], model.acceleration(wins[i]), 1e-12) << i;
+    faded += e[0] * e[1] * e[2] < 1 ? 1 : 0;
+    inside += e[0] * e[1] * e[2] == 1 ? 1 : 0;
+  }
+  EXPECT_GT(faded, 30);   // the test states exercise the fade ...
+  EXPECT_GT(inside, 30);  // ... and the inside of the envelope
+}
+
+TEST(PhysicsHead, FarFromTheDataItIsTheCalibratedOvrvAndNowhereMoreThanTheBoundAway) {
+  const NetSpec spec = test::physics_spec(2, 8, 5, 6, 5);
+  const PhysicsHead& h = *spec.physics;
+  NetWeights w = random_weights(spec, 43, 3.0);
+  project_monotone(w);
+  w.out_b(0) = 5.0;  // a network that wants a large correction everywhere
+  const NetModel model("racer-phys", spec, w);
+  const OvrvModel ovrv(OvrvParams{h.k1, h.k2, h.eta, h.tau});
+  double largest = 0;
+  for (auto win : windows_of(static_cast<std::size_t>(model.history_length()), 300, 44)) {
+    const double gap = model.acceleration(win) - ovrv.acceleration(win);
+    EXPECT_LT(std::abs(gap), h.bound);
+    largest = std::max(largest, std::abs(gap));
+    // Beyond a ramp, whatever the history: the OVRV, bit for bit.
+    for (const int out : {0, 1, 2, 3}) {
+      CfState& x = win.back();
+      if (out == 0) x.s = h.hi[1] + h.ramp[1] + 0.1;           // a large gap
+      if (out == 1) x.s = std::max(0.5, h.lo[1] - h.ramp[1] - 0.1);  // a short one
+      if (out == 2) x.vl = x.v + h.lo[2] - h.ramp[2] - 0.5;   // closing fast: the leader brakes hard
+      if (out == 3) {                                         // motorway speed
+        x.v = h.hi[0] + h.ramp[0] + 1;
+        x.vl = x.v;
+      }
+      win.front().v = 1e3;  // an absurd history changes nothing there
+      EXPECT_EQ(model.acceleration(win), ovrv.acceleration(win)) << "case " << out;
+    }
+  }
+  EXPECT_GT(largest, 0.5 * h.bound);  // the bound was approached, so the check above had teeth
+}
+
+TEST(PhysicsHead, MonotoneForAnyHistoryAndTheFadeLeavesHalfThePhysicsSlope) {
+  const NetSpec spec = test::physics_spec(2, 8, 5, 6, 5);
+  const PhysicsHead& h = *spec.physics;
+  for (const double scale : {1.0, 3.0}) {
+    for (unsigned seed = 50; seed < 54; ++seed) {
+      NetWeights w = random_weights(spec, seed, scale);
+      project_monotone(w);
+      const NetModel model("racer-phys", spec, w);
+      const Probe p = probe(model, seed + 300);
+      EXPECT_EQ(p.wrong_sign, 0) << "seed " << seed << " scale " << scale;
+      // Secant slopes over small steps: at least (1 - kFadeShare) of the physics' own slope.
+      for (const auto& win : windows_of(static_cast<std::size_t>(model.history_length()), 100, seed + 400)) {
+        const double step = 1e-4, a0 = model.acceleration(win);
+        std::vector<CfState> ms = win, mv = win, mr = win;
+        ms.back().s += step;
+        mv.back().v += step;
+        mv.back().vl += step;
+        mr.back().vl += step;
+        EXPECT_GE((model.acceleration(ms) - a0) / step, (1 - kFadeShare) * h.k1 - 1e-6);
+        EXPECT_LE((model.acceleration(mv) - a0) / step, -(1 - kFadeShare) * h.k1 * h.tau + 1e-6);
+        EXPECT_GE((model.acceleration(mr) - a0) / step, (1 - kFadeShare) * h.k2 - 1e-6);
+      }
+    }
+  }
+}
+
+TEST(PhysicsHead, AGateSteeperThanThePhysicsSlopesBreaksMonotonicity) {
+  // The control for the construction: the same network and physics, with ramps a tenth as wide as
+  // the slope budget allows. The gate's slope times the correction then beats the physics' slope.
+  const NetSpec spec = test::physics_spec(2, 8, 5, 6, 5);
+  PhysicsHead steep = *spec.physics;
+  for (double& wdt : steep.ramp) wdt /= 10;
+  ASSERT_TRUE(physics_head_violation(steep).has_value());
+  int wrong = 0;
+  for (unsigned seed = 60; seed < 64; ++seed) {
+    NetWeights w = random_weights(spec, seed, 3.0);
+    project_monotone(w);
+    w.out_b(0) = seed % 2 ? 2.0 : -2.0;  // a correction near +B or -B: the gate's slope matters
+    for (auto win : windows_of(static_cast<std::size_t>(spec.history_length()), 200, seed + 500)) {
+      CfState& x = win.back();
+      x.s = steep.hi[1] + 0.3 * steep.ramp[1];  // on the ramp above the envelope
+      const auto a = [&](const std::vector<CfState>& wn) {
+        const CfState& c = wn.back();
+        return physics_head_acceleration(steep, c.v, c.s, c.r(), correction_input(spec, w, wn));
+      };
+      std::vector<CfState> moved = win;
+      moved.back().s += 0.05;
+      wrong += a(moved) < a(win) ? 1 : 0;  // more gap, less acceleration: irrational
+    }
+  }
+  EXPECT_GT(wrong, 0);
+}
+
+TEST(PhysicsHead, FilesMustKeepThePromise) {
+  const NetSpec spec = test::physics_spec(1, 6, 4, 5, 4);
+  NetWeights w = random_weights(spec, 71);
+  project_monotone(w);
+  const NetModel model("racer-phys", spec, w);
+  const json good = model_to_json(model, json::object());
+  const json& ph = good["params"]["spec"]["physics"];
+  EXPECT_EQ(ph["law"], "ovrv");
+  EXPECT_EQ(ph["bound"], 0.8);
+  const LoadedModel loaded = model_from_json(good, "phys.json");
+  EXPECT_EQ(loaded.model->kind(), "racer-phys");
+  const auto win = windows_of(static_cast<std::size_t>(model.history_length()), 1, 72)[0];
+  EXPECT_EQ(loaded.model->acceleration(win), model.acceleration(win));
+
+  // tau = 0 (the OpenACC fits): no slope in v, so no fade in v, stored as null.
+  NetSpec flat = spec;
+  flat.physics = make_physics_head(0.25, 0.6, 4.0, 0.0, 0.8, {10, 12, -1.5}, {25, 40, 1.5});
+  const json fj = model_to_json(NetModel("racer-phys", flat, w), json::object());
+  EXPECT_TRUE(fj["params"]["spec"]["physics"]["ramp"]["v"].is_null());
+  EXPECT_FALSE(std::isfinite(dynamic_cast<const NetModel&>(*model_from_json(fj, "f.json").model).spec().physics->ramp[0]));
+
+  json doc = good;
+  doc["params"]["spec"]["physics"]["ramp"]["s"] = 0.5;  // far steeper than k1 can absorb
+  std::string e = load_error(doc, "steep.json");
+  EXPECT_NE(e.find("steep.json"), std::string::npos) << e;
+  EXPECT_NE(e.find("physics.ramp[s]"), std::string::npos) << e;
+  EXPECT_NE(e.find("monotonicity"), std::string::npos) << e;
+  doc = good;
+  doc["params"]["spec"]["physics"]["k2"] = -0.1;
+  EXPECT_NE(load_error(doc, "k2.json").find("physics.k2"), std::string::npos);
+  doc = good;
+  doc["params"]["spec"]["physics"]["law"] = "idm";
+  EXPECT_NE(load_error(doc, "idm.json").find("physics.law"), std::string::npos);
+  doc = good;
+  doc["params"]["spec"]["physics"].erase("bound");
+  EXPECT_NE(load_error(doc, "nob.json").find("bound"), std::string::npos);
+  doc = good;
+  doc["kind"] = "racer-m";  // a racer-m does not carry physics
+  EXPECT_NE(load_error(doc, "m.json").find("only kind 'racer-phys'"), std::string::npos);
+  doc = good;
+  doc["params"]["spec"].erase("physics");  // nor does a racer-phys come without
+  EXPECT_NE(load_error(doc, "none.json").find("spec.physics"), std::string::npos);
+  doc = good;
+  doc["params"]["weights"]["out_W"]["data"][0] = -0.5;  // the proof rests on the pattern
+  EXPECT_NE(load_error(doc, "off.json").find("out_W"), std::string::npos);
 }
 
 }  // namespace

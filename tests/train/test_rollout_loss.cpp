@@ -9,6 +9,7 @@
 #include "data/dataset.h"
 #include "eval/closed_loop.h"
 #include "models/net_monotone.h"
+#include "models/physics_head.h"
 #include "runtime/net_model.h"
 #include "runtime/net_test_util.h"
 #include "train/checkpoint.h"
@@ -39,21 +40,32 @@ RolloutSet set_from(const Trajectory& tr, std::size_t n) {
   return set;
 }
 
+// racer-phys's head on the past-only net, with an envelope narrower than ovrv_trajectory's states,
+// so rollouts run inside it, on its ramps and beyond.
+NetSpec physics_spec_for(int seq_len = 4) {
+  NetSpec spec = spec_for(false, seq_len);
+  spec.monotone = true;
+  spec.physics = make_physics_head(0.2, 0.4, 4.0, 1.2, 0.5, {14, 20, -0.3}, {15.5, 24, 0.3});
+  return spec;
+}
+
 TEST(RolloutLoss, TheTapeRolloutIsTheEvaluatorsClosedLoop) {
   const Trajectory tr = test::ovrv_trajectory(600);
   const RolloutSet set = set_from(tr, tr.size());
   const std::vector<double> a_target = target_acceleration(tr, 1);
-  for (const int layout : {0, 1, 2}) {  // the LSTM reads the current row too, past rows only, the changes
-    const bool sees_current = layout != 1;
-    NetSpec spec = spec_for(sees_current);
+  // The LSTM reads the current row too, past rows only, the changes; racer-phys's physics head.
+  for (const int layout : {0, 1, 2, 3}) {
+    const bool sees_current = layout != 1 && layout != 3;
+    NetSpec spec = layout == 3 ? physics_spec_for() : spec_for(sees_current);
     if (layout == 2) {
       spec = test::increments_spec(2, 6, 4, 5, 4);
       spec.monotone = true;
       spec.inc_std = {0.2, 0.05, 0.05, 0.06};  // changes over 0.1 s of a smooth trajectory
     }
     NetWeights w = weights_for(spec, 11);
-    if (layout == 2) project_monotone(w);
-    const NetModel model(layout == 0 ? "nn" : layout == 1 ? "racer-past" : "racer-mi", spec, w);
+    if (spec.monotone) project_monotone(w);
+    const char* kinds[] = {"nn", "racer-past", "racer-mi", "racer-phys"};
+    const NetModel model(kinds[layout], spec, w);
     const std::vector<std::size_t> starts{20, 133, 400};
     const int K = 60;
     const RolloutTrajectory sim = rollout_trajectory(spec, w, set, starts, K);
@@ -107,9 +119,9 @@ TEST(RolloutLoss, GradientMatchesCentralDifferences) {
   const RolloutSet set = set_from(tr, tr.size());
   const std::vector<std::size_t> starts{10, 77, 150, 230};
   const int K = 25;
-  for (const int layout : {0, 1, 2}) {  // as above: current row too, past only, changes
-    const bool sees_current = layout != 1;
-    NetSpec spec = spec_for(sees_current, 3);
+  for (const int layout : {0, 1, 2, 3}) {  // as above: current row too, past only, changes, physics head
+    const bool sees_current = layout != 1 && layout != 3;
+    NetSpec spec = layout == 3 ? physics_spec_for(3) : spec_for(sees_current, 3);
     if (layout == 2) {
       spec = test::increments_spec(2, 6, 3, 5, 4);
       spec.inc_std = {0.2, 0.05, 0.05, 0.06};

@@ -14,6 +14,7 @@
 #include "data/dataset.h"
 #include "eval/closed_loop.h"
 #include "models/net_monotone.h"
+#include "models/physics_head.h"
 #include "runtime/model_file.h"
 #include "runtime/net_model.h"
 #include "train/checkpoint.h"
@@ -243,13 +244,44 @@ TEST_F(TrainRun, ChangeReadingMonotoneRacerIsRationalForEveryPersistentChange) {
     for (const char* k : {"viol_dv_pct", "viol_ds_pct", "viol_dr_pct"}) EXPECT_EQ(rdc[d][k], 0.0) << d << " " << k;
 }
 
+TEST_F(TrainRun, PhysicsRacerCorrectsTheTrajectoryCalibratedOvrvAndStaysRational) {
+  TrainRunOptions o = options("racer-phys", "phys.json", 3);
+  o.correction_bound = 0.7;
+  const TrainRunResult r = run_training(tr_, o);
+  const auto& t = r.meta["training"];
+  // The physics is the trajectory-calibrated OVRV of the train rows: on noise-free OVRV data the law.
+  const auto& head = t["physics"]["head"];
+  EXPECT_EQ(t["physics"]["objective"], "trajectory");
+  EXPECT_NEAR(head["k1"].get<double>(), 0.2, 1e-3);
+  EXPECT_NEAR(head["k2"].get<double>(), 0.4, 1e-3);
+  EXPECT_NEAR(head["tau"].get<double>(), 1.2, 1e-2);
+  EXPECT_EQ(head["bound"], 0.7);
+  // The envelope it fades outside of is the train rows' (meta.envelope), in X_phy order.
+  EXPECT_EQ(head["envelope"]["s"], r.meta["envelope"]["s"]);
+  EXPECT_EQ(head["envelope"]["v"], r.meta["envelope"]["v"]);
+  EXPECT_EQ(t["spec"]["physics"], head);  // part of the checkpoint identity
+  EXPECT_EQ(t["loss"]["derivative"], "window");
+  EXPECT_EQ(t["selection"], "closed-loop");
+  const LoadedModel m = load_model(o.out);
+  ASSERT_EQ(m.model->kind(), "racer-phys");
+  const auto& net = dynamic_cast<const NetModel&>(*m.model);
+  ASSERT_TRUE(net.spec().physics.has_value());
+  EXPECT_FALSE(physics_head_violation(*net.spec().physics).has_value());
+  const auto& rdc = r.meta["metrics"]["rdc_test"];
+  for (const char* d : {"phy", "total"})
+    for (const char* k : {"viol_dv_pct", "viol_ds_pct", "viol_dr_pct"}) EXPECT_EQ(rdc[d][k], 0.0) << d << " " << k;
+  o.correction_bound = -1;
+  o.out = dir_ / "bad.json";
+  EXPECT_THROW(run_training(tr_, o), InputError);
+}
+
 TEST_F(TrainRun, LevelReadingSpecsKeepTheIdentityOfOlderCheckpoints) {
   // A checkpoint resumes only if the run identity (with spec_to_json) is unchanged; racer-mi's
   // fields must not appear in other kinds' specs, or every older checkpoint would be refused.
   const TrainRunOptions o = options("nn", "nn_ident.json", 1);
   const TrainRunResult r = run_training(tr_, o);
   const auto& spec_json = r.meta["training"]["spec"];
-  for (const char* key : {"seq_input", "increment_mean", "increment_std"})
+  for (const char* key : {"seq_input", "increment_mean", "increment_std", "physics"})
     EXPECT_FALSE(spec_json.contains(key)) << key;
   EXPECT_TRUE(spec_json.contains("seq_mean"));
 }

@@ -5,6 +5,7 @@ add_library(racer_certify STATIC
   sym_interval.cpp
   state_box.cpp
   net_bounds.cpp
+  physics_head_bounds.cpp
   counterexample_search.cpp
   certify.cpp
 )

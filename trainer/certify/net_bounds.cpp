@@ -6,6 +6,7 @@
 #include <cmath>
 #include <vector>
 
+#include "certify/physics_head_bounds.h"
 #include "certify/sym_interval.h"
 
 namespace racer {
@@ -349,6 +350,7 @@ NetDerivativeBounds NetBounder::bounds(const StateBox& b) {
     res.d[kTotalDerivative][static_cast<std::size_t>(j)] = {out_.lo(0, 1 + j), out_.hi(0, 1 + j)};
     res.d[kPhyDerivative][static_cast<std::size_t>(j)] = {out_.lo(0, 4 + j), out_.hi(0, 4 + j)};
   }
+  if (spec_.physics) bound_physics_head(*spec_.physics, b, res);  // racer-phys: the output is a correction
   return res;
 }
 

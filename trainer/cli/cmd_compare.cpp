@@ -51,7 +51,7 @@ struct CompareOptions {
   OutputOptions output;
   std::string out_dir;
   std::string seeds = "0,1,2";
-  std::string models = "ovrv,nn,pinn,racer,racer-past,racer-m,racer-mi";
+  std::string models = "ovrv,nn,pinn,racer,racer-past,racer-m,racer-mi,racer-phys";
   std::string ovrv_objective = "both";
   NetSpec arch;
   TrainConfig train;
@@ -92,11 +92,14 @@ std::vector<std::uint64_t> parse_seeds(const std::string& text) {
 }
 
 std::vector<std::string> parse_models(const std::string& text) {
-  static const std::vector<std::string> known{"ovrv", "nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi"};
+  std::vector<std::string> known{"ovrv"};
+  for (const auto& k : trainable_kinds()) known.push_back(k);
   std::vector<std::string> models;
   for (const auto& m : split_list(text)) {
     if (std::find(known.begin(), known.end(), m) == known.end()) {
-      throw InputError("", 0, "--models", "unknown model '" + m + "' (choose from ovrv,nn,pinn,racer,racer-past,racer-m)");
+      std::string names;
+      for (const auto& k : known) names += (names.empty() ? "" : ",") + k;
+      throw InputError("", 0, "--models", "unknown model '" + m + "' (choose from " + names + ")");
     }
     if (std::find(models.begin(), models.end(), m) != models.end()) {
       throw InputError("", 0, "--models", "'" + m + "' is listed twice");
@@ -166,6 +169,10 @@ std::string net_mismatch(const json& meta, const Runs& runs, const TrainRunOptio
     const std::string selection = resolve_selection(r.selection, r.model, r.train.rollout.steps);
     if (!t.contains("selection")) return "it records no model selection (made before --select)";
     if (t.at("selection") != selection) return "its model selection differs";
+    if (r.model == "racer-phys" &&
+        t.at("physics").at("head").at("bound").get<double>() != r.correction_bound) {
+      return "its --correction-bound differs";
+    }
     // Files from before rollout training existed were trained without it.
     const json rollout = t.contains("rollout") ? t.at("rollout") : json{{"steps", 0}};
     if (rollout != to_json(r.train.rollout)) return "its rollout-training settings differ";
@@ -570,7 +577,8 @@ const Subcommand kCompare{
                      "Output folder: compare.md, compare.json, models/, traces/, rdc/ (see below)")
           ->required();
       app.add_option("--seeds", o->seeds, "Seeds of the learned models, comma separated")->capture_default_str();
-      app.add_option("--models", o->models, "Models to compare, comma separated, from ovrv,nn,pinn,racer,racer-past,racer-m,racer-mi")
+      app.add_option("--models", o->models,
+                     "Models to compare, comma separated, from ovrv,nn,pinn,racer,racer-past,racer-m,racer-mi,racer-phys")
           ->capture_default_str();
       app.add_option("--ovrv-objective", o->ovrv_objective,
                      "OVRV calibration objective: accel (the paper's), trajectory, or both (one row each)")

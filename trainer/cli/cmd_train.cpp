@@ -30,7 +30,7 @@ struct TrainOptions {
   int progress_every = 10;
   // Which loss options were given on the command line (not left at their defaults): an option the
   // chosen model does not use is refused rather than silently ignored.
-  bool given_alpha = false, given_lambda = false, given_derivative = false;
+  bool given_alpha = false, given_lambda = false, given_derivative = false, given_bound = false;
 };
 
 // The loss options each model reads (train_run.cpp): --alpha only PINN; --lambda the RACER family;
@@ -40,17 +40,21 @@ void check_loss_options(const TrainOptions& o) {
   if (o.given_alpha && m != "pinn") {
     throw InputError("", 0, "--alpha", "applies to --model pinn only (the OVRV blend), not to " + m);
   }
-  const bool racer_family = m == "racer" || m == "racer-past" || m == "racer-m";
+  const bool racer_family = m == "racer" || m == "racer-past" || m == "racer-m" || m == "racer-phys";
   if (o.given_lambda && !racer_family) {
     throw InputError("", 0, "--lambda",
-                     "applies to racer, racer-past and racer-m only, not to " + m +
+                     "applies to racer, racer-past, racer-m and racer-phys only, not to " + m +
                          (m == "racer-mi" ? " (rational by construction for every persistent change of state; it trains "
                                             "on the data loss alone)"
                                           : ""));
   }
   if (o.given_derivative && m != "racer") {
     throw InputError("", 0, "--rdc-derivative",
-                     "applies to --model racer only (racer-past penalises phy = total, racer-m the whole window), not to " + m);
+                     "applies to --model racer only (racer-past penalises phy = total, racer-m and racer-phys the whole "
+                     "window), not to " + m);
+  }
+  if (o.given_bound && m != "racer-phys") {
+    throw InputError("", 0, "--correction-bound", "applies to --model racer-phys only (the bound of its correction), not to " + m);
   }
 }
 
@@ -150,7 +154,10 @@ const Subcommand kTrain{
                      "construction: da/dv <= 0, da/ds >= 0, da/dr >= 0 for any history and weights;\n"
                      "its penalties go on the whole-window derivative), racer-mi (monotone X_phy path, and an\n"
                      "LSTM that reads the changes of state instead of the states: rational for every\n"
-                     "persistent change of state, by construction; data loss only, no --lambda)")
+                     "persistent change of state, by construction; data loss only, no --lambda), racer-phys\n"
+                     "(racer-m's network as a correction of at most --correction-bound to the OVRV calibrated\n"
+                     "on the same train rows (trajectory objective), fading to pure OVRV outside the train\n"
+                     "rows' ranges of s, v and r: rational by construction, physics where the data ends)")
           ->required()
           ->check(CLI::IsMember(trainable_kinds()));
       app.add_option("--out", o->out, "Model file to write (JSON); refused if it exists unless --force")->required();
@@ -172,8 +179,13 @@ const Subcommand kTrain{
                                           "PINN: weight of the data MSE (1 - alpha on OVRV)")
                                ->capture_default_str();
       CLI::Option* lambda = app.add_option("--lambda", o->lambda,
-                                           "racer, racer-past, racer-m: penalty weights for da/dv, da/ds, da/dr")
+                                           "racer, racer-past, racer-m, racer-phys: penalty weights for da/dv, da/ds, da/dr")
                                 ->capture_default_str();
+      CLI::Option* bound = app.add_option("--correction-bound", o->run.correction_bound,
+                                          "racer-phys: the largest correction of the physics, m/s^2 (the fade outside\n"
+                                          "the data is as wide as this bound over the physics' slopes allows)")
+                               ->check(CLI::PositiveNumber)
+                               ->capture_default_str();
       CLI::Option* derivative = app.add_option("--rdc-derivative", o->derivative,
                      "racer only: penalise the derivative w.r.t. X_phy only (phy, the paper's), the total\n"
                      "derivative w.r.t. the current state (total), or w.r.t. every row of the window\n"
@@ -202,7 +214,8 @@ const Subcommand kTrain{
       app.add_flag("--resume", o->run.resume,
                    "Continue the run interrupted by Ctrl-C from OUT.ckpt (same data and settings)");
       add_output_options(app, o->output);
-      return std::function<int()>([o, alpha, lambda, derivative] {
+      return std::function<int()>([o, alpha, lambda, derivative, bound] {
+        o->given_bound = bound->count() > 0;
         o->given_alpha = alpha->count() > 0;
         o->given_lambda = lambda->count() > 0;
         o->given_derivative = derivative->count() > 0;

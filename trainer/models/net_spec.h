@@ -22,10 +22,17 @@
 // alone sees where it is. A persistent change of state (every row shifted alike) leaves every
 // change unmoved, so the derivative w.r.t. it is the X_phy derivative, which the monotone sign
 // pattern fixes for any history of changes; the current row alone still moves the last change.
+//
+// With physics ("racer-phys") the network's output is not the acceleration but the input of
+// models/physics_head.h: a bounded correction of a calibrated OVRV that fades out where the training
+// data ends (applied after out_W, in every place that evaluates the network).
 #include <array>
+#include <optional>
 #include <vector>
 
 #include <Eigen/Core>
+
+#include "models/physics_head.h"
 
 namespace racer {
 
@@ -48,6 +55,9 @@ struct NetSpec {
   std::array<double, 3> phy_mean{0, 0, 0}, phy_std{1, 1, 1};
   // seq_increments only: z-score statistics of the per-step changes of [s, v, vl, r] on the train split
   std::array<double, 4> inc_mean{0, 0, 0, 0}, inc_std{1, 1, 1, 1};
+  // racer-phys (models/physics_head.h): the output is a bounded, fading correction of this
+  // calibrated OVRV, a = a_ovrv + B e tanh(net / B). Requires monotone (and so past-only).
+  std::optional<PhysicsHead> physics;
 
   static constexpr int kSeqFeatures = 4;
   static constexpr int kPhyFeatures = 3;

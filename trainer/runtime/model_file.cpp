@@ -23,7 +23,8 @@ struct Registry {
                   {"racer", NetModel::factory("racer")},
                   {"racer-past", NetModel::factory("racer-past")},
                   {"racer-m", NetModel::factory("racer-m")},
-                  {"racer-mi", NetModel::factory("racer-mi")}} {}
+                  {"racer-mi", NetModel::factory("racer-mi")},
+                  {"racer-phys", NetModel::factory("racer-phys")}} {}
   std::mutex mutex;
   std::map<std::string, ModelFactory> factories;
 };

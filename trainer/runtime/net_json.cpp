@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <string>
 
 #include "common/error.h"
@@ -125,6 +126,44 @@ void check_stats(const std::array<double, N>& mean, const std::array<double, N>&
   }
 }
 
+const char* const kPhyNames[3] = {"v", "s", "r"};
+
+}  // namespace
+
+json physics_head_to_json(const PhysicsHead& h) {
+  json env = json::object(), ramp = json::object();
+  for (std::size_t i = 0; i < 3; ++i) {
+    env[kPhyNames[i]] = {h.lo[i], h.hi[i]};
+    ramp[kPhyNames[i]] = std::isfinite(h.ramp[i]) ? json(h.ramp[i]) : json(nullptr);  // null: no fade
+  }
+  return {{"law", "ovrv"}, {"k1", h.k1},      {"k2", h.k2},     {"eta", h.eta},
+          {"tau", h.tau},  {"bound", h.bound}, {"envelope", env}, {"ramp", ramp}};
+}
+
+namespace {
+
+PhysicsHead physics_from_json(const json& p, const JsonFields& f) {
+  if (f.string(p, "law") != "ovrv") f.fail("law", "must be \"ovrv\" (the only physics a correction is built on)");
+  PhysicsHead h;
+  h.k1 = f.number(p, "k1");
+  h.k2 = f.number(p, "k2");
+  h.eta = f.number(p, "eta");
+  h.tau = f.number(p, "tau");
+  h.bound = f.number(p, "bound");
+  const json& env = f.object(p, "envelope");
+  const json& ramp = f.object(p, "ramp");
+  const JsonFields ef = f.child("envelope"), rf = f.child("ramp");
+  for (std::size_t i = 0; i < 3; ++i) {
+    const std::vector<double> range = ef.numbers(env, kPhyNames[i]);
+    if (range.size() != 2) ef.fail(kPhyNames[i], "must be [lo, hi]");
+    h.lo[i] = range[0];
+    h.hi[i] = range[1];
+    if (!ramp.contains(kPhyNames[i])) rf.fail(kPhyNames[i], "missing (a number, or null for no fade)");
+    h.ramp[i] = ramp.at(kPhyNames[i]).is_null() ? std::numeric_limits<double>::infinity() : rf.number(ramp, kPhyNames[i]);
+  }
+  return h;
+}
+
 }  // namespace
 
 json net_params_to_json(const NetSpec& spec, const NetWeights& weights) {
@@ -144,6 +183,7 @@ json net_params_to_json(const NetSpec& spec, const NetWeights& weights) {
                     {"seq_input", spec.seq_increments ? "increments" : "levels"},
                     {"history_length", spec.history_length()},  // informative; derived on load
                     {"normalisation", std::move(norm)}};
+  if (spec.physics) spec_json["physics"] = physics_head_to_json(*spec.physics);
   json lstm = json::array();
   for (const auto& layer : weights.lstm) {
     lstm.push_back({{"W_ih", matrix_to_json(layer.W_ih)},
@@ -208,6 +248,8 @@ NetSpec net_spec_from_json(const json& params, const JsonFields& f) {
     spec.inc_std = read_stats<NetSpec::kSeqFeatures>(norm, "increment_std", nf);
     check_stats(spec.inc_mean, spec.inc_std, "increment", nf);
   }
+  // Optional: only racer-phys files have one (check_net_kind ties it to the kind).
+  if (s.contains("physics")) spec.physics = physics_from_json(sf.object(s, "physics"), sf.child("physics"));
   return spec;
 }
 
@@ -290,17 +332,30 @@ void validate_net(const NetSpec& spec, const NetWeights& weights, const JsonFiel
     // The guarantee is only as good as the weights: a file that breaks the pattern is refused.
     if (const auto bad = monotone_violation(weights)) wf.fail(bad->field, bad->message + " in a monotone network");
   }
+  if (spec.physics) {
+    // The head's proof needs the monotone network under it (models/physics_head.h, (1)) and its own
+    // conditions (2) and (3).
+    if (!spec.monotone || spec.seq_sees_current) {
+      sf.fail("physics", "a physics head requires a monotone, past-only network (its proof rests on the sign pattern)");
+    }
+    if (const auto bad = physics_head_violation(*spec.physics)) sf.child("physics").fail(bad->field, bad->message);
+  }
 }
 
 void check_net_kind(const std::string& kind, const NetSpec& spec, const JsonFields& where) {
   // The kind's name promises a window layout and a guarantee; a file claiming otherwise is mislabelled.
-  if ((kind == "racer-past" || kind == "racer-m") && spec.seq_sees_current) {
+  if ((kind == "racer-past" || kind == "racer-m" || kind == "racer-phys") && spec.seq_sees_current) {
     where.fail("spec.seq_sees_current", "must be false for kind '" + kind + "' (past-only window)");
   }
-  const bool monotone_kind = kind == "racer-m" || kind == "racer-mi";
+  const bool monotone_kind = kind == "racer-m" || kind == "racer-mi" || kind == "racer-phys";
   if (monotone_kind && !spec.monotone) where.fail("spec.monotone", "must be true for kind '" + kind + "'");
   if (!monotone_kind && spec.monotone) {
-    where.fail("spec.monotone", "is true, which only kinds 'racer-m' and 'racer-mi' may be (the file says '" + kind + "')");
+    where.fail("spec.monotone",
+               "is true, which only kinds 'racer-m', 'racer-mi' and 'racer-phys' may be (the file says '" + kind + "')");
+  }
+  if (kind == "racer-phys" && !spec.physics) where.fail("spec.physics", "missing: kind 'racer-phys' corrects a calibrated OVRV");
+  if (kind != "racer-phys" && spec.physics) {
+    where.fail("spec.physics", "is present, which only kind 'racer-phys' may be (the file says '" + kind + "')");
   }
   if (kind == "racer-mi" && !spec.seq_increments) where.fail("spec.seq_input", "must be \"increments\" for kind 'racer-mi'");
   if (kind != "racer-mi" && spec.seq_increments) {

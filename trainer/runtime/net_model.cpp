@@ -70,7 +70,7 @@ Scratch& thread_scratch(const NetSpec& spec) {
 }  // namespace
 
 const std::vector<std::string>& NetModel::kinds() {
-  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi"};
+  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi", "racer-phys"};
   return k;
 }
 
@@ -188,6 +188,13 @@ void NetModel::acceleration_batch(std::span<const CfState> histories, std::span<
     auto a = w.out.leftCols(n);
     a.noalias() = weights_.out_W * merged;
     a.array() += weights_.out_b(0);
+    if (spec_.physics) {
+      // racer-phys: the output is the correction of the calibrated OVRV (models/physics_head.h).
+      for (Eigen::Index j = 0; j < n; ++j) {
+        const CfState& st = block[static_cast<std::size_t>(j) * window + window - 1];
+        a(0, j) = physics_head_acceleration(*spec_.physics, st.v, st.s, st.r(), a(0, j));
+      }
+    }
     for (Eigen::Index j = 0; j < n; ++j) out[first + static_cast<std::size_t>(j)] = a(0, j);
   }
 }

@@ -27,8 +27,10 @@ class NetModel final : public CarFollowingModel {
   // The kinds a network can be saved as; the kind records how it was trained (the architecture is
   // the same). "racer-past" is the past-only-window RACER variant and requires
   // spec.seq_sees_current == false; "racer-m" is past-only and monotone (models/net_monotone.h);
-  // "racer-mi" is monotone with a change-reading LSTM (spec.seq_increments, see net_spec.h).
-  static const std::vector<std::string>& kinds();  // {"nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi"}
+  // "racer-mi" is monotone with a change-reading LSTM (spec.seq_increments, see net_spec.h);
+  // "racer-phys" is racer-m's network as a bounded, fading correction of a calibrated OVRV
+  // (spec.physics, models/physics_head.h).
+  static const std::vector<std::string>& kinds();  // {"nn", ..., "racer-m", "racer-mi", "racer-phys"}
 
   // Validates the kind, the spec's sizes and every weight's shape (finite values, std > 0); throws
   // InputError naming the offending field on any mismatch.
@@ -87,6 +89,8 @@ struct NetLimits {
 // Spec and weights <-> the "params" JSON object (used by NetModel; exposed so the trainer's
 // checkpoints store networks in exactly the same form).
 nlohmann::json net_params_to_json(const NetSpec& spec, const NetWeights& weights);
+// spec.physics as the file stores it ({"law": "ovrv", k1, k2, eta, tau, bound, envelope, ramp}).
+nlohmann::json physics_head_to_json(const PhysicsHead& head);
 NetSpec net_spec_from_json(const nlohmann::json& params, const JsonFields& f);
 NetWeights net_weights_from_json(const nlohmann::json& params, const NetSpec& spec, const JsonFields& f);
 
@@ -95,8 +99,9 @@ NetWeights net_weights_from_json(const nlohmann::json& params, const NetSpec& sp
 // For a monotone spec also the sign pattern of models/net_monotone.h.
 void validate_net(const NetSpec& spec, const NetWeights& weights, const JsonFields& where);
 
-// Throws InputError unless the spec fits what the kind promises: racer-past and racer-m read a
-// past-only window, racer-m and only racer-m is monotone.
+// Throws InputError unless the spec fits what the kind promises: racer-past, racer-m and racer-phys
+// read a past-only window; racer-m, racer-mi and racer-phys, and only they, are monotone; racer-mi
+// alone reads changes; racer-phys alone has a physics head.
 void check_net_kind(const std::string& kind, const NetSpec& spec, const JsonFields& where);
 
 }  // namespace racer

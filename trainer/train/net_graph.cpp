@@ -22,6 +22,81 @@ std::string shape(Eigen::Index r, Eigen::Index c) { return std::to_string(r) + "
 
 [[noreturn]] void bad(const std::string& what) { throw std::invalid_argument("net: " + what); }
 
+// racer-phys (models/physics_head.h): out.a is the network's output c; make it
+//   a = a_ovrv + B e tanh(c / B)
+// on the tape, differentiable w.r.t. the weights AND the state (rollout training moves the state
+// through the physics and the gates), and the tangents
+//   da_x = g_x + e sech^2(c/B) dc_x + B tanh(c/B) de_x.
+// The tangents are only recorded for inputs that are leaves (one-step batches): e, de_x and g_x are
+// then constants of the batch, computed here from xp's values.
+template <class S>
+void apply_physics_head(ad::Tape<S>& t, const NetSpec& spec, Var xp, int B, Outputs<S>& out) {
+  const PhysicsHead& h = *spec.physics;
+  // Physical (v, s, r) from the z-scored X_phy.
+  Var x[3];
+  for (int i = 0; i < 3; ++i) {
+    const auto ii = static_cast<std::size_t>(i);
+    x[i] = affine(t, slice_rows(t, xp, i, 1), static_cast<S>(spec.phy_std[ii]), static_cast<S>(spec.phy_mean[ii]));
+  }
+  const Var& v = x[0];
+  const Var& s = x[1];
+  const Var& r = x[2];
+  // k1 (s - eta - tau v) + k2 r
+  const Var phys = affine(t, lincomb(t, lincomb(t, s, static_cast<S>(h.k1), v, static_cast<S>(-h.k1 * h.tau)), S(1), r,
+                                     static_cast<S>(h.k2)),
+                          S(1), static_cast<S>(-h.k1 * h.eta));
+  // e_x = 1 - u + relu(u - 1), u = (relu(lo - x) + relu(x - hi)) / w: 1 inside, 0 past the ramp.
+  Var gate;
+  for (int i = 0; i < 3; ++i) {
+    const auto ii = static_cast<std::size_t>(i);
+    if (!std::isfinite(h.ramp[ii])) continue;
+    const S inv_w = static_cast<S>(1.0 / h.ramp[ii]);
+    const Var below = relu(t, affine(t, x[i], S(-1), static_cast<S>(h.lo[ii])));
+    const Var above = relu(t, affine(t, x[i], S(1), static_cast<S>(-h.hi[ii])));
+    const Var u = lincomb(t, below, inv_w, above, inv_w);
+    const Var e = add(t, affine(t, u, S(-1), S(1)), relu(t, affine(t, u, S(1), S(-1))));
+    gate = gate.valid() ? mul(t, gate, e) : e;
+  }
+  const S bound = static_cast<S>(h.bound);
+  const Var T = tanh(t, affine(t, out.a, S(1) / bound, S(0)));
+  const Var corr = affine(t, gate.valid() ? mul(t, gate, T) : T, bound, S(0));
+  const Var c_tangent = out.da;
+  out.a = add(t, phys, corr);
+  if (!c_tangent.valid()) return;
+  if (t.requires_grad(xp)) {
+    throw std::invalid_argument("net: physics-head tangents need X_phy to be an input, not a function of the weights");
+  }
+  // Constants per window: e, B de_x and g_x as 1 x 3B rows in the tangents' block layout [v | s | r].
+  const auto& X = t.value(xp);
+  Var e3, bde3, g3;
+  auto& E = t.leaf_in_place(1, 3 * B, false, &e3);
+  auto& BDE = t.leaf_in_place(1, 3 * B, false, &bde3);
+  auto& G = t.leaf_in_place(1, 3 * B, false, &g3);
+  const auto g = h.slopes();
+  for (int b = 0; b < B; ++b) {
+    double p[3];
+    for (int i = 0; i < 3; ++i) {
+      const auto ii = static_cast<std::size_t>(i);
+      p[i] = static_cast<double>(X(i, b)) * spec.phy_std[ii] + spec.phy_mean[ii];
+    }
+    const auto e = envelope_gates(h, p[0], p[1], p[2]);
+    const double all = e[0] * e[1] * e[2];
+    for (int j = 0; j < 3; ++j) {
+      const auto jj = static_cast<std::size_t>(j);
+      double de = envelope_gate_slope(p[j], h.lo[jj], h.hi[jj], h.ramp[jj]);
+      for (std::size_t k = 0; k < 3; ++k)
+        if (k != jj) de *= e[k];
+      E(0, j * B + b) = static_cast<S>(all);
+      BDE(0, j * B + b) = static_cast<S>(h.bound * de);
+      G(0, j * B + b) = static_cast<S>(g[jj]);
+    }
+  }
+  const Var T3 = tile_cols(t, T, 3);
+  const Var sech2 = affine(t, square(t, T3), S(-1), S(1));
+  const Var through_net = mul(t, e3, mul(t, sech2, c_tangent));
+  out.da = add(t, add(t, through_net, mul(t, bde3, T3)), g3);
+}
+
 }  // namespace
 
 void check_batch(const NetSpec& spec, const NetBatch& batch, bool need_target, bool need_ovrv) {
@@ -183,6 +258,7 @@ Outputs<S> record_net_on(ad::Tape<S>& t, const NetSpec& spec, const WeightVars<S
                                  : matmul(t, slice_cols(t, w.merge_W, D, D), dzp);
     out.da = matmul(t, w.out_W, ad::tanh_jvp(t, m, dpre, kDirs));
   }
+  if (spec.physics) apply_physics_head(t, spec, xp, B, out);
   return out;
 }
 

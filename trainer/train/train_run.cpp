@@ -97,7 +97,7 @@ void check_config(const TrainConfig& c) {
 }  // namespace
 
 const std::vector<std::string>& trainable_kinds() {
-  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi"};
+  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi", "racer-phys"};
   return k;
 }
 
@@ -133,6 +133,7 @@ nlohmann::json spec_to_json(const NetSpec& s) {
     j["increment_mean"] = arr(s.inc_mean);
     j["increment_std"] = arr(s.inc_std);
   }
+  if (s.physics) j["physics"] = physics_head_to_json(*s.physics);
   return j;
 }
 
@@ -217,15 +218,17 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
 TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   const auto& kinds = trainable_kinds();
   if (std::find(kinds.begin(), kinds.end(), o.model) == kinds.end()) {
-    throw InputError("", 0, "--model", "unknown model '" + o.model + "' (choose nn, pinn, racer, racer-past, racer-m or racer-mi)");
+    throw InputError("", 0, "--model",
+                     "unknown model '" + o.model + "' (choose nn, pinn, racer, racer-past, racer-m, racer-mi or racer-phys)");
   }
   check_arch(o.arch);
   TrainConfig config = o.train;
   check_config(config);
   const std::string selection = resolve_selection(o.selection, o.model, config.rollout.steps);
   NetSpec spec = o.arch;
-  spec.seq_sees_current = o.model != "racer-past" && o.model != "racer-m";
-  spec.monotone = o.model == "racer-m" || o.model == "racer-mi";
+  const bool phys = o.model == "racer-phys";
+  spec.seq_sees_current = o.model != "racer-past" && o.model != "racer-m" && !phys;
+  spec.monotone = o.model == "racer-m" || o.model == "racer-mi" || phys;
   spec.seq_increments = o.model == "racer-mi";
   LossConfig& loss = config.loss;
   loss.kind = o.model == "nn" ? LossKind::kMse : o.model == "pinn" ? LossKind::kPinn : LossKind::kRacer;
@@ -234,7 +237,9 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   // branch: a persistent change of state (every row of the window) can still move a the wrong way,
   // and that positive feedback is what makes a model drift in closed loop. So racer-m's penalties
   // go on the whole-window derivative (--lambda 0,0,0 leaves the bare monotone network).
-  if (o.model == "racer-m") {
+  // racer-phys's network is racer-m's, under a physics head whose guarantee is as construction too
+  // (models/physics_head.h): the same window penalties for what the construction leaves free.
+  if (o.model == "racer-m" || phys) {
     loss.derivative = RdcDerivative::kWindow;
     // With every lambda 0 the window tangents would cost 6x a plain step and add nothing.
     if (loss.lambda == std::array<double, 3>{0, 0, 0}) loss.kind = LossKind::kMse;
@@ -284,6 +289,24 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   }
   if (runs.k != target_steps(runs.files.front(), o.accel_interval_s)) {
     throw std::invalid_argument("run_training: runs.k is not the target interval of accel_interval_s");
+  }
+  // racer-phys: the physics under the correction is the OVRV calibrated with the trajectory
+  // objective on the same train rows (what `calibrate` and compare's ovrv_trajectory fit), and the
+  // correction fades out beyond the envelope of those rows.
+  nlohmann::json physics_json;
+  if (phys) {
+    if (!(std::isfinite(o.correction_bound) && o.correction_bound > 0)) {
+      throw InputError("", 0, "--correction-bound", "must be a positive number of m/s^2");
+    }
+    const CalibrationResult cal = calibrate("ovrv", Objective::kTrajectory, runs);
+    const nlohmann::json env = training_envelope(runs);
+    const std::array<double, 3> lo{env["v"][0], env["s"][0], env["r"][0]}, hi{env["v"][1], env["s"][1], env["r"][1]};
+    spec.physics = make_physics_head(cal.params[0], cal.params[1], cal.params[2], cal.params[3], o.correction_bound, lo, hi);
+    if (const auto bad = physics_head_violation(*spec.physics)) {
+      throw InputError(describe(runs), 0, "", "the calibrated OVRV cannot carry a rational correction: " + bad->field + " " +
+                                                  bad->message);
+    }
+    physics_json = {{"objective", "trajectory"}, {"train_rmse_m", cal.rmse}, {"head", physics_head_to_json(*spec.physics)}};
   }
   const TrainingData data = prepare_training_data(runs, spec, pinn ? &ovrv : nullptr);
   // Closed-loop selection: the candidate weights drive the follower over the validation rows exactly
@@ -387,6 +410,7 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
                                           {"val", data.val.ends.size()},
                                           {"test", data.test.ends.size()}}}};
   if (pinn) training["ovrv"] = ovrv_json;
+  if (phys) training["physics"] = physics_json;
   result.meta = {{"created_by", o.created_by},
                  {"data", data_json(runs, o.accel_interval_s)},
                  {"training", training},

@@ -22,7 +22,9 @@ namespace racer {
 // (past-only and monotone by construction, NetSpec.monotone; projected Adam; its RDC penalties go on
 // the whole-window derivative, or none with lambda 0), "racer-mi" (monotone X_phy path with an LSTM
 // that reads the changes of state, NetSpec.seq_increments: rational for every persistent change of
-// state by construction; data loss only).
+// state by construction; data loss only), "racer-phys" (racer-m's network as a bounded correction,
+// at most correction_bound, of the OVRV calibrated with the trajectory objective on the same train
+// rows, fading to pure OVRV outside the train rows' envelope: models/physics_head.h; racer-m's loss).
 const std::vector<std::string>& trainable_kinds();
 
 // The selection a run uses: `requested` unless it is "auto", which is "val-loss" for racer-m trained
@@ -46,6 +48,7 @@ struct TrainRunOptions {
   NetSpec arch;          // sizes only; the normalisation is fitted here
   TrainConfig train;     // loss.kind and spec flags are set from `model`
   double accel_interval_s = 0.1;
+  double correction_bound = 1.0;  // racer-phys: B, the largest correction of the physics, m/s^2
   std::filesystem::path out;  // MODEL.json; the checkpoint is MODEL.json.ckpt
   bool resume = false;
   bool force = false;    // replace an existing MODEL.json (and ignore an existing checkpoint)

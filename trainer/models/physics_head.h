@@ -1,0 +1,125 @@
+#pragma once
+// racer-phys: physics where the data ends. The network of net_spec.h (racer-m's: past-only window,
+// sign-constrained X_phy path) no longer predicts the acceleration itself: its output c becomes a
+// bounded correction of a calibrated OVRV that fades out where the training data ends,
+//
+//   a = a_ovrv(s, v, r) + B e(v, s, r) tanh(c / B),   a_ovrv = k1 (s - eta - tau v) + k2 r,
+//
+// |correction| <= B everywhere, and e = e_v(v) e_s(s) e_r(r) with e_x = 1 inside the training
+// envelope [lo_x, hi_x] of coordinate x and falling linearly to 0 over a ramp of width w_x outside
+// it. Beyond the ramps the model IS the calibrated OVRV: far from the data it brakes as the physics
+// does, and nowhere can the learned part brake more than B less than the physics.
+//
+// Why the sum stays rational for ANY history and any weights on racer-m's sign pattern (the proof
+// certify checks with intervals; X_phy order x in (v, s, r), physics slope g_x = -k1 tau, k1, k2):
+//   da/dx = g_x + e sech^2(c/B) dc/dx + B tanh(c/B) de/dx.
+// (1) The pattern makes dc/dx carry the sign the constraint wants (dc/dv <= 0, dc/ds >= 0,
+//     dc/dr >= 0) and e sech^2 >= 0, so the middle term never works against the constraint.
+// (2) The fade term is the one a state-dependent gate adds, and it could: |B tanh(.) de/dx| <=
+//     B |de/dx| <= B / w_x. The ramps are built with w_x = B / (kFadeShare |g_x|), so that term is at
+//     most half the physics' own slope: da/dv <= -k1 tau / 2, da/ds >= k1 / 2, da/dr >= k2 / 2.
+//     Where the physics has no slope (tau = 0 gives da/dv = 0, as the OpenACC fits often do) there is
+//     nothing to absorb a fade, so the correction does not fade along that coordinate (w = inf); it
+//     stays bounded by B there.
+// (3) OVRV itself is rational iff k1, k2, k1 tau >= 0 (calibration keeps every parameter >= 0).
+// Loading a racer-phys file re-checks (2) and (3), so a file cannot claim the guarantee without it.
+#include <array>
+#include <cmath>
+#include <limits>
+#include <optional>
+#include <string>
+
+namespace racer {
+
+struct PhysicsHead {
+  double k1 = 0, k2 = 0, eta = 0, tau = 0;  // the calibrated OVRV
+  double bound = 1.0;                       // B, m/s^2
+  // In X_phy order (v, s, r): the training envelope and the fade widths (+inf = no fade).
+  std::array<double, 3> lo{}, hi{}, ramp{};
+
+  // The physics slopes g_x in X_phy order: da_ovrv/dv, da_ovrv/ds, da_ovrv/dr.
+  std::array<double, 3> slopes() const { return {-k1 * tau, k1, k2}; }
+};
+
+// The share of the physics slope the fade may use up (see (2) above).
+inline constexpr double kFadeShare = 0.5;
+
+// The head for a calibrated OVRV, an envelope and a bound: ramps w_x = B / (kFadeShare |g_x|).
+inline PhysicsHead make_physics_head(double k1, double k2, double eta, double tau, double bound,
+                                     const std::array<double, 3>& lo, const std::array<double, 3>& hi) {
+  PhysicsHead h{k1, k2, eta, tau, bound, lo, hi, {}};
+  const auto g = h.slopes();
+  for (std::size_t i = 0; i < 3; ++i) {
+    const double slope = std::abs(g[i]) * kFadeShare;
+    const double w = slope > 0 ? bound / slope : std::numeric_limits<double>::infinity();
+    h.ramp[i] = std::isfinite(w) ? w : std::numeric_limits<double>::infinity();
+  }
+  return h;
+}
+
+// e_x and de_x/dx of one coordinate (one-sided at the kinks: the slope of the piece x is in, the
+// inner one at lo and hi, the ramp's at lo - w and hi + w).
+inline double envelope_gate(double x, double lo, double hi, double w) {
+  if (!(w < std::numeric_limits<double>::infinity())) return 1.0;
+  const double d = x < lo ? lo - x : x > hi ? x - hi : 0.0;
+  return d >= w ? 0.0 : 1.0 - d / w;
+}
+inline double envelope_gate_slope(double x, double lo, double hi, double w) {
+  if (!(w < std::numeric_limits<double>::infinity())) return 0.0;
+  if (x < lo && x > lo - w) return 1.0 / w;
+  if (x > hi && x < hi + w) return -1.0 / w;
+  return 0.0;
+}
+
+// The three gates e_v, e_s, e_r at (v, s, r).
+inline std::array<double, 3> envelope_gates(const PhysicsHead& h, double v, double s, double r) {
+  const double x[3] = {v, s, r};
+  std::array<double, 3> e{};
+  for (std::size_t i = 0; i < 3; ++i) e[i] = envelope_gate(x[i], h.lo[i], h.hi[i], h.ramp[i]);
+  return e;
+}
+
+inline double physics_acceleration(const PhysicsHead& h, double v, double s, double r) {
+  return h.k1 * (s - h.eta - h.tau * v) + h.k2 * r;
+}
+
+// a for the network output c at the current state (v, s, r).
+inline double physics_head_acceleration(const PhysicsHead& h, double v, double s, double r, double c) {
+  const auto e = envelope_gates(h, v, s, r);
+  return physics_acceleration(h, v, s, r) + h.bound * e[0] * e[1] * e[2] * std::tanh(c / h.bound);
+}
+
+// What would break the guarantee, as (field, message): a physics slope of the wrong sign, a bound
+// that is not a positive number, an empty envelope, or a ramp steeper than the physics can absorb
+// (B / w_x > |g_x|). nullopt when the head keeps the promise.
+struct PhysicsHeadViolation {
+  std::string field, message;
+};
+inline std::optional<PhysicsHeadViolation> physics_head_violation(const PhysicsHead& h) {
+  const char* names[3] = {"v", "s", "r"};
+  if (!(std::isfinite(h.k1) && std::isfinite(h.k2) && std::isfinite(h.eta) && std::isfinite(h.tau))) {
+    return PhysicsHeadViolation{"k1", "the OVRV parameters must be finite"};
+  }
+  if (!(h.k1 >= 0)) return PhysicsHeadViolation{"k1", "must be >= 0 (da/ds = k1)"};
+  if (!(h.k2 >= 0)) return PhysicsHeadViolation{"k2", "must be >= 0 (da/dr = k2)"};
+  if (!(h.tau >= 0)) return PhysicsHeadViolation{"tau", "must be >= 0 (da/dv = -k1 tau)"};
+  if (!(std::isfinite(h.bound) && h.bound > 0)) return PhysicsHeadViolation{"bound", "must be a positive number"};
+  const auto g = h.slopes();
+  for (std::size_t i = 0; i < 3; ++i) {
+    const std::string at = std::string("[") + names[i] + "]";
+    if (!(std::isfinite(h.lo[i]) && std::isfinite(h.hi[i]) && h.lo[i] < h.hi[i])) {
+      return PhysicsHeadViolation{"envelope" + at, "must be a finite range lo < hi"};
+    }
+    const double w = h.ramp[i];
+    if (std::isnan(w) || !(w > 0)) return PhysicsHeadViolation{"ramp" + at, "must be > 0 (or null: no fade)"};
+    // The fade may use at most the physics' own slope: B / w <= |g| (kFadeShare = 0.5 leaves half).
+    if (std::isfinite(w) && h.bound / w > std::abs(g[i]) * (1 + 1e-12)) {
+      return PhysicsHeadViolation{"ramp" + at, "fades faster (B / w = " + std::to_string(h.bound / w) +
+                                                   ") than the physics slope " + std::to_string(std::abs(g[i])) +
+                                                   " can absorb: the gate could break monotonicity"};
+    }
+  }
+  return std::nullopt;
+}
+
+}  // namespace racer
