@@ -1,0 +1,156 @@
+// Several runs of one car through the commands, as a user runs them: bad sets (a glob that matches
+// nothing, mixed formats or time steps, a file too short for a window) exit 2 naming the file;
+// leave-runs-out compare and evaluate report every test file and the pooled figures.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+
+#include "common/atomic_file.h"
+#include "common/run_program.h"
+#include "data/readers.h"
+#include "data/synth.h"
+
+namespace racer {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using test::run_program;
+using test::slurp;
+
+const std::string kBinary = std::string(RACER_BINARY_DIR) + "/bin/racer-train";
+const std::vector<std::string> kTiny{"--layers", "1", "--hidden", "8", "--dense", "8", "--merge", "8",
+                                     "--epochs", "2", "--threads", "1"};
+
+class RunsCli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    if (!fs::exists(kBinary)) GTEST_SKIP() << "racer-train not built at " << kBinary;
+    dir_ = fs::temp_directory_path() /
+           ("racer_runs_cli_" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()) + "_" +
+            std::to_string(getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    for (int i = 0; i < 3; ++i) {  // three runs of one (synthetic) car
+      SynthOptions so;
+      so.seed = static_cast<std::uint64_t>(10 + i);
+      so.duration_s = 100 + 30 * i;
+      runs_.push_back(dir_ / ("run" + std::to_string(i) + ".csv"));
+      write_file_atomically(runs_.back(), format_pair_csv(generate_synth(so).trajectory), Overwrite::kNo);
+    }
+  }
+  void TearDown() override {
+    if (!dir_.empty()) fs::remove_all(dir_);
+  }
+  test::ProgramOutcome racer(std::vector<std::string> args, const std::vector<std::string>& extra = {}) {
+    args.insert(args.end(), extra.begin(), extra.end());
+    return run_program(kBinary, args, dir_);
+  }
+  // A bad input: exit 2, and the message names `who` and says `what`.
+  void expect_refused(const test::ProgramOutcome& o, const std::string& who, const std::string& what) {
+    EXPECT_EQ(o.exit_code, 2) << o.err;
+    EXPECT_NE(o.err.find(who), std::string::npos) << o.err;
+    EXPECT_NE(o.err.find(what), std::string::npos) << o.err;
+  }
+  fs::path dir_;
+  std::vector<fs::path> runs_;
+};
+
+TEST_F(RunsCli, BadSetsExitTwoNamingTheFile) {
+  const std::string glob = (dir_ / "nomatch_*.csv").string();
+  const std::string out = (dir_ / "m.json").string();
+  expect_refused(racer({"train", glob, "--model", "nn", "--out", out}), glob, "matches no file");
+  expect_refused(racer({"train", runs_[0].string(), "--test-files", glob, "--model", "nn", "--out", out}), glob,
+                 "matches no file");
+  expect_refused(racer({"calibrate", runs_[0].string(), (dir_ / "absent.csv").string()}), "absent.csv", "no such file");
+
+  // Mixed formats: a pair file and a 3-vehicle platoon file.
+  const std::string platoon = std::string(RACER_TEST_FIXTURES) + "/data/platoon3_clean.csv";
+  expect_refused(racer({"calibrate", runs_[0].string(), platoon}), "platoon3_clean.csv", "one format");
+
+  // Mixed time steps: the same kind of file at 1 Hz.
+  {
+    const Trajectory fine = read_trajectory(runs_[1]);
+    Trajectory coarse;
+    coarse.dt = 1.0;
+    for (std::size_t i = 0; i < fine.size(); i += 10) {
+      coarse.t.push_back(static_cast<double>(coarse.t.size()));
+      coarse.vl.push_back(fine.vl[i]);
+      coarse.v.push_back(fine.v[i]);
+      coarse.s.push_back(fine.s[i]);
+    }
+    const fs::path one_hz = dir_ / "one_hz.csv";
+    write_file_atomically(one_hz, format_pair_csv(coarse), Overwrite::kNo);
+    expect_refused(racer({"train", runs_[0].string(), one_hz.string(), "--model", "nn", "--out", out}, kTiny),
+                   "one_hz.csv", "time step");
+  }
+
+  // A run too short to give a window in one of its splits (40 rows: 4 validation rows).
+  {
+    SynthOptions so;
+    so.duration_s = 4;
+    const fs::path shorty = dir_ / "short.csv";
+    write_file_atomically(shorty, format_pair_csv(generate_synth(so).trajectory), Overwrite::kNo);
+    expect_refused(racer({"train", runs_[0].string(), shorty.string(), "--model", "nn", "--out", out}, kTiny),
+                   "short.csv", "too short");
+  }
+
+  // Every file held out: nothing left to train on (evaluate alone may do that).
+  expect_refused(racer({"train", runs_[0].string(), "--test-files", runs_[0].string(), "--model", "nn", "--out", out}),
+                 "--test-files", "leave at least one run");
+  EXPECT_FALSE(fs::exists(out));
+}
+
+TEST_F(RunsCli, LeaveRunsOutCompareAndEvaluateReportEveryTestFileAndThePool) {
+  const fs::path cmp = dir_ / "cmp";
+  const std::string glob = (dir_ / "run*.csv").string();
+  std::vector<std::string> args{"compare", glob, "--test-files", runs_[1].string(), runs_[2].string(),
+                                "--out", cmp.string(), "--models", "ovrv,nn,racer-phys", "--seeds", "0",
+                                "--certify-budget", "1"};
+  const test::ProgramOutcome o = racer(args, kTiny);
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  const std::string md = slurp(cmp / "compare.md");
+  EXPECT_NE(md.find("- split: leave runs out: every row of the test files `run1.csv` `run2.csv`"), std::string::npos) << md;
+  EXPECT_NE(md.find("## Closed-loop spacing RMSE per test file"), std::string::npos) << md;
+  EXPECT_NE(md.find("| model | run1 | run2 | pooled |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| racer-phys_seed0 | P P P | P P P | **yes** |"), std::string::npos) << md;
+
+  const json doc = json::parse(slurp(cmp / "compare.json"));
+  EXPECT_EQ(doc["split"]["protocol"], "leave-runs-out");
+  ASSERT_EQ(doc["split"]["train"].size(), 1u);  // run0 alone trains (and validates)
+  EXPECT_EQ(doc["split"]["test"][0]["rows"][0], 0);  // every row of a test file
+  const std::size_t rows1 = read_trajectory(runs_[1]).size(), rows2 = read_trajectory(runs_[2]).size();
+  EXPECT_EQ(doc["split"]["test"][1]["rows"][1], rows2);
+  for (const json& r : doc["runs"]) {
+    ASSERT_EQ(r["test_per_file"].size(), 2u) << r["id"];
+    const std::size_t steps1 = r["test_per_file"][0]["cl_steps"], steps2 = r["test_per_file"][1]["cl_steps"];
+    EXPECT_EQ(r["test"]["cl_steps"].get<std::size_t>(), steps1 + steps2);
+    // Each file's closed loop: its first rows are the true history (10, or the model's window), then
+    // every row is simulated.
+    const std::size_t warmup = r["test"]["warmup_rows"];
+    EXPECT_EQ(steps1, rows1 - warmup);
+    EXPECT_EQ(steps2, rows2 - warmup);
+    for (const json& f : r["test_per_file"]) EXPECT_TRUE(fs::exists(cmp / f["trace_file"].get<std::string>()));
+  }
+  // The same model files, evaluated on the same test files, give the same per-file figures.
+  const test::ProgramOutcome e = racer({"evaluate", runs_[1].string(), runs_[2].string(), "--test-files",
+                                        (dir_ / "run[12].csv").string(), "--model",
+                                        (cmp / "models" / "racer-phys_seed0.json").string(), "--json", "-"});
+  ASSERT_EQ(e.exit_code, 0) << e.err;
+  const json ev = json::parse(e.out);
+  ASSERT_EQ(ev["per_file"].size(), 2u);
+  const json& run = doc["runs"][3];  // ovrv_accel, ovrv_trajectory, nn_seed0, racer-phys_seed0
+  ASSERT_EQ(run["id"], "racer-phys_seed0");
+  EXPECT_EQ(ev["per_file"][1]["cl_spacing_rmse"], run["test_per_file"][1]["cl_spacing_rmse"]);
+  EXPECT_EQ(ev["result"]["cl_spacing_rmse"], run["test"]["cl_spacing_rmse"]);
+  EXPECT_NE(e.err.find("pooled (all test rows)"), std::string::npos) << e.err;  // the table went to stderr
+}
+
+}  // namespace
+}  // namespace racer
