@@ -42,8 +42,11 @@ NetSpec small_spec(bool sees_current, bool increments = false, bool physics = fa
     s.inc_mean = {0.3, -0.2, 0.1, 0.3};
     s.inc_std = {12, 8, 8, 3};
   }
-  if (physics) {
+  if (physics) {  // racer-phys: changes between past rows only
     s.seq_sees_current = false;
+    s.seq_increments = true;
+    s.inc_mean = {0.3, -0.2, 0.1, 0.3};
+    s.inc_std = {12, 8, 8, 3};
     s.physics = make_physics_head(0.3, 0.6, 5.0, 1.0, 0.8, {10, 18, -1}, {20, 32, 1});
   }
   return s;
@@ -275,8 +278,15 @@ TEST(NetInputDerivatives, MatchFiniteDifferences) {
     const Eigen::MatrixXd phy = net_input_derivatives(s, w, b, InputDerivative::kPhy);
     const Eigen::MatrixXd total = net_input_derivatives(s, w, b, InputDerivative::kTotal);
     const Eigen::MatrixXd win = net_input_derivatives(s, w, b, InputDerivative::kWindow);
-    EXPECT_GT((win - total).norm(), 1e-3);
-    if (lay.increments) {
+    if (!lay.physics) {
+      EXPECT_GT((win - total).norm(), 1e-3);
+    }
+    if (lay.physics) {
+      // ...except under racer-phys's layout: changes between past rows only, so the current state,
+      // X_phy and a persistent change of state are one derivative.
+      EXPECT_EQ((total - phy).norm(), 0.0);
+      EXPECT_EQ((win - phy).norm(), 0.0);
+    } else if (lay.increments) {
       // ...a change-reading LSTM: the current row alone moves the last change, a persistent
       // change of state moves none, so the window derivative is exactly the X_phy one.
       EXPECT_GT((total - phy).norm(), 1e-3);
@@ -342,10 +352,11 @@ class NetLossGradient : public ::testing::TestWithParam<GradCase> {};
 TEST_P(NetLossGradient, MatchesCentralDifferencesForEveryWeight) {
   const GradCase c = GetParam();
   NetSpec s = small_spec(c.sees_current, c.increments, c.physics);
-  if (c.physics && c.kind == LossKind::kRacer) {
-    // Weak physics (whose slopes random weights can overturn, so the penalty is active) and a
-    // narrow envelope (every window on a ramp, so the fade's share of the tangent is checked too).
-    s.physics = make_physics_head(0.02, 0.05, 5.0, 1.0, 2.0, {14, 24, -0.1}, {16, 26, 0.1});
+  if (c.physics) {
+    // An envelope around every window of the batch: the gates then pass the whole gradient (with
+    // most windows faded, the weights' gradient shrinks to where central differences lose their
+    // digits; the gates' share is checked by the input tangents above and the rollout gradient).
+    s.physics = make_physics_head(0.3, 0.6, 5.0, 1.0, 2.0, {4, 9, -4}, {26, 41, 4});
   }
   NetWeights w = random_weights(s, 21);
   const NetBatch b = random_batch(s, 6, 22);
@@ -401,9 +412,8 @@ INSTANTIATE_TEST_SUITE_P(
                       GradCase{LossKind::kRacer, RdcDerivative::kTotal, false},
                       GradCase{LossKind::kMse, RdcDerivative::kPhy, true, true},
                       GradCase{LossKind::kRacer, RdcDerivative::kTotal, true, true},
-                      // racer-phys: the physics head on a past-only net, MSE and its window penalty
-                      GradCase{LossKind::kMse, RdcDerivative::kPhy, false, false, true},
-                      GradCase{LossKind::kRacer, RdcDerivative::kWindow, false, false, true}),
+                      // racer-phys: the physics head on changes between past rows, its data loss
+                      GradCase{LossKind::kMse, RdcDerivative::kPhy, false, false, true}),
     [](const ::testing::TestParamInfo<GradCase>& i) { return case_name(i.param); });
 
 TEST(NetLoss, TermsMatchTheirDefinitions) {

@@ -74,6 +74,7 @@ TEST(Certify, PhysicsHeadIsProvedAtTheRootBoxWithHalfThePhysicsSlopeToSpare) {
       const CertifyReport rep = certify(model, o);
       EXPECT_TRUE(rep.all_proved());
       EXPECT_EQ(rep.boxes, 1u);
+      EXPECT_NE(rep.claim.find("persistent change of state"), std::string::npos) << rep.claim;
       for (const auto& v : rep.verdicts) {
         const double margin = v.constraint == "da/dv<=0" ? -v.bound / (h.k1 * h.tau)
                               : v.constraint == "da/ds>=0" ? v.bound / h.k1

@@ -41,11 +41,12 @@ inline NetSpec increments_spec(int layers, int hidden, int seq_len, int dense, i
   return spec;
 }
 
-// racer-phys (models/physics_head.h): racer-m's past-only monotone network under a physics head
-// whose envelope lies inside random_states' range, so states fall inside it, on its ramps and
-// beyond them. Ramps (kFadeShare of the slopes): v 5.8 m/s, s 6.4 m, r 2.7 m/s.
+// racer-phys (models/physics_head.h): a monotone network whose LSTM reads the changes between past
+// rows, under a physics head whose envelope lies inside random_states' range, so states fall inside
+// it, on its ramps and beyond them. Ramps (kFadeShare of the slopes): v 5.8 m/s, s 6.4 m, r 2.7 m/s.
 inline NetSpec physics_spec(int layers, int hidden, int seq_len, int dense, int merge) {
   NetSpec spec = small_spec(layers, hidden, seq_len, dense, merge, false);
+  spec.seq_increments = true;
   spec.monotone = true;
   spec.physics = make_physics_head(0.25, 0.6, 4.0, 1.1, 0.8, {10, 12, -1.5}, {25, 40, 1.5});
   return spec;

@@ -211,7 +211,7 @@ TEST(NetMonotone, FilesMustKeepTheirPromise) {
     doc["kind"] = "racer";
     doc["params"]["spec"]["monotone"] = false;
     e = load_error(doc, "racer.json");
-    EXPECT_NE(e.find("only kind 'racer-mi'"), std::string::npos) << e;
+    EXPECT_NE(e.find("only kinds 'racer-mi' and 'racer-phys'"), std::string::npos) << e;
     doc = mi;
     doc["params"]["spec"].erase("seq_input");  // a racer-mi file without its input kind
     e = load_error(doc, "noinput.json");
@@ -246,11 +246,11 @@ TEST(NetMonotone, FilesMustKeepTheirPromise) {
 
 // ---- racer-phys: the calibrated OVRV plus racer-m's network as a bounded, fading correction ----
 
-// The network's own output c for a window (the same weights without the head, as racer-m).
+// The network's own output c for a window: the independent scalar reference, without the head.
 double correction_input(const NetSpec& phys, const NetWeights& w, const std::vector<CfState>& win) {
   NetSpec plain = phys;
   plain.physics.reset();
-  return NetModel("racer-m", plain, w).acceleration(win);
+  return test::reference_forward(plain, w, win);
 }
 
 std::vector<std::vector<CfState>> windows_of(std::size_t L, std::size_t count, unsigned seed) {
@@ -327,8 +327,8 @@ TEST(PhysicsHead, MonotoneForAnyHistoryAndTheFadeLeavesHalfThePhysicsSlope) {
       NetWeights w = random_weights(spec, seed, scale);
       project_monotone(w);
       const NetModel model("racer-phys", spec, w);
-      const Probe p = probe(model, seed + 300);
-      EXPECT_EQ(p.wrong_sign, 0) << "seed " << seed << " scale " << scale;
+      EXPECT_EQ(probe(model, seed + 300).wrong_sign, 0) << "seed " << seed << " scale " << scale;
+      EXPECT_EQ(probe(model, seed + 300, /*persistent=*/true).wrong_sign, 0) << "seed " << seed << " scale " << scale;
       // Secant slopes over small steps: at least (1 - kFadeShare) of the physics' own slope.
       for (const auto& win : windows_of(static_cast<std::size_t>(model.history_length()), 100, seed + 400)) {
         const double step = 1e-4, a0 = model.acceleration(win);
@@ -417,6 +417,11 @@ TEST(PhysicsHead, FilesMustKeepThePromise) {
   doc = good;
   doc["params"]["weights"]["out_W"]["data"][0] = -0.5;  // the proof rests on the pattern
   EXPECT_NE(load_error(doc, "off.json").find("out_W"), std::string::npos);
+  doc = good;
+  doc["params"]["spec"]["seq_input"] = "levels";  // ... and on an LSTM that reads no level
+  doc["params"]["spec"].erase("history_length");
+  doc["params"]["spec"]["normalisation"].erase("increment_mean");
+  EXPECT_NE(load_error(doc, "levels.json").find("spec.seq_input"), std::string::npos);
 }
 
 }  // namespace

@@ -44,6 +44,8 @@ RolloutSet set_from(const Trajectory& tr, std::size_t n) {
 // so rollouts run inside it, on its ramps and beyond.
 NetSpec physics_spec_for(int seq_len = 4) {
   NetSpec spec = spec_for(false, seq_len);
+  spec.seq_increments = true;  // between past rows
+  spec.inc_std = {0.2, 0.05, 0.05, 0.06};
   spec.monotone = true;
   spec.physics = make_physics_head(0.2, 0.4, 4.0, 1.2, 0.5, {14, 20, -0.3}, {15.5, 24, 0.3});
   return spec;

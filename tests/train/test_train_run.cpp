@@ -260,15 +260,19 @@ TEST_F(TrainRun, PhysicsRacerCorrectsTheTrajectoryCalibratedOvrvAndStaysRational
   EXPECT_EQ(head["envelope"]["s"], r.meta["envelope"]["s"]);
   EXPECT_EQ(head["envelope"]["v"], r.meta["envelope"]["v"]);
   EXPECT_EQ(t["spec"]["physics"], head);  // part of the checkpoint identity
-  EXPECT_EQ(t["loss"]["derivative"], "window");
+  EXPECT_EQ(t["spec"]["seq_input"], "increments");
+  EXPECT_EQ(t["spec"]["seq_sees_current"], false);
+  EXPECT_EQ(t["loss"]["kind"], "mse");  // nothing left to penalise
   EXPECT_EQ(t["selection"], "closed-loop");
   const LoadedModel m = load_model(o.out);
   ASSERT_EQ(m.model->kind(), "racer-phys");
   const auto& net = dynamic_cast<const NetModel&>(*m.model);
   ASSERT_TRUE(net.spec().physics.has_value());
   EXPECT_FALSE(physics_head_violation(*net.spec().physics).has_value());
+  EXPECT_EQ(net.history_length(), net.spec().seq_len + 2);
+  // Rational in the current state and in every persistent change: no violation anywhere.
   const auto& rdc = r.meta["metrics"]["rdc_test"];
-  for (const char* d : {"phy", "total"})
+  for (const char* d : {"phy", "total", "window"})
     for (const char* k : {"viol_dv_pct", "viol_ds_pct", "viol_dr_pct"}) EXPECT_EQ(rdc[d][k], 0.0) << d << " " << k;
   o.correction_bound = -1;
   o.out = dir_ / "bad.json";

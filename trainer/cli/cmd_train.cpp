@@ -40,18 +40,19 @@ void check_loss_options(const TrainOptions& o) {
   if (o.given_alpha && m != "pinn") {
     throw InputError("", 0, "--alpha", "applies to --model pinn only (the OVRV blend), not to " + m);
   }
-  const bool racer_family = m == "racer" || m == "racer-past" || m == "racer-m" || m == "racer-phys";
+  const bool racer_family = m == "racer" || m == "racer-past" || m == "racer-m";
   if (o.given_lambda && !racer_family) {
     throw InputError("", 0, "--lambda",
-                     "applies to racer, racer-past, racer-m and racer-phys only, not to " + m +
-                         (m == "racer-mi" ? " (rational by construction for every persistent change of state; it trains "
-                                            "on the data loss alone)"
-                                          : ""));
+                     "applies to racer, racer-past and racer-m only, not to " + m +
+                         (m == "racer-mi" || m == "racer-phys"
+                              ? " (rational by construction for every persistent change of state; it trains on the "
+                                "data loss alone)"
+                              : ""));
   }
   if (o.given_derivative && m != "racer") {
     throw InputError("", 0, "--rdc-derivative",
-                     "applies to --model racer only (racer-past penalises phy = total, racer-m and racer-phys the whole "
-                     "window), not to " + m);
+                     "applies to --model racer only (racer-past penalises phy = total, racer-m the whole window), "
+                     "not to " + m);
   }
   if (o.given_bound && m != "racer-phys") {
     throw InputError("", 0, "--correction-bound", "applies to --model racer-phys only (the bound of its correction), not to " + m);
@@ -155,9 +156,11 @@ const Subcommand kTrain{
                      "its penalties go on the whole-window derivative), racer-mi (monotone X_phy path, and an\n"
                      "LSTM that reads the changes of state instead of the states: rational for every\n"
                      "persistent change of state, by construction; data loss only, no --lambda), racer-phys\n"
-                     "(racer-m's network as a correction of at most --correction-bound to the OVRV calibrated\n"
-                     "on the same train rows (trajectory objective), fading to pure OVRV outside the train\n"
-                     "rows' ranges of s, v and r: rational by construction, physics where the data ends)")
+                     "(a monotone network reading the changes between past rows, as a correction of at most\n"
+                     "--correction-bound to the OVRV calibrated on the same train rows (trajectory objective),\n"
+                     "fading to pure OVRV outside the train rows' ranges of s, v and r: rational in the current\n"
+                     "state and every persistent change by construction, physics where the data ends; data\n"
+                     "loss only)")
           ->required()
           ->check(CLI::IsMember(trainable_kinds()));
       app.add_option("--out", o->out, "Model file to write (JSON); refused if it exists unless --force")->required();
@@ -179,7 +182,7 @@ const Subcommand kTrain{
                                           "PINN: weight of the data MSE (1 - alpha on OVRV)")
                                ->capture_default_str();
       CLI::Option* lambda = app.add_option("--lambda", o->lambda,
-                                           "racer, racer-past, racer-m, racer-phys: penalty weights for da/dv, da/ds, da/dr")
+                                           "racer, racer-past, racer-m: penalty weights for da/dv, da/ds, da/dr")
                                 ->capture_default_str();
       CLI::Option* bound = app.add_option("--correction-bound", o->run.correction_bound,
                                           "racer-phys: the largest correction of the physics, m/s^2 (the fade outside\n"

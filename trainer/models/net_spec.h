@@ -22,6 +22,10 @@
 // alone sees where it is. A persistent change of state (every row shifted alike) leaves every
 // change unmoved, so the derivative w.r.t. it is the X_phy derivative, which the monotone sign
 // pattern fixes for any history of changes; the current row alone still moves the last change.
+// With seq_increments AND past-only (racer-phys's network) the window has L + 2 rows: the LSTM reads
+// the L changes between rows 0 .. L and the current row L + 1 enters through X_phy alone, so the
+// derivative w.r.t. the current state, w.r.t. X_phy and w.r.t. a persistent change of state are one
+// and the same, and the sign pattern makes all three rational for any history.
 //
 // With physics ("racer-phys") the network's output is not the acceleration but the input of
 // models/physics_head.h: a bounded correction of a calibrated OVRV that fades out where the training
@@ -47,8 +51,8 @@ struct NetSpec {
   // pattern that makes da/dv <= 0, da/ds >= 0, da/dr >= 0 for any history. Requires
   // seq_sees_current == false, so that the current state reaches a only through that path.
   bool monotone = false;
-  // The LSTM reads the changes between consecutive rows instead of the rows (see above). Implies
-  // seq_sees_current (the last change ends at the current row).
+  // The LSTM reads the changes between consecutive rows instead of the rows (see above): up to the
+  // current row with seq_sees_current (racer-mi), between past rows only without it (racer-phys).
   bool seq_increments = false;
   // z-score statistics fitted on the train split: seq features [s, v, vl, r], phy features [v, s, r]
   std::array<double, 4> seq_mean{0, 0, 0, 0}, seq_std{1, 1, 1, 1};
@@ -56,12 +60,15 @@ struct NetSpec {
   // seq_increments only: z-score statistics of the per-step changes of [s, v, vl, r] on the train split
   std::array<double, 4> inc_mean{0, 0, 0, 0}, inc_std{1, 1, 1, 1};
   // racer-phys (models/physics_head.h): the output is a bounded, fading correction of this
-  // calibrated OVRV, a = a_ovrv + B e tanh(net / B). Requires monotone (and so past-only).
+  // calibrated OVRV, a = a_ovrv + B e tanh(net / B). Requires monotone and past-only.
   std::optional<PhysicsHead> physics;
 
   static constexpr int kSeqFeatures = 4;
   static constexpr int kPhyFeatures = 3;
-  int history_length() const { return seq_sees_current && !seq_increments ? seq_len : seq_len + 1; }
+  int history_length() const {
+    if (seq_increments) return seq_sees_current ? seq_len + 1 : seq_len + 2;
+    return seq_sees_current ? seq_len : seq_len + 1;
+  }
   // z-score statistics of the LSTM's layer-0 features [s, v, vl, r]: of the levels, or of the changes.
   const std::array<double, 4>& lstm_in_mean() const { return seq_increments ? inc_mean : seq_mean; }
   const std::array<double, 4>& lstm_in_std() const { return seq_increments ? inc_std : seq_std; }

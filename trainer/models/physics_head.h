@@ -1,7 +1,7 @@
 #pragma once
-// racer-phys: physics where the data ends. The network of net_spec.h (racer-m's: past-only window,
-// sign-constrained X_phy path) no longer predicts the acceleration itself: its output c becomes a
-// bounded correction of a calibrated OVRV that fades out where the training data ends,
+// racer-phys: physics where the data ends. The network of net_spec.h (monotone X_phy path, an LSTM
+// that reads the changes between PAST rows) no longer predicts the acceleration itself: its output c
+// becomes a bounded correction of a calibrated OVRV that fades out where the training data ends,
 //
 //   a = a_ovrv(s, v, r) + B e(v, s, r) tanh(c / B),   a_ovrv = k1 (s - eta - tau v) + k2 r,
 //
@@ -10,11 +10,14 @@
 // it. Beyond the ramps the model IS the calibrated OVRV: far from the data it brakes as the physics
 // does, and nowhere can the learned part brake more than B less than the physics.
 //
-// Why the sum stays rational for ANY history and any weights on racer-m's sign pattern (the proof
-// certify checks with intervals; X_phy order x in (v, s, r), physics slope g_x = -k1 tau, k1, k2):
+// Why the sum stays rational for ANY history and any weights on the sign pattern (the proof certify
+// checks with intervals; X_phy order x in (v, s, r), physics slope g_x = -k1 tau, k1, k2):
 //   da/dx = g_x + e sech^2(c/B) dc/dx + B tanh(c/B) de/dx.
 // (1) The pattern makes dc/dx carry the sign the constraint wants (dc/dv <= 0, dc/ds >= 0,
-//     dc/dr >= 0) and e sech^2 >= 0, so the middle term never works against the constraint.
+//     dc/dr >= 0) and e sech^2 >= 0, so the middle term never works against the constraint. The
+//     LSTM reads neither the current row nor a level (only changes between past rows), so x here is
+//     at once the current state, X_phy and a persistent change of state (every row moved alike):
+//     one derivative, and rational in all three senses.
 // (2) The fade term is the one a state-dependent gate adds, and it could: |B tanh(.) de/dx| <=
 //     B |de/dx| <= B / w_x. The ramps are built with w_x = B / (kFadeShare |g_x|), so that term is at
 //     most half the physics' own slope: da/dv <= -k1 tau / 2, da/ds >= k1 / 2, da/dr >= k2 / 2.

@@ -223,7 +223,7 @@ NetSpec net_spec_from_json(const json& params, const JsonFields& f) {
   if (s.contains("seq_input")) {
     const json& in = s.at("seq_input");
     if (!in.is_string() || (in != "levels" && in != "increments")) sf.fail("seq_input", "must be \"levels\" or \"increments\"");
-    spec.seq_increments = in == "increments";  // its rule on seq_sees_current: validate_net
+    spec.seq_increments = in == "increments";  // which kinds may: check_net_kind
   }
   // history_length is written for readers of the file; if present it must agree with the spec.
   if (s.contains("history_length")) {
@@ -296,12 +296,7 @@ void validate_net(const NetSpec& spec, const NetWeights& weights, const JsonFiel
   const JsonFields nf = sf.child("normalisation");
   check_stats(spec.seq_mean, spec.seq_std, "seq", nf);
   check_stats(spec.phy_mean, spec.phy_std, "phy", nf);
-  if (spec.seq_increments) {
-    check_stats(spec.inc_mean, spec.inc_std, "increment", nf);
-    if (!spec.seq_sees_current) {
-      sf.fail("seq_input", "\"increments\" requires seq_sees_current == true (the last change ends at the current row)");
-    }
-  }
+  if (spec.seq_increments) check_stats(spec.inc_mean, spec.inc_std, "increment", nf);
 
   const JsonFields wf = where.child("weights");
   const Eigen::Index H = spec.hidden, D = spec.dense, M = spec.merge;
@@ -357,9 +352,17 @@ void check_net_kind(const std::string& kind, const NetSpec& spec, const JsonFiel
   if (kind != "racer-phys" && spec.physics) {
     where.fail("spec.physics", "is present, which only kind 'racer-phys' may be (the file says '" + kind + "')");
   }
-  if (kind == "racer-mi" && !spec.seq_increments) where.fail("spec.seq_input", "must be \"increments\" for kind 'racer-mi'");
-  if (kind != "racer-mi" && spec.seq_increments) {
-    where.fail("spec.seq_input", "is \"increments\", which only kind 'racer-mi' may be (the file says '" + kind + "')");
+  // The change-reading kinds: racer-mi up to the current row, racer-phys between past rows only.
+  const bool change_kind = kind == "racer-mi" || kind == "racer-phys";
+  if (change_kind && !spec.seq_increments) {
+    where.fail("spec.seq_input", "must be \"increments\" for kind '" + kind + "'");
+  }
+  if (!change_kind && spec.seq_increments) {
+    where.fail("spec.seq_input",
+               "is \"increments\", which only kinds 'racer-mi' and 'racer-phys' may be (the file says '" + kind + "')");
+  }
+  if (kind == "racer-mi" && !spec.seq_sees_current) {
+    where.fail("spec.seq_sees_current", "must be true for kind 'racer-mi' (its last change ends at the current row)");
   }
 }
 

@@ -130,7 +130,8 @@ void NetModel::acceleration_batch(std::span<const CfState> histories, std::span<
     // The LSTM reads window rows 0..L-1 in both level layouts: with seq_sees_current the window is
     // those L rows (the current state last); past-only windows have L + 1 rows and row L, the
     // current state, reaches the network only through X_phy below. A change-reading LSTM
-    // (seq_increments) reads row t+1 - row t of an L + 1 row window.
+    // (seq_increments) reads row t+1 - row t of the first L + 1 rows: all of racer-mi's window, all
+    // but the current row of a past-only one (racer-phys), which again only X_phy reads.
     const bool changes = spec_.seq_increments;
     const std::array<double, 4>&in_mean = spec_.lstm_in_mean(), &in_std = spec_.lstm_in_std();
     for (int t = 0; t < L; ++t) {

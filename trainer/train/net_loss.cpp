@@ -68,7 +68,6 @@ void check_spec(const NetSpec& spec) {
   for (double s : spec.phy_std)
     if (!(std::isfinite(s) && s > 0)) bad("phy_std must be finite and > 0");
   if (spec.seq_increments) {
-    if (!spec.seq_sees_current) bad("seq_increments requires seq_sees_current (the last change ends at the current row)");
     for (double s : spec.inc_std)
       if (!(std::isfinite(s) && s > 0)) bad("inc_std must be finite and > 0");
   }

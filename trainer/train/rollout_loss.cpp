@@ -97,7 +97,8 @@ RecordedRollout<S> record_rollout(ad::Tape<S>& t, const NetSpec& spec, const net
   std::vector<Var> lstm_in;
   for (int k = 0; k < K; ++k) {
     // The LSTM reads the first L rows of the window (all of it, or all but the current row when
-    // it is past-only), or the L changes of an L + 1 row window, as net_graph::record_net does.
+    // it is past-only), or the first L changes (all of an L + 1 row window; all but the change into
+    // the current row when past-only), as net_graph::record_net does.
     lstm_in.assign(rows.begin() + k, rows.begin() + k + L);
     const Var x0 = L == 1 ? lstm_in[0] : concat_cols(t, lstm_in);
     const Var xp = concat_rows(t, concat_rows(t, z(v, spec.phy_mean[0], spec.phy_std[0]), z(s, spec.phy_mean[1], spec.phy_std[1])),

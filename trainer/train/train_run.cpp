@@ -229,7 +229,7 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   const bool phys = o.model == "racer-phys";
   spec.seq_sees_current = o.model != "racer-past" && o.model != "racer-m" && !phys;
   spec.monotone = o.model == "racer-m" || o.model == "racer-mi" || phys;
-  spec.seq_increments = o.model == "racer-mi";
+  spec.seq_increments = o.model == "racer-mi" || phys;
   LossConfig& loss = config.loss;
   loss.kind = o.model == "nn" ? LossKind::kMse : o.model == "pinn" ? LossKind::kPinn : LossKind::kRacer;
   // racer-m is rational by construction w.r.t. the current state (models/net_monotone.h), so its
@@ -237,9 +237,7 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   // branch: a persistent change of state (every row of the window) can still move a the wrong way,
   // and that positive feedback is what makes a model drift in closed loop. So racer-m's penalties
   // go on the whole-window derivative (--lambda 0,0,0 leaves the bare monotone network).
-  // racer-phys's network is racer-m's, under a physics head whose guarantee is as construction too
-  // (models/physics_head.h): the same window penalties for what the construction leaves free.
-  if (o.model == "racer-m" || phys) {
+  if (o.model == "racer-m") {
     loss.derivative = RdcDerivative::kWindow;
     // With every lambda 0 the window tangents would cost 6x a plain step and add nothing.
     if (loss.lambda == std::array<double, 3>{0, 0, 0}) loss.kind = LossKind::kMse;
@@ -251,6 +249,14 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   // (lag-1 autocorrelation of a ~0.995 on the OpenACC files), not an irrational response, so it is
   // not penalised: racer-mi trains on the data loss alone (--lambda does not apply).
   if (o.model == "racer-mi") loss.kind = LossKind::kMse;
+  // racer-phys's network reads the changes between PAST rows only (NetSpec.seq_increments without
+  // seq_sees_current), so the current state, X_phy and a persistent change of state are one
+  // derivative, rational by construction for any history, and the physics head keeps it so
+  // (models/physics_head.h): nothing is left to penalise, it trains on the data loss alone. (With
+  // racer-m's level-reading LSTM under the head, the free history branch made a persistent change
+  // move the correction the wrong way at 16-62 % of the BMW i3 test points without a penalty, and
+  // the closed loop on held-out runs fell behind the bare OVRV.)
+  if (phys) loss.kind = LossKind::kMse;
   // Past-only window: the current state enters only through X_phy, so its total derivative IS the
   // X_phy derivative; penalising kPhy is exact and cheaper than kTotal.
   if (o.model == "racer-past") loss.derivative = RdcDerivative::kPhy;

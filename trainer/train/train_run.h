@@ -22,9 +22,11 @@ namespace racer {
 // (past-only and monotone by construction, NetSpec.monotone; projected Adam; its RDC penalties go on
 // the whole-window derivative, or none with lambda 0), "racer-mi" (monotone X_phy path with an LSTM
 // that reads the changes of state, NetSpec.seq_increments: rational for every persistent change of
-// state by construction; data loss only), "racer-phys" (racer-m's network as a bounded correction,
-// at most correction_bound, of the OVRV calibrated with the trajectory objective on the same train
-// rows, fading to pure OVRV outside the train rows' envelope: models/physics_head.h; racer-m's loss).
+// state by construction; data loss only), "racer-phys" (a monotone network whose LSTM reads the
+// changes between past rows, as a bounded correction, at most correction_bound, of the OVRV
+// calibrated with the trajectory objective on the same train rows, fading to pure OVRV outside the
+// train rows' envelope: models/physics_head.h; rational in the current state and in every
+// persistent change by construction; data loss only).
 const std::vector<std::string>& trainable_kinds();
 
 // The selection a run uses: `requested` unless it is "auto", which is "val-loss" for racer-m trained
