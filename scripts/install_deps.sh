@@ -9,6 +9,12 @@ PACKAGES=(
   sumo sumo-tools
   python3 python3-matplotlib python3-numpy
 )
+# The PyTorch reference the training benchmarks run as their yardstick (bench/bench_train.sh,
+# bench/bench_train_fleet.sh; ../shared/reference/README.md): only with WITH_REFERENCE=1, since the
+# reference lives outside the repository and neither CI nor the tests need it.
+if [ "${WITH_REFERENCE:-0}" = 1 ]; then
+  PACKAGES+=(python3-torch python3-pandas python3-scipy libopenblas0-pthread time)
+fi
 SUDO=""
 if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
 export DEBIAN_FRONTEND=noninteractive

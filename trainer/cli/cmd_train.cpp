@@ -129,7 +129,9 @@ int run_train(TrainOptions& o) {
   const auto& rdc = m["metrics"]["rdc_test"];
   std::cout << "trained " << r.model << ": " << m["training"]["epochs"].get<int>() << " epochs ("
             << to_string(res.reason) << "), best epoch " << m["training"]["best_epoch"].get<int>() << ", "
-            << fmt(m["training"]["s_per_epoch"].get<double>(), 3) << " s/epoch\n"
+            << fmt(m["training"]["s_per_epoch"].get<double>(), 3) << " s/epoch over "
+            << m["training"]["windows"]["train"].get<std::size_t>() << " train windows, peak memory "
+            << fmt(m["training"]["peak_rss_mb"].get<double>(), 0) << " MB\n"
             << "  test one-step accel RMSE " << fmt(m["metrics"]["onestep_accel_rmse_test"].get<double>(), 4)
             << " m/s^2\n"
             << "  RDC violations at test points (% dv>0 / ds<0 / dr<0):\n";

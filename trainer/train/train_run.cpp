@@ -5,7 +5,10 @@
 #include <chrono>
 #include <cmath>
 #include <iostream>
+#include <limits>
 #include <system_error>
+
+#include <sys/resource.h>
 
 #include "calibrate/calibrate.h"
 #include "common/atomic_file.h"
@@ -43,6 +46,13 @@ void check_checkpoint_selection(const std::filesystem::path& ckpt, const std::st
                    "this checkpoint was made with --select " + saved + ", and --select auto (the default) now means " +
                        selection + " for this model: continue it with --select " + saved +
                        " --resume, or delete this checkpoint to start afresh");
+}
+
+// The process's peak resident memory so far (getrusage), MB: what training at fleet size costs.
+double peak_rss_mb() {
+  rusage u{};
+  if (getrusage(RUSAGE_SELF, &u) != 0) return std::numeric_limits<double>::quiet_NaN();
+  return static_cast<double>(u.ru_maxrss) / 1024.0;  // Linux reports kilobytes
 }
 
 double median(std::vector<double> x) {
@@ -403,6 +413,7 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
                              {"s_per_epoch", median(times)},
                              {"train_total_s", train_total},
                              {"wall_s_this_session", wall},
+                             {"peak_rss_mb", peak_rss_mb()},
                              {"resumed", o.resume},
                              {"seed", config.seed},
                              {"threads", config.threads},
