@@ -256,9 +256,13 @@ TEST_F(TrainRun, PhysicsRacerCorrectsTheTrajectoryCalibratedOvrvAndStaysRational
   EXPECT_NEAR(head["k2"].get<double>(), 0.4, 1e-3);
   EXPECT_NEAR(head["tau"].get<double>(), 1.2, 1e-2);
   EXPECT_EQ(head["bound"], 0.7);
-  // The envelope it fades outside of is the train rows' (meta.envelope), in X_phy order.
-  EXPECT_EQ(head["envelope"]["s"], r.meta["envelope"]["s"]);
-  EXPECT_EQ(head["envelope"]["v"], r.meta["envelope"]["v"]);
+  // The envelope it fades outside of is the train rows', and it is the model's own: no
+  // meta.envelope, so the SUMO controller does not clamp what the physics must see.
+  const nlohmann::json env = training_envelope(make_runs({tr_}, 0.1));
+  EXPECT_EQ(head["envelope"]["s"], env["s"]);
+  EXPECT_EQ(head["envelope"]["v"], env["v"]);
+  EXPECT_EQ(head["envelope"]["r"], env["r"]);
+  EXPECT_FALSE(r.meta.contains("envelope"));
   EXPECT_EQ(t["spec"]["physics"], head);  // part of the checkpoint identity
   EXPECT_EQ(t["spec"]["seq_input"], "increments");
   EXPECT_EQ(t["spec"]["seq_sees_current"], false);

@@ -59,6 +59,7 @@ struct CompareOptions {
   // certify (certify/certify.h) every model over the default box and any history, this long each
   // (0 = skip).
   double certify_budget_s = 10;
+  double correction_bound = TrainRunOptions{}.correction_bound;  // racer-phys's B
 };
 
 std::vector<std::string> split_list(const std::string& text) {
@@ -114,7 +115,7 @@ std::vector<std::string> parse_models(const std::string& text) {
 // What a compare folder's results depend on, apart from the lists of models and seeds. compare.*
 // are rewritten without --force only when this matches (see the footer of --help).
 json compare_identity(const Runs& runs, const CompareOptions& o) {
-  return {{"data_fingerprint", fingerprint(runs)},
+  json id = {{"data_fingerprint", fingerprint(runs)},
           {"rows", runs.rows()},
           {"accel_interval_s", runs.k * runs.dt()},
           {"ovrv_objective", o.ovrv_objective},
@@ -132,6 +133,9 @@ json compare_identity(const Runs& runs, const CompareOptions& o) {
           {"rollout", to_json(o.train.rollout)},
           // certify is wall-clock bounded: a different budget can give different verdicts.
           {"certify_budget_s", o.certify_budget_s}};
+  // Only when not the default, so folders made before the option continue without --force.
+  if (o.correction_bound != TrainRunOptions{}.correction_bound) id["correction_bound"] = o.correction_bound;
+  return id;
 }
 
 // Why an existing net model file does not hold the run we would train ("" when it does).
@@ -266,6 +270,7 @@ TrainRunOptions train_options(const Context& c, const CompareRun& run) {
   r.arch = c.o.arch;
   r.train = c.o.train;
   r.train.seed = run.seed;
+  r.correction_bound = c.o.correction_bound;
   // As `train` does by default: float is as accurate here and about 2.5x faster (bench_train.sh).
   r.train.loss.precision = Precision::kFloat;
   r.accel_interval_s = c.runs.k * c.runs.dt();
@@ -569,7 +574,7 @@ int run_compare(const CompareOptions& o) {
 
 const Subcommand kCompare{
     "compare",
-    "Calibrate OVRV and train NN/PINN/RACER over several seeds on one dataset; the paper's table",
+    "Calibrate OVRV and train NN/PINN/RACER/... over several seeds on one car's runs; the paper's table",
     [](CLI::App& app) {
       auto o = std::make_shared<CompareOptions>();
       add_data_options(app, o->data);
@@ -595,6 +600,10 @@ const Subcommand kCompare{
       app.add_option("--lr", o->train.adam.lr, "Adam learning rate")->capture_default_str();
       app.add_option("--threads", o->train.threads, "Training threads per batch")->capture_default_str();
       add_rollout_options(app, o->train.rollout);
+      app.add_option("--correction-bound", o->correction_bound,
+                     "racer-phys: the largest correction of the physics, m/s^2 (train's --correction-bound)")
+          ->check(CLI::PositiveNumber)
+          ->capture_default_str();
       app.add_option("--certify-budget", o->certify_budget_s,
                      "Seconds of 'certify' per model over the default box, any history (0 = skip)")
           ->check(CLI::NonNegativeNumber)
@@ -607,10 +616,12 @@ const Subcommand kCompare{
                    "Retrain and recalibrate everything and replace every output in the folder");
       app.footer(
           "Runs: ovrv_accel / ovrv_trajectory (Ceres, on the train rows) and <model>_seed<k> for each\n"
-          "learned model and seed; each is judged on the test split as 'evaluate' does, plus its RDC\n"
-          "violation rates at the test windows.\n"
+          "learned model and seed; each is judged on the test rows of every file as 'evaluate' does\n"
+          "(per test file and pooled), plus its RDC violation rates at the test windows. Several\n"
+          "runs and --test-files: as for train (README, 'One model per car from all its runs').\n"
           "Files in --out: models/<run>.json (model files; nets keep their loss history in meta),\n"
-          "traces/<run>.csv (closed-loop trace), rdc/<run>.csv (per-point derivatives, for plots),\n"
+          "traces/<run>.csv (closed-loop trace; traces/<run>__<file>.csv per test file when there are\n"
+          "several), rdc/<run>.csv (per-point derivatives, for plots),\n"
           "compare.md (the table, also printed) and compare.json.\n"
           "Resuming: a model file that already exists is reused, not retrained, when it matches the data\n"
           "and settings (a mismatch is an error, never silently replaced); an interrupted training\n"

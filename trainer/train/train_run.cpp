@@ -431,9 +431,14 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   result.meta = {{"created_by", o.created_by},
                  {"data", data_json(runs, o.accel_interval_s)},
                  {"training", training},
-                 {"envelope", training_envelope(runs)},
                  {"history", history_to_json(state.history)},
                  {"metrics", {{"onestep_accel_rmse_test", rmse}, {"rdc_test", to_json(rdc_test)}}}};
+  // The SUMO controller clamps a model's inputs into meta.envelope, since a learned model answers
+  // outside it for states it never saw. racer-phys needs no clamp, it falls back to its physics
+  // there by itself, and a clamp would hide from that physics the very states it must answer (a
+  // gap shorter than any in training would be read as the shortest one, and braked for too
+  // little); its envelope lives in its spec (params.spec.physics.envelope).
+  if (!phys) result.meta["envelope"] = training_envelope(runs);
   save_model(o.out, model, result.meta, overwrite);
   result.written = o.out;
   // The run is complete and saved; a stale checkpoint would only invite a wrong --resume.
