@@ -53,9 +53,8 @@ inline PhysicsHead make_physics_head(double k1, double k2, double eta, double ta
   PhysicsHead h{k1, k2, eta, tau, bound, lo, hi, {}};
   const auto g = h.slopes();
   for (std::size_t i = 0; i < 3; ++i) {
-    const double slope = std::abs(g[i]) * kFadeShare;
-    const double w = slope > 0 ? bound / slope : std::numeric_limits<double>::infinity();
-    h.ramp[i] = std::isfinite(w) ? w : std::numeric_limits<double>::infinity();
+    const double budget = std::abs(g[i]) * kFadeShare;  // the slope the fade may use
+    h.ramp[i] = budget > 0 ? bound / budget : std::numeric_limits<double>::infinity();
   }
   return h;
 }
