@@ -107,8 +107,8 @@ std::string certification_markdown(const std::vector<CompareRun>& runs, double b
      << "`racer-train certify` on every model, box " << format_state_box(default_state_box())
      << ", any history, " << fmt(budget_s, 0) << " s each. Per constraint (da/dv<=0, da/ds>=0,\n"
      << "da/dr>=0): P proved over the whole box, R refuted by a counterexample (re-checked by autodiff), ? neither.\n"
-     << "For racer-mi, whose LSTM reads the changes between rows, phy is also the derivative w.r.t. a persistent\n"
-     << "change of state (every row moved alike).\n\n"
+     << "For racer-mi and racer-phys, whose LSTMs read the changes between rows, phy is also the derivative\n"
+     << "w.r.t. a persistent change of state (every row moved alike); racer-phys's total is the same one again.\n\n"
      << "| run | total | phy | all proved |\n|---|---|---|---|\n";
   for (const CompareRun& r : runs) {
     if (!r.cert) continue;
