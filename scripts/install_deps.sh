@@ -7,7 +7,11 @@ PACKAGES=(
   libeigen3-dev libceres-dev libcli11-dev nlohmann-json3-dev libpugixml-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   sumo sumo-tools
+  xvfb
   python3 python3-matplotlib python3-numpy
+  # The fuzz stage of .ci/run: libFuzzer needs clang, and Debian 12 ships its runtime (with the
+  # sanitizers' clang runtimes) in a package that clang only suggests.
+  clang libclang-rt-14-dev
 )
 # The PyTorch reference the training benchmarks run as their yardstick (bench/bench_train.sh,
 # bench/bench_train_fleet.sh; ../shared/reference/README.md): only with WITH_REFERENCE=1, since the

@@ -1,6 +1,7 @@
 #include "cli/common.h"
 
 #include <cmath>
+#include <cstdio>
 #include <iostream>
 
 #include "common/atomic_file.h"
@@ -22,7 +23,16 @@ void add_common_options(CLI::App& app, CommonOptions& o) {
       ->check(CLI::IsMember({"libsumo", "libtraci"}))
       ->capture_default_str();
   app.add_option("--sumo-binary", o.sumo_binary,
-                 "With --backend libtraci: the program to start, e.g. sumo-gui to watch the run")
+                 "With --backend libtraci: the program to start, e.g. sumo-gui to watch the run (it starts "
+                 "on its own and its window closes at the end)")
+      ->capture_default_str();
+  app.add_flag("--keep-gui-open", o.keep_gui_open,
+               "With --sumo-binary sumo-gui: leave the window open at the end to look at the final state; "
+               "racer-sumo writes its results once you close it (SUMO writes its outputs as it exits)");
+  app.add_option("--gui-delay", o.gui_delay_ms,
+                 "With sumo-gui: its Delay, ms of wall time per simulated second (1000 = real time, 0 = as fast "
+                 "as it can)")
+      ->check(CLI::Range(0.0, 1e6))
       ->capture_default_str();
   app.add_option("--netconvert", o.netconvert, "SUMO's network builder (used to build the road)")->capture_default_str();
   app.add_flag("--no-trajectory", o.no_trajectory, "Do not write trajectory.csv (metrics only)");
@@ -38,6 +48,23 @@ void add_common_options(CLI::App& app, CommonOptions& o) {
                  "SUMO car-following model for vehicles racer does not drive (and after a safety fallback)")
       ->check(CLI::IsMember({"ACC", "CACC", "Krauss", "IDM", "EIDM"}))
       ->capture_default_str();
+  add_safety_options(app, o.safety, o.safety_options);
+}
+
+void add_safety_options(CLI::App& app, std::string& mode, SafetyOptions& s) {
+  app.add_option("--safety", mode,
+                 "Driver/AEB layer behind the model: sumo (SUMO's safe speed bounds every command, counted as "
+                 "interventions; outside the model's training envelope SUMO's model of the vType drives, counted as "
+                 "hand-over) or off (the model's command exactly)")
+      ->check(CLI::IsMember({"off", "sumo"}))
+      ->capture_default_str();
+  app.add_option("--safety-headway", s.headway_s, "--safety sumo: reaction time in SUMO's safe speed, s (>= the step)")
+      ->check(CLI::Range(0.001, 10.0))
+      ->capture_default_str();
+  app.add_option("--safety-decel", s.decel,
+                 "--safety sumo: the braking SUMO's safe speed assumes, and the hardest a command may brake, m/s^2")
+      ->check(CLI::Range(0.5, 20.0))
+      ->capture_default_str();
 }
 
 Prepared prepare(const CommonOptions& o) {
@@ -45,14 +72,18 @@ Prepared prepare(const CommonOptions& o) {
   const Overwrite ow = o.force ? Overwrite::kYes : Overwrite::kNo;
   if (!o.no_trajectory) check_can_write(out / "trajectory.csv", ow);
   check_can_write(out / "metrics.json", ow);
+  check_can_write(out / "vehicles.csv", ow);
   Prepared p;
   if (!o.model_path.empty()) {
     LoadedModel loaded = load_model(o.model_path);
+    check_model_step(loaded.meta, o.model_path, o.step_length);
     p.model = std::move(loaded.model);
     p.common.envelope = Envelope::from_meta(loaded.meta, o.model_path);
   }
   p.common.session.backend = parse_backend(o.backend);
   p.common.session.sumo_binary = o.sumo_binary;
+  p.common.session.keep_gui_open = o.keep_gui_open;
+  p.common.session.gui_delay_ms = o.gui_delay_ms;
   p.common.session.seed = o.seed;
   p.common.session.step_length_s = o.step_length;
   p.common.netconvert = o.netconvert;
@@ -63,7 +94,32 @@ Prepared prepare(const CommonOptions& o) {
   // not against our working directory.
   p.common.work_dir = std::filesystem::absolute(out) / "sumo";
   p.common.record = true;  // metrics such as amplification need the traces
+  p.common.safety = o.safety_options;
+  p.common.safety.mode = parse_safety(o.safety);
   return p;
+}
+
+std::string duration_text(double s) {
+  char buf[32];
+  const long t = static_cast<long>(s + 0.5);
+  if (t >= 3600) std::snprintf(buf, sizeof(buf), "%ldh%02ldm", t / 3600, (t % 3600) / 60);
+  else std::snprintf(buf, sizeof(buf), "%ldm%02lds", t / 60, t % 60);
+  return buf;
+}
+
+void print_fuel(const nlohmann::json& m) {
+  if (!m.contains("fuel") || !m["fuel"].contains("by_role")) return;
+  auto num = [](const nlohmann::json& j, int digits) -> std::string {
+    if (!j.is_number()) return "n/a";
+    char buf[40];
+    std::snprintf(buf, sizeof(buf), "%.*f", digits, j.get<double>());
+    return buf;
+  };
+  for (const auto& [role, f] : m["fuel"]["by_role"].items()) {
+    std::cout << "  " << role << ": " << f["vehicles"].get<std::size_t>() << " vehicles, fuel " << num(f["fuel_l_per_100km"], 2)
+              << " l/100 km (" << num(f["fuel_l"], 3) << " l), CO2 " << num(f["co2_g_per_km"], 1) << " g/km, mean travel time "
+              << num(f["mean_travel_time_s"], 1) << " s\n";
+  }
 }
 
 void write_outputs(const CommonOptions& o, const StudyResult& r) {
@@ -71,6 +127,7 @@ void write_outputs(const CommonOptions& o, const StudyResult& r) {
   const Overwrite ow = o.force ? Overwrite::kYes : Overwrite::kNo;
   if (!o.no_trajectory) write_file_atomically(out / "trajectory.csv", traces_csv(r.traces), ow);
   write_file_atomically(out / "metrics.json", r.metrics.dump(2) + "\n", ow);
+  if (!r.vehicles_csv.empty()) write_file_atomically(out / "vehicles.csv", r.vehicles_csv, ow);
   const auto& m = r.metrics;
   auto num = [&](const char* key) -> std::string {
     if (!m.contains(key) || m.at(key).is_null()) return "n/a";
@@ -84,6 +141,12 @@ void write_outputs(const CommonOptions& o, const StudyResult& r) {
             << " steps/s)\n"
             << "  collisions " << m.value("collisions", 0) << ", min gap " << num("min_gap_m") << " m, min TTC "
             << num("min_ttc_s") << " s, safety fallbacks " << m.value("fallbacks", 0) << "\n";
+  if (m.value("safety", "") == "sumo") {
+    std::cout << "  driver layer (--safety sumo): " << num("safety_interventions")
+              << " interventions per 1000 vehicle-steps, handed over to SUMO in " << 100.0 * m.value("handover_share", 0.0)
+              << " % of them, the model's own command in "
+              << (m["own_command_share"].is_number() ? 100.0 * m["own_command_share"].get<double>() : 0.0) << " %\n";
+  }
   if (m.contains("envelope_clamped_fraction") && m["envelope_clamped_fraction"].get<double>() > 0) {
     // Outside the training envelope the model answers for a state it never saw: say how often.
     std::cout << "  current state outside the training envelope (clamped) in "
@@ -97,8 +160,9 @@ void write_outputs(const CommonOptions& o, const StudyResult& r) {
     std::cout << "  detector: " << m["detector"]["vehicles"].get<int>() << " vehicles, flow "
               << m["detector"]["flow_veh_per_h"].get<double>() << " veh/h\n";
   }
+  print_fuel(m);
   std::cout << "  wrote " << (o.no_trajectory ? "" : (out / "trajectory.csv").string() + ", ")
-            << (out / "metrics.json").string() << "\n";
+            << (out / "metrics.json").string() << (r.vehicles_csv.empty() ? "" : ", " + (out / "vehicles.csv").string()) << "\n";
 }
 
 }  // namespace racer::sumo::cli

@@ -3,7 +3,10 @@
 // client of a separate sumo/sumo-gui) share one C++ API in two namespaces; backend_impl.cpp is
 // compiled once against each (libraries racer_sumo_libsumo and racer_sumo_libtraci), so the
 // controller, scenarios and studies are written once and pick the backend at run time.
+#include <chrono>
+#include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -21,16 +24,25 @@ struct CollisionReading {
   std::string collider, victim;
 };
 
+struct SumoStart {
+  std::string binary;              // libtraci: the program started (sumo, sumo-gui); libsumo: argv[0] only
+  std::vector<std::string> args;   // SUMO's command line without the binary; Session builds it
+  std::string log_file;            // libtraci: sumo's stdout and stderr go here
+  std::function<int()> choose_port;  // libtraci: the TraCI port to try next (empty: free_tcp_port)
+};
+
 class SumoBackend {
  public:
   virtual ~SumoBackend() = default;
   virtual std::string name() const = 0;  // "libsumo" | "libtraci"
 
-  // sumo_args: the full sumo command line without the binary (libsumo) or with it in front of
-  // nothing else (libtraci spawns args[0]); see Session, which builds it. Throws on failure.
-  virtual void start(const std::string& sumo_binary, const std::vector<std::string>& sumo_args,
-                     const std::string& log_file) = 0;
-  virtual void close() noexcept = 0;
+  // Throws InputError (with SUMO's log) on failure.
+  virtual void start(const SumoStart& start) = 0;
+  // Ends the simulation; returns SUMO's exit status once it has closed its outputs, nullopt if it
+  // had to be stopped first (its outputs are then incomplete). libsumo closes them in close()
+  // (status 0); a sumo process when it exits, which close() waits up to `exit_timeout` for
+  // (ChildProcess::kForever for a sumo-gui that stays open until the user closes its window).
+  virtual std::optional<int> close(std::chrono::milliseconds exit_timeout) noexcept = 0;
   virtual bool running() const = 0;
 
   virtual void step() = 0;
@@ -40,7 +52,15 @@ class SumoBackend {
   virtual std::vector<std::string> departed_ids() = 0;  // entered the network in the last step
   virtual std::vector<std::string> arrived_ids() = 0;   // left it in the last step
   virtual std::vector<CollisionReading> collisions() = 0;  // this step; empty where unsupported
-  virtual bool reports_collisions() const = 0;             // libsumo only in 1.15
+  // libsumo only: 1.15's TraCI answers getCollisions with an empty list even in a step where sumo
+  // logs one (tried with libtraci), so over libtraci the collision output file is the only record.
+  virtual bool reports_collisions() const = 0;
+
+  // Over libtraci, the per-step reads below (speed, leader, allowed_speed) come from TraCI
+  // subscriptions: the first read of a vehicle is a round trip that also subscribes it, later steps
+  // read the values SUMO sent with the step's answer. Off: every read is a round trip (as before
+  // subscriptions; bench/bench_run compares the two). libsumo ignores it.
+  virtual void set_subscriptions(bool on) = 0;
 
   virtual double speed(const std::string& id) = 0;
   virtual double odometer(const std::string& id) = 0;  // distance driven since departure, m
@@ -52,6 +72,21 @@ class SumoBackend {
   virtual LeaderReading leader(const std::string& id, double lookahead_m) = 0;
   virtual void set_speed(const std::string& id, double speed) = 0;  // -1 releases
   virtual void set_speed_mode(const std::string& id, int mode) = 0;
+
+  // vTypes: the vehicle's type (the drawn member when its type came from a vTypeDistribution),
+  // switching it (the safety guard's; a penetration study's copy), and copying a type under a new
+  // id (penetration without editing the scenario).
+  virtual std::string type_id(const std::string& id) = 0;
+  virtual void set_type(const std::string& id, const std::string& type_id) = 0;
+  virtual void copy_type(const std::string& from, const std::string& to) = 0;
+  virtual std::vector<std::string> type_ids() = 0;
+  virtual double accel(const std::string& id) = 0;  // the vType's maximum acceleration, m/s^2
+  virtual double decel(const std::string& id) = 0;  // the vType's comfortable deceleration, m/s^2 (> 0)
+  virtual std::string emission_class(const std::string& type) = 0;  // e.g. "HBEFA3/PC_G_EU4"
+
+  // A SUMO option as SUMO resolved it (e.g. "step-length", "tripinfo-output"), and the end time.
+  virtual std::string option(const std::string& name) = 0;
+  virtual double end_time() = 0;
 
   virtual std::vector<std::string> detector_vehicle_ids(const std::string& detector) = 0;
 };

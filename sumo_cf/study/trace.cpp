@@ -3,6 +3,8 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <memory>
+#include <unordered_map>
 
 namespace racer::sumo {
 
@@ -16,8 +18,17 @@ void VehicleTrace::push(double ti, double xi, double vi, double dt, double si, d
   mode.push_back(m);
 }
 
+std::function<std::string(const std::string&)> trace_roles(const std::vector<VehicleTrace>& traces) {
+  auto roles = std::make_shared<std::unordered_map<std::string, std::string>>();
+  for (const auto& tr : traces) (*roles)[tr.id] = tr.role;
+  return [roles](const std::string& id) {
+    const auto it = roles->find(id);
+    return it == roles->end() ? std::string() : it->second;
+  };
+}
+
 std::string traces_csv(const std::vector<VehicleTrace>& traces) {
-  static const char* kModes[] = {"scripted", "controlled", "released", "sumo"};
+  static const char* kModes[] = {"scripted", "controlled", "released", "sumo", "handed_over"};
   std::string out = "time_s,vehicle,role,position_m,speed_mps,accel_mps2,gap_m,leader_speed_mps,mode\n";
   char buf[96];
   auto field = [&](double x) {
@@ -39,7 +50,7 @@ std::string traces_csv(const std::vector<VehicleTrace>& traces) {
       field(tr.s[k]);
       field(tr.vl[k]);
       out += ",";
-      out += kModes[tr.mode[k] < 0 || tr.mode[k] > 3 ? 3 : tr.mode[k]];
+      out += kModes[tr.mode[k] < 0 || tr.mode[k] > 4 ? 3 : tr.mode[k]];
       out += "\n";
     }
   }

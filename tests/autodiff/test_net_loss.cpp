@@ -1,7 +1,7 @@
 // The network and its losses (train/net_loss.h): predictions against an independent scalar
 // implementation and a hand-computed case, input derivatives against central differences of
 // net_predict, and the full NN / PINN / RACER loss gradient w.r.t. every weight against central
-// differences, for both RDC derivatives and both window layouts.
+// differences, for every RDC derivative (X_phy, total, whole window) and every window layout.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -13,6 +13,7 @@
 #include <string>
 
 #include "grad_check.h"
+#include "models/net_monotone.h"
 #include "train/net_loss.h"
 
 namespace racer {
@@ -334,14 +335,16 @@ struct GradCase {
   RdcDerivative derivative;
   bool sees_current;
   bool increments = false;
-  bool physics = false;
+  bool monotone = false;  // racer-m's sign pattern on the X_phy path (models/net_monotone.h)
+  bool physics = false;   // racer-phys's physics head (models/physics_head.h)
 };
 
 std::string case_name(const GradCase& c) {
   const char* k = c.kind == LossKind::kMse ? "mse" : c.kind == LossKind::kPinn ? "pinn" : "racer";
   const char* d = c.derivative == RdcDerivative::kPhy ? "_phy" : c.derivative == RdcDerivative::kTotal ? "_total" : "_window";
   return std::string(k) + d +
-         (c.physics ? "_physics_head" : c.increments ? "_increments" : c.sees_current ? "_sees_current" : "_past_only");
+         (c.physics ? "_physics_head" : c.increments ? "_increments" : c.sees_current ? "_sees_current" : "_past_only") +
+         (c.monotone ? "_monotone" : "");
 }
 
 // Readable test names in ctest output instead of a byte dump.
@@ -359,6 +362,13 @@ TEST_P(NetLossGradient, MatchesCentralDifferencesForEveryWeight) {
     s.physics = make_physics_head(0.3, 0.6, 5.0, 1.0, 2.0, {4, 9, -4}, {26, 41, 4});
   }
   NetWeights w = random_weights(s, 21);
+  if (c.monotone) {
+    // A stronger history branch, so some window derivatives violate although the X_phy path is
+    // rational by construction (where racer-m's penalty acts).
+    for (auto& l : w.lstm) l.W_ih *= 3.0;
+    w.seq_W *= 3.0;
+    sign_initial_weights(w);
+  }
   const NetBatch b = random_batch(s, 6, 22);
   LossConfig cfg;
   cfg.kind = c.kind;
@@ -412,8 +422,14 @@ INSTANTIATE_TEST_SUITE_P(
                       GradCase{LossKind::kRacer, RdcDerivative::kTotal, false},
                       GradCase{LossKind::kMse, RdcDerivative::kPhy, true, true},
                       GradCase{LossKind::kRacer, RdcDerivative::kTotal, true, true},
+                      // The whole-window derivative: racer-m's penalty (past-only window) and RACER's
+                      // --rdc-derivative window. Every LSTM step carries a tangent, so the multi-step
+                      // tangent terms (W_hh dh, f dc_prev) reach the weights only here.
+                      GradCase{LossKind::kRacer, RdcDerivative::kWindow, false, false, true},
+                      GradCase{LossKind::kRacer, RdcDerivative::kWindow, false},
+                      GradCase{LossKind::kRacer, RdcDerivative::kWindow, true},
                       // racer-phys: the physics head on changes between past rows, its data loss
-                      GradCase{LossKind::kMse, RdcDerivative::kPhy, false, false, true}),
+                      GradCase{LossKind::kMse, RdcDerivative::kPhy, false, false, false, true}),
     [](const ::testing::TestParamInfo<GradCase>& i) { return case_name(i.param); });
 
 TEST(NetLoss, TermsMatchTheirDefinitions) {

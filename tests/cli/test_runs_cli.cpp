@@ -150,6 +150,41 @@ TEST_F(RunsCli, LeaveRunsOutCompareAndEvaluateReportEveryTestFileAndThePool) {
   EXPECT_EQ(ev["per_file"][1]["cl_spacing_rmse"], run["test_per_file"][1]["cl_spacing_rmse"]);
   EXPECT_EQ(ev["result"]["cl_spacing_rmse"], run["test"]["cl_spacing_rmse"]);
   EXPECT_NE(e.err.find("pooled (all test rows)"), std::string::npos) << e.err;  // the table went to stderr
+
+  // --envelope model over several test files: every file's loop is fed through the model file's
+  // envelope (the train rows of run0 alone), and the pooled counts are the files' counts together.
+  // compare's OVRV files carry that envelope as calibrate's do.
+  for (const char* name : {"nn_seed0.json", "ovrv_trajectory.json"}) {
+    const fs::path model = cmp / "models" / name;
+    const json meta = json::parse(slurp(model))["meta"];
+    ASSERT_TRUE(meta.contains("envelope")) << name;
+    const test::ProgramOutcome g = racer({"evaluate", runs_[1].string(), runs_[2].string(), "--test-files",
+                                          (dir_ / "run[12].csv").string(), "--model", model.string(), "--envelope",
+                                          "model", "--json", "-"});
+    ASSERT_EQ(g.exit_code, 0) << g.err;
+    const json gv = json::parse(g.out);
+    ASSERT_EQ(gv["per_file"].size(), 2u);
+    std::size_t clamped = 0, handover = 0;
+    for (const json& f : gv["per_file"]) {
+      EXPECT_TRUE(f["envelope"]["from_model"].get<bool>()) << name;
+      EXPECT_EQ(f["envelope"]["s"], meta["envelope"]["s"]) << name;
+      clamped += f["envelope_clamped_steps"].get<std::size_t>();
+      handover += f["envelope_handover_steps"].get<std::size_t>();
+    }
+    EXPECT_EQ(gv["result"]["envelope_clamped_steps"].get<std::size_t>(), clamped) << name;
+    EXPECT_EQ(gv["result"]["envelope_handover_steps"].get<std::size_t>(), handover) << name;
+    EXPECT_EQ(gv["result"]["envelope"]["v"], meta["envelope"]["v"]) << name;
+    EXPECT_NE(g.err.find("the model file's training envelope"), std::string::npos) << g.err;
+  }
+  // racer-phys files carry none (its fade to the physics is its envelope): the wide defaults, said
+  // so, and the run goes on.
+  const test::ProgramOutcome g = racer({"evaluate", runs_[1].string(), runs_[2].string(), "--test-files",
+                                        (dir_ / "run[12].csv").string(), "--model",
+                                        (cmp / "models" / "racer-phys_seed0.json").string(), "--envelope", "model",
+                                        "--json", "-"});
+  ASSERT_EQ(g.exit_code, 0) << g.err;
+  EXPECT_FALSE(json::parse(g.out)["result"]["envelope"]["from_model"].get<bool>());
+  EXPECT_NE(g.err.find("none in a racer-phys file"), std::string::npos) << g.err;
 }
 
 }  // namespace

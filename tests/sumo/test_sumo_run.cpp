@@ -27,19 +27,7 @@ namespace {
 
 using test::ScratchDir;
 
-PlatoonOptions short_platoon(const std::filesystem::path& dir, int followers, Disturbance kind,
-                             BackendKind backend = BackendKind::kLibsumo) {
-  PlatoonOptions o;
-  o.common = test::common_options(dir, backend);
-  o.followers = followers;
-  DisturbanceSpec d;
-  d.kind = kind;
-  d.start_s = 10.0;
-  d.duration_s = 60.0;
-  o.profile = builtin_profile(d, 0.1);
-  o.warmup_s = 2.0;
-  return o;
-}
+using test::short_platoon;
 
 TEST(SumoPlatoon, TenOvrvFollowersNoCollisionAndFullMetrics) {
   ScratchDir dir;
@@ -85,8 +73,12 @@ TEST(SumoPlatoon, NanOutputFallsBackToSumoAndRunContinues) {
   const StudyResult r = run_platoon(&model, o);
   EXPECT_EQ(r.steps, 600u);  // ran to the end
   EXPECT_EQ(r.metrics["fallbacks"], 4);
-  ASSERT_EQ(warnings.size(), 4u);
-  EXPECT_NE(warnings[0].find("non-finite"), std::string::npos);
+  // One warning per released vehicle (besides the envelope check's: the model has no equilibrium
+  // below 18 m/s, where the dip goes).
+  const auto nonfinite = std::count_if(warnings.begin(), warnings.end(),
+                                       [](const std::string& w) { return w.find("non-finite") != std::string::npos; });
+  EXPECT_EQ(nonfinite, 4);
+  EXPECT_EQ(warnings.size(), 5u);
   EXPECT_EQ(r.metrics["collisions"], 0);
   for (std::size_t i = 1; i < r.traces.size(); ++i) {
     const auto& tr = r.traces[i];
@@ -126,11 +118,11 @@ TEST(SumoRing, TwentyTwoOvrvVehiclesNoCollision) {
   o.perturb_at_s = 10.0;
   const StudyResult r = run_ring(model.get(), o);
   const auto& m = r.metrics;
-  EXPECT_NEAR(m["ring_length_m"].get<double>(), 260.0, 1.0);
+  EXPECT_NEAR(m["ring_length_m"].get<double>(), 400.0, 1.0);
   EXPECT_EQ(m["collisions"], 0);
   EXPECT_EQ(m["fallbacks"], 0);
   ASSERT_EQ(r.traces.size(), 22u);
-  // Every vehicle sees its leader, also across the ends of the four edges: 260/22 - 5 m at t = 0.
+  // Every vehicle sees its leader, also across the ends of the four edges: 400/22 - 5 m at t = 0.
   const double expected_gap = m["ring_length_m"].get<double>() / 22.0 - 5.0;
   for (const auto& tr : r.traces) {
     ASSERT_TRUE(std::isfinite(tr.s[0])) << tr.id;
@@ -209,20 +201,9 @@ class BrokenScenario : public ::testing::TestWithParam<BackendKind> {};
 
 TEST_P(BrokenScenario, GivesSumosMessageWithinSecondsAndNoProcessLeft) {
   ScratchDir dir;
-  const auto net = dir.path() / "broken.net.xml";
-  std::ofstream(net) << "<net><edge id=\"x\"><lane id=\"x_0\" length=\"-1\"";  // truncated
   SessionOptions so;
   so.backend = GetParam();
-  so.net_file = net;
-  so.work_dir = dir.path() / "sumo";
-  const auto t0 = std::chrono::steady_clock::now();
-  try {
-    Session session(so);
-    FAIL() << "expected InputError";
-  } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("broken.net.xml"), std::string::npos) << e.what();
-  }
-  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 10.0);
+  test::expect_broken_scenario_reported(so, dir.path(), 10.0);
   EXPECT_EQ(test::child_processes(), 0);
 }
 

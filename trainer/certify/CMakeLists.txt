@@ -7,6 +7,7 @@ add_library(racer_certify STATIC
   net_bounds.cpp
   physics_head_bounds.cpp
   counterexample_search.cpp
+  branch_and_bound.cpp
   certify.cpp
 )
 target_link_libraries(racer_certify

@@ -16,6 +16,7 @@
 #include "data/dataset.h"
 #include "data/readers.h"
 #include "eval/closed_loop.h"
+#include "eval/envelope.h"
 #include "runtime/model_file.h"
 
 namespace racer::cli {
@@ -186,6 +187,8 @@ int run_calibrate(const CalibrateOptions& o) {
             {"rmse", f.calibration.rmse},
             {"iterations", f.calibration.iterations},
             {"seconds", f.calibration.seconds}}},
+          // The states the fit saw: racer-sumo feeds the law through them and hands over beyond.
+          {"envelope", training_envelope(runs)},
           {"metrics", metrics}};
       save_model(f.model_file, *f.calibration.model, meta, o.out.overwrite());
       std::printf("saved %s\n", f.model_file.c_str());

@@ -29,6 +29,7 @@
 #include "data/dataset.h"
 #include "data/readers.h"
 #include "eval/closed_loop.h"
+#include "eval/envelope.h"
 #include "models/ovrv.h"
 #include "runtime/model_file.h"
 #include "runtime/net_model.h"
@@ -337,8 +338,11 @@ void run_ovrv(const Context& c, CompareRun& run) {
                     {"seconds", cal.seconds}};
     json data = data_json(runs, interval);
     data.erase("accel_interval");
-    data["dt"] = runs.dt();
-    const json meta{{"created_by", "racer-train compare 0.1.0"}, {"data", data}, {"training", run.training}};
+    // The states the fit saw, as calibrate stores them: racer-sumo feeds the law through them.
+    const json meta{{"created_by", "racer-train compare 0.1.0"},
+                    {"data", data},
+                    {"training", run.training},
+                    {"envelope", training_envelope(runs)}};
     save_model(run.model_file, *cal.model, meta, Overwrite::kYes);
     run.training["params"] = cal.model->params_json();
     model = cal.model->clone();
@@ -543,7 +547,6 @@ int run_compare(const CompareOptions& o) {
   settings["seeds"] = seeds;
   json data = data_json(runs, runs.k * runs.dt());
   data.erase("accel_interval");
-  data["dt"] = runs.dt();
   json doc{{"command", "compare"},
            {"version", kCompareFormatVersion},
            {"data", data},

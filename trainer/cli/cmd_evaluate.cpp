@@ -1,5 +1,6 @@
 // racer-train evaluate: run a saved model as the follower's controller (closed loop, paper §6.1)
 // on the test split of a trajectory, with the PyTorch reference's protocol, and report how it did.
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
@@ -11,6 +12,7 @@
 #include "data/dataset.h"
 #include "data/readers.h"
 #include "eval/closed_loop.h"
+#include "eval/envelope.h"
 #include "runtime/model_file.h"
 
 namespace racer::cli {
@@ -21,6 +23,7 @@ struct EvaluateOptions {
   OutputOptions out;
   std::string model_path;
   std::string integrator = "paper";
+  std::string envelope = "off";
   std::string trace_path;
 };
 
@@ -32,7 +35,24 @@ std::filesystem::path trace_path_for(const std::string& trace, const Runs& runs,
   return t.parent_path() / (t.stem().string() + "_" + file_stem + t.extension().string());
 }
 
-void print_one(const SplitMetrics& m) {
+// --envelope model: whose envelope fed the model and how often it acted (m.closed_loop pooled
+// over every test file when there are several).
+void print_envelope(const ClosedLoopResult& cl, const std::string& kind) {
+  if (!cl.envelope_policy) return;
+  const double calls = static_cast<double>(std::max<std::size_t>(cl.steps, 1));
+  // racer-phys stores no envelope on purpose (train_run.cpp): it fades to its OVRV by itself
+  // outside its training envelope, so the wide defaults are what racer-sumo feeds it through too.
+  const char* whose = cl.envelope.from_model ? "the model file's training envelope"
+                      : kind == "racer-phys"
+                          ? "none in a racer-phys file (it falls back to its physics itself): wide defaults"
+                          : "no envelope in the model file (wide defaults)";
+  std::printf("  envelope policy          %s; current state clamped in %.1f %% of steps, outside the\n"
+              "                           hand-over bounds (SUMO's driver layer would take over) in %.1f %%\n",
+              whose, 100.0 * static_cast<double>(cl.envelope_clamped) / calls,
+              100.0 * static_cast<double>(cl.envelope_handover) / calls);
+}
+
+void print_one(const SplitMetrics& m, const std::string& kind) {
   const ClosedLoopResult& cl = m.closed_loop;
   std::printf("  one-step accel RMSE      %s m/s^2\n", fmt(m.one_step_accel_rmse, 4).c_str());
   std::printf("  closed-loop accel RMSE   %s m/s^2\n", fmt(cl.accel_rmse, 4).c_str());
@@ -46,13 +66,14 @@ void print_one(const SplitMetrics& m) {
     std::printf("  crash                    no\n");
   }
   std::printf("  steps                    %zu\n", cl.steps);
+  print_envelope(cl, kind);
   if (cl.nonfinite_accel > 0) {
     std::printf("  WARNING: %zu steps had a non-finite acceleration, applied as 0\n", cl.nonfinite_accel);
   }
 }
 
 // Several test spans: one row per file and the pooled figures.
-void print_table(const SpansMetrics& m) {
+void print_table(const SpansMetrics& m, const std::string& kind) {
   std::printf("%-44s %12s %8s %8s %8s %8s %7s %s\n", "test file", "rows", "1-step a", "CL a", "CL v", "CL s",
               "min s", "crash");
   auto row = [](const std::string& name, const std::string& rows, const SplitMetrics& x) {
@@ -68,6 +89,7 @@ void print_table(const SpansMetrics& m) {
   row("pooled (all test rows)", std::to_string(m.pooled.closed_loop.steps) + " steps", m.pooled);
   std::printf("(RMSE: one-step and closed-loop (CL) acceleration m/s^2, CL speed m/s, CL spacing m; pooled = over\n"
               " the simulated rows of every file together; each file's closed loop starts from its own true state)\n");
+  print_envelope(m.pooled.closed_loop, kind);
   for (const SplitMetrics& x : m.per_span) {
     if (x.closed_loop.nonfinite_accel > 0) {
       std::printf("WARNING: %s: %zu steps had a non-finite acceleration, applied as 0\n", x.source.c_str(),
@@ -83,6 +105,7 @@ int run_evaluate(const EvaluateOptions& o) {
   eopt.keep_trace = !o.trace_path.empty();
 
   const LoadedModel loaded = load_model(o.model_path);
+  if (o.envelope == "model") eopt.envelope = EnvelopePolicy(Envelope::from_meta(loaded.meta, o.model_path));
   const Runs runs = load_runs(o.data, /*need_train=*/false);
   const std::vector<RowSpan>& spans = runs.split.test;
   if (!o.trace_path.empty()) {
@@ -95,11 +118,11 @@ int run_evaluate(const EvaluateOptions& o) {
   if (spans.size() == 1) {
     std::printf("data:  %s, test rows [%zu, %zu), %d rows of true history, integrator %s\n\n",
                 runs.file(spans[0]).source.c_str(), spans[0].lo, spans[0].hi, cl.warmup, cl.integrator.c_str());
-    print_one(m.pooled);
+    print_one(m.pooled, loaded.model->kind());
   } else {
     std::printf("data:  %s; protocol %s, %d rows of true history per file, integrator %s\n\n", describe(runs).c_str(),
                 to_string(runs.split.protocol).c_str(), cl.warmup, cl.integrator.c_str());
-    print_table(m);
+    print_table(m, loaded.model->kind());
   }
   if (!o.trace_path.empty()) {
     for (std::size_t i = 0; i < spans.size(); ++i) {
@@ -136,6 +159,11 @@ const Subcommand kEvaluate{
                      "Closed-loop step: paper (explicit Euler, spacing moves with the old speeds; the\n"
                      "default, as the paper and the reference) or sumo (SUMO's default update)")
           ->check(CLI::IsMember({"paper", "sumo"}));
+      app.add_option("--envelope", o->envelope,
+                     "off (the paper's protocol, default) or model: feed the model through its file's\n"
+                     "training envelope with racer-sumo's policy (s, v, r each clamped, vl = v + r), as in\n"
+                     "SUMO, and count the steps where SUMO's driver layer would hand the car over")
+          ->check(CLI::IsMember({"off", "model"}));
       app.add_option("--trace", o->trace_path,
                      "Write the per-step trace (simulated and true spacing, speed, acceleration, leader\n"
                      "speed) as CSV, for plots");

@@ -15,6 +15,7 @@
 #include "common/error.h"
 #include "data/dataset.h"
 #include "eval/closed_loop.h"
+#include "eval/envelope.h"
 #include "runtime/model_file.h"
 #include "runtime/net_model.h"
 #include "train/checkpoint.h"
@@ -147,30 +148,11 @@ nlohmann::json spec_to_json(const NetSpec& s) {
   return j;
 }
 
-nlohmann::json training_envelope(const Runs& runs) {
-  double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
-  for (const RowSpan& sp : runs.split.train) {
-    const Trajectory& tr = runs.file(sp);
-    for (std::size_t i = sp.lo; i < sp.hi; ++i) {
-      const double x[3] = {tr.s[i], tr.v[i], tr.r(i)};
-      for (int k = 0; k < 3; ++k) {
-        lo[k] = std::min(lo[k], x[k]);
-        hi[k] = std::max(hi[k], x[k]);
-      }
-    }
-  }
-  for (int k = 0; k < 3; ++k)
-    if (!(lo[k] < hi[k])) {  // a constant column: a range of zero width is not a valid envelope
-      lo[k] -= 0.5;
-      hi[k] += 0.5;
-    }
-  return {{"s", {lo[0], hi[0]}}, {"v", {lo[1], hi[1]}}, {"r", {lo[2], hi[2]}}, {"rows", "train"}};
-}
-
 nlohmann::json data_json(const Runs& runs, double accel_interval_s) {
   nlohmann::json j = {{"source", describe(runs)},
                       {"fingerprint", fingerprint(runs)},
                       {"rows", runs.rows()},
+                      {"dt", runs.dt()},
                       {"accel_interval", accel_interval_s}};
   if (runs.files.size() == 1 && runs.split.protocol == SplitProtocol::kPerFile) return j;
   j["protocol"] = to_string(runs.split.protocol);

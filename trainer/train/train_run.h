@@ -87,9 +87,6 @@ nlohmann::json run_identity(const Runs& runs, const TrainRunOptions& options, co
 
 nlohmann::json to_json(const LossConfig& loss);
 nlohmann::json to_json(const RolloutConfig& rollout);  // {"steps": 0} when off
-// The ranges of s, v and r over the train rows of every file: meta["envelope"], which the SUMO
-// controller clamps its inputs into (sumo_cf/control/envelope.h).
-nlohmann::json training_envelope(const Runs& runs);
 // meta["data"] of a model made from `runs`: for one file split per file its source, fingerprint
 // and rows as before several runs existed; otherwise also the protocol and every file with its role.
 nlohmann::json data_json(const Runs& runs, double accel_interval_s);

@@ -1,0 +1,560 @@
+#include "study/scenario_run.h"
+
+#include <time.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <limits>
+#include <set>
+#include <sstream>
+#include <unordered_map>
+
+#include <pugixml.hpp>
+
+#include "common/error.h"
+#include "control/controller.h"
+#include "control/safety.h"
+#include "runtime/model_file.h"
+#include "sim/user_scenario.h"
+#include "sim/xml.h"
+#include "study/emissions.h"
+#include "study/envelope_check.h"
+#include "study/metrics.h"
+#include "study/mixed.h"
+
+namespace racer::sumo {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+std::string fmt(double x, int digits = 1) {
+  char buf[48];
+  std::snprintf(buf, sizeof(buf), "%.*f", digits, x);
+  return buf;
+}
+
+double finite_or_nan(double x) { return std::isfinite(x) ? x : kNaN; }
+
+double process_cpu_s() {
+  timespec ts{};
+  ::clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+// A user's <vType> element as racer read it (empty for SUMO's default types, which no file writes).
+pugi::xml_node user_vtype(const UserScenario& sc, const std::string& type, pugi::xml_document& holder) {
+  const auto it = sc.vtypes.find(type);
+  if (it == sc.vtypes.end() || it->second.element_xml.empty() || !holder.load_string(it->second.element_xml.c_str())) {
+    return pugi::xml_node();
+  }
+  return holder.document_element();
+}
+
+// The vType SUMO's ACC drives in a penetration sweep: the source type's own element (or SUMO's
+// defaults for a type the scenario does not write out) with another id and carFollowModel="ACC".
+void append_sumo_acc_type(pugi::xml_node parent, const UserScenario& sc, const std::string& from_type, const std::string& id) {
+  pugi::xml_document holder;
+  const pugi::xml_node src = user_vtype(sc, from_type, holder);
+  pugi::xml_node t = src ? parent.append_copy(src) : parent.append_child("vType");
+  set_attr(t, "id", id);
+  set_attr(t, "carFollowModel", "ACC");
+  // Nested car-following definitions (the old <carFollowing-Krauss .../> form) belong to the source model.
+  for (pugi::xml_node c = t.first_child(); c;) {
+    pugi::xml_node next = c.next_sibling();
+    if (std::string(c.name()).rfind("carFollowing-", 0) == 0) t.remove_child(c);
+    c = next;
+  }
+  t.remove_attribute("probability");
+}
+
+struct FleetRuntime {
+  FleetEntry entry;
+  std::unique_ptr<Controller> controller;  // nullptr: SUMO's ACC
+  std::size_t departed = 0, arrived = 0;
+};
+
+}  // namespace
+
+FleetEntry load_fleet_entry(const std::string& type, const std::filesystem::path& model_file) {
+  LoadedModel loaded = load_model(model_file);
+  FleetEntry e;
+  e.type = type;
+  e.source = model_file.string();
+  e.model = std::shared_ptr<const CarFollowingModel>(std::move(loaded.model));
+  e.envelope = Envelope::from_meta(loaded.meta, model_file.string());
+  const auto& meta = loaded.meta;
+  if (meta.is_object() && meta.contains("data") && meta["data"].is_object() && meta["data"].contains("dt") &&
+      meta["data"]["dt"].is_number()) {
+    e.data_step_s = meta["data"]["dt"].get<double>();
+    e.data_step_known = true;
+    if (!(e.data_step_s > 0.0)) throw InputError(model_file.string(), 0, "meta.data.dt", "the data step must be > 0 s");
+  }
+  return e;
+}
+
+ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
+  auto warn = o.warn ? o.warn : [](const std::string& m) { std::cerr << "racer-sumo: warning: " << m << "\n"; };
+  auto note = o.note ? o.note : [](const std::string& m) { std::cerr << "racer-sumo: " << m << "\n"; };
+  std::vector<std::string> warnings;
+  auto warn_and_keep = [&](const std::string& m) {
+    warnings.push_back(m);
+    warn(m);
+  };
+
+  // --- Who drives whom, checked against the scenario before anything runs ---------------------
+  if (o.share >= 0.0 && !(o.share <= 1.0)) throw InputError("--share must be within [0, 1] (got " + fmt(o.share, 3) + ")");
+  if (o.share < 0.0 && !o.from_type.empty()) throw InputError("--from-type needs --share P (the fraction of its vehicles to switch)");
+  if (o.share >= 0.0 && o.from_type.empty()) throw InputError("--share needs --from-type T (the vType whose vehicles are switched)");
+  UserScenarioOptions uo;
+  uo.sumo_binary = o.session.sumo_binary;
+  uo.work_dir = o.work_dir;
+  const UserScenario sc = read_user_scenario(o.sumocfg, uo);
+  const bool penetration = o.share >= 0.0;
+  std::string target;  // the penetration target's type id
+  std::map<std::string, std::size_t> fleet_of_type;  // vType -> fleet index (direct mappings, members resolved)
+  std::set<std::string> seen_names;
+  for (std::size_t i = 0; i < o.fleet.size(); ++i) {
+    const FleetEntry& f = o.fleet[i];
+    if (!seen_names.insert(f.type).second) throw InputError("--control " + f.type + " is given twice");
+    if (sc.defines(f.type)) {
+      if (!f.model) throw InputError("SUMO's ACC can only drive a penetration target, not the scenario's type '" + f.type + "'");
+      for (const auto& m : sc.member_types(f.type)) {
+        if (!fleet_of_type.emplace(m, i).second) {
+          throw InputError("--control " + f.type + ": vType '" + m + "' is already driven by another --control");
+        }
+      }
+      continue;
+    }
+    if (!penetration) {
+      throw InputError(sc.config.string(), 0, "", "--control " + f.type + ": no route or additional file of this scenario defines a vType or vTypeDistribution '" +
+                                                      f.type + "' (defined: " + sc.defined_types_text() +
+                                                      "); to drive a share of a type's vehicles with a new type, add --share P --from-type T");
+    }
+    if (!target.empty()) throw InputError("--share switches vehicles to one new type; both '" + target + "' and '" + f.type + "' are not types of the scenario");
+    if (!is_valid_sumo_id(f.type)) {
+      throw InputError("--control " + f.type + ": not a valid SUMO vType id (no spaces, nor any of | \\ ' \" ; , < > &)");
+    }
+    target = f.type;
+  }
+  if (penetration) {
+    if (target.empty()) throw InputError("--share P --from-type T needs a --control NAME=MODEL whose NAME is not a type of the scenario (the new type)");
+    if (!sc.defines(o.from_type)) {
+      throw InputError(sc.config.string(), 0, "", "--from-type " + o.from_type + ": the scenario defines no such vType (defined: " + sc.defined_types_text() + ")");
+    }
+    if (sc.is_distribution(o.from_type)) {
+      throw InputError("--from-type " + o.from_type + " is a vTypeDistribution; name one of its vTypes (" +
+                       [&] { std::string s; for (const auto& m : sc.member_types(o.from_type)) s += (s.empty() ? "" : ", ") + m; return s; }() + ")");
+    }
+    if (fleet_of_type.count(o.from_type)) throw InputError("--from-type " + o.from_type + " is also driven by a --control of its own");
+  }
+
+  // --- Step length --------------------------------------------------------------------------
+  double model_step = 0.0;
+  for (const auto& f : o.fleet) {
+    if (!f.model) continue;
+    if (model_step > 0.0 && std::abs(model_step - f.data_step_s) > 1e-9 && !(o.step_length_s > 0.0)) {
+      throw InputError("the fleet's models were trained at different steps (" + fmt(model_step, 3) + " s and " + fmt(f.data_step_s, 3) +
+                       " s); give --step-length to choose one");
+    }
+    model_step = f.data_step_s;
+  }
+  double dt = sc.step_length_s;
+  std::string step_note;
+  if (o.step_length_s > 0.0) {
+    dt = o.step_length_s;
+    step_note = "the run uses the step length given, " + fmt(dt, 3) + " s";
+    for (const auto& f : o.fleet) {
+      if (f.model && std::abs(f.data_step_s - dt) > 1e-9) {
+        warn_and_keep("model " + f.source + " learned from data at " + fmt(f.data_step_s, 3) + " s steps, the run steps " + fmt(dt, 3) +
+                      " s: its window then spans " + fmt(dt / f.data_step_s, 2) + "x the time it learned from");
+      }
+    }
+  } else if (model_step > 0.0) {
+    dt = model_step;
+    step_note = std::abs(dt - sc.step_length_s) > 1e-9
+                    ? "the scenario steps " + fmt(sc.step_length_s, 3) + " s" + (sc.step_length_set ? "" : " (SUMO's default)") +
+                          "; racer runs it at the models' data step, " + fmt(dt, 3) + " s (--step-length " +
+                          fmt(sc.step_length_s, 3) + " forces the scenario's)"
+                    : "the run uses the scenario's step, " + fmt(dt, 3) + " s, which is the models' data step";
+  } else {
+    step_note = "the run uses the scenario's step, " + fmt(dt, 3) + " s";
+  }
+  for (const auto& f : o.fleet) {
+    if (f.model && !f.data_step_known) {
+      note("model " + f.source + " records no data step; racer assumes 0.1 s (the step of racer's data)");
+    }
+  }
+  note(step_note);
+
+  // --- Envelope check: the fastest lane, at the driven type's desired speed, against each model's
+  // training envelope (study/envelope_check.h, as every study checks its equilibria) -------------
+  std::vector<nlohmann::json> envelope_checks(o.fleet.size());
+  for (std::size_t i = 0; i < o.fleet.size(); ++i) {
+    const FleetEntry& f = o.fleet[i];
+    if (!f.model) continue;
+    const std::vector<std::string> types = f.type == target ? std::vector<std::string>{o.from_type} : sc.member_types(f.type);
+    // The fastest of the driven types: the lane's limit times its speedFactor, at most its maxSpeed.
+    double desired = 0.0, factor = 1.0;
+    for (const auto& t : types) {
+      const auto it = sc.vtypes.find(t);
+      const double k = it == sc.vtypes.end() ? 1.0 : it->second.speed_factor;
+      const double v = std::min(sc.max_speed_limit_mps * k, it == sc.vtypes.end() ? 1e9 : it->second.max_speed);
+      if (v > desired) {
+        desired = v;
+        factor = k;
+      }
+    }
+    const std::string where = "this scenario's fastest lane (edge '" + sc.fastest_edge + "', " + fmt(sc.max_speed_limit_mps) +
+                              " m/s) at the desired speed of '" + f.type + "' (speedFactor " + fmt(factor, 2) + ", maxSpeed included)";
+    const EnvelopeCheck check = check_speeds(*f.model, f.envelope, {{where, desired}});
+    envelope_checks[i] = check.to_json();
+    for (const auto& problem : check.problems(o.safety.on())) {
+      std::string m = "model " + f.source + ": " + problem;
+      if (problem.find("trained v") == std::string::npos) {
+        m += " (it was trained on v " + fmt(f.envelope.v_min) + "-" + fmt(f.envelope.v_max) + " m/s, s " + fmt(f.envelope.s_min) +
+             "-" + fmt(f.envelope.s_max) + " m)";
+      }
+      if (f.envelope.v_max < 20.0) m += "; a model trained on an OpenACC dynamic run (16-18 m/s at most) says nothing about a motorway";
+      warn_and_keep(m);
+    }
+  }
+
+  // --- racer's own vTypes: SUMO's ACC of a sweep, and with the safety layer each driven type's guard ---
+  std::vector<FleetRuntime> fleet(o.fleet.size());
+  pugi::xml_document racer_types;
+  auto racer_root = racer_types.append_child("additional");
+  std::vector<std::map<std::string, std::string>> guards(o.fleet.size());  // per entry: own vType -> guard
+  for (std::size_t i = 0; i < o.fleet.size(); ++i) {
+    fleet[i].entry = o.fleet[i];
+    const FleetEntry& f = o.fleet[i];
+    if (!f.model) {
+      append_sumo_acc_type(racer_root, sc, o.from_type, f.type);
+      continue;
+    }
+    if (!o.safety.on()) continue;
+    for (const auto& t : f.type == target ? std::vector<std::string>{target} : sc.member_types(f.type)) {
+      std::string guard = t + "_guard";
+      while (sc.defines(guard)) guard += "_racer";
+      pugi::xml_document holder;
+      append_guard_vtype(racer_root, guard, user_vtype(sc, t == target ? o.from_type : t, holder), o.safety, dt);
+      guards[i][t] = guard;
+    }
+  }
+  if (racer_root.first_child()) {
+    const auto file = std::filesystem::absolute(o.work_dir) / "scenario" / "racer_vtypes.add.xml";
+    save_xml(racer_types, file);
+    add_additional_file(sc, file);
+  }
+
+  // --- Start SUMO -----------------------------------------------------------------------------
+  SessionOptions so = o.session;
+  so.config_file = sc.derived;
+  so.net_file.clear();
+  so.route_files.clear();
+  so.additional_files.clear();
+  so.work_dir = std::filesystem::absolute(o.work_dir);
+  so.step_length_s = dt;
+  so.set_seed = o.sumo_seed_set;  // SUMO's seed: o.session.seed
+  so.collision_file = sc.collision_file;
+  so.tripinfo_file = sc.tripinfo_file;
+  so.log_file = sc.log_file;
+  const double end = o.end_s > 0.0 ? o.end_s : sc.end_s;
+  if (o.end_s > 0.0) so.extra_args.insert(so.extra_args.end(), {"--end", xml_number(o.end_s)});
+  Session session(so);
+  SumoBackend& api = session.api();
+  api.set_subscriptions(o.subscriptions);
+  for (std::size_t i = 0; i < fleet.size(); ++i) {
+    FleetRuntime& f = fleet[i];
+    if (f.entry.type == target && f.entry.model) api.copy_type(o.from_type, target);
+    if (!f.entry.model) continue;
+    ControllerOptions co;
+    co.dt = dt;
+    co.envelope = f.entry.envelope;
+    co.warn = warn;
+    co.safety = o.safety;
+    co.guard_types = guards[i];
+    f.controller = std::make_unique<Controller>(*f.entry.model, co);
+  }
+  std::size_t target_index = fleet.size();
+  for (std::size_t i = 0; i < fleet.size(); ++i) {
+    if (fleet[i].entry.type == target) target_index = i;
+  }
+
+  // --- The loop -------------------------------------------------------------------------------
+  std::unordered_map<std::string, RunVehicle> vehicles;
+  std::unordered_map<std::string, std::size_t> fleet_of;  // controlled vehicle -> fleet index
+  std::unordered_map<std::string, std::size_t> trace_of;
+  std::map<std::string, std::size_t> departed_by_type;
+  std::size_t candidates = 0, switched = 0, departed = 0, arrived = 0;
+  ScenarioRunResult res;
+  const auto start = std::chrono::steady_clock::now();
+  const double cpu_start = process_cpu_s();
+  double control_s = 0.0;  // wall time in the controllers (their reads, model calls and commands)
+  auto finish_controlled = [&](const std::string& id) {
+    const auto it = fleet_of.find(id);
+    if (it == fleet_of.end()) return;
+    FleetRuntime& f = fleet[it->second];
+    if (f.controller && f.controller->has(id)) {
+      vehicles[id].stats = f.controller->vehicle(id).stats;
+      f.controller->remove(id);
+    }
+  };
+  for (;;) {
+    session.step();
+    ++res.steps;
+    const double t = api.time();
+    for (const auto& id : api.arrived_ids()) {
+      ++arrived;
+      const auto it = fleet_of.find(id);
+      if (it != fleet_of.end()) {
+        ++fleet[it->second].arrived;
+        finish_controlled(id);
+        fleet_of.erase(it);
+      }
+    }
+    std::vector<std::string> new_ids = api.departed_ids();
+    if (res.steps == 1) {
+      // Vehicles already in the network at the start (a configuration that loads a saved state)
+      // never depart: they are taken on at the first step like the ones that do.
+      std::set<std::string> now(new_ids.begin(), new_ids.end());
+      for (const auto& id : api.vehicle_ids()) {
+        if (!now.count(id)) new_ids.push_back(id);
+      }
+    }
+    for (const auto& id : new_ids) {
+      ++departed;
+      RunVehicle v;
+      v.id = id;
+      v.departed_type = api.type_id(id);
+      v.vtype = v.departed_type;
+      ++departed_by_type[v.departed_type];
+      std::size_t fi = fleet.size();
+      if (const auto d = fleet_of_type.find(v.departed_type); d != fleet_of_type.end()) {
+        fi = d->second;
+      } else if (penetration && v.departed_type == o.from_type) {
+        ++candidates;
+        if (penetration_draw(id, o.seed) < o.share) {
+          api.set_type(id, target);
+          v.vtype = target;
+          ++switched;
+          fi = target_index;
+        }
+      }
+      if (fi < fleet.size()) {
+        FleetRuntime& f = fleet[fi];
+        ++f.departed;
+        v.model = f.entry.source.empty() ? "sumo:ACC" : f.entry.source;
+        if (f.controller) {
+          v.role = "controlled";
+          v.controlled = true;
+          f.controller->add(api, id, Mode::kControlled);
+        } else {
+          v.role = "equipped";
+        }
+        fleet_of[id] = fi;
+        if (o.record_trajectories && v.controlled) {
+          trace_of[id] = res.traces.size();
+          res.traces.push_back({});
+          res.traces.back().id = id;
+          res.traces.back().role = v.role;
+        }
+      } else {
+        v.role = "human";
+      }
+      vehicles.emplace(id, std::move(v));
+    }
+    const auto c0 = std::chrono::steady_clock::now();
+    for (auto& f : fleet) {
+      if (f.controller) f.controller->step(api);
+    }
+    control_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - c0).count();
+    if (o.record_trajectories) {
+      for (auto& f : fleet) {
+        if (!f.controller) continue;
+        for (const auto& cv : f.controller->vehicles()) {
+          auto& tr = res.traces[trace_of[cv.id]];
+          tr.push(t, api.odometer(cv.id), cv.state.v, dt, cv.has_leader ? cv.state.s : kNaN, cv.has_leader ? cv.state.vl : kNaN,
+                  cv.mode == Mode::kControlled ? 1 : cv.mode == Mode::kReleased ? 2 : 0);
+        }
+      }
+    }
+    if (o.progress && res.steps % 500 == 0) o.progress(t, end);
+    if (end >= 0.0 ? t >= end - 1e-9 : api.min_expected_vehicles() == 0) break;
+  }
+  res.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  res.cpu_s = process_cpu_s() - cpu_start;
+  for (auto& f : fleet) {
+    if (!f.controller) continue;
+    for (const auto& cv : f.controller->vehicles()) vehicles[cv.id].stats = cv.stats;
+  }
+  const auto collisions = session.close();
+
+  // --- Metrics --------------------------------------------------------------------------------
+  nlohmann::json m;
+  m["scenario"] = "run";
+  m["sumocfg"] = sc.config.string();
+  m["derived_config"] = sc.derived.string();
+  m["backend"] = to_string(so.backend);
+  m["dt_s"] = dt;
+  m["scenario_step_length_s"] = sc.step_length_s;
+  m["step_length_note"] = step_note;
+  m["begin_s"] = sc.begin_s;
+  m["max_speed_limit_mps"] = sc.max_speed_limit_mps;
+  m["fastest_edge"] = sc.fastest_edge;
+  m["end_s"] = number_or_null(end);
+  m["steps"] = res.steps;
+  m["duration_s"] = dt * static_cast<double>(res.steps);
+  m["wall_time_s"] = res.wall_s;
+  m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
+  // CPU time of this process over the loop (libsumo runs in it): on a shared machine a steadier
+  // measure of the cost than the wall clock.
+  m["cpu_time_s"] = res.cpu_s;
+  m["controller_wall_s"] = control_s;
+  m["sumo_seed"] = o.sumo_seed_set ? nlohmann::json(o.session.seed) : nlohmann::json("the configuration's");
+  m["departed"] = departed;
+  m["arrived"] = arrived;
+  m["departed_by_type"] = departed_by_type;
+  if (penetration) {
+    m["penetration"] = {{"from_type", o.from_type}, {"target", target}, {"share", o.share}, {"seed", o.seed},
+                        {"candidates", candidates}, {"switched", switched},
+                        {"realised_share", number_or_null(candidates ? static_cast<double>(switched) / static_cast<double>(candidates) : kNaN)}};
+  }
+  // What racer drove, over every controlled vehicle.
+  std::set<std::string> controlled_ids;
+  ControlledStats total;
+  std::size_t controlled = 0, hard = 0, steps = 0, free_steps = 0, changes = 0;
+  for (const auto& [id, v] : vehicles) {
+    if (!v.controlled) continue;
+    controlled_ids.insert(id);
+    ++controlled;
+    hard += v.stats.hard_brakes;
+    steps += v.stats.steps;
+    free_steps += v.stats.free_road_steps;
+    changes += v.stats.leader_changes;
+    total.min_gap_m = std::min(total.min_gap_m, v.stats.min_gap_m);
+    total.min_ttc_s = std::min(total.min_ttc_s, v.stats.min_ttc_s);
+  }
+  std::size_t involving = 0;
+  for (const auto& c : collisions) {
+    if (controlled_ids.count(c.collider) || controlled_ids.count(c.victim)) ++involving;
+  }
+  m["collisions"] = collisions.size();
+  m["collisions_involving_controlled"] = involving;
+  nlohmann::json events = collisions_json(collisions);
+  if (events.size() > 100) events.erase(events.begin() + 100, events.end());
+  m["collision_events"] = events;  // the first 100
+  m["controlled_vehicles"] = controlled;
+  m["controlled_steps"] = steps;
+  m["min_gap_m"] = number_or_null(finite_or_nan(total.min_gap_m));
+  m["min_ttc_s"] = number_or_null(finite_or_nan(total.min_ttc_s));
+  m["hard_brakes"] = hard;
+  m["hard_brake_threshold_mps2"] = kHardBrakeMps2;
+  m["free_road_share"] = number_or_null(steps ? static_cast<double>(free_steps) / static_cast<double>(steps) : kNaN);
+  m["leader_changes"] = changes;
+  std::vector<const Controller*> controllers;
+  nlohmann::json fleet_json = nlohmann::json::array();
+  for (const auto& f : fleet) {
+    nlohmann::json e{{"type", f.entry.type}, {"model", f.entry.model ? f.entry.source : "sumo:ACC"},
+                     {"kind", f.entry.model ? f.entry.model->kind() : "sumo-acc"},
+                     {"envelope", f.entry.envelope.to_json()}, {"data_step_s", f.entry.data_step_s},
+                     {"departed", f.departed}, {"arrived", f.arrived}};
+    if (!envelope_checks[static_cast<std::size_t>(&f - fleet.data())].is_null()) {
+      e["envelope_check"] = envelope_checks[static_cast<std::size_t>(&f - fleet.data())];
+    }
+    if (f.controller) {
+      e.update(f.controller->metrics_json());
+      controllers.push_back(f.controller.get());
+    }
+    fleet_json.push_back(e);
+  }
+  m["fleet"] = fleet_json;
+  // The driver layer and the model calls over every controlled vehicle-step of the whole fleet.
+  const nlohmann::json all = Controller::metrics_json(controllers);
+  for (const char* key : {"model_calls", "fallbacks", "responsible_vehicle_steps", "interventions",
+                          "safety_interventions", "handovers", "handover_share", "envelope_clamped_fraction"}) {
+    m[key] = all[key];
+  }
+  m["safety"] = to_string(o.safety.mode);
+  m["own_command_share"] = all["responsible_vehicle_steps"].get<std::size_t>() ? all["own_command_share"] : nlohmann::json(nullptr);
+  const auto role_of = [&](const std::string& id) {
+    const auto it = vehicles.find(id);
+    return it == vehicles.end() ? std::string("human") : it->second.role;
+  };
+  const auto fuel = vehicle_fuel(session.trips(), session.emission_classes(), session.fuel_in_ml(), role_of);
+  m["fuel"] = fuel_json(fuel, session.emission_classes());
+  // Traffic after the warm-up, from the trips: arrivals per hour (and the best 60 s window), the
+  // distance-weighted mean speed, the share of time stopped and stops per vehicle.
+  {
+    std::vector<double> arrivals;
+    double dist = 0.0, time = 0.0, waiting = 0.0, stops = 0.0;
+    std::size_t trips = 0;
+    for (const auto& fv : fuel) {
+      if (fv.arrived && fv.arrival_s >= o.warmup_s) arrivals.push_back(fv.arrival_s);
+      if (fv.depart_s < o.warmup_s) continue;
+      ++trips;
+      dist += fv.distance_m;
+      time += fv.travel_time_s;
+      waiting += fv.waiting_time_s;
+      stops += fv.stops;
+    }
+    std::sort(arrivals.begin(), arrivals.end());
+    const double t_end = sc.begin_s + dt * static_cast<double>(res.steps);
+    const double observed = t_end - std::max(o.warmup_s, sc.begin_s);
+    std::size_t best = 0, lo = 0;
+    for (std::size_t hi = 0; hi < arrivals.size(); ++hi) {
+      while (arrivals[hi] - arrivals[lo] >= 60.0) ++lo;
+      best = std::max(best, hi - lo + 1);
+    }
+    m["traffic"] = {{"from_s", o.warmup_s},
+                    {"throughput_veh_h", number_or_null(observed > 0 ? 3600.0 * static_cast<double>(arrivals.size()) / observed : kNaN)},
+                    {"max_flow_veh_h", number_or_null(observed >= 60.0 ? 60.0 * static_cast<double>(best) : kNaN)},
+                    {"mean_speed_mps", number_or_null(time > 0 ? dist / time : kNaN)},
+                    {"stop_share", number_or_null(time > 0 ? waiting / time : kNaN)},
+                    {"stops_per_vehicle", number_or_null(trips ? stops / static_cast<double>(trips) : kNaN)},
+                    {"trips", trips}};
+  }
+  m["trip_records"] = session.trips().size();
+  nlohmann::json outputs = nlohmann::json::array();
+  for (const auto& out : sc.outputs) outputs.push_back({{"what", out.what}, {"original", out.original.string()}, {"written", out.redirected.string()}});
+  m["outputs"] = outputs;
+
+  // Types the fleet names that never departed: said after the run, when it is known.
+  for (const auto& f : fleet) {
+    if (f.departed > 0) continue;
+    std::string m2 = f.entry.type == target
+                         ? "no vehicle of type '" + o.from_type + "' was switched to '" + target + "' (" + std::to_string(candidates) +
+                               " departed with --share " + fmt(o.share, 3) + ")"
+                         : "--control " + f.entry.type + ": the scenario defines this type, but no vehicle of it departed during the run";
+    warn_and_keep(m2);
+  }
+  m["warnings"] = warnings;
+
+  // Per-vehicle summary: the trip and fuel columns every study writes, then who drove and racer's numbers.
+  std::ostringstream csv;
+  csv << fuel_csv_header()
+      << ",departed_type,model,control_from_s,control_to_s,controlled_steps,free_road_steps,leader_changes,hard_brakes,min_gap_m,"
+         "min_ttc_s,min_accel_mps2\n";
+  auto num = [](double x, int digits) { return std::isfinite(x) ? fmt(x, digits) : std::string(); };
+  for (VehicleFuel fv : fuel) {
+    const auto it = vehicles.find(fv.id);
+    const RunVehicle* v = it == vehicles.end() ? nullptr : &it->second;
+    if (v) fv.vtype = v->vtype;  // its own type, not the safety guard it may have arrived as
+    csv << fuel_csv_fields(fv) << "," << (v ? v->departed_type : "") << "," << (v ? v->model : "");
+    if (v && v->controlled) {
+      csv << "," << num(v->stats.first_time_s, 2) << "," << num(v->stats.last_time_s, 2) << "," << v->stats.steps << ","
+          << v->stats.free_road_steps << "," << v->stats.leader_changes << "," << v->stats.hard_brakes
+          << "," << num(v->stats.min_gap_m, 3) << "," << num(v->stats.min_ttc_s, 3) << "," << num(v->stats.min_accel_mps2, 3);
+    } else {
+      csv << ",,,,,,,,,";
+    }
+    csv << "\n";
+  }
+  res.vehicles_csv = csv.str();
+  res.metrics = std::move(m);
+  return res;
+}
+
+}  // namespace racer::sumo
