@@ -100,9 +100,9 @@ def main():
                 else:
                     c[2] += 1
 
-    order = [g for g in ("ovrv_accel", "ovrv_trajectory", "nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi",
-                         "racer-phys") if g in table] + sorted(g for g in table if g not in (
-        "ovrv_accel", "ovrv_trajectory", "nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi", "racer-phys"))
+    known = ("ovrv_accel", "ovrv_trajectory", "nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi", "racer-s",
+             "racer-phys")
+    order = [g for g in known if g in table] + sorted(g for g in table if g not in known)
     print("| model | seeds | " + " | ".join(f"{l} `{t}`" for l, t in columns) + " | mean | certify (all proved / refuted / ? of runs) |")
     print("|---|---|" + "---:|" * (len(columns) + 1) + "---|")
     means = {}

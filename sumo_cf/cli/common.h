@@ -38,6 +38,7 @@ struct CommonOptions {
   double vehicle_length = 5.0;
   double min_gap = 2.5;
   std::string sumo_model = "ACC";
+  int threads = 1;
   // The driver layer (control/safety.h); each command sets its default before add_common_options:
   // off for platoon (model evaluation), sumo for ring and bottleneck (traffic studies).
   std::string safety = "sumo";

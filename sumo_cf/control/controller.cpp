@@ -1,6 +1,7 @@
 #include "control/controller.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <iostream>
 #include <limits>
@@ -27,6 +28,12 @@ double free_road_speed(double v, double v_set, double accel_max, double decel_ma
 Controller::Controller(const CarFollowingModel& model, ControllerOptions options)
     : model_(model.clone()), options_(std::move(options)) {
   if (!(options_.dt > 0.0)) throw InputError("the controller step must be > 0 s");
+  if (options_.threads < 1) throw InputError("the controller needs at least one thread for the model");
+  model_->set_threads(options_.threads);
+  if (model_->recurrent() && options_.overlap_state_advance) {
+    advance_model_ = model_->clone();
+    advance_model_->set_threads(1);
+  }
   h_ = static_cast<std::size_t>(std::max(1, model_->history_length()));
   policy_ = EnvelopePolicy(options_.envelope, options_.safety.handover);
   hold_steps_ = policy_.hold_steps(static_cast<int>(h_));
@@ -39,13 +46,25 @@ Controller::Controller(const CarFollowingModel& model, ControllerOptions options
   }
 }
 
+Controller::~Controller() {
+  try {
+    finish_state_advance();
+  } catch (...) {
+    // A failed advance is reported by the step that waits for it; at destruction nobody does.
+  }
+}
+
+void Controller::finish_state_advance() { advance_.wait(); }
+
 void Controller::add(SumoBackend& api, const std::string& id, Mode mode) {
   if (has(id)) return;
+  finish_state_advance();  // vehicles_ may grow, and the advance in flight writes its states
   ControlledVehicle v;
   v.id = id;
   v.min_gap = api.min_gap(id);
   v.own_type = api.type_id(id);
   v.history = HistoryBuffer(h_);
+  v.recurrent.assign(model_->recurrent_size(), 0.0);
   v.mode = mode;
   v.scripted_speed = api.speed(id);
   v.accel_max = api.accel(id);  // of its own vType (the free-road rule's bounds), before any guard type
@@ -68,6 +87,7 @@ const std::string& Controller::guard_of(const ControlledVehicle& veh) const {
 void Controller::remove(const std::string& id) {
   auto it = index_.find(id);
   if (it == index_.end()) return;
+  finish_state_advance();  // the advance in flight may be writing this vehicle's state
   const std::size_t i = it->second;
   index_.erase(it);
   if (i + 1 != vehicles_.size()) {
@@ -86,7 +106,11 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
   std::size_t fallbacks = 0, inference_calls = 0, model_calls = 0, free_road_steps = 0, leader_changes = 0;
   ClampCounts clamped;
   DriverCounts d;
+  StepSeconds t;
   for (const Controller* c : controllers) {
+    t.read += c->step_seconds_.read;
+    t.model += c->step_seconds_.model;
+    t.command += c->step_seconds_.command;
     fallbacks += c->fallbacks_;
     inference_calls += c->inference_calls_;
     model_calls += c->model_calls_;
@@ -119,7 +143,8 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
           {"safety_interventions", per(d.interventions, 1000.0)},
           {"handovers", d.handovers},
           {"handover_share", per(d.handover_steps, 1.0)},
-          {"own_command_share", per(d.model_steps - d.interventions, 1.0)}};
+          {"own_command_share", per(d.model_steps - d.interventions, 1.0)},
+          {"controller_seconds", {{"read", t.read}, {"model", t.model}, {"command", t.command}}}};
 }
 
 const ControlledVehicle& Controller::vehicle(const std::string& id) const {
@@ -145,6 +170,7 @@ void Controller::set_mode(const std::string& id, Mode mode) {
     v.take_back_pending = true;
     v.latch.reset();
   }
+  if (v.mode != mode) v.recurrent_started = false;  // a state is carried only while the model drives
   v.mode = mode;
 }
 
@@ -156,10 +182,60 @@ void Controller::hand_over(SumoBackend& api, ControlledVehicle& veh) {
   ++driver_.handovers;
 }
 
+void Controller::restart_state(const std::string& id) {
+  auto it = index_.find(id);
+  if (it == index_.end()) throw std::out_of_range("not a controlled vehicle: " + id);
+  vehicles_[it->second].recurrent_started = false;
+}
+
 void Controller::take_back(SumoBackend& api, ControlledVehicle& veh) {
   api.set_type(veh.id, guard_of(veh));
   api.set_speed_mode(veh.id, kGuardSpeedMode);
   veh.take_back_pending = false;
+}
+
+void Controller::compute_recurrent(std::span<ControlledVehicle* const> vehicles) {
+  finish_state_advance();
+  const std::size_t n = vehicles.size(), calls = n + zone_of_.size();
+  current_.resize(calls);
+  states_.resize(n);
+  read_states_.resize(calls);
+  windows_.clear();
+  start_states_.clear();
+  for (std::size_t i = 0; i < n; ++i) {
+    ControlledVehicle& veh = *vehicles[i];
+    if (veh.recurrent.size() != model_->recurrent_size()) {
+      veh.recurrent.assign(model_->recurrent_size(), 0.0);
+      veh.recurrent_started = false;
+    }
+    current_[i] = policy_.feed(veh.history.latest());
+    states_[i] = veh.recurrent.data();
+    read_states_[i] = states_[i];
+    if (!veh.recurrent_started) {
+      // The warm-up: the state the model has after reading the window's rows before the current one.
+      windows_.resize(windows_.size() + h_);
+      CfState* w = windows_.data() + windows_.size() - h_;
+      veh.history.window(w);
+      policy_.feed(std::span<CfState>(w, h_));
+      start_states_.push_back(states_[i]);
+      veh.recurrent_started = true;
+    }
+  }
+  // A speed zone's virtual leader replaces the current state only, read from the vehicle's state.
+  for (std::size_t j = 0; j < zone_of_.size(); ++j) {
+    current_[n + j] = policy_.feed(vehicles[zone_of_[j]]->zone_state);
+    read_states_[n + j] = states_[zone_of_[j]];
+  }
+  if (n == 0) return;
+  if (!start_states_.empty()) model_->start_states(windows_, start_states_);
+  model_->step_accelerations(current_, read_states_, accel_);
+  // Only the next step reads the advanced states, so SUMO may move the vehicles meanwhile.
+  const std::span<const CfState> advance_rows(current_.data(), n);
+  if (advance_model_) {
+    advance_.start([this, advance_rows] { advance_model_->advance_states(advance_rows, states_); });
+  } else {
+    model_->advance_states(advance_rows, states_);
+  }
 }
 
 void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span<double> commanded) {
@@ -171,34 +247,38 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
     if (vehicles[i]->in_zone) zone_of_.push_back(i);
   }
   const std::size_t calls = n + zone_of_.size();
-  windows_.resize(calls * h_);
   accel_.resize(calls);
-  for (std::size_t j = 0; j < zone_of_.size(); ++j) {
-    CfState* w = windows_.data() + (n + j) * h_;
-    vehicles[zone_of_[j]]->history.window(w);
-    w[h_ - 1] = vehicles[zone_of_[j]]->zone_state;
-    policy_.feed(std::span<CfState>(w, h_));
+  if (model_->recurrent()) {
+    compute_recurrent(vehicles);
+  } else {
+    windows_.resize(calls * h_);
+    for (std::size_t j = 0; j < zone_of_.size(); ++j) {
+      CfState* w = windows_.data() + (n + j) * h_;
+      vehicles[zone_of_[j]]->history.window(w);
+      w[h_ - 1] = vehicles[zone_of_[j]]->zone_state;
+      policy_.feed(std::span<CfState>(w, h_));
+    }
+    for (std::size_t i = 0; i < n; ++i) {
+      CfState* w = windows_.data() + i * h_;
+      vehicles[i]->history.window(w);
+      policy_.feed(std::span<CfState>(w, h_));
+    }
+    if (calls > 0) model_->acceleration_batch(windows_, accel_);
   }
   for (std::size_t i = 0; i < n; ++i) {
-    CfState* w = windows_.data() + i * h_;
-    vehicles[i]->history.window(w);
-    policy_.feed(std::span<CfState>(w, h_));
     // Count the vehicle-steps whose CURRENT state is outside the envelope: there the model answers
     // for a state it never saw, and a study's numbers are about the clamp as much as the model.
     // A vehicle without a leader reads a virtual one (controller.h), not a measured state.
     if (!vehicles[i]->has_leader) continue;
     const CfState& now = vehicles[i]->state;
-    const CfState& fed = w[h_ - 1];
+    const CfState& fed = model_->recurrent() ? current_[i] : windows_[i * h_ + h_ - 1];
     if (fed.s != now.s) ++clamped_.s;
     if (fed.v != now.v) ++clamped_.v;
     if (fed.r() != now.r()) ++clamped_.r;
     if (fed.s != now.s || fed.v != now.v || fed.r() != now.r()) ++clamped_.any;
   }
   model_calls_ += n;
-  if (calls > 0) {
-    model_->acceleration_batch(windows_, accel_);
-    ++inference_calls_;
-  }
+  if (calls > 0) ++inference_calls_;
   for (std::size_t j = 0; j < zone_of_.size(); ++j) {
     double& a = accel_[zone_of_[j]];
     const double a_zone = accel_[n + j];
@@ -221,6 +301,8 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
 }
 
 void Controller::step(SumoBackend& api) {
+  using Clock = std::chrono::steady_clock;
+  const auto t_read = Clock::now();
   batch_.clear();
   free_.clear();
   const bool safety = options_.safety.on();
@@ -295,11 +377,13 @@ void Controller::step(SumoBackend& api) {
     veh.history.push(x);
     if (veh.leader_changed) {
       veh.history.rebase_to_latest_leader(options_.dt);
+      veh.recurrent_started = false;  // a recurrent state starts again from the rebased window
       ++st.leader_changes;
       ++leader_changes_;
     }
     if (veh.take_back_pending) take_back(api, veh);
     if (veh.mode == Mode::kScripted) {
+      veh.recurrent_started = false;  // (controller.h: a state is carried only while the model drives)
       veh.accel = (veh.scripted_speed - x.v) / options_.dt;
       veh.commanded_speed = veh.scripted_speed;
       api.set_speed(veh.id, veh.scripted_speed);
@@ -311,6 +395,7 @@ void Controller::step(SumoBackend& api) {
       if (!model_drives) {
         if (veh.mode != Mode::kHandedOver) hand_over(api, veh);
         ++driver_.handover_steps;
+        veh.recurrent_started = false;
         veh.accel = std::numeric_limits<double>::quiet_NaN();
         veh.commanded_speed = std::numeric_limits<double>::quiet_NaN();
         continue;
@@ -324,13 +409,16 @@ void Controller::step(SumoBackend& api) {
     if (veh.free_road) {
       ++st.free_road_steps;
       ++free_road_steps_;
+      veh.recurrent_started = false;
       free_.push_back(&veh);
     } else {
       batch_.push_back(&veh);
     }
   }
   commanded_.resize(batch_.size());
+  const auto t_model = Clock::now();
   compute(batch_, commanded_);
+  const auto t_command = Clock::now();
   // The free-road rule's commands join the model's: the same guard, counts and setSpeed.
   for (ControlledVehicle* veh : free_) {
     const double v_next = free_road_speed(veh->state.v, veh->state.vl, veh->accel_max, veh->decel_max,
@@ -360,6 +448,11 @@ void Controller::step(SumoBackend& api) {
     veh.check_command = safety;
     api.set_speed(veh.id, commanded_[i]);
   }
+  const auto t_end = Clock::now();
+  auto seconds = [](Clock::duration d) { return std::chrono::duration<double>(d).count(); };
+  step_seconds_.read += seconds(t_model - t_read);
+  step_seconds_.model += seconds(t_command - t_model);
+  step_seconds_.command += seconds(t_end - t_command);
 }
 
 }  // namespace racer::sumo

@@ -33,6 +33,16 @@
 // past speed becomes its current one, the past spacings are integrated backwards from the current
 // one (HistoryBuffer::rebase_to_latest_leader). A memoryless model is unaffected; a window model
 // sees a consistent, steady leader instead of a jump in spacing inside its window.
+// Recurrent models (the streaming racer-s) carry a state per vehicle: it is started from the
+// vehicle's history window (the warm-up, CarFollowingModel::start_states) at its first step driven
+// by the model, the same rows the offline evaluator's warm-up gives it, and from then on each step
+// reads only the current state and advances the state past it; so a vehicle's trajectory is the
+// evaluator's step for step (tests/sumo/test_parity.cpp). The advance is not needed until the next
+// step, so it runs on a background thread while SUMO moves the vehicles (overlap_state_advance).
+// The state is carried only while the model drives the vehicle step after step: a step where it
+// does not (scripted, free road, handed over) or a leader change (whose rule rebases the history)
+// starts it afresh from the history window at the next model step, so a recurrent model reads
+// exactly what a window model would.
 // Envelope: every window row is fed through EnvelopePolicy::feed (s, v, r each clamped, vl = v + r),
 // which keeps a rational model rational in the state the car is really in.
 // Driver layer (options.safety, control/safety.h): with SafetyMode::kSumo SUMO's safe speed bounds
@@ -52,6 +62,7 @@
 #include <unordered_map>
 #include <vector>
 
+#include "common/worker_pool.h"
 #include "control/safety.h"
 #include "control/vehicle_state.h"
 #include "eval/envelope.h"
@@ -90,6 +101,12 @@ struct ControllerOptions {
   bool free_road_rule = true;   // off: the model reads the virtual leader at s_max instead
   double free_road_gain = 0.4;  // 1/s: a typical ACC speed-control gain (reaches v_set in ~ 5-10 s)
   std::function<void(const std::string&)> warn;  // default: "racer-sumo: warning: ..." on stderr
+  // Threads one batched model call may use (CarFollowingModel::set_threads; the network splits
+  // large batches of vehicles over them).
+  int threads = 1;
+  // Recurrent models: advance the states on a background thread while SUMO steps (the results
+  // are the same either way; off runs the advance inside step()).
+  bool overlap_state_advance = true;
 };
 
 // The free-road rule's speed after one step dt from speed v towards v_set (see above).
@@ -98,6 +115,9 @@ double free_road_speed(double v, double v_set, double accel_max, double decel_ma
 class Controller {
  public:
   Controller(const CarFollowingModel& model, ControllerOptions options);
+  ~Controller();
+  Controller(const Controller&) = delete;
+  Controller& operator=(const Controller&) = delete;
 
   // Starts controlling (or scripting) a vehicle that is in the network now.
   void add(SumoBackend& api, const std::string& id, Mode mode = Mode::kControlled);
@@ -107,12 +127,16 @@ class Controller {
   // A scripted vehicle's speed for the coming step; switch a vehicle between scripted and controlled.
   void set_scripted_speed(const std::string& id, double speed);
   void set_mode(const std::string& id, Mode mode);
+  // Recurrent models: start the vehicle's state again from its history window at its next model
+  // step instead of carrying it on. A no-op for models without a state.
+  void restart_state(const std::string& id);
 
   // One control step (call once per simulation step, before Simulation.step()).
   void step(SumoBackend& api);
 
   // The pure part of step(): given each vehicle's pushed history, one batched model call, the
   // guard and the integrator. Returns the commanded speeds (NaN = release). Exposed for tests.
+  // For a recurrent model it also starts the states that need it and launches their advance.
   void compute(std::span<ControlledVehicle* const> vehicles, std::span<double> commanded);
 
   const std::vector<ControlledVehicle>& vehicles() const { return vehicles_; }
@@ -138,22 +162,38 @@ class Controller {
     std::size_t handovers = 0;       // hand-over events
   };
   const DriverCounts& driver() const { return driver_; }
+  // Wall-clock seconds step() spent, summed over the run: reading the vehicles from SUMO (speeds,
+  // leaders, limits), the model (the batched call and, for a recurrent model, waiting for the last
+  // step's advance), and commanding the speeds. What bench_sumo reports per vehicle and step.
+  struct StepSeconds {
+    double read = 0, model = 0, command = 0;
+  };
+  const StepSeconds& step_seconds() const { return step_seconds_; }
   // For a study's metrics.json: fallbacks, inference_calls, model_calls, the clamp counts and
   // fraction, safety (off | sumo), safety_interventions (per 1000 responsible vehicle-steps),
   // interventions, handover_share, handovers, own_command_share (neither intervened on nor handed
-  // over), responsible_vehicle_steps.
+  // over), responsible_vehicle_steps, controller_seconds (step_seconds).
   nlohmann::json metrics_json() const;
   // The same over several controllers (a heterogeneous platoon: one per follower model), summed.
   static nlohmann::json metrics_json(std::span<const Controller* const> controllers);
   const ControllerOptions& options() const { return options_; }
   const EnvelopePolicy& policy() const { return policy_; }
+  // Waits for the recurrent states' advance launched by the last step (every member that reads
+  // or changes vehicles does this first; callers reading vehicles()' states call it too).
+  void finish_state_advance();
 
  private:
+  // Recurrent models: starts the batch's new states, the accelerations into accel_ (the n vehicles,
+  // then their speed zones' virtual leaders read from the same states), then the advance of the n.
+  void compute_recurrent(std::span<ControlledVehicle* const> vehicles);
   const std::string& guard_of(const ControlledVehicle& veh) const;
   void hand_over(SumoBackend& api, ControlledVehicle& veh);
   void take_back(SumoBackend& api, ControlledVehicle& veh);
 
   std::unique_ptr<CarFollowingModel> model_;
+  // Recurrent models with overlap_state_advance: the copy that advances the states beside the
+  // simulation, on its one background thread (a second thread there would only compete with SUMO's).
+  std::unique_ptr<CarFollowingModel> advance_model_;
   ControllerOptions options_;
   EnvelopePolicy policy_;
   std::size_t h_;
@@ -166,11 +206,18 @@ class Controller {
   std::size_t free_road_steps_ = 0, leader_changes_ = 0;
   ClampCounts clamped_;
   DriverCounts driver_;
+  StepSeconds step_seconds_;
   // Scratch reused every step (no allocation in steady state).
   std::vector<ControlledVehicle*> batch_, free_;
   std::vector<CfState> windows_;
   std::vector<std::size_t> zone_of_;
   std::vector<double> accel_, commanded_;
+  // Recurrent models: the batch's (fed) current states and state pointers, the windows of the
+  // states to start, and the thread that advances the states between steps.
+  std::vector<CfState> current_;
+  std::vector<double*> states_, start_states_;
+  std::vector<const double*> read_states_;
+  AsyncWorker advance_;
 };
 
 }  // namespace racer::sumo

@@ -123,6 +123,10 @@ struct ControlledVehicle {
   bool free_road = false;       // no leader within the look-ahead this step (free-road rule)
   double accel_max = 2.6, decel_max = 4.5;  // the vType's, read when control starts (free-road bounds)
   ControlledStats stats;
+  // Recurrent models (CarFollowingModel::recurrent()): the state carried from step to step, and
+  // whether it has been started (from `history`'s window) since the model last took over (controller.h).
+  std::vector<double> recurrent;
+  bool recurrent_started = false;
 };
 
 }  // namespace racer::sumo

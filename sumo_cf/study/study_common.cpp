@@ -12,6 +12,7 @@ ControllerOptions controller_options(const StudyCommon& common, SessionOptions& 
   ControllerOptions co;
   co.dt = session.step_length_s;
   co.envelope = common.envelope;
+  co.threads = common.threads;
   co.warn = common.warn;
   co.safety = common.safety;
   if (common.safety.on()) {

@@ -100,7 +100,7 @@ TEST(NetMonotone, OnThePatternTheAccelerationIsMonotoneInTheCurrentStateForAnyHi
     for (unsigned seed = 10; seed < 14; ++seed) {
       NetWeights w = random_weights(spec, seed, scale);
       project_monotone(w);
-      const NetModel model("racer-m", spec, w);
+      const NetModel model("racer-m", spec, w, NetPrecision::kDouble);
       const Probe p = probe(model, seed + 100);
       EXPECT_EQ(p.wrong_sign, 0) << "seed " << seed << " scale " << scale << ": " << p.wrong_sign << " of "
                                  << p.checked << " state changes moved a the wrong way";
@@ -114,7 +114,7 @@ TEST(NetMonotone, OffThePatternTheSameProbeFindsWrongSigns) {
   spec.monotone = false;
   int wrong = 0;
   for (unsigned seed = 10; seed < 14; ++seed) {
-    const NetModel model("racer-past", spec, random_weights(spec, seed, 3.0));
+    const NetModel model("racer-past", spec, random_weights(spec, seed, 3.0), NetPrecision::kDouble);
     wrong += probe(model, seed + 100).wrong_sign;
   }
   EXPECT_GT(wrong, 0);
@@ -134,7 +134,7 @@ TEST(NetMonotone, ChangeReadingNetIsMonotoneInEveryPersistentChangeOfState) {
     for (unsigned seed = 30; seed < 34; ++seed) {
       NetWeights w = random_weights(spec, seed, scale);
       project_monotone(w);
-      const NetModel model("racer-mi", spec, w);
+      const NetModel model("racer-mi", spec, w, NetPrecision::kDouble);
       const Probe p = probe(model, seed + 200, /*persistent=*/true);
       EXPECT_EQ(p.wrong_sign, 0) << "seed " << seed << " scale " << scale << ": " << p.wrong_sign << " of "
                                  << p.checked << " persistent state changes moved a the wrong way";
@@ -267,7 +267,7 @@ TEST(PhysicsHead, RuntimeIsThePhysicsPlusTheBoundedFadedCorrection) {
   const NetSpec spec = test::physics_spec(2, 8, 5, 6, 5);
   NetWeights w = random_weights(spec, 41, 3.0);
   project_monotone(w);
-  const NetModel model("racer-phys", spec, w);
+  const NetModel model("racer-phys", spec, w, NetPrecision::kDouble);
   const PhysicsHead& h = *spec.physics;
   const auto wins = windows_of(static_cast<std::size_t>(model.history_length()), 300, 42);
   std::vector<CfState> all;
@@ -326,7 +326,7 @@ TEST(PhysicsHead, MonotoneForAnyHistoryAndTheFadeLeavesHalfThePhysicsSlope) {
     for (unsigned seed = 50; seed < 54; ++seed) {
       NetWeights w = random_weights(spec, seed, scale);
       project_monotone(w);
-      const NetModel model("racer-phys", spec, w);
+      const NetModel model("racer-phys", spec, w, NetPrecision::kDouble);
       EXPECT_EQ(probe(model, seed + 300).wrong_sign, 0) << "seed " << seed << " scale " << scale;
       EXPECT_EQ(probe(model, seed + 300, /*persistent=*/true).wrong_sign, 0) << "seed " << seed << " scale " << scale;
       // Secant slopes over small steps: at least (1 - kFadeShare) of the physics' own slope.

@@ -118,6 +118,7 @@ class SumoGui : public ::testing::Test {
     auto m = nlohmann::json::parse(read_text(out / "metrics.json"));
     m.erase("wall_time_s");
     m.erase("steps_per_s");
+    m.erase("controller_seconds");
     return m;
   }
 

@@ -22,8 +22,9 @@ void add_rollout_options(CLI::App& app, RolloutConfig& rollout) {
   app.add_option("--rollout-steps", rollout.steps,
                  "Rollout training: also minimise the spacing error of K-step closed-loop rollouts\n"
                  "from random train rows, back-propagated through the simulation (0 = off; 80 is the\n"
-                 "measured recipe for a model meant to drive, see docs/results.md). K grows\n"
-                 "from --rollout-start, doubling every --rollout-grow-every epochs, up to this")
+                 "measured recipe for a window model meant to drive, see docs/results.md). K grows\n"
+                 "from --rollout-start, doubling every --rollout-grow-every epochs, up to this.\n"
+                 "-1 (the default): the model's own, 200 from K = 20 for racer-s, off for the others")
       ->capture_default_str();
   app.add_option("--rollout-start", rollout.steps_start, "Rollout training: K in the first epoch")
       ->capture_default_str();
@@ -38,6 +39,15 @@ void add_rollout_options(CLI::App& app, RolloutConfig& rollout) {
   app.add_option("--rollout-max-evals", rollout.max_window_evals,
                  "Rollout training: memory cap, at most this many model calls (batch x K) per step")
       ->capture_default_str();
+}
+
+void add_stream_options(CLI::App& app, StreamConfig& stream) {
+  app.add_option("--stream-steps", stream.steps,
+                 "racer-s: rows per teacher-forced training stream (its LSTM state carried through\n"
+                 "them, back-propagated through time after a warm-up of --seq rows); 0 trains it on\n"
+                 "windows like racer-m")
+      ->capture_default_str();
+  app.add_option("--stream-batch", stream.starts, "racer-s: streams per optimiser step")->capture_default_str();
 }
 
 void add_data_options(CLI::App& app, DataOptions& opts) {

@@ -34,6 +34,8 @@ std::vector<std::string> expand_data_paths(const std::vector<std::string>& patte
 
 // The rollout-training options (train/rollout_loss.h), shared by train and compare.
 void add_rollout_options(CLI::App& app, RolloutConfig& rollout);
+// The streaming network's options (racer-s, train/rollout_loss.h StreamConfig), shared likewise.
+void add_stream_options(CLI::App& app, StreamConfig& stream);
 
 // Reads the data files and --test-files (test files need not be listed among the data files too),
 // with the link of --link, and makes their targets and split (data/dataset.h make_runs). Every file

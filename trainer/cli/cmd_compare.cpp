@@ -52,7 +52,7 @@ struct CompareOptions {
   OutputOptions output;
   std::string out_dir;
   std::string seeds = "0,1,2";
-  std::string models = "ovrv,nn,pinn,racer,racer-past,racer-m,racer-mi,racer-phys";
+  std::string models = "ovrv,nn,pinn,racer,racer-past,racer-m,racer-mi,racer-s,racer-phys";
   std::string ovrv_objective = "both";
   NetSpec arch;
   TrainConfig train;
@@ -136,6 +136,9 @@ json compare_identity(const Runs& runs, const CompareOptions& o) {
           {"certify_budget_s", o.certify_budget_s}};
   // Only when not the default, so folders made before the option continue without --force.
   if (o.correction_bound != TrainRunOptions{}.correction_bound) id["correction_bound"] = o.correction_bound;
+  // Only racer-s reads the stream settings: folders without it keep the identity they had.
+  const auto models = split_list(o.models);
+  if (std::find(models.begin(), models.end(), "racer-s") != models.end()) id["stream"] = to_json(o.train.stream);
   return id;
 }
 
@@ -171,7 +174,8 @@ std::string net_mismatch(const json& meta, const Runs& runs, const TrainRunOptio
       return "its RACER lambda differs";
     }
     // The epoch kept depends on the selection, and "auto" resolves per model (train_run.h).
-    const std::string selection = resolve_selection(r.selection, r.model, r.train.rollout.steps);
+    const RolloutConfig rollout_used = resolve_rollout(r.train.rollout, r.model);
+    const std::string selection = resolve_selection(r.selection, r.model, rollout_used.steps);
     if (!t.contains("selection")) return "it records no model selection (made before --select)";
     if (t.at("selection") != selection) return "its model selection differs";
     if (r.model == "racer-phys" &&
@@ -180,7 +184,10 @@ std::string net_mismatch(const json& meta, const Runs& runs, const TrainRunOptio
     }
     // Files from before rollout training existed were trained without it.
     const json rollout = t.contains("rollout") ? t.at("rollout") : json{{"steps", 0}};
-    if (rollout != to_json(r.train.rollout)) return "its rollout-training settings differ";
+    if (rollout != to_json(rollout_used)) return "its rollout-training settings differ";
+    if (r.model == "racer-s" && (!t.contains("stream") || t.at("stream") != to_json(r.train.stream))) {
+      return "its stream-training settings differ";
+    }
     if (!meta.contains("history") || !meta.at("history").is_array()) return "it has no training history";
   } catch (const json::exception& e) {
     return std::string("its metadata is not what racer-train train writes (") + e.what() + ")";
@@ -586,7 +593,8 @@ const Subcommand kCompare{
           ->required();
       app.add_option("--seeds", o->seeds, "Seeds of the learned models, comma separated")->capture_default_str();
       app.add_option("--models", o->models,
-                     "Models to compare, comma separated, from ovrv,nn,pinn,racer,racer-past,racer-m,racer-mi,racer-phys")
+                     "Models to compare, comma separated, from ovrv,nn,pinn,racer,racer-past,racer-m,racer-mi,racer-s,\n"
+                     "racer-phys")
           ->capture_default_str();
       app.add_option("--ovrv-objective", o->ovrv_objective,
                      "OVRV calibration objective: accel (the paper's), trajectory, or both (one row each)")
@@ -603,6 +611,7 @@ const Subcommand kCompare{
       app.add_option("--lr", o->train.adam.lr, "Adam learning rate")->capture_default_str();
       app.add_option("--threads", o->train.threads, "Training threads per batch")->capture_default_str();
       add_rollout_options(app, o->train.rollout);
+      add_stream_options(app, o->train.stream);
       app.add_option("--correction-bound", o->correction_bound,
                      "racer-phys: the largest correction of the physics, m/s^2 (train's --correction-bound)")
           ->check(CLI::PositiveNumber)

@@ -1,4 +1,5 @@
-// racer-train train: learn a network (NN, PINN, the RACER family) from one or several runs of a car.
+// racer-train train: learn one of the network kinds (NN, PINN, RACER, ..., racer-s, racer-phys) from one
+// or several runs of a car.
 #include <csignal>
 #include <iostream>
 #include <memory>
@@ -30,7 +31,7 @@ struct TrainOptions {
   int progress_every = 10;
   // Which loss options were given on the command line (not left at their defaults): an option the
   // chosen model does not use is refused rather than silently ignored.
-  bool given_alpha = false, given_lambda = false, given_derivative = false, given_bound = false;
+  bool given_alpha = false, given_lambda = false, given_derivative = false, given_bound = false, given_stream = false;
 };
 
 // The loss options each model reads (train_run.cpp): --alpha only PINN; --lambda the RACER family;
@@ -40,19 +41,22 @@ void check_loss_options(const TrainOptions& o) {
   if (o.given_alpha && m != "pinn") {
     throw InputError("", 0, "--alpha", "applies to --model pinn only (the OVRV blend), not to " + m);
   }
-  const bool racer_family = m == "racer" || m == "racer-past" || m == "racer-m";
+  const bool racer_family = m == "racer" || m == "racer-past" || m == "racer-m" || m == "racer-s";
   if (o.given_lambda && !racer_family) {
     throw InputError("", 0, "--lambda",
-                     "applies to racer, racer-past and racer-m only, not to " + m +
+                     "applies to racer, racer-past, racer-m and racer-s only, not to " + m +
                          (m == "racer-mi" || m == "racer-phys"
                               ? " (rational by construction for every persistent change of state; it trains on the "
                                 "data loss alone)"
                               : ""));
   }
+  if (o.given_stream && m != "racer-s") {
+    throw InputError("", 0, "--stream-steps", "and --stream-batch apply to --model racer-s only (the streaming network), not to " + m);
+  }
   if (o.given_derivative && m != "racer") {
     throw InputError("", 0, "--rdc-derivative",
-                     "applies to --model racer only (racer-past penalises phy = total, racer-m the whole window), "
-                     "not to " + m);
+                     "applies to --model racer only (racer-past penalises phy = total, racer-m and racer-s the whole "
+                     "window), not to " + m);
   }
   if (o.given_bound && m != "racer-phys") {
     throw InputError("", 0, "--correction-bound", "applies to --model racer-phys only (the bound of its correction), not to " + m);
@@ -157,8 +161,11 @@ const Subcommand kTrain{
                      "construction: da/dv <= 0, da/ds >= 0, da/dr >= 0 for any history and weights;\n"
                      "its penalties go on the whole-window derivative), racer-mi (monotone X_phy path, and an\n"
                      "LSTM that reads the changes of state instead of the states: rational for every\n"
-                     "persistent change of state, by construction; data loss only, no --lambda), racer-phys\n"
-                     "(a monotone network reading the changes between past rows, as a correction of at most\n"
+                     "persistent change of state, by construction; data loss only, no --lambda), racer-s\n"
+                     "(racer-m's network streaming: its LSTM state is carried from step to step, one LSTM\n"
+                     "step per simulation step instead of a whole window; trained on teacher-forced streams,\n"
+                     "see --stream-steps, with racer-m's whole-window penalties), racer-phys (a monotone\n"
+                     "network reading the changes between past rows, as a correction of at most\n"
                      "--correction-bound to the OVRV calibrated on the same train rows (trajectory objective),\n"
                      "fading to pure OVRV outside the train rows' ranges of s, v and r: rational in the current\n"
                      "state and every persistent change by construction, physics where the data ends; data\n"
@@ -184,7 +191,7 @@ const Subcommand kTrain{
                                           "PINN: weight of the data MSE (1 - alpha on OVRV)")
                                ->capture_default_str();
       CLI::Option* lambda = app.add_option("--lambda", o->lambda,
-                                           "racer, racer-past, racer-m: penalty weights for da/dv, da/ds, da/dr")
+                                           "racer, racer-past, racer-m, racer-s: penalty weights for da/dv, da/ds, da/dr")
                                 ->capture_default_str();
       CLI::Option* bound = app.add_option("--correction-bound", o->run.correction_bound,
                                           "racer-phys: the largest correction of the physics, m/s^2 (the fade outside\n"
@@ -198,6 +205,10 @@ const Subcommand kTrain{
                      "racer-m always window")
           ->capture_default_str();
       add_rollout_options(app, o->run.train.rollout);
+      const std::size_t options_before_stream = app.get_options().size();
+      add_stream_options(app, o->run.train.stream);
+      std::vector<CLI::Option*> stream_options;
+      for (std::size_t i = options_before_stream; i < app.get_options().size(); ++i) stream_options.push_back(app.get_options()[i]);
       app.add_option("--threads", o->run.train.threads,
                      "Threads per batch (results are identical for the same seed AND thread count)")
           ->capture_default_str();
@@ -219,8 +230,9 @@ const Subcommand kTrain{
       app.add_flag("--resume", o->run.resume,
                    "Continue the run interrupted by Ctrl-C from OUT.ckpt (same data and settings)");
       add_output_options(app, o->output);
-      return std::function<int()>([o, alpha, lambda, derivative, bound] {
+      return std::function<int()>([o, alpha, lambda, derivative, bound, stream_options] {
         o->given_bound = bound->count() > 0;
+        for (const CLI::Option* opt : stream_options) o->given_stream = o->given_stream || opt->count() > 0;
         o->given_alpha = alpha->count() > 0;
         o->given_lambda = lambda->count() > 0;
         o->given_derivative = derivative->count() > 0;

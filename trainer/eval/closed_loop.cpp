@@ -29,6 +29,21 @@ std::size_t finite_pairs(std::span<const double> x, std::span<const double> y) {
 }
 }  // namespace
 
+double RecurrentVehicle::step(std::span<const CfState> window) {
+  if (!model_.recurrent()) return model_.acceleration(window);
+  double* state = state_.data();
+  if (!started_) {
+    model_.start_states(window, std::span<double* const>(&state, 1));
+    started_ = true;
+  }
+  const std::span<const CfState> current(&window.back(), 1);
+  const double* read = state;
+  double a = 0.0;
+  model_.step_accelerations(current, std::span<const double* const>(&read, 1), std::span<double>(&a, 1));
+  model_.advance_states(current, std::span<double* const>(&state, 1));
+  return a;
+}
+
 double rmse_finite(std::span<const double> x, std::span<const double> y) {
   double sum = 0.0;
   std::size_t n = 0;
@@ -59,19 +74,20 @@ ClosedLoopResult closed_loop(const CarFollowingModel& model, const Trajectory& d
   out.warmup = span.warmup;
   out.integrator = to_string(options.integrator);
   std::vector<CfState> states, fed;
+  RecurrentVehicle vehicle(model);  // a window model: its acceleration(); a streaming one carries its state
   const EnvelopePolicy* policy = options.envelope ? &*options.envelope : nullptr;
   if (policy) {
     out.envelope_policy = true;
     out.envelope = policy->envelope();
   }
   auto accel = [&](std::span<const CfState> window) {
-    if (!policy) return model.acceleration(window);
+    if (!policy) return vehicle.step(window);
     fed.assign(window.begin(), window.end());
     policy->feed(fed);
     const CfState& now = window.back();
     if (fed.back().s != now.s || fed.back().v != now.v || fed.back().r() != now.r()) ++out.envelope_clamped;
     if (policy->hands_over(now)) ++out.envelope_handover;
-    return model.acceleration(fed);
+    return vehicle.step(fed);
   };
   rollout<double>(
       d, span, options.integrator, options.clamp_v, states, accel,
@@ -125,12 +141,20 @@ OneStep one_step(const CarFollowingModel& model, const Trajectory& d, const std:
   std::vector<CfState> states(d.size());
   for (std::size_t i = 0; i < d.size(); ++i) states[i] = {d.s[i], d.v[i], d.vl[i]};
   std::vector<double> pred(ends.size()), truth(ends.size());
-  for (std::size_t i = 0; i < ends.size(); ++i) {
-    const std::size_t t = ends[i];
-    pred[i] = model.acceleration(std::span<const CfState>(states.data() + t + 1 - static_cast<std::size_t>(h),
-                                                          static_cast<std::size_t>(h)));
-    truth[i] = a_target[t];
+  auto window_at = [&](std::size_t t) {
+    return std::span<const CfState>(states.data() + t + 1 - static_cast<std::size_t>(h), static_cast<std::size_t>(h));
+  };
+  if (model.recurrent()) {
+    RecurrentVehicle vehicle(model);
+    std::size_t i = 0;
+    for (std::size_t t = ends.front(); t <= ends.back(); ++t) {
+      const double a = vehicle.step(window_at(t));
+      if (t == ends[i]) pred[i++] = a;
+    }
+  } else {
+    for (std::size_t i = 0; i < ends.size(); ++i) pred[i] = model.acceleration(window_at(ends[i]));
   }
+  for (std::size_t i = 0; i < ends.size(); ++i) truth[i] = a_target[ends[i]];
   return {rmse_finite(pred, truth), finite_pairs(pred, truth)};
 }
 }  // namespace
@@ -229,6 +253,19 @@ ClosedLoopResult closed_loop_spans(const CarFollowingModel& model, const Runs& r
     per_span.push_back(std::move(m));
   }
   return pool_metrics(per_span, "").closed_loop;
+}
+
+double one_step_accel_rmse(const CarFollowingModel& model, const Runs& runs, const std::vector<RowSpan>& spans,
+                           int window) {
+  std::vector<SplitMetrics> per_span;
+  for (const RowSpan& sp : spans) {
+    const OneStep os = one_step(model, runs.file(sp), runs.accel[sp.file], sp.lo, sp.hi, runs.k, window);
+    SplitMetrics m;
+    m.one_step_accel_rmse = os.rmse;
+    m.one_step_points = os.points;
+    per_span.push_back(std::move(m));
+  }
+  return pool_metrics(per_span, "").one_step_accel_rmse;
 }
 
 nlohmann::json to_json(const ClosedLoopResult& r) {

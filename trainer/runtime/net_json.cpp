@@ -184,6 +184,8 @@ json net_params_to_json(const NetSpec& spec, const NetWeights& weights) {
                     {"history_length", spec.history_length()},  // informative; derived on load
                     {"normalisation", std::move(norm)}};
   if (spec.physics) spec_json["physics"] = physics_head_to_json(*spec.physics);
+  // Written only for streaming nets, so the files of every other kind stay as they were.
+  if (spec.streaming) spec_json["streaming"] = true;
   json lstm = json::array();
   for (const auto& layer : weights.lstm) {
     lstm.push_back({{"W_ih", matrix_to_json(layer.W_ih)},
@@ -224,6 +226,11 @@ NetSpec net_spec_from_json(const json& params, const JsonFields& f) {
     const json& in = s.at("seq_input");
     if (!in.is_string() || (in != "levels" && in != "increments")) sf.fail("seq_input", "must be \"levels\" or \"increments\"");
     spec.seq_increments = in == "increments";  // which kinds may: check_net_kind
+  }
+  // Optional: files written before racer-s existed do not stream.
+  if (s.contains("streaming")) {
+    if (!s.at("streaming").is_boolean()) sf.fail("streaming", "must be true or false");
+    spec.streaming = s.at("streaming").get<bool>();  // its rules on the layout: validate_net
   }
   // history_length is written for readers of the file; if present it must agree with the spec.
   if (s.contains("history_length")) {
@@ -298,6 +305,11 @@ void validate_net(const NetSpec& spec, const NetWeights& weights, const JsonFiel
   check_stats(spec.phy_mean, spec.phy_std, "phy", nf);
   if (spec.seq_increments) check_stats(spec.inc_mean, spec.inc_std, "increment", nf);
 
+  if (spec.streaming && (spec.seq_sees_current || spec.seq_increments || !spec.monotone)) {
+    sf.fail("streaming", "requires seq_sees_current == false, seq_input \"levels\" and monotone == true (the carried "
+                         "LSTM state must read only past levels, and the current state only the monotone X_phy path)");
+  }
+
   const JsonFields wf = where.child("weights");
   const Eigen::Index H = spec.hidden, D = spec.dense, M = spec.merge;
   if (weights.lstm.size() != static_cast<std::size_t>(spec.layers)) {
@@ -339,14 +351,19 @@ void validate_net(const NetSpec& spec, const NetWeights& weights, const JsonFiel
 
 void check_net_kind(const std::string& kind, const NetSpec& spec, const JsonFields& where) {
   // The kind's name promises a window layout and a guarantee; a file claiming otherwise is mislabelled.
-  if ((kind == "racer-past" || kind == "racer-m" || kind == "racer-phys") && spec.seq_sees_current) {
+  const bool past_only_kind = kind == "racer-past" || kind == "racer-m" || kind == "racer-s" || kind == "racer-phys";
+  if (past_only_kind && spec.seq_sees_current) {
     where.fail("spec.seq_sees_current", "must be false for kind '" + kind + "' (past-only window)");
   }
-  const bool monotone_kind = kind == "racer-m" || kind == "racer-mi" || kind == "racer-phys";
+  const bool monotone_kind = kind == "racer-m" || kind == "racer-mi" || kind == "racer-s" || kind == "racer-phys";
   if (monotone_kind && !spec.monotone) where.fail("spec.monotone", "must be true for kind '" + kind + "'");
   if (!monotone_kind && spec.monotone) {
-    where.fail("spec.monotone",
-               "is true, which only kinds 'racer-m', 'racer-mi' and 'racer-phys' may be (the file says '" + kind + "')");
+    where.fail("spec.monotone", "is true, which only kinds 'racer-m', 'racer-mi', 'racer-s' and 'racer-phys' may be "
+                                "(the file says '" + kind + "')");
+  }
+  if (kind == "racer-s" && !spec.streaming) where.fail("spec.streaming", "must be true for kind 'racer-s'");
+  if (kind != "racer-s" && spec.streaming) {
+    where.fail("spec.streaming", "is true, which only kind 'racer-s' may be (the file says '" + kind + "')");
   }
   if (kind == "racer-phys" && !spec.physics) where.fail("spec.physics", "missing: kind 'racer-phys' corrects a calibrated OVRV");
   if (kind != "racer-phys" && spec.physics) {

@@ -95,7 +95,7 @@ void check_config(const TrainConfig& c) {
   need(std::isfinite(c.adam.lr) && c.adam.lr > 0, "--lr", "must be a positive number");
   need(c.threads >= 1 && c.threads <= 256, "--threads", "must be 1..256");
   const RolloutConfig& r = c.rollout;
-  need(r.steps >= 0 && r.steps <= 10000, "--rollout-steps", "must be 0 (off) .. 10000");
+  need(r.steps >= 0 && r.steps <= 10000, "--rollout-steps", "must be 0 (off) .. 10000");  // after resolve_rollout
   need(r.steps_start >= 1, "--rollout-start", "must be >= 1");
   need(r.grow_every >= 1, "--rollout-grow-every", "must be >= 1");
   need(r.starts >= 1, "--rollout-batch", "must be >= 1");
@@ -108,7 +108,8 @@ void check_config(const TrainConfig& c) {
 }  // namespace
 
 const std::vector<std::string>& trainable_kinds() {
-  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi", "racer-phys"};
+  static const std::vector<std::string> k{"nn",     "pinn",     "racer",   "racer-past",
+                                          "racer-m", "racer-mi", "racer-s", "racer-phys"};
   return k;
 }
 
@@ -145,6 +146,7 @@ nlohmann::json spec_to_json(const NetSpec& s) {
     j["increment_std"] = arr(s.inc_std);
   }
   if (s.physics) j["physics"] = physics_head_to_json(*s.physics);
+  if (s.streaming) j["streaming"] = true;  // likewise: only streaming nets record it
   return j;
 }
 
@@ -174,10 +176,25 @@ nlohmann::json to_json(const RolloutConfig& r) {
           {"starts", r.starts},         {"weight", r.weight},           {"max_window_evals", r.max_window_evals}};
 }
 
+nlohmann::json to_json(const StreamConfig& s) {
+  if (!s.enabled()) return {{"steps", 0}};
+  return {{"steps", s.steps}, {"starts", s.starts}};
+}
+
+RolloutConfig resolve_rollout(const RolloutConfig& requested, const std::string& model) {
+  if (requested.steps != RolloutConfig::kAuto) return requested;
+  RolloutConfig r = requested;
+  r.steps = 0;
+  if (model == "racer-s") {
+    r.steps = 200;
+    r.steps_start = 20;
+  }
+  return r;
+}
+
 nlohmann::json run_identity(const Runs& runs, const TrainRunOptions& o, const NetSpec& spec,
-                            const LossConfig& loss, const std::string& selection) {
-  const TrainConfig& c = o.train;
-  return {{"data_fingerprint", fingerprint(runs)},
+                            const LossConfig& loss, const std::string& selection, const TrainConfig& c) {
+  nlohmann::json id = {{"data_fingerprint", fingerprint(runs)},
           {"rows", runs.rows()},
           {"accel_interval_s", o.accel_interval_s},
           {"model", o.model},
@@ -193,6 +210,10 @@ nlohmann::json run_identity(const Runs& runs, const TrainRunOptions& o, const Ne
           {"max_epochs", c.max_epochs},
           {"selection", selection},
           {"rollout", to_json(c.rollout)}};
+  // Only streaming nets read the stream settings, so only they record them (identities of every
+  // other kind, and so their checkpoints, stay as they were).
+  if (spec.streaming) id["stream"] = to_json(c.stream);
+  return id;
 }
 
 std::string resolve_selection(const std::string& requested, const std::string& model, int rollout_steps) {
@@ -211,17 +232,20 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   const auto& kinds = trainable_kinds();
   if (std::find(kinds.begin(), kinds.end(), o.model) == kinds.end()) {
     throw InputError("", 0, "--model",
-                     "unknown model '" + o.model + "' (choose nn, pinn, racer, racer-past, racer-m, racer-mi or racer-phys)");
+                     "unknown model '" + o.model +
+                         "' (choose nn, pinn, racer, racer-past, racer-m, racer-mi, racer-s or racer-phys)");
   }
   check_arch(o.arch);
   TrainConfig config = o.train;
+  config.rollout = resolve_rollout(config.rollout, o.model);
   check_config(config);
   const std::string selection = resolve_selection(o.selection, o.model, config.rollout.steps);
   NetSpec spec = o.arch;
   const bool phys = o.model == "racer-phys";
-  spec.seq_sees_current = o.model != "racer-past" && o.model != "racer-m" && !phys;
-  spec.monotone = o.model == "racer-m" || o.model == "racer-mi" || phys;
+  spec.seq_sees_current = o.model != "racer-past" && o.model != "racer-m" && o.model != "racer-s" && !phys;
+  spec.monotone = o.model == "racer-m" || o.model == "racer-mi" || o.model == "racer-s" || phys;
   spec.seq_increments = o.model == "racer-mi" || phys;
+  spec.streaming = o.model == "racer-s";
   LossConfig& loss = config.loss;
   loss.kind = o.model == "nn" ? LossKind::kMse : o.model == "pinn" ? LossKind::kPinn : LossKind::kRacer;
   // racer-m is rational by construction w.r.t. the current state (models/net_monotone.h), so its
@@ -249,6 +273,18 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   // move the correction the wrong way at 16-62 % of the BMW i3 test points without a penalty, and
   // the closed loop on held-out runs fell behind the bare OVRV.)
   if (phys) loss.kind = LossKind::kMse;
+  // racer-s is racer-m's network with its LSTM state carried: rational in the current state by
+  // construction for ANY state, its history branch free. Its data term comes from teacher-forced
+  // streams (the carried state at the age it has when driving); racer-m's penalties on a persistent
+  // change of state (the positive feedback behind closed-loop drift) go on the same windows racer-m
+  // trains on, which for racer-s are the streams' warm-up (the state the window leaves is exactly
+  // the state a stream starts from). Without them racer-s accelerated into its leader on the BMW L
+  // file (2 of 2 seeds crashed, docs/results.md).
+  if (o.model == "racer-s") {
+    loss.derivative = RdcDerivative::kWindow;
+    if (loss.lambda == std::array<double, 3>{0, 0, 0}) loss.kind = LossKind::kMse;
+    if (config.stream.enabled()) loss.mse_weight = 0.0;
+  }
   // Past-only window: the current state enters only through X_phy, so its total derivative IS the
   // X_phy derivative; penalising kPhy is exact and cheaper than kTotal.
   if (o.model == "racer-past") loss.derivative = RdcDerivative::kPhy;
@@ -316,27 +352,45 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
       return closed_loop_spans(candidate, runs, runs.split.val).spacing_rmse;
     };
   }
-  const nlohmann::json identity = run_identity(runs, o, spec, loss, selection);
+  const nlohmann::json identity = run_identity(runs, o, spec, loss, selection, config);
 
   Trainer trainer(spec, config, data.train.batch, data.val.batch);
-  // Rollouts start from, and are compared with, the train rows only.
-  RolloutSet rollout_set;
+  // Rollouts and streams start from, and are compared with, the train rows only: one stretch per
+  // file's train span (validation streams: per val span), so none runs from one file into the next.
+  RolloutSet rollout_set, validation_rows;
+  auto rows_of = [&](const std::vector<RowSpan>& spans, RolloutSet& set) {
+    set.dt = runs.dt();
+    for (const RowSpan& sp : spans) {
+      const Trajectory& tr = runs.file(sp);
+      set.append(tr.s, tr.v, tr.vl, sp.lo, sp.hi, &runs.accel[sp.file], runs.k);
+    }
+  };
+  std::size_t longest_train = 0;
+  for (const RowSpan& sp : runs.split.train) longest_train = std::max(longest_train, sp.size());
+  const bool streams = spec.streaming && config.stream.enabled();
+  if (streams || config.rollout.enabled()) rows_of(runs.split.train, rollout_set);
+  if (streams) {
+    // A stream stays inside one file's train rows, so some file must hold the warm-up plus the stream.
+    const std::size_t need = static_cast<std::size_t>(spec.seq_len) + static_cast<std::size_t>(config.stream.steps);
+    if (longest_train < need) {
+      throw InputError(describe(runs), 0, "--stream-steps",
+                       std::to_string(config.stream.steps) + " rows plus a warm-up of " + std::to_string(spec.seq_len) +
+                           " need " + std::to_string(need) + " train rows of one file; the longest train span has " +
+                           std::to_string(longest_train));
+    }
+    rows_of(runs.split.val, validation_rows);
+    trainer.set_rollout_data(&rollout_set);
+    trainer.set_validation_rows(&validation_rows);
+  }
   if (config.rollout.enabled()) {
     // A K the train rows cannot hold would silently switch the rollout term off mid-curriculum.
     // A rollout stays inside one file's train rows, so some file must hold the window plus K steps.
     const std::size_t need = static_cast<std::size_t>(spec.history_length()) + static_cast<std::size_t>(config.rollout.steps);
-    std::size_t longest = 0;
-    rollout_set.dt = runs.dt();
-    for (const RowSpan& sp : runs.split.train) {
-      const Trajectory& tr = runs.file(sp);
-      rollout_set.append(tr.s, tr.v, tr.vl, sp.lo, sp.hi);
-      longest = std::max(longest, sp.size());
-    }
-    if (longest < need) {
+    if (longest_train < need) {
       throw InputError(describe(runs), 0, "--rollout-steps",
                        std::to_string(config.rollout.steps) + " steps plus a window of " +
                            std::to_string(spec.history_length()) + " need " + std::to_string(need) +
-                           " train rows of one file; the longest train span has " + std::to_string(longest));
+                           " train rows of one file; the longest train span has " + std::to_string(longest_train));
     }
     trainer.set_rollout_data(&rollout_set);
   }
@@ -375,8 +429,16 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
 
   const NetWeights best = trainer.best_weights(state);
   const NetModel model(o.model, spec, best);
-  const Eigen::VectorXd pred = net_predict(spec, best, data.test.batch);
-  const double rmse = std::sqrt((pred - data.test.batch.target).squaredNorm() / static_cast<double>(pred.size()));
+  double rmse = 0;
+  if (spec.streaming) {
+    // A streaming net's one-step error is teacher-forced along the test rows, its state carried
+    // (closed_loop.h one_step_accel_rmse), in double like every test metric.
+    const NetModel reference(o.model, spec, best, NetPrecision::kDouble);
+    rmse = one_step_accel_rmse(reference, runs, runs.split.test, spec.history_length());
+  } else {
+    const Eigen::VectorXd pred = net_predict(spec, best, data.test.batch);
+    rmse = std::sqrt((pred - data.test.batch.target).squaredNorm() / static_cast<double>(pred.size()));
+  }
   const RdcReport rdc_test = rdc_analysis(spec, best, data.test.batch);
   double train_total = 0;
   for (double t : times) train_total += t;
@@ -410,6 +472,7 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
                                           {"test", data.test.ends.size()}}}};
   if (pinn) training["ovrv"] = ovrv_json;
   if (phys) training["physics"] = physics_json;
+  if (spec.streaming) training["stream"] = to_json(streams ? config.stream : StreamConfig{0});
   result.meta = {{"created_by", o.created_by},
                  {"data", data_json(runs, o.accel_interval_s)},
                  {"training", training},

@@ -22,11 +22,14 @@ namespace racer {
 // (past-only and monotone by construction, NetSpec.monotone; projected Adam; its RDC penalties go on
 // the whole-window derivative, or none with lambda 0), "racer-mi" (monotone X_phy path with an LSTM
 // that reads the changes of state, NetSpec.seq_increments: rational for every persistent change of
-// state by construction; data loss only), "racer-phys" (a monotone network whose LSTM reads the
-// changes between past rows, as a bounded correction, at most correction_bound, of the OVRV
-// calibrated with the trajectory objective on the same train rows, fading to pure OVRV outside the
-// train rows' envelope: models/physics_head.h; rational in the current state and in every
-// persistent change by construction; data loss only).
+// state by construction; data loss only), "racer-s" (racer-m's network with its LSTM state carried
+// from step to step, NetSpec.streaming: one LSTM step per simulation step; trained on teacher-forced
+// streams, TrainConfig.stream, and with --rollout-steps on streaming closed-loop rollouts; data loss
+// only), "racer-phys" (a monotone network whose LSTM reads the changes between past rows, as a
+// bounded correction, at most correction_bound, of the OVRV calibrated with the trajectory
+// objective on the same train rows, fading to pure OVRV outside the train rows' envelope:
+// models/physics_head.h; rational in the current state and in every persistent change by
+// construction; data loss only).
 const std::vector<std::string>& trainable_kinds();
 
 // The selection a run uses: `requested` unless it is "auto", which is "val-loss" for racer-m trained
@@ -44,6 +47,13 @@ const std::vector<std::string>& trainable_kinds();
 // selection stays (racer-m Tesla S 0.81 m with val-loss, 3 seeds, against 0.79 m). Throws
 // InputError for a value other than auto, closed-loop or val-loss.
 std::string resolve_selection(const std::string& requested, const std::string& model, int rollout_steps);
+
+// The rollout training a run uses: `requested`, unless its steps are RolloutConfig::kAuto (the
+// default), which resolves per model: 200 steps (K from 20, doubling every 3 epochs) for racer-s,
+// whose rollouts cost one LSTM step per simulated step and which with them drives the BMW L file
+// without drifting (docs/results.md); off for the window models, whose rollouts re-run the window
+// at every step (--rollout-steps 80 is their measured recipe, see docs/results.md).
+RolloutConfig resolve_rollout(const RolloutConfig& requested, const std::string& model);
 
 struct TrainRunOptions {
   std::string model = "racer";
@@ -81,12 +91,14 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& options);
 // One file, split 80/10/10.
 TrainRunResult run_training(const Trajectory& trajectory, const TrainRunOptions& options);
 
-// The identity a checkpoint must match to be resumed (see checkpoint.h).
+// The identity a checkpoint must match to be resumed (see checkpoint.h), from the options and the
+// spec, loss, selection and training settings the run resolved them to.
 nlohmann::json run_identity(const Runs& runs, const TrainRunOptions& options, const NetSpec& spec,
-                            const LossConfig& loss, const std::string& selection);
+                            const LossConfig& loss, const std::string& selection, const TrainConfig& config);
 
 nlohmann::json to_json(const LossConfig& loss);
 nlohmann::json to_json(const RolloutConfig& rollout);  // {"steps": 0} when off
+nlohmann::json to_json(const StreamConfig& stream);    // {"steps": 0} when off
 // meta["data"] of a model made from `runs`: for one file split per file its source, fingerprint
 // and rows as before several runs existed; otherwise also the protocol and every file with its role.
 nlohmann::json data_json(const Runs& runs, double accel_interval_s);
