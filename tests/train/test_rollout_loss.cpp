@@ -393,6 +393,77 @@ TEST(StreamLoss, RefusesStartsWithoutRoomAndWindowNets) {
   EXPECT_THROW(stream_loss(window, w, set, edge, 40, Precision::kDouble, nullptr), std::invalid_argument);
 }
 
+TEST(StreamLoss, AStreamNeverRunsFromOneFileIntoTheNext) {
+  // Two runs as two stretches: targets that read past a stretch's end are undefined, a stream (its
+  // warm-up rows included) must lie inside one stretch, drawn starts always do, and a stream scores
+  // the same numbers whatever follows its stretch.
+  const Trajectory tr = test::ovrv_trajectory(300);
+  const int k = 2;
+  const std::vector<double> a = target_acceleration(tr, k);
+  RolloutSet two;
+  two.dt = tr.dt;
+  two.append(tr.s, tr.v, tr.vl, 0, 150, &a, k);
+  two.append(tr.s, tr.v, tr.vl, 150, 300, &a, k);
+  ASSERT_EQ(two.a.size(), two.size());
+  for (const std::size_t i : {148u, 149u, 298u, 299u}) EXPECT_TRUE(std::isnan(two.a[i])) << i;
+  EXPECT_EQ(two.a[147], a[147]);
+  EXPECT_EQ(two.a[150], a[150]);
+  EXPECT_THROW(two.append(tr.s, tr.v, tr.vl, 0, 10), std::invalid_argument);  // targets for all, or none
+
+  const NetSpec spec = streaming_spec(4);
+  const NetWeights w = streaming_weights(spec, 7);
+  const int T = 20;
+  auto loss = [&](const RolloutSet& set, std::size_t i0) {
+    return stream_loss(spec, w, set, std::span(&i0, 1), T, Precision::kDouble, nullptr);
+  };
+  EXPECT_NO_THROW(loss(two, 130));                                 // rows 126 .. 149: the first run
+  EXPECT_THROW(loss(two, 131), std::invalid_argument);             // its last row would be the next run's
+  EXPECT_THROW(loss(two, 153), std::invalid_argument);             // its warm-up would read the first run
+  EXPECT_NO_THROW(loss(two, 154));
+  RolloutSet first;
+  first.dt = tr.dt;
+  first.append(tr.s, tr.v, tr.vl, 0, 150, &a, k);
+  const StreamTerms alone = loss(first, 130), joined = loss(two, 130);
+  EXPECT_EQ(alone.mse, joined.mse);
+  EXPECT_EQ(alone.rows, static_cast<std::size_t>(T - k));  // the last k rows read the next run: unscored
+  for (const std::size_t i0 : draw_rollout_starts(two, spec.history_length(), T - 1, 500, 3, 1, 0, kStreamSalt)) {
+    ASSERT_TRUE(two.valid_start(i0, spec.history_length(), T - 1)) << i0;
+    ASSERT_TRUE(i0 + T <= 150 || i0 >= 154) << i0;
+  }
+}
+
+TEST(StreamTraining, ValidatesOnOneStreamPerFilePooledOverTheirRows) {
+  const Trajectory tr = test::ovrv_trajectory(900);
+  NetSpec spec = streaming_spec();
+  spec.layers = 1;
+  const TrainingData d = prepare_training_data(tr, 0.1, spec, nullptr);
+  const std::vector<double> a = target_acceleration(tr, 1);
+  RolloutSet train, val;
+  train.dt = val.dt = tr.dt;
+  train.append(tr.s, tr.v, tr.vl, 0, 700, &a, 1);
+  val.append(tr.s, tr.v, tr.vl, 700, 800, &a, 1);  // two "files'" validation spans
+  val.append(tr.s, tr.v, tr.vl, 800, 870, &a, 1);
+  TrainConfig c;
+  c.max_epochs = 1;
+  c.stream.steps = 40;
+  c.stream.starts = 2;
+  Trainer t(spec, c, d.train.batch, d.val.batch);
+  t.set_rollout_data(&train);
+  t.set_validation_rows(&val);
+  TrainState s = t.initial_state();
+  t.run(s, nullptr, nullptr);
+  const NetWeights w = t.weights(s.params);
+  const std::size_t L = static_cast<std::size_t>(spec.seq_len), s1 = L, s2 = 100 + L;
+  const StreamTerms one = stream_loss(spec, w, val, std::span(&s1, 1), static_cast<int>(100 - L), c.loss.precision, nullptr);
+  const StreamTerms two = stream_loss(spec, w, val, std::span(&s2, 1), static_cast<int>(70 - L), c.loss.precision, nullptr);
+  EXPECT_EQ(one.rows, 100 - L - 1);  // each span's last row has no target (k = 1)
+  EXPECT_EQ(two.rows, 70 - L - 1);
+  EXPECT_NEAR(s.history.back().val.mse,
+              (one.mse * static_cast<double>(one.rows) + two.mse * static_cast<double>(two.rows)) /
+                  static_cast<double>(one.rows + two.rows),
+              1e-12);
+}
+
 struct StreamRun {
   Trajectory tr = test::ovrv_trajectory(900);
   NetSpec spec = streaming_spec();
