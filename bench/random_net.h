@@ -1,6 +1,6 @@
 // A randomly initialised network (runtime/net_model.h) of any kind for benchmarks that time
 // inference: its speed depends only on the layer sizes and the kind's layout (window, past-only
-// window, change-reading window, stream), not on the weights' values, so the benchmarks need a model
+// window, change-reading window, stream, physics head), not on the weights' values, so the benchmarks need a model
 // of the right shape without a trained one. Sequence length 10, dense/merge 32 and fixed
 // normalisation (the reference's sizes); weights uniform in [-weight_range, weight_range] drawn
 // from mt19937_64 seeded with 1, in a fixed order, so every run builds the same model; monotone
@@ -26,10 +26,14 @@ inline NetModel random_model(const std::string& kind, int layers, int hidden, do
   spec.seq_len = 10;
   spec.dense = 32;
   spec.merge = 32;
-  spec.seq_sees_current = kind != "racer-past" && kind != "racer-m" && kind != "racer-s";
-  spec.monotone = kind == "racer-m" || kind == "racer-mi" || kind == "racer-s";
-  spec.seq_increments = kind == "racer-mi";
+  const bool phys = kind == "racer-phys";
+  spec.seq_sees_current = kind != "racer-past" && kind != "racer-m" && kind != "racer-s" && !phys;
+  spec.monotone = kind == "racer-m" || kind == "racer-mi" || kind == "racer-s" || phys;
+  spec.seq_increments = kind == "racer-mi" || phys;
   spec.streaming = kind == "racer-s";
+  // racer-phys: an OVRV of the OpenACC fits' size under a 1 m/s^2 correction, fading outside the
+  // normalisation's one-sigma box (its cost is the head's few flops on top of the network).
+  if (phys) spec.physics = make_physics_head(0.2, 0.4, 4.0, 1.2, 1.0, {9, 15, -1}, {21, 35, 1});
   spec.seq_mean = {25.0, 15.0, 15.0, 0.0};
   spec.seq_std = {10.0, 6.0, 6.0, 1.0};
   spec.phy_mean = {15.0, 25.0, 0.0};

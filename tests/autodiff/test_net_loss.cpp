@@ -4,6 +4,7 @@
 // differences, for every RDC derivative (X_phy, total, whole window) and every window layout.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <ostream>
@@ -20,8 +21,10 @@ namespace {
 
 using racer::test::random_matrix;
 
-// increments: racer-mi's change-reading LSTM (implies sees_current).
-NetSpec small_spec(bool sees_current, bool increments = false) {
+// increments: racer-mi's change-reading LSTM (implies sees_current). physics: racer-phys's head
+// (past-only), with an envelope inside random_batch's states so they fall inside, on the ramps and
+// beyond them.
+NetSpec small_spec(bool sees_current, bool increments = false, bool physics = false) {
   NetSpec s;
   s.layers = 2;
   s.hidden = 5;
@@ -40,15 +43,27 @@ NetSpec small_spec(bool sees_current, bool increments = false) {
     s.inc_mean = {0.3, -0.2, 0.1, 0.3};
     s.inc_std = {12, 8, 8, 3};
   }
+  if (physics) {  // racer-phys: changes between past rows only
+    s.seq_sees_current = false;
+    s.seq_increments = true;
+    s.inc_mean = {0.3, -0.2, 0.1, 0.3};
+    s.inc_std = {12, 8, 8, 3};
+    s.physics = make_physics_head(0.3, 0.6, 5.0, 1.0, 0.8, {10, 18, -1}, {20, 32, 1});
+  }
   return s;
 }
 
-// The three window layouts: LSTM reads the current row, past rows only, or the changes.
+// The window layouts: LSTM reads the current row, past rows only, or the changes; and past-only
+// under racer-phys's physics head.
 struct Layout {
   bool sees_current, increments;
   const char* name;
+  bool physics = false;
 };
-constexpr Layout kLayouts[] = {{true, false, "sees_current"}, {false, false, "past_only"}, {true, true, "increments"}};
+constexpr Layout kLayouts[] = {{true, false, "sees_current"},
+                               {false, false, "past_only"},
+                               {true, true, "increments"},
+                               {false, false, "physics_head", true}};
 
 NetWeights random_weights(const NetSpec& s, unsigned seed, double scale = 0.8) {
   std::mt19937 rng(seed);
@@ -153,13 +168,24 @@ double reference_predict(const NetSpec& s, const NetWeights& w, const NetBatch& 
     for (int k = 0; k < 2 * s.dense; ++k) acc += w.merge_W(mi, k) * cat[static_cast<std::size_t>(k)];
     a += w.out_W(0, mi) * std::tanh(acc);
   }
+  if (s.physics) {  // models/physics_head.h, written out: OVRV + B e_v e_s e_r tanh(a / B)
+    const PhysicsHead& h = *s.physics;
+    const double p[3] = {b.phy(i, 0), b.phy(i, 1), b.phy(i, 2)};
+    double e = 1;
+    for (int k = 0; k < 3; ++k) {
+      const auto ki = static_cast<std::size_t>(k);
+      const double out = std::max({h.lo[ki] - p[k], p[k] - h.hi[ki], 0.0});
+      if (std::isfinite(h.ramp[ki])) e *= std::max(0.0, 1.0 - out / h.ramp[ki]);
+    }
+    a = h.k1 * (p[1] - h.eta - h.tau * p[0]) + h.k2 * p[2] + h.bound * e * std::tanh(a / h.bound);
+  }
   return a;
 }
 
 TEST(NetPredict, MatchesIndependentScalarImplementation) {
   for (const Layout& lay : kLayouts) {
     SCOPED_TRACE(lay.name);
-    const NetSpec s = small_spec(lay.sees_current, lay.increments);
+    const NetSpec s = small_spec(lay.sees_current, lay.increments, lay.physics);
     const NetWeights w = random_weights(s, 3);
     const NetBatch b = random_batch(s, 7, 4);
     const Eigen::VectorXd a = net_predict(s, w, b);
@@ -237,7 +263,7 @@ Eigen::MatrixXd fd_input_derivatives(const NetSpec& s, const NetWeights& w, cons
 TEST(NetInputDerivatives, MatchFiniteDifferences) {
   for (const Layout& lay : kLayouts) {
     const bool sees = lay.sees_current;
-    const NetSpec s = small_spec(lay.sees_current, lay.increments);
+    const NetSpec s = small_spec(lay.sees_current, lay.increments, lay.physics);
     const NetWeights w = random_weights(s, 5);
     const NetBatch b = random_batch(s, 6, 6);
     for (auto which : {InputDerivative::kPhy, InputDerivative::kTotal, InputDerivative::kWindow}) {
@@ -253,8 +279,15 @@ TEST(NetInputDerivatives, MatchFiniteDifferences) {
     const Eigen::MatrixXd phy = net_input_derivatives(s, w, b, InputDerivative::kPhy);
     const Eigen::MatrixXd total = net_input_derivatives(s, w, b, InputDerivative::kTotal);
     const Eigen::MatrixXd win = net_input_derivatives(s, w, b, InputDerivative::kWindow);
-    EXPECT_GT((win - total).norm(), 1e-3);
-    if (lay.increments) {
+    if (!lay.physics) {
+      EXPECT_GT((win - total).norm(), 1e-3);
+    }
+    if (lay.physics) {
+      // ...except under racer-phys's layout: changes between past rows only, so the current state,
+      // X_phy and a persistent change of state are one derivative.
+      EXPECT_EQ((total - phy).norm(), 0.0);
+      EXPECT_EQ((win - phy).norm(), 0.0);
+    } else if (lay.increments) {
       // ...a change-reading LSTM: the current row alone moves the last change, a persistent
       // change of state moves none, so the window derivative is exactly the X_phy one.
       EXPECT_GT((total - phy).norm(), 1e-3);
@@ -303,13 +336,15 @@ struct GradCase {
   bool sees_current;
   bool increments = false;
   bool monotone = false;  // racer-m's sign pattern on the X_phy path (models/net_monotone.h)
+  bool physics = false;   // racer-phys's physics head (models/physics_head.h)
 };
 
 std::string case_name(const GradCase& c) {
   const char* k = c.kind == LossKind::kMse ? "mse" : c.kind == LossKind::kPinn ? "pinn" : "racer";
   const char* d = c.derivative == RdcDerivative::kPhy ? "_phy" : c.derivative == RdcDerivative::kTotal ? "_total" : "_window";
   return std::string(k) + d +
-         (c.increments ? "_increments" : c.sees_current ? "_sees_current" : "_past_only") + (c.monotone ? "_monotone" : "");
+         (c.physics ? "_physics_head" : c.increments ? "_increments" : c.sees_current ? "_sees_current" : "_past_only") +
+         (c.monotone ? "_monotone" : "");
 }
 
 // Readable test names in ctest output instead of a byte dump.
@@ -319,7 +354,13 @@ class NetLossGradient : public ::testing::TestWithParam<GradCase> {};
 
 TEST_P(NetLossGradient, MatchesCentralDifferencesForEveryWeight) {
   const GradCase c = GetParam();
-  const NetSpec s = small_spec(c.sees_current, c.increments);
+  NetSpec s = small_spec(c.sees_current, c.increments, c.physics);
+  if (c.physics) {
+    // An envelope around every window of the batch: the gates then pass the whole gradient (with
+    // most windows faded, the weights' gradient shrinks to where central differences lose their
+    // digits; the gates' share is checked by the input tangents above and the rollout gradient).
+    s.physics = make_physics_head(0.3, 0.6, 5.0, 1.0, 2.0, {4, 9, -4}, {26, 41, 4});
+  }
   NetWeights w = random_weights(s, 21);
   if (c.monotone) {
     // A stronger history branch, so some window derivatives violate although the X_phy path is
@@ -386,7 +427,9 @@ INSTANTIATE_TEST_SUITE_P(
                       // tangent terms (W_hh dh, f dc_prev) reach the weights only here.
                       GradCase{LossKind::kRacer, RdcDerivative::kWindow, false, false, true},
                       GradCase{LossKind::kRacer, RdcDerivative::kWindow, false},
-                      GradCase{LossKind::kRacer, RdcDerivative::kWindow, true}),
+                      GradCase{LossKind::kRacer, RdcDerivative::kWindow, true},
+                      // racer-phys: the physics head on changes between past rows, its data loss
+                      GradCase{LossKind::kMse, RdcDerivative::kPhy, false, false, false, true}),
     [](const ::testing::TestParamInfo<GradCase>& i) { return case_name(i.param); });
 
 TEST(NetLoss, TermsMatchTheirDefinitions) {

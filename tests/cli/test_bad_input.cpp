@@ -94,6 +94,14 @@ TEST_F(BadInput, RacerTrainExitsTwoNamingTheFileOrOption) {
           {{"synth", "--out", p("s"), "--duration", "-5"}, "--duration"},
           {{"train", data_, "--model", "racer", "--out", p("m.json"), "--epochs", "abc"}, "--epochs"},
           {{"train", data_, "--model", "racer", "--out", p("m.json"), "--epochs", "0"}, "--epochs: must be >= 1"},
+          {{"evaluate", data_, "--model", model_, "--envelope", "clamp"}, "--envelope"},
+          {{"train", data_, "--model", "racer-phys", "--out", p("m.json"), "--correction-bound", "-1"},
+           "--correction-bound"},
+          {{"train", data_, "--model", "nn", "--out", p("m.json"), "--correction-bound", "1"},
+           "--correction-bound: applies to --model racer-phys only"},
+          // Several runs: a glob that matches nothing names it, as data or as --test-files.
+          {{"evaluate", p("nomatch_*.csv"), "--model", model_}, p("nomatch_*.csv")},
+          {{"evaluate", data_, "--test-files", p("nomatch_*.csv"), "--model", model_}, p("nomatch_*.csv")},
           {{"certify", model_, "--box", "s=5:1"}, "--box"},
           {{"certify", model_, "--budget", "-1"}, "--budget"},
           // Usage: an unknown option, a missing argument, no command at all.

@@ -48,7 +48,8 @@ std::vector<Layout> layouts(int layers, int hidden, int seq_len, int dense, int 
           {"past-only", "racer-past", past},
           {"monotone", "racer-m", mono},
           {"increments", "racer-mi", inc},
-          {"streaming", "racer-s", streaming_spec(layers, hidden, seq_len, dense, merge)}};
+          {"streaming", "racer-s", streaming_spec(layers, hidden, seq_len, dense, merge)},
+          {"physics", "racer-phys", test::physics_spec(layers, hidden, seq_len, dense, merge)}};
 }
 
 NetWeights weights_for(const NetSpec& spec, unsigned seed, double scale) {

@@ -10,6 +10,7 @@
 #include "data/dataset.h"
 #include "eval/closed_loop.h"
 #include "models/net_monotone.h"
+#include "models/physics_head.h"
 #include "runtime/net_model.h"
 #include "runtime/net_test_util.h"
 #include "train/checkpoint.h"
@@ -40,14 +41,26 @@ RolloutSet set_from(const Trajectory& tr, std::size_t n) {
   return set;
 }
 
+// racer-phys's head on the past-only net, with an envelope narrower than ovrv_trajectory's states,
+// so rollouts run inside it, on its ramps and beyond.
+NetSpec physics_spec_for(int seq_len = 4) {
+  NetSpec spec = spec_for(false, seq_len);
+  spec.seq_increments = true;  // between past rows
+  spec.inc_std = {0.2, 0.05, 0.05, 0.06};
+  spec.monotone = true;
+  spec.physics = make_physics_head(0.2, 0.4, 4.0, 1.2, 0.5, {14, 20, -0.3}, {15.5, 24, 0.3});
+  return spec;
+}
+
 TEST(RolloutLoss, TheTapeRolloutIsTheEvaluatorsClosedLoop) {
   const Trajectory tr = test::ovrv_trajectory(600);
   const RolloutSet set = set_from(tr, tr.size());
   const std::vector<double> a_target = target_acceleration(tr, 1);
-  // The LSTM reads the current row too, past rows only, the changes, or (racer-s) carries its state.
-  for (const int layout : {0, 1, 2, 3}) {
+  // The LSTM reads the current row too, past rows only, the changes, (racer-s) carries its state,
+  // or (racer-phys) reads the changes between past rows under its physics head.
+  for (const int layout : {0, 1, 2, 3, 4}) {
     const bool sees_current = layout == 0 || layout == 2;
-    NetSpec spec = spec_for(sees_current);
+    NetSpec spec = layout == 4 ? physics_spec_for() : spec_for(sees_current);
     if (layout == 2) {
       spec = test::increments_spec(2, 6, 4, 5, 4);
       spec.monotone = true;
@@ -57,7 +70,7 @@ TEST(RolloutLoss, TheTapeRolloutIsTheEvaluatorsClosedLoop) {
     spec.streaming = layout == 3;
     NetWeights w = weights_for(spec, 11);
     if (spec.monotone) project_monotone(w);
-    const char* kinds[] = {"nn", "racer-past", "racer-mi", "racer-s"};
+    const char* kinds[] = {"nn", "racer-past", "racer-mi", "racer-s", "racer-phys"};
     const NetModel model(kinds[layout], spec, w, NetPrecision::kDouble);
     const std::vector<std::size_t> starts{20, 133, 400};
     // For racer-s far longer than the warm-up window: the state is carried, not re-read.
@@ -113,9 +126,9 @@ TEST(RolloutLoss, GradientMatchesCentralDifferences) {
   const RolloutSet set = set_from(tr, tr.size());
   const std::vector<std::size_t> starts{10, 77, 150, 230};
   const int K = 25;
-  for (const int layout : {0, 1, 2}) {  // as above: current row too, past only, changes
-    const bool sees_current = layout != 1;
-    NetSpec spec = spec_for(sees_current, 3);
+  for (const int layout : {0, 1, 2, 3}) {  // as above: current row too, past only, changes, physics head
+    const bool sees_current = layout != 1 && layout != 3;
+    NetSpec spec = layout == 3 ? physics_spec_for(3) : spec_for(sees_current, 3);
     if (layout == 2) {
       spec = test::increments_spec(2, 6, 3, 5, 4);
       spec.inc_std = {0.2, 0.05, 0.05, 0.06};
@@ -378,6 +391,77 @@ TEST(StreamLoss, RefusesStartsWithoutRoomAndWindowNets) {
   NetSpec window = spec;
   window.streaming = false;
   EXPECT_THROW(stream_loss(window, w, set, edge, 40, Precision::kDouble, nullptr), std::invalid_argument);
+}
+
+TEST(StreamLoss, AStreamNeverRunsFromOneFileIntoTheNext) {
+  // Two runs as two stretches: targets that read past a stretch's end are undefined, a stream (its
+  // warm-up rows included) must lie inside one stretch, drawn starts always do, and a stream scores
+  // the same numbers whatever follows its stretch.
+  const Trajectory tr = test::ovrv_trajectory(300);
+  const int k = 2;
+  const std::vector<double> a = target_acceleration(tr, k);
+  RolloutSet two;
+  two.dt = tr.dt;
+  two.append(tr.s, tr.v, tr.vl, 0, 150, &a, k);
+  two.append(tr.s, tr.v, tr.vl, 150, 300, &a, k);
+  ASSERT_EQ(two.a.size(), two.size());
+  for (const std::size_t i : {148u, 149u, 298u, 299u}) EXPECT_TRUE(std::isnan(two.a[i])) << i;
+  EXPECT_EQ(two.a[147], a[147]);
+  EXPECT_EQ(two.a[150], a[150]);
+  EXPECT_THROW(two.append(tr.s, tr.v, tr.vl, 0, 10), std::invalid_argument);  // targets for all, or none
+
+  const NetSpec spec = streaming_spec(4);
+  const NetWeights w = streaming_weights(spec, 7);
+  const int T = 20;
+  auto loss = [&](const RolloutSet& set, std::size_t i0) {
+    return stream_loss(spec, w, set, std::span(&i0, 1), T, Precision::kDouble, nullptr);
+  };
+  EXPECT_NO_THROW(loss(two, 130));                                 // rows 126 .. 149: the first run
+  EXPECT_THROW(loss(two, 131), std::invalid_argument);             // its last row would be the next run's
+  EXPECT_THROW(loss(two, 153), std::invalid_argument);             // its warm-up would read the first run
+  EXPECT_NO_THROW(loss(two, 154));
+  RolloutSet first;
+  first.dt = tr.dt;
+  first.append(tr.s, tr.v, tr.vl, 0, 150, &a, k);
+  const StreamTerms alone = loss(first, 130), joined = loss(two, 130);
+  EXPECT_EQ(alone.mse, joined.mse);
+  EXPECT_EQ(alone.rows, static_cast<std::size_t>(T - k));  // the last k rows read the next run: unscored
+  for (const std::size_t i0 : draw_rollout_starts(two, spec.history_length(), T - 1, 500, 3, 1, 0, kStreamSalt)) {
+    ASSERT_TRUE(two.valid_start(i0, spec.history_length(), T - 1)) << i0;
+    ASSERT_TRUE(i0 + T <= 150 || i0 >= 154) << i0;
+  }
+}
+
+TEST(StreamTraining, ValidatesOnOneStreamPerFilePooledOverTheirRows) {
+  const Trajectory tr = test::ovrv_trajectory(900);
+  NetSpec spec = streaming_spec();
+  spec.layers = 1;
+  const TrainingData d = prepare_training_data(tr, 0.1, spec, nullptr);
+  const std::vector<double> a = target_acceleration(tr, 1);
+  RolloutSet train, val;
+  train.dt = val.dt = tr.dt;
+  train.append(tr.s, tr.v, tr.vl, 0, 700, &a, 1);
+  val.append(tr.s, tr.v, tr.vl, 700, 800, &a, 1);  // two "files'" validation spans
+  val.append(tr.s, tr.v, tr.vl, 800, 870, &a, 1);
+  TrainConfig c;
+  c.max_epochs = 1;
+  c.stream.steps = 40;
+  c.stream.starts = 2;
+  Trainer t(spec, c, d.train.batch, d.val.batch);
+  t.set_rollout_data(&train);
+  t.set_validation_rows(&val);
+  TrainState s = t.initial_state();
+  t.run(s, nullptr, nullptr);
+  const NetWeights w = t.weights(s.params);
+  const std::size_t L = static_cast<std::size_t>(spec.seq_len), s1 = L, s2 = 100 + L;
+  const StreamTerms one = stream_loss(spec, w, val, std::span(&s1, 1), static_cast<int>(100 - L), c.loss.precision, nullptr);
+  const StreamTerms two = stream_loss(spec, w, val, std::span(&s2, 1), static_cast<int>(70 - L), c.loss.precision, nullptr);
+  EXPECT_EQ(one.rows, 100 - L - 1);  // each span's last row has no target (k = 1)
+  EXPECT_EQ(two.rows, 70 - L - 1);
+  EXPECT_NEAR(s.history.back().val.mse,
+              (one.mse * static_cast<double>(one.rows) + two.mse * static_cast<double>(two.rows)) /
+                  static_cast<double>(one.rows + two.rows),
+              1e-12);
 }
 
 struct StreamRun {

@@ -1,4 +1,5 @@
-// racer-train train: learn one of the network kinds (NN, PINN, RACER, ..., racer-s) from one trajectory file.
+// racer-train train: learn one of the network kinds (NN, PINN, RACER, ..., racer-s, racer-phys) from one
+// or several runs of a car.
 #include <csignal>
 #include <iostream>
 #include <memory>
@@ -30,7 +31,7 @@ struct TrainOptions {
   int progress_every = 10;
   // Which loss options were given on the command line (not left at their defaults): an option the
   // chosen model does not use is refused rather than silently ignored.
-  bool given_alpha = false, given_lambda = false, given_derivative = false, given_stream = false;
+  bool given_alpha = false, given_lambda = false, given_derivative = false, given_bound = false, given_stream = false;
 };
 
 // The loss options each model reads (train_run.cpp): --alpha only PINN; --lambda the RACER family;
@@ -44,9 +45,10 @@ void check_loss_options(const TrainOptions& o) {
   if (o.given_lambda && !racer_family) {
     throw InputError("", 0, "--lambda",
                      "applies to racer, racer-past, racer-m and racer-s only, not to " + m +
-                         (m == "racer-mi" ? " (rational by construction for every persistent change of state; it trains "
-                                            "on the data loss alone)"
-                                          : ""));
+                         (m == "racer-mi" || m == "racer-phys"
+                              ? " (rational by construction for every persistent change of state; it trains on the "
+                                "data loss alone)"
+                              : ""));
   }
   if (o.given_stream && m != "racer-s") {
     throw InputError("", 0, "--stream-steps", "and --stream-batch apply to --model racer-s only (the streaming network), not to " + m);
@@ -55,6 +57,9 @@ void check_loss_options(const TrainOptions& o) {
     throw InputError("", 0, "--rdc-derivative",
                      "applies to --model racer only (racer-past penalises phy = total, racer-m and racer-s the whole "
                      "window), not to " + m);
+  }
+  if (o.given_bound && m != "racer-phys") {
+    throw InputError("", 0, "--correction-bound", "applies to --model racer-phys only (the bound of its correction), not to " + m);
   }
 }
 
@@ -113,10 +118,10 @@ int run_train(TrainOptions& o) {
   r.log = &std::cerr;
   r.tty = isatty(STDERR_FILENO) == 1;
   r.progress_every = o.progress_every;
-  const Trajectory tr = load_trajectory(o.data);
+  const Runs runs = load_runs(o.data);
   arm_interrupt();
   r.should_stop = [] { return interrupt_requested(); };
-  const TrainRunResult res = run_training(tr, r);
+  const TrainRunResult res = run_training(runs, r);
   disarm_interrupt();
   if (res.reason == StopReason::kInterrupted) {
     std::cerr << "racer-train: interrupted after epoch " << res.state.epochs_done << " (batch "
@@ -128,7 +133,9 @@ int run_train(TrainOptions& o) {
   const auto& rdc = m["metrics"]["rdc_test"];
   std::cout << "trained " << r.model << ": " << m["training"]["epochs"].get<int>() << " epochs ("
             << to_string(res.reason) << "), best epoch " << m["training"]["best_epoch"].get<int>() << ", "
-            << fmt(m["training"]["s_per_epoch"].get<double>(), 3) << " s/epoch\n"
+            << fmt(m["training"]["s_per_epoch"].get<double>(), 3) << " s/epoch over "
+            << m["training"]["windows"]["train"].get<std::size_t>() << " train windows, peak memory "
+            << fmt(m["training"]["peak_rss_mb"].get<double>(), 0) << " MB\n"
             << "  test one-step accel RMSE " << fmt(m["metrics"]["onestep_accel_rmse_test"].get<double>(), 4)
             << " m/s^2\n"
             << "  RDC violations at test points (% dv>0 / ds<0 / dr<0):\n";
@@ -143,7 +150,7 @@ int run_train(TrainOptions& o) {
 }
 
 const Subcommand kTrain{
-    "train", "Train an NN, PINN or RACER network (LSTM + dense) on a trajectory file",
+    "train", "Train an NN, PINN or RACER network (LSTM + dense) on one or several runs of a car",
     [](CLI::App& app) {
       auto o = std::make_shared<TrainOptions>();
       add_data_options(app, o->data);
@@ -157,7 +164,12 @@ const Subcommand kTrain{
                      "persistent change of state, by construction; data loss only, no --lambda), racer-s\n"
                      "(racer-m's network streaming: its LSTM state is carried from step to step, one LSTM\n"
                      "step per simulation step instead of a whole window; trained on teacher-forced streams,\n"
-                     "see --stream-steps, with racer-m's whole-window penalties)")
+                     "see --stream-steps, with racer-m's whole-window penalties), racer-phys (a monotone\n"
+                     "network reading the changes between past rows, as a correction of at most\n"
+                     "--correction-bound to the OVRV calibrated on the same train rows (trajectory objective),\n"
+                     "fading to pure OVRV outside the train rows' ranges of s, v and r: rational in the current\n"
+                     "state and every persistent change by construction, physics where the data ends; data\n"
+                     "loss only)")
           ->required()
           ->check(CLI::IsMember(trainable_kinds()));
       app.add_option("--out", o->out, "Model file to write (JSON); refused if it exists unless --force")->required();
@@ -181,6 +193,11 @@ const Subcommand kTrain{
       CLI::Option* lambda = app.add_option("--lambda", o->lambda,
                                            "racer, racer-past, racer-m, racer-s: penalty weights for da/dv, da/ds, da/dr")
                                 ->capture_default_str();
+      CLI::Option* bound = app.add_option("--correction-bound", o->run.correction_bound,
+                                          "racer-phys: the largest correction of the physics, m/s^2 (the fade outside\n"
+                                          "the data is as wide as this bound over the physics' slopes allows)")
+                               ->check(CLI::PositiveNumber)
+                               ->capture_default_str();
       CLI::Option* derivative = app.add_option("--rdc-derivative", o->derivative,
                      "racer only: penalise the derivative w.r.t. X_phy only (phy, the paper's), the total\n"
                      "derivative w.r.t. the current state (total), or w.r.t. every row of the window\n"
@@ -213,7 +230,8 @@ const Subcommand kTrain{
       app.add_flag("--resume", o->run.resume,
                    "Continue the run interrupted by Ctrl-C from OUT.ckpt (same data and settings)");
       add_output_options(app, o->output);
-      return std::function<int()>([o, alpha, lambda, derivative, stream_options] {
+      return std::function<int()>([o, alpha, lambda, derivative, bound, stream_options] {
+        o->given_bound = bound->count() > 0;
         for (const CLI::Option* opt : stream_options) o->given_stream = o->given_stream || opt->count() > 0;
         o->given_alpha = alpha->count() > 0;
         o->given_lambda = lambda->count() > 0;

@@ -51,13 +51,16 @@ nlohmann::json Envelope::to_json() const {
   return {{"s", {s_min, s_max}}, {"v", {v_min, v_max}}, {"r", {r_min, r_max}}, {"from_model", from_model}};
 }
 
-nlohmann::json training_envelope(const Trajectory& tr, std::size_t train_end) {
+nlohmann::json training_envelope(const Runs& runs) {
   double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
-  for (std::size_t i = 0; i < train_end; ++i) {
-    const double x[3] = {tr.s[i], tr.v[i], tr.r(i)};
-    for (int k = 0; k < 3; ++k) {
-      lo[k] = std::min(lo[k], x[k]);
-      hi[k] = std::max(hi[k], x[k]);
+  for (const RowSpan& sp : runs.split.train) {
+    const Trajectory& tr = runs.file(sp);
+    for (std::size_t i = sp.lo; i < sp.hi; ++i) {
+      const double x[3] = {tr.s[i], tr.v[i], tr.r(i)};
+      for (int k = 0; k < 3; ++k) {
+        lo[k] = std::min(lo[k], x[k]);
+        hi[k] = std::max(hi[k], x[k]);
+      }
     }
   }
   for (int k = 0; k < 3; ++k)

@@ -31,6 +31,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "data/dataset.h"
 #include "data/trajectory.h"
 #include "models/car_following_model.h"
 
@@ -49,9 +50,9 @@ struct Envelope {
   nlohmann::json to_json() const;  // {"s": [lo, hi], "v": ..., "r": ..., "from_model": bool}
 };
 
-// The ranges of s, v and r over rows [0, train_end) of the data a model is trained or calibrated
-// on: what train and calibrate store as meta["envelope"] (plus "rows": "train").
-nlohmann::json training_envelope(const Trajectory& trajectory, std::size_t train_end);
+// The ranges of s, v and r over the train rows of every file of the runs a model is trained or
+// calibrated on: what train and calibrate store as meta["envelope"] (plus "rows": "train").
+nlohmann::json training_envelope(const Runs& runs);
 
 // Which bounds a state lies beyond (bit flags; 0 = inside).
 enum EnvelopeExit : unsigned {

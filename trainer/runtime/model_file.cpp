@@ -24,7 +24,8 @@ struct Registry {
                   {"racer-past", NetModel::factory("racer-past")},
                   {"racer-m", NetModel::factory("racer-m")},
                   {"racer-mi", NetModel::factory("racer-mi")},
-                  {"racer-s", NetModel::factory("racer-s")}} {}
+                  {"racer-s", NetModel::factory("racer-s")},
+                  {"racer-phys", NetModel::factory("racer-phys")}} {}
   std::mutex mutex;
   std::map<std::string, ModelFactory> factories;
 };

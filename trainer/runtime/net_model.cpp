@@ -54,6 +54,17 @@ std::array<double, 3> phy_input(const NetSpec& spec, const CfState& st) {
           (st.r() - spec.phy_mean[2]) / spec.phy_std[2]};
 }
 
+// racer-phys: turns the network outputs out[j] of n vehicles (current state of vehicle j at
+// current[j * stride]) into the corrected OVRV's accelerations (models/physics_head.h). In double
+// for both precisions: the head is 1-Lipschitz in the output, so fp32 keeps its precision.
+void apply_physics_head(const NetSpec& spec, const CfState* current, std::size_t stride, std::size_t n, double* out) {
+  if (!spec.physics) return;
+  for (std::size_t j = 0; j < n; ++j) {
+    const CfState& st = current[j * stride];
+    out[j] = physics_head_acceleration(*spec.physics, st.v, st.s, st.r(), out[j]);
+  }
+}
+
 // ---------------------------------------------------------------------------------------------
 // The double reference.
 
@@ -141,8 +152,9 @@ void double_lstm_window(const DoubleNet& net, const CfState* block, std::size_t 
   }
   // The LSTM reads window rows 0..L-1 in both level layouts: with seq_sees_current the window is
   // those L rows (the current state last); past-only windows have L + 1 rows and row L, the
-  // current state, reaches the network only through X_phy. A change-reading LSTM reads row t+1 -
-  // row t of an L + 1 row window.
+  // current state, reaches the network only through X_phy. A change-reading LSTM (seq_increments)
+  // reads row t+1 - row t of the first L + 1 rows: all of racer-mi's window, all but the current
+  // row of a past-only one (racer-phys), which again only X_phy reads.
   for (int t = 0; t < net.spec.seq_len; ++t) {
     auto x = w.u[0].topRows(NetSpec::kSeqFeatures);
     for (Eigen::Index j = 0; j < n; ++j) {
@@ -153,10 +165,19 @@ void double_lstm_window(const DoubleNet& net, const CfState* block, std::size_t 
   }
 }
 
-// The dense head on the last layer's h (H x n) and w.phy_in: out[j] = a of vehicle j.
-void double_head(const DoubleNet& net, const Eigen::Ref<const Eigen::MatrixXd>& h_last, Eigen::Index n,
-                 DoubleScratch& w, double* out) {
+void double_phy_in(const NetSpec& spec, const CfState* current, std::size_t stride, Eigen::Index n, DoubleScratch& w) {
+  for (Eigen::Index j = 0; j < n; ++j) {
+    const auto p = phy_input(spec, current[static_cast<std::size_t>(j) * stride]);
+    for (int k = 0; k < 3; ++k) w.phy_in(k, j) = p[static_cast<std::size_t>(k)];
+  }
+}
+
+// The dense head on the last layer's h (H x n) and the current states (vehicle j's at
+// current[j * stride]): out[j] = a of vehicle j (through the physics head for racer-phys).
+void double_head(const DoubleNet& net, const Eigen::Ref<const Eigen::MatrixXd>& h_last, const CfState* current,
+                 std::size_t stride, Eigen::Index n, DoubleScratch& w, double* out) {
   const Eigen::Index D = net.spec.dense;
+  double_phy_in(net.spec, current, stride, n, w);
   auto cat = w.cat.leftCols(n);
   // Sequence branch: dense tanh on the last layer's final hidden state.
   cat.topRows(D).noalias() = net.w.seq_W * h_last;
@@ -173,13 +194,7 @@ void double_head(const DoubleNet& net, const Eigen::Ref<const Eigen::MatrixXd>& 
   a.noalias() = net.w.out_W * merged;
   a.array() += net.w.out_b(0);
   for (Eigen::Index j = 0; j < n; ++j) out[j] = a(0, j);
-}
-
-void double_phy_in(const NetSpec& spec, const CfState* current, std::size_t stride, Eigen::Index n, DoubleScratch& w) {
-  for (Eigen::Index j = 0; j < n; ++j) {
-    const auto p = phy_input(spec, current[static_cast<std::size_t>(j) * stride]);
-    for (int k = 0; k < 3; ++k) w.phy_in(k, j) = p[static_cast<std::size_t>(k)];
-  }
+  apply_physics_head(net.spec, current, stride, static_cast<std::size_t>(n), out);
 }
 
 }  // namespace
@@ -298,15 +313,18 @@ void float_phy_in(const NetSpec& spec, const CfState* current, std::size_t strid
   }
 }
 
-// The dense head on h (Hp x n, ld ldh) and w.phy_in.
+// The dense head on h (Hp x n, ld ldh) and the current states, as double_head.
 template <class Net>
-void float_head(const Net& f, const float* h, int ldh, int n, FloatScratch& w, double* out) {
+void float_head(const Net& f, const NetSpec& spec, const float* h, int ldh, const CfState* current,
+                std::size_t stride, int n, FloatScratch& w, double* out) {
+  float_phy_in(spec, current, stride, n, w);
   f.seq.apply(n, h, ldh, w.cat.data(), 2 * f.Dp);
   f.phy.apply(n, w.phy_in.data(), NetSpec::kPhyFeatures, w.cat.data() + f.Dp, 2 * f.Dp);
   f.merge.apply(n, w.cat.data(), 2 * f.Dp, w.merged.data(), f.Mp);
   const int P = kernels::packet_size();
   f.out.apply(n, w.merged.data(), f.Mp, w.out.data(), P);
   for (int j = 0; j < n; ++j) out[j] = static_cast<double>(w.out[static_cast<std::size_t>(j * P)]);
+  apply_physics_head(spec, current, stride, static_cast<std::size_t>(n), out);
 }
 
 // A vehicle's recurrent state (per layer h then c, H doubles each) <-> a scratch column.
@@ -352,7 +370,8 @@ void NetModel::BlockRunner::run(std::size_t total, std::size_t block, double wor
 }
 
 const std::vector<std::string>& NetModel::kinds() {
-  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi", "racer-s"};
+  static const std::vector<std::string> k{"nn",     "pinn",     "racer",   "racer-past",
+                                          "racer-m", "racer-mi", "racer-s", "racer-phys"};
   return k;
 }
 
@@ -423,15 +442,15 @@ void NetModel::acceleration_batch(std::span<const CfState> histories, std::span<
       FloatScratch& w = float_scratch(f);
       const int fin = float_lstm_window(f, spec_, block, window, n, w);
       const auto last = static_cast<std::size_t>(f.layers - 1);
-      float_phy_in(spec_, block + window - 1, window, n, w);
-      float_head(f, w.u[fin][last].data() + f.in[last], f.K[last], n, w, out.data() + first);
+      float_head(f, spec_, w.u[fin][last].data() + f.in[last], f.K[last], block + window - 1, window, n, w,
+                 out.data() + first);
       return;
     }
     const DoubleNet net{spec_, weights_, lstm_w_cat_, lstm_b_};
     DoubleScratch& w = double_scratch(spec_);
     double_lstm_window(net, block, window, n, w);
-    double_phy_in(spec_, block + window - 1, window, n, w);
-    double_head(net, w.u.back().bottomRows(spec_.hidden).leftCols(n), n, w, out.data() + first);
+    double_head(net, w.u.back().bottomRows(spec_.hidden).leftCols(n), block + window - 1, window, n, w,
+                out.data() + first);
   });
 }
 
@@ -501,8 +520,7 @@ void NetModel::step_accelerations(std::span<const CfState> current, std::span<co
       FloatScratch& w = float_scratch(f);
       float* h = w.u[0].back().data();  // Hp rows per vehicle, ld Hp (only the head reads it)
       for (int j = 0; j < n; ++j) gather(states[first + static_cast<std::size_t>(j)] + h_last, f.H, f.Hp, h + j * f.Hp);
-      float_phy_in(spec_, current.data() + first, 1, n, w);
-      float_head(f, h, f.Hp, n, w, out.data() + first);
+      float_head(f, spec_, h, f.Hp, current.data() + first, 1, n, w, out.data() + first);
       return;
     }
     const DoubleNet net{spec_, weights_, lstm_w_cat_, lstm_b_};
@@ -510,8 +528,7 @@ void NetModel::step_accelerations(std::span<const CfState> current, std::span<co
     const auto Hi = static_cast<Eigen::Index>(H);
     auto h = w.u.back().bottomRows(Hi).leftCols(n);
     for (int j = 0; j < n; ++j) h.col(j) = Eigen::Map<const Eigen::VectorXd>(states[first + static_cast<std::size_t>(j)] + h_last, Hi);
-    double_phy_in(spec_, current.data() + first, 1, n, w);
-    double_head(net, h, n, w, out.data() + first);
+    double_head(net, h, current.data() + first, 1, n, w, out.data() + first);
   });
 }
 

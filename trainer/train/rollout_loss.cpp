@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <string>
 
@@ -31,7 +32,7 @@ void check_starts(const NetSpec& spec, const RolloutSet& set, std::span<const st
   if (set.v.size() != set.size() || set.vl.size() != set.size()) throw std::invalid_argument("rollout: s, v, vl sizes differ");
   if (!set.fits(h, K)) throw std::invalid_argument("rollout: the set is too short for the window plus K steps");
   for (const std::size_t i0 : starts) {
-    if (i0 < set.first_start(h) || i0 > set.last_start(K)) {
+    if (!set.valid_start(i0, h, K)) {
       throw std::invalid_argument("rollout: start row " + std::to_string(i0) + " leaves no room for the window (" +
                                   std::to_string(h) + " rows) and " + std::to_string(K) + " steps");
     }
@@ -123,7 +124,8 @@ RecordedRollout<S> record_rollout(ad::Tape<S>& t, const NetSpec& spec, const net
   std::vector<Var> lstm_in;
   for (int k = 0; k < K; ++k) {
     // The LSTM reads the first L rows of the window (all of it, or all but the current row when
-    // it is past-only), or the L changes of an L + 1 row window, as net_graph::record_net does.
+    // it is past-only), or the first L changes (all of an L + 1 row window; all but the change into
+    // the current row when past-only), as net_graph::record_net does.
     lstm_in.assign(rows.begin() + k, rows.begin() + k + L);
     const Var x0 = L == 1 ? lstm_in[0] : concat_cols(t, lstm_in);
     const Var xp = concat_rows(t, concat_rows(t, z(v, spec.phy_mean[0], spec.phy_std[0]), z(s, spec.phy_mean[1], spec.phy_std[1])),
@@ -261,7 +263,8 @@ StreamTerms stream_impl(const NetSpec& spec, const NetWeights& w, const RolloutS
   const int L = spec.seq_len, B = static_cast<int>(starts.size());
   if (set.a.size() != set.size()) throw std::invalid_argument("stream_loss: the set has no acceleration targets");
   for (const std::size_t i0 : starts) {
-    if (i0 < static_cast<std::size_t>(L) || i0 + static_cast<std::size_t>(steps) > set.size()) {
+    // The L warm-up rows, the start row and steps - 1 more, all in one stretch.
+    if (!set.valid_start(i0, L + 1, steps - 1)) {
       throw std::invalid_argument("stream_loss: start row " + std::to_string(i0) + " leaves no room for the " +
                                   std::to_string(L) + " warm-up rows and " + std::to_string(steps) + " rows");
     }
@@ -366,10 +369,76 @@ std::vector<std::size_t> draw_rollout_starts(const RolloutSet& set, int h, int K
   // Distinct odd multipliers keep (seed, epoch, batch) triples from colliding in the seed.
   TrainRng rng(seed * 0x9E3779B97F4A7C15ULL ^ static_cast<std::uint64_t>(epoch) * 0xBF58476D1CE4E5B9ULL ^
                static_cast<std::uint64_t>(batch) * 0x94D049BB133111EBULL ^ salt);
-  const std::size_t lo = set.first_start(h), hi = set.last_start(K);
+  // The valid starts of all stretches as one range [0, total): index i is start lo_j + (i - before_j).
+  std::vector<std::pair<std::size_t, std::size_t>> ranges;  // (first valid start, how many)
+  std::size_t total = 0;
+  for (const auto& [begin, end] : set.stretches()) {
+    const std::size_t need = static_cast<std::size_t>(h + K);
+    if (end - begin < need) continue;
+    ranges.emplace_back(begin + static_cast<std::size_t>(h - 1), end - begin - need + 1);
+    total += ranges.back().second;
+  }
   std::vector<std::size_t> starts(static_cast<std::size_t>(count));
-  for (auto& i0 : starts) i0 = lo + static_cast<std::size_t>(rng.below(hi - lo + 1));
+  for (auto& i0 : starts) {
+    std::size_t i = static_cast<std::size_t>(rng.below(total));
+    for (const auto& [first, n] : ranges) {
+      if (i < n) {
+        i0 = first + i;
+        break;
+      }
+      i -= n;
+    }
+  }
   return starts;
+}
+
+void RolloutSet::append(const std::vector<double>& s_rows, const std::vector<double>& v_rows,
+                        const std::vector<double>& vl_rows, std::size_t lo, std::size_t hi,
+                        const std::vector<double>* a_rows, int k) {
+  if (lo > hi || hi > s_rows.size() || hi > v_rows.size() || hi > vl_rows.size() || (a_rows && hi > a_rows->size())) {
+    throw std::invalid_argument("RolloutSet::append: rows outside the series");
+  }
+  if (k < 1) throw std::invalid_argument("RolloutSet::append: k must be >= 1");
+  if (size() > 0 && (a_rows != nullptr) != (a.size() == size())) {
+    throw std::invalid_argument("RolloutSet::append: every stretch has targets, or none does");
+  }
+  if (stretch_ends.empty() && size() > 0) stretch_ends.push_back(size());  // what was there is one stretch
+  const auto b = static_cast<std::ptrdiff_t>(lo), e = static_cast<std::ptrdiff_t>(hi);
+  s.insert(s.end(), s_rows.begin() + b, s_rows.begin() + e);
+  v.insert(v.end(), v_rows.begin() + b, v_rows.begin() + e);
+  vl.insert(vl.end(), vl_rows.begin() + b, vl_rows.begin() + e);
+  if (a_rows) {
+    a.insert(a.end(), a_rows->begin() + b, a_rows->begin() + e);
+    // A target that reads a row past the stretch is undefined inside it (as in window_ends).
+    const std::size_t undefined = std::min(hi - lo, static_cast<std::size_t>(k));
+    std::fill(a.end() - static_cast<std::ptrdiff_t>(undefined), a.end(), std::numeric_limits<double>::quiet_NaN());
+  }
+  stretch_ends.push_back(size());
+}
+
+std::vector<std::pair<std::size_t, std::size_t>> RolloutSet::stretches() const {
+  if (stretch_ends.empty()) return {{0, size()}};
+  std::vector<std::pair<std::size_t, std::size_t>> out;
+  std::size_t begin = 0;
+  for (std::size_t end : stretch_ends) {
+    out.emplace_back(begin, std::min(end, size()));
+    begin = end;
+  }
+  return out;
+}
+
+bool RolloutSet::fits(int h, int K) const {
+  for (const auto& [begin, end] : stretches())
+    if (end - begin >= static_cast<std::size_t>(h + K)) return true;
+  return false;
+}
+
+bool RolloutSet::valid_start(std::size_t i0, int h, int K) const {
+  for (const auto& [begin, end] : stretches()) {
+    if (i0 < begin || i0 >= end) continue;
+    return i0 >= begin + static_cast<std::size_t>(h - 1) && i0 + static_cast<std::size_t>(K) < end;
+  }
+  return false;
 }
 
 StreamTerms stream_loss(const NetSpec& spec, const NetWeights& w, const RolloutSet& set,

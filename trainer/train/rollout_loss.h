@@ -14,6 +14,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <span>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
@@ -23,18 +24,29 @@
 
 namespace racer {
 
-// The rows rollouts may use: one contiguous stretch of a trajectory (the train split).
+// The rows rollouts may use: contiguous stretches of trajectories (the train span of every file),
+// one after the other. A rollout stays inside one stretch: its window and its K steps never run
+// from the end of one file into the next.
 struct RolloutSet {
-  std::vector<double> s, v, vl;  // per row, physical units
-  // The target acceleration per row (NaN where undefined): what teacher-forced streams are scored
-  // on (stream_loss); closed-loop rollouts do not read it.
+  std::vector<double> s, v, vl;  // per row, physical units, the stretches concatenated
+  // The target acceleration per row (NaN where undefined), or empty: what teacher-forced streams
+  // are scored on (stream_loss); closed-loop rollouts do not read it.
   std::vector<double> a;
   double dt = 0.1;
+  // Where each stretch ends (exclusive offsets, increasing, the last = size()); empty = one stretch.
+  std::vector<std::size_t> stretch_ends;
   std::size_t size() const { return s.size(); }
-  // Valid start rows for K steps with a window of h states: [h - 1, size() - 1 - K]; empty if none.
-  std::size_t first_start(int h) const { return static_cast<std::size_t>(h - 1); }
-  std::size_t last_start(int K) const { return size() - 1 - static_cast<std::size_t>(K); }
-  bool fits(int h, int K) const { return size() >= static_cast<std::size_t>(h + K); }
+  // Appends rows [lo, hi) of one trajectory as a new stretch, with their targets a_rows[lo, hi)
+  // (its target interval k rows: a target that reads a row past hi is undefined inside the stretch,
+  // NaN, as in window_ends) if a_rows is given. Every stretch of a set has targets, or none does.
+  void append(const std::vector<double>& s_rows, const std::vector<double>& v_rows, const std::vector<double>& vl_rows,
+              std::size_t lo, std::size_t hi, const std::vector<double>* a_rows = nullptr, int k = 1);
+  // The stretches as [begin, end) offsets.
+  std::vector<std::pair<std::size_t, std::size_t>> stretches() const;
+  // Valid start rows for K steps with a window of h states: [begin + h - 1, end - 1 - K] in each
+  // stretch. Whether any stretch has one; whether i0 is one.
+  bool fits(int h, int K) const;
+  bool valid_start(std::size_t i0, int h, int K) const;
 };
 
 // How rollout training is mixed into the one-step loss (train/trainer.h).
@@ -79,9 +91,9 @@ RolloutTrajectory rollout_trajectory(const NetSpec& spec, const NetWeights& w, c
 // Frees the calling thread's rollout tapes (the trainer's release_memory()).
 void release_rollout_tapes();
 
-// `count` start rows drawn uniformly from the valid range for K steps, from a generator seeded by
-// (seed, epoch, batch) alone: a resumed run redraws exactly the starts it would have drawn. `salt`
-// keeps the draws of different terms (rollouts, streams) apart.
+// `count` start rows drawn uniformly from the valid starts for K steps (of all stretches), from a
+// generator seeded by (seed, epoch, batch) alone: a resumed run redraws exactly the starts it would
+// have drawn. `salt` keeps the draws of different terms (rollouts, streams) apart.
 inline constexpr std::uint64_t kRolloutSalt = 0x5A17, kStreamSalt = 0x57AE;
 std::vector<std::size_t> draw_rollout_starts(const RolloutSet& set, int h, int K, int count, std::uint64_t seed,
                                              int epoch, std::size_t batch, std::uint64_t salt = kRolloutSalt);
@@ -107,8 +119,10 @@ struct StreamTerms {
   std::size_t rows = 0;   // rows scored (target defined)
 };
 
-// Valid starts for streams of `steps` rows: [seq_len, size() - steps]; std::invalid_argument for
-// others, for a non-streaming spec, or when no row of the streams has a target.
+// Valid starts for streams of `steps` rows: [begin + seq_len, end - steps] of a stretch (a stream
+// never runs from one file into the next), i.e. valid_start(i0, seq_len + 1, steps - 1);
+// std::invalid_argument for others, for a non-streaming spec, or when no row of the streams has a
+// target.
 StreamTerms stream_loss(const NetSpec& spec, const NetWeights& w, const RolloutSet& set,
                         std::span<const std::size_t> starts, int steps, Precision precision, NetWeights* grad);
 

@@ -8,11 +8,14 @@
 #include <limits>
 #include <system_error>
 
+#include <sys/resource.h>
+
 #include "calibrate/calibrate.h"
 #include "common/atomic_file.h"
 #include "common/error.h"
 #include "data/dataset.h"
 #include "eval/closed_loop.h"
+#include "eval/envelope.h"
 #include "runtime/model_file.h"
 #include "runtime/net_model.h"
 #include "train/checkpoint.h"
@@ -44,6 +47,13 @@ void check_checkpoint_selection(const std::filesystem::path& ckpt, const std::st
                    "this checkpoint was made with --select " + saved + ", and --select auto (the default) now means " +
                        selection + " for this model: continue it with --select " + saved +
                        " --resume, or delete this checkpoint to start afresh");
+}
+
+// The process's peak resident memory so far (getrusage), MB: what training at fleet size costs.
+double peak_rss_mb() {
+  rusage u{};
+  if (getrusage(RUSAGE_SELF, &u) != 0) return std::numeric_limits<double>::quiet_NaN();
+  return static_cast<double>(u.ru_maxrss) / 1024.0;  // Linux reports kilobytes
 }
 
 double median(std::vector<double> x) {
@@ -98,7 +108,8 @@ void check_config(const TrainConfig& c) {
 }  // namespace
 
 const std::vector<std::string>& trainable_kinds() {
-  static const std::vector<std::string> k{"nn", "pinn", "racer", "racer-past", "racer-m", "racer-mi", "racer-s"};
+  static const std::vector<std::string> k{"nn",     "pinn",     "racer",   "racer-past",
+                                          "racer-m", "racer-mi", "racer-s", "racer-phys"};
   return k;
 }
 
@@ -134,7 +145,28 @@ nlohmann::json spec_to_json(const NetSpec& s) {
     j["increment_mean"] = arr(s.inc_mean);
     j["increment_std"] = arr(s.inc_std);
   }
+  if (s.physics) j["physics"] = physics_head_to_json(*s.physics);
   if (s.streaming) j["streaming"] = true;  // likewise: only streaming nets record it
+  return j;
+}
+
+nlohmann::json data_json(const Runs& runs, double accel_interval_s) {
+  nlohmann::json j = {{"source", describe(runs)},
+                      {"fingerprint", fingerprint(runs)},
+                      {"rows", runs.rows()},
+                      {"dt", runs.dt()},
+                      {"accel_interval", accel_interval_s}};
+  if (runs.files.size() == 1 && runs.split.protocol == SplitProtocol::kPerFile) return j;
+  j["protocol"] = to_string(runs.split.protocol);
+  nlohmann::json files = nlohmann::json::array();
+  for (std::size_t i = 0; i < runs.files.size(); ++i) {
+    const Trajectory& f = runs.files[i];
+    files.push_back({{"source", f.source},
+                     {"fingerprint", fingerprint(f)},
+                     {"rows", f.size()},
+                     {"role", runs.split.test_file[i] ? "test" : "train"}});
+  }
+  j["files"] = std::move(files);
   return j;
 }
 
@@ -160,10 +192,10 @@ RolloutConfig resolve_rollout(const RolloutConfig& requested, const std::string&
   return r;
 }
 
-nlohmann::json run_identity(const Trajectory& tr, const TrainRunOptions& o, const NetSpec& spec,
+nlohmann::json run_identity(const Runs& runs, const TrainRunOptions& o, const NetSpec& spec,
                             const LossConfig& loss, const std::string& selection, const TrainConfig& c) {
-  nlohmann::json id = {{"data_fingerprint", fingerprint(tr)},
-          {"rows", tr.size()},
+  nlohmann::json id = {{"data_fingerprint", fingerprint(runs)},
+          {"rows", runs.rows()},
           {"accel_interval_s", o.accel_interval_s},
           {"model", o.model},
           {"loss", to_json(loss)},
@@ -193,10 +225,15 @@ std::string resolve_selection(const std::string& requested, const std::string& m
 }
 
 TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
+  return run_training(make_runs({tr}, o.accel_interval_s), o);
+}
+
+TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   const auto& kinds = trainable_kinds();
   if (std::find(kinds.begin(), kinds.end(), o.model) == kinds.end()) {
     throw InputError("", 0, "--model",
-                     "unknown model '" + o.model + "' (choose nn, pinn, racer, racer-past, racer-m, racer-mi or racer-s)");
+                     "unknown model '" + o.model +
+                         "' (choose nn, pinn, racer, racer-past, racer-m, racer-mi, racer-s or racer-phys)");
   }
   check_arch(o.arch);
   TrainConfig config = o.train;
@@ -204,9 +241,10 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   check_config(config);
   const std::string selection = resolve_selection(o.selection, o.model, config.rollout.steps);
   NetSpec spec = o.arch;
-  spec.seq_sees_current = o.model != "racer-past" && o.model != "racer-m" && o.model != "racer-s";
-  spec.monotone = o.model == "racer-m" || o.model == "racer-mi" || o.model == "racer-s";
-  spec.seq_increments = o.model == "racer-mi";
+  const bool phys = o.model == "racer-phys";
+  spec.seq_sees_current = o.model != "racer-past" && o.model != "racer-m" && o.model != "racer-s" && !phys;
+  spec.monotone = o.model == "racer-m" || o.model == "racer-mi" || o.model == "racer-s" || phys;
+  spec.seq_increments = o.model == "racer-mi" || phys;
   spec.streaming = o.model == "racer-s";
   LossConfig& loss = config.loss;
   loss.kind = o.model == "nn" ? LossKind::kMse : o.model == "pinn" ? LossKind::kPinn : LossKind::kRacer;
@@ -227,6 +265,14 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   // (lag-1 autocorrelation of a ~0.995 on the OpenACC files), not an irrational response, so it is
   // not penalised: racer-mi trains on the data loss alone (--lambda does not apply).
   if (o.model == "racer-mi") loss.kind = LossKind::kMse;
+  // racer-phys's network reads the changes between PAST rows only (NetSpec.seq_increments without
+  // seq_sees_current), so the current state, X_phy and a persistent change of state are one
+  // derivative, rational by construction for any history, and the physics head keeps it so
+  // (models/physics_head.h): nothing is left to penalise, it trains on the data loss alone. (With
+  // racer-m's level-reading LSTM under the head, the free history branch made a persistent change
+  // move the correction the wrong way at 16-62 % of the BMW i3 test points without a penalty, and
+  // the closed loop on held-out runs fell behind the bare OVRV.)
+  if (phys) loss.kind = LossKind::kMse;
   // racer-s is racer-m's network with its LSTM state carried: rational in the current state by
   // construction for ANY state, its history branch free. Its data term comes from teacher-forced
   // streams (the carried state at the age it has when driving); racer-m's penalties on a persistent
@@ -265,10 +311,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   nlohmann::json ovrv_json;
   const bool pinn = loss.kind == LossKind::kPinn;
   if (pinn) {
-    const int k = target_steps(tr, o.accel_interval_s);
-    const std::vector<double> a = target_acceleration(tr, k);
-    const SplitRows split = chronological_split(tr.size());
-    const CalibrationResult cal = calibrate("ovrv", Objective::kAccel, tr, a, k, 0, split.train_end);
+    const CalibrationResult cal = calibrate("ovrv", Objective::kAccel, runs);
     for (std::size_t i = 0; i < cal.names.size(); ++i) {
       if (cal.names[i] == "k1") ovrv.k1 = cal.params[i];
       if (cal.names[i] == "k2") ovrv.k2 = cal.params[i];
@@ -278,58 +321,77 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
     ovrv_json = {{"k1", ovrv.k1}, {"k2", ovrv.k2}, {"eta", ovrv.eta}, {"tau", ovrv.tau},
                  {"objective", "accel"}, {"train_rmse", cal.rmse}};
   }
-  const TrainingData data = prepare_training_data(tr, o.accel_interval_s, spec, pinn ? &ovrv : nullptr);
+  if (runs.k != target_steps(runs.files.front(), o.accel_interval_s)) {
+    throw std::invalid_argument("run_training: runs.k is not the target interval of accel_interval_s");
+  }
+  // racer-phys: the physics under the correction is the OVRV calibrated with the trajectory
+  // objective on the same train rows (what `calibrate` and compare's ovrv_trajectory fit), and the
+  // correction fades out beyond the envelope of those rows.
+  nlohmann::json physics_json;
+  if (phys) {
+    if (!(std::isfinite(o.correction_bound) && o.correction_bound > 0)) {
+      throw InputError("", 0, "--correction-bound", "must be a positive number of m/s^2");
+    }
+    const CalibrationResult cal = calibrate("ovrv", Objective::kTrajectory, runs);
+    const nlohmann::json env = training_envelope(runs);
+    const std::array<double, 3> lo{env["v"][0], env["s"][0], env["r"][0]}, hi{env["v"][1], env["s"][1], env["r"][1]};
+    spec.physics = make_physics_head(cal.params[0], cal.params[1], cal.params[2], cal.params[3], o.correction_bound, lo, hi);
+    if (const auto bad = physics_head_violation(*spec.physics)) {
+      throw InputError(describe(runs), 0, "", "the calibrated OVRV cannot carry a rational correction: " + bad->field + " " +
+                                                  bad->message);
+    }
+    physics_json = {{"objective", "trajectory"}, {"train_rmse_m", cal.rmse}, {"head", physics_head_to_json(*spec.physics)}};
+  }
+  const TrainingData data = prepare_training_data(runs, spec, pinn ? &ovrv : nullptr);
   // Closed-loop selection: the candidate weights drive the follower over the validation rows exactly
-  // as `evaluate` drives it over the test rows (true initial state, then its own simulated history).
-  std::vector<double> a_target;
-  const SplitRows rows = chronological_split(tr.size());
+  // as `evaluate` drives it over the test rows (each file's span from its true initial state, then
+  // its own simulated history); the score is the spacing RMSE over all those rows together.
   if (selection == "closed-loop") {
-    a_target = target_acceleration(tr, target_steps(tr, o.accel_interval_s));
     config.select_score = [&](const NetWeights& w) {
       const NetModel candidate(o.model, spec, w);
-      return closed_loop(candidate, tr, a_target, rows.train_end, rows.val_end).spacing_rmse;
+      return closed_loop_spans(candidate, runs, runs.split.val).spacing_rmse;
     };
   }
-  const nlohmann::json identity = run_identity(tr, o, spec, loss, selection, config);
+  const nlohmann::json identity = run_identity(runs, o, spec, loss, selection, config);
 
   Trainer trainer(spec, config, data.train.batch, data.val.batch);
-  // Rollouts and streams start from, and are compared with, the train rows only.
+  // Rollouts and streams start from, and are compared with, the train rows only: one stretch per
+  // file's train span (validation streams: per val span), so none runs from one file into the next.
   RolloutSet rollout_set, validation_rows;
-  auto rows_of = [&](std::size_t lo, std::size_t hi, RolloutSet& set) {
-    const auto at = [](std::size_t i) { return static_cast<std::ptrdiff_t>(i); };
-    set.dt = tr.dt;
-    set.s.assign(tr.s.begin() + at(lo), tr.s.begin() + at(hi));
-    set.v.assign(tr.v.begin() + at(lo), tr.v.begin() + at(hi));
-    set.vl.assign(tr.vl.begin() + at(lo), tr.vl.begin() + at(hi));
-    set.a.assign(data.accel.begin() + at(lo), data.accel.begin() + at(hi));
-    // A target that reads rows past the split is undefined inside it (as in window_ends).
-    for (std::size_t i = hi - std::min<std::size_t>(hi - lo, static_cast<std::size_t>(data.k)); i < hi; ++i) {
-      set.a[i - lo] = std::numeric_limits<double>::quiet_NaN();
+  auto rows_of = [&](const std::vector<RowSpan>& spans, RolloutSet& set) {
+    set.dt = runs.dt();
+    for (const RowSpan& sp : spans) {
+      const Trajectory& tr = runs.file(sp);
+      set.append(tr.s, tr.v, tr.vl, sp.lo, sp.hi, &runs.accel[sp.file], runs.k);
     }
   };
+  std::size_t longest_train = 0;
+  for (const RowSpan& sp : runs.split.train) longest_train = std::max(longest_train, sp.size());
   const bool streams = spec.streaming && config.stream.enabled();
+  if (streams || config.rollout.enabled()) rows_of(runs.split.train, rollout_set);
   if (streams) {
+    // A stream stays inside one file's train rows, so some file must hold the warm-up plus the stream.
     const std::size_t need = static_cast<std::size_t>(spec.seq_len) + static_cast<std::size_t>(config.stream.steps);
-    if (rows.train_end < need) {
-      throw InputError(tr.source, 0, "--stream-steps",
+    if (longest_train < need) {
+      throw InputError(describe(runs), 0, "--stream-steps",
                        std::to_string(config.stream.steps) + " rows plus a warm-up of " + std::to_string(spec.seq_len) +
-                           " need " + std::to_string(need) + " train rows; this file has " + std::to_string(rows.train_end));
+                           " need " + std::to_string(need) + " train rows of one file; the longest train span has " +
+                           std::to_string(longest_train));
     }
-    rows_of(0, rows.train_end, rollout_set);
-    rows_of(rows.train_end, rows.val_end, validation_rows);
+    rows_of(runs.split.val, validation_rows);
     trainer.set_rollout_data(&rollout_set);
     trainer.set_validation_rows(&validation_rows);
   }
   if (config.rollout.enabled()) {
     // A K the train rows cannot hold would silently switch the rollout term off mid-curriculum.
+    // A rollout stays inside one file's train rows, so some file must hold the window plus K steps.
     const std::size_t need = static_cast<std::size_t>(spec.history_length()) + static_cast<std::size_t>(config.rollout.steps);
-    if (rows.train_end < need) {
-      throw InputError(tr.source, 0, "--rollout-steps",
+    if (longest_train < need) {
+      throw InputError(describe(runs), 0, "--rollout-steps",
                        std::to_string(config.rollout.steps) + " steps plus a window of " +
                            std::to_string(spec.history_length()) + " need " + std::to_string(need) +
-                           " train rows; this file has " + std::to_string(rows.train_end));
+                           " train rows of one file; the longest train span has " + std::to_string(longest_train));
     }
-    if (!streams) rows_of(0, rows.train_end, rollout_set);
     trainer.set_rollout_data(&rollout_set);
   }
   TrainRunResult result;
@@ -338,7 +400,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
   TrainState& state = result.state;
   if (o.log) {
     *o.log << (o.resume ? "resuming " : "training ") << o.model << " (" << spec.layers << "x" << spec.hidden
-           << ", seq " << spec.seq_len << (spec.seq_sees_current ? "" : " past-only") << ") on " << tr.source
+           << ", seq " << spec.seq_len << (spec.seq_sees_current ? "" : " past-only") << ") on " << describe(runs)
            << ": windows train/val/test " << data.train.ends.size() << "/" << data.val.ends.size() << "/"
            << data.test.ends.size() << ", batch " << config.batch << ", " << config.threads << " thread(s), select "
            << selection;
@@ -372,7 +434,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
     // A streaming net's one-step error is teacher-forced along the test rows, its state carried
     // (closed_loop.h one_step_accel_rmse), in double like every test metric.
     const NetModel reference(o.model, spec, best, NetPrecision::kDouble);
-    rmse = one_step_accel_rmse(reference, tr, data.accel, rows.val_end, rows.n, data.k, spec.history_length());
+    rmse = one_step_accel_rmse(reference, runs, runs.split.test, spec.history_length());
   } else {
     const Eigen::VectorXd pred = net_predict(spec, best, data.test.batch);
     rmse = std::sqrt((pred - data.test.batch.target).squaredNorm() / static_cast<double>(pred.size()));
@@ -395,6 +457,7 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
                              {"s_per_epoch", median(times)},
                              {"train_total_s", train_total},
                              {"wall_s_this_session", wall},
+                             {"peak_rss_mb", peak_rss_mb()},
                              {"resumed", o.resume},
                              {"seed", config.seed},
                              {"threads", config.threads},
@@ -408,17 +471,19 @@ TrainRunResult run_training(const Trajectory& tr, const TrainRunOptions& o) {
                                           {"val", data.val.ends.size()},
                                           {"test", data.test.ends.size()}}}};
   if (pinn) training["ovrv"] = ovrv_json;
+  if (phys) training["physics"] = physics_json;
   if (spec.streaming) training["stream"] = to_json(streams ? config.stream : StreamConfig{0});
   result.meta = {{"created_by", o.created_by},
-                 {"data", {{"source", tr.source},
-                           {"fingerprint", fingerprint(tr)},
-                           {"rows", tr.size()},
-                           {"dt", tr.dt},
-                           {"accel_interval", o.accel_interval_s}}},
+                 {"data", data_json(runs, o.accel_interval_s)},
                  {"training", training},
-                 {"envelope", training_envelope(tr, rows.train_end)},
                  {"history", history_to_json(state.history)},
                  {"metrics", {{"onestep_accel_rmse_test", rmse}, {"rdc_test", to_json(rdc_test)}}}};
+  // The SUMO controller clamps a model's inputs into meta.envelope, since a learned model answers
+  // outside it for states it never saw. racer-phys needs no clamp, it falls back to its physics
+  // there by itself, and a clamp would hide from that physics the very states it must answer (a
+  // gap shorter than any in training would be read as the shortest one, and braked for too
+  // little); its envelope lives in its spec (params.spec.physics.envelope).
+  if (!phys) result.meta["envelope"] = training_envelope(runs);
   save_model(o.out, model, result.meta, overwrite);
   result.written = o.out;
   // The run is complete and saved; a stale checkpoint would only invite a wrong --resume.

@@ -10,6 +10,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "data/dataset.h"
 #include "data/trajectory.h"
 #include "models/net_spec.h"
 #include "train/trainer.h"
@@ -24,7 +25,11 @@ namespace racer {
 // state by construction; data loss only), "racer-s" (racer-m's network with its LSTM state carried
 // from step to step, NetSpec.streaming: one LSTM step per simulation step; trained on teacher-forced
 // streams, TrainConfig.stream, and with --rollout-steps on streaming closed-loop rollouts; data loss
-// only).
+// only), "racer-phys" (a monotone network whose LSTM reads the changes between past rows, as a
+// bounded correction, at most correction_bound, of the OVRV calibrated with the trajectory
+// objective on the same train rows, fading to pure OVRV outside the train rows' envelope:
+// models/physics_head.h; rational in the current state and in every persistent change by
+// construction; data loss only).
 const std::vector<std::string>& trainable_kinds();
 
 // The selection a run uses: `requested` unless it is "auto", which is "val-loss" for racer-m trained
@@ -55,6 +60,7 @@ struct TrainRunOptions {
   NetSpec arch;          // sizes only; the normalisation is fitted here
   TrainConfig train;     // loss.kind and spec flags are set from `model`
   double accel_interval_s = 0.1;
+  double correction_bound = 1.0;  // racer-phys: B, the largest correction of the physics, m/s^2
   std::filesystem::path out;  // MODEL.json; the checkpoint is MODEL.json.ckpt
   bool resume = false;
   bool force = false;    // replace an existing MODEL.json (and ignore an existing checkpoint)
@@ -77,18 +83,25 @@ struct TrainRunResult {
   TrainState state;
 };
 
-// Throws InputError for bad settings or data (before any training), and if `out` exists without
-// force, or --resume finds no usable checkpoint.
+// Trains on the train spans of `runs` (one or several files, data/dataset.h), selects on their
+// validation spans and reports on their test spans; runs.k must be the target interval of
+// options.accel_interval_s. Throws InputError for bad settings or data (before any training), and
+// if `out` exists without force, or --resume finds no usable checkpoint.
+TrainRunResult run_training(const Runs& runs, const TrainRunOptions& options);
+// One file, split 80/10/10.
 TrainRunResult run_training(const Trajectory& trajectory, const TrainRunOptions& options);
 
 // The identity a checkpoint must match to be resumed (see checkpoint.h), from the options and the
 // spec, loss, selection and training settings the run resolved them to.
-nlohmann::json run_identity(const Trajectory& trajectory, const TrainRunOptions& options, const NetSpec& spec,
+nlohmann::json run_identity(const Runs& runs, const TrainRunOptions& options, const NetSpec& spec,
                             const LossConfig& loss, const std::string& selection, const TrainConfig& config);
 
 nlohmann::json to_json(const LossConfig& loss);
 nlohmann::json to_json(const RolloutConfig& rollout);  // {"steps": 0} when off
 nlohmann::json to_json(const StreamConfig& stream);    // {"steps": 0} when off
+// meta["data"] of a model made from `runs`: for one file split per file its source, fingerprint
+// and rows as before several runs existed; otherwise also the protocol and every file with its role.
+nlohmann::json data_json(const Runs& runs, double accel_interval_s);
 nlohmann::json spec_to_json(const NetSpec& spec);  // sizes and the normalisation
 
 }  // namespace racer

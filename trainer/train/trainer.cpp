@@ -300,12 +300,29 @@ LossTerms Trainer::validation_loss(const NetWeights& w) {
   if (!streams_) return evaluate(w, val_);
   if (validation_rows_ == nullptr) throw std::logic_error("stream training needs set_validation_rows()");
   const auto L = static_cast<std::size_t>(spec_.seq_len);
-  if (validation_rows_->size() <= L) throw std::runtime_error("the validation rows are too few for one stream");
-  const std::size_t start = L;
-  const StreamTerms st = stream_loss(spec_, w, *validation_rows_, std::span(&start, 1),
-                                     static_cast<int>(validation_rows_->size() - L), config_.loss.precision, nullptr);
+  // One stream through each stretch (file) long enough for the warm-up and a row; the MSE over
+  // the rows of all of them together.
+  if (validation_rows_->a.size() != validation_rows_->size()) {
+    throw std::invalid_argument("stream training: the validation rows have no acceleration targets");
+  }
+  double sum = 0;
+  std::size_t rows = 0;
+  for (const auto& [begin, end] : validation_rows_->stretches()) {
+    if (end - begin <= L) continue;
+    const std::size_t start = begin + L;
+    const auto a = validation_rows_->a.begin();
+    if (std::none_of(a + static_cast<std::ptrdiff_t>(start), a + static_cast<std::ptrdiff_t>(end),
+                     [](double x) { return std::isfinite(x); })) {
+      continue;  // no target in it (a stretch shorter than the target interval)
+    }
+    const StreamTerms st = stream_loss(spec_, w, *validation_rows_, std::span(&start, 1), static_cast<int>(end - start),
+                                       config_.loss.precision, nullptr);
+    sum += st.mse * static_cast<double>(st.rows);
+    rows += st.rows;
+  }
+  if (rows == 0) throw std::runtime_error("the validation rows are too few for one stream");
   LossTerms terms;
-  terms.mse = terms.total = st.mse;
+  terms.mse = terms.total = sum / static_cast<double>(rows);
   return terms;
 }
 

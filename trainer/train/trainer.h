@@ -54,7 +54,7 @@ struct TrainConfig {
   // (train/rollout_loss.h StreamConfig): when enabled, each step's data loss is the teacher-forced
   // stream MSE from stream.starts random train rows instead of the window batch's (an epoch still
   // takes as many steps as there are window batches), and the validation loss is one stream
-  // through the validation rows. With loss.kind kRacer the window batch still carries the RDC
+  // through each stretch of the validation rows (one per file). With loss.kind kRacer the window batch still carries the RDC
   // penalties (loss.mse_weight should then be 0: the MSE is the streams'). Needs
   // set_rollout_data() and set_validation_rows(). steps = 0 trains a streaming network on windows,
   // i.e. as racer-m.
@@ -107,8 +107,8 @@ class Trainer {
   // The rows rollouts start from (the train split); must outlive the trainer. Without it, or with
   // config.rollout.steps == 0, training is one-step only.
   void set_rollout_data(const RolloutSet* set) { rollout_set_ = set; }
-  // The validation rows as one stretch (streaming training validates on one stream through them);
-  // must outlive the trainer.
+  // The validation rows, one stretch per file (streaming training validates on one stream through
+  // each, their MSE pooled over the rows); must outlive the trainer.
   void set_validation_rows(const RolloutSet* set) { validation_rows_ = set; }
 
   // The loss on `batch` (no gradient), split over the threads; chunked to bound memory.
