@@ -124,9 +124,14 @@ TEST(NetFp32, ANonFiniteInputStaysInItsOwnColumn) {
   std::vector<double> clean(n), dirty(n);
   model.acceleration_batch(histories, clean);
   histories[4 * hl + 1].v = std::numeric_limits<double>::quiet_NaN();
-  histories[9 * hl + 2].s = std::numeric_limits<double>::infinity();
+  histories[9 * hl + 2].s = std::numeric_limits<double>::quiet_NaN();
+  // An infinite input may come out finite: tanh and the sigmoids saturate, and whether the fast
+  // activations give +-1 or NaN there depends on the build (the -march=native Release build gave
+  // NaN, CI's sanitizer build without -march a finite value). Either way it must stay in its column.
+  histories[11 * hl + 2].s = std::numeric_limits<double>::infinity();
   model.acceleration_batch(histories, dirty);
   for (std::size_t i = 0; i < n; ++i) {
+    if (i == 11) continue;
     if (i == 4 || i == 9) {
       EXPECT_FALSE(std::isfinite(dirty[i])) << "vehicle " << i;
     } else {
