@@ -1,8 +1,10 @@
 // The per-step rules of the controller that `racer-sumo run` needs on multi-lane roads, on a fake
 // backend (no SUMO): the leader-change rule (the window rebased to the new leader), the free-road
-// rule, and the pieces of a run that need no simulation: the penetration draw, fuel densities,
+// rule, a streaming model's state under both, and the pieces of a run that need no simulation: the penetration draw, fuel densities,
 // XML escaping.
+#include <atomic>
 #include <cmath>
+#include <mutex>
 #include <span>
 
 #include <gtest/gtest.h>
@@ -121,6 +123,92 @@ TEST(ControllerStep, CutInRebasesTheWindowFreeRoadSkipsTheModelANewLeaderRebases
   EXPECT_EQ(st.steps, 8u);
   EXPECT_DOUBLE_EQ(st.min_gap_m, 10.0);
   EXPECT_NEAR(st.min_ttc_s, 10.0 / 2.0, 1e-12);
+}
+
+// A streaming model that records its calls: its state is the number of rows it has read, and it
+// answers that count, so a carried state and a restarted one give different commands.
+class StreamSpy final : public CarFollowingModel {
+ public:
+  std::string kind() const override { return "stream-spy"; }
+  int history_length() const override { return 4; }
+  double acceleration(std::span<const CfState>) const override { return 0.0; }
+  std::size_t recurrent_size() const override { return 1; }
+  void start_states(std::span<const CfState> windows, std::span<double* const> states) const override {
+    const std::lock_guard<std::mutex> lock(mutex);
+    starts += static_cast<int>(states.size());
+    last_start.assign(windows.begin(), windows.end());
+    for (double* st : states) *st = 3.0;  // the rows before the current one
+  }
+  void step_accelerations(std::span<const CfState>, std::span<const double* const> states,
+                          std::span<double> out) const override {
+    steps += static_cast<int>(states.size());
+    for (std::size_t i = 0; i < states.size(); ++i) out[i] = 0.01 * *states[i];
+  }
+  void advance_states(std::span<const CfState>, std::span<double* const> states) const override {
+    for (double* st : states) *st += 1.0;  // on the controller's background thread
+  }
+  nlohmann::json params_json() const override { return {}; }
+  std::unique_ptr<CarFollowingModel> clone() const override { return std::make_unique<StreamSpy>(); }
+  static inline std::mutex mutex;
+  static inline std::vector<CfState> last_start;
+  static inline std::atomic<int> starts{0}, steps{0};
+};
+
+TEST(ControllerStep, ARecurrentStateIsCarriedOnlyWhileTheModelDrivesStepAfterStep) {
+  test::FakeBackend api;
+  api.cars["ego"].speed = 20.0;
+  api.cars["a"].speed = 20.0;
+  api.cars["b"].speed = 18.0;
+  api.cars["ego"].leader = {"a", 30.0 - 2.5};
+  StreamSpy::starts = 0;
+  StreamSpy::steps = 0;
+  StreamSpy spy;
+  Controller ctl(spy, ControllerOptions{});
+  ctl.add(api, "ego");
+  const auto accel = [&] {
+    ctl.finish_state_advance();
+    return ctl.vehicle("ego").accel;
+  };
+  ctl.step(api);  // started from its window (3 rows read), then stepped
+  EXPECT_EQ(StreamSpy::starts, 1);
+  EXPECT_NEAR(accel(), 0.03, 1e-12);
+  for (int k = 0; k < 4; ++k) ctl.step(api);  // carried: 4, 5, 6, 7 rows read
+  EXPECT_EQ(StreamSpy::starts, 1);
+  EXPECT_EQ(StreamSpy::steps, 5);
+  EXPECT_NEAR(accel(), 0.07, 1e-12);
+
+  // A cut-in: the leader-change rule rebases the history, and the state starts again from it.
+  api.cars["ego"].leader = {"b", 10.0 - 2.5};
+  ctl.step(api);
+  EXPECT_EQ(StreamSpy::starts, 2);
+  EXPECT_NEAR(accel(), 0.03, 1e-12);
+  {
+    const std::lock_guard<std::mutex> lock(StreamSpy::mutex);
+    ASSERT_EQ(StreamSpy::last_start.size(), 4u);
+    EXPECT_DOUBLE_EQ(StreamSpy::last_start[3].s, 10.0);
+    for (int k = 0; k < 3; ++k) EXPECT_DOUBLE_EQ(StreamSpy::last_start[k].vl, 18.0) << k;  // the rebased rows
+  }
+  ctl.step(api);
+  EXPECT_NEAR(accel(), 0.04, 1e-12);
+
+  // Free road: the model is not called, and the state is not carried over the gap.
+  const int steps = StreamSpy::steps;
+  api.cars["ego"].leader = {"", -1.0};
+  ctl.step(api);
+  EXPECT_EQ(StreamSpy::steps, steps);
+  EXPECT_FALSE(ctl.vehicle("ego").recurrent_started);
+  api.cars["ego"].leader = {"a", 50.0 - 2.5};
+  ctl.step(api);
+  EXPECT_EQ(StreamSpy::starts, 3);
+  EXPECT_NEAR(accel(), 0.03, 1e-12);
+
+  // Scripted for a step (e.g. a study's scripted phase), then controlled again: started afresh.
+  ctl.set_mode("ego", Mode::kScripted);
+  ctl.step(api);
+  ctl.set_mode("ego", Mode::kControlled);
+  ctl.step(api);
+  EXPECT_EQ(StreamSpy::starts, 4);
+  EXPECT_NEAR(accel(), 0.03, 1e-12);
 }
 
 TEST(Penetration, DrawIsFixedByIdAndSeedUniformAndNested) {
