@@ -182,12 +182,6 @@ void Controller::hand_over(SumoBackend& api, ControlledVehicle& veh) {
   ++driver_.handovers;
 }
 
-void Controller::restart_state(const std::string& id) {
-  auto it = index_.find(id);
-  if (it == index_.end()) throw std::out_of_range("not a controlled vehicle: " + id);
-  vehicles_[it->second].recurrent_started = false;
-}
-
 void Controller::take_back(SumoBackend& api, ControlledVehicle& veh) {
   api.set_type(veh.id, guard_of(veh));
   api.set_speed_mode(veh.id, kGuardSpeedMode);

@@ -127,9 +127,6 @@ class Controller {
   // A scripted vehicle's speed for the coming step; switch a vehicle between scripted and controlled.
   void set_scripted_speed(const std::string& id, double speed);
   void set_mode(const std::string& id, Mode mode);
-  // Recurrent models: start the vehicle's state again from its history window at its next model
-  // step instead of carrying it on. A no-op for models without a state.
-  void restart_state(const std::string& id);
 
   // One control step (call once per simulation step, before Simulation.step()).
   void step(SumoBackend& api);
@@ -161,7 +158,6 @@ class Controller {
     std::size_t handover_steps = 0;  // of those, SUMO's model drove (handed over or released)
     std::size_t handovers = 0;       // hand-over events
   };
-  const DriverCounts& driver() const { return driver_; }
   // Wall-clock seconds step() spent, summed over the run: reading the vehicles from SUMO (speeds,
   // leaders, limits), the model (the batched call and, for a recurrent model, waiting for the last
   // step's advance), and commanding the speeds. What bench_sumo reports per vehicle and step.

@@ -42,6 +42,17 @@ bool guard_keeps(const std::string& attr) {
   return attr.rfind("lc", 0) == 0 || attr.rfind("jm", 0) == 0;
 }
 
+// What makes a vType the guard: SUMO's safe speed with the layer's reaction time and braking, no
+// driver imperfection.
+void set_guard_driving(pugi::xml_node type, const SafetyOptions& safety) {
+  type.append_attribute("carFollowModel") = "Krauss";
+  type.append_attribute("sigma") = 0.0;
+  type.append_attribute("tau") = safety.headway_s;
+  type.append_attribute("accel") = safety.accel;
+  type.append_attribute("decel") = safety.decel;
+  type.append_attribute("emergencyDecel") = safety.decel;
+}
+
 }  // namespace
 
 void append_guard_vtype(pugi::xml_node parent, const std::string& guard_id, pugi::xml_node user_vtype,
@@ -52,12 +63,7 @@ void append_guard_vtype(pugi::xml_node parent, const std::string& guard_id, pugi
   for (pugi::xml_attribute a : user_vtype.attributes()) {
     if (guard_keeps(a.name())) type.append_attribute(a.name()) = a.value();
   }
-  type.append_attribute("carFollowModel") = "Krauss";
-  type.append_attribute("sigma") = 0.0;
-  type.append_attribute("tau") = safety.headway_s;
-  type.append_attribute("accel") = safety.accel;
-  type.append_attribute("decel") = safety.decel;
-  type.append_attribute("emergencyDecel") = safety.decel;
+  set_guard_driving(type, safety);
   for (pugi::xml_node p : user_vtype.children("param")) type.append_copy(p);
 }
 
@@ -72,12 +78,7 @@ std::filesystem::path write_guard_vtype(const std::filesystem::path& dir, const 
   type.append_attribute("maxSpeed") = base.max_speed;
   type.append_attribute("speedFactor") = 1.0;
   type.append_attribute("speedDev") = 0.0;  // a type change must not draw a new speed factor
-  type.append_attribute("carFollowModel") = "Krauss";
-  type.append_attribute("sigma") = 0.0;
-  type.append_attribute("tau") = safety.headway_s;
-  type.append_attribute("accel") = safety.accel;
-  type.append_attribute("decel") = safety.decel;
-  type.append_attribute("emergencyDecel") = safety.decel;
+  set_guard_driving(type, safety);
   std::ostringstream os;
   doc.save(os, "  ");
   const auto path = dir / "guard_vtype.add.xml";

@@ -250,7 +250,8 @@ NetModel streaming_model(unsigned seed) {
 
 // The controller drives a streaming model's states exactly as the offline evaluator's
 // RecurrentVehicle does (started from the history window at the first controlled step, then
-// carried), with the advance overlapped or not, and restart_state() starts it afresh.
+// carried), with the advance overlapped or not, and a vehicle whose state the controller marks
+// unstarted (a leader change, a step the model did not drive) starts afresh.
 TEST(Controller, CarriesARecurrentStatePerVehicleAsTheEvaluatorDoes) {
   const NetModel model = streaming_model(3);
   const std::size_t h = static_cast<std::size_t>(model.history_length());
@@ -278,7 +279,7 @@ TEST(Controller, CarriesARecurrentStatePerVehicleAsTheEvaluatorDoes) {
         rows[i].push_back(vs[i].state);
       }
       if (k == 25) {
-        // As restart_state() does for a vehicle in vehicles(): vehicle 1 starts afresh.
+        // As step() does at a leader change: vehicle 1 starts afresh.
         vs[1].recurrent_started = false;
         offline[1].restart();
       }
