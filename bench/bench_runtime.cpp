@@ -120,8 +120,13 @@ std::vector<CfState> random_states(std::size_t count, unsigned seed) {
   return out;
 }
 
+// What of a streaming step is timed: both halves, as one SUMO step needs them, or one of them (the
+// controller waits for step_accelerations while advance_states overlaps SUMO's own step).
+enum class StreamPart { kBoth, kStep, kAdvance };
+
 // Seconds per batched call for n vehicles, as the SUMO controller calls the model once per step.
-double time_model(const NetModel& model, std::size_t n, double min_round_s, int rounds) {
+double time_model(const NetModel& model, std::size_t n, double min_round_s, int rounds,
+                  StreamPart part = StreamPart::kBoth) {
   const std::size_t hl = static_cast<std::size_t>(model.history_length());
   const std::vector<CfState> windows = random_states(n * hl, 2);
   std::vector<double> out(n);
@@ -137,15 +142,17 @@ double time_model(const NetModel& model, std::size_t n, double min_round_s, int 
   for (std::size_t i = 0; i < n; ++i) current[i] = windows[i * hl + hl - 1];
   return time_per_call(
       [&] {
-        model.step_accelerations(current, cptrs, out);
-        model.advance_states(current, ptrs);
+        if (part != StreamPart::kAdvance) model.step_accelerations(current, cptrs, out);
+        if (part != StreamPart::kStep) model.advance_states(current, ptrs);
       },
       min_round_s, rounds);
 }
 
-double flops_per_call(const NetModel& model, std::size_t n) {
+double flops_per_call(const NetModel& model, std::size_t n, StreamPart part = StreamPart::kBoth) {
   const auto m = model.multiply_adds();
-  return 2.0 * (model.recurrent() ? m.step + m.advance : m.window) * static_cast<double>(n);
+  if (!model.recurrent()) return 2.0 * m.window * static_cast<double>(n);
+  const double step = part == StreamPart::kAdvance ? 0.0 : m.step, advance = part == StreamPart::kStep ? 0.0 : m.advance;
+  return 2.0 * (step + advance) * static_cast<double>(n);
 }
 
 std::string load_average() {
@@ -197,6 +204,21 @@ int main(int argc, char** argv) {
       runs.push_back({kind, n, s, flops_per_call(model, n) / s / 1e9});
     }
   }
+  // The streaming step's two halves on their own: a SUMO step waits for the first, the second
+  // runs on a background thread while SUMO moves the vehicles (sumo_cf/control/controller.h).
+  std::vector<Run> halves;
+  for (const std::string& kind : kinds) {
+    NetModel model = racer::bench::random_model(kind, 2, 64, 0.125);
+    if (!model.recurrent()) continue;
+    model.set_threads(threads);
+    for (const auto& [part, name] : {std::pair{StreamPart::kStep, ": step_accelerations"},
+                                     std::pair{StreamPart::kAdvance, ": advance_states"}}) {
+      for (const std::size_t n : sizes) {
+        const double s = time_model(model, n, round_s, rounds, part);
+        halves.push_back({kind + name, n, s, flops_per_call(model, n, part) / s / 1e9});
+      }
+    }
+  }
   std::vector<Run> reference;
   {
     const NetModel model = racer::bench::random_model("racer", 2, 64, 0.125, NetPrecision::kDouble);
@@ -221,6 +243,7 @@ int main(int argc, char** argv) {
                  r.seconds * 1e6 / static_cast<double>(r.n), r.gflops, 100.0 * r.gflops / peak);
   };
   for (const Run& r : runs) row(r);
+  for (const Run& r : halves) row(r);
   for (const Run& r : reference) row(r);
   std::fflush(table);
 
@@ -235,6 +258,10 @@ int main(int argc, char** argv) {
     for (const Run& r : runs) {
       j["runs"].push_back({{"kind", r.kind}, {"n", r.n}, {"gflops", r.gflops}, {"peak_fraction", r.gflops / peak},
                            {"us_per_call", r.seconds * 1e6}});
+    }
+    j["streaming_halves"] = nlohmann::json::array();
+    for (const Run& r : halves) {
+      j["streaming_halves"].push_back({{"kind", r.kind}, {"n", r.n}, {"gflops", r.gflops}, {"us_per_call", r.seconds * 1e6}});
     }
     j["reference_double"] = nlohmann::json::array();
     for (const Run& r : reference) {

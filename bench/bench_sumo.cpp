@@ -10,7 +10,10 @@
 // For controlled runs the controller's time per vehicle and step is split into reading SUMO (the
 // libsumo/libtraci calls for speed, leader and speed limit), the model (the batched call, and for
 // racer-s waiting for the previous advance) and commanding the speeds; the rest of a step is SUMO.
-//   bench_sumo [--quick] [--threads T] [--json FILE]   (--quick: N = 10 and 100 only)
+//   bench_sumo [--quick] [--n N ...] [--backend libsumo|libtraci] [--rounds R] [--threads T] [--json FILE]
+// (--quick: N = 10 and 100 only; --n: these sizes instead; --backend: that one only; --rounds: R
+// interleaved rounds of the four runs per row, the table giving each model's median steps/s).
+// racer-s also reports the background advance's busy time and the calling thread's wait for it.
 // --json writes {"runs": [{"backend": b, "model": m, "n": n, "steps_per_s": x, ...}], ...}.
 // Only the simulation loop is timed (scenario building and SUMO start-up excluded).
 #include <algorithm>
@@ -40,6 +43,8 @@ struct Measured {
   double steps_per_s = 0;
   // Controller seconds per vehicle-step (read, model, command); zero for SUMO alone.
   double read_us = 0, model_us = 0, command_us = 0;
+  // racer-s: the background advance's busy time and the calling thread's finishing of it (within model_us).
+  double advance_us = 0, wait_us = 0;
   int fallbacks = 0, collisions = 0;
 };
 
@@ -69,6 +74,8 @@ Measured run(const CarFollowingModel* model, BackendKind backend, int n, int ste
     m.read_us = c["read"].get<double>() * per;
     m.model_us = c["model"].get<double>() * per;
     m.command_us = c["command"].get<double>() * per;
+    m.advance_us = c.value("advance", 0.0) * per;
+    m.wait_us = c.value("wait", 0.0) * per;
   }
   return m;
 }
@@ -84,18 +91,39 @@ std::string load_average() {
 
 int main(int argc, char** argv) {
   bool quick = false;
-  int threads = 2;
+  int threads = 2, rounds = 1;
+  std::vector<int> sizes;
+  std::vector<BackendKind> backends{BackendKind::kLibsumo, BackendKind::kLibtraci};
   std::string json_path;
+  const char* usage =
+      "usage: bench_sumo [--quick] [--n N ...] [--backend libsumo|libtraci] [--rounds R] [--threads T] [--json FILE|-]\n";
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
+    const bool has_value = i + 1 < argc;
     if (a == "--quick") {
       quick = true;
-    } else if (a == "--threads" && i + 1 < argc) {
+    } else if (a == "--threads" && has_value) {
       threads = std::max(1, std::atoi(argv[++i]));
-    } else if (a == "--json" && i + 1 < argc) {
+    } else if (a == "--rounds" && has_value) {
+      rounds = std::max(1, std::atoi(argv[++i]));
+    } else if (a == "--n" && has_value) {
+      const int n = std::atoi(argv[++i]);
+      if (n < 1) {
+        std::fprintf(stderr, "bench_sumo: --n must be a positive number of followers, not '%s'\n%s", argv[i], usage);
+        return 2;
+      }
+      sizes.push_back(n);
+    } else if (a == "--backend" && has_value) {
+      const std::string b = argv[++i];
+      if (b != "libsumo" && b != "libtraci") {
+        std::fprintf(stderr, "bench_sumo: --backend must be libsumo or libtraci, not '%s'\n%s", b.c_str(), usage);
+        return 2;
+      }
+      backends = {b == "libsumo" ? BackendKind::kLibsumo : BackendKind::kLibtraci};
+    } else if (a == "--json" && has_value) {
       json_path = argv[++i];
     } else {
-      std::fprintf(stderr, "usage: bench_sumo [--quick] [--threads T] [--json FILE|-]\n");
+      std::fprintf(stderr, "%s", usage);
       return 2;
     }
   }
@@ -110,34 +138,56 @@ int main(int argc, char** argv) {
     const CarFollowingModel* model;
   };
   const Model models[] = {{"sumo", nullptr}, {"ovrv", &ovrv}, {"racer", &racer_net}, {"racer-s", &stream_net}};
-  std::vector<int> sizes{10, 100};
-  if (!quick) sizes.push_back(1000);
+  if (sizes.empty()) {
+    sizes = {10, 100};
+    if (!quick) sizes.push_back(1000);
+  }
   std::fprintf(table,
                "bench_sumo: steps/s of a platoon study (dt 0.1 s), N followers; racer = 2x64 LSTM window of 10 rows,\n"
                "racer-s = the same net streaming (one LSTM step per vehicle and step); fp32, %d model thread(s);\n"
-               "load average %s\n",
-               threads, load_average().c_str());
+               "%d interleaved round(s) per row (the median of each model's); load average %s\n",
+               threads, rounds, load_average().c_str());
   std::fprintf(table, "%-8s %5s | %9s %9s %9s %9s | %6s %6s %7s | %s\n", "backend", "N", "sumo", "ovrv", "racer",
-               "racer-s", "ovrv/", "racer/", "racer-s/", "controller us per vehicle-step: read / model / command");
+               "racer-s", "ovrv/", "racer/", "racer-s/",
+               "controller us per vehicle-step: read / model / command (racer-s: advance in background, finish)");
   nlohmann::json runs = nlohmann::json::array();
   bool unclean = false;
+  auto median = [](std::vector<Measured> v) {
+    std::sort(v.begin(), v.end(), [](const Measured& a, const Measured& b) { return a.steps_per_s < b.steps_per_s; });
+    return v[v.size() / 2];
+  };
   for (const int n : sizes) {
-    for (const BackendKind backend : {BackendKind::kLibsumo, BackendKind::kLibtraci}) {
+    for (const BackendKind backend : backends) {
       const bool lib = backend == BackendKind::kLibsumo;
       const int steps = lib ? (n >= 1000 ? 300 : 600) : (n >= 1000 ? 50 : n >= 100 ? 150 : 300);
+      std::vector<Measured> rounds_of[4];
+      for (int round = 0; round < rounds; ++round) {
+        // Interleaved (all four models, then again) so a change in the machine's load hits each alike.
+        for (int k = 0; k < 4; ++k) {
+          // The window RACER at N = 1000 costs ~1 GFLOP per step: fewer steps keep the run short.
+          const int s = k == 2 && n >= 1000 ? std::min(steps, 100) : steps;
+          const Measured r = run(models[k].model, backend, n, s, threads, dir / models[k].name);
+          unclean = unclean || r.fallbacks > 0;
+          rounds_of[k].push_back(r);
+        }
+      }
       Measured m[4];
+      for (int k = 0; k < 4; ++k) m[k] = median(rounds_of[k]);
       for (int k = 0; k < 4; ++k) {
-        // The window RACER at N = 1000 costs ~1 GFLOP per step: fewer steps keep the run short.
-        const int s = k == 2 && n >= 1000 ? std::min(steps, 100) : steps;
-        m[k] = run(models[k].model, backend, n, s, threads, dir / models[k].name);
-        unclean = unclean || m[k].fallbacks > 0;
+        nlohmann::json per_round = nlohmann::json::array();
+        for (const Measured& r : rounds_of[k]) per_round.push_back(r.steps_per_s);
         runs.push_back({{"backend", lib ? "libsumo" : "libtraci"},
                         {"model", models[k].name},
                         {"n", n},
                         {"steps_per_s", m[k].steps_per_s},
+                        {"steps_per_s_rounds", per_round},
                         {"ratio_to_sumo", m[k].steps_per_s / m[0].steps_per_s},
                         {"controller_us_per_vehicle_step",
-                         {{"read", m[k].read_us}, {"model", m[k].model_us}, {"command", m[k].command_us}}},
+                         {{"read", m[k].read_us},
+                          {"model", m[k].model_us},
+                          {"command", m[k].command_us},
+                          {"advance", m[k].advance_us},
+                          {"wait", m[k].wait_us}}},
                         {"fallbacks", m[k].fallbacks},
                         {"collisions", m[k].collisions}});
       }
@@ -146,8 +196,9 @@ int main(int argc, char** argv) {
                    m[1].steps_per_s / m[0].steps_per_s, m[2].steps_per_s / m[0].steps_per_s,
                    m[3].steps_per_s / m[0].steps_per_s);
       for (int k = 1; k < 4; ++k) {
-        std::fprintf(table, "%s %.2f/%.2f/%.2f%s", models[k].name, m[k].read_us, m[k].model_us, m[k].command_us,
-                     k < 3 ? ", " : "\n");
+        std::fprintf(table, "%s %.2f/%.2f/%.2f", models[k].name, m[k].read_us, m[k].model_us, m[k].command_us);
+        if (k == 3) std::fprintf(table, " (%.2f, %.2f)", m[k].advance_us, m[k].wait_us);
+        std::fprintf(table, "%s", k < 3 ? ", " : "\n");
       }
       std::fflush(table);
     }
@@ -156,7 +207,7 @@ int main(int argc, char** argv) {
   std::error_code ec;
   std::filesystem::remove_all(dir, ec);
   if (!json_path.empty()) {
-    const nlohmann::json j = {{"runs", runs}, {"threads", threads}, {"load_average", load_average()}};
+    const nlohmann::json j = {{"runs", runs}, {"threads", threads}, {"rounds", rounds}, {"load_average", load_average()}};
     if (json_path == "-") {
       std::cout << j.dump(1) << "\n";
     } else {

@@ -16,6 +16,14 @@ namespace {
 // A command SUMO applied differs from racer's by more than rounding: an intervention.
 constexpr double kInterventionTolerance = 1e-6;  // m/s
 
+// Vehicles per chunk of an overlapped advance: two of the network's blocks, so a chunk keeps the
+// kernels' efficiency, and about ten chunks at N = 1000 for the calling thread to share.
+constexpr std::size_t kAdvanceChunk = 128;
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
 }  // namespace
 
 double free_road_speed(double v, double v_set, double accel_max, double decel_max, double gain, double dt) {
@@ -33,6 +41,8 @@ Controller::Controller(const CarFollowingModel& model, ControllerOptions options
   if (model_->recurrent() && options_.overlap_state_advance) {
     advance_model_ = model_->clone();
     advance_model_->set_threads(1);
+    finish_model_ = model_->clone();
+    finish_model_->set_threads(1);
   }
   h_ = static_cast<std::size_t>(std::max(1, model_->history_length()));
   policy_ = EnvelopePolicy(options_.envelope, options_.safety.handover);
@@ -54,7 +64,28 @@ Controller::~Controller() {
   }
 }
 
-void Controller::finish_state_advance() { advance_.wait(); }
+void Controller::advance_chunks(const CarFollowingModel& model) {
+  const std::size_t chunks = (advance_total_ + kAdvanceChunk - 1) / kAdvanceChunk;
+  for (std::size_t k; (k = advance_next_.fetch_add(1, std::memory_order_relaxed)) < chunks;) {
+    const std::size_t first = k * kAdvanceChunk, n = std::min(kAdvanceChunk, advance_total_ - first);
+    model.advance_states(std::span<const CfState>(current_.data() + first, n), std::span<double* const>(states_.data() + first, n));
+  }
+}
+
+void Controller::finish_state_advance() {
+  if (!advance_.pending()) return;
+  const auto t0 = std::chrono::steady_clock::now();
+  std::exception_ptr error;
+  try {
+    advance_chunks(*finish_model_);
+  } catch (...) {
+    error = std::current_exception();
+  }
+  advance_.wait();  // (always: the background job reads the same vectors)
+  step_seconds_.wait += seconds_since(t0);
+  step_seconds_.advance = advance_busy_s_;
+  if (error) std::rethrow_exception(error);
+}
 
 void Controller::add(SumoBackend& api, const std::string& id, Mode mode) {
   if (has(id)) return;
@@ -111,6 +142,8 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
     t.read += c->step_seconds_.read;
     t.model += c->step_seconds_.model;
     t.command += c->step_seconds_.command;
+    t.advance += c->step_seconds_.advance;
+    t.wait += c->step_seconds_.wait;
     fallbacks += c->fallbacks_;
     inference_calls += c->inference_calls_;
     model_calls += c->model_calls_;
@@ -144,7 +177,8 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
           {"handovers", d.handovers},
           {"handover_share", per(d.handover_steps, 1.0)},
           {"own_command_share", per(d.model_steps - d.interventions, 1.0)},
-          {"controller_seconds", {{"read", t.read}, {"model", t.model}, {"command", t.command}}}};
+          {"controller_seconds",
+           {{"read", t.read}, {"model", t.model}, {"command", t.command}, {"advance", t.advance}, {"wait", t.wait}}}};
 }
 
 const ControlledVehicle& Controller::vehicle(const std::string& id) const {
@@ -224,11 +258,16 @@ void Controller::compute_recurrent(std::span<ControlledVehicle* const> vehicles)
   if (!start_states_.empty()) model_->start_states(windows_, start_states_);
   model_->step_accelerations(current_, read_states_, accel_);
   // Only the next step reads the advanced states, so SUMO may move the vehicles meanwhile.
-  const std::span<const CfState> advance_rows(current_.data(), n);
   if (advance_model_) {
-    advance_.start([this, advance_rows] { advance_model_->advance_states(advance_rows, states_); });
+    advance_total_ = n;
+    advance_next_.store(0, std::memory_order_relaxed);  // (the launch below publishes it)
+    advance_.start([this] {
+      const auto t0 = std::chrono::steady_clock::now();
+      advance_chunks(*advance_model_);
+      advance_busy_s_ += seconds_since(t0);
+    });
   } else {
-    model_->advance_states(advance_rows, states_);
+    model_->advance_states(std::span<const CfState>(current_.data(), n), states_);
   }
 }
 

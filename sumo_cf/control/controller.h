@@ -38,7 +38,9 @@
 // by the model, the same rows the offline evaluator's warm-up gives it, and from then on each step
 // reads only the current state and advances the state past it; so a vehicle's trajectory is the
 // evaluator's step for step (tests/sumo/test_parity.cpp). The advance is not needed until the next
-// step, so it runs on a background thread while SUMO moves the vehicles (overlap_state_advance).
+// step, so it runs on a background thread while SUMO moves the vehicles (overlap_state_advance),
+// in chunks of vehicles the calling thread joins in on when it needs the states before the
+// background thread is done (so neither core idles while the other finishes the advance).
 // The state is carried only while the model drives the vehicle step after step: a step where it
 // does not (scripted, free road, handed over) or a leader change (whose rule rebases the history)
 // starts it afresh from the history window at the next model step, so a recurrent model reads
@@ -54,6 +56,7 @@
 // Non-finite model output: the vehicle is released to SUMO's own model (setSpeed -1, speed mode 31)
 // for the rest of the run and a warning is logged; the run continues. It stays released: a model
 // that produced NaN/inf once is outside its domain.
+#include <atomic>
 #include <functional>
 #include <map>
 #include <memory>
@@ -161,8 +164,12 @@ class Controller {
   // Wall-clock seconds step() spent, summed over the run: reading the vehicles from SUMO (speeds,
   // leaders, limits), the model (the batched call and, for a recurrent model, waiting for the last
   // step's advance), and commanding the speeds. What bench_sumo reports per vehicle and step.
+  // For a recurrent model with the overlapped advance also: advance, the background thread's busy
+  // time, and wait, the part of `model` the calling thread spent finishing the advance (its own
+  // chunks and then waiting) - where a streaming model's cost hides behind SUMO and where not.
   struct StepSeconds {
     double read = 0, model = 0, command = 0;
+    double advance = 0, wait = 0;
   };
   const StepSeconds& step_seconds() const { return step_seconds_; }
   // For a study's metrics.json: fallbacks, inference_calls, model_calls, the clamp counts and
@@ -188,8 +195,12 @@ class Controller {
 
   std::unique_ptr<CarFollowingModel> model_;
   // Recurrent models with overlap_state_advance: the copy that advances the states beside the
-  // simulation, on its one background thread (a second thread there would only compete with SUMO's).
-  std::unique_ptr<CarFollowingModel> advance_model_;
+  // simulation, on its one background thread (a second thread there would only compete with SUMO's),
+  // and the one-thread copy with which the calling thread takes the chunks still left when it needs
+  // the states (finish_state_advance).
+  std::unique_ptr<CarFollowingModel> advance_model_, finish_model_;
+  // Advances the chunks of the last launched advance that nobody has claimed yet, with `model`.
+  void advance_chunks(const CarFollowingModel& model);
   ControllerOptions options_;
   EnvelopePolicy policy_;
   std::size_t h_;
@@ -214,6 +225,11 @@ class Controller {
   std::vector<double*> states_, start_states_;
   std::vector<const double*> read_states_;
   AsyncWorker advance_;
+  // The launched advance: its rows (the first advance_total_ of current_), and the next chunk to
+  // claim; written before the launch and read by both threads until finish_state_advance returns.
+  std::size_t advance_total_ = 0;
+  std::atomic<std::size_t> advance_next_{0};
+  double advance_busy_s_ = 0;  // written by the background job only, read after the wait
 };
 
 }  // namespace racer::sumo

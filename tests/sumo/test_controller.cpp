@@ -251,15 +251,17 @@ NetModel streaming_model(unsigned seed) {
 // The controller drives a streaming model's states exactly as the offline evaluator's
 // RecurrentVehicle does (started from the history window at the first controlled step, then
 // carried), with the advance overlapped or not, and a vehicle whose state the controller marks
-// unstarted (a leader change, a step the model did not drive) starts afresh.
+// unstarted (a leader change, a step the model did not drive) starts afresh. Enough vehicles for the
+// overlapped advance to come in several chunks (of 128), which the calling thread shares with the
+// background one when it needs the states: every chunk must still be advanced exactly once.
 TEST(Controller, CarriesARecurrentStatePerVehicleAsTheEvaluatorDoes) {
   const NetModel model = streaming_model(3);
   const std::size_t h = static_cast<std::size_t>(model.history_length());
-  for (const bool overlap : {true, false}) {
+  for (const bool overlap : {false, true}) {
     ControllerOptions o;
     o.overlap_state_advance = overlap;
     Controller ctl(model, o);
-    const std::size_t n = 3, steps = 40;
+    const std::size_t n = 2 * 128 + 5, steps = 40;
     std::vector<ControlledVehicle> vs(n);
     std::vector<ControlledVehicle*> ptrs;
     std::vector<RecurrentVehicle> offline;
@@ -273,7 +275,8 @@ TEST(Controller, CarriesARecurrentStatePerVehicleAsTheEvaluatorDoes) {
     for (std::size_t k = 0; k < steps; ++k) {
       for (std::size_t i = 0; i < n; ++i) {
         const double t = 0.1 * static_cast<double>(k);
-        vs[i].state = {20.0 + 5.0 * static_cast<double>(i) + std::sin(t), 12.0 + 0.5 * std::cos(t + static_cast<double>(i)), 12.3};
+        // (spacings 20-98 m: inside the default envelope, which the controller feeds through)
+        vs[i].state = {20.0 + 0.3 * static_cast<double>(i) + std::sin(t), 12.0 + 0.5 * std::cos(t + static_cast<double>(i)), 12.3};
         vs[i].has_leader = true;
         vs[i].history.push(vs[i].state);
         rows[i].push_back(vs[i].state);
@@ -287,7 +290,7 @@ TEST(Controller, CarriesARecurrentStatePerVehicleAsTheEvaluatorDoes) {
       ctl.compute(ptrs, cmd);
       for (std::size_t i = 0; i < n; ++i) {
         const std::span<const CfState> window(rows[i].data() + rows[i].size() - h, h);
-        EXPECT_EQ(vs[i].accel, offline[i].step(window)) << "vehicle " << i << " step " << k << " overlap " << overlap;
+        ASSERT_EQ(vs[i].accel, offline[i].step(window)) << "vehicle " << i << " step " << k << " overlap " << overlap;
       }
     }
     ctl.finish_state_advance();
