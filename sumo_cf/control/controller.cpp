@@ -298,18 +298,6 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
     }
     if (calls > 0) model_->acceleration_batch(windows_, accel_);
   }
-  for (std::size_t i = 0; i < n; ++i) {
-    // Count the vehicle-steps whose CURRENT state is outside the envelope: there the model answers
-    // for a state it never saw, and a study's numbers are about the clamp as much as the model.
-    // A vehicle without a leader reads a virtual one (controller.h), not a measured state.
-    if (!vehicles[i]->has_leader) continue;
-    const CfState& now = vehicles[i]->state;
-    const CfState& fed = model_->recurrent() ? current_[i] : windows_[i * h_ + h_ - 1];
-    if (fed.s != now.s) ++clamped_.s;
-    if (fed.v != now.v) ++clamped_.v;
-    if (fed.r() != now.r()) ++clamped_.r;
-    if (fed.s != now.s || fed.v != now.v || fed.r() != now.r()) ++clamped_.any;
-  }
   model_calls_ += n;
   if (calls > 0) ++inference_calls_;
   for (std::size_t j = 0; j < zone_of_.size(); ++j) {
@@ -317,8 +305,21 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
     const double a_zone = accel_[n + j];
     if (std::isfinite(a) && (a_zone < a || !std::isfinite(a_zone))) a = a_zone;  // NaN from either releases
   }
+  // One pass over the vehicles for what follows the model call (a pass costs cache misses per
+  // vehicle at N = 1000, see bench_sumo).
   for (std::size_t i = 0; i < n; ++i) {
     ControlledVehicle& veh = *vehicles[i];
+    // Count the vehicle-steps whose CURRENT state is outside the envelope: there the model answers
+    // for a state it never saw, and a study's numbers are about the clamp as much as the model.
+    // A vehicle without a leader reads a virtual one (controller.h), not a measured state.
+    if (veh.has_leader) {
+      const CfState& now = veh.state;
+      const CfState& fed = model_->recurrent() ? current_[i] : windows_[i * h_ + h_ - 1];
+      if (fed.s != now.s) ++clamped_.s;
+      if (fed.v != now.v) ++clamped_.v;
+      if (fed.r() != now.r()) ++clamped_.r;
+      if (fed.s != now.s || fed.v != now.v || fed.r() != now.r()) ++clamped_.any;
+    }
     const double a = accel_[i];
     if (!std::isfinite(a)) {
       commanded[i] = std::numeric_limits<double>::quiet_NaN();

@@ -57,6 +57,7 @@
 // for the rest of the run and a warning is logged; the run continues. It stays released: a model
 // that produced NaN/inf once is outside its domain.
 #include <atomic>
+#include <chrono>
 #include <functional>
 #include <map>
 #include <memory>
@@ -224,7 +225,9 @@ class Controller {
   std::vector<CfState> current_;
   std::vector<double*> states_, start_states_;
   std::vector<const double*> read_states_;
-  AsyncWorker advance_;
+  // It polls for the next advance for 3 ms after each one instead of sleeping (AsyncWorker): a
+  // libsumo step at N = 1000 takes ~2 ms here, and waking a sleeping thread cost ~50 us of it.
+  AsyncWorker advance_{std::chrono::milliseconds(3)};
   // The launched advance: its rows (the first advance_total_ of current_), and the next chunk to
   // claim; written before the launch and read by both threads until finish_state_advance returns.
   std::size_t advance_total_ = 0;

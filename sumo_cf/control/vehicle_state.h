@@ -99,34 +99,36 @@ inline int trace_mode(Mode m) {
 }
 
 struct ControlledVehicle {
+  // What the batched model call reads and writes every step (Controller::compute) comes first and
+  // together: at N = 1000 every cache line a vehicle's step touches is a likely miss.
+  CfState state;       // the last reading
+  CfState zone_state;  // in_zone: the virtual leader of the lower speed limit ahead
+  double accel = 0.0;  // model output (after the guard) at the last step; NaN if released then
+  double speed_cap = std::numeric_limits<double>::infinity();  // the ACC set speed (lane limit)
+  // Recurrent models (CarFollowingModel::recurrent()): the state carried from step to step, and
+  // whether it has been started (from `history`'s window) since the model last took over (controller.h).
+  std::vector<double> recurrent;
+  bool recurrent_started = false;
+  bool has_leader = false;
+  bool in_zone = false;  // a lower speed limit ahead applies: zone_state is its virtual leader
+  HistoryBuffer history;
+
   std::string id;
   double min_gap = 0.0;  // the vType's; added back to getLeader's gap
   std::string own_type;  // the vType it was inserted with (SUMO's model of it drives after a hand-over)
-  HistoryBuffer history;
   Mode mode = Mode::kControlled;
   HandoverLatch latch;           // the envelope policy's hysteresis
   bool check_command = false;    // a model command was issued last step: compare it with what SUMO did
   bool take_back_pending = false;  // set_mode() moved it off kHandedOver: restore the guard next step
   double scripted_speed = 0.0;
-  // Last reading and command (for recording).
-  CfState state;
-  bool in_zone = false;  // a lower speed limit ahead applies: zone_state is its virtual leader
-  CfState zone_state;
-  bool has_leader = false;
   std::string leader;
-  double accel = 0.0;          // model output (after the guard) at the last step; NaN if released then
-  double commanded_speed = 0.0;
-  double speed_cap = std::numeric_limits<double>::infinity();  // the ACC set speed (lane limit)
+  double commanded_speed = 0.0;  // the last command (for recording)
   double last_speed = 0.0;       // the speed read at the previous control step
   std::size_t leader_slot = static_cast<std::size_t>(-1);  // the leader's slot in its controller, if it drives it
   bool leader_changed = false;  // this step's leader is not the last step's (the window was rebased)
   bool free_road = false;       // no leader within the look-ahead this step (free-road rule)
   double accel_max = 2.6, decel_max = 4.5;  // the vType's, read when control starts (free-road bounds)
   ControlledStats stats;
-  // Recurrent models (CarFollowingModel::recurrent()): the state carried from step to step, and
-  // whether it has been started (from `history`'s window) since the model last took over (controller.h).
-  std::vector<double> recurrent;
-  bool recurrent_started = false;
 };
 
 }  // namespace racer::sumo

@@ -163,7 +163,7 @@ TEST(NetStreaming, StartThenStepIsTheWindowAccelerationBitForBit) {
   for (const NetPrecision precision : {NetPrecision::kFloat, NetPrecision::kDouble}) {
     const NetSpec spec = streaming_spec(2, 20, 6, 5, 7);
     const NetModel model("racer-s", spec, weights_for(spec, 4, 1.5), precision);
-    ASSERT_EQ(model.recurrent_size(), 2u * 2u * 20u);
+    ASSERT_EQ(model.recurrent_size(), 2u * 2u * 20u + 7u);  // h and c per layer, then the head's state part (merge 7)
     ASSERT_EQ(model.history_length(), 7);
     const std::size_t n = 90, hl = 7;
     const std::vector<CfState> h = random_states(n * hl, 2);

@@ -83,13 +83,16 @@ AsyncWorker::~AsyncWorker() {
 void AsyncWorker::start(std::function<void()> job) {
   wait();
   if (!thread_.joinable()) thread_ = std::thread([this] { loop(); });
+  bool notify = false;
   {
     std::lock_guard<std::mutex> lock(mutex_);
     job_ = std::move(job);
     has_job_ = true;
     pending_ = true;
+    job_posted_.store(true, std::memory_order_release);
+    notify = sleeping_;  // a spinning thread sees job_posted_ by itself
   }
-  cv_.notify_all();
+  if (notify) cv_.notify_all();
 }
 
 void AsyncWorker::wait() {
@@ -105,12 +108,23 @@ void AsyncWorker::wait() {
 }
 
 void AsyncWorker::loop() {
+  using Clock = std::chrono::steady_clock;
   std::unique_lock<std::mutex> lock(mutex_);
   for (;;) {
+    if (!has_job_ && !quit_ && spin_.count() > 0) {
+      // Poll without the lock for the spin time, then sleep as usual.
+      lock.unlock();
+      const auto until = Clock::now() + spin_;
+      while (!job_posted_.load(std::memory_order_acquire) && Clock::now() < until) std::this_thread::yield();
+      lock.lock();
+    }
+    sleeping_ = true;
     cv_.wait(lock, [this] { return quit_ || has_job_; });
+    sleeping_ = false;
     if (has_job_) {
       std::function<void()> job = std::move(job_);
       has_job_ = false;
+      job_posted_.store(false, std::memory_order_relaxed);
       running_ = true;
       lock.unlock();
       std::exception_ptr err;

@@ -5,6 +5,8 @@
 // the inference runtime (runtime/net_model.h) splits a batched call's vehicle blocks the same way.
 // Threads are started once (not per batch): a batch takes about a millisecond, thread start-up
 // would eat a visible share of that.
+#include <atomic>
+#include <chrono>
 #include <condition_variable>
 #include <cstdint>
 #include <exception>
@@ -45,9 +47,13 @@ class WorkerPool {
 // SUMO controller advances a streaming model's recurrent states while the simulation steps.
 // start(job) returns at once; wait() returns when the job has finished and rethrows what it threw.
 // The thread starts with the first job and is joined by the destructor (after the job in flight).
+// With a spin time, the thread keeps polling for the next job (yielding the core to anything else
+// runnable) for that long after each job before it sleeps: waking a sleeping thread is a futex call
+// and, on a virtual machine, the wake-up of an idle vCPU, measured at ~50 us per start() in
+// bench_sumo, where a job comes every ~2 ms. Zero (the default) always sleeps.
 class AsyncWorker {
  public:
-  AsyncWorker() = default;
+  explicit AsyncWorker(std::chrono::microseconds spin = std::chrono::microseconds(0)) : spin_(spin) {}
   ~AsyncWorker();
   AsyncWorker(const AsyncWorker&) = delete;
   AsyncWorker& operator=(const AsyncWorker&) = delete;
@@ -59,11 +65,14 @@ class AsyncWorker {
  private:
   void loop();
 
+  std::chrono::microseconds spin_;
   std::thread thread_;
   std::mutex mutex_;
   std::condition_variable cv_;
   std::function<void()> job_;
   bool has_job_ = false, running_ = false, quit_ = false, pending_ = false;
+  bool sleeping_ = false;                   // the thread waits on cv_ (start() must notify)
+  std::atomic<bool> job_posted_{false};     // what the spinning thread polls (has_job_, lock-free)
   std::exception_ptr error_;
 };
 

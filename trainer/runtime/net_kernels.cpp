@@ -24,12 +24,14 @@ constexpr int kDenseColumns = kRegisters >= 32 ? 12 : kRegisters >= 16 ? 6 : 3;
 
 inline Packet sigmoid(const Packet& x) { return ei::scalar_logistic_op<float>().packetOp(x); }
 
-// acc[q][j] = bias[q] + sum_k w[k][q] * U(k, j) for q < MP, j < NR.
+// acc[q][j] = bias[q] + sum_k w[k][q] * U(k, j) for q < MP, j < NR; with start, the
+// accumulators begin at start's column j (rows q * kP ..) instead of the bias.
 template <int MP, int NR>
-inline void accumulate(const float* w, const float* bias, int K, const float* U, int ldu, Packet (&acc)[MP][NR]) {
+inline void accumulate(const float* w, const float* bias, int K, const float* U, int ldu, Packet (&acc)[MP][NR],
+                       const float* start = nullptr, int ldstart = 0) {
   for (int q = 0; q < MP; ++q) {
     const Packet b = ei::pload<Packet>(bias + q * kP);
-    for (int j = 0; j < NR; ++j) acc[q][j] = b;
+    for (int j = 0; j < NR; ++j) acc[q][j] = start ? ei::ploadu<Packet>(start + j * ldstart + q * kP) : b;
   }
   for (int k = 0; k < K; ++k) {
     Packet wk[MP];
@@ -75,12 +77,15 @@ struct DenseArgs {
   float* Y;
   int ldy;
   bool tanh;
+  const float* start = nullptr;  // apply_onto's S, or null: the bias
+  int ldstart = 0;
 };
 
 template <int NR>
 inline void dense_tile(const float* w, const float* bias, int K, int row0, int j0, const DenseArgs& a) {
   Packet acc[1][NR];
-  accumulate<1, NR>(w, bias, K, a.X + static_cast<std::ptrdiff_t>(j0) * a.ldx, a.ldx, acc);
+  const float* start = a.start ? a.start + static_cast<std::ptrdiff_t>(j0) * a.ldstart + row0 : nullptr;
+  accumulate<1, NR>(w, bias, K, a.X + static_cast<std::ptrdiff_t>(j0) * a.ldx, a.ldx, acc, start, a.ldstart);
   for (int j = 0; j < NR; ++j) {
     float* y = a.Y + static_cast<std::ptrdiff_t>(j0 + j) * a.ldy + row0;
     ei::pstoreu(y, a.tanh ? ei::ptanh(acc[0][j]) : acc[0][j]);
@@ -169,7 +174,15 @@ PackedDense::PackedDense(const Eigen::MatrixXd& W, const Eigen::VectorXd& b, con
 }
 
 void PackedDense::apply(int n, const float* X, int ldx, float* Y, int ldy) const {
-  const DenseArgs a{X, ldx, Y, ldy, tanh_};
+  apply_impl(n, X, ldx, Y, ldy, nullptr, 0);
+}
+
+void PackedDense::apply_onto(int n, const float* X, int ldx, const float* S, int lds, float* Y, int ldy) const {
+  apply_impl(n, X, ldx, Y, ldy, S, lds);
+}
+
+void PackedDense::apply_impl(int n, const float* X, int ldx, float* Y, int ldy, const float* S, int lds) const {
+  const DenseArgs a{X, ldx, Y, ldy, tanh_, S, lds};
   for (int g = 0; g < rp_ / kP; ++g) {
     const float* w = w_.data() + static_cast<std::size_t>(g) * static_cast<std::size_t>(k_) * kP;
     const float* bias = b_.data() + static_cast<std::size_t>(g) * kP;

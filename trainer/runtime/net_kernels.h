@@ -76,8 +76,15 @@ class PackedDense {
 
   // Y (padded_rows() x n, ld ldy) = act(W X + b) for X (input_rows() x n, ld ldx); Y must not overlap X.
   void apply(int n, const float* X, int ldx, float* Y, int ldy) const;
+  // Y = act(S + W X) with S (padded_rows() x n, ld lds) in place of the bias: the sums start at S
+  // and add W's columns in the same order apply() does. So a layer over [X1; X2] split into
+  // S = W1 X1 + b (apply) and then apply_onto(X2, S) with W2 gives apply()'s result bit for bit
+  // (the streaming net keeps S, the part of its head that depends on the state only).
+  void apply_onto(int n, const float* X, int ldx, const float* S, int lds, float* Y, int ldy) const;
 
  private:
+  void apply_impl(int n, const float* X, int ldx, float* Y, int ldy, const float* S, int lds) const;
+
   int rows_ = 0, rp_ = 0, k_ = 0;
   bool tanh_ = false;
   FloatBuffer w_;  // per group of P rows: K rows of P weights

@@ -25,9 +25,12 @@ namespace {
 // Vehicles per block. bench_runtime at 2x64, N = 1000 (fp32): 32..128 are within a few per cent of
 // each other; a block's activations must stay in L2.
 constexpr std::size_t kBlock = 64;
-// A call is split over the pool only when it has at least this many multiply-adds (~2 MFLOP, some
-// 15 us on one core): below that, waking a thread costs a visible share of the call.
-constexpr double kParallelWork = 1e6;
+// A call is split over the pool only when it has at least this many multiply-adds (~8 MFLOP): below
+// that, waking a thread costs a visible share of the call. Measured: racer-s's step at N = 1000
+// (1.2 M multiply-adds of small dense layers, ~50 us on one thread) took 0.28 us per vehicle inside
+// a SUMO step on two threads against 0.20 on one (bench_sumo); every window call of N > 64 vehicles
+// is far above this and still splits.
+constexpr double kParallelWork = 4e6;
 
 // ---------------------------------------------------------------------------------------------
 // The inputs, the same for both precisions.
@@ -94,6 +97,7 @@ struct DoubleScratch {
   Eigen::MatrixXd z;               // gates (4H x kBlock)
   Eigen::MatrixXd phy_in;          // z-scored X_phy (3 x kBlock)
   Eigen::MatrixXd cat;             // [seq branch; phy branch] (2D x kBlock)
+  Eigen::MatrixXd q;               // the head's state part (M x kBlock, see double_head_state)
   Eigen::MatrixXd merged;          // M x kBlock
   Eigen::MatrixXd out;             // 1 x kBlock
 
@@ -111,6 +115,7 @@ struct DoubleScratch {
     fit(z, 4 * H, B);
     fit(phy_in, NetSpec::kPhyFeatures, B);
     fit(cat, 2 * Eigen::Index{spec.dense}, B);
+    fit(q, spec.merge, B);
     fit(merged, spec.merge, B);
     fit(out, 1, B);
   }
@@ -172,29 +177,53 @@ void double_phy_in(const NetSpec& spec, const CfState* current, std::size_t stri
   }
 }
 
-// The dense head on the last layer's h (H x n) and the current states (vehicle j's at
+// The dense head in two parts. The merge layer's pre-activation is a sum over its two inputs,
+//   merge_W [seq; phy] + merge_b = (merge_W_seq seq + merge_b) + merge_W_phy phy,
+// and its first term depends on the LSTM state only: the state part q. A streaming net computes q
+// when it advances a state (off the SUMO step's critical path) and keeps it with the state, so a
+// step computes only the current part; the window path runs the same two parts back to back.
+//
+// The state part: q (M x n, into w.q) from the last layer's h (H x n).
+void double_head_state(const DoubleNet& net, const Eigen::Ref<const Eigen::MatrixXd>& h_last, Eigen::Index n,
+                       DoubleScratch& w) {
+  const Eigen::Index D = net.spec.dense;
+  // Sequence branch: dense tanh on the last layer's final hidden state.
+  auto seq = w.cat.topRows(D).leftCols(n);
+  seq.noalias() = net.w.seq_W * h_last;
+  seq.colwise() += net.w.seq_b;
+  tanh_inplace(seq);
+  auto q = w.q.leftCols(n);
+  q.noalias() = net.w.merge_W.leftCols(D) * seq;
+  q.colwise() += net.w.merge_b;
+}
+
+// The current part from the state part q (M x n) and the current states (vehicle j's at
 // current[j * stride]): out[j] = a of vehicle j (through the physics head for racer-phys).
-void double_head(const DoubleNet& net, const Eigen::Ref<const Eigen::MatrixXd>& h_last, const CfState* current,
-                 std::size_t stride, Eigen::Index n, DoubleScratch& w, double* out) {
+void double_head_current(const DoubleNet& net, const Eigen::Ref<const Eigen::MatrixXd>& q, const CfState* current,
+                         std::size_t stride, Eigen::Index n, DoubleScratch& w, double* out) {
   const Eigen::Index D = net.spec.dense;
   double_phy_in(net.spec, current, stride, n, w);
-  auto cat = w.cat.leftCols(n);
-  // Sequence branch: dense tanh on the last layer's final hidden state.
-  cat.topRows(D).noalias() = net.w.seq_W * h_last;
-  cat.topRows(D).colwise() += net.w.seq_b;
   // Physical branch: the current state as z-scored (v, s, r).
-  cat.bottomRows(D).noalias() = net.w.phy_W * w.phy_in.leftCols(n);
-  cat.bottomRows(D).colwise() += net.w.phy_b;
-  tanh_inplace(cat);
+  auto phy = w.cat.bottomRows(D).leftCols(n);
+  phy.noalias() = net.w.phy_W * w.phy_in.leftCols(n);
+  phy.colwise() += net.w.phy_b;
+  tanh_inplace(phy);
   auto merged = w.merged.leftCols(n);
-  merged.noalias() = net.w.merge_W * cat;
-  merged.colwise() += net.w.merge_b;
+  merged = q;
+  merged.noalias() += net.w.merge_W.rightCols(D) * phy;
   tanh_inplace(merged);
   auto a = w.out.leftCols(n);
   a.noalias() = net.w.out_W * merged;
   a.array() += net.w.out_b(0);
   for (Eigen::Index j = 0; j < n; ++j) out[j] = a(0, j);
   apply_physics_head(net.spec, current, stride, static_cast<std::size_t>(n), out);
+}
+
+// The whole head on the last layer's h (H x n) and the current states.
+void double_head(const DoubleNet& net, const Eigen::Ref<const Eigen::MatrixXd>& h_last, const CfState* current,
+                 std::size_t stride, Eigen::Index n, DoubleScratch& w, double* out) {
+  double_head_state(net, h_last, n, w);
+  double_head_current(net, w.q.leftCols(n), current, stride, n, w, out);
 }
 
 }  // namespace
@@ -206,7 +235,9 @@ struct NetModel::FloatNet {
   int layers = 0, H = 0, Hp = 0, D = 0, Dp = 0, Mp = 0;
   std::vector<int> in, K;  // per layer: input rows, and input + h rows of its U matrix
   std::vector<kernels::PackedLstm> lstm;
-  kernels::PackedDense seq, phy, merge, out;
+  // The merge layer in its two parts (see double_head_state): merge_state = merge_W_seq . + merge_b
+  // (no activation), merge_current = tanh(. + merge_W_phy phy), started from the state part.
+  kernels::PackedDense seq, phy, merge_state, merge_current, out;
 
   FloatNet(const NetSpec& spec, const NetWeights& w)
       : layers(spec.layers), H(spec.hidden), Hp(kernels::padded(spec.hidden)), D(spec.dense),
@@ -226,12 +257,11 @@ struct NetModel::FloatNet {
     }
     seq = kernels::PackedDense(w.seq_W, w.seq_b, kernels::identity_map(H, Hp), true);
     phy = kernels::PackedDense(w.phy_W, w.phy_b, kernels::identity_map(NetSpec::kPhyFeatures, NetSpec::kPhyFeatures), true);
-    // cat = [seq branch (Dp rows, D used); phy branch (Dp rows, D used)]
-    kernels::InputMap merge_map;
-    merge_map.input_rows = 2 * Dp;
-    for (int c = 0; c < D; ++c) merge_map.input_row.push_back(c);
-    for (int c = 0; c < D; ++c) merge_map.input_row.push_back(Dp + c);
-    merge = kernels::PackedDense(w.merge_W, w.merge_b, merge_map, true);
+    // Each part reads one branch (Dp rows, D used). Split this way the sums are merge's over
+    // [seq; phy] in the same order, so the window kinds' results are the one-layer merge's bit for bit.
+    merge_state = kernels::PackedDense(w.merge_W.leftCols(D), w.merge_b, kernels::identity_map(D, Dp), false);
+    merge_current = kernels::PackedDense(w.merge_W.rightCols(D), Eigen::VectorXd::Zero(w.merge_b.size()),
+                                         kernels::identity_map(D, Dp), true);
     out = kernels::PackedDense(w.out_W, w.out_b, kernels::identity_map(spec.merge, Mp), false);
   }
 };
@@ -247,6 +277,7 @@ struct FloatScratch {
   std::vector<FloatBuffer> c;     // per layer: Hp x kBlock
   FloatBuffer phy_in;             // 3 x kBlock
   FloatBuffer cat;                // 2 Dp x kBlock
+  FloatBuffer q;                  // the head's state part, Mp x kBlock
   FloatBuffer merged;             // Mp x kBlock
   FloatBuffer out;                // P x kBlock (row 0 used)
 
@@ -264,6 +295,7 @@ struct FloatScratch {
     }
     fit(phy_in, NetSpec::kPhyFeatures * kBlock);
     fit(cat, static_cast<std::size_t>(2 * f.Dp) * kBlock);
+    fit(q, static_cast<std::size_t>(f.Mp) * kBlock);
     fit(merged, static_cast<std::size_t>(f.Mp) * kBlock);
     fit(out, static_cast<std::size_t>(kernels::packet_size()) * kBlock);
   }
@@ -313,18 +345,32 @@ void float_phy_in(const NetSpec& spec, const CfState* current, std::size_t strid
   }
 }
 
-// The dense head on h (Hp x n, ld ldh) and the current states, as double_head.
+// The head's state part (as double_head_state) from h (Hp x n, ld ldh) into S (Mp x n, ld lds).
 template <class Net>
-void float_head(const Net& f, const NetSpec& spec, const float* h, int ldh, const CfState* current,
-                std::size_t stride, int n, FloatScratch& w, double* out) {
-  float_phy_in(spec, current, stride, n, w);
+void float_head_state(const Net& f, const float* h, int ldh, int n, FloatScratch& w, float* S, int lds) {
   f.seq.apply(n, h, ldh, w.cat.data(), 2 * f.Dp);
+  f.merge_state.apply(n, w.cat.data(), 2 * f.Dp, S, lds);
+}
+
+// The head's current part (as double_head_current) from S (Mp x n, ld lds) and the current states.
+template <class Net>
+void float_head_current(const Net& f, const NetSpec& spec, const float* S, int lds, const CfState* current,
+                        std::size_t stride, int n, FloatScratch& w, double* out) {
+  float_phy_in(spec, current, stride, n, w);
   f.phy.apply(n, w.phy_in.data(), NetSpec::kPhyFeatures, w.cat.data() + f.Dp, 2 * f.Dp);
-  f.merge.apply(n, w.cat.data(), 2 * f.Dp, w.merged.data(), f.Mp);
+  f.merge_current.apply_onto(n, w.cat.data() + f.Dp, 2 * f.Dp, S, lds, w.merged.data(), f.Mp);
   const int P = kernels::packet_size();
   f.out.apply(n, w.merged.data(), f.Mp, w.out.data(), P);
   for (int j = 0; j < n; ++j) out[j] = static_cast<double>(w.out[static_cast<std::size_t>(j * P)]);
   apply_physics_head(spec, current, stride, static_cast<std::size_t>(n), out);
+}
+
+// The whole head on h (Hp x n, ld ldh) and the current states, as double_head.
+template <class Net>
+void float_head(const Net& f, const NetSpec& spec, const float* h, int ldh, const CfState* current,
+                std::size_t stride, int n, FloatScratch& w, double* out) {
+  float_head_state(f, h, ldh, n, w, w.q.data(), f.Mp);
+  float_head_current(f, spec, w.q.data(), f.Mp, current, stride, n, w, out);
 }
 
 // A vehicle's recurrent state (per layer h then c, H doubles each) <-> a scratch column.
@@ -418,8 +464,10 @@ NetModel::MultiplyAdds NetModel::multiply_adds() const {
   const double H = spec_.hidden, D = spec_.dense, M = spec_.merge;
   double lstm = 0;
   for (int l = 0; l < spec_.layers; ++l) lstm += 4 * H * ((l == 0 ? NetSpec::kSeqFeatures : H) + H);
-  const double head = D * H + D * NetSpec::kPhyFeatures + M * 2 * D + M;
-  return {spec_.seq_len * lstm + head, head, lstm};
+  // The head's state part (seq branch, merge's seq half) and its current part (phy branch, merge's
+  // phy half, output): a streaming step computes the second, its advance the LSTM and the first.
+  const double state_part = D * H + M * D, current_part = D * NetSpec::kPhyFeatures + M * D + M;
+  return {spec_.seq_len * lstm + state_part + current_part, current_part, lstm + state_part};
 }
 
 double NetModel::acceleration(std::span<const CfState> history) const {
@@ -455,10 +503,20 @@ void NetModel::acceleration_batch(std::span<const CfState> histories, std::span<
 }
 
 // ---------------------------------------------------------------------------------------------
-// Streaming: the state of a vehicle is [h_0, c_0, h_1, c_1, ...], H doubles each.
+// Streaming: the state of a vehicle is [h_0, c_0, h_1, c_1, ..., q]: H doubles for each h and c,
+// then the M doubles of the head's state part q computed from the last layer's h (double_head_state;
+// in fp32 the floats themselves, which doubles hold exactly). q is derived, so every call that
+// writes h also writes q; step_accelerations reads only q, so a SUMO step waits for the small
+// current part of the head and not for the state-only half (the advance computes that meanwhile).
+
+namespace {
+std::size_t state_part_offset(const NetSpec& spec) {
+  return 2 * static_cast<std::size_t>(spec.layers) * static_cast<std::size_t>(spec.hidden);
+}
+}  // namespace
 
 std::size_t NetModel::recurrent_size() const {
-  return spec_.streaming ? 2 * static_cast<std::size_t>(spec_.layers) * static_cast<std::size_t>(spec_.hidden) : 0;
+  return spec_.streaming ? state_part_offset(spec_) + static_cast<std::size_t>(spec_.merge) : 0;
 }
 
 void NetModel::check_streaming(const char* call) const {
@@ -475,18 +533,23 @@ void NetModel::start_states(std::span<const CfState> windows, std::span<double* 
   }
   const auto H = static_cast<std::size_t>(spec_.hidden);
   const auto layers = static_cast<std::size_t>(spec_.layers);
+  const std::size_t q_at = state_part_offset(spec_);
+  const int M = spec_.merge;
   for_blocks(states.size(), multiply_adds().window, [&](std::size_t first, int n) {
     const CfState* block = windows.data() + first * window;
     if (float_) {
       const FloatNet& f = *float_;
       FloatScratch& w = float_scratch(f);
       const int fin = float_lstm_window(f, spec_, block, window, n, w);
+      const auto last = static_cast<std::size_t>(f.layers - 1);
+      float_head_state(f, w.u[fin][last].data() + f.in[last], f.K[last], n, w, w.q.data(), f.Mp);
       for (int j = 0; j < n; ++j) {
         double* st = states[first + static_cast<std::size_t>(j)];
         for (std::size_t l = 0; l < layers; ++l) {
           scatter(w.u[fin][l].data() + j * f.K[l] + f.in[l], f.H, st + 2 * l * H);
           scatter(w.c[l].data() + j * f.Hp, f.H, st + (2 * l + 1) * H);
         }
+        scatter(w.q.data() + j * f.Mp, M, st + q_at);
       }
       return;
     }
@@ -494,12 +557,14 @@ void NetModel::start_states(std::span<const CfState> windows, std::span<double* 
     DoubleScratch& w = double_scratch(spec_);
     double_lstm_window(net, block, window, n, w);
     const auto Hi = static_cast<Eigen::Index>(H);
+    double_head_state(net, w.u.back().bottomRows(Hi).leftCols(n), n, w);
     for (int j = 0; j < n; ++j) {
       double* st = states[first + static_cast<std::size_t>(j)];
       for (std::size_t l = 0; l < layers; ++l) {
         Eigen::Map<Eigen::VectorXd>(st + 2 * l * H, Hi) = w.u[l].bottomRows(Hi).col(j);
         Eigen::Map<Eigen::VectorXd>(st + (2 * l + 1) * H, Hi) = w.c[l].col(j);
       }
+      Eigen::Map<Eigen::VectorXd>(st + q_at, M) = w.q.col(j);
     }
   });
 }
@@ -512,23 +577,21 @@ void NetModel::step_accelerations(std::span<const CfState> current, std::span<co
                                 std::to_string(states.size()) + " recurrent states for " + std::to_string(out.size()) +
                                 " vehicles");
   }
-  const auto H = static_cast<std::size_t>(spec_.hidden);
-  const std::size_t h_last = 2 * (static_cast<std::size_t>(spec_.layers) - 1) * H;  // the last layer's h
+  const std::size_t q_at = state_part_offset(spec_);
+  const int M = spec_.merge;
   for_blocks(out.size(), multiply_adds().step, [&](std::size_t first, int n) {
     if (float_) {
       const FloatNet& f = *float_;
       FloatScratch& w = float_scratch(f);
-      float* h = w.u[0].back().data();  // Hp rows per vehicle, ld Hp (only the head reads it)
-      for (int j = 0; j < n; ++j) gather(states[first + static_cast<std::size_t>(j)] + h_last, f.H, f.Hp, h + j * f.Hp);
-      float_head(f, spec_, h, f.Hp, current.data() + first, 1, n, w, out.data() + first);
+      for (int j = 0; j < n; ++j) gather(states[first + static_cast<std::size_t>(j)] + q_at, M, f.Mp, w.q.data() + j * f.Mp);
+      float_head_current(f, spec_, w.q.data(), f.Mp, current.data() + first, 1, n, w, out.data() + first);
       return;
     }
     const DoubleNet net{spec_, weights_, lstm_w_cat_, lstm_b_};
     DoubleScratch& w = double_scratch(spec_);
-    const auto Hi = static_cast<Eigen::Index>(H);
-    auto h = w.u.back().bottomRows(Hi).leftCols(n);
-    for (int j = 0; j < n; ++j) h.col(j) = Eigen::Map<const Eigen::VectorXd>(states[first + static_cast<std::size_t>(j)] + h_last, Hi);
-    double_head(net, h, current.data() + first, 1, n, w, out.data() + first);
+    auto q = w.q.leftCols(n);
+    for (int j = 0; j < n; ++j) q.col(j) = Eigen::Map<const Eigen::VectorXd>(states[first + static_cast<std::size_t>(j)] + q_at, M);
+    double_head_current(net, q, current.data() + first, 1, n, w, out.data() + first);
   });
 }
 
@@ -540,6 +603,8 @@ void NetModel::advance_states(std::span<const CfState> current, std::span<double
   }
   const auto H = static_cast<std::size_t>(spec_.hidden);
   const auto layers = static_cast<std::size_t>(spec_.layers);
+  const std::size_t q_at = state_part_offset(spec_);
+  const int M = spec_.merge;
   for_blocks(states.size(), multiply_adds().advance, [&](std::size_t first, int n) {
     if (float_) {
       const FloatNet& f = *float_;
@@ -558,12 +623,15 @@ void NetModel::advance_states(std::span<const CfState> current, std::span<double
         f.lstm[l].step(n, w.u[0][l].data(), f.K[l], w.c[l].data(), f.Hp, w.u[1][l].data() + f.in[l], f.K[l], up,
                        up ? f.K[l + 1] : 0);
       }
+      const std::size_t last = layers - 1;
+      float_head_state(f, w.u[1][last].data() + f.in[last], f.K[last], n, w, w.q.data(), f.Mp);
       for (int j = 0; j < n; ++j) {
         double* st = states[first + static_cast<std::size_t>(j)];
         for (std::size_t l = 0; l < layers; ++l) {
           scatter(w.u[1][l].data() + j * f.K[l] + f.in[l], f.H, st + 2 * l * H);
           scatter(w.c[l].data() + j * f.Hp, f.H, st + (2 * l + 1) * H);
         }
+        scatter(w.q.data() + j * f.Mp, M, st + q_at);
       }
       return;
     }
@@ -580,12 +648,14 @@ void NetModel::advance_states(std::span<const CfState> current, std::span<double
       for (int k = 0; k < 4; ++k) w.u[0](k, j) = in[static_cast<std::size_t>(k)];
     }
     for (std::size_t l = 0; l < layers; ++l) double_lstm_step(net, l, n, w);
+    double_head_state(net, w.u.back().bottomRows(Hi).leftCols(n), n, w);
     for (int j = 0; j < n; ++j) {
       double* st = states[first + static_cast<std::size_t>(j)];
       for (std::size_t l = 0; l < layers; ++l) {
         Eigen::Map<Eigen::VectorXd>(st + 2 * l * H, Hi) = w.u[l].bottomRows(Hi).col(j);
         Eigen::Map<Eigen::VectorXd>(st + (2 * l + 1) * H, Hi) = w.c[l].col(j);
       }
+      Eigen::Map<Eigen::VectorXd>(st + q_at, M) = w.q.col(j);
     }
   });
 }
