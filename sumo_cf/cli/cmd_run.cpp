@@ -26,6 +26,7 @@ struct RunCliOptions {
   std::string out_dir;
   bool force = false;
   bool trajectory = false;
+  int threads = 1;
   std::string safety = "sumo";
   SafetyOptions safety_options;
 };
@@ -61,6 +62,7 @@ int run_cmd(const RunCliOptions& o) {
   ro.warmup_s = o.warmup;
   ro.work_dir = std::filesystem::absolute(out) / "sumo";
   ro.record_trajectories = o.trajectory;
+  ro.threads = o.threads;
   const bool tty = ::isatty(STDERR_FILENO) != 0;
   const auto t0 = std::chrono::steady_clock::now();
   ro.progress = [&](double t, double end) {
@@ -133,6 +135,11 @@ const Subcommand kRun{"run", "Drive the ACC cars of any SUMO scenario (.sumocfg)
       ->required();
   app.add_flag("--force", o->force, "Replace outputs that already exist in --out");
   add_safety_options(app, o->safety, o->safety_options);
+  app.add_option("--threads", o->threads,
+                 "Threads each learned model may split a step's vehicles over (pays from about a hundred\n"
+                 "vehicles of one model; 2 on a 2-core machine). Results do not depend on it")
+      ->check(CLI::Range(1, 64))
+      ->capture_default_str();
   app.add_flag("--trajectory", o->trajectory, "Also write trajectory.csv of the vehicles racer drives (large for big scenarios)");
   return std::function<int()>([o] { return run_cmd(*o); });
 }, 25};

@@ -276,6 +276,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
     co.warn = warn;
     co.safety = o.safety;
     co.guard_types = guards[i];
+    co.threads = o.threads;
     f.controller = std::make_unique<Controller>(*f.entry.model, co);
   }
   std::size_t target_index = fleet.size();

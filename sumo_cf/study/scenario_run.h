@@ -78,6 +78,7 @@ struct ScenarioRunOptions {
   double warmup_s = 0.0;      // metrics["traffic"] counts trips departing / arriving after this
   std::filesystem::path work_dir;  // OUT/sumo: derived scenario, SUMO's outputs, logs
   bool record_trajectories = false;  // per-step traces of the controlled vehicles
+  int threads = 1;            // threads each fleet model's batched call may use (ControllerOptions::threads)
   bool subscriptions = true;  // libtraci: per-step reads through TraCI subscriptions (off: a round trip each)
   std::function<void(const std::string&)> warn;    // default: stderr
   std::function<void(const std::string&)> note;    // what racer decided (step length, ...); default: stderr

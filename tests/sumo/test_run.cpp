@@ -458,6 +458,7 @@ TEST_F(RunCli, BadInputIsAClearErrorBeforeTheRun) {
       {cfg + " --control passenger", "expected TYPE=MODEL.json"},
       {cfg + " --control " + quote("my acc=" + model_.string()) + " --share 0.5 --from-type passenger", "not a valid SUMO vType id"},
       {cfg + " --control passenger=" + quote(dir_.path() / "none.json"), "no such model file"},
+      {cfg + " --control passenger=" + quote(model_) + " --threads 0", "--threads"},
   };
   for (std::size_t i = 0; i < cases.size(); ++i) {
     const auto t0 = std::chrono::steady_clock::now();
