@@ -1,6 +1,7 @@
 // Several runs of one car through the commands, as a user runs them: bad sets (a glob that matches
 // nothing, mixed formats or time steps, a file too short for a window) exit 2 naming the file;
-// leave-runs-out compare and evaluate report every test file and the pooled figures.
+// leave-runs-out compare and evaluate report every test file and the pooled figures; whole
+// validation runs (--val-files) are refused where they cannot work and reported where they are used.
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -185,6 +186,70 @@ TEST_F(RunsCli, LeaveRunsOutCompareAndEvaluateReportEveryTestFileAndThePool) {
   ASSERT_EQ(g.exit_code, 0) << g.err;
   EXPECT_FALSE(json::parse(g.out)["result"]["envelope"]["from_model"].get<bool>());
   EXPECT_NE(g.err.find("none in a racer-phys file"), std::string::npos) << g.err;
+}
+
+TEST_F(RunsCli, ValidationRunsThatCannotWorkExitTwoNamingTheFileOrOption) {
+  const std::string out = (dir_ / "m.json").string();
+  const std::string r0 = runs_[0].string(), r1 = runs_[1].string(), r2 = runs_[2].string();
+  // A run that is both a validation and a test file (named, also when reached through a glob).
+  expect_refused(racer({"train", r0, r1, r2, "--test-files", r2, "--val-files", (dir_ / "run[12].csv").string(),
+                        "--model", "nn", "--out", out}, kTiny),
+                 "run2.csv", "also a test file");
+  // Whole validation runs belong to leave-runs-out.
+  expect_refused(racer({"train", r0, r1, "--val-files", r1, "--model", "nn", "--out", out}, kTiny), "--val-files",
+                 "needs --test-files");
+  // Nothing left to train on.
+  expect_refused(racer({"compare", r0, r1, r2, "--test-files", r2, "--val-files", r0, r1, "--out",
+                        (dir_ / "cmp").string(), "--models", "ovrv", "--seeds", "0"}),
+                 "--val-files", "leave at least one run to train on");
+  const std::string glob = (dir_ / "nomatch_*.csv").string();
+  expect_refused(racer({"train", r0, r1, "--test-files", r1, "--val-files", glob, "--model", "nn", "--out", out}),
+                 glob, "matches no file");
+  // A validation run too short for one window.
+  SynthOptions so;
+  so.duration_s = 1;
+  const fs::path shorty = dir_ / "short.csv";
+  write_file_atomically(shorty, format_pair_csv(generate_synth(so).trajectory), Overwrite::kNo);
+  expect_refused(racer({"train", r0, r1, "--test-files", r1, "--val-files", shorty.string(), "--model", "racer-phys",
+                        "--out", out}, kTiny),
+                 "short.csv", "too short");
+  EXPECT_FALSE(fs::exists(out));
+  EXPECT_FALSE(fs::exists(dir_ / "cmp" / "compare.md"));
+}
+
+TEST_F(RunsCli, ValidationRunsSelectTheModelAndTheReportsSaySo) {
+  const std::string r0 = runs_[0].string(), r1 = runs_[1].string(), r2 = runs_[2].string();
+  const fs::path model = dir_ / "phys.json";
+  const test::ProgramOutcome t = racer({"train", r0, r1, "--test-files", r2, "--val-files", r1, "--model",
+                                        "racer-phys", "--out", model.string()}, kTiny);
+  ASSERT_EQ(t.exit_code, 0) << t.err;
+  EXPECT_NE((t.out + t.err).find("3 files (1 held out for test, 1 for validation)"), std::string::npos) << t.out << t.err;
+  const json meta = json::parse(slurp(model))["meta"];
+  ASSERT_EQ(meta["data"]["files"].size(), 3u);
+  EXPECT_EQ(meta["data"]["files"][0]["role"], "train");
+  EXPECT_EQ(meta["data"]["files"][1]["role"], "validation");
+  EXPECT_EQ(meta["data"]["files"][2]["role"], "test");
+  // run0 trains on all its rows, run1 validates on all of its own.
+  const std::size_t rows0 = read_trajectory(runs_[0]).size(), rows1 = read_trajectory(runs_[1]).size();
+  const int h = meta["training"]["spec"]["seq_len"].get<int>() + 2;
+  EXPECT_EQ(meta["training"]["windows"]["train"].get<std::size_t>(), rows0 - static_cast<std::size_t>(h) + 1 - 1);
+  EXPECT_EQ(meta["training"]["windows"]["val"].get<std::size_t>(), rows1 - static_cast<std::size_t>(h) + 1 - 1);
+  EXPECT_TRUE(meta["training"].contains("initial"));  // racer-phys's epoch 0, the physics alone
+
+  const fs::path cmp = dir_ / "cmp";
+  const test::ProgramOutcome c = racer({"compare", r0, r1, r2, "--test-files", r2, "--val-files", r1, "--out",
+                                        cmp.string(), "--models", "ovrv,racer-phys", "--seeds", "0",
+                                        "--certify-budget", "1"}, kTiny);
+  ASSERT_EQ(c.exit_code, 0) << c.err;
+  const std::string md = slurp(cmp / "compare.md");
+  EXPECT_NE(md.find("every row of the validation files `run1.csv`"), std::string::npos) << md;
+  EXPECT_NE(md.find("`run1.csv` (validation)"), std::string::npos) << md;
+  EXPECT_NE(md.find("epoch 0, the calibrated OVRV alone, is a candidate"), std::string::npos) << md;
+  const json doc = json::parse(slurp(cmp / "compare.json"));
+  ASSERT_EQ(doc["split"]["val"].size(), 1u);
+  EXPECT_EQ(doc["split"]["val"][0]["rows"], json::array({0, rows1}));
+  ASSERT_EQ(doc["split"]["train"].size(), 1u);
+  EXPECT_EQ(doc["split"]["train"][0]["rows"], json::array({0, rows0}));
 }
 
 }  // namespace

@@ -1,6 +1,7 @@
 // Several runs of one car (data/dataset.h): windows, normalisation, rollouts and calibration never
 // read across a file boundary, and with leave-runs-out nothing of a held-out test file reaches
-// training, validation, the normalisation or the calibrated physics.
+// training, validation, the normalisation or the calibrated physics; nor does a whole validation
+// run (--val-files) reach training, the normalisation or the physics.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -197,6 +198,108 @@ TEST(Runs, LeaveRunsOutNeverLetsATestFileReachTrainingOrNormalisation) {
   EXPECT_EQ(a.meta["data"]["protocol"], "leave-runs-out");
   EXPECT_EQ(a.meta["data"]["files"][1]["role"], "test");
   fs::remove_all(dir);
+}
+
+// Whole validation runs: they validate on every row (one span from row 0, one closed loop each),
+// the other non-test files train on every row, and nothing of a validation run reaches training:
+// replacing it by wholly different data leaves the train windows, the normalisation, the
+// calibrated physics of racer-phys, its envelope and every epoch's training loss bit-identical,
+// while the validation windows (what selects the model) are the new file's.
+TEST(Runs, ValidationRunsNeverReachTrainingOrNormalisation) {
+  const std::vector<bool> test{false, false, true}, val{true, false, false};
+  std::vector<Trajectory> one = three_runs(), other = three_runs();
+  other[0] = test::ovrv_trajectory(655, 77, OvrvParams{0.05, 0.9, 9.0, 2.5});  // another length, law and band
+  for (double& s : other[0].s) s += 3000.0;
+  other[0].source = one[0].source;
+  const Runs r1 = make_runs(one, 0.1, test, true, val), r2 = make_runs(other, 0.1, test, true, val);
+  ASSERT_EQ(r1.split.val.size(), 1u);
+  EXPECT_EQ(r1.split.val[0].file, 0u);
+  EXPECT_EQ(r1.split.val[0].lo, 0u);
+  EXPECT_EQ(r1.split.val[0].hi, 700u);  // every row of the validation run
+  ASSERT_EQ(r1.split.train.size(), 1u);
+  EXPECT_EQ(r1.split.train[0].file, 1u);
+  EXPECT_EQ(r1.split.train[0].lo, 0u);
+  EXPECT_EQ(r1.split.train[0].hi, 431u);  // every row of the run that trains, no 90/10 cut
+  ASSERT_EQ(r1.split.test.size(), 1u);
+  EXPECT_EQ(r1.split.test[0].file, 2u);
+  EXPECT_EQ(file_role(r1.split, 0), "validation");
+  EXPECT_EQ(file_role(r1.split, 1), "train");
+  EXPECT_EQ(file_role(r1.split, 2), "test");
+  EXPECT_NE(fingerprint(r1), fingerprint(make_runs(one, 0.1, test)));  // the split is part of the data's identity
+  EXPECT_NE(describe(r1).find("(1 held out for test, 1 for validation)"), std::string::npos) << describe(r1);
+
+  NetSpec s1, s2;
+  s1.seq_len = s2.seq_len = 5;
+  s1.seq_increments = s2.seq_increments = true;
+  const TrainingData d1 = prepare_training_data(r1, s1, nullptr), d2 = prepare_training_data(r2, s2, nullptr);
+  EXPECT_EQ(s1.seq_mean, s2.seq_mean);
+  EXPECT_EQ(s1.seq_std, s2.seq_std);
+  EXPECT_EQ(s1.inc_std, s2.inc_std);
+  EXPECT_EQ(d1.train.batch.seq, d2.train.batch.seq);
+  for (const WindowEnd& e : d1.train.ends) EXPECT_EQ(e.file, 1u);
+  for (const WindowEnd& e : d1.val.ends) EXPECT_EQ(e.file, 0u);
+  EXPECT_NE(d1.val.batch.seq.rows(), d2.val.batch.seq.rows());  // the validation windows are the new run's
+  EXPECT_EQ(training_envelope(r1), training_envelope(r2));
+  const CalibrationResult c1 = calibrate("ovrv", Objective::kTrajectory, r1),
+                          c2 = calibrate("ovrv", Objective::kTrajectory, r2);
+  EXPECT_EQ(c1.params, c2.params);
+
+  const fs::path dir = fs::temp_directory_path() / ("racer_val_runs_" + std::to_string(getpid()));
+  fs::create_directories(dir);
+  auto train = [&](const Runs& runs, const std::string& name) {
+    TrainRunOptions o;
+    o.model = "racer-phys";  // its physics is calibrated on the train rows, its gate on their envelope
+    o.arch = test::small_spec(1, 6, 5, 6, 6, false);
+    o.train.max_epochs = 3;
+    o.train.patience = 10;
+    o.train.threads = 1;
+    o.out = dir / name;
+    o.force = true;
+    return run_training(runs, o);
+  };
+  const TrainRunResult a = train(r1, "a.json"), b = train(r2, "b.json");
+  EXPECT_EQ(a.meta["training"]["physics"], b.meta["training"]["physics"]);
+  ASSERT_EQ(a.state.history.size(), b.state.history.size());
+  for (std::size_t i = 0; i < a.state.history.size(); ++i) {
+    EXPECT_EQ(a.state.history[i].train.total, b.state.history[i].train.total) << "epoch " << i + 1;
+    EXPECT_NE(a.state.history[i].score, b.state.history[i].score) << "epoch " << i + 1;  // selected on its own run
+  }
+  EXPECT_EQ(a.state.params, b.state.params);  // the last epoch's weights: training never read the validation run
+  EXPECT_EQ(a.meta["data"]["files"][0]["role"], "validation");
+  fs::remove_all(dir);
+}
+
+TEST(Runs, BadValidationRunsAreInputErrorsNamingTheFileOrOption) {
+  const std::vector<Trajectory> files = three_runs();
+  auto refused = [&](const std::vector<bool>& test, const std::vector<bool>& val, const std::string& file,
+                     const std::string& what) {
+    try {
+      make_runs(files, 0.1, test, true, val);
+      ADD_FAILURE() << "accepted: " << what;
+    } catch (const InputError& e) {
+      EXPECT_EQ(e.file(), file) << e.what();
+      EXPECT_NE(std::string(e.what()).find(what), std::string::npos) << e.what();
+    }
+  };
+  refused({false, true, false}, {false, true, false}, "run1", "also a test file");
+  refused({false, false, true}, {true, true, false}, "", "leave at least one run to train on");
+  refused({}, {true, false, false}, "", "needs --test-files");
+  refused({false, false, true}, {false, false, false}, "", "none of the data files is a validation file");
+  // evaluate trains nothing: a validation run next to the test runs is no error there.
+  EXPECT_NO_THROW(make_runs(files, 0.1, {false, true, true}, /*need_train=*/false, {true, false, false}));
+  // A validation run too short for one window is named.
+  std::vector<Trajectory> with_short = files;
+  with_short[0] = run_of(0, 9, 2);  // fewer rows than the 10-row window
+  with_short[0].source = "short_val.csv";
+  NetSpec spec;
+  spec.seq_len = 10;
+  try {
+    prepare_training_data(make_runs(with_short, 0.1, {false, false, true}, true, {true, false, false}), spec, nullptr);
+    ADD_FAILURE() << "a validation run without a window accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.file(), "short_val.csv");
+    EXPECT_NE(std::string(e.what()).find("too short"), std::string::npos) << e.what();
+  }
 }
 
 TEST(Runs, BadSetsAreInputErrorsNamingTheFile) {

@@ -69,6 +69,14 @@ void add_data_options(CLI::App& app, DataOptions& opts) {
                  "For multi-vehicle files, which link to use: 0 = leader -> first follower (default)");
 }
 
+void add_validation_option(CLI::App& app, DataOptions& opts) {
+  app.add_option("--val-files", opts.val_paths,
+                 "With --test-files: these files (paths or globs) validate whole, every row of each its own\n"
+                 "closed loop for the model selection, and never reach training or the normalisation; the\n"
+                 "other non-test files then train on all their rows (instead of 90 %, validating on the\n"
+                 "rest), so the model is selected on runs it never trained on");
+}
+
 void add_output_options(CLI::App& app, OutputOptions& opts) {
   app.add_option("--json", opts.json_path, "Also write the results as JSON to this file ('-' = stdout)");
   app.add_flag("--force", opts.force, "Replace output files that already exist");
@@ -156,24 +164,32 @@ Runs load_runs(const DataOptions& opts, bool need_train) {
   }
   std::vector<std::string> paths = expand_data_paths(opts.paths, "data");
   const std::vector<std::string> tests = expand_data_paths(opts.test_paths, "--test-files");
-  std::set<std::string> test_keys;
+  const std::vector<std::string> vals = expand_data_paths(opts.val_paths, "--val-files");
   auto key = [](const std::string& p) {
     std::error_code ec;
     const std::string k = std::filesystem::weakly_canonical(p, ec).string();
     return ec ? p : k;
   };
+  std::set<std::string> test_keys, val_keys;
   for (const std::string& t : tests) test_keys.insert(key(t));
+  for (const std::string& v : vals) {
+    if (test_keys.count(key(v))) {
+      throw InputError(v, 0, "--val-files", "is also a test file (--test-files): a run cannot both select the model and judge it");
+    }
+    val_keys.insert(key(v));
+  }
   {
     std::set<std::string> listed;
     for (const std::string& p : paths) listed.insert(key(p));
-    for (const std::string& t : tests)
-      if (!listed.count(key(t))) paths.push_back(t);
+    for (const auto* extra : {&tests, &vals})
+      for (const std::string& t : *extra)
+        if (listed.insert(key(t)).second) paths.push_back(t);
   }
   // One model reads one kind of file: a pair file and a platoon file mean different things by
   // --link, so mixing formats is refused rather than guessed at.
   const CsvFormat format = detect_format(paths.front());
   std::vector<Trajectory> files;
-  std::vector<bool> test_flags;
+  std::vector<bool> test_flags, val_flags;
   for (const std::string& p : paths) {
     const CsvFormat f = detect_format(p);
     if (f != format) {
@@ -183,9 +199,11 @@ Runs load_runs(const DataOptions& opts, bool need_train) {
     }
     files.push_back(read_trajectory(p, {}, link));
     test_flags.push_back(test_keys.count(key(p)) > 0);
+    val_flags.push_back(val_keys.count(key(p)) > 0);
   }
+  if (vals.empty()) val_flags.clear();
   if (tests.empty()) test_flags.clear();
-  return make_runs(std::move(files), opts.accel_interval_s, test_flags, need_train);
+  return make_runs(std::move(files), opts.accel_interval_s, test_flags, need_train, val_flags);
 }
 
 void emit_json(const OutputOptions& opts, const nlohmann::json& doc) {

@@ -22,10 +22,13 @@ namespace racer::cli {
 struct DataOptions {
   std::vector<std::string> paths;
   std::vector<std::string> test_paths;  // --test-files: empty = split 80/10/10 inside every file
+  std::vector<std::string> val_paths;   // --val-files (train, compare): whole validation runs
   double accel_interval_s = 0.1;
   std::string pair;  // for multi-vehicle files: which link, e.g. "1" for vehicle 1 -> 2
 };
 void add_data_options(CLI::App& app, DataOptions& opts);
+// --val-files, for the commands that select a model on validation rows (train, compare).
+void add_validation_option(CLI::App& app, DataOptions& opts);
 
 // The files of `patterns` in order: a pattern with * ? or [ is a glob (sorted matches; one that
 // matches nothing is an InputError naming it), anything else a path that must exist. A file given
@@ -37,10 +40,10 @@ void add_rollout_options(CLI::App& app, RolloutConfig& rollout);
 // The streaming network's options (racer-s, train/rollout_loss.h StreamConfig), shared likewise.
 void add_stream_options(CLI::App& app, StreamConfig& stream);
 
-// Reads the data files and --test-files (test files need not be listed among the data files too),
+// Reads the data files, --test-files and --val-files (neither need be listed among the data files too),
 // with the link of --link, and makes their targets and split (data/dataset.h make_runs). Every file
 // must have the first file's format and time step. InputError (exit 2) naming the file or the
-// option otherwise, or if --link is not a non-negative integer. need_train: a split must leave a
+// option otherwise, if a validation file is also a test file, or if --link is not a non-negative integer. need_train: a split must leave a
 // file to train on (train, calibrate, compare), not so for evaluate.
 Runs load_runs(const DataOptions& opts, bool need_train = true);
 

@@ -154,6 +154,7 @@ const Subcommand kTrain{
     [](CLI::App& app) {
       auto o = std::make_shared<TrainOptions>();
       add_data_options(app, o->data);
+      add_validation_option(app, o->data);
       app.add_option("--model", o->run.model,
                      "nn (MSE), pinn (0.7 MSE + 0.3 MSE to calibrated OVRV), racer (MSE + rationality\n"
                      "penalties on da/dX_phy), racer-past (RACER whose LSTM sees only past states, so the\n"

@@ -124,14 +124,20 @@ std::size_t Runs::rows() const {
   return n;
 }
 
-DataSplit split_runs(const std::vector<Trajectory>& files, const std::vector<bool>& test_files, bool need_train) {
+DataSplit split_runs(const std::vector<Trajectory>& files, const std::vector<bool>& test_files, bool need_train,
+                     const std::vector<bool>& val_files) {
   DataSplit split;
   const bool held_out = !test_files.empty();
+  const bool validation_held_out = !val_files.empty();
   if (held_out && test_files.size() != files.size()) {
     throw std::invalid_argument("split_runs: one test flag per file");
   }
+  if (validation_held_out && val_files.size() != files.size()) {
+    throw std::invalid_argument("split_runs: one validation flag per file");
+  }
   split.protocol = held_out ? SplitProtocol::kLeaveRunsOut : SplitProtocol::kPerFile;
   split.test_file = held_out ? test_files : std::vector<bool>(files.size(), false);
+  split.val_file = validation_held_out ? val_files : std::vector<bool>(files.size(), false);
   if (held_out) {
     const auto tests = static_cast<std::size_t>(std::count(test_files.begin(), test_files.end(), true));
     if (tests == 0) throw InputError("", 0, "--test-files", "none of the data files is a test file");
@@ -140,10 +146,37 @@ DataSplit split_runs(const std::vector<Trajectory>& files, const std::vector<boo
                        "every data file is a test file: leave at least one run to train and validate on");
     }
   }
+  if (validation_held_out) {
+    // Whole validation runs belong to leave-runs-out: inside the per-file split every file already
+    // validates on its own rows 80-90 %.
+    if (!held_out) throw InputError("", 0, "--val-files", "needs --test-files (validation runs are held out like test runs)");
+    std::size_t vals = 0, trains = 0;
+    for (std::size_t i = 0; i < files.size(); ++i) {
+      if (val_files[i] && test_files[i]) {
+        throw InputError(files[i].source, 0, "--val-files",
+                         "is also a test file (--test-files): a run cannot both select the model and judge it");
+      }
+      vals += val_files[i] ? 1 : 0;
+      trains += !val_files[i] && !test_files[i] ? 1 : 0;
+    }
+    if (vals == 0) throw InputError("", 0, "--val-files", "none of the data files is a validation file");
+    if (trains == 0 && need_train) {
+      throw InputError("", 0, "--val-files",
+                       "every data file is a test or a validation file: leave at least one run to train on");
+    }
+  }
   for (std::size_t i = 0; i < files.size(); ++i) {
     const std::size_t n = files[i].size();
     if (split.test_file[i]) {
       split.test.push_back({i, 0, n});
+      continue;
+    }
+    if (split.val_file[i]) {
+      split.val.push_back({i, 0, n});
+      continue;
+    }
+    if (validation_held_out) {
+      split.train.push_back({i, 0, n});  // validation lives in its own runs: this one trains whole
       continue;
     }
     // Train fractions as chronological_split computes them (the reference's truncation).
@@ -156,8 +189,13 @@ DataSplit split_runs(const std::vector<Trajectory>& files, const std::vector<boo
   return split;
 }
 
+std::string file_role(const DataSplit& split, std::size_t i) {
+  if (split.test_file.at(i)) return "test";
+  return i < split.val_file.size() && split.val_file[i] ? "validation" : "train";
+}
+
 Runs make_runs(std::vector<Trajectory> files, double accel_interval_s, const std::vector<bool>& test_files,
-               bool need_train) {
+               bool need_train, const std::vector<bool>& val_files) {
   if (files.empty()) throw InputError("", 0, "data", "no data file given");
   Runs runs;
   const double dt = files.front().dt;
@@ -176,7 +214,7 @@ Runs make_runs(std::vector<Trajectory> files, double accel_interval_s, const std
     }
     runs.accel.push_back(target_acceleration(f, runs.k));
   }
-  runs.split = split_runs(files, test_files, need_train);
+  runs.split = split_runs(files, test_files, need_train, val_files);
   runs.files = std::move(files);
   return runs;
 }
@@ -187,7 +225,8 @@ std::string fingerprint(const Runs& runs) {
   f.feed(to_string(runs.split.protocol));
   for (std::size_t i = 0; i < runs.files.size(); ++i) {
     f.feed(fingerprint(runs.files[i]));
-    f.feed(runs.split.test_file[i] ? std::string("test") : std::string("train"));
+    // "validation" only where validation runs are held out: older fingerprints stay as they were.
+    f.feed(file_role(runs.split, i));
   }
   return f.hex();
 }
@@ -195,8 +234,13 @@ std::string fingerprint(const Runs& runs) {
 std::string describe(const Runs& runs) {
   if (runs.files.size() == 1) return runs.files[0].source;
   const auto tests = std::count(runs.split.test_file.begin(), runs.split.test_file.end(), true);
+  const auto vals = std::count(runs.split.val_file.begin(), runs.split.val_file.end(), true);
   std::string out = std::to_string(runs.files.size()) + " files";
-  if (tests > 0) out += " (" + std::to_string(tests) + " held out for test)";
+  if (tests > 0) {
+    out += " (" + std::to_string(tests) + " held out for test";
+    if (vals > 0) out += ", " + std::to_string(vals) + " for validation";
+    out += ")";
+  }
   out += ": ";
   for (std::size_t i = 0; i < runs.files.size(); ++i) {
     if (i == 3 && runs.files.size() > 4) {

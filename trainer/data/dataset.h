@@ -45,16 +45,24 @@ struct RowSpan {
 // The two protocols. kPerFile: every file is split 80/10/10 in time order (chronological_split),
 // today's protocol file by file. kLeaveRunsOut: the test files are held out whole (every row is
 // test, and none of them reaches training, validation or the normalisation); every other file
-// trains on its first 90 % and validates on the rest, in time order.
+// trains on its first 90 % and validates on the rest, in time order, unless validation files are
+// held out too: then those validate whole (every row, each its own closed loop, never training or
+// normalisation) and every other non-test file trains on all its rows, so the model is selected on
+// runs it never trained on, as it is judged on runs it never saw.
 enum class SplitProtocol { kPerFile, kLeaveRunsOut };
 std::string to_string(SplitProtocol protocol);  // "per-file" | "leave-runs-out"
 
 struct DataSplit {
   SplitProtocol protocol = SplitProtocol::kPerFile;
   std::vector<bool> test_file;  // per file: held out (kLeaveRunsOut only; all false for kPerFile)
+  std::vector<bool> val_file;   // per file: validates whole (kLeaveRunsOut with validation files only)
   // At most one span per file in each, in file order; a file with no rows in a split has none.
   std::vector<RowSpan> train, val, test;
 };
+
+// What file i is in a split: "test", "validation" (a whole validation run) or "train" (a file that
+// trains, and under the per-file and the 90/10 protocols validates on its own later rows too).
+std::string file_role(const DataSplit& split, std::size_t i);
 
 // Several runs with their targets and their split: what train, calibrate, evaluate and compare read.
 struct Runs {
@@ -70,20 +78,23 @@ struct Runs {
 
 // The split of a protocol. test_files (one flag per file) must hold out at least one file and,
 // with need_train, leave at least one to train on (InputError otherwise); empty means kPerFile.
-DataSplit split_runs(const std::vector<Trajectory>& files, const std::vector<bool>& test_files, bool need_train = true);
+// val_files (one flag per file, empty = none) needs test_files, must flag at least one file and no
+// test file, and with need_train leave a file that is neither (InputError naming the file or option).
+DataSplit split_runs(const std::vector<Trajectory>& files, const std::vector<bool>& test_files, bool need_train = true,
+                     const std::vector<bool>& val_files = {});
 
 // Targets and split for `files` (at least one): every file must have the first file's time step
 // (InputError naming the file that differs: a model steps at one dt) and room for the target
-// interval. test_files and need_train as for split_runs.
+// interval. test_files, need_train and val_files as for split_runs.
 Runs make_runs(std::vector<Trajectory> files, double accel_interval_s, const std::vector<bool>& test_files = {},
-               bool need_train = true);
+               bool need_train = true, const std::vector<bool>& val_files = {});
 
 // The fingerprint of the runs AND their split (which rows train, which test). For one file split
 // per file it is fingerprint(file), so model files made before several runs existed still match.
 std::string fingerprint(const Runs& runs);
 
 // A one-line description of the data for logs and reports: the file itself for one file, else
-// "N files (M test): first, ..." .
+// "N files (M held out for test, V for validation): first, ..." .
 std::string describe(const Runs& runs);
 
 }  // namespace racer

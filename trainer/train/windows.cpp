@@ -99,6 +99,7 @@ void fit_normalisation(const Trajectory& tr, std::size_t train_end, NetSpec& spe
   runs.files = {tr};
   runs.split.train = {{0, 0, train_end}};
   runs.split.test_file = {false};
+  runs.split.val_file = {false};
   fit_normalisation(runs, spec);
 }
 
