@@ -20,6 +20,9 @@
 #include "train/checkpoint.h"
 #include "train/init.h"
 #include "train/train_run.h"
+#include "train/weight_vector.h"
+#include "train/windows.h"
+#include "train/net_loss.h"
 #include "train_fixtures.h"
 
 namespace racer {
@@ -281,6 +284,53 @@ TEST_F(TrainRun, PhysicsRacerCorrectsTheTrajectoryCalibratedOvrvAndStaysRational
   o.correction_bound = -1;
   o.out = dir_ / "bad.json";
   EXPECT_THROW(run_training(tr_, o), InputError);
+}
+
+// racer-phys starts as exactly its calibrated physics and that untrained model (epoch 0) competes in
+// the selection. On noise-free OVRV data the trajectory calibration recovers the law, so no
+// correction can drive the validation rows better: the kept model must be the physics, to the
+// last bit of the correction (c = 0). Training still moves every layer, the ones below the zeroed
+// merge layer included (a zero output layer, held at 0 by its sign projection, left them unmoved).
+TEST_F(TrainRun, PhysicsRacerStartsAsItsPhysicsAndKeepsItWhereNoCorrectionHelps) {
+  TrainRunOptions o = options("racer-phys", "phys0.json", 4);
+  const TrainRunResult r = run_training(tr_, o);
+  const auto& t = r.meta["training"];
+  ASSERT_TRUE(t.contains("initial"));
+  EXPECT_EQ(t["initial"]["epoch"], 0);
+  EXPECT_EQ(t["initial"]["score"].get<double>(), r.state.best_val);
+  EXPECT_EQ(t["best_epoch"], 0);
+  EXPECT_EQ(r.state.history.size(), 4u);  // epochs 1-4 were trained and scored, none better
+  for (const EpochRecord& e : r.state.history) EXPECT_GT(e.score, r.state.best_val) << "epoch " << e.epoch;
+
+  const LoadedModel m = load_model(o.out);
+  const auto& net = dynamic_cast<const NetModel&>(*m.model);
+  const Runs runs = make_runs({tr_}, 0.1);
+  const SplitWindows test = split_windows(runs, runs.split.test, "test", net.spec(), nullptr);
+  const Eigen::VectorXd a = net_predict(net.spec(), net.weights(), test.batch);
+  for (Eigen::Index i = 0; i < a.size(); ++i) {
+    const auto& x = test.batch.phy;
+    ASSERT_NEAR(a(i), physics_acceleration(*net.spec().physics, x(i, 0), x(i, 1), x(i, 2)), 1e-12) << i;
+  }
+  // Every weight group moved between the kept (initial) weights and the last epoch's.
+  NetWeights first = zero_weights(net.spec()), last = zero_weights(net.spec());
+  unflatten(r.state.best_params, first);
+  unflatten(r.state.params, last);
+  EXPECT_GT((first.lstm[0].W_ih - last.lstm[0].W_ih).norm(), 0.0);
+  EXPECT_GT((first.phy_W - last.phy_W).norm(), 0.0);
+  EXPECT_GT((first.seq_W - last.seq_W).norm(), 0.0);
+  EXPECT_GT((first.merge_W - last.merge_W).norm(), 0.0);
+  EXPECT_GT((first.out_W - last.out_W).norm(), 0.0);
+  EXPECT_EQ(first.merge_W.norm(), 0.0);  // the start: a zero merge layer, so c = out_b = 0
+  EXPECT_GT(first.out_W.norm(), 0.0);
+
+  // The epoch-0 record survives a checkpoint.
+  const TrainState back = checkpoint_from_json(checkpoint_to_json(nlohmann::json::object(), r.state), "ck",
+                                              nlohmann::json::object(), r.state.params.size());
+  ASSERT_TRUE(back.initial.has_value());
+  EXPECT_EQ(back.initial->score, r.state.initial->score);
+  EXPECT_EQ(back.initial->val.total, r.state.initial->val.total);
+  EXPECT_EQ(back.best_epoch, 0);
+  EXPECT_EQ(back.best_params, r.state.best_params);
 }
 
 TEST_F(TrainRun, StreamingRacerLearnsOnStreamsAndIsRationalForAnyState) {

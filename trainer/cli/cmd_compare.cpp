@@ -182,6 +182,9 @@ std::string net_mismatch(const json& meta, const Runs& runs, const TrainRunOptio
         t.at("physics").at("head").at("bound").get<double>() != r.correction_bound) {
       return "its --correction-bound differs";
     }
+    if (r.model == "racer-phys" && !t.contains("initial")) {
+      return "it was trained before racer-phys started from its physics (no epoch-0 candidate)";
+    }
     // Files from before rollout training existed were trained without it.
     const json rollout = t.contains("rollout") ? t.at("rollout") : json{{"steps", 0}};
     if (rollout != to_json(rollout_used)) return "its rollout-training settings differ";
@@ -588,6 +591,7 @@ const Subcommand kCompare{
     [](CLI::App& app) {
       auto o = std::make_shared<CompareOptions>();
       add_data_options(app, o->data);
+      add_validation_option(app, o->data);
       app.add_option("--out", o->out_dir,
                      "Output folder: compare.md, compare.json, models/, traces/, rdc/ (see below)")
           ->required();

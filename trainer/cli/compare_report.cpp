@@ -137,6 +137,9 @@ std::string selection_line(const std::vector<CompareRun>& runs) {
     line += " for";
     for (std::size_t m = 0; m < models.size(); ++m) line += (m == 0 ? " " : ", ") + models[m];
   }
+  // racer-phys starts as its calibrated physics, and that untrained model competes as epoch 0.
+  const bool phys = std::any_of(runs.begin(), runs.end(), [](const CompareRun& r) { return r.model == "racer-phys"; });
+  if (phys) line += " (racer-phys: epoch 0, the calibrated OVRV alone, is a candidate too)";
   return line + "\n";
 }
 
@@ -154,9 +157,20 @@ std::string split_line(const Runs& d) {
   }
   std::string line = "- split: leave runs out: every row of the test files";
   for (const RowSpan& t : sp.test) line += " `" + fs::path(d.file(t).source).filename().string() + "`";
-  line += "; the " + std::to_string(sp.train.size()) +
-          " other files train on their first 90 % and validate on the rest (the test files never reach training, "
-          "validation or the normalisation); one closed loop per test file from its own true initial state\n";
+  const bool val_runs = std::count(sp.val_file.begin(), sp.val_file.end(), true) > 0;
+  if (val_runs) {
+    line += "; every row of the validation files";
+    for (const RowSpan& v : sp.val) line += " `" + fs::path(d.file(v).source).filename().string() + "`";
+    line += " (model selection: one closed loop per validation file from its own true initial state); the " +
+            std::to_string(sp.train.size()) +
+            " other files train on all their rows (neither test nor validation files reach training or the "
+            "normalisation)";
+  } else {
+    line += "; the " + std::to_string(sp.train.size()) +
+            " other files train on their first 90 % and validate on the rest (the test files never reach training, "
+            "validation or the normalisation)";
+  }
+  line += "; one closed loop per test file from its own true initial state\n";
   return line;
 }
 
@@ -172,7 +186,7 @@ std::string data_line(const Runs& d, int accel_steps) {
      << d.dt() << " s), acceleration target over " << fmt(accel_steps * d.dt(), 2) << " s:";
   for (std::size_t i = 0; i < d.files.size(); ++i) {
     md << (i ? ", " : " ") << "`" << fs::path(d.files[i].source).filename().string() << "`"
-       << (d.split.test_file[i] ? " (test)" : "") << " " << d.files[i].size();
+       << (file_role(d.split, i) == "train" ? "" : " (" + file_role(d.split, i) + ")") << " " << d.files[i].size();
   }
   md << " rows\n";
   return md.str();

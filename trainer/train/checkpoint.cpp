@@ -91,6 +91,8 @@ nlohmann::json checkpoint_to_json(const nlohmann::json& run, const TrainState& s
       {"finished", s.finished},
       {"history", history_to_json(s.history)},
   };
+  // The untrained weights' record (select_initial), as an epoch-0 history entry.
+  if (s.initial) state["initial"] = history_to_json({*s.initial}).at(0);
   // Before the first epoch there is no best yet (infinite loss, which JSON cannot hold).
   if (s.best_params.size() > 0) {
     state["best_val"] = s.best_val;
@@ -165,21 +167,24 @@ TrainState checkpoint_from_json(const nlohmann::json& doc, const std::string& so
     s.best_params = vector_from(j, "best_params", f, n);
     s.best_val = f.number(j, "best_val");
   }
-  if (!j.contains("history") || !j.at("history").is_array()) f.fail("history", "must be an array");
-  const JsonFields hf = f.child("history");
-  for (std::size_t i = 0; i < j.at("history").size(); ++i) {
-    const auto& h = j.at("history").at(i);
-    const JsonFields ef = hf.child(std::to_string(i));
-    if (!h.is_object()) hf.fail(std::to_string(i), "must be an object");
+  auto record_from = [](const nlohmann::json& h, const JsonFields& parent, const std::string& key, int first_epoch) {
+    if (!h.is_object()) parent.fail(key, "must be an object");
+    const JsonFields ef = parent.child(key);
     EpochRecord r;
-    r.epoch = int_in(h, "epoch", ef, 1, 1000000);
+    r.epoch = int_in(h, "epoch", ef, first_epoch, first_epoch == 0 ? 0 : 1000000);
     r.train = loss_terms_from(ef.object(h, "train"), ef.child("train"));
     r.val = loss_terms_from(ef.object(h, "val"), ef.child("val"));
     r.seconds = ef.number(h, "seconds");
     if (h.contains("score")) {
       r.score = h.at("score") == "inf" ? std::numeric_limits<double>::infinity() : ef.number(h, "score");
     }
-    s.history.push_back(r);
+    return r;
+  };
+  if (j.contains("initial")) s.initial = record_from(j.at("initial"), f, "initial", 0);
+  if (!j.contains("history") || !j.at("history").is_array()) f.fail("history", "must be an array");
+  const JsonFields hf = f.child("history");
+  for (std::size_t i = 0; i < j.at("history").size(); ++i) {
+    s.history.push_back(record_from(j.at("history").at(i), hf, std::to_string(i), 1));
   }
   if (static_cast<int>(s.history.size()) != s.epochs_done) {
     f.fail("history", "has " + std::to_string(s.history.size()) + " epochs, epochs_done says " +

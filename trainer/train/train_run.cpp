@@ -164,7 +164,7 @@ nlohmann::json data_json(const Runs& runs, double accel_interval_s) {
     files.push_back({{"source", f.source},
                      {"fingerprint", fingerprint(f)},
                      {"rows", f.size()},
-                     {"role", runs.split.test_file[i] ? "test" : "train"}});
+                     {"role", file_role(runs.split, i)}});
   }
   j["files"] = std::move(files);
   return j;
@@ -213,6 +213,9 @@ nlohmann::json run_identity(const Runs& runs, const TrainRunOptions& o, const Ne
   // Only streaming nets read the stream settings, so only they record them (identities of every
   // other kind, and so their checkpoints, stay as they were).
   if (spec.streaming) id["stream"] = to_json(c.stream);
+  // Likewise only racer-phys starts from physics and keeps epoch 0 as a candidate; its checkpoints
+  // made before that started from a random correction and must not resume under the new rule.
+  if (c.select_initial) id["initial_candidate"] = true;
   return id;
 }
 
@@ -352,6 +355,9 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
       return closed_loop_spans(candidate, runs, runs.split.val).spacing_rmse;
     };
   }
+  // racer-phys starts as its physics (Trainer::initial_state), so the untrained model is a
+  // candidate: a correction that does not help on the validation rows is not kept.
+  config.select_initial = phys;
   const nlohmann::json identity = run_identity(runs, o, spec, loss, selection, config);
 
   Trainer trainer(spec, config, data.train.batch, data.val.batch);
@@ -450,9 +456,9 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
                              {"best_epoch", state.best_epoch},
                              {"selection", selection},
                              {"best_score", state.best_val},  // val loss, or CL val spacing RMSE (m)
-                             {"best_val_loss", state.best_epoch > 0
-                                                   ? state.history[static_cast<std::size_t>(state.best_epoch - 1)].val.total
-                                                   : state.best_val},
+                             {"best_val_loss", state.best_epoch > 0 ? state.history[static_cast<std::size_t>(state.best_epoch - 1)].val.total
+                                               : state.initial                  ? state.initial->val.total
+                                                                                : state.best_val},
                              {"stop_reason", to_string(result.reason)},
                              {"s_per_epoch", median(times)},
                              {"train_total_s", train_total},
@@ -472,6 +478,11 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
                                           {"test", data.test.ends.size()}}}};
   if (pinn) training["ovrv"] = ovrv_json;
   if (phys) training["physics"] = physics_json;
+  // Epoch 0, the untrained candidate (racer-phys: the calibrated physics alone); best_epoch 0 kept it.
+  if (state.initial) {
+    training["initial"] = history_to_json({*state.initial}).at(0);
+    training["initial"].erase("train");  // no training pass before epoch 1
+  }
   if (spec.streaming) training["stream"] = to_json(streams ? config.stream : StreamConfig{0});
   result.meta = {{"created_by", o.created_by},
                  {"data", data_json(runs, o.accel_interval_s)},

@@ -126,6 +126,18 @@ TrainState Trainer::initial_state() const {
   TrainState s;
   NetWeights init = init_weights(spec_, rng);
   if (spec_.monotone) sign_initial_weights(init);
+  // racer-phys starts as exactly its calibrated physics: a zero merge layer (weights and bias)
+  // makes every merge activation tanh(0) = 0 and the correction c = out_b = 0 for every input.
+  // Not the output layer: out_W is sign-constrained (>= 0), and from zero the projection after
+  // each step held every entry at 0 (the BMW i3 runs: out_W still all zero after 3 epochs, the
+  // train loss never left the physics'). With out_W kept at its seed's positive draws, the merge
+  // layer's gradient (dL/dc out_W_j times the branch activations) is not zero, its sequence half
+  // is sign-free, and from the first step on the branches below learn through it.
+  if (spec_.physics) {
+    init.merge_W.setZero();
+    init.merge_b.setZero();
+    init.out_b.setZero();
+  }
   s.params = flatten(init);
   s.epoch_rng = rng.state();
   s.adam.m = Eigen::VectorXd::Zero(s.params.size());
@@ -342,6 +354,27 @@ StopReason Trainer::run(TrainState& state, const std::function<bool()>& should_s
   if (state.finished) {
     return state.wait >= config_.patience ? StopReason::kEarlyStopping : StopReason::kMaxEpochs;
   }
+  // The selection score of weights (lower is better): select_score, NaN counting as +inf, or the
+  // validation loss. Fills rec.val and rec.score.
+  auto score_of = [&](const Eigen::VectorXd& params, EpochRecord& rec) {
+    rec.val = validation_loss(weights(params));
+    if (!config_.select_score) return rec.val.total;
+    rec.score = config_.select_score(weights(params));
+    return std::isnan(rec.score) ? std::numeric_limits<double>::infinity() : rec.score;
+  };
+  if (config_.select_initial && !state.initial && state.epochs_done == 0 && state.batches_done == 0) {
+    const auto t0 = Clock::now();
+    EpochRecord rec;  // epoch 0: the untrained weights
+    const double score = score_of(state.params, rec);
+    rec.seconds = seconds_since(t0);
+    state.initial = rec;
+    if (score < state.best_val) {
+      state.best_val = score;
+      state.best_epoch = 0;
+      state.best_params = state.params;
+      state.wait = 0;
+    }
+  }
   while (state.epochs_done < config_.max_epochs) {
     const auto t0 = Clock::now();
     TrainRng rng;
@@ -360,19 +393,13 @@ StopReason Trainer::run(TrainState& state, const std::function<bool()>& should_s
     EpochRecord rec;
     rec.epoch = state.epochs_done + 1;
     rec.train = scaled(state.partial_sum, 1.0 / static_cast<double>(n));
-    rec.val = validation_loss(weights(state.params));
-    rec.seconds = state.partial_seconds + seconds_since(t0);
+    const double score = score_of(state.params, rec);
+    rec.seconds = state.partial_seconds + seconds_since(t0);  // the score is part of the epoch's cost
     state.epochs_done += 1;
     state.batches_done = 0;
     state.partial_sum = LossTerms{};
     state.partial_seconds = 0;
     state.epoch_rng = rng.state();
-    double score = rec.val.total;
-    if (config_.select_score) {
-      rec.score = config_.select_score(weights(state.params));
-      score = std::isnan(rec.score) ? std::numeric_limits<double>::infinity() : rec.score;
-      rec.seconds = state.partial_seconds + seconds_since(t0);  // the score is part of the epoch's cost
-    }
     // Strictly better only, as the reference: ties keep the earlier (already restored) weights.
     if (score < state.best_val) {
       state.best_val = score;

@@ -17,6 +17,7 @@
 #include <functional>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <utility>
 #include <vector>
 
@@ -45,6 +46,11 @@ struct TrainConfig {
   // controller and a low one-step loss does not make a stable one. Early stopping then counts epochs
   // without a better score. NaN counts as +inf.
   std::function<double(const NetWeights&)> select_score;
+  // The untrained weights are a candidate too ("epoch 0"): scored (select_score, or the validation
+  // loss) before the first step, and kept if no epoch beats them. For a network whose initial
+  // output means something (racer-phys starts as exactly its calibrated physics), so training that
+  // does not help on the validation runs cannot replace it by something worse.
+  bool select_initial = false;
   // Rollout training (train/rollout_loss.h): adds weight x the closed-loop spacing MSE of K-step
   // rollouts from random train rows to every step's loss. Needs set_rollout_data(). The train
   // totals include that term; the validation loss does not (it stays the one-step loss), which is
@@ -85,6 +91,8 @@ struct TrainState {
   int wait = 0;               // epochs since the best
   bool finished = false;
   std::vector<EpochRecord> history;
+  // With select_initial: the untrained weights' validation loss and score (epoch 0), once scored.
+  std::optional<EpochRecord> initial;
 };
 
 enum class StopReason { kEarlyStopping, kMaxEpochs, kInterrupted };
@@ -102,6 +110,8 @@ class Trainer {
   using EpochCallback = std::function<void(const EpochRecord&, const TrainState&)>;
   // Trains from `state` until early stopping, max_epochs, or should_stop() returning true (checked
   // after every batch; then `state` is consistent for a checkpoint and kInterrupted is returned).
+  // With config.select_initial, a fresh state's weights are scored first as epoch 0 (best_epoch 0
+  // when no epoch beats them).
   StopReason run(TrainState& state, const std::function<bool()>& should_stop, const EpochCallback& on_epoch);
 
   // The rows rollouts start from (the train split); must outlive the trainer. Without it, or with
