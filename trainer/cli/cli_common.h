@@ -43,8 +43,9 @@ void add_stream_options(CLI::App& app, StreamConfig& stream);
 // Reads the data files, --test-files and --val-files (neither need be listed among the data files too),
 // with the link of --link, and makes their targets and split (data/dataset.h make_runs). Every file
 // must have the first file's format and time step. InputError (exit 2) naming the file or the
-// option otherwise, if a validation file is also a test file, or if --link is not a non-negative integer. need_train: a split must leave a
-// file to train on (train, calibrate, compare), not so for evaluate.
+// option otherwise, if a validation file is also a test file, or if --link is not a non-negative
+// integer. need_train: a split must leave a file to train on (train, calibrate, compare), not so for
+// evaluate.
 Runs load_runs(const DataOptions& opts, bool need_train = true);
 
 struct OutputOptions {
