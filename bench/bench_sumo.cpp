@@ -12,7 +12,8 @@
 // racer-s waiting for the previous advance) and commanding the speeds; the rest of a step is SUMO.
 //   bench_sumo [--quick] [--n N ...] [--backend libsumo|libtraci] [--rounds R] [--threads T] [--json FILE]
 // (--quick: N = 10 and 100 only; --n: these sizes instead; --backend: that one only; --rounds: R
-// interleaved rounds of the four runs per row, the table giving each model's median steps/s).
+// interleaved rounds of the four runs per row, the table giving each model's median steps/s, the
+// upper of the two middle ones for an even R).
 // racer-s also reports the background advance's busy time and the calling thread's wait for it.
 // --json writes {"runs": [{"backend": b, "model": m, "n": n, "steps_per_s": x, ...}], ...}.
 // Only the simulation loop is timed (scenario building and SUMO start-up excluded).

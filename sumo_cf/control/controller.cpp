@@ -74,7 +74,6 @@ void Controller::advance_chunks(const CarFollowingModel& model) {
 
 void Controller::finish_state_advance() {
   if (!advance_.pending()) return;
-  const auto t0 = std::chrono::steady_clock::now();
   std::exception_ptr error;
   try {
     advance_chunks(*finish_model_);
@@ -82,7 +81,6 @@ void Controller::finish_state_advance() {
     error = std::current_exception();
   }
   advance_.wait();  // (always: the background job reads the same vectors)
-  step_seconds_.wait += seconds_since(t0);
   step_seconds_.advance = advance_busy_s_;
   if (error) std::rethrow_exception(error);
 }
@@ -223,7 +221,9 @@ void Controller::take_back(SumoBackend& api, ControlledVehicle& veh) {
 }
 
 void Controller::compute_recurrent(std::span<ControlledVehicle* const> vehicles) {
+  const auto t_finish = std::chrono::steady_clock::now();
   finish_state_advance();
+  step_seconds_.wait += seconds_since(t_finish);
   const std::size_t n = vehicles.size(), calls = n + zone_of_.size();
   current_.resize(calls);
   states_.resize(n);

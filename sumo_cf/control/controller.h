@@ -166,8 +166,9 @@ class Controller {
   // leaders, limits), the model (the batched call and, for a recurrent model, waiting for the last
   // step's advance), and commanding the speeds. What bench_sumo reports per vehicle and step.
   // For a recurrent model with the overlapped advance also: advance, the background thread's busy
-  // time, and wait, the part of `model` the calling thread spent finishing the advance (its own
-  // chunks and then waiting) - where a streaming model's cost hides behind SUMO and where not.
+  // time, and wait, the part of `model` the step spent finishing the last advance (its own chunks
+  // and then waiting; not counted: finishing it because a vehicle came or went) - where a
+  // streaming model's cost hides behind SUMO and where not.
   struct StepSeconds {
     double read = 0, model = 0, command = 0;
     double advance = 0, wait = 0;
@@ -227,6 +228,8 @@ class Controller {
   std::vector<const double*> read_states_;
   // It polls for the next advance for 3 ms after each one instead of sleeping (AsyncWorker): a
   // libsumo step at N = 1000 takes ~2 ms here, and waking a sleeping thread cost ~50 us of it.
+  // Polling yields the core: two such runs at once on 2 cores (as a sweep's --jobs 2 runs them)
+  // measured racer-s at 0.35-0.36x SUMO alone each, against 0.32-0.35x with the thread sleeping.
   AsyncWorker advance_{std::chrono::milliseconds(3)};
   // The launched advance: its rows (the first advance_total_ of current_), and the next chunk to
   // claim; written before the launch and read by both threads until finish_state_advance returns.

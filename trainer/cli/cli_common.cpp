@@ -172,12 +172,7 @@ Runs load_runs(const DataOptions& opts, bool need_train) {
   };
   std::set<std::string> test_keys, val_keys;
   for (const std::string& t : tests) test_keys.insert(key(t));
-  for (const std::string& v : vals) {
-    if (test_keys.count(key(v))) {
-      throw InputError(v, 0, "--val-files", "is also a test file (--test-files): a run cannot both select the model and judge it");
-    }
-    val_keys.insert(key(v));
-  }
+  for (const std::string& v : vals) val_keys.insert(key(v));  // (one also a test file: split_runs refuses it)
   {
     std::set<std::string> listed;
     for (const std::string& p : paths) listed.insert(key(p));

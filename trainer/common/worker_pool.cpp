@@ -75,6 +75,7 @@ AsyncWorker::~AsyncWorker() {
   {
     std::lock_guard<std::mutex> lock(mutex_);
     quit_ = true;
+    job_posted_.store(true, std::memory_order_release);  // ends a spin at once (the loop sees quit_)
   }
   cv_.notify_all();
   thread_.join();

@@ -55,6 +55,10 @@ class CarFollowingModel {
   //     acceleration_batch of the same windows;
   //   advance_states(current, states): moves each state past its vehicle's current state, which is
   //     what the next step's step_accelerations reads.
+  // A zeroed buffer is the empty history for advance_states (it reads the state it moves on), but
+  // step_accelerations must read a state that start_states or advance_states wrote: a state may
+  // hold values derived from the rest of it (the network keeps the part of its head that depends
+  // on the state alone), which zeros do not make consistent.
   // Advancing is a call of its own because only the next step needs it: a caller may run it while
   // the simulation moves on (the SUMO controller does). Models without a state (recurrent_size()
   // == 0) throw std::logic_error from these.

@@ -62,7 +62,8 @@ class NetModel final : public CarFollowingModel {
   void acceleration_batch(std::span<const CfState> histories, std::span<double> out) const override;
 
   // Streaming kinds (spec.streaming) only; see CarFollowingModel. A vehicle's state is, per LSTM
-  // layer, h then c (hidden doubles each): recurrent_size() = 2 x layers x hidden.
+  // layer, h then c (hidden doubles each), then the merge doubles of the head's state part q
+  // computed from the last layer's h: recurrent_size() = 2 x layers x hidden + merge.
   std::size_t recurrent_size() const override;
   void start_states(std::span<const CfState> windows, std::span<double* const> states) const override;
   void step_accelerations(std::span<const CfState> current, std::span<const double* const> states,

@@ -69,7 +69,7 @@ struct TrainConfig {
 
 // Batch-size weighted means of the loss terms.
 struct EpochRecord {
-  int epoch = 0;        // 1-based
+  int epoch = 0;        // 1-based; 0 is the untrained model (TrainConfig.select_initial)
   LossTerms train;      // over the epoch's mini-batches (weights changing as it goes, as the reference)
   LossTerms val;        // on the validation windows with the weights at the end of the epoch
   double seconds = 0;   // wall time of the train pass plus the validation loss
