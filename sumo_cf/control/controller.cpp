@@ -230,10 +230,11 @@ void Controller::compute_recurrent(std::span<ControlledVehicle* const> vehicles)
   read_states_.resize(calls);
   windows_.clear();
   start_states_.clear();
+  const std::size_t state_size = model_->recurrent_size();  // (a virtual call: once, not per vehicle)
   for (std::size_t i = 0; i < n; ++i) {
     ControlledVehicle& veh = *vehicles[i];
-    if (veh.recurrent.size() != model_->recurrent_size()) {
-      veh.recurrent.assign(model_->recurrent_size(), 0.0);
+    if (veh.recurrent.size() != state_size) {
+      veh.recurrent.assign(state_size, 0.0);
       veh.recurrent_started = false;
     }
     current_[i] = policy_.feed(veh.history.latest());
@@ -281,7 +282,8 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
   }
   const std::size_t calls = n + zone_of_.size();
   accel_.resize(calls);
-  if (model_->recurrent()) {
+  const bool recurrent = model_->recurrent();
+  if (recurrent) {
     compute_recurrent(vehicles);
   } else {
     windows_.resize(calls * h_);
@@ -314,7 +316,7 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
     // A vehicle without a leader reads a virtual one (controller.h), not a measured state.
     if (veh.has_leader) {
       const CfState& now = veh.state;
-      const CfState& fed = model_->recurrent() ? current_[i] : windows_[i * h_ + h_ - 1];
+      const CfState& fed = recurrent ? current_[i] : windows_[i * h_ + h_ - 1];
       if (fed.s != now.s) ++clamped_.s;
       if (fed.v != now.v) ++clamped_.v;
       if (fed.r() != now.r()) ++clamped_.r;
