@@ -337,6 +337,7 @@ struct GradCase {
   bool increments = false;
   bool monotone = false;  // racer-m's sign pattern on the X_phy path (models/net_monotone.h)
   bool physics = false;   // racer-phys's physics head (models/physics_head.h)
+  double equilibrium = 0;  // racer-phys: the equilibrium anchor's weight (net_loss.h)
 };
 
 std::string case_name(const GradCase& c) {
@@ -344,7 +345,7 @@ std::string case_name(const GradCase& c) {
   const char* d = c.derivative == RdcDerivative::kPhy ? "_phy" : c.derivative == RdcDerivative::kTotal ? "_total" : "_window";
   return std::string(k) + d +
          (c.physics ? "_physics_head" : c.increments ? "_increments" : c.sees_current ? "_sees_current" : "_past_only") +
-         (c.monotone ? "_monotone" : "");
+         (c.monotone ? "_monotone" : "") + (c.equilibrium > 0 ? "_equilibrium_anchor" : "");
 }
 
 // Readable test names in ctest output instead of a byte dump.
@@ -375,6 +376,7 @@ TEST_P(NetLossGradient, MatchesCentralDifferencesForEveryWeight) {
   cfg.alpha = 0.6;
   cfg.lambda = {1.3, 0.7, 2.1};
   cfg.derivative = c.derivative;
+  cfg.equilibrium_weight = c.equilibrium;
 
   // The check is only meaningful away from the ReLU kinks, and for RACER only if some penalties
   // are active: assert both about this fixed random point.
@@ -387,6 +389,9 @@ TEST_P(NetLossGradient, MatchesCentralDifferencesForEveryWeight) {
   const LossTerms terms = net_loss(s, w, b, cfg, &g);
   if (c.kind == LossKind::kRacer) {
     ASSERT_GT(terms.rdc_v + terms.rdc_s + terms.rdc_r, 1e-3) << "no active penalty: the RDC path is untested";
+  }
+  if (c.equilibrium > 0) {
+    ASSERT_GT(terms.equilibrium, 1e-4) << "a zero anchor term: its gradient path is untested";
   }
 
   double worst = 0;
@@ -429,7 +434,9 @@ INSTANTIATE_TEST_SUITE_P(
                       GradCase{LossKind::kRacer, RdcDerivative::kWindow, false},
                       GradCase{LossKind::kRacer, RdcDerivative::kWindow, true},
                       // racer-phys: the physics head on changes between past rows, its data loss
-                      GradCase{LossKind::kMse, RdcDerivative::kPhy, false, false, false, true}),
+                      GradCase{LossKind::kMse, RdcDerivative::kPhy, false, false, false, true},
+                      // ... plus its equilibrium anchor: a second pass of the same weights
+                      GradCase{LossKind::kMse, RdcDerivative::kPhy, false, false, false, true, 1.7}),
     [](const ::testing::TestParamInfo<GradCase>& i) { return case_name(i.param); });
 
 TEST(NetLoss, TermsMatchTheirDefinitions) {
@@ -461,6 +468,52 @@ TEST(NetLoss, TermsMatchTheirDefinitions) {
       EXPECT_NEAR(t.total, want, 1e-12);
     }
   }
+}
+
+// racer-phys's equilibrium anchor (net_loss.h): the batch is every window's speed at the physics'
+// equilibrium with a steady history, where the physics' own acceleration is 0, so the model's
+// prediction there is its correction; the term is the mean squared prediction on that batch and
+// enters the total with its weight.
+TEST(NetLoss, EquilibriumAnchorIsTheSquaredCorrectionAtThePhysicsEquilibrium) {
+  const NetSpec s = small_spec(false, false, true);
+  const PhysicsHead& h = *s.physics;
+  const NetWeights w = random_weights(s, 41);
+  const NetBatch b = random_batch(s, 7, 42);
+  const NetBatch eq = equilibrium_batch(s, b);
+  ASSERT_EQ(eq.seq.rows(), 7);
+  ASSERT_EQ(eq.seq.cols(), b.seq.cols());
+  const int F = NetSpec::kSeqFeatures;
+  for (Eigen::Index i = 0; i < 7; ++i) {
+    const double v = b.phy(i, 0), se = h.eta + h.tau * v;
+    EXPECT_EQ(eq.phy(i, 0), v);
+    EXPECT_DOUBLE_EQ(eq.phy(i, 1), se);
+    EXPECT_EQ(eq.phy(i, 2), 0.0);
+    EXPECT_NEAR(physics_acceleration(h, eq.phy(i, 0), eq.phy(i, 1), eq.phy(i, 2)), 0.0, 1e-12);
+    for (Eigen::Index k = 0; k < eq.seq.cols() / F; ++k) {  // every row the same state [s, v, vl = v, r = 0]
+      EXPECT_DOUBLE_EQ(eq.seq(i, k * F + 0), se);
+      EXPECT_EQ(eq.seq(i, k * F + 1), v);
+      EXPECT_EQ(eq.seq(i, k * F + 2), v);
+      EXPECT_EQ(eq.seq(i, k * F + 3), 0.0);
+    }
+  }
+  const Eigen::VectorXd c = net_predict(s, w, eq);
+  const double anchor = c.squaredNorm() / 7;
+  ASSERT_GT(anchor, 1e-4);
+  const double mse = (net_predict(s, w, b) - b.target).squaredNorm() / 7;
+  LossConfig cfg;
+  const LossTerms off = net_loss(s, w, b, cfg, nullptr);
+  EXPECT_EQ(off.equilibrium, 0.0);
+  EXPECT_NEAR(off.total, mse, 1e-12);
+  cfg.equilibrium_weight = 2.5;
+  const LossTerms on = net_loss(s, w, b, cfg, nullptr);
+  EXPECT_NEAR(on.equilibrium, anchor, 1e-12);
+  EXPECT_NEAR(on.mse, mse, 1e-12);
+  EXPECT_NEAR(on.total, mse + 2.5 * anchor, 1e-12);
+  // A net without a physics head has no equilibrium to anchor to.
+  EXPECT_THROW(equilibrium_batch(small_spec(false), b), std::invalid_argument);
+  const NetSpec plain = small_spec(false);
+  const NetWeights wp = random_weights(plain, 41);
+  EXPECT_EQ(net_loss(plain, wp, random_batch(plain, 7, 42), cfg, nullptr).equilibrium, 0.0);
 }
 
 TEST(NetLoss, RacerGradientDiffersFromMseGradient) {

@@ -99,6 +99,10 @@ TEST_F(BadInput, RacerTrainExitsTwoNamingTheFileOrOption) {
            "--correction-bound"},
           {{"train", data_, "--model", "nn", "--out", p("m.json"), "--correction-bound", "1"},
            "--correction-bound: applies to --model racer-phys only"},
+          {{"train", data_, "--model", "racer-phys", "--out", p("m.json"), "--equilibrium-weight", "-0.5"},
+           "--equilibrium-weight"},
+          {{"train", data_, "--model", "racer-m", "--out", p("m.json"), "--equilibrium-weight", "1"},
+           "--equilibrium-weight: applies to --model racer-phys only"},
           // Several runs: a glob that matches nothing names it, as data or as --test-files.
           {{"evaluate", p("nomatch_*.csv"), "--model", model_}, p("nomatch_*.csv")},
           {{"evaluate", data_, "--test-files", p("nomatch_*.csv"), "--model", model_}, p("nomatch_*.csv")},

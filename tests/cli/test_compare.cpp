@@ -289,6 +289,34 @@ TEST_F(CompareTest, RefusesToReplaceADifferentComparisonWithoutForce) {
   EXPECT_EQ(doc["settings"]["max_epochs"].get<int>(), 3);
 }
 
+// racer-phys's equilibrium anchor is part of what a model file must match: a file trained without it
+// (every racer-phys file from before the anchor) is never passed off as the default run's.
+TEST_F(CompareTest, RacerPhysFileWithoutTheEquilibriumAnchorIsNotReused) {
+  const fs::path out = dir_ / "cmp";
+  Outcome o = compare(out, "racer-phys", "0");
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  const fs::path m0 = out / "models" / "racer-phys_seed0.json";
+  const std::string kept = slurp(m0);
+  EXPECT_EQ(json::parse(kept)["meta"]["training"]["loss"]["equilibrium_weight"], 1.0);
+  o = compare(out, "racer-phys", "0");
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  EXPECT_EQ(count(o.err, ": reusing "), 1u) << o.err;
+  json older = json::parse(kept);
+  older["meta"]["training"]["loss"].erase("equilibrium_weight");
+  write_file_atomically(m0, older.dump(), Overwrite::kYes);
+  fs::remove(out / "compare.json");
+  fs::remove(out / "compare.md");
+  o = compare(out, "racer-phys", "0");
+  EXPECT_EQ(o.exit_code, 2) << o.err;
+  EXPECT_NE(o.err.find("racer-phys_seed0.json"), std::string::npos) << o.err;
+  EXPECT_NE(o.err.find("--equilibrium-weight"), std::string::npos) << o.err;
+  // Asking for no anchor is a different comparison: its own folder, and the file says 0.
+  const fs::path off = dir_ / "off";
+  o = compare(off, "racer-phys", "0", {"--equilibrium-weight", "0"});
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  EXPECT_FALSE(read_json(off / "models" / "racer-phys_seed0.json")["meta"]["training"]["loss"].contains("equilibrium_weight"));
+}
+
 TEST_F(CompareTest, BadOptionsAreInputErrors) {
   const fs::path out = dir_ / "cmp";
   for (const auto& [models, seeds] : std::vector<std::pair<std::string, std::string>>{

@@ -270,6 +270,8 @@ TEST_F(TrainRun, PhysicsRacerCorrectsTheTrajectoryCalibratedOvrvAndStaysRational
   EXPECT_EQ(t["spec"]["seq_input"], "increments");
   EXPECT_EQ(t["spec"]["seq_sees_current"], false);
   EXPECT_EQ(t["loss"]["kind"], "mse");  // nothing left to penalise
+  // ... but its correction is anchored at the physics' equilibrium, by default with weight 1.
+  EXPECT_EQ(t["loss"]["equilibrium_weight"], 1.0);
   EXPECT_EQ(t["selection"], "closed-loop");
   const LoadedModel m = load_model(o.out);
   ASSERT_EQ(m.model->kind(), "racer-phys");
@@ -284,6 +286,15 @@ TEST_F(TrainRun, PhysicsRacerCorrectsTheTrajectoryCalibratedOvrvAndStaysRational
   o.correction_bound = -1;
   o.out = dir_ / "bad.json";
   EXPECT_THROW(run_training(tr_, o), InputError);
+  o.correction_bound = 0.7;
+  o.equilibrium_weight = -1;
+  EXPECT_THROW(run_training(tr_, o), InputError);
+  // 0 turns the anchor off, and the record says nothing of it (as for every other kind).
+  o.equilibrium_weight = 0;
+  o.out = dir_ / "no_anchor.json";
+  EXPECT_FALSE(run_training(tr_, o).meta["training"]["loss"].contains("equilibrium_weight"));
+  TrainRunOptions other = options("racer-m", "m.json", 1);
+  EXPECT_FALSE(run_training(tr_, other).meta["training"]["loss"].contains("equilibrium_weight"));
 }
 
 // racer-phys starts as exactly its calibrated physics and that untrained model (epoch 0) competes in

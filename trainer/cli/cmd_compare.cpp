@@ -61,6 +61,7 @@ struct CompareOptions {
   // (0 = skip).
   double certify_budget_s = 10;
   double correction_bound = TrainRunOptions{}.correction_bound;  // racer-phys's B
+  double equilibrium_weight = TrainRunOptions{}.equilibrium_weight;  // racer-phys's anchor
 };
 
 std::vector<std::string> split_list(const std::string& text) {
@@ -136,6 +137,7 @@ json compare_identity(const Runs& runs, const CompareOptions& o) {
           {"certify_budget_s", o.certify_budget_s}};
   // Only when not the default, so folders made before the option continue without --force.
   if (o.correction_bound != TrainRunOptions{}.correction_bound) id["correction_bound"] = o.correction_bound;
+  if (o.equilibrium_weight != TrainRunOptions{}.equilibrium_weight) id["equilibrium_weight"] = o.equilibrium_weight;
   // Only racer-s reads the stream settings: folders without it keep the identity they had.
   const auto models = split_list(o.models);
   if (std::find(models.begin(), models.end(), "racer-s") != models.end()) id["stream"] = to_json(o.train.stream);
@@ -181,6 +183,9 @@ std::string net_mismatch(const json& meta, const Runs& runs, const TrainRunOptio
     if (r.model == "racer-phys" &&
         t.at("physics").at("head").at("bound").get<double>() != r.correction_bound) {
       return "its --correction-bound differs";
+    }
+    if (r.model == "racer-phys" && loss.value("equilibrium_weight", 0.0) != r.equilibrium_weight) {
+      return "its --equilibrium-weight differs (a racer-phys file from before the equilibrium anchor has none)";
     }
     if (r.model == "racer-phys" && !t.contains("initial")) {
       return "it was trained before racer-phys started from its physics (no epoch-0 candidate)";
@@ -282,6 +287,7 @@ TrainRunOptions train_options(const Context& c, const CompareRun& run) {
   r.train = c.o.train;
   r.train.seed = run.seed;
   r.correction_bound = c.o.correction_bound;
+  r.equilibrium_weight = c.o.equilibrium_weight;
   // As `train` does by default: float is as accurate here and about 2.5x faster (bench_train.sh).
   r.train.loss.precision = Precision::kFloat;
   r.accel_interval_s = c.runs.k * c.runs.dt();
@@ -619,6 +625,11 @@ const Subcommand kCompare{
       app.add_option("--correction-bound", o->correction_bound,
                      "racer-phys: the largest correction of the physics, m/s^2 (train's --correction-bound)")
           ->check(CLI::PositiveNumber)
+          ->capture_default_str();
+      app.add_option("--equilibrium-weight", o->equilibrium_weight,
+                     "racer-phys: weight of its correction's anchor at the physics' equilibrium (train's\n"
+                     "--equilibrium-weight)")
+          ->check(CLI::NonNegativeNumber)
           ->capture_default_str();
       app.add_option("--certify-budget", o->certify_budget_s,
                      "Seconds of 'certify' per model over the default box, any history (0 = skip)")

@@ -31,7 +31,8 @@ struct TrainOptions {
   int progress_every = 10;
   // Which loss options were given on the command line (not left at their defaults): an option the
   // chosen model does not use is refused rather than silently ignored.
-  bool given_alpha = false, given_lambda = false, given_derivative = false, given_bound = false, given_stream = false;
+  bool given_alpha = false, given_lambda = false, given_derivative = false, given_bound = false, given_stream = false,
+       given_equilibrium = false;
 };
 
 // The loss options each model reads (train_run.cpp): --alpha only PINN; --lambda the RACER family;
@@ -60,6 +61,10 @@ void check_loss_options(const TrainOptions& o) {
   }
   if (o.given_bound && m != "racer-phys") {
     throw InputError("", 0, "--correction-bound", "applies to --model racer-phys only (the bound of its correction), not to " + m);
+  }
+  if (o.given_equilibrium && m != "racer-phys") {
+    throw InputError("", 0, "--equilibrium-weight",
+                     "applies to --model racer-phys only (its correction's anchor at the physics' equilibrium), not to " + m);
   }
 }
 
@@ -199,6 +204,12 @@ const Subcommand kTrain{
                                           "the data is as wide as this bound over the physics' slopes allows)")
                                ->check(CLI::PositiveNumber)
                                ->capture_default_str();
+      CLI::Option* equilibrium =
+          app.add_option("--equilibrium-weight", o->run.equilibrium_weight,
+                         "racer-phys: weight of the squared correction at the physics' equilibrium (s = eta + tau v,\n"
+                         "r = 0, a steady history) next to the data MSE; keeps the calibrated equilibrium gap (0 = off)")
+              ->check(CLI::NonNegativeNumber)
+              ->capture_default_str();
       CLI::Option* derivative = app.add_option("--rdc-derivative", o->derivative,
                      "racer only: penalise the derivative w.r.t. X_phy only (phy, the paper's), the total\n"
                      "derivative w.r.t. the current state (total), or w.r.t. every row of the window\n"
@@ -231,8 +242,9 @@ const Subcommand kTrain{
       app.add_flag("--resume", o->run.resume,
                    "Continue the run interrupted by Ctrl-C from OUT.ckpt (same data and settings)");
       add_output_options(app, o->output);
-      return std::function<int()>([o, alpha, lambda, derivative, bound, stream_options] {
+      return std::function<int()>([o, alpha, lambda, derivative, bound, equilibrium, stream_options] {
         o->given_bound = bound->count() > 0;
+        o->given_equilibrium = equilibrium->count() > 0;
         for (const CLI::Option* opt : stream_options) o->given_stream = o->given_stream || opt->count() > 0;
         o->given_alpha = alpha->count() > 0;
         o->given_lambda = lambda->count() > 0;

@@ -97,6 +97,12 @@ LossTerms loss_impl(const NetSpec& spec, const NetWeights& w, const NetBatch& ba
   const Var pr = mean(t, relu(t, affine(t, slice_cols(t, out.da, 2 * B, B), S(-1), S(0))));
 
   Var total = mse;
+  Var equilibrium;
+  if (cfg.equilibrium_weight > 0 && spec.physics) {
+    // The same weights on the batch's speeds at the physics' equilibrium (no tangents needed).
+    const auto eq = net_graph::record_net(t, spec, wv, equilibrium_batch(spec, batch), net_graph::Tangent::kNone);
+    equilibrium = mean(t, square(t, eq.a));
+  }
   switch (cfg.kind) {
     case LossKind::kMse: break;
     case LossKind::kPinn: total = lincomb(t, mse, S(cfg.alpha), mse_ovrv, S(1.0 - cfg.alpha)); break;
@@ -106,6 +112,7 @@ LossTerms loss_impl(const NetSpec& spec, const NetWeights& w, const NetBatch& ba
       total = lincomb(t, total, S(1), pr, S(cfg.lambda[2]));
       break;
   }
+  if (equilibrium.valid()) total = lincomb(t, total, S(1), equilibrium, S(cfg.equilibrium_weight));
   LossTerms terms;
   terms.total = static_cast<double>(t.scalar(total));
   terms.mse = static_cast<double>(t.scalar(mse));
@@ -113,6 +120,7 @@ LossTerms loss_impl(const NetSpec& spec, const NetWeights& w, const NetBatch& ba
   terms.rdc_v = static_cast<double>(t.scalar(pv));
   terms.rdc_s = static_cast<double>(t.scalar(ps));
   terms.rdc_r = static_cast<double>(t.scalar(pr));
+  terms.equilibrium = equilibrium.valid() ? static_cast<double>(t.scalar(equilibrium)) : 0.0;
   if (grad != nullptr) {
     t.backward(total);
     net_graph::copy_gradients(t, wv, grad);
@@ -160,6 +168,29 @@ LossTerms net_loss(const NetSpec& spec, const NetWeights& w, const NetBatch& bat
                    NetWeights* grad) {
   if (cfg.precision == Precision::kFloat) return loss_impl<float>(spec, w, batch, cfg, grad);
   return loss_impl<double>(spec, w, batch, cfg, grad);
+}
+
+NetBatch equilibrium_batch(const NetSpec& spec, const NetBatch& batch) {
+  if (!spec.physics) throw std::invalid_argument("net: equilibrium_batch needs a physics head (racer-phys)");
+  const PhysicsHead& h = *spec.physics;
+  const Eigen::Index B = batch.phy.rows();
+  const int rows = spec.history_length();
+  NetBatch eq;
+  eq.seq.resize(B, Eigen::Index{rows} * NetSpec::kSeqFeatures);
+  eq.phy.resize(B, NetSpec::kPhyFeatures);
+  for (Eigen::Index b = 0; b < B; ++b) {
+    const double v = batch.phy(b, 0), s = h.eta + h.tau * v;
+    for (int k = 0; k < rows; ++k) {  // [s, v, vl, r], vl = v
+      eq.seq(b, k * NetSpec::kSeqFeatures + 0) = s;
+      eq.seq(b, k * NetSpec::kSeqFeatures + 1) = v;
+      eq.seq(b, k * NetSpec::kSeqFeatures + 2) = v;
+      eq.seq(b, k * NetSpec::kSeqFeatures + 3) = 0.0;
+    }
+    eq.phy(b, 0) = v;
+    eq.phy(b, 1) = s;
+    eq.phy(b, 2) = 0.0;
+  }
+  return eq;
 }
 
 Eigen::VectorXd net_predict(const NetSpec& spec, const NetWeights& w, const NetBatch& batch) {

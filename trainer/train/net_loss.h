@@ -57,6 +57,9 @@ struct LossConfig {
   // kRacer: the weight of the batch's own MSE in total. A streaming network (racer-s) sets 0: its
   // windows then carry only the penalties, and its data term comes from its streams (trainer.h).
   double mse_weight = 1.0;
+  // racer-phys only (NetSpec.physics): the weight of the equilibrium anchor, mean over the batch's
+  // speeds of the squared correction at the physics' equilibrium (equilibrium_batch below). 0 = off.
+  double equilibrium_weight = 0.0;
 };
 
 // rdc_* = mean ReLU(da/dv), mean ReLU(-da/ds), mean ReLU(-da/dr) with cfg.derivative. They are
@@ -65,11 +68,25 @@ struct LossConfig {
 // filled by the trainer (net_loss never sets it) and enters total with the rollout weight.
 struct LossTerms {
   double total = 0, mse = 0, mse_ovrv = 0, rdc_v = 0, rdc_s = 0, rdc_r = 0, rollout = 0;
+  double equilibrium = 0;  // racer-phys: mean squared correction at the physics' equilibrium, (m/s^2)^2
 };
 
 // Loss on the batch; if grad != nullptr, fills it (same shapes as weights) with d total / d weights.
 LossTerms net_loss(const NetSpec& spec, const NetWeights& w, const NetBatch& batch, const LossConfig& cfg,
                    NetWeights* grad);
+
+// racer-phys's equilibrium anchor. Why: a one-step acceleration fit barely sees the equilibrium
+// gap (a bias of 0.05 m/s^2 is noise in one step and metres of spacing after a few seconds of
+// following), while the trajectory-calibrated OVRV under the correction was fitted on exactly that.
+// Left free, the correction moved the held-out runs' steady-state gap by about a metre from the
+// physics' (Mercedes GLE p22: 14.6 m against OVRV's 13.5 m, the car 12.9 m). The anchor asks the
+// correction to vanish where an ACC holds its set gap behind a leader at its own speed, a state the
+// physics already gets right, and leaves it free everywhere else.
+// The batch: for every window of `batch`, its current speed v at the physics' equilibrium, s =
+// eta + tau v, r = 0, with every row of the window that same state (so the change-reading LSTM sees
+// no change). The physics' own acceleration there is 0, so the model's prediction IS the correction.
+// Needs spec.physics (std::invalid_argument otherwise).
+NetBatch equilibrium_batch(const NetSpec& spec, const NetBatch& batch);
 
 // Predicted accelerations (B).
 Eigen::VectorXd net_predict(const NetSpec& spec, const NetWeights& w, const NetBatch& batch);

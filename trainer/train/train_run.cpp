@@ -115,6 +115,8 @@ const std::vector<std::string>& trainable_kinds() {
 
 nlohmann::json to_json(const LossConfig& l) {
   nlohmann::json j = {{"kind", to_string(l.kind)}};
+  // Only racer-phys sets it, and only when on: every other kind's record (and checkpoint identity) is unchanged.
+  if (l.equilibrium_weight > 0) j["equilibrium_weight"] = l.equilibrium_weight;
   if (l.kind == LossKind::kPinn) j["alpha"] = l.alpha;
   if (l.kind == LossKind::kRacer) {
     j["lambda"] = {l.lambda[0], l.lambda[1], l.lambda[2]};
@@ -276,6 +278,10 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   // move the correction the wrong way at 16-62 % of the BMW i3 test points without a penalty, and
   // the closed loop on held-out runs fell behind the bare OVRV.)
   if (phys) loss.kind = LossKind::kMse;
+  // Its data loss plus the equilibrium anchor: the correction vanishes where the trajectory-fitted
+  // physics holds its gap (net_loss.h, equilibrium_batch). A loss term, not a constraint: the
+  // construction above is what keeps the model rational, whatever the anchor's weight.
+  loss.equilibrium_weight = phys ? o.equilibrium_weight : 0.0;
   // racer-s is racer-m's network with its LSTM state carried: rational in the current state by
   // construction for ANY state, its history branch free. Its data term comes from teacher-forced
   // streams (the carried state at the age it has when driving); racer-m's penalties on a persistent
@@ -334,6 +340,9 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   if (phys) {
     if (!(std::isfinite(o.correction_bound) && o.correction_bound > 0)) {
       throw InputError("", 0, "--correction-bound", "must be a positive number of m/s^2");
+    }
+    if (!(std::isfinite(o.equilibrium_weight) && o.equilibrium_weight >= 0)) {
+      throw InputError("", 0, "--equilibrium-weight", "must be a finite number >= 0");
     }
     const CalibrationResult cal = calibrate("ovrv", Objective::kTrajectory, runs);
     const nlohmann::json env = training_envelope(runs);

@@ -29,7 +29,8 @@ namespace racer {
 // bounded correction, at most correction_bound, of the OVRV calibrated with the trajectory
 // objective on the same train rows, fading to pure OVRV outside the train rows' envelope:
 // models/physics_head.h; rational in the current state and in every persistent change by
-// construction; data loss only).
+// construction; its data loss plus an anchor that asks the correction to vanish at the physics'
+// equilibrium, LossConfig.equilibrium_weight).
 const std::vector<std::string>& trainable_kinds();
 
 // The selection a run uses: `requested` unless it is "auto", which is "val-loss" for racer-m trained
@@ -61,6 +62,9 @@ struct TrainRunOptions {
   TrainConfig train;     // loss.kind and spec flags are set from `model`
   double accel_interval_s = 0.1;
   double correction_bound = 1.0;  // racer-phys: B, the largest correction of the physics, m/s^2
+  // racer-phys: the weight of its equilibrium anchor (LossConfig.equilibrium_weight, net_loss.h):
+  // 1 counts the squared correction at the physics' equilibrium like a data point's squared error.
+  double equilibrium_weight = 1.0;
   std::filesystem::path out;  // MODEL.json; the checkpoint is MODEL.json.ckpt
   bool resume = false;
   bool force = false;    // replace an existing MODEL.json (and ignore an existing checkpoint)
