@@ -295,6 +295,7 @@ TEST_F(CompareTest, RacerPhysFileWithoutTheEquilibriumAnchorIsNotReused) {
   const fs::path out = dir_ / "cmp";
   Outcome o = compare(out, "racer-phys", "0");
   ASSERT_EQ(o.exit_code, 0) << o.err;
+  EXPECT_EQ(read_json(out / "compare.json")["settings"]["closed_loop_warmup_rows"], 12);  // seq 10: 12 rows
   const fs::path m0 = out / "models" / "racer-phys_seed0.json";
   const std::string kept = slurp(m0);
   EXPECT_EQ(json::parse(kept)["meta"]["training"]["loss"]["equilibrium_weight"], 1.0);
@@ -315,6 +316,30 @@ TEST_F(CompareTest, RacerPhysFileWithoutTheEquilibriumAnchorIsNotReused) {
   o = compare(off, "racer-phys", "0", {"--equilibrium-weight", "0"});
   ASSERT_EQ(o.exit_code, 0) << o.err;
   EXPECT_FALSE(read_json(off / "models" / "racer-phys_seed0.json")["meta"]["training"]["loss"].contains("equilibrium_weight"));
+}
+
+// Every model of a comparison is judged on the same rows: the closed loop starts after the longest
+// window in the comparison for all of them (racer-phys's 12 rows at seq 10), not after each one's own.
+TEST_F(CompareTest, EveryModelIsJudgedOnTheSameRows) {
+  const fs::path out = dir_ / "cmp";
+  Outcome o = compare(out, "ovrv,nn,racer-phys", "0");
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  const json doc = read_json(out / "compare.json");
+  EXPECT_EQ(doc["settings"]["closed_loop_warmup_rows"], 12);
+  ASSERT_EQ(doc["runs"].size(), 4u);
+  for (const json& r : doc["runs"]) EXPECT_EQ(r["test"]["warmup_rows"], 12) << r["id"];
+  EXPECT_NE(slurp(out / "compare.md").find("starts after the same 12 rows of true history"), std::string::npos);
+  // Without a longer window the evaluator's 10 rows stand, for OVRV as for a 10-row net.
+  const fs::path short_out = dir_ / "short";
+  o = compare(short_out, "ovrv,nn", "0");
+  ASSERT_EQ(o.exit_code, 0) << o.err;
+  const json short_doc = read_json(short_out / "compare.json");
+  for (const json& r : short_doc["runs"]) EXPECT_EQ(r["test"]["warmup_rows"], 10) << r["id"];
+  // The calibrated OVRV alone is the same model in both folders, judged on other rows.
+  const json& ovrv12 = doc["runs"][1];
+  const json& ovrv10 = short_doc["runs"][1];
+  ASSERT_EQ(ovrv12["id"], "ovrv_trajectory");
+  EXPECT_NE(ovrv12["test"]["cl_spacing_rmse"], ovrv10["test"]["cl_spacing_rmse"]);
 }
 
 TEST_F(CompareTest, BadOptionsAreInputErrors) {

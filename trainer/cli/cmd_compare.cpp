@@ -255,12 +255,29 @@ std::string rdc_csv(const Runs& runs, const std::vector<WindowEnd>& ends, const 
 struct Context {
   const CompareOptions& o;
   const Runs& runs;
+  int warmup;  // rows of true history before every model's closed loop (common_warmup)
 };
+
+// Every model of a comparison is judged on the same rows: its closed loop (and one-step error) on
+// a test file starts after the same rows of true history, the longest window any of them needs
+// (racer-phys reads 12 rows with the default seq 10, OVRV 1; the evaluator's minimum is 10).
+// Why: with each model's own warm-up, racer-phys kept at epoch 0, which IS the calibrated OVRV,
+// scored 0.002-0.007 m apart from it on the held-out runs only because it was judged from row 12
+// and OVRV from row 10, and "at or below OVRV" then hung on which rows were compared.
+int common_warmup(const std::vector<std::string>& models, const NetSpec& arch) {
+  int w = ClosedLoopOptions{}.min_warmup;
+  const auto& kinds = trainable_kinds();
+  for (const std::string& m : models) {
+    if (std::find(kinds.begin(), kinds.end(), m) != kinds.end()) w = std::max(w, model_layout(m, arch).history_length());
+  }
+  return w;
+}
 
 // Closed loop (with the trace) and one-step error on every test span, and the trace files.
 void judge(const Context& c, const CarFollowingModel& model, CompareRun& run) {
   ClosedLoopOptions eopt;
   eopt.keep_trace = true;
+  eopt.min_warmup = c.warmup;
   run.test = evaluate_spans(model, c.runs, c.runs.split.test, "test", eopt);
   // Derived from the model file, so regenerated on every run (see --help).
   for (std::size_t i = 0; i < run.test.per_span.size(); ++i) {
@@ -465,7 +482,7 @@ int run_compare(const CompareOptions& o) {
   const std::vector<std::string> models = parse_models(o.models);
   const Runs runs = load_runs(o.data);
   const fs::path dir = o.out_dir;
-  const Context c{o, runs};
+  const Context c{o, runs, common_warmup(models, o.arch)};
 
   std::vector<CompareRun> compare_runs;
   for (const auto& m : models) {
@@ -561,6 +578,7 @@ int run_compare(const CompareOptions& o) {
   json settings = identity;
   settings["models"] = models;
   settings["seeds"] = seeds;
+  settings["closed_loop_warmup_rows"] = c.warmup;
   json data = data_json(runs, runs.k * runs.dt());
   data.erase("accel_interval");
   json doc{{"command", "compare"},
@@ -576,7 +594,7 @@ int run_compare(const CompareOptions& o) {
   doc["settings"] = settings;
   doc["runs"] = runs_json;
   doc["summary"] = compare_summary_json(compare_runs, runs);
-  const std::string md = compare_markdown(compare_runs, CompareHeader{runs, o.arch, o.train, o.certify_budget_s});
+  const std::string md = compare_markdown(compare_runs, CompareHeader{runs, o.arch, o.train, o.certify_budget_s, c.warmup});
   // compare.md first: compare.json is what marks the folder as a finished comparison.
   write_file_atomically(dir / "compare.md", md, Overwrite::kYes);
   write_file_atomically(dir / "compare.json", doc.dump(1) + "\n", Overwrite::kYes);

@@ -42,6 +42,7 @@ struct CompareHeader {
   NetSpec arch;
   TrainConfig train;
   double certify_budget_s;  // 0: certification was skipped (no certification table)
+  int warmup_rows;          // every model's closed loop starts after these rows of true history
 };
 
 // "YES t=12.3s" or "no".

@@ -221,6 +221,16 @@ nlohmann::json run_identity(const Runs& runs, const TrainRunOptions& o, const Ne
   return id;
 }
 
+NetSpec model_layout(const std::string& model, const NetSpec& arch) {
+  NetSpec spec = arch;
+  const bool phys = model == "racer-phys";
+  spec.seq_sees_current = model != "racer-past" && model != "racer-m" && model != "racer-s" && !phys;
+  spec.monotone = model == "racer-m" || model == "racer-mi" || model == "racer-s" || phys;
+  spec.seq_increments = model == "racer-mi" || phys;
+  spec.streaming = model == "racer-s";
+  return spec;
+}
+
 std::string resolve_selection(const std::string& requested, const std::string& model, int rollout_steps) {
   if (requested == "closed-loop" || requested == "val-loss") return requested;
   if (requested != "auto") {
@@ -245,12 +255,8 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   config.rollout = resolve_rollout(config.rollout, o.model);
   check_config(config);
   const std::string selection = resolve_selection(o.selection, o.model, config.rollout.steps);
-  NetSpec spec = o.arch;
+  NetSpec spec = model_layout(o.model, o.arch);
   const bool phys = o.model == "racer-phys";
-  spec.seq_sees_current = o.model != "racer-past" && o.model != "racer-m" && o.model != "racer-s" && !phys;
-  spec.monotone = o.model == "racer-m" || o.model == "racer-mi" || o.model == "racer-s" || phys;
-  spec.seq_increments = o.model == "racer-mi" || phys;
-  spec.streaming = o.model == "racer-s";
   LossConfig& loss = config.loss;
   loss.kind = o.model == "nn" ? LossKind::kMse : o.model == "pinn" ? LossKind::kPinn : LossKind::kRacer;
   // racer-m is rational by construction w.r.t. the current state (models/net_monotone.h), so its

@@ -56,6 +56,11 @@ std::string resolve_selection(const std::string& requested, const std::string& m
 // at every step (--rollout-steps 80 is their measured recipe, see docs/results.md).
 RolloutConfig resolve_rollout(const RolloutConfig& requested, const std::string& model);
 
+// The sizes of `arch` with the layout flags of `model` (one of trainable_kinds(): which rows the
+// LSTM reads, monotone, streaming), no normalisation: what run_training trains, and what tells a
+// comparison each model's history length before anything is trained.
+NetSpec model_layout(const std::string& model, const NetSpec& arch);
+
 struct TrainRunOptions {
   std::string model = "racer";
   NetSpec arch;          // sizes only; the normalisation is fitted here
