@@ -127,7 +127,9 @@ def main():
         return
     print()
     phys, ovrv = means[m], means["ovrv_trajectory"]
-    at_or_below = sum(1 for a, b in zip(phys, ovrv) if a <= b)
+    # A model that kept its physics scores bit for bit what that OVRV does (compare judges both on the
+    # same rows); the mean of five equal floats can still differ from them in the last bit.
+    at_or_below = sum(1 for a, b in zip(phys, ovrv) if a <= b * (1 + 1e-12))
     print(f"- {m} at or below the trajectory-calibrated OVRV on {at_or_below} of {len(phys)} test runs "
           f"({100.0 * at_or_below / len(phys):.0f} %; mean over seeds per run)")
     crash_where_ovrv_none = []
