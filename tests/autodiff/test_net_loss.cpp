@@ -509,6 +509,12 @@ TEST(NetLoss, EquilibriumAnchorIsTheSquaredCorrectionAtThePhysicsEquilibrium) {
   EXPECT_NEAR(on.equilibrium, anchor, 1e-12);
   EXPECT_NEAR(on.mse, mse, 1e-12);
   EXPECT_NEAR(on.total, mse + 2.5 * anchor, 1e-12);
+  // Training runs in float: the same term there, to float's precision.
+  cfg.precision = Precision::kFloat;
+  const LossTerms on_float = net_loss(s, w, b, cfg, nullptr);
+  EXPECT_NEAR(on_float.equilibrium, anchor, 1e-5 * (1 + anchor));
+  EXPECT_NEAR(on_float.total, mse + 2.5 * anchor, 1e-5 * (1 + on.total));
+  cfg.precision = Precision::kDouble;
   // A net without a physics head has no equilibrium to anchor to.
   EXPECT_THROW(equilibrium_batch(small_spec(false), b), std::invalid_argument);
   const NetSpec plain = small_spec(false);

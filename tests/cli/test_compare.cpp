@@ -311,6 +311,10 @@ TEST_F(CompareTest, RacerPhysFileWithoutTheEquilibriumAnchorIsNotReused) {
   EXPECT_EQ(o.exit_code, 2) << o.err;
   EXPECT_NE(o.err.find("racer-phys_seed0.json"), std::string::npos) << o.err;
   EXPECT_NE(o.err.find("--equilibrium-weight"), std::string::npos) << o.err;
+  // Nor is a weight that is not a number.
+  o = compare(dir_ / "nan", "racer-phys", "0", {"--equilibrium-weight", "nan"});
+  EXPECT_EQ(o.exit_code, 2) << o.err;
+  EXPECT_NE(o.err.find("--equilibrium-weight"), std::string::npos) << o.err;
   // Asking for no anchor is a different comparison: its own folder, and the file says 0.
   const fs::path off = dir_ / "off";
   o = compare(off, "racer-phys", "0", {"--equilibrium-weight", "0"});
@@ -328,7 +332,7 @@ TEST_F(CompareTest, EveryModelIsJudgedOnTheSameRows) {
   EXPECT_EQ(doc["settings"]["closed_loop_warmup_rows"], 12);
   ASSERT_EQ(doc["runs"].size(), 4u);
   for (const json& r : doc["runs"]) EXPECT_EQ(r["test"]["warmup_rows"], 12) << r["id"];
-  EXPECT_NE(slurp(out / "compare.md").find("starts after the same 12 rows of true history"), std::string::npos);
+  EXPECT_NE(slurp(out / "compare.md").find("start after the same 12 rows of true history"), std::string::npos);
   // Without a longer window the evaluator's 10 rows stand, for OVRV as for a 10-row net.
   const fs::path short_out = dir_ / "short";
   o = compare(short_out, "ovrv,nn", "0");

@@ -220,7 +220,8 @@ std::string ovrv_mismatch(const json& meta, const Runs& runs, Objective obj, dou
 [[noreturn]] void refuse_stale(const fs::path& file, const std::string& why) {
   throw InputError(file.string(), 0, "",
                    "exists but does not match this comparison (" + why +
-                       "); use another --out folder, or --force to retrain everything");
+                       "); use another --out folder, delete this file to retrain only it, or --force to retrain "
+                       "everything");
 }
 
 // The per-point RDC derivatives and the predicted acceleration at the test windows, as CSV. With
@@ -478,6 +479,9 @@ void check_compare_outputs(const fs::path& dir, const json& identity, const std:
 }
 
 int run_compare(const CompareOptions& o) {
+  // CLI11's number checks let nan and inf through; they would reach the comparison's identity.
+  if (!std::isfinite(o.correction_bound)) throw InputError("", 0, "--correction-bound", "must be a finite number");
+  if (!std::isfinite(o.equilibrium_weight)) throw InputError("", 0, "--equilibrium-weight", "must be a finite number");
   const std::vector<std::uint64_t> seeds = parse_seeds(o.seeds);
   const std::vector<std::string> models = parse_models(o.models);
   const Runs runs = load_runs(o.data);

@@ -235,8 +235,9 @@ std::string compare_markdown(const std::vector<CompareRun>& runs, const CompareH
      << h.train.patience << ", batch " << h.train.batch << ", lr " << h.train.adam.lr << ", "
      << h.train.threads << " thread(s)\n"
      << selection_line(runs)
-     << "- closed loop: every model's starts after the same " << h.warmup_rows
-     << " rows of true history (the longest window in this comparison), so all are judged on the same rows\n\n"
+     << "- closed loop and one-step error: every model's start after the same " << h.warmup_rows
+     << " rows of true history (the longest window in this comparison, at least 10), so all are judged on the same\n"
+     << "  rows (the RDC rates are each model's own test windows)\n\n"
      << "All numbers are on the test rows" << (h.runs.split.test.size() > 1 ? " (pooled over the test files)" : "")
      << ". RMSE: one-step (true history) acceleration m/s^2, closed-loop (CL)\n"
      << "acceleration m/s^2, speed m/s, spacing m; a crash is a simulated spacing <= 0 (the run carries on,\n"

@@ -41,6 +41,7 @@ LossTerms loss_terms_from(const nlohmann::json& j, const JsonFields& f) {
   t.rdc_s = f.number(j, "rdc_s");
   t.rdc_r = f.number(j, "rdc_r");
   if (j.contains("rollout")) t.rollout = f.number(j, "rollout");  // absent before rollout training existed
+  if (j.contains("equilibrium")) t.equilibrium = f.number(j, "equilibrium");  // racer-phys's anchor only
   return t;
 }
 
@@ -57,8 +58,11 @@ std::filesystem::path checkpoint_path(const std::filesystem::path& model_path) {
 }
 
 nlohmann::json loss_terms_to_json(const LossTerms& t) {
-  return {{"total", t.total}, {"mse", t.mse},     {"mse_ovrv", t.mse_ovrv},
-          {"rdc_v", t.rdc_v}, {"rdc_s", t.rdc_s}, {"rdc_r", t.rdc_r}, {"rollout", t.rollout}};
+  nlohmann::json j = {{"total", t.total}, {"mse", t.mse},     {"mse_ovrv", t.mse_ovrv},
+                      {"rdc_v", t.rdc_v}, {"rdc_s", t.rdc_s}, {"rdc_r", t.rdc_r}, {"rollout", t.rollout}};
+  // Only a run with the anchor has it (racer-phys): every other record stays as it was.
+  if (t.equilibrium != 0) j["equilibrium"] = t.equilibrium;
+  return j;
 }
 
 nlohmann::json history_to_json(const std::vector<EpochRecord>& history) {

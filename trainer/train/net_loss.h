@@ -79,8 +79,8 @@ LossTerms net_loss(const NetSpec& spec, const NetWeights& w, const NetBatch& bat
 // gap (a bias of 0.05 m/s^2 is noise in one step and metres of spacing after a few seconds of
 // following), while the trajectory-calibrated OVRV under the correction was fitted on exactly that.
 // Left free, the correction moved the held-out runs' steady-state gap by about a metre from the
-// physics' (Mercedes GLE p22: 14.6 m against OVRV's 13.5 m, the car 12.9 m). The anchor asks the
-// correction to vanish where an ACC holds its set gap behind a leader at its own speed, a state the
+// physics' (Mercedes GLE p22: 14.7 m against the physics' 13.6 m, the car 12.9 m). The anchor asks
+// the correction to vanish where an ACC holds its set gap behind a leader at its own speed, a state the
 // physics already gets right, and leaves it free everywhere else.
 // The batch: for every window of `batch`, its current speed v at the physics' equilibrium, s =
 // eta + tau v, r = 0, with every row of the window that same state (so the change-reading LSTM sees

@@ -79,6 +79,7 @@ LossTerms scaled(const LossTerms& t, double f) {
   r.rdc_s = t.rdc_s * f;
   r.rdc_r = t.rdc_r * f;
   r.rollout = t.rollout * f;
+  r.equilibrium = t.equilibrium * f;
   return r;
 }
 
@@ -91,6 +92,7 @@ LossTerms plus(const LossTerms& a, const LossTerms& b) {
   r.rdc_s = a.rdc_s + b.rdc_s;
   r.rdc_r = a.rdc_r + b.rdc_r;
   r.rollout = a.rollout + b.rollout;
+  r.equilibrium = a.equilibrium + b.equilibrium;
   return r;
 }
 
