@@ -75,6 +75,24 @@ class CarFollowingModel {
     throw std::logic_error(kind() + " has no recurrent state");
   }
 
+  // Where the model's own physics drives. A model that is defined_everywhere() has a calibrated
+  // physical law for every state: a physical law itself, or a learned model blended with its car's
+  // physics by the distance to its training support (models/support_blend.h). A caller then feeds
+  // it the state the car is really in (it clamps what its learned part reads itself) and never
+  // hands the car to something else because the state is unfamiliar. A model that is not (a bare
+  // network of an older file) needs the caller's training-envelope policy (eval/envelope.h).
+  virtual bool defined_everywhere() const { return false; }
+  // Whether a learned model gives the commands (a network, or a blend of one with its physics).
+  virtual bool learned() const { return false; }
+  // For each vehicle's current state (as the caller feeds it): the share of the command the learned
+  // part has authority over, in [0, 1]: 1 for a network, 0 for a physical law, the support gate for a
+  // blend (1 inside the training support, 0 where its physics drives alone). What a study's
+  // accounting counts as "learned" (>= 0.5) or "own physics" (< 0.5).
+  virtual void learned_shares(std::span<const CfState> current, std::span<double> out) const {
+    (void)current;
+    for (double& x : out) x = learned() ? 1.0 : 0.0;
+  }
+
   // How many threads one batched call may use (models that split their vehicles across threads do;
   // 1, the default, keeps every call on the calling thread).
   virtual void set_threads(int /*threads*/) {}

@@ -48,6 +48,7 @@ class GippsModel final : public CarFollowingModel {
  public:
   explicit GippsModel(GippsParams p) : p_(p) {}
   std::string kind() const override { return "gipps"; }
+  bool defined_everywhere() const override { return true; }  // a law: no training envelope to leave
   double acceleration(std::span<const CfState> history) const override {
     const CfState& x = history.back();
     return gipps_acceleration(p_.a, p_.b, p_.b_hat, p_.v0, p_.tau, p_.s0, x.s, x.v, x.vl);

@@ -40,6 +40,7 @@ class IdmModel final : public CarFollowingModel {
  public:
   explicit IdmModel(IdmParams p) : p_(p) {}
   std::string kind() const override { return "idm"; }
+  bool defined_everywhere() const override { return true; }  // a law: no training envelope to leave
   double acceleration(std::span<const CfState> history) const override {
     const CfState& x = history.back();
     return idm_acceleration(p_.v0, p_.T, p_.s0, p_.a, p_.b, p_.delta, x.s, x.v, x.r());

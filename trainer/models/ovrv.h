@@ -24,6 +24,7 @@ class OvrvModel final : public CarFollowingModel {
  public:
   explicit OvrvModel(OvrvParams p) : p_(p) {}
   std::string kind() const override { return "ovrv"; }
+  bool defined_everywhere() const override { return true; }  // a law: no training envelope to leave
   double acceleration(std::span<const CfState> history) const override {
     const CfState& x = history.back();
     return ovrv_acceleration(p_.k1, p_.k2, p_.eta, p_.tau, x.s, x.v, x.r());

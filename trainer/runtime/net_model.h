@@ -49,6 +49,7 @@ class NetModel final : public CarFollowingModel {
   NetModel(std::string kind, NetSpec spec, NetWeights weights, NetPrecision precision = NetPrecision::kFloat);
 
   std::string kind() const override { return kind_; }
+  bool learned() const override { return true; }
   int history_length() const override { return spec_.history_length(); }
 
   // history: exactly history_length() states, oldest first (std::invalid_argument otherwise).
