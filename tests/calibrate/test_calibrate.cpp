@@ -1,6 +1,7 @@
 // Ceres calibration: parameter recovery on noise-free data from known laws, both objectives, the
 // bounds and multi-start, bad requests; and (where the real data is present) the issue's
 // acceptance on four OpenACC files against the SciPy yardstick.
+#include <algorithm>
 #include <cctype>
 #include <cmath>
 #include <cstdio>
@@ -110,6 +111,53 @@ TEST(CalibrateGipps, FitsDataFromGippsExactly) {
   EXPECT_LT(r.rmse, 1e-3);
   const CalibrationResult traj = calibrate("gipps", Objective::kTrajectory, d, a, 1, 0, 4000);
   EXPECT_LT(traj.rmse, 0.05);
+}
+
+TEST(CalibrateAcc, RecoversTheGapLawFromItsOwnData) {
+  AccParams truth;
+  truth.T = 1.4;
+  truth.s0 = 3.0;
+  truth.k_s = 0.15;
+  truth.k_v = 0.45;
+  truth.k_ca_s = 0.2;
+  truth.k_ca_v = 0.3;
+  truth.v_set = 40.0;  // never reached behind this leader: the gap law drives throughout
+  truth.a_max = 3.5;
+  truth.b_max = 8.0;
+  const Trajectory d = testing::simulate_follower(
+      [truth](double s, double v, double vl) { return acc_acceleration(truth, s, v, vl - v); }, 6000, 20.0, 12.0);
+  const auto a = target_acceleration(d, 1);
+  const CalibrationResult r = calibrate("acc", Objective::kTrajectory, d, a, 1, 0, 5000);
+  const AccParams got = AccLaw::params(r.params.data());
+  EXPECT_NEAR(got.T, truth.T, 0.02 * truth.T);
+  EXPECT_NEAR(got.s0, truth.s0, 0.05 * truth.s0);
+  EXPECT_NEAR(got.k_s, truth.k_s, 0.05 * truth.k_s);
+  EXPECT_NEAR(got.k_v, truth.k_v, 0.05 * truth.k_v);
+  EXPECT_LT(r.rmse, 0.05);  // m: the fixed limits come from the data's percentiles, not the truth
+  EXPECT_EQ(r.model->kind(), "acc");
+  // The box is recorded with the fit, the data's own ranges in it.
+  EXPECT_EQ(r.bounds.at("k_set").at("fixed"), 0.4);
+  EXPECT_GE(r.bounds.at("v_set").at(0).get<double>(), *std::max_element(d.v.begin(), d.v.begin() + 5000) - 1e-12);
+}
+
+TEST(CalibrateAcc, NoTimeGapCanComeOutEvenWhereOvrvFitsNone) {
+  // A follower that keeps the same gap at every speed (OVRV with tau = 0, what OpenACC fits often
+  // give): OVRV's calibration returns tau = 0; the ACC law's cannot go below its data-derived bound.
+  const OvrvParams no_gap{0.1, 0.4, 15.0, 0.0};
+  const Trajectory d = testing::simulate_follower(
+      [no_gap](double s, double v, double vl) {
+        return ovrv_acceleration(no_gap.k1, no_gap.k2, no_gap.eta, no_gap.tau, s, v, vl - v);
+      },
+      5000, 15.0, 15.0);
+  const auto a = target_acceleration(d, 1);
+  const CalibrationResult ovrv = calibrate("ovrv", Objective::kTrajectory, d, a, 1, 0, 4000);
+  EXPECT_NEAR(ovrv.params[3], 0.0, 1e-6);
+  const CalibrationResult acc = calibrate("acc", Objective::kTrajectory, d, a, 1, 0, 4000);
+  const AccParams got = AccLaw::params(acc.params.data());
+  EXPECT_GE(got.T, 0.5);
+  EXPECT_GE(got.k_s, 0.02);
+  EXPECT_GE(got.k_v, 0.05);
+  EXPECT_GE(acc.bounds.at("T").at(0).get<double>(), 0.5);
 }
 
 TEST(Calibrate, MultiStartKeepsTheBestStart) {

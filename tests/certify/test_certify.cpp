@@ -11,7 +11,10 @@
 #include "models/idm.h"
 #include "models/ovrv.h"
 #include "models/physics_head.h"
+#include "models/acc.h"
+#include "models/net_monotone.h"
 #include "runtime/net_model.h"
+#include "runtime/support_blend.h"
 #include "runtime/net_test_util.h"
 #include "certify_test_nets.h"
 
@@ -323,6 +326,38 @@ TEST(StateBoxText, ParsesGoodTextAndNamesTheOptionOnBadText) {
       EXPECT_EQ(e.field(), "--box") << text;
     }
   }
+}
+
+TEST(Certify, AccLawIsProvedExactly) {
+  AccParams p;
+  const AccModel acc(p);
+  const CertifyReport rep = certify(acc, quick());
+  EXPECT_TRUE(rep.all_proved());
+  EXPECT_EQ(rep.kind, "acc");
+}
+
+TEST(Certify, BlendedModelIsProvedOverEveryStateThroughItsLearnedPartsEnvelope) {
+  NetSpec spec = test::small_spec(1, 6, 5, 4, 4, false);
+  spec.monotone = true;
+  NetWeights w = test::random_weights(spec, 4, 3.0);
+  project_monotone(w);
+  SupportBlend b;
+  b.envelope.s_min = 3;
+  b.envelope.s_max = 60;
+  b.envelope.v_min = 0;
+  b.envelope.v_max = 30;
+  b.envelope.r_min = -3;
+  b.envelope.r_max = 3;
+  std::vector<double> v{10, 11, 12}, z{0, 0.1, -0.1};
+  const auto ramps = SupportBlend::ramps(b.physics, b.band);
+  SupportGridSpec grid;
+  grid.min_count = 1;
+  b.support = SupportGrid::from_samples(grid, v, z, ramps[0], ramps[1]);
+  const SupportBlendModel m(std::make_unique<NetModel>("racer-m", spec, w), b);
+  const CertifyReport rep = certify(m, quick());
+  EXPECT_TRUE(rep.all_proved()) << rep.claim;
+  EXPECT_NE(rep.claim.find("every state"), std::string::npos) << rep.claim;
+  EXPECT_NE(rep.claim.find("s=3:60"), std::string::npos) << rep.claim;  // the envelope box, not the default
 }
 
 }  // namespace

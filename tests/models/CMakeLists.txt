@@ -1,1 +1,1 @@
-racer_add_test(test_models SOURCES test_models.cpp LIBS racer_models racer_runtime Ceres::ceres LABELS models)
+racer_add_test(test_models SOURCES test_models.cpp test_acc.cpp LIBS racer_models racer_runtime Ceres::ceres LABELS models)

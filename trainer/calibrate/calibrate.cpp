@@ -54,11 +54,88 @@ struct TrajectoryResidual {
   }
 };
 
+// The box a calibration searches: per coordinate [lo, hi], and the coordinates held at a value
+// (lo == hi) rather than fitted. Fixed laws' boxes are their constants; the ACC law's comes from the
+// data (acc_param_box). A start's NaN coordinate takes `start_default`.
+template <int K>
+struct ParamBox {
+  std::array<double, K> lo{}, hi{}, start_default{};
+  std::vector<int> fixed;
+  bool is_fixed(int i) const { return std::find(fixed.begin(), fixed.end(), i) != fixed.end(); }
+  nlohmann::json to_json(const std::array<const char*, K>& names) const {
+    nlohmann::json out = nlohmann::json::object();
+    for (int i = 0; i < K; ++i) {
+      if (is_fixed(i)) out[names[i]] = {{"fixed", lo[i]}};
+      else out[names[i]] = {lo[i], hi[i]};
+    }
+    return out;
+  }
+};
+
+double percentile(std::vector<double> x, double q) {
+  if (x.empty()) return std::numeric_limits<double>::quiet_NaN();
+  const std::size_t k = std::min(x.size() - 1, static_cast<std::size_t>(q * static_cast<double>(x.size() - 1) + 0.5));
+  std::nth_element(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(k), x.end());
+  return x[k];
+}
+
+// The ACC law's plausibility box from the rows it is calibrated on (physical_laws.h says why each).
+ParamBox<AccLaw::kParams> acc_param_box(std::span<const CalibrationSpan> spans, int k) {
+  std::vector<double> time_gaps, accels, standstill_gaps;
+  double v_top = 0;
+  for (const CalibrationSpan& sp : spans) {
+    const Trajectory& d = *sp.d;
+    for (std::size_t t = sp.lo; t < sp.hi; ++t) {
+      v_top = std::max(v_top, d.v[t]);
+      if (d.v[t] < 0.2 && d.vl[t] < 0.2 && d.s[t] > 0) standstill_gaps.push_back(d.s[t]);
+      const double a = t + static_cast<std::size_t>(k) < sp.hi ? (*sp.a_target)[t] : std::nan("");
+      if (!std::isfinite(a)) continue;
+      accels.push_back(a);
+      if (d.v[t] > 5.0 && std::abs(d.vl[t] - d.v[t]) < 0.3 && std::abs(a) < 0.2 && d.s[t] > 0) time_gaps.push_back(d.s[t] / d.v[t]);
+    }
+  }
+  ParamBox<AccLaw::kParams> b;
+  double t_lo = 0.6, t_hi = 3.0;
+  if (time_gaps.size() >= 50) {
+    t_lo = std::max(0.5, 0.75 * percentile(time_gaps, 0.10));
+    t_hi = std::min(4.0, std::max(percentile(time_gaps, 0.90), t_lo + 0.2));
+  }
+  const double t_mid = time_gaps.size() >= 50 ? std::clamp(0.8 * percentile(time_gaps, 0.5), t_lo, t_hi) : 1.2;
+  const double a_max = std::clamp(accels.empty() ? 2.0 : percentile(accels, 0.999), 1.0, 3.5);
+  const double b_max = std::clamp(accels.empty() ? 6.0 : -percentile(accels, 0.001), 6.0, 9.0);
+  const double v_set_hi = std::max(45.0, v_top + 5.0);
+  double s0_lo = 1.0, s0_hi = 8.0;
+  if (standstill_gaps.size() >= 20) {  // the car was seen standing behind its leader: its own s0
+    s0_lo = std::clamp(0.8 * percentile(standstill_gaps, 0.10), 0.5, 8.0);
+    s0_hi = std::clamp(1.2 * percentile(standstill_gaps, 0.90), s0_lo + 0.5, 10.0);
+  }
+  //         T      s0   k_s   k_v   k_ca_s k_ca_v v_set     k_set a_max  b_max
+  b.lo = {t_lo, s0_lo, 0.02, 0.05, 0.0, 0.0, v_top, 0.4, a_max, b_max};
+  b.hi = {t_hi, s0_hi, 1.0, 1.5, 1.5, 1.5, v_set_hi, 0.4, a_max, b_max};
+  b.start_default = {t_mid, std::clamp(3.0, s0_lo, s0_hi), 0.1, 0.3, 0.2, 0.3, std::min(v_top + 5.0, v_set_hi), 0.4, a_max, b_max};
+  b.fixed = {7, 8, 9};
+  return b;
+}
+
 template <class Law>
-std::array<double, Law::kParams> clamp_to_bounds(const std::vector<double>& x) {
-  std::array<double, Law::kParams> out{};
-  for (int i = 0; i < Law::kParams; ++i) {
-    out[i] = std::clamp(x[static_cast<std::size_t>(i)], Law::kLower[i], Law::kUpper[i]);
+ParamBox<Law::kParams> param_box(std::span<const CalibrationSpan> spans, int k) {
+  if constexpr (requires { Law::kDataBounds; }) {
+    return acc_param_box(spans, k);
+  } else {
+    ParamBox<Law::kParams> b;
+    b.lo = Law::kLower;
+    b.hi = Law::kUpper;
+    b.start_default = Law::kLower;
+    return b;
+  }
+}
+
+template <int K>
+std::array<double, K> clamp_to_bounds(const std::vector<double>& x, const ParamBox<K>& box) {
+  std::array<double, K> out{};
+  for (int i = 0; i < K; ++i) {
+    const double xi = x[static_cast<std::size_t>(i)];
+    out[i] = std::clamp(std::isnan(xi) ? box.start_default[i] : xi, box.lo[i], box.hi[i]);
   }
   return out;
 }
@@ -66,15 +143,20 @@ std::array<double, Law::kParams> clamp_to_bounds(const std::vector<double>& x) {
 // One Ceres solve over the box; `fixed` holds coordinates constant (Ceres' SubsetManifold).
 template <class Law>
 ceres::Solver::Summary solve_box(ceres::CostFunction& cost, std::array<double, Law::kParams>& x,
-                                 const std::vector<int>& fixed, double tolerance, int max_iterations) {
+                                 const ParamBox<Law::kParams>& box, std::vector<int> fixed, double tolerance,
+                                 int max_iterations) {
+  for (int i : box.fixed)
+    if (std::find(fixed.begin(), fixed.end(), i) == fixed.end()) fixed.push_back(i);
+  std::sort(fixed.begin(), fixed.end());
   ceres::Problem::Options po;
   po.cost_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   ceres::Problem problem(po);
   problem.AddResidualBlock(&cost, nullptr, x.data());
   if (!fixed.empty()) problem.SetManifold(x.data(), new ceres::SubsetManifold(Law::kParams, fixed));
   for (int i = 0; i < Law::kParams; ++i) {
-    problem.SetParameterLowerBound(x.data(), i, Law::kLower[i]);
-    problem.SetParameterUpperBound(x.data(), i, Law::kUpper[i]);
+    if (box.is_fixed(i)) continue;  // held by the manifold
+    problem.SetParameterLowerBound(x.data(), i, box.lo[i]);
+    problem.SetParameterUpperBound(x.data(), i, box.hi[i]);
   }
   ceres::Solver::Options o;
   o.linear_solver_type = ceres::DENSE_QR;
@@ -117,23 +199,23 @@ constexpr int kBasinIterations = 15;  // enough to reach the basin and its activ
 
 template <class Law>
 StartOutcome solve_from(ceres::CostFunction* cost_ptr, const std::vector<double>& start,
-                        const CalibrationOptions& options) {
+                        const ParamBox<Law::kParams>& box, const CalibrationOptions& options) {
   const std::unique_ptr<ceres::CostFunction> cost(cost_ptr);
-  auto x = clamp_to_bounds<Law>(start);
+  auto x = clamp_to_bounds<Law::kParams>(start, box);
   StartOutcome out;
   out.start.assign(start.begin(), start.end());
   ceres::Solver::Summary s =
-      solve_box<Law>(*cost, x, {}, std::max(options.tolerance, 1e-6),
+      solve_box<Law>(*cost, x, box, {}, std::max(options.tolerance, 1e-6),
                      std::min(options.max_iterations, kBasinIterations));
   out.iterations = static_cast<int>(s.iterations.size());
   if (s.IsSolutionUsable()) {
     std::vector<int> active;
     for (int i = 0; i < Law::kParams; ++i) {
-      if (x[i] <= Law::kLower[i] || x[i] >= Law::kUpper[i]) active.push_back(i);
+      if (!box.is_fixed(i) && (x[i] <= box.lo[i] || x[i] >= box.hi[i])) active.push_back(i);
     }
     // An unconverged first phase with no active bound simply continues, tightly, in phase two.
-    if (static_cast<int>(active.size()) < Law::kParams) {
-      s = solve_box<Law>(*cost, x, active, options.tolerance, options.max_iterations);
+    if (static_cast<int>(active.size() + box.fixed.size()) < Law::kParams) {
+      s = solve_box<Law>(*cost, x, box, active, options.tolerance, options.max_iterations);
       out.iterations += static_cast<int>(s.iterations.size());
       if (!active.empty() && s.IsSolutionUsable()) {
         const auto g = cost_gradient<Law>(*cost, x);
@@ -142,10 +224,10 @@ StartOutcome solve_from(ceres::CostFunction* cost_ptr, const std::vector<double>
           const double slack = 1e-9 * (1.0 + s.final_cost);
           // At a lower bound the cost must not fall when x_i grows (g_i >= 0); at an upper bound
           // the cost must not fall when x_i shrinks (g_i <= 0).
-          if ((x[i] <= Law::kLower[i] && g[i] < -slack) || (x[i] >= Law::kUpper[i] && g[i] > slack)) released = true;
+          if ((x[i] <= box.lo[i] && g[i] < -slack) || (x[i] >= box.hi[i] && g[i] > slack)) released = true;
         }
         if (released) {
-          s = solve_box<Law>(*cost, x, {}, options.tolerance, options.max_iterations);
+          s = solve_box<Law>(*cost, x, box, {}, options.tolerance, options.max_iterations);
           out.iterations += static_cast<int>(s.iterations.size());
         }
       }
@@ -184,8 +266,10 @@ CalibrationResult calibrate_law(Objective objective, std::span<const Calibration
     }
   }
 
+  const ParamBox<Law::kParams> box = param_box<Law>(spans, k);
   CalibrationResult result;
   result.kind = Law::kKind;
+  result.bounds = box.to_json(Law::kNames);
   result.objective = objective;
   for (const char* n : Law::kNames) result.names.emplace_back(n);
 
@@ -209,7 +293,7 @@ CalibrationResult calibrate_law(Objective objective, std::span<const Calibration
   auto run_accel = [&](const std::vector<double>& start) {
     auto* cost = new ceres::AutoDiffCostFunction<AccelResidual<Law>, ceres::DYNAMIC, Law::kParams>(
         new AccelResidual<Law>(accel), static_cast<int>(accel.s.size()));
-    return solve_from<Law>(cost, start, options);
+    return solve_from<Law>(cost, start, box, options);
   };
 
   std::vector<StartOutcome> outcomes;
@@ -244,7 +328,7 @@ CalibrationResult calibrate_law(Objective objective, std::span<const Calibration
     for (const auto& s : starts) {
       auto* cost = new ceres::AutoDiffCostFunction<TrajectoryResidual<Law>, ceres::DYNAMIC, Law::kParams>(
           new TrajectoryResidual<Law>(trajectory), static_cast<int>(result.residuals));
-      outcomes.push_back(solve_from<Law>(cost, s, options));
+      outcomes.push_back(solve_from<Law>(cost, s, box, options));
     }
   }
 
@@ -279,7 +363,7 @@ Objective parse_objective(const std::string& name) {
 std::string to_string(Objective objective) { return objective == Objective::kAccel ? "accel" : "trajectory"; }
 
 const std::vector<std::string>& physical_model_kinds() {
-  static const std::vector<std::string> kinds{OvrvLaw::kKind, IdmLaw::kKind, GippsLaw::kKind};
+  static const std::vector<std::string> kinds{OvrvLaw::kKind, IdmLaw::kKind, GippsLaw::kKind, AccLaw::kKind};
   return kinds;
 }
 
@@ -288,7 +372,8 @@ CalibrationResult calibrate(const std::string& kind, Objective objective, std::s
   if (kind == OvrvLaw::kKind) return calibrate_law<OvrvLaw>(objective, spans, k, options);
   if (kind == IdmLaw::kKind) return calibrate_law<IdmLaw>(objective, spans, k, options);
   if (kind == GippsLaw::kKind) return calibrate_law<GippsLaw>(objective, spans, k, options);
-  throw InputError("model '" + kind + "' cannot be calibrated: use ovrv, idm or gipps");
+  if (kind == AccLaw::kKind) return calibrate_law<AccLaw>(objective, spans, k, options);
+  throw InputError("model '" + kind + "' cannot be calibrated: use ovrv, idm, gipps or acc");
 }
 
 CalibrationResult calibrate(const std::string& kind, Objective objective, const Runs& runs,
@@ -320,6 +405,7 @@ nlohmann::json CalibrationResult::to_json() const {
   return {{"model", kind},
           {"objective", racer::to_string(objective)},
           {"params", p},
+          {"bounds", bounds},
           {"cost", cost},
           {"rmse", rmse},
           {"rmse_unit", objective == Objective::kAccel ? "m/s^2" : "m"},

@@ -1,5 +1,5 @@
 #pragma once
-// Calibration of the physical models (OVRV, IDM, Gipps) with Ceres, two objectives:
+// Calibration of the physical models (OVRV, IDM, Gipps, the ACC law) with Ceres, two objectives:
 //   accel       the paper's one-step objective: least squares of predicted minus target
 //               acceleration over the rows with a defined target;
 //   trajectory  Punzo & Montanino's recommendation: least squares of the spacing error of ONE
@@ -26,7 +26,7 @@ enum class Objective { kAccel, kTrajectory };
 Objective parse_objective(const std::string& name);  // "accel" | "trajectory"; InputError otherwise
 std::string to_string(Objective objective);
 
-// "ovrv", "idm", "gipps": the kinds calibrate() knows.
+// "ovrv", "idm", "gipps", "acc": the kinds calibrate() knows.
 const std::vector<std::string>& physical_model_kinds();
 
 struct CalibrationOptions {
@@ -59,6 +59,7 @@ struct CalibrationResult {
   Objective objective = Objective::kAccel;
   std::vector<std::string> names;
   std::vector<double> params;
+  nlohmann::json bounds;       // the box searched: name -> [lo, hi] or {"fixed": value}
   double cost = 0.0;           // best final cost, 0.5 * sum r^2
   double rmse = 0.0;           // sqrt(2 cost / residuals): m/s^2 (accel) or m (trajectory)
   std::size_t residuals = 0;

@@ -4,9 +4,11 @@
 // law evaluated on a raw parameter vector (any scalar, for Ceres Jets) and how to build the
 // CarFollowingModel from a solution. One struct per model; the solver code is generic.
 #include <array>
+#include <limits>
 #include <memory>
 #include <vector>
 
+#include "models/acc.h"
 #include "models/gipps.h"
 #include "models/idm.h"
 #include "models/ovrv.h"
@@ -75,6 +77,43 @@ struct GippsLaw {
   static std::unique_ptr<CarFollowingModel> make(const double* p) {
     return std::make_unique<GippsModel>(GippsParams{p[0], p[1], p[2], p[3], p[4], p[5]});
   }
+};
+
+// The ACC law (models/acc.h). Its bounds are the car's own: calibrate.cpp's acc_param_box() derives
+// them from the data (kDataBounds), so the fit is a plausible ACC by construction:
+//   T       in the range of the time gaps the data's steady states show: [max(0.5, 0.75 p10), p90]
+//           of s / v over rows with v > 5 m/s, |r| < 0.3 m/s and |a| < 0.2 m/s^2 ([0.6, 3] s when
+//           fewer than 50 such rows; s / v = s0 / v + T overstates T, hence the 0.75); so tau = 0,
+//           OVRV's usual fit on OpenACC runs, cannot come out;
+//   s0      the standstill gaps the data shows, [0.8 p10, 1.2 p90] of s over rows where both cars
+//           stand (at least 20 of them), else [1, 8] m (those of commercial ACCs);
+//   k_s     [0.02, 1] 1/s^2 and k_v [0.05, 1.5] 1/s: positive, so the gap is controlled at all;
+//   k_ca_s  [0, 1.5] and k_ca_v [0, 1.5]: the collision-avoidance gains on top;
+//   v_set   [highest speed in the data, max(45, that + 5)] m/s: where the data never shows the car
+//           cruising it is not identified (SUMO's lane limit caps the command anyway);
+//   fixed   k_set = 0.4 1/s (SUMO's ACC speed-control gain: car following does not identify it),
+//           a_max = p99.9 of the target acceleration in [1, 3.5] m/s^2 and b_max = the hardest
+//           braking seen (p0.1) but at least 6 m/s^2 (the collision-avoidance capability), at most 9.
+// A start's NaN stands for the box's own default (from the data) of that coordinate.
+struct AccLaw {
+  static constexpr int kParams = 10;
+  static constexpr const char* kKind = "acc";
+  static constexpr bool kDataBounds = true;
+  static constexpr std::array<const char*, kParams> kNames{"T",     "s0",    "k_s",   "k_v",   "k_ca_s",
+                                                           "k_ca_v", "v_set", "k_set", "a_max", "b_max"};
+  static std::vector<std::array<double, kParams>> starts() {
+    constexpr double d = std::numeric_limits<double>::quiet_NaN();
+    return {{d, 3.0, 0.1, 0.3, 0.2, 0.3, d, d, d, d},
+            {d, 2.0, 0.05, 0.2, 0.5, 0.5, d, d, d, d},
+            {d, 5.0, 0.25, 0.6, 0.1, 0.1, d, d, d, d},
+            {d, 1.5, 0.03, 0.1, 0.3, 0.8, d, d, d, d}};
+  }
+  template <class T>
+  static T accel(const T* p, const T& s, const T& v, const T& vl) {
+    return acc_acceleration(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], s, v, vl - v);
+  }
+  static AccParams params(const double* p) { return {p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9]}; }
+  static std::unique_ptr<CarFollowingModel> make(const double* p) { return std::make_unique<AccModel>(params(p)); }
 };
 
 }  // namespace racer

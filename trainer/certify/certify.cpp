@@ -9,6 +9,8 @@
 #include "certify/counterexample_search.h"
 #include "certify/net_bounds.h"
 #include "common/error.h"
+#include "models/acc.h"
+#include "runtime/support_blend.h"
 #include "models/ovrv.h"
 #include "runtime/net_model.h"
 
@@ -63,14 +65,15 @@ std::vector<ConstraintVerdict> blank_verdicts(const std::vector<int>& derivs) {
   return v;
 }
 
-// OVRV: a = k1 (s - eta - tau v) + k2 r, so the derivatives are constants (both kinds alike).
-CertifyReport certify_ovrv(const OvrvModel& m, const CertifyOptions& o, Clock::time_point t0) {
+// A memoryless law whose derivatives take only a few constant values (the slopes of its linear
+// pieces): the worst of them over the whole state space, d = (max da/dv, min da/ds, min da/dr), is
+// a bound for every box and history (both derivative kinds alike).
+CertifyReport certify_piecewise_linear(const CarFollowingModel& m, const std::array<double, 3>& d,
+                                       const CertifyOptions& o, Clock::time_point t0) {
   CertifyReport rep;
   rep.kind = m.kind();
   rep.options = o;
   rep.claim = claim_text(o, true);
-  const auto& p = m.params();
-  const double d[3] = {-p.k1 * p.tau, p.k1, p.k2};  // v, s, r
   const auto derivs = requested_derivatives(o.derivatives);
   rep.verdicts = blank_verdicts(derivs);
   CfState centre;
@@ -264,6 +267,20 @@ nlohmann::json CertifyReport::to_json() const {
 
 CertifyReport certify(const CarFollowingModel& model, const CertifyOptions& o) {
   const auto t0 = Clock::now();
+  if (const auto* blended = dynamic_cast<const SupportBlendModel*>(&model)) {
+    // Every state the learned part reads is clamped into its envelope, so proving it over that box
+    // proves it for every state; the band around the car's ACC law and the law itself keep the
+    // signs by construction (runtime/support_blend.h; the file's loader checked the gate's ramps).
+    check_options(o);
+    const Envelope& e = blended->blend().envelope;
+    CertifyOptions inner = o;
+    inner.box = {{e.s_min, e.v_min, e.r_min}, {e.s_max, e.v_max, e.r_max}};
+    CertifyReport rep = certify(blended->learned_model(), inner);
+    rep.claim = "for every state (any s, v, r) of the blended model: its learned part, whose inputs are clamped into " +
+                format_state_box(inner.box) + ", " + rep.claim +
+                "; the band around the car's ACC law and the law are rational by construction";
+    return rep;
+  }
   if (const auto* net = dynamic_cast<const NetModel*>(&model)) {
     check_options(o);
     // The finite differences that confirm a counterexample need the double reference: fp32 rounding
@@ -272,11 +289,23 @@ CertifyReport certify(const CarFollowingModel& model, const CertifyOptions& o) {
     return certify_net(reference, o, t0);
   }
   if (const auto* ovrv = dynamic_cast<const OvrvModel*>(&model)) {
+    // OVRV: a = k1 (s - eta - tau v) + k2 r, one linear piece.
     check_options(o);
-    return certify_ovrv(*ovrv, o, t0);
+    const auto& p = ovrv->params();
+    return certify_piecewise_linear(*ovrv, {-p.k1 * p.tau, p.k1, p.k2}, o, t0);
+  }
+  if (const auto* acc = dynamic_cast<const AccModel*>(&model)) {
+    // The ACC law (models/acc.h): pieces with slopes (-k_set, 0, 0) (speed control), the gap law's
+    // (-T (k_s [+ k_ca_s]), k_s [+ k_ca_s], k_v [+ k_ca_v]) and (0, 0, 0) at the limits.
+    check_options(o);
+    const auto& p = acc->params();
+    const double dv = std::max({-p.k_set, -p.T * p.k_s, -p.T * (p.k_s + p.k_ca_s), 0.0});
+    const double ds = std::min({0.0, p.k_s, p.k_s + p.k_ca_s});
+    const double dr = std::min({0.0, p.k_v, p.k_v + p.k_ca_v});
+    return certify_piecewise_linear(*acc, {dv, ds, dr}, o, t0);
   }
   throw InputError("", 0, "model",
-                   "certify supports ovrv and network models (nn, pinn, racer, ...), not '" + model.kind() + "'");
+                   "certify supports ovrv, acc and network models (nn, pinn, racer, ...), not '" + model.kind() + "'");
 }
 
 }  // namespace racer

@@ -8,7 +8,8 @@
 // Networks (any NetModel, whatever its kind: the certifier works from spec + weights): interval
 // bound propagation of value and tangents (net_bounds.h) with branch-and-bound on the (s, v, r) box
 // (branch_and_bound.h), and a counterexample search (sampled states and histories, then local
-// refinement; counterexample_search.h) run first so refutation is fast. OVRV is exact (da/ds = k1, da/dv = -k1 tau, da/dr = k2). Other kinds: InputError.
+// refinement; counterexample_search.h) run first so refutation is fast. OVRV and the ACC law are exact
+// (piecewise linear: the worst slope of their pieces, e.g. da/ds = k1 for OVRV). Other kinds: InputError.
 //
 // Statuses: proved = the bound holds over the whole box (every sub-box proved); refuted = a
 // concrete (state, history) violates the constraint strictly (by more than kViolationTol) under the

@@ -1,4 +1,4 @@
-// racer-train calibrate: fit the physical models (OVRV, IDM, Gipps) to one or several runs with Ceres,
+// racer-train calibrate: fit the physical models (OVRV, IDM, Gipps, ACC) to one or several runs with Ceres,
 // with the one-step acceleration objective, the closed-loop trajectory objective or both; report
 // the parameters and the fit on the train and test splits; optionally save the model files.
 #include <algorithm>
@@ -10,6 +10,8 @@
 #include <vector>
 
 #include "calibrate/calibrate.h"
+#include "calibrate/sumo_vtype.h"
+#include "common/atomic_file.h"
 #include "cli/cli_common.h"
 #include "cli/subcommand.h"
 #include "common/error.h"
@@ -29,6 +31,7 @@ struct CalibrateOptions {
   std::string objective = "both";
   std::string save_dir;
   std::string integrator = "paper";
+  std::string sumo_vtypes;  // additional file with the fits SUMO has a law for
 };
 
 struct Fit {
@@ -142,6 +145,12 @@ int run_calibrate(const CalibrateOptions& o) {
     }
   }
 
+  if (!o.sumo_vtypes.empty()) {
+    check_can_write(o.sumo_vtypes, o.out.overwrite());
+    if (std::none_of(kinds.begin(), kinds.end(), has_sumo_vtype)) {
+      throw InputError("", 0, "--sumo-vtypes", "SUMO has a car-following law of its own only for acc and idm, not " + o.model);
+    }
+  }
   const Runs runs = load_runs(o.data);
   const int k = runs.k;
 
@@ -197,6 +206,20 @@ int run_calibrate(const CalibrateOptions& o) {
                        {"metrics", metrics},
                        {"model_file", f.model_file.empty() ? nlohmann::json(nullptr) : nlohmann::json(f.model_file)}});
   }
+  if (!o.sumo_vtypes.empty()) {
+    std::string vtypes;
+    for (const Fit& f : fits) {
+      if (!has_sumo_vtype(f.calibration.kind)) continue;
+      const std::string id = f.calibration.kind + "_" + to_string(f.calibration.objective);
+      vtypes += "    " + sumo_vtype_xml(f.calibration.kind, f.calibration.model->params_json(), id) + "\n";
+    }
+    write_file_atomically(o.sumo_vtypes,
+                          sumo_additional_xml(vtypes, "racer-train calibrate on " + describe(runs) +
+                                                          " (fingerprint " + fingerprint(runs) + ")"),
+                          o.out.overwrite());
+    std::printf("saved %s (SUMO vTypes: use them in a route file's vehicles or with --additional-files)\n",
+                o.sumo_vtypes.c_str());
+  }
   nlohmann::json doc{{"command", "calibrate"},
                      {"data", data_json},
                      {"accel_interval_s", k * runs.dt()},
@@ -212,13 +235,15 @@ int run_calibrate(const CalibrateOptions& o) {
 
 const Subcommand kCalibrate{
     "calibrate",
-    "Fit physical models (OVRV, IDM, Gipps) to one or several runs with Ceres and report their fit",
+    "Fit physical models (OVRV, IDM, Gipps, ACC) to one or several runs with Ceres and report their fit",
     [](CLI::App& app) {
       auto o = std::make_shared<CalibrateOptions>();
       add_data_options(app, o->data);
       app.add_option("--model", o->model,
-                     "Which model: ovrv (paper §5.1, a = k1(s-eta-tau v) + k2 r), idm, gipps, or all")
-          ->check(CLI::IsMember({"ovrv", "idm", "gipps", "all"}));
+                     "Which model: ovrv (paper §5.1, a = k1(s-eta-tau v) + k2 r), idm, gipps, acc (a\n"
+                     "constant-time-gap ACC with a set speed and collision avoidance, under plausibility\n"
+                     "bounds from the data; models/acc.h), or all")
+          ->check(CLI::IsMember({"ovrv", "idm", "gipps", "acc", "all"}));
       app.add_option("--objective", o->objective,
                      "accel: least squares of the one-step acceleration (the paper's);\n"
                      "trajectory: least squares of the spacing error of one closed-loop run over the\n"
@@ -231,6 +256,9 @@ const Subcommand kCalibrate{
                      "Closed-loop step: paper (explicit Euler, spacing moves with the old speeds; the\n"
                      "default) or sumo (SUMO's default update, positions move with the new speeds)")
           ->check(CLI::IsMember({"paper", "sumo"}));
+      app.add_option("--sumo-vtypes", o->sumo_vtypes,
+                     "Also write the acc and idm fits as SUMO vTypes (carFollowModel ACC / IDM with the\n"
+                     "calibrated parameters) into this additional file, ids <model>_<objective>");
       add_output_options(app, o->out);
       app.footer(
           "Rows are split 80/10/10 in time order in every file; models are fitted on the first 80% of\n"

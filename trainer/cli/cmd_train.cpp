@@ -216,6 +216,15 @@ const Subcommand kTrain{
                      "together (window: a persistent change of state). racer-past uses phy (= total),\n"
                      "racer-m always window")
           ->capture_default_str();
+      app.add_flag("!--no-blend", o->run.blend,
+                   "Save the bare network instead of blending it with the car's ACC law (calibrated on the\n"
+                   "same train rows) by the distance to the training support: by default the learned model\n"
+                   "drives inside the support, within --band of the law, and the law where the data ends");
+      app.add_option("--band", o->run.blend_options.band,
+                     "The blend: how far (m/s^2) the learned model may move from the car's ACC gap law inside\n"
+                     "its support (the ramps outside it widen with the band)")
+          ->check(CLI::PositiveNumber)
+          ->capture_default_str();
       add_rollout_options(app, o->run.train.rollout);
       const std::size_t options_before_stream = app.get_options().size();
       add_stream_options(app, o->run.train.stream);

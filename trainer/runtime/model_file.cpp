@@ -4,10 +4,12 @@
 #include <mutex>
 
 #include "common/error.h"
+#include "models/acc.h"
 #include "models/gipps.h"
 #include "models/idm.h"
 #include "models/ovrv.h"
 #include "runtime/net_model.h"
+#include "runtime/support_blend.h"
 
 namespace racer {
 namespace {
@@ -18,6 +20,7 @@ struct Registry {
       : factories{{"ovrv", &OvrvModel::from_json},
                   {"idm", &IdmModel::from_json},
                   {"gipps", &GippsModel::from_json},
+                  {"acc", &AccModel::from_json},
                   {"nn", NetModel::factory("nn")},
                   {"pinn", NetModel::factory("pinn")},
                   {"racer", NetModel::factory("racer")},
@@ -68,6 +71,12 @@ LoadedModel model_from_json(const nlohmann::json& doc, const std::string& source
   }
   LoadedModel out;
   out.model = factory(root.object(doc, "params"), root.child("params"));
+  // A learned model with its car's physics where its data ends (runtime/support_blend.h).
+  if (doc.contains("blend")) {
+    if (!out.model->learned()) root.fail("blend", "only a learned model can be blended with its physics, not '" + kind + "'");
+    out.model = std::make_unique<SupportBlendModel>(std::move(out.model),
+                                                    SupportBlend::from_json(root.object(doc, "blend"), root.child("blend")));
+  }
   if (doc.contains("meta")) out.meta = doc.at("meta");
   return out;
 }
@@ -87,6 +96,7 @@ nlohmann::json model_to_json(const CarFollowingModel& model, const nlohmann::jso
   doc["version"] = kModelFormatVersion;
   doc["kind"] = model.kind();
   doc["params"] = model.params_json();
+  if (const auto* blended = dynamic_cast<const SupportBlendModel*>(&model)) doc["blend"] = blended->blend().to_json();
   doc["meta"] = meta.is_null() ? nlohmann::json::object() : meta;
   return doc;
 }

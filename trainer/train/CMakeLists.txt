@@ -15,6 +15,7 @@ add_library(racer_train STATIC
   progress.cpp
   rdc_analysis.cpp
   train_run.cpp
+  support_fit.cpp
 )
 target_link_libraries(racer_train
   PUBLIC racer_autodiff racer_runtime racer_eval racer_data racer_calibrate racer_models Eigen3::Eigen Threads::Threads

@@ -16,6 +16,8 @@
 #include "data/dataset.h"
 #include "eval/closed_loop.h"
 #include "eval/envelope.h"
+#include "runtime/support_blend.h"
+#include "train/support_fit.h"
 #include "runtime/model_file.h"
 #include "runtime/net_model.h"
 #include "train/checkpoint.h"
@@ -218,6 +220,9 @@ nlohmann::json run_identity(const Runs& runs, const TrainRunOptions& o, const Ne
   // Likewise only racer-phys starts from physics and keeps epoch 0 as a candidate; its checkpoints
   // made before that started from a random correction and must not resume under the new rule.
   if (c.select_initial) id["initial_candidate"] = true;
+  // Selection scores the blended model, so a checkpoint resumes only under the same blend.
+  if (o.blend) id["blend"] = {{"band", o.blend_options.band}, {"min_count", o.blend_options.grid.min_count},
+                              {"physics_given", o.blend_options.physics.has_value()}};
   return id;
 }
 
@@ -360,6 +365,19 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
     }
     physics_json = {{"objective", "trajectory"}, {"train_rmse_m", cal.rmse}, {"head", physics_head_to_json(*spec.physics)}};
   }
+  // The car's physics where the data ends (runtime/support_blend.h): its ACC law and the support of
+  // the train rows. Selection scores the blended model, the car that will be driven. racer-phys's
+  // inputs are not clamped (its own head answers every state with its physics), so its learned part
+  // reads the wide default box.
+  std::optional<SupportFit> blend;
+  if (o.blend) {
+    const Envelope box = phys ? Envelope{} : Envelope::from_meta(nlohmann::json{{"envelope", training_envelope(runs)}}, describe(runs));
+    blend = fit_support_blend(runs, box, o.blend_options);
+  }
+  const auto as_driven = [&](const NetModel& net) -> std::unique_ptr<CarFollowingModel> {
+    if (!blend) return net.clone();
+    return std::make_unique<SupportBlendModel>(net.clone(), blend->blend);
+  };
   const TrainingData data = prepare_training_data(runs, spec, pinn ? &ovrv : nullptr);
   // Closed-loop selection: the candidate weights drive the follower over the validation rows exactly
   // as `evaluate` drives it over the test rows (each file's span from its true initial state, then
@@ -367,7 +385,7 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   if (selection == "closed-loop") {
     config.select_score = [&](const NetWeights& w) {
       const NetModel candidate(o.model, spec, w);
-      return closed_loop_spans(candidate, runs, runs.split.val).spacing_rmse;
+      return closed_loop_spans(*as_driven(candidate), runs, runs.split.val).spacing_rmse;
     };
   }
   // racer-phys starts as its physics (Trainer::initial_state), so the untrained model is a
@@ -492,6 +510,7 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
                                           {"val", data.val.ends.size()},
                                           {"test", data.test.ends.size()}}}};
   if (pinn) training["ovrv"] = ovrv_json;
+  if (blend) training["blend"] = blend->record;
   if (phys) training["physics"] = physics_json;
   // Epoch 0, the untrained candidate (racer-phys: the calibrated physics alone); best_epoch 0 kept it.
   if (state.initial) {
@@ -510,7 +529,7 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   // gap shorter than any in training would be read as the shortest one, and braked for too
   // little); its envelope lives in its spec (params.spec.physics.envelope).
   if (!phys) result.meta["envelope"] = training_envelope(runs);
-  save_model(o.out, model, result.meta, overwrite);
+  save_model(o.out, *as_driven(model), result.meta, overwrite);
   result.written = o.out;
   // The run is complete and saved; a stale checkpoint would only invite a wrong --resume.
   std::filesystem::remove(ckpt, ec);

@@ -13,6 +13,7 @@
 #include "data/dataset.h"
 #include "data/trajectory.h"
 #include "models/net_spec.h"
+#include "train/support_fit.h"
 #include "train/trainer.h"
 
 namespace racer {
@@ -70,6 +71,11 @@ struct TrainRunOptions {
   // racer-phys: the weight of its equilibrium anchor (LossConfig.equilibrium_weight, net_loss.h):
   // 1 counts the squared correction at the physics' equilibrium like a data point's squared error.
   double equilibrium_weight = 1.0;
+  // Blend the learned model with its car's ACC law by the distance to the training support
+  // (runtime/support_blend.h): what is saved, selected and driven. Off: the bare network, which a
+  // caller must keep inside its envelope.
+  bool blend = true;
+  SupportFitOptions blend_options;
   std::filesystem::path out;  // MODEL.json; the checkpoint is MODEL.json.ckpt
   bool resume = false;
   bool force = false;    // replace an existing MODEL.json (and ignore an existing checkpoint)

@@ -1,0 +1,123 @@
+// The ACC law (models/acc.h): its modes, its equilibrium, its rationality everywhere (central
+// differences over random states, across the kinks), and its model file's validation.
+#include <cmath>
+#include <random>
+
+#include <gtest/gtest.h>
+
+#include "common/error.h"
+#include "models/acc.h"
+#include "runtime/model_file.h"
+
+namespace racer {
+namespace {
+
+AccParams params() {
+  AccParams p;
+  p.T = 1.3;
+  p.s0 = 3.5;
+  p.k_s = 0.12;
+  p.k_v = 0.35;
+  p.k_ca_s = 0.4;
+  p.k_ca_v = 0.25;
+  p.v_set = 30.0;
+  p.a_max = 2.0;
+  p.b_max = 6.0;
+  return p;
+}
+
+TEST(AccLaw, ModesAreTheDocumentedFormulas) {
+  const AccParams p = params();
+  // Gap control with a positive gap error and an opening gap: the plain gains.
+  double s = 40, v = 15, r = 0.5;
+  double e = s - p.s0 - p.T * v;
+  EXPECT_DOUBLE_EQ(acc_gap_law(p, s, v, r), p.k_s * e + p.k_v * r);
+  // Too close and closing in: the collision-avoidance gains add.
+  s = 10, v = 15, r = -1.0;
+  e = s - p.s0 - p.T * v;
+  EXPECT_DOUBLE_EQ(acc_gap_law(p, s, v, r), (p.k_s + p.k_ca_s) * e + (p.k_v + p.k_ca_v) * r);
+  // Far behind a fast leader: the set speed binds (the smaller of the two).
+  EXPECT_DOUBLE_EQ(acc_acceleration(p, 120, 29.5, 3.0), p.k_set * (p.v_set - 29.5));
+  // The limits.
+  EXPECT_DOUBLE_EQ(acc_acceleration(p, 150, 5, 5), p.a_max);
+  EXPECT_DOUBLE_EQ(acc_acceleration(p, 4, 30, -10), -p.b_max);
+}
+
+TEST(AccLaw, EquilibriumIsTheConstantTimeGap) {
+  const AccParams p = params();
+  for (double v : {0.0, 5.0, 15.0, 25.0}) {
+    EXPECT_NEAR(acc_acceleration(p, acc_equilibrium_gap(p, v), v, 0.0), 0.0, 1e-12) << v;
+  }
+  // A constant time gap: the gap grows with the speed (OVRV's usual OpenACC fit, tau = 0, does not).
+  EXPECT_GT(acc_equilibrium_gap(p, 30) - acc_equilibrium_gap(p, 10), 20 * p.T - 1e-12);
+}
+
+TEST(AccLaw, RationalEverywhereIncludingAcrossItsKinks) {
+  // Central differences at random states, many of them across a mode boundary (e = 0, r = 0, the
+  // set speed, the limits): a piecewise-linear law with the right slope signs never violates.
+  const AccParams p = params();
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> S(0.5, 150), V(0, 45), R(-15, 15);
+  const double h = 1e-4;
+  for (int i = 0; i < 20000; ++i) {
+    const double s = S(rng), v = V(rng), r = R(rng);
+    const double dv = (acc_acceleration(p, s, v + h, r) - acc_acceleration(p, s, v - h, r)) / (2 * h);
+    const double ds = (acc_acceleration(p, s + h, v, r) - acc_acceleration(p, s - h, v, r)) / (2 * h);
+    const double dr = (acc_acceleration(p, s, v, r + h) - acc_acceleration(p, s, v, r - h)) / (2 * h);
+    ASSERT_LE(dv, 1e-9) << s << " " << v << " " << r;
+    ASSERT_GE(ds, -1e-9) << s << " " << v << " " << r;
+    ASSERT_GE(dr, -1e-9) << s << " " << v << " " << r;
+  }
+}
+
+TEST(AccLaw, GapLawSlopesAreBoundedBelowEverywhere) {
+  // What the blend's ramps rest on (runtime/support_blend.h): the gap law's slopes never fall
+  // below (T k_s, k_s, k_v) in magnitude.
+  const AccParams p = params();
+  const auto m = acc_gap_law_min_slopes(p);
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> S(0.5, 150), V(0, 45), R(-15, 15);
+  const double h = 1e-5;
+  for (int i = 0; i < 5000; ++i) {
+    const double s = S(rng), v = V(rng), r = R(rng);
+    EXPECT_LE((acc_gap_law(p, s, v + h, r) - acc_gap_law(p, s, v - h, r)) / (2 * h), -m[0] * (1 - 1e-6));
+    EXPECT_GE((acc_gap_law(p, s + h, v, r) - acc_gap_law(p, s - h, v, r)) / (2 * h), m[1] * (1 - 1e-6));
+    EXPECT_GE((acc_gap_law(p, s, v, r + h) - acc_gap_law(p, s, v, r - h)) / (2 * h), m[2] * (1 - 1e-6));
+  }
+}
+
+nlohmann::json acc_doc(const AccParams& p) {
+  return {{"format", "racer-model"}, {"version", 1}, {"kind", "acc"}, {"params", acc_params_to_json(p)}};
+}
+
+TEST(AccLaw, ModelFileRoundTripsAndIsDefinedEverywhere) {
+  const LoadedModel m = model_from_json(acc_doc(params()), "acc.json");
+  EXPECT_EQ(m.model->kind(), "acc");
+  EXPECT_TRUE(m.model->defined_everywhere());
+  EXPECT_FALSE(m.model->learned());
+  const CfState x{20, 12, 11};
+  EXPECT_DOUBLE_EQ(m.model->acceleration(std::span<const CfState>(&x, 1)), acc_acceleration(params(), 20, 12, -1));
+}
+
+TEST(AccLaw, FileWithoutATimeGapOrWithANegativeGainIsRefusedNamingTheField) {
+  auto error = [](const AccParams& p) -> std::string {
+    try {
+      model_from_json(acc_doc(p), "acc.json");
+    } catch (const InputError& e) {
+      return e.what();
+    }
+    return "(no error)";
+  };
+  AccParams p = params();
+  p.T = 0;  // OVRV's tau = 0: no time-gap policy
+  EXPECT_NE(error(p).find("params.T"), std::string::npos) << error(p);
+  p = params();
+  p.k_ca_v = -0.1;
+  EXPECT_NE(error(p).find("params.k_ca_v"), std::string::npos) << error(p);
+  p = params();
+  p.k_s = 0;
+  EXPECT_NE(error(p).find("params.k_s"), std::string::npos) << error(p);
+}
+
+}  // namespace
+}  // namespace racer

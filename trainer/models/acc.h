@@ -1,0 +1,146 @@
+#pragma once
+// "acc": a constant-time-gap ACC with a set speed, the physics of a plausible ACC car. OVRV (the
+// paper's law) fitted to OpenACC runs often comes out with tau = 0 (no time-gap policy: the same
+// gap at every speed) and almost no spacing control, and it has no set speed: it accelerates
+// without bound into an open road. A commercial ACC does three things, in the spirit of SUMO's
+// MSCFModel_ACC (Milanes & Shladover 2014; Xiao, Wang & van Arem 2017):
+//   speed control        a_speed = k_set (v_set - v)                        the set speed
+//   gap control/closing  a_gap   = k_s e + k_v r                           e = s - s0 - T v
+//   collision avoidance           + k_ca_s min(e, 0) + k_ca_v min(r, 0)     stronger when too close
+//                                                                           or closing in
+// and arbitrates them:   a = clamp(min(a_speed, a_gap), -b_max, a_max).
+// SUMO switches between its modes on thresholds (a discontinuous command); here the modes are
+// combined so the law is continuous and RATIONAL by construction: every piece is non-decreasing
+// in s and r and non-increasing in v when all gains and T are >= 0 (min(e, 0) and min(r, 0) are
+// non-decreasing in their argument), and min and clamp keep those signs. So
+//   da/dv in {-k_set, -T (k_s [+ k_ca_s]), 0},  da/ds in {0, k_s [+ k_ca_s]},  da/dr in {0, k_v [+ k_ca_v]}.
+// The gap law alone (a_gap, before the speed law and the limits) has slopes of at least
+// (T k_s, k_s, k_v) in magnitude everywhere: what lets a learned model be blended into it
+// (models/support_blend.h). Loading requires T, k_s, k_v, k_set > 0 for that reason, and every
+// other gain >= 0.
+// The law is a template so Ceres can differentiate it (calibrate/) and the runtime evaluate it in
+// double; both see the same formula.
+#include <algorithm>
+#include <array>
+#include <memory>
+#include <string>
+
+#include "common/json_fields.h"
+#include "models/car_following_model.h"
+
+namespace racer {
+
+struct AccParams {
+  double T = 1.2;       // time gap, s
+  double s0 = 3.0;      // standstill gap (bumper to bumper), m
+  double k_s = 0.15;    // gap-error gain, 1/s^2
+  double k_v = 0.4;     // relative-speed gain, 1/s
+  double k_ca_s = 0.2;  // extra gap gain while closer than the desired gap (e < 0), 1/s^2
+  double k_ca_v = 0.3;  // extra relative-speed gain while closing in (r < 0), 1/s
+  double v_set = 33.3;  // set speed, m/s
+  double k_set = 0.4;   // speed-control gain, 1/s (SUMO's ACC default)
+  double a_max = 2.0;   // largest acceleration it commands, m/s^2
+  double b_max = 6.0;   // hardest braking it commands (positive), m/s^2
+};
+
+// The gap law (gap control, gap closing and collision avoidance in one continuous piecewise-linear
+// function of e and r).
+template <class T>
+inline T acc_gap_law(const T& time_gap, const T& s0, const T& k_s, const T& k_v, const T& k_ca_s, const T& k_ca_v,
+                     const T& s, const T& v, const T& r) {
+  const T e = s - s0 - time_gap * v;
+  const T e_neg = e < T(0.0) ? e : T(0.0);
+  const T r_neg = r < T(0.0) ? r : T(0.0);
+  return k_s * e + k_v * r + k_ca_s * e_neg + k_ca_v * r_neg;
+}
+
+// The whole law: the smaller of speed control and the gap law, within the acceleration limits.
+template <class T>
+inline T acc_acceleration(const T& time_gap, const T& s0, const T& k_s, const T& k_v, const T& k_ca_s,
+                          const T& k_ca_v, const T& v_set, const T& k_set, const T& a_max, const T& b_max,
+                          const T& s, const T& v, const T& r) {
+  const T a_gap = acc_gap_law(time_gap, s0, k_s, k_v, k_ca_s, k_ca_v, s, v, r);
+  const T a_speed = k_set * (v_set - v);
+  T a = a_speed < a_gap ? a_speed : a_gap;
+  if (a > a_max) a = a_max;
+  if (a < -b_max) a = -b_max;
+  return a;
+}
+
+inline double acc_gap_law(const AccParams& p, double s, double v, double r) {
+  return acc_gap_law(p.T, p.s0, p.k_s, p.k_v, p.k_ca_s, p.k_ca_v, s, v, r);
+}
+inline double acc_speed_law(const AccParams& p, double v) { return p.k_set * (p.v_set - v); }
+// The final arbitration, shared with the blend: min with the speed law, then the limits.
+inline double acc_arbitrate(const AccParams& p, double a_gap, double v) {
+  const double a = std::min(acc_speed_law(p, v), a_gap);
+  return std::clamp(a, -p.b_max, p.a_max);
+}
+inline double acc_acceleration(const AccParams& p, double s, double v, double r) {
+  return acc_arbitrate(p, acc_gap_law(p, s, v, r), v);
+}
+// The smallest magnitude of the gap law's slopes in (v, s, r): |da_gap/dv| >= T k_s, da_gap/ds >=
+// k_s, da_gap/dr >= k_v everywhere.
+inline std::array<double, 3> acc_gap_law_min_slopes(const AccParams& p) { return {p.T * p.k_s, p.k_s, p.k_v}; }
+
+// The equilibrium behind a leader at steady speed v (r = 0, a = 0): s = s0 + T v while v is below
+// the set speed (the gap law's zero; e = 0 there, so the collision-avoidance terms vanish).
+inline double acc_equilibrium_gap(const AccParams& p, double v) { return p.s0 + p.T * v; }
+
+inline nlohmann::json acc_params_to_json(const AccParams& p) {
+  return {{"T", p.T},         {"s0", p.s0},       {"k_s", p.k_s},     {"k_v", p.k_v},     {"k_ca_s", p.k_ca_s},
+          {"k_ca_v", p.k_ca_v}, {"v_set", p.v_set}, {"k_set", p.k_set}, {"a_max", p.a_max}, {"b_max", p.b_max}};
+}
+// Validates every field (finite; T, k_s, k_v, k_set, v_set, a_max, b_max > 0; s0, k_ca_s, k_ca_v
+// >= 0), naming the one that is wrong: a hand-edited file cannot claim a rational law it is not.
+inline AccParams acc_params_from_json(const nlohmann::json& params, const JsonFields& f) {
+  AccParams p;
+  struct Field {
+    const char* name;
+    double* value;
+    bool strictly_positive;
+    const char* why;
+  };
+  const Field fields[] = {
+      {"T", &p.T, true, "time gap, s: da/dv = -T k_s"},
+      {"s0", &p.s0, false, "standstill gap, m"},
+      {"k_s", &p.k_s, true, "gap gain, 1/s^2: da/ds = k_s"},
+      {"k_v", &p.k_v, true, "relative-speed gain, 1/s: da/dr = k_v"},
+      {"k_ca_s", &p.k_ca_s, false, "collision-avoidance gap gain, 1/s^2"},
+      {"k_ca_v", &p.k_ca_v, false, "collision-avoidance relative-speed gain, 1/s"},
+      {"v_set", &p.v_set, true, "set speed, m/s"},
+      {"k_set", &p.k_set, true, "speed-control gain, 1/s"},
+      {"a_max", &p.a_max, true, "maximum acceleration, m/s^2"},
+      {"b_max", &p.b_max, true, "maximum braking (positive), m/s^2"},
+  };
+  for (const Field& x : fields) {
+    *x.value = f.number(params, x.name);
+    if (x.strictly_positive ? !(*x.value > 0) : !(*x.value >= 0)) {
+      f.fail(x.name, std::string("must be ") + (x.strictly_positive ? "> 0" : ">= 0") + " (" + x.why + ")");
+    }
+  }
+  return p;
+}
+
+class AccModel final : public CarFollowingModel {
+ public:
+  explicit AccModel(AccParams p) : p_(p) {}
+  std::string kind() const override { return "acc"; }
+  bool defined_everywhere() const override { return true; }
+  double acceleration(std::span<const CfState> history) const override {
+    const CfState& x = history.back();
+    return acc_acceleration(p_, x.s, x.v, x.r());
+  }
+  nlohmann::json params_json() const override { return acc_params_to_json(p_); }
+  std::unique_ptr<CarFollowingModel> clone() const override { return std::make_unique<AccModel>(p_); }
+  const AccParams& params() const { return p_; }
+
+  static std::unique_ptr<CarFollowingModel> from_json(const nlohmann::json& params, const JsonFields& f) {
+    return std::make_unique<AccModel>(acc_params_from_json(params, f));
+  }
+
+ private:
+  AccParams p_;
+};
+
+}  // namespace racer
