@@ -303,7 +303,7 @@ TEST(Certify, OtherKindsAreAnInputError) {
     certify(IdmModel(IdmParams{}), quick());
     FAIL() << "no error";
   } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("certify supports ovrv and network models"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("certify supports ovrv, acc and network models"), std::string::npos) << e.what();
   }
 }
 

@@ -90,7 +90,7 @@ TEST(CmdCertify, ProvedRefutedAndBadInput) {
   EXPECT_NE(r.err.find("--box"), std::string::npos) << r.err;
   r = test::run_program(kBinary, {"certify", p("idm.json")}, dir.path());
   EXPECT_EQ(r.exit_code, 2);
-  EXPECT_NE(r.err.find("certify supports ovrv and network models"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("certify supports ovrv, acc and network models"), std::string::npos) << r.err;
 }
 
 // Exit 4 (unknown) when the box limit or the budget stops a proof that needs splitting, 0 when it

@@ -173,6 +173,9 @@ TEST(Runs, LeaveRunsOutNeverLetsATestFileReachTrainingOrNormalisation) {
   fs::create_directories(dir);
   auto train = [&](const Runs& runs, const std::string& name) {
     TrainRunOptions o;
+    // Off: the files' spacings are offset by 1000 m per run to tell them apart, where no ACC law is
+    // identified; this test is about the rows training reads.
+    o.blend = false;
     o.model = "pinn";  // the OVRV it blends with is calibrated on the train rows too
     o.arch = test::small_spec(1, 6, 5, 6, 6, true);
     o.train.max_epochs = 3;
@@ -248,6 +251,9 @@ TEST(Runs, ValidationRunsNeverReachTrainingOrNormalisation) {
   fs::create_directories(dir);
   auto train = [&](const Runs& runs, const std::string& name) {
     TrainRunOptions o;
+    // Off: the files' spacings are offset by 1000 m per run to tell them apart, where no ACC law is
+    // identified; this test is about the rows training reads.
+    o.blend = false;
     o.model = "racer-phys";  // its physics is calibrated on the train rows, its gate on their envelope
     o.arch = test::small_spec(1, 6, 5, 6, 6, false);
     o.train.max_epochs = 3;

@@ -17,6 +17,7 @@
 #include "models/physics_head.h"
 #include "runtime/model_file.h"
 #include "runtime/net_model.h"
+#include "runtime/support_blend.h"
 #include "train/checkpoint.h"
 #include "train/init.h"
 #include "train/train_run.h"
@@ -93,7 +94,7 @@ TEST_F(TrainRun, WritesALoadableModelWithItsMetadata) {
     EXPECT_LE(pct, 100.0);
   }
   // The loaded model predicts what the trainer's network predicts: the first test window.
-  const auto& spec = dynamic_cast<const NetModel&>(*m.model).spec();
+  const auto& spec = network_of(*m.model)->spec();
   EXPECT_EQ(spec.seq_mean[0], meta["training"]["spec"]["seq_mean"][0].get<double>());
   // Progress: the first epoch and every second one, on separate lines (not a TTY).
   const std::string text = log.str();
@@ -189,7 +190,7 @@ TEST_F(TrainRun, MonotoneRacerStaysOnItsSignPatternAndHasNoViolations) {
   EXPECT_EQ(r.meta["training"]["loss"]["derivative"], "window");
   const LoadedModel m = load_model(o.out);
   ASSERT_EQ(m.model->kind(), "racer-m");
-  const auto& net = dynamic_cast<const NetModel&>(*m.model);
+  const auto& net = *network_of(*m.model);
   EXPECT_FALSE(monotone_violation(net.weights()).has_value());
   // Projected Adam moved the constrained weights: they differ from the signed initial ones, and
   // some are strictly inside the feasible set.
@@ -222,7 +223,7 @@ TEST_F(TrainRun, ChangeReadingMonotoneRacerIsRationalForEveryPersistentChange) {
   EXPECT_EQ(r.meta["training"]["loss"]["kind"], "mse");
   const LoadedModel m = load_model(o.out);
   ASSERT_EQ(m.model->kind(), "racer-mi");
-  const auto& net = dynamic_cast<const NetModel&>(*m.model);
+  const auto& net = *network_of(*m.model);
   EXPECT_FALSE(monotone_violation(net.weights()).has_value());
   EXPECT_EQ(net.history_length(), net.spec().seq_len + 1);
   // The change statistics are the mean and (population) std of the changes between consecutive
@@ -275,7 +276,7 @@ TEST_F(TrainRun, PhysicsRacerCorrectsTheTrajectoryCalibratedOvrvAndStaysRational
   EXPECT_EQ(t["selection"], "closed-loop");
   const LoadedModel m = load_model(o.out);
   ASSERT_EQ(m.model->kind(), "racer-phys");
-  const auto& net = dynamic_cast<const NetModel&>(*m.model);
+  const auto& net = *network_of(*m.model);
   ASSERT_TRUE(net.spec().physics.has_value());
   EXPECT_FALSE(physics_head_violation(*net.spec().physics).has_value());
   EXPECT_EQ(net.history_length(), net.spec().seq_len + 2);
@@ -314,7 +315,7 @@ TEST_F(TrainRun, PhysicsRacerStartsAsItsPhysicsAndKeepsItWhereNoCorrectionHelps)
   for (const EpochRecord& e : r.state.history) EXPECT_GT(e.score, r.state.best_val) << "epoch " << e.epoch;
 
   const LoadedModel m = load_model(o.out);
-  const auto& net = dynamic_cast<const NetModel&>(*m.model);
+  const auto& net = *network_of(*m.model);
   const Runs runs = make_runs({tr_}, 0.1);
   const SplitWindows test = split_windows(runs, runs.split.test, "test", net.spec(), nullptr);
   const Eigen::VectorXd a = net_predict(net.spec(), net.weights(), test.batch);
@@ -361,7 +362,7 @@ TEST_F(TrainRun, StreamingRacerLearnsOnStreamsAndIsRationalForAnyState) {
   const LoadedModel m = load_model(o.out);
   ASSERT_EQ(m.model->kind(), "racer-s");
   EXPECT_TRUE(m.model->recurrent());
-  const auto& net = dynamic_cast<const NetModel&>(*m.model);
+  const auto& net = *network_of(*m.model);
   EXPECT_FALSE(monotone_violation(net.weights()).has_value());
   // The recorded one-step error is the streamed (teacher-forced) one of the evaluator.
   const SplitRows rows = chronological_split(tr_.size());

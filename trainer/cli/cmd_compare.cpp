@@ -30,7 +30,9 @@
 #include "data/readers.h"
 #include "eval/closed_loop.h"
 #include "eval/envelope.h"
+#include "calibrate/physical_laws.h"
 #include "models/ovrv.h"
+#include "runtime/support_blend.h"
 #include "runtime/model_file.h"
 #include "runtime/net_model.h"
 #include "train/checkpoint.h"
@@ -52,7 +54,7 @@ struct CompareOptions {
   OutputOptions output;
   std::string out_dir;
   std::string seeds = "0,1,2";
-  std::string models = "ovrv,nn,pinn,racer,racer-past,racer-m,racer-mi,racer-s,racer-phys";
+  std::string models = "ovrv,acc,nn,pinn,racer,racer-past,racer-m,racer-mi,racer-s,racer-phys";
   std::string ovrv_objective = "both";
   NetSpec arch;
   TrainConfig train;
@@ -95,7 +97,7 @@ std::vector<std::uint64_t> parse_seeds(const std::string& text) {
 }
 
 std::vector<std::string> parse_models(const std::string& text) {
-  std::vector<std::string> known{"ovrv"};
+  std::vector<std::string> known{"ovrv", "acc"};
   for (const auto& k : trainable_kinds()) known.push_back(k);
   std::vector<std::string> models;
   for (const auto& m : split_list(text)) {
@@ -169,6 +171,8 @@ std::string net_mismatch(const json& meta, const Runs& runs, const TrainRunOptio
     for (const auto& [name, ok] : checks) {
       if (!ok) return "its --" + name + " differs";
     }
+    if (!t.contains("blend")) return "it was made without the blend with its car's ACC law (runtime/support_blend.h)";
+    if (t.at("blend").at("band").get<double>() != r.blend_options.band) return "its --band differs";
     const json& loss = t.at("loss");
     if (loss.contains("alpha") && loss.at("alpha").get<double>() != r.train.loss.alpha) return "its PINN alpha differs";
     if (loss.contains("lambda") &&
@@ -257,6 +261,9 @@ struct Context {
   const CompareOptions& o;
   const Runs& runs;
   int warmup;  // rows of true history before every model's closed loop (common_warmup)
+  // The car's ACC law on the train rows (trajectory objective), calibrated once for every learned
+  // model's blend (runtime/support_blend.h): what each training would calibrate the same way.
+  std::optional<AccParams> acc;
 };
 
 // Every model of a comparison is judged on the same rows: its closed loop (and one-step error) on
@@ -316,6 +323,7 @@ TrainRunOptions train_options(const Context& c, const CompareRun& run) {
   r.progress_every = c.o.progress_every;
   r.should_stop = [] { return interrupt_requested(); };
   r.created_by = "racer-train compare";
+  r.blend_options.physics = c.acc;
   return r;
 }
 
@@ -327,20 +335,21 @@ void check_reuse(const Context& c, CompareRun& run) {
   const LoadedModel loaded = load_model(run.model_file);
   std::string why;
   if (run.learned) {
-    if (!dynamic_cast<const NetModel*>(loaded.model.get())) {
+    if (!network_of(*loaded.model)) {
       why = "it is a " + loaded.model->kind() + " model";
     } else {
       why = net_mismatch(loaded.meta, c.runs, train_options(c, run));
     }
   } else {
-    why = loaded.model->kind() != "ovrv" ? "it is a " + loaded.model->kind() + " model"
+    why = loaded.model->kind() != run.model ? "it is a " + loaded.model->kind() + " model"
                                          : ovrv_mismatch(loaded.meta, c.runs, run.objective, c.runs.k * c.runs.dt());
   }
   if (!why.empty()) refuse_stale(run.model_file, why);
   run.reused = true;
 }
 
-void run_ovrv(const Context& c, CompareRun& run) {
+// A physical law's run (ovrv, acc): calibrated with Ceres on the train rows, judged like the nets.
+void run_physical(const Context& c, CompareRun& run) {
   std::unique_ptr<CarFollowingModel> model;
   const Runs& runs = c.runs;
   const double interval = runs.k * runs.dt();
@@ -351,9 +360,9 @@ void run_ovrv(const Context& c, CompareRun& run) {
     run.training["params"] = loaded.model->params_json();
     model = std::move(loaded.model);
   } else {
-    std::cerr << "compare: " << run.id << ": calibrating OVRV with the " << to_string(run.objective)
+    std::cerr << "compare: " << run.id << ": calibrating " << run.model << " with the " << to_string(run.objective)
               << " objective on the train rows\n";
-    const CalibrationResult cal = calibrate("ovrv", run.objective, runs);
+    const CalibrationResult cal = calibrate(run.model, run.objective, runs);
     json train_rows = json::array();
     if (runs.split.train.size() == 1) {
       train_rows = {runs.split.train[0].lo, runs.split.train[0].hi};
@@ -382,11 +391,12 @@ void run_ovrv(const Context& c, CompareRun& run) {
     model = cal.model->clone();
   }
   judge(c, *model, run);
-  // OVRV is memoryless and linear: its derivatives are the constants (-k1 tau, k1, k2) everywhere,
-  // and phy, total and window coincide. Exact, so the strict sign tests are not fooled by rounding.
+  // A memoryless law: phy, total and window derivatives coincide. OVRV's are the constants
+  // (-k1 tau, k1, k2), exact, so the strict sign tests are not fooled by rounding; the ACC law's are
+  // the slopes of the piece each state is in, which a central difference inside that piece gives
+  // exactly (up to rounding) and one straddling a kink gives as a mean of two slopes of the same sign.
+  if (model->kind() != run.model) throw InputError(run.model_file.string(), 0, "", "not a " + run.model + " model");
   const auto* ovrv = dynamic_cast<const OvrvModel*>(model.get());
-  if (!ovrv) throw InputError(run.model_file.string(), 0, "", "not an OVRV model");
-  const OvrvParams& p = ovrv->params();
   std::vector<WindowEnd> ends;
   for (const RowSpan& sp : runs.split.test) {
     for (std::size_t t : window_ends(runs.accel[sp.file], sp.lo, sp.hi, 1, runs.k)) ends.push_back({sp.file, t});
@@ -398,8 +408,20 @@ void run_ovrv(const Context& c, CompareRun& run) {
   for (Eigen::Index i = 0; i < n; ++i) {
     const Trajectory& d = runs.files[ends[static_cast<std::size_t>(i)].file];
     const std::size_t t = ends[static_cast<std::size_t>(i)].row;
-    der.row(i) << -p.k1 * p.tau, p.k1, p.k2;
-    pred(i) = ovrv_acceleration(p.k1, p.k2, p.eta, p.tau, d.s[t], d.v[t], d.vl[t] - d.v[t]);
+    const CfState x{d.s[t], d.v[t], d.vl[t]};
+    auto a = [&](double ds, double dv, double dr) {
+      const CfState y{x.s + ds, x.v + dv, x.vl + dv + dr};
+      return model->acceleration(std::span<const CfState>(&y, 1));
+    };
+    pred(i) = a(0, 0, 0);
+    if (ovrv) {
+      const OvrvParams& p = ovrv->params();
+      der.row(i) << -p.k1 * p.tau, p.k1, p.k2;
+    } else {
+      const double h = 1e-6;
+      der.row(i) << (a(0, h, 0) - a(0, -h, 0)) / (2 * h), (a(h, 0, 0) - a(-h, 0, 0)) / (2 * h),
+          (a(0, 0, h) - a(0, 0, -h)) / (2 * h);
+    }
   }
   run.rdc.phy = run.rdc.total = run.rdc.window = rdc_rates(der);
   write_file_atomically(run.rdc_file, rdc_csv(runs, ends, pred, der, der, der), Overwrite::kYes);
@@ -421,7 +443,7 @@ bool run_net(const Context& c, CompareRun& run) {
     if (res.reason == StopReason::kInterrupted) return false;
   }
   const LoadedModel loaded = load_model(run.model_file);
-  const auto* net = dynamic_cast<const NetModel*>(loaded.model.get());
+  const NetModel* net = network_of(*loaded.model);
   if (!net) throw InputError(run.model_file.string(), 0, "", "not a network model");
   const json& t = loaded.meta["training"];
   run.training = {{"epochs", t["epochs"]},
@@ -432,7 +454,8 @@ bool run_net(const Context& c, CompareRun& run) {
                   {"s_per_epoch", t["s_per_epoch"]},
                   {"train_total_s", t["train_total_s"]},
                   {"threads", t["threads"]}};
-  judge(c, *net, run);
+  // The car as it drives: the network blended with its ACC law where the data ends.
+  judge(c, *loaded.model, run);
 
   // The test windows of this network (its own history length; the windows are in physical units and
   // the network normalises inside, so no normalisation is fitted here).
@@ -486,11 +509,18 @@ int run_compare(const CompareOptions& o) {
   const std::vector<std::string> models = parse_models(o.models);
   const Runs runs = load_runs(o.data);
   const fs::path dir = o.out_dir;
-  const Context c{o, runs, common_warmup(models, o.arch)};
+  Context c{o, runs, common_warmup(models, o.arch), std::nullopt};
 
   std::vector<CompareRun> compare_runs;
   for (const auto& m : models) {
-    if (m == "ovrv") {
+    if (m == "acc") {
+      // The car's ACC law: its trajectory fit is what the blends use (Context::acc).
+      CompareRun r;
+      r.model = "acc";
+      r.objective = Objective::kTrajectory;
+      r.id = "acc_trajectory";
+      compare_runs.push_back(r);
+    } else if (m == "ovrv") {
       std::vector<Objective> objs;
       if (o.ovrv_objective != "trajectory") objs.push_back(Objective::kAccel);
       if (o.ovrv_objective != "accel") objs.push_back(Objective::kTrajectory);
@@ -542,6 +572,12 @@ int run_compare(const CompareOptions& o) {
     }
   }
   for (CompareRun& r : compare_runs) check_reuse(c, r);
+  // After the checks (a refusal comes before any work), and only if a net is to be trained.
+  if (std::any_of(compare_runs.begin(), compare_runs.end(), [](const CompareRun& r) { return r.learned && !r.reused; })) {
+    std::cerr << "compare: calibrating the car's ACC law (trajectory objective, train rows) for the blends\n";
+    const CalibrationResult cal = calibrate("acc", Objective::kTrajectory, runs);
+    c.acc = AccLaw::params(cal.params.data());
+  }
   for (const char* sub : {"models", "traces", "rdc"}) {
     std::error_code ec;
     fs::create_directories(dir / sub, ec);
@@ -562,7 +598,7 @@ int run_compare(const CompareOptions& o) {
         return 130;
       }
     } else {
-      run_ovrv(c, r);
+      run_physical(c, r);
     }
     const auto& cl = r.test.pooled.closed_loop;
     std::cerr << "compare: " << r.id << ": test CL RMSE a/v/s " << fmt(cl.accel_rmse, 4) << " / "
@@ -625,8 +661,9 @@ const Subcommand kCompare{
           ->required();
       app.add_option("--seeds", o->seeds, "Seeds of the learned models, comma separated")->capture_default_str();
       app.add_option("--models", o->models,
-                     "Models to compare, comma separated, from ovrv,nn,pinn,racer,racer-past,racer-m,racer-mi,racer-s,\n"
-                     "racer-phys")
+                     "Models to compare, comma separated, from ovrv,acc,nn,pinn,racer,racer-past,racer-m,racer-mi,\n"
+                     "racer-s,racer-phys (acc: the car's ACC law, models/acc.h; every learned model is driven\n"
+                     "blended with it where its training data ends)")
           ->capture_default_str();
       app.add_option("--ovrv-objective", o->ovrv_objective,
                      "OVRV calibration objective: accel (the paper's), trajectory, or both (one row each)")
@@ -664,7 +701,7 @@ const Subcommand kCompare{
       app.add_flag("--force", o->output.force,
                    "Retrain and recalibrate everything and replace every output in the folder");
       app.footer(
-          "Runs: ovrv_accel / ovrv_trajectory (Ceres, on the train rows) and <model>_seed<k> for each\n"
+          "Runs: ovrv_accel / ovrv_trajectory and acc_trajectory (Ceres, on the train rows) and <model>_seed<k> for each\n"
           "learned model and seed; each is judged on the test rows of every file as 'evaluate' does\n"
           "(per test file and pooled), plus its RDC violation rates at the test windows. Several\n"
           "runs and --test-files: as for train (README, 'One model per car from all its runs').\n"

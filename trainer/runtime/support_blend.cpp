@@ -5,6 +5,7 @@
 #include <limits>
 
 #include "common/error.h"
+#include "runtime/net_model.h"
 
 namespace racer {
 namespace {
@@ -259,6 +260,11 @@ void SupportBlendModel::advance_states(std::span<const CfState> current, std::sp
 
 std::unique_ptr<CarFollowingModel> SupportBlendModel::clone() const {
   return std::make_unique<SupportBlendModel>(learned_->clone(), blend_);
+}
+
+const NetModel* network_of(const CarFollowingModel& model) {
+  if (const auto* blended = dynamic_cast<const SupportBlendModel*>(&model)) return network_of(blended->learned_model());
+  return dynamic_cast<const NetModel*>(&model);
 }
 
 void support_samples(const AccParams& physics, std::span<const double> s, std::span<const double> v,

@@ -133,6 +133,11 @@ class SupportBlendModel final : public CarFollowingModel {
   EnvelopePolicy policy_;
 };
 
+class NetModel;
+// The network a model file's model drives with: the model itself, or a blend's learned part; null
+// for anything else (a physical law).
+const NetModel* network_of(const CarFollowingModel& model);
+
 // The samples (v, z) of the train rows of `runs`-like data: z = the ACC gap law at each row.
 void support_samples(const AccParams& physics, std::span<const double> s, std::span<const double> v,
                      std::span<const double> vl, std::vector<double>& v_out, std::vector<double>& z_out);
