@@ -45,6 +45,7 @@ Controller::Controller(const CarFollowingModel& model, ControllerOptions options
     finish_model_->set_threads(1);
   }
   h_ = static_cast<std::size_t>(std::max(1, model_->history_length()));
+  defined_everywhere_ = model_->defined_everywhere();
   policy_ = EnvelopePolicy(options_.envelope, options_.safety.handover);
   hold_steps_ = policy_.hold_steps(static_cast<int>(h_));
   options_.lookahead_m = std::max(options_.lookahead_m, options_.envelope.s_max);
@@ -237,7 +238,7 @@ void Controller::compute_recurrent(std::span<ControlledVehicle* const> vehicles)
       veh.recurrent.assign(state_size, 0.0);
       veh.recurrent_started = false;
     }
-    current_[i] = policy_.feed(veh.history.latest());
+    current_[i] = fed(veh.history.latest());
     states_[i] = veh.recurrent.data();
     read_states_[i] = states_[i];
     if (!veh.recurrent_started) {
@@ -245,14 +246,14 @@ void Controller::compute_recurrent(std::span<ControlledVehicle* const> vehicles)
       windows_.resize(windows_.size() + h_);
       CfState* w = windows_.data() + windows_.size() - h_;
       veh.history.window(w);
-      policy_.feed(std::span<CfState>(w, h_));
+      feed(std::span<CfState>(w, h_));
       start_states_.push_back(states_[i]);
       veh.recurrent_started = true;
     }
   }
   // A speed zone's virtual leader replaces the current state only, read from the vehicle's state.
   for (std::size_t j = 0; j < zone_of_.size(); ++j) {
-    current_[n + j] = policy_.feed(vehicles[zone_of_[j]]->zone_state);
+    current_[n + j] = fed(vehicles[zone_of_[j]]->zone_state);
     read_states_[n + j] = states_[zone_of_[j]];
   }
   if (n == 0) return;
@@ -291,12 +292,12 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
       CfState* w = windows_.data() + (n + j) * h_;
       vehicles[zone_of_[j]]->history.window(w);
       w[h_ - 1] = vehicles[zone_of_[j]]->zone_state;
-      policy_.feed(std::span<CfState>(w, h_));
+      feed(std::span<CfState>(w, h_));
     }
     for (std::size_t i = 0; i < n; ++i) {
       CfState* w = windows_.data() + i * h_;
       vehicles[i]->history.window(w);
-      policy_.feed(std::span<CfState>(w, h_));
+      feed(std::span<CfState>(w, h_));
     }
     if (calls > 0) model_->acceleration_batch(windows_, accel_);
   }
@@ -426,7 +427,7 @@ void Controller::step(SumoBackend& api) {
       continue;
     }
     ++driver_.vehicle_steps;
-    if (safety) {
+    if (safety && !defined_everywhere_) {  // (a model defined everywhere is not handed over for its state)
       const bool model_drives = veh.latch.update(policy_, x, hold_steps_);
       if (!model_drives) {
         if (veh.mode != Mode::kHandedOver) hand_over(api, veh);

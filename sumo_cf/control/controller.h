@@ -46,13 +46,17 @@
 // starts it afresh from the history window at the next model step, so a recurrent model reads
 // exactly what a window model would.
 // Envelope: every window row is fed through EnvelopePolicy::feed (s, v, r each clamped, vl = v + r),
-// which keeps a rational model rational in the state the car is really in.
+// which keeps a rational model rational in the state the car is really in. A model that is
+// CarFollowingModel::defined_everywhere() (a physical law, or a learned model blended with its
+// car's physics) is instead fed the true state: it has its own answer everywhere, and a clamp would
+// only make it answer for another state. (Read once at construction, not per vehicle.)
 // Driver layer (options.safety, control/safety.h): with SafetyMode::kSumo SUMO's safe speed bounds
 // every command (counted as an intervention whenever it changed it), and a vehicle whose current
 // state leaves the envelope's hand-over bounds is driven by SUMO's model of its own vType until the
 // policy's hysteresis takes it back (HandoverLatch). Its history keeps being recorded meanwhile, so
 // the model resumes on the states the vehicle really lived. The free-road rule's command is bounded
-// the same way.
+// the same way. A model that is defined everywhere is never handed over for leaving the envelope
+// (its physics drives there); SUMO's safe speed still bounds it.
 // Non-finite model output: the vehicle is released to SUMO's own model (setSpeed -1, speed mode 31)
 // for the rest of the run and a warning is logged; the run continues. It stays released: a model
 // that produced NaN/inf once is outside its domain.
@@ -192,6 +196,12 @@ class Controller {
   // then their speed zones' virtual leaders read from the same states), then the advance of the n.
   void compute_recurrent(std::span<ControlledVehicle* const> vehicles);
   const std::string& guard_of(const ControlledVehicle& veh) const;
+  // What the model reads for a state or a window: the envelope policy's clamp, or the true state
+  // for a model that is defined everywhere.
+  CfState fed(const CfState& x) const { return defined_everywhere_ ? x : policy_.feed(x); }
+  void feed(std::span<CfState> window) const {
+    if (!defined_everywhere_) policy_.feed(window);
+  }
   void hand_over(SumoBackend& api, ControlledVehicle& veh);
   void take_back(SumoBackend& api, ControlledVehicle& veh);
 
@@ -207,6 +217,7 @@ class Controller {
   EnvelopePolicy policy_;
   std::size_t h_;
   int hold_steps_ = 1;
+  bool defined_everywhere_ = false;  // model_->defined_everywhere(), read once
   std::vector<ControlledVehicle> vehicles_;
   std::unordered_map<std::string, std::size_t> index_;
   std::size_t fallbacks_ = 0;

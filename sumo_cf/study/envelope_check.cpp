@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <utility>
 
 #include "study/metrics.h"
 #include "study/string_stability.h"
@@ -14,6 +15,12 @@ EquilibriumPoint point(const Envelope& e, std::string what, double v, double s) 
   EquilibriumPoint p{std::move(what), v, s, 0};
   if (std::isfinite(v) && std::isfinite(s)) p.exits = envelope_exits(e, {s, v, v});
   return p;
+}
+
+// What a check says of the states outside depends on the model: one defined everywhere drives there itself.
+EnvelopeCheck of_model(const CarFollowingModel& model, EnvelopeCheck check) {
+  check.defined_everywhere = model.defined_everywhere();
+  return check;
 }
 
 }  // namespace
@@ -39,7 +46,9 @@ std::vector<std::string> EnvelopeCheck::problems(bool handover) const {
                     "s %.1f-%.1f m); %s",
                     p.what.c_str(), p.v, p.s, describe_exits(p.exits & EnvelopePolicy::kHandOverExits).c_str(),
                     envelope.v_min, envelope.v_max, envelope.s_min, envelope.s_max,
-                    handover ? "vehicles there are handed to SUMO's model" : "the model is fed clamped states there (--safety off)");
+                    defined_everywhere ? "the model is defined everywhere: its own law drives there, on the true state"
+                    : handover         ? "vehicles there are handed to SUMO's model"
+                                       : "the model is fed clamped states there (--safety off)");
     }
     out.push_back(buf);
   }
@@ -61,7 +70,7 @@ nlohmann::json EnvelopeCheck::to_json() const {
 EnvelopeCheck check_ring(const CarFollowingModel& model, const Envelope& e, double circumference, int vehicles,
                          double vehicle_length) {
   const double s = circumference / vehicles - vehicle_length;
-  return {e, {point(e, "ring uniform flow", equilibrium_speed(model, s), s)}};
+  return of_model(model, {e, {point(e, "ring uniform flow", equilibrium_speed(model, s), s)}});
 }
 
 EnvelopeCheck check_bottleneck(const CarFollowingModel& model, const Envelope& e, double speed_limit,
@@ -75,20 +84,21 @@ EnvelopeCheck check_bottleneck(const CarFollowingModel& model, const Envelope& e
   const std::string neck = !std::isfinite(s_neck_model) ? "bottleneck neck"
                            : s_neck_model >= s_demand  ? "bottleneck neck (saturated)"
                                                        : "bottleneck neck (not saturated)";
-  return {e, {point(e, "bottleneck free flow", speed_limit, demand_spacing(speed_limit)), point(e, neck, neck_speed_limit, s_neck)}};
+  return of_model(model, {e, {point(e, "bottleneck free flow", speed_limit, demand_spacing(speed_limit)),
+                              point(e, neck, neck_speed_limit, s_neck)}});
 }
 
 EnvelopeCheck check_speeds(const CarFollowingModel& model, const Envelope& e,
                            const std::vector<std::pair<std::string, double>>& speeds) {
   EnvelopeCheck check{e, {}};
   for (const auto& [what, v] : speeds) check.points.push_back(point(e, what, v, equilibrium_spacing(model, v)));
-  return check;
+  return of_model(model, std::move(check));
 }
 
 EnvelopeCheck check_platoon(const CarFollowingModel& model, const Envelope& e, double leader_v_min, double leader_v_max) {
-  return {e,
-          {point(e, "platoon at the leader's slowest speed", leader_v_min, equilibrium_spacing(model, leader_v_min)),
-           point(e, "platoon at the leader's fastest speed", leader_v_max, equilibrium_spacing(model, leader_v_max))}};
+  return of_model(model, {e,
+                          {point(e, "platoon at the leader's slowest speed", leader_v_min, equilibrium_spacing(model, leader_v_min)),
+                           point(e, "platoon at the leader's fastest speed", leader_v_max, equilibrium_spacing(model, leader_v_max))}});
 }
 
 }  // namespace racer::sumo

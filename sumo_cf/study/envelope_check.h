@@ -27,6 +27,9 @@ struct EquilibriumPoint {
 struct EnvelopeCheck {
   Envelope envelope;
   std::vector<EquilibriumPoint> points;
+  // The model is CarFollowingModel::defined_everywhere(): outside, its own law drives on the true
+  // state (neither clamped nor handed over; control/controller.h). Set by the check_* below.
+  bool defined_everywhere = false;
   bool inside() const;
   // One line per point outside ("ring uniform flow: v = 1.0 m/s, s = 6.8 m lies outside ... (v <
   // v_min; ...)"), saying what happens there (handover: --safety sumo); empty when all are inside.

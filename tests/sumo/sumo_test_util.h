@@ -67,6 +67,20 @@ class NanBelowSpeed final : public CarFollowingModel {
   double below_;
 };
 
+// OVRV as a model that is not defined everywhere (as a bare network is): the driver layer hands it
+// over outside its envelope and feeds it clamped states, where the law itself is neither.
+class BareOvrv final : public CarFollowingModel {
+ public:
+  explicit BareOvrv(OvrvParams p = stable_ovrv()) : law_(p) {}
+  std::string kind() const override { return "test-bare-ovrv"; }
+  double acceleration(std::span<const CfState> h) const override { return law_.acceleration(h); }
+  nlohmann::json params_json() const override { return {}; }
+  std::unique_ptr<CarFollowingModel> clone() const override { return std::make_unique<BareOvrv>(*this); }
+
+ private:
+  OvrvModel law_;
+};
+
 inline StudyCommon common_options(const std::filesystem::path& dir, BackendKind backend = BackendKind::kLibsumo) {
   StudyCommon c;
   c.session.backend = backend;

@@ -194,8 +194,22 @@ TEST(Controller, OneBatchedCallIntegratorAndNanGuard) {
   EXPECT_DOUBLE_EQ(cmd[2], 10.0 + 0.1 * 0.1 * 1.0);
 }
 
+// OVRV as a model that is not defined everywhere (a bare network's case): the controller clamps what
+// it reads. (The law itself is fed its true state: test_accounting.cpp.)
+class ClampedOvrv final : public CarFollowingModel {
+ public:
+  explicit ClampedOvrv(OvrvParams p) : law_(p) {}
+  std::string kind() const override { return "test-clamped-ovrv"; }
+  double acceleration(std::span<const CfState> h) const override { return law_.acceleration(h); }
+  nlohmann::json params_json() const override { return {}; }
+  std::unique_ptr<CarFollowingModel> clone() const override { return std::make_unique<ClampedOvrv>(*this); }
+
+ private:
+  OvrvModel law_;
+};
+
 TEST(Controller, CountsCallsWhoseCurrentStateWasClampedIntoTheEnvelope) {
-  OvrvModel model({0.1, 0.3, 5.0, 1.5});
+  const ClampedOvrv model({0.1, 0.3, 5.0, 1.5});
   ControllerOptions o;
   o.envelope.s_min = 5.0;
   o.envelope.s_max = 60.0;

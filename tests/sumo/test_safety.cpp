@@ -1,9 +1,10 @@
 // The driver layer (--safety sumo, control/safety.h) in real SUMO: a model that drives into its
 // leader collides without it and never with it (every step SUMO changed the command counted as an
-// intervention); a model outside its training envelope is handed to SUMO's model of the vType
-// and taken back, once per excursion, by the policy's hysteresis.
+// intervention); a model outside its training envelope (one not defined everywhere) is handed to
+// SUMO's model of the vType and taken back, once per excursion, by the policy's hysteresis.
 #include <algorithm>
 #include <cmath>
+#include <memory>
 
 #include <gtest/gtest.h>
 
@@ -68,7 +69,8 @@ TEST(SumoSafety, RecklessModelCollidesWithoutTheLayerAndNeverWithIt) {
 
 TEST(SumoSafety, OutsideTheEnvelopeSumoDrivesAndTheModelTakesBackOnce) {
   ScratchDir dir;
-  auto model = test::ovrv_through_file(dir.path());
+  // A model that is not defined everywhere (a law that is is never handed over: test_accounting.cpp).
+  auto model = std::make_unique<test::BareOvrv>();
   PlatoonOptions o = dip_platoon(dir.path(), 3, SafetyMode::kSumo);
   o.common.envelope.v_min = 8.0;  // the dip goes down to 4 m/s
   o.common.envelope.from_model = true;
