@@ -119,6 +119,8 @@ void Controller::remove(const std::string& id) {
   if (it == index_.end()) return;
   finish_state_advance();  // the advance in flight may be writing this vehicle's state
   const std::size_t i = it->second;
+  // Its last command's outcome will never be read: it counts as issued.
+  if (vehicles_[i].check_command) count_outcome(vehicles_[i], false);
   index_.erase(it);
   if (i + 1 != vehicles_.size()) {
     vehicles_[i] = std::move(vehicles_.back());
@@ -157,11 +159,38 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
     d.interventions += c->driver_.interventions;
     d.handover_steps += c->driver_.handover_steps;
     d.handovers += c->driver_.handovers;
+    d.learned += c->driver_.learned;
+    d.own_physics += c->driver_.own_physics;
+    d.free_road += c->driver_.free_road;
+    // Commands whose outcome the next step would tell: as issued (so the classes sum now).
+    for (const ControlledVehicle& veh : c->vehicles_) {
+      if (!veh.check_command) continue;
+      switch (veh.driver) {
+        case Driver::kLearned: ++d.learned; break;
+        case Driver::kOwnPhysics: ++d.own_physics; break;
+        case Driver::kFreeRoad: ++d.free_road; break;
+      }
+    }
   }
   const double calls = static_cast<double>(model_calls);
   const double steps = static_cast<double>(d.vehicle_steps);
   const auto per = [&](std::size_t n, double scale) { return steps > 0 ? scale * static_cast<double>(n) / steps : 0.0; };
   const SafetyMode mode = controllers.empty() ? SafetyMode::kOff : controllers.front()->options_.safety.mode;
+  const auto share = [&](std::size_t k) { return steps > 0 ? nlohmann::json(static_cast<double>(k) / steps) : nlohmann::json(nullptr); };
+  const nlohmann::json drivers{{"learned", d.learned},
+                               {"own_physics", d.own_physics},
+                               {"free_road", d.free_road},
+                               {"safe_speed_bounded", d.interventions},
+                               {"handed_to_sumo", d.handover_steps},
+                               {"learned_share", share(d.learned)},
+                               {"own_physics_share", share(d.own_physics)},
+                               {"free_road_share", share(d.free_road)},
+                               {"safe_speed_bounded_share", share(d.interventions)},
+                               {"handed_to_sumo_share", share(d.handover_steps)}};
+  // Free road is left out of the own-command share: there the set-speed rule drives, whatever the model.
+  const std::size_t following = d.vehicle_steps - d.free_road;
+  const nlohmann::json own = following > 0 ? nlohmann::json(static_cast<double>(d.learned + d.own_physics) / static_cast<double>(following))
+                                           : nlohmann::json(nullptr);
   return {{"fallbacks", fallbacks},
           {"inference_calls", inference_calls},
           {"model_calls", model_calls},
@@ -175,7 +204,8 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
           {"safety_interventions", per(d.interventions, 1000.0)},
           {"handovers", d.handovers},
           {"handover_share", per(d.handover_steps, 1.0)},
-          {"own_command_share", per(d.model_steps - d.interventions, 1.0)},
+          {"own_command_share", own},
+          {"drivers", drivers},
           {"controller_seconds",
            {{"read", t.read}, {"model", t.model}, {"command", t.command}, {"advance", t.advance}, {"wait", t.wait}}}};
 }
@@ -205,6 +235,18 @@ void Controller::set_mode(const std::string& id, Mode mode) {
   }
   if (v.mode != mode) v.recurrent_started = false;  // a state is carried only while the model drives
   v.mode = mode;
+}
+
+void Controller::count_outcome(const ControlledVehicle& veh, bool bounded) {
+  if (bounded) {
+    ++driver_.interventions;
+    return;
+  }
+  switch (veh.driver) {
+    case Driver::kLearned: ++driver_.learned; break;
+    case Driver::kOwnPhysics: ++driver_.own_physics; break;
+    case Driver::kFreeRoad: ++driver_.free_road; break;
+  }
 }
 
 void Controller::hand_over(SumoBackend& api, ControlledVehicle& veh) {
@@ -303,10 +345,25 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
   }
   model_calls_ += n;
   if (calls > 0) ++inference_calls_;
+  // The current states as fed, one per call: what the learned shares and the clamp counts read.
+  std::span<const CfState> fed_now;
+  if (recurrent) {
+    fed_now = std::span<const CfState>(current_.data(), calls);
+  } else {
+    fed_now_.resize(calls);
+    for (std::size_t c = 0; c < calls; ++c) fed_now_[c] = windows_[c * h_ + h_ - 1];
+    fed_now = fed_now_;
+  }
+  shares_.resize(calls);
+  if (calls > 0) model_->learned_shares(fed_now, shares_);  // one call for the batch
   for (std::size_t j = 0; j < zone_of_.size(); ++j) {
-    double& a = accel_[zone_of_[j]];
+    const std::size_t i = zone_of_[j];
+    double& a = accel_[i];
     const double a_zone = accel_[n + j];
-    if (std::isfinite(a) && (a_zone < a || !std::isfinite(a_zone))) a = a_zone;  // NaN from either releases
+    if (std::isfinite(a) && (a_zone < a || !std::isfinite(a_zone))) {  // NaN from either releases
+      a = a_zone;
+      shares_[i] = shares_[n + j];  // the zone's command is the one applied: so is its share
+    }
   }
   // One pass over the vehicles for what follows the model call (a pass costs cache misses per
   // vehicle at N = 1000, see bench_sumo).
@@ -317,12 +374,16 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
     // A vehicle without a leader reads a virtual one (controller.h), not a measured state.
     if (veh.has_leader) {
       const CfState& now = veh.state;
-      const CfState& fed = recurrent ? current_[i] : windows_[i * h_ + h_ - 1];
-      if (fed.s != now.s) ++clamped_.s;
-      if (fed.v != now.v) ++clamped_.v;
-      if (fed.r() != now.r()) ++clamped_.r;
-      if (fed.s != now.s || fed.v != now.v || fed.r() != now.r()) ++clamped_.any;
+      const CfState& x = fed_now[i];
+      if (x.s != now.s) ++clamped_.s;
+      if (x.v != now.v) ++clamped_.v;
+      if (x.r() != now.r()) ++clamped_.r;
+      if (x.s != now.s || x.v != now.v || x.r() != now.r()) ++clamped_.any;
     }
+    // Without a leader (the free-road rule off) the model followed a virtual one: free road.
+    veh.driver = !veh.has_leader && !veh.in_zone ? Driver::kFreeRoad
+                 : shares_[i] >= 0.5             ? Driver::kLearned
+                                                 : Driver::kOwnPhysics;
     const double a = accel_[i];
     if (!std::isfinite(a)) {
       commanded[i] = std::numeric_limits<double>::quiet_NaN();
@@ -384,8 +445,8 @@ void Controller::step(SumoBackend& api) {
         veh.zone_state = {std::max(d, 0.0), x.v, z.limit};
       }
     }
-    // Last step's command against the speed SUMO gave the vehicle.
-    if (veh.check_command && std::abs(x.v - veh.commanded_speed) > kInterventionTolerance) ++driver_.interventions;
+    // Last step's command against the speed SUMO gave the vehicle: that step's class is known now.
+    if (veh.check_command) count_outcome(veh, std::abs(x.v - veh.commanded_speed) > kInterventionTolerance);
     veh.check_command = false;
     // What racer drove, for the per-vehicle summary: realised deceleration, gaps, time to collision.
     ControlledStats& st = veh.stats;
@@ -461,6 +522,7 @@ void Controller::step(SumoBackend& api) {
     const double v_next = free_road_speed(veh->state.v, veh->state.vl, veh->accel_max, veh->decel_max,
                                           options_.free_road_gain, options_.dt);
     veh->accel = (v_next - veh->state.v) / options_.dt;
+    veh->driver = Driver::kFreeRoad;
     batch_.push_back(veh);
     commanded_.push_back(std::min(v_next, veh->speed_cap));
   }
@@ -482,7 +544,8 @@ void Controller::step(SumoBackend& api) {
     }
     ++driver_.model_steps;  // racer's command (the model's or the free-road rule's) was issued
     veh.commanded_speed = commanded_[i];
-    veh.check_command = safety;
+    veh.check_command = safety;  // SUMO's safe speed may change it: counted at the next reading
+    if (!safety) count_outcome(veh, false);  // applied exactly (speed mode 0)
     api.set_speed(veh.id, commanded_[i]);
   }
   const auto t_end = Clock::now();

@@ -57,6 +57,14 @@
 // the model resumes on the states the vehicle really lived. The free-road rule's command is bounded
 // the same way. A model that is defined everywhere is never handed over for leaving the envelope
 // (its physics drives there); SUMO's safe speed still bounds it.
+// Accounting (DriverCounts): every vehicle-step the model is responsible for (not scripted) is
+// exactly one of learned (the model's command, its learned part in authority:
+// CarFollowingModel::learned_shares >= 0.5, one batched call per step over the fed current
+// states), own physics (the model's command, share < 0.5), free road (no leader: the set-speed
+// rule's command), bounded by SUMO's safe speed (racer's command, changed by SUMO), handed to SUMO
+// (handed over or released). SUMO's change is seen one step late (the next reading against the
+// command), so a step's class is counted when its outcome is known; commands still pending count
+// as issued (at remove(), and in metrics_json for the vehicles still driven).
 // Non-finite model output: the vehicle is released to SUMO's own model (setSpeed -1, speed mode 31)
 // for the rest of the run and a warning is logged; the run continues. It stays released: a model
 // that produced NaN/inf once is outside its domain.
@@ -159,13 +167,19 @@ class Controller {
   const ClampCounts& clamped() const { return clamped_; }
   // The driver layer's counts over the vehicle-steps the model was responsible for (every step of a
   // vehicle not scripted: controlled, handed over or released).
+  // vehicle_steps = learned + own_physics + free_road + interventions + handover_steps, once every
+  // issued command's outcome is known (metrics_json counts the pending ones as issued).
   struct DriverCounts {
     std::size_t vehicle_steps = 0;   // responsible vehicle-steps
-    std::size_t model_steps = 0;     // of those, the model's command was issued
-    std::size_t interventions = 0;   // of those, SUMO's safe speed applied something else
-    std::size_t handover_steps = 0;  // of those, SUMO's model drove (handed over or released)
+    std::size_t model_steps = 0;     // of those, racer's command (the model's or the free-road rule's) was issued
+    std::size_t interventions = 0;   // of those, SUMO's safe speed applied something else (safe_speed_bounded)
+    std::size_t handover_steps = 0;  // of those, SUMO's model drove (handed over or released: handed_to_sumo)
     std::size_t handovers = 0;       // hand-over events
+    // Issued commands SUMO applied as given (outcome known), by who gave them.
+    std::size_t learned = 0, own_physics = 0, free_road = 0;
   };
+  // The counts so far, the pending commands not yet included.
+  const DriverCounts& driver_counts() const { return driver_; }
   // Wall-clock seconds step() spent, summed over the run: reading the vehicles from SUMO (speeds,
   // leaders, limits), the model (the batched call and, for a recurrent model, waiting for the last
   // step's advance), and commanding the speeds. What bench_sumo reports per vehicle and step.
@@ -180,8 +194,15 @@ class Controller {
   const StepSeconds& step_seconds() const { return step_seconds_; }
   // For a study's metrics.json: fallbacks, inference_calls, model_calls, the clamp counts and
   // fraction, safety (off | sumo), safety_interventions (per 1000 responsible vehicle-steps),
-  // interventions, handover_share, handovers, own_command_share (neither intervened on nor handed
-  // over), responsible_vehicle_steps, controller_seconds (step_seconds).
+  // interventions, handover_share, handovers, responsible_vehicle_steps, controller_seconds
+  // (step_seconds), and
+  //   drivers: {learned, own_physics, free_road, safe_speed_bounded, handed_to_sumo} (the counts,
+  //     summing to responsible_vehicle_steps) and each one's *_share of the responsible steps
+  //     (null without any);
+  //   own_command_share: (learned + own_physics) / (responsible - free_road), the share of the steps
+  //     where there was something to follow that the car's own model drove as it commanded; free
+  //     road is left out because there the set-speed rule drives, whatever the model (null when
+  //     every responsible step was free road, or there was none).
   nlohmann::json metrics_json() const;
   // The same over several controllers (a heterogeneous platoon: one per follower model), summed.
   static nlohmann::json metrics_json(std::span<const Controller* const> controllers);
@@ -202,6 +223,8 @@ class Controller {
   void feed(std::span<CfState> window) const {
     if (!defined_everywhere_) policy_.feed(window);
   }
+  // An issued command whose outcome is known: bounded (SUMO changed it) or as its driver gave it.
+  void count_outcome(const ControlledVehicle& veh, bool bounded);
   void hand_over(SumoBackend& api, ControlledVehicle& veh);
   void take_back(SumoBackend& api, ControlledVehicle& veh);
 
@@ -232,6 +255,10 @@ class Controller {
   std::vector<CfState> windows_;
   std::vector<std::size_t> zone_of_;
   std::vector<double> accel_, commanded_;
+  // The learned part's share per model call (learned_shares), and for window models the fed current
+  // states it reads (each window's last row; a recurrent model's are current_).
+  std::vector<double> shares_;
+  std::vector<CfState> fed_now_;
   // Recurrent models: the batch's (fed) current states and state pointers, the windows of the
   // states to start, and the thread that advances the states between steps.
   std::vector<CfState> current_;

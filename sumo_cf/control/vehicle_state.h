@@ -71,6 +71,11 @@ enum class Mode {
   kReleased,    // handed back to SUMO's own model for good after a non-finite model output
 };
 
+// Who drove a vehicle-step whose command racer issued (Controller::DriverCounts): the model with
+// its learned part in authority, the model's own physics, or the free-road rule. (Whether SUMO's
+// safe speed then changed the command is known only at the next step.)
+enum class Driver : unsigned char { kLearned, kOwnPhysics, kFreeRoad };
+
 // Per-vehicle totals over the steps racer drove it (the per-vehicle summary of `racer-sumo run`).
 struct ControlledStats {
   std::size_t steps = 0;           // control steps (model or free-road rule)
@@ -119,6 +124,7 @@ struct ControlledVehicle {
   Mode mode = Mode::kControlled;
   HandoverLatch latch;           // the envelope policy's hysteresis
   bool check_command = false;    // a model command was issued last step: compare it with what SUMO did
+  Driver driver = Driver::kFreeRoad;  // who gave the last issued command (counted once its outcome is known)
   bool take_back_pending = false;  // set_mode() moved it off kHandedOver: restore the guard next step
   double scripted_speed = 0.0;
   std::string leader;

@@ -61,6 +61,10 @@ TEST(SumoSafety, RecklessModelCollidesWithoutTheLayerAndNeverWithIt) {
   EXPECT_NEAR(on.metrics["safety_interventions"].get<double>(), 1000.0 * interventions / steps, 1e-9);
   EXPECT_NEAR(on.metrics["own_command_share"].get<double>(), 1.0 - static_cast<double>(interventions) / steps, 1e-9);
   EXPECT_EQ(on.metrics["handover_share"], 0.0);  // the default envelope is wide: nothing to hand over
+  // Each of those steps is one class: the bounded ones are the interventions, the rest its own law's.
+  const auto& d = on.metrics["drivers"];
+  EXPECT_EQ(d["safe_speed_bounded"].get<std::size_t>(), interventions);
+  EXPECT_EQ(d["own_physics"].get<std::size_t>() + d["free_road"].get<std::size_t>() + interventions, steps);
   // Between interventions the model's command is applied exactly: its acceleration where SUMO let it.
   std::size_t exact = 0;
   for (std::size_t k = 21; k < on.traces[1].a.size(); ++k) exact += std::abs(on.traces[1].a[k] - 1.5) < 1e-6;
@@ -77,6 +81,7 @@ TEST(SumoSafety, OutsideTheEnvelopeSumoDrivesAndTheModelTakesBackOnce) {
   const StudyResult r = run_platoon(model.get(), o);
   EXPECT_EQ(r.metrics["collisions"], 0);
   const double share = r.metrics["handover_share"].get<double>();
+  EXPECT_DOUBLE_EQ(r.metrics["drivers"]["handed_to_sumo_share"].get<double>(), share);
   EXPECT_GT(share, 0.05);
   EXPECT_LT(share, 0.8);
   // One hand-over per follower and excursion below v_min: the hysteresis does not flip.
