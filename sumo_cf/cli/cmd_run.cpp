@@ -98,6 +98,7 @@ int run_cmd(const RunCliOptions& o) {
               << m["handovers"].get<std::size_t>() << " hand-overs, " << num(nlohmann::json(100.0 * m["handover_share"].get<double>()), 1)
               << " % of the steps driven by SUMO's model\n";
   }
+  print_drivers(m);
   if (m["envelope_clamped_fraction"].get<double>() > 0) {
     std::cout << "  current state outside the training envelope (clamped) in " << num(nlohmann::json(100.0 * m["envelope_clamped_fraction"].get<double>()), 2)
               << " % of model calls\n";

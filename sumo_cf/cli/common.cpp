@@ -128,6 +128,22 @@ void print_fuel(const nlohmann::json& m) {
   }
 }
 
+void print_drivers(const nlohmann::json& m) {
+  if (!m.contains("drivers") || !m.contains("responsible_vehicle_steps") || m["responsible_vehicle_steps"].get<std::size_t>() == 0) return;
+  const auto& d = m["drivers"];
+  auto pct = [](const nlohmann::json& j) -> std::string {
+    if (!j.is_number()) return "n/a";
+    char buf[40];
+    std::snprintf(buf, sizeof(buf), "%.1f %%", 100.0 * j.get<double>());
+    return buf;
+  };
+  std::cout << "  who drove the " << m["responsible_vehicle_steps"].get<std::size_t>() << " model vehicle-steps: learned "
+            << pct(d["learned_share"]) << ", own physics " << pct(d["own_physics_share"]) << ", free road "
+            << pct(d["free_road_share"]) << ", bounded by SUMO's safe speed " << pct(d["safe_speed_bounded_share"])
+            << ", handed to SUMO " << pct(d["handed_to_sumo_share"]) << "; own command (free road left out) "
+            << pct(m["own_command_share"]) << "\n";
+}
+
 void write_outputs(const CommonOptions& o, const StudyResult& r) {
   const std::filesystem::path out(o.out_dir);
   const Overwrite ow = o.force ? Overwrite::kYes : Overwrite::kNo;
@@ -150,9 +166,9 @@ void write_outputs(const CommonOptions& o, const StudyResult& r) {
   if (m.value("safety", "") == "sumo") {
     std::cout << "  driver layer (--safety sumo): " << num("safety_interventions")
               << " interventions per 1000 vehicle-steps, handed over to SUMO in " << 100.0 * m.value("handover_share", 0.0)
-              << " % of them, the model's own command in "
-              << (m["own_command_share"].is_number() ? 100.0 * m["own_command_share"].get<double>() : 0.0) << " %\n";
+              << " % of them\n";
   }
+  print_drivers(m);
   if (m.contains("envelope_clamped_fraction") && m["envelope_clamped_fraction"].get<double>() > 0) {
     // Outside the training envelope the model answers for a state it never saw: say how often.
     std::cout << "  current state outside the training envelope (clamped) in "

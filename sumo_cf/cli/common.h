@@ -62,6 +62,10 @@ std::string duration_text(double seconds);
 // Prints fuel, CO2 and travel time by role (metrics["fuel"]), one line per role.
 void print_fuel(const nlohmann::json& metrics);
 
+// Prints who drove the model's vehicle-steps (metrics["drivers"]) and the own-command share, one
+// line; nothing when no model drove.
+void print_drivers(const nlohmann::json& metrics);
+
 // Writes <out>/trajectory.csv (unless --no-trajectory) and <out>/metrics.json, prints a summary.
 void write_outputs(const CommonOptions& o, const StudyResult& result);
 

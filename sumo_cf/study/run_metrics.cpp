@@ -221,7 +221,8 @@ const std::vector<std::string>& run_metric_names() {
   static const std::vector<std::string> names{
       "throughput_veh_h", "max_flow_veh_h", "mean_speed_mps", "speed_sd_mps", "stop_share", "stops_per_vehicle",
       "amplification", "max_amplification", "collisions", "min_ttc_s", "min_gap_m", "fallbacks",
-      "safety_interventions", "handover_share", "own_command_share", "model_vehicle_steps",
+      "safety_interventions", "handover_share", "own_command_share", "learned_share", "own_physics_share",
+      "free_road_share", "safe_speed_bounded_share", "handed_to_sumo_share", "model_vehicle_steps",
       "fuel_l_100km", "fuel_l_100km_equipped", "fuel_l_100km_human", "co2_g_km", "co2_g_km_equipped", "co2_g_km_human"};
   return names;
 }
@@ -303,6 +304,7 @@ std::vector<double> run_metrics(const StudyResult& r, const RunMetricsOptions& o
     worst = kNaN;
   }
   const nlohmann::json fuel = m.contains("fuel") ? m["fuel"] : nlohmann::json();
+  const nlohmann::json drivers = m.contains("drivers") ? m["drivers"] : nlohmann::json::object();
   return {throughput,
           max_flow,
           mean,
@@ -318,6 +320,11 @@ std::vector<double> run_metrics(const StudyResult& r, const RunMetricsOptions& o
           json_number(m, "safety_interventions", 0.0),
           json_number(m, "handover_share", 0.0),
           json_number(m, "own_command_share", kNaN),
+          json_number(drivers, "learned_share", kNaN),
+          json_number(drivers, "own_physics_share", kNaN),
+          json_number(drivers, "free_road_share", kNaN),
+          json_number(drivers, "safe_speed_bounded_share", kNaN),
+          json_number(drivers, "handed_to_sumo_share", kNaN),
           json_number(m, "responsible_vehicle_steps", 0.0),
           fleet_fuel_l_per_100km(fuel, "all"),
           fleet_fuel_l_per_100km(fuel, "equipped"),

@@ -62,7 +62,11 @@ const std::vector<std::string>& run_metric_names();
 // safety_interventions  per 1000 vehicle-steps of the model's vehicles, steps where SUMO's safe speed
 //                    changed the model's command (--safety sumo; 0 with it off or without a model)
 // handover_share     fraction of those vehicle-steps SUMO's model drove (outside the envelope, or released)
-// own_command_share  fraction that were the model's own command (NaN without a model)
+// own_command_share  of those vehicle-steps with something to follow (free road left out), the share
+//                    the model drove as it commanded: learned + own physics (NaN without such a step)
+// learned_share, own_physics_share, free_road_share, safe_speed_bounded_share, handed_to_sumo_share
+//                    who drove those vehicle-steps, each a share of all of them (they sum to 1; the
+//                    controller's metrics "drivers", control/controller.h; NaN without a model)
 // model_vehicle_steps  those vehicle-steps (the weight of the shares when runs are pooled)
 // fuel_l_100km, co2_g_km             fleet fuel (l/100 km) and CO2 (g/km) over every vehicle, then
 // ..._equipped, ..._human            over the equipped (model-driven or SUMO's ACC) and the human ones

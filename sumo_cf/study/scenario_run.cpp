@@ -479,7 +479,8 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
     m[key] = all[key];
   }
   m["safety"] = to_string(o.safety.mode);
-  m["own_command_share"] = all["responsible_vehicle_steps"].get<std::size_t>() ? all["own_command_share"] : nlohmann::json(nullptr);
+  m["own_command_share"] = all["own_command_share"];  // (null without a step where the model had a leader)
+  m["drivers"] = all["drivers"];
   const auto role_of = [&](const std::string& id) {
     const auto it = vehicles.find(id);
     return it == vehicles.end() ? std::string("human") : it->second.role;

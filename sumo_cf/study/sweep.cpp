@@ -122,7 +122,7 @@ std::uint64_t user_scenario_hash(const std::filesystem::path& sumocfg) {
 // What changes a run of `scenario` besides the model: the shared settings and that scenario's own.
 std::string run_parameters(const SweepConfig& c, const std::string& scenario) {
   std::ostringstream os;
-  os << "metrics-v4|" << c.human_model << "|" << exact(c.sigma) << "|" << c.backend << "|" << exact(c.step_length) << "|"
+  os << "metrics-v5|" << c.human_model << "|" << exact(c.sigma) << "|" << c.backend << "|" << exact(c.step_length) << "|"
      << to_string(c.safety.mode) << " " << exact(c.safety.headway_s) << " " << exact(c.safety.decel) << " "
      << exact(c.safety.accel) << " " << exact(c.safety.handover.take_back_margin_v) << " "
      << exact(c.safety.handover.take_back_margin_s) << " " << c.safety.handover.hold_steps << "|" << scenario;
@@ -548,14 +548,29 @@ std::string driver_layer_section(const SweepConfig& c, const std::vector<ResultR
                          "model of the vehicle type drives)."
                        : " (the models' commands are applied exactly).")
      << " Per model and penetration: collisions / interventions per 1000 model vehicle-steps / share of those "
-        "steps handed to SUMO / share that were the model's own command (means over seeds).\n\n";
+        "steps handed to SUMO / own command: of the steps with a leader, the share the car's own model drove as it "
+        "commanded (free road left out: there the set-speed rule drives, whatever the model) (means over seeds). "
+        "Then who drove every one of those steps: learned (the model's learned part in authority) / own physics "
+        "(a physical law, or a blended model outside its training support) / free road (no leader: the set-speed "
+        "rule) / bounded by SUMO's safe speed / handed to SUMO; they sum to 100 %.\n\n";
+  const std::size_t li = metric_index("learned_share"), pi = metric_index("own_physics_share"),
+                    fi = metric_index("free_road_share"), bi = metric_index("safe_speed_bounded_share"),
+                    di = metric_index("handed_to_sumo_share");
+  const auto pct = [](double x) { return fixed(100.0 * x, 1) + " %"; };
   for (const auto& sc : c.scenarios) {
     md << "### " << sc << "\n\n"
        << penetration_table(c, sc, aggs,
                             [&](const Aggregate& a, const SweepModel& m, int p) {
                               if (p == 0 || m.path.empty()) return fixed(a.mean[ci], 1) + " / — / — / —";  // no model drove
-                              return fixed(a.mean[ci], 1) + " / " + fixed(a.mean[ii], 1) + " / " +
-                                     fixed(100.0 * a.mean[hi], 1) + " % / " + fixed(100.0 * a.mean[oi], 1) + " %";
+                              return fixed(a.mean[ci], 1) + " / " + fixed(a.mean[ii], 1) + " / " + pct(a.mean[hi]) + " / " +
+                                     pct(a.mean[oi]);
+                            })
+       << "\nWho drove (learned / own physics / free road / bounded / handed to SUMO):\n\n"
+       << penetration_table(c, sc, aggs,
+                            [&](const Aggregate& a, const SweepModel& m, int p) {
+                              if (p == 0 || m.path.empty()) return std::string("—");  // no model drove
+                              return pct(a.mean[li]) + " / " + pct(a.mean[pi]) + " / " + pct(a.mean[fi]) + " / " +
+                                     pct(a.mean[bi]) + " / " + pct(a.mean[di]);
                             })
        << "\n";
   }
@@ -573,22 +588,29 @@ std::string driver_layer_section(const SweepConfig& c, const std::vector<ResultR
   }
   // Pooled over the whole sweep, weighted by each run's model vehicle-steps.
   const std::size_t wi = metric_index("model_vehicle_steps");
-  md << "Over the whole sweep (every scenario and penetration, pooled by vehicle-steps):\n\n"
-     << "| model | model vehicle-steps | own command | interventions / 1000 | handed over |\n|---|---|---|---|---|\n";
+  md << "Over the whole sweep (every scenario and penetration, pooled by vehicle-steps; own command over the pooled "
+        "steps with a leader):\n\n"
+     << "| model | model vehicle-steps | own command | interventions / 1000 | handed over | learned | own physics | "
+        "free road | bounded |\n|---|---|---|---|---|---|---|---|---|\n";
   for (const auto& m : c.models) {
     if (m.path.empty()) continue;
-    double steps = 0.0, own = 0.0, interventions = 0.0, handed = 0.0;
+    // Step counts from each run's shares times its steps: pooled, the shares are ratios of sums.
+    double steps = 0.0, interventions = 0.0, handed = 0.0, learned = 0.0, physics = 0.0, free_road = 0.0;
     for (const auto& r : rows) {
       const double w = r.values[wi];
       if (r.job.model != m.name || !(w > 0.0)) continue;
       steps += w;
-      own += w * r.values[oi];
       interventions += w * r.values[ii] / 1000.0;
       handed += w * r.values[hi];
+      learned += w * r.values[li];
+      physics += w * r.values[pi];
+      free_road += w * r.values[fi];
     }
-    md << "| " << m.name << " | " << fixed(steps, 0) << " | " << (steps > 0 ? fixed(100.0 * own / steps, 1) + " %" : "—")
-       << " | " << (steps > 0 ? fixed(1000.0 * interventions / steps, 2) : "—") << " | "
-       << (steps > 0 ? fixed(100.0 * handed / steps, 1) + " %" : "—") << " |\n";
+    const auto of = [&](double x, double total) { return total > 0 ? pct(x / total) : std::string("—"); };
+    md << "| " << m.name << " | " << fixed(steps, 0) << " | " << of(learned + physics, steps - free_road) << " | "
+       << (steps > 0 ? fixed(1000.0 * interventions / steps, 2) : "—") << " | " << of(handed, steps) << " | "
+       << of(learned, steps) << " | " << of(physics, steps) << " | " << of(free_road, steps) << " | "
+       << of(interventions, steps) << " |\n";
   }
   md << "\n**" << with_interventions << " of " << rows.size() << " runs had safety interventions, " << with_collisions
      << " had collisions.**";
@@ -610,7 +632,9 @@ std::string envelope_section(const SweepConfig& c) {
         "limit and the neck; platoon: the leader's slowest and fastest speed; on-ramp: the motorway and the ramp at "
         "their limits; a user's scenario: its fastest lane at the equipped type's desired speed), at the model's own equilibrium, "
         "against the speeds and spacings its training data covered. Outside, a model answers by extrapolation, "
-        "and with the safety layer on those vehicles are handed to SUMO's model (the hand-over share above).\n\n"
+        "and with the safety layer on those vehicles are handed to SUMO's model (the hand-over share above), "
+        "unless the model is defined everywhere (a physical law, or a learned model blended with its physics): "
+        "that one drives there itself, on the true state.\n\n"
      << "| model | trained v (m/s) | trained s (m) |";
   for (const auto& sc : c.scenarios) md << " " << sc << " |";
   md << "\n|---|---|---|";
@@ -722,7 +746,8 @@ void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows
      << "warm-up, and its followers' deviation from the unperturbed flow through the neck grows or decays from car to "
      << "car: string stability where the neck is saturated, see the envelope table; platoon: the followers' speed "
      << "spread over their leaders'), collisions, minimum time-to-collision (capped at 60 s), and the driver layer's "
-     << "interventions per 1000 model vehicle-steps, hand-over share and own-command share, and fuel (l/100 km) "
+     << "interventions per 1000 model vehicle-steps, hand-over share, own-command share (free road left out) and who "
+     << "drove (learned, own physics, free road, bounded by SUMO's safe speed, handed to SUMO), and fuel (l/100 km) "
      << "and CO2 (g/km) from SUMO's emission model (HBEFA3/PC_G_EU4 for racer's roads; a user's scenario keeps "
      << "its vTypes' classes) over all, the equipped and the human vehicles (total fuel over total distance; "
      << "`plots/<scenario>_fuel_by_role.png`). On the on-ramp and a user's scenario the traffic numbers come from "

@@ -203,6 +203,24 @@ TEST(Run, RampPassengersAreDrivenTrucksStaySumosAndAFleetDrivesBoth) {
   EXPECT_EQ(fleet[1]["departed"], r.metrics["departed_by_type"]["truck"]);
   EXPECT_GT(fleet[1]["inference_calls"].get<int>(), 0);
   EXPECT_EQ(r.metrics["controlled_vehicles"], r.metrics["departed"]);
+  // Who drove: per fleet entry and over the fleet, every responsible step exactly once.
+  const char* classes[] = {"learned", "own_physics", "free_road", "safe_speed_bounded", "handed_to_sumo"};
+  std::size_t fleet_sum[5] = {0, 0, 0, 0, 0};
+  for (const auto& e : fleet) {
+    std::size_t sum = 0;
+    for (std::size_t c = 0; c < 5; ++c) {
+      sum += e["drivers"][classes[c]].get<std::size_t>();
+      fleet_sum[c] += e["drivers"][classes[c]].get<std::size_t>();
+    }
+    EXPECT_EQ(sum, e["responsible_vehicle_steps"].get<std::size_t>()) << e["type"];
+    EXPECT_EQ(e["drivers"]["learned"], 0) << "OVRV is a law";
+    EXPECT_EQ(e["drivers"]["handed_to_sumo"], 0) << "a law is never handed over for its state";
+  }
+  for (std::size_t c = 0; c < 5; ++c) EXPECT_EQ(r.metrics["drivers"][classes[c]].get<std::size_t>(), fleet_sum[c]) << classes[c];
+  const auto& drivers = r.metrics["drivers"];
+  const double following = r.metrics["responsible_vehicle_steps"].get<double>() - drivers["free_road"].get<double>();
+  EXPECT_NEAR(r.metrics["own_command_share"].get<double>(),
+              (drivers["learned"].get<double>() + drivers["own_physics"].get<double>()) / following, 1e-12);
   // Naming the distribution drives every type drawn from it.
   ScenarioRunOptions d = run_options(dir.path() / "dist", game("ramp.sumocfg"), 60.0);
   d.fleet.push_back(load_fleet_entry("DEFAULT_VEHTYPE", ovrv_file(dir.path())));

@@ -28,6 +28,13 @@ using test::ScratchDir;
 
 std::size_t count_lines(const std::string& text) { return static_cast<std::size_t>(std::count(text.begin(), text.end(), '\n')); }
 
+std::vector<std::string> split_csv(const std::string& line) {
+  std::vector<std::string> out;
+  std::istringstream in(line);
+  for (std::string f; std::getline(in, f, ',');) out.push_back(f);
+  return out;
+}
+
 std::vector<std::string> lines_of(const std::string& text) {
   std::vector<std::string> out;
   std::istringstream in(text);
@@ -174,7 +181,36 @@ TEST_F(SweepCli, RunsResumesAndIsReproducible) {
   ASSERT_EQ(count_lines(full), 13u) << full;
   for (const char* f : {"report.md", "aggregate.csv", "string_stability.csv"}) EXPECT_TRUE(std::filesystem::exists(a / f)) << f;
   EXPECT_NE(read_file(a / "report.md").find("## String stability"), std::string::npos);
+  EXPECT_NE(read_file(a / "report.md").find("Who drove (learned / own physics / free road / bounded / handed to SUMO)"),
+            std::string::npos);
   EXPECT_TRUE(std::filesystem::exists(a / "trajectories" / "ring_ovrv_50_0.csv"));
+  {
+    // Who drove, per model and road: the five shares of every model run sum to 1; OVRV is a law
+    // (own physics, never learned); without a model there is nothing to share out.
+    const auto rows_now = lines_of(full);
+    const auto header = split_csv(rows_now[0]);
+    const auto col = [&](const std::string& name) {
+      return static_cast<std::size_t>(std::find(header.begin(), header.end(), name) - header.begin());
+    };
+    const std::vector<std::string> shares{"learned_share", "own_physics_share", "free_road_share", "safe_speed_bounded_share",
+                                          "handed_to_sumo_share"};
+    for (const auto& n : shares) ASSERT_LT(col(n), header.size()) << n;
+    std::size_t model_rows = 0;
+    for (std::size_t r = 1; r < rows_now.size(); ++r) {
+      const auto f = split_csv(rows_now[r]);
+      double sum = 0.0;
+      for (const auto& n : shares) sum += std::stod(f[col(n)]);
+      if (f[col("model")] == "ovrv") {
+        ++model_rows;
+        EXPECT_NEAR(sum, 1.0, 1e-12) << rows_now[r];
+        EXPECT_EQ(std::stod(f[col("learned_share")]), 0.0) << rows_now[r];
+        EXPECT_GT(std::stod(f[col("own_physics_share")]), 0.5) << rows_now[r];
+      } else {
+        EXPECT_TRUE(std::isnan(sum)) << rows_now[r];
+      }
+    }
+    EXPECT_EQ(model_rows, 4u);
+  }
 
   // Nothing left to do: the dry run lists nothing, a rerun adds no row.
   ASSERT_EQ(run(base_cmd(a) + " --dry-run", dry), 0);
