@@ -124,7 +124,8 @@ const Subcommand kPlatoon{"platoon", "N followers behind a scripted leader on a 
       ->check(CLI::Range(0.0, 1e6))
       ->capture_default_str();
   app.add_option("--initial-gap", o->initial_gap,
-                 "Initial bumper-to-bumper gap of every follower, m (0: the file's gaps, else 2 m + 1.5 s x speed)")
+                 "Initial bumper-to-bumper gap of every follower, m (0: the file's gaps, else the model's equilibrium gap at the "
+                 "leader's initial speed, else 2 m + 1.5 s x speed)")
       ->capture_default_str();
   return std::function<int()>([o] { return run_platoon_cmd(*o); });
 }, 10};

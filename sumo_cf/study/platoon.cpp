@@ -2,6 +2,7 @@
 #include <chrono>
 #include <cstdio>
 #include <cmath>
+#include <iostream>
 #include <limits>
 #include <memory>
 
@@ -9,6 +10,7 @@
 #include "control/controller.h"
 #include "study/emissions.h"
 #include "study/metrics.h"
+#include "study/string_stability.h"
 #include "study/study.h"
 
 namespace racer::sumo {
@@ -50,6 +52,21 @@ double speed_std(const std::vector<double>& x, std::size_t from) {
 
 double ratio_or_nan(double num, double den) { return den > 1e-9 ? num / den : kNaN; }
 
+// Where a model's follower starts behind a leader at speed v: at its equilibrium gap (a = 0 with
+// r = 0 and every window row the same), so that a steady leader is followed steadily from the first
+// step instead of the platoon first closing or opening a gap the rule below chose for it. Bisection
+// over the envelope's spacings: a rational model's acceleration does not decrease with s, so one
+// sign change is its equilibrium. NaN when the acceleration does not change sign there.
+double equilibrium_start_gap(const CarFollowingModel& model, const Envelope& e, double v) {
+  StringStabilityOptions so;
+  so.s_lo = e.s_min;
+  so.s_hi = e.s_max;
+  return equilibrium_spacing(model, v, so);
+}
+
+// Without a model's equilibrium (SUMO's own drivers, or none in range): a typical ACC setting.
+double default_start_gap(double v) { return 2.0 + 1.5 * v; }
+
 }  // namespace
 
 StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o) {
@@ -88,13 +105,44 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
     }
   }
   const double len = o.common.type.length_m;
+  // Mixed traffic: the leader is always scripted; the assignment covers the followers.
+  const MixedTraffic& mix = o.common.mixed;
+  std::vector<bool> equipped{true};
+  for (bool e : mix.assignment(n)) equipped.push_back(e);
 
-  // Initial speeds and gaps: the reference's row 0 where it has that follower.
+  // Initial speeds and gaps: the given gap; else the reference's row 0 where it has that follower;
+  // else a model's follower at its equilibrium gap at the leader's initial speed; else the default.
   std::vector<double> v0(n + 1, prof.speed[0]), gap0(n, 0.0);
+  std::vector<std::string> gap_rule(n);
   for (std::size_t i = 0; i < n; ++i) {
     const bool in_ref = ref && i < ref->followers();
     if (in_ref) v0[i + 1] = ref->speed[i + 1][0];
-    gap0[i] = o.initial_gap_m > 0 ? o.initial_gap_m : (in_ref ? ref->gap[i][0] : 2.0 + 1.5 * prof.speed[0]);
+    if (o.initial_gap_m > 0) {
+      gap0[i] = o.initial_gap_m;
+      gap_rule[i] = "given";
+    } else if (in_ref) {
+      gap0[i] = ref->gap[i][0];
+      gap_rule[i] = "reference";
+    } else if (!drivers.empty() && equipped[i + 1]) {
+      const auto& d = drivers[i];
+      gap0[i] = equilibrium_start_gap(*d.model, d.envelope, prof.speed[0]);
+      gap_rule[i] = "equilibrium";
+      if (!std::isfinite(gap0[i])) {
+        gap0[i] = default_start_gap(prof.speed[0]);
+        gap_rule[i] = "default";
+        char msg[400];
+        std::snprintf(msg, sizeof msg,
+                      "follower %s: the model (%s) has no equilibrium gap at the leader's initial %.2f m/s within its "
+                      "envelope's spacings (%.1f-%.1f m); it starts at 2 m + 1.5 s x speed = %.1f m",
+                      follower_id(static_cast<int>(i) + 1).c_str(), d.model->kind().c_str(), prof.speed[0], d.envelope.s_min,
+                      d.envelope.s_max, gap0[i]);
+        if (o.common.warn) o.common.warn(msg);
+        else std::cerr << "racer-sumo: warning: " << msg << "\n";
+      }
+    } else {
+      gap0[i] = default_start_gap(prof.speed[0]);
+      gap_rule[i] = "default";
+    }
     if (!(gap0[i] > 0.0)) throw InputError("the initial gap must be > 0 m");
   }
   double platoon_length = 0.0;
@@ -119,10 +167,6 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   road.speed_limit = std::max(40.0, o.common.type.max_speed);
   road.detector_pos_m = x0 + 0.5 * travel;
   const Scenario sc = build_straight(o.common.work_dir / "scenario", road, o.common.type, placements, o.common.netconvert);
-  // Mixed traffic: the leader is always scripted; the assignment covers the followers.
-  const MixedTraffic& mix = o.common.mixed;
-  std::vector<bool> equipped{true};
-  for (bool e : mix.assignment(n)) equipped.push_back(e);
   {
     std::vector<std::string> follower_ids(ids.begin() + 1, ids.end());
     apply_mixed_vehicles(sc, o.common.type, mix, follower_ids, std::vector<bool>(equipped.begin() + 1, equipped.end()));
@@ -265,6 +309,9 @@ StudyResult run_platoon(const CarFollowingModel* model, const PlatoonOptions& o)
   m["steps"] = res.steps;
   m["duration_s"] = dt * static_cast<double>(res.steps);
   m["warmup_s"] = o.warmup_s;
+  // Where each follower started (bumper to bumper) and by which rule: given (--initial-gap), the
+  // reference's row 0, the model's equilibrium at the leader's initial speed, or 2 m + 1.5 s x speed.
+  m["start"] = {{"leader_speed_mps", prof.speed[0]}, {"gaps_m", gap0}, {"gap_rules", gap_rule}};
   m["collisions"] = safety.collisions;
   m["collision_events"] = collisions_json(res.collisions);
   m["min_gap_m"] = number_or_null(safety.min_gap_m);

@@ -67,7 +67,10 @@ struct PlatoonOptions {
   int followers = 10;
   LeaderProfile profile;
   // Initial bumper-to-bumper gap of every follower; <= 0: the reference file's gaps where it has
-  // them, else 2 m + 1.5 s x the leader's initial speed (a typical ACC setting).
+  // them, else for a follower a model drives its equilibrium gap at the leader's initial speed
+  // (a = 0 at r = 0 with a steady history, within the envelope's spacings), else (SUMO's drivers,
+  // or a model without an equilibrium there, with a warning) 2 m + 1.5 s x the leader's initial
+  // speed (a typical ACC setting). metrics["start"] says which.
   double initial_gap_m = 0.0;
   // For the first warmup_s the followers are scripted (the reference followers' real speeds, or
   // constant speed) while their history buffers fill; then the model takes over.

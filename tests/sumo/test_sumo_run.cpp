@@ -47,8 +47,11 @@ TEST(SumoPlatoon, TenOvrvFollowersNoCollisionAndFullMetrics) {
   // Stable OVRV damps the dip down the platoon.
   EXPECT_LT(m["amplification"]["last_over_first_speed_std_ratio"].get<double>(), 1.0);
   EXPECT_EQ(m["detector"]["vehicles"], 11);
-  // getLeader's gap plus minGap is the bumper gap we placed: 2 m + 1.5 s x 20 m/s.
-  EXPECT_NEAR(r.traces[1].s[0], 32.0, 1e-9);
+  // getLeader's gap plus minGap is the bumper gap we placed: the model's equilibrium at the leader's
+  // 20 m/s, for OVRV eta + tau v (bisection to 1e-9 m).
+  const OvrvParams p = test::stable_ovrv();
+  EXPECT_NEAR(r.traces[1].s[0], p.eta + p.tau * 20.0, 1e-8);
+  EXPECT_EQ(m["start"]["gap_rules"][9], "equilibrium");
   // The leader follows its script exactly (setSpeed with speed mode 0 holds from the next step).
   for (std::size_t k = 0; k < r.traces[0].v.size(); ++k) ASSERT_DOUBLE_EQ(r.traces[0].v[k], o.profile.speed[k]);
   // Positions follow SUMO's Euler update with the new speed.
