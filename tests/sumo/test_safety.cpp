@@ -1,9 +1,10 @@
 // The driver layer (--safety sumo, control/safety.h) in real SUMO: a model that drives into its
 // leader collides without it and never with it (every step SUMO changed the command counted as an
-// intervention); a model outside its training envelope is handed to SUMO's model of the vType
-// and taken back, once per excursion, by the policy's hysteresis.
+// intervention); a model outside its training envelope (one not defined everywhere) is handed to
+// SUMO's model of the vType and taken back, once per excursion, by the policy's hysteresis.
 #include <algorithm>
 #include <cmath>
+#include <memory>
 
 #include <gtest/gtest.h>
 
@@ -60,6 +61,10 @@ TEST(SumoSafety, RecklessModelCollidesWithoutTheLayerAndNeverWithIt) {
   EXPECT_NEAR(on.metrics["safety_interventions"].get<double>(), 1000.0 * interventions / steps, 1e-9);
   EXPECT_NEAR(on.metrics["own_command_share"].get<double>(), 1.0 - static_cast<double>(interventions) / steps, 1e-9);
   EXPECT_EQ(on.metrics["handover_share"], 0.0);  // the default envelope is wide: nothing to hand over
+  // Each of those steps is one class: the bounded ones are the interventions, the rest its own law's.
+  const auto& d = on.metrics["drivers"];
+  EXPECT_EQ(d["safe_speed_bounded"].get<std::size_t>(), interventions);
+  EXPECT_EQ(d["own_physics"].get<std::size_t>() + d["free_road"].get<std::size_t>() + interventions, steps);
   // Between interventions the model's command is applied exactly: its acceleration where SUMO let it.
   std::size_t exact = 0;
   for (std::size_t k = 21; k < on.traces[1].a.size(); ++k) exact += std::abs(on.traces[1].a[k] - 1.5) < 1e-6;
@@ -68,13 +73,15 @@ TEST(SumoSafety, RecklessModelCollidesWithoutTheLayerAndNeverWithIt) {
 
 TEST(SumoSafety, OutsideTheEnvelopeSumoDrivesAndTheModelTakesBackOnce) {
   ScratchDir dir;
-  auto model = test::ovrv_through_file(dir.path());
+  // A model that is not defined everywhere (a law that is is never handed over: test_accounting.cpp).
+  auto model = std::make_unique<test::BareOvrv>();
   PlatoonOptions o = dip_platoon(dir.path(), 3, SafetyMode::kSumo);
   o.common.envelope.v_min = 8.0;  // the dip goes down to 4 m/s
   o.common.envelope.from_model = true;
   const StudyResult r = run_platoon(model.get(), o);
   EXPECT_EQ(r.metrics["collisions"], 0);
   const double share = r.metrics["handover_share"].get<double>();
+  EXPECT_DOUBLE_EQ(r.metrics["drivers"]["handed_to_sumo_share"].get<double>(), share);
   EXPECT_GT(share, 0.05);
   EXPECT_LT(share, 0.8);
   // One hand-over per follower and excursion below v_min: the hysteresis does not flip.
