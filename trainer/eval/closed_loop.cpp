@@ -75,7 +75,9 @@ ClosedLoopResult closed_loop(const CarFollowingModel& model, const Trajectory& d
   out.integrator = to_string(options.integrator);
   std::vector<CfState> states, fed;
   RecurrentVehicle vehicle(model);  // a window model: its acceleration(); a streaming one carries its state
-  const EnvelopePolicy* policy = options.envelope ? &*options.envelope : nullptr;
+  // A model defined everywhere (a law, a blend with its physics) is fed the true state, as the SUMO
+  // controller feeds it: its physics answers where its data ends (car_following_model.h).
+  const EnvelopePolicy* policy = options.envelope && !model.defined_everywhere() ? &*options.envelope : nullptr;
   if (policy) {
     out.envelope_policy = true;
     out.envelope = policy->envelope();

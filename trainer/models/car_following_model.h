@@ -90,7 +90,8 @@ class CarFollowingModel {
   // accounting counts as "learned" (>= 0.5) or "own physics" (< 0.5).
   virtual void learned_shares(std::span<const CfState> current, std::span<double> out) const {
     (void)current;
-    for (double& x : out) x = learned() ? 1.0 : 0.0;
+    const double share = learned() ? 1.0 : 0.0;  // (one virtual call, not one per vehicle)
+    for (double& x : out) x = share;
   }
 
   // How many threads one batched call may use (models that split their vehicles across threads do;
