@@ -152,40 +152,47 @@ TEST_F(RunsCli, LeaveRunsOutCompareAndEvaluateReportEveryTestFileAndThePool) {
   EXPECT_EQ(ev["result"]["cl_spacing_rmse"], run["test"]["cl_spacing_rmse"]);
   EXPECT_NE(e.err.find("pooled (all test rows)"), std::string::npos) << e.err;  // the table went to stderr
 
-  // --envelope model over several test files: every file's loop is fed through the model file's
-  // envelope (the train rows of run0 alone), and the pooled counts are the files' counts together.
-  // compare's OVRV files carry that envelope as calibrate's do.
-  for (const char* name : {"nn_seed0.json", "ovrv_trajectory.json"}) {
+  // --envelope model over several test files. compare's files are defined everywhere (OVRV, and the
+  // nets blended with the car's ACC law): fed the true state, said so, the same loop as without.
+  for (const char* name : {"nn_seed0.json", "ovrv_trajectory.json", "racer-phys_seed0.json"}) {
     const fs::path model = cmp / "models" / name;
-    const json meta = json::parse(slurp(model))["meta"];
-    ASSERT_TRUE(meta.contains("envelope")) << name;
     const test::ProgramOutcome g = racer({"evaluate", runs_[1].string(), runs_[2].string(), "--test-files",
                                           (dir_ / "run[12].csv").string(), "--model", model.string(), "--envelope",
                                           "model", "--json", "-"});
     ASSERT_EQ(g.exit_code, 0) << g.err;
     const json gv = json::parse(g.out);
-    ASSERT_EQ(gv["per_file"].size(), 2u);
-    std::size_t clamped = 0, handover = 0;
-    for (const json& f : gv["per_file"]) {
-      EXPECT_TRUE(f["envelope"]["from_model"].get<bool>()) << name;
-      EXPECT_EQ(f["envelope"]["s"], meta["envelope"]["s"]) << name;
-      clamped += f["envelope_clamped_steps"].get<std::size_t>();
-      handover += f["envelope_handover_steps"].get<std::size_t>();
-    }
-    EXPECT_EQ(gv["result"]["envelope_clamped_steps"].get<std::size_t>(), clamped) << name;
-    EXPECT_EQ(gv["result"]["envelope_handover_steps"].get<std::size_t>(), handover) << name;
-    EXPECT_EQ(gv["result"]["envelope"]["v"], meta["envelope"]["v"]) << name;
-    EXPECT_NE(g.err.find("the model file's training envelope"), std::string::npos) << g.err;
+    EXPECT_FALSE(gv["result"].contains("envelope")) << name;
+    EXPECT_NE(gv["result"].value("envelope_policy", "").find("defined everywhere"), std::string::npos) << name;
+    EXPECT_NE(g.err.find("not applied"), std::string::npos) << g.err;
   }
-  // racer-phys files carry none (its fade to the physics is its envelope): the wide defaults, said
-  // so, and the run goes on.
+  // A bare network (--no-blend) is fed through its file's envelope (the train rows of run0 alone),
+  // every test file's loop, and the pooled counts are the files' counts together.
+  const fs::path bare = dir_ / "bare_nn.json";
+  const test::ProgramOutcome t = racer({"train", runs_[0].string(), runs_[1].string(), runs_[2].string(), "--test-files",
+                                        (dir_ / "run[12].csv").string(), "--model", "nn", "--no-blend", "--out",
+                                        bare.string()},
+                                       kTiny);
+  ASSERT_EQ(t.exit_code, 0) << t.err;
+  const json meta = json::parse(slurp(bare))["meta"];
+  ASSERT_TRUE(meta.contains("envelope"));
+  ASSERT_FALSE(json::parse(slurp(bare)).contains("blend"));
   const test::ProgramOutcome g = racer({"evaluate", runs_[1].string(), runs_[2].string(), "--test-files",
-                                        (dir_ / "run[12].csv").string(), "--model",
-                                        (cmp / "models" / "racer-phys_seed0.json").string(), "--envelope", "model",
-                                        "--json", "-"});
+                                        (dir_ / "run[12].csv").string(), "--model", bare.string(), "--envelope",
+                                        "model", "--json", "-"});
   ASSERT_EQ(g.exit_code, 0) << g.err;
-  EXPECT_FALSE(json::parse(g.out)["result"]["envelope"]["from_model"].get<bool>());
-  EXPECT_NE(g.err.find("none in a racer-phys file"), std::string::npos) << g.err;
+  const json gv = json::parse(g.out);
+  ASSERT_EQ(gv["per_file"].size(), 2u);
+  std::size_t clamped = 0, handover = 0;
+  for (const json& f : gv["per_file"]) {
+    EXPECT_TRUE(f["envelope"]["from_model"].get<bool>());
+    EXPECT_EQ(f["envelope"]["s"], meta["envelope"]["s"]);
+    clamped += f["envelope_clamped_steps"].get<std::size_t>();
+    handover += f["envelope_handover_steps"].get<std::size_t>();
+  }
+  EXPECT_EQ(gv["result"]["envelope_clamped_steps"].get<std::size_t>(), clamped);
+  EXPECT_EQ(gv["result"]["envelope_handover_steps"].get<std::size_t>(), handover);
+  EXPECT_EQ(gv["result"]["envelope"]["v"], meta["envelope"]["v"]);
+  EXPECT_NE(g.err.find("the model file's training envelope"), std::string::npos) << g.err;
 }
 
 TEST_F(RunsCli, ValidationRunsThatCannotWorkExitTwoNamingTheFileOrOption) {

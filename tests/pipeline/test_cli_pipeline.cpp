@@ -87,18 +87,18 @@ TEST_F(CliPipeline, SynthCalibrateEvaluateEndToEnd) {
   EXPECT_EQ(std::count(t.begin(), t.end(), '\n'), 301) << t.substr(0, 200);
   EXPECT_FALSE(ev.at("result").contains("envelope"));  // the paper's protocol by default
 
-  // --envelope model: the calibration stored its data's envelope, the loop is fed through it (as
-  // racer-sumo does) and says how often the state was outside.
+  // --envelope model: a law is defined everywhere, so it is fed the true state (as racer-sumo feeds
+  // it) and the result says the policy was not needed.
   const auto model_doc = nlohmann::json::parse(slurp(models / "ovrv_trajectory.json"));
   ASSERT_TRUE(model_doc.at("meta").contains("envelope"));
   o = racer({"evaluate", data.string(), "--model", (models / "ovrv_trajectory.json").string(), "--envelope", "model",
              "--json", "-"});
   ASSERT_EQ(o.exit_code, 0) << o.err;
   const auto env = nlohmann::json::parse(o.out).at("result");
-  EXPECT_TRUE(env.at("envelope").at("from_model").get<bool>());
-  EXPECT_EQ(env.at("envelope").at("v"), model_doc.at("meta").at("envelope").at("v"));
-  EXPECT_LE(env.at("envelope_clamped_steps").get<int>(), env.at("cl_steps").get<int>());
-  EXPECT_NE(o.err.find("envelope policy"), std::string::npos) << o.err;
+  EXPECT_FALSE(env.contains("envelope"));
+  EXPECT_NE(env.at("envelope_policy").get<std::string>().find("defined everywhere"), std::string::npos);
+  EXPECT_EQ(env.at("cl_spacing_rmse"), ev.at("result").at("cl_spacing_rmse"));  // the same loop as without
+  EXPECT_NE(o.err.find("not applied"), std::string::npos) << o.err;
 }
 
 TEST_F(CliPipeline, NeverOverwritesWithoutForce) {

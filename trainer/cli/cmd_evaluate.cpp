@@ -38,6 +38,10 @@ std::filesystem::path trace_path_for(const std::string& trace, const Runs& runs,
 // --envelope model: whose envelope fed the model and how often it acted (m.closed_loop pooled
 // over every test file when there are several).
 void print_envelope(const ClosedLoopResult& cl, const std::string& kind) {
+  if (cl.envelope_not_needed) {
+    std::printf("  envelope policy          not applied: the model is defined everywhere (a law, or a blend with\n"
+                "                           its car's physics where its data ends), fed the true state as in SUMO\n");
+  }
   if (!cl.envelope_policy) return;
   const double calls = static_cast<double>(std::max<std::size_t>(cl.steps, 1));
   // racer-phys stores no envelope on purpose (train_run.cpp): it fades to its OVRV by itself

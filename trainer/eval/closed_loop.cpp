@@ -78,6 +78,7 @@ ClosedLoopResult closed_loop(const CarFollowingModel& model, const Trajectory& d
   // A model defined everywhere (a law, a blend with its physics) is fed the true state, as the SUMO
   // controller feeds it: its physics answers where its data ends (car_following_model.h).
   const EnvelopePolicy* policy = options.envelope && !model.defined_everywhere() ? &*options.envelope : nullptr;
+  out.envelope_not_needed = options.envelope && !policy;
   if (policy) {
     out.envelope_policy = true;
     out.envelope = policy->envelope();
@@ -222,6 +223,7 @@ SplitMetrics pool_metrics(const std::vector<SplitMetrics>& per_span, const std::
     cl.integrator = c.integrator;
     // One policy for every span (the same options), so its envelope and the counts pool.
     cl.envelope_policy = c.envelope_policy;
+    cl.envelope_not_needed = c.envelope_not_needed;
     cl.envelope = c.envelope;
     cl.envelope_clamped += c.envelope_clamped;
     cl.envelope_handover += c.envelope_handover;
@@ -281,6 +283,7 @@ nlohmann::json to_json(const ClosedLoopResult& r) {
           {"nonfinite_accel_steps", r.nonfinite_accel},
           {"warmup_rows", r.warmup},
           {"integrator", r.integrator}};
+  if (r.envelope_not_needed) j["envelope_policy"] = "not applied: the model is defined everywhere (fed the true state)";
   if (r.envelope_policy) {
     j["envelope"] = r.envelope.to_json();
     j["envelope_clamped_steps"] = r.envelope_clamped;

@@ -48,7 +48,9 @@ struct ClosedLoopResult {
   std::size_t nonfinite_accel = 0;  // steps where the model returned NaN/inf (applied as 0)
   int warmup = 0;
   std::string integrator;
-  bool envelope_policy = false;       // options.envelope was set; then:
+  // options.envelope was set for a model defined everywhere: not applied, the true state was fed.
+  bool envelope_not_needed = false;
+  bool envelope_policy = false;       // options.envelope was set and applied; then:
   std::size_t envelope_clamped = 0;   // model calls whose current state the policy moved
   std::size_t envelope_handover = 0;  // model calls whose current state asks for a hand-over
   Envelope envelope;
