@@ -17,6 +17,7 @@
 #include "runtime/model_file.h"
 #include "runtime/net_model.h"
 #include "runtime/net_test_util.h"
+#include "runtime/support_blend.h"
 #include "study/study.h"
 #include "sumo_test_util.h"
 
@@ -146,6 +147,52 @@ TEST_P(LearnedParity, RealLeadAgreesToMicrometresUnderTheEnvelopePolicy) {
 
 INSTANTIATE_TEST_SUITE_P(Models, LearnedParity, ::testing::Values("racer", "racer-m"),
                          [](const auto& p) { return p.param == "racer" ? std::string("racer") : std::string("racer_m"); });
+
+// A blended model (runtime/support_blend.h): racer-m with its car's ACC law where its support ends.
+// The support holds only the slow half of the states the run visits, so the car crosses the
+// support's edge and its ramps back and forth; offline and SUMO still agree step for step (the
+// blend is inside the model, which both feed the true state).
+TEST(SumoParity, BlendedModelAgreesToMicrometresAcrossItsSupportsEdge) {
+  ScratchDir dir;
+  const LoadedModel net = window_model("racer-m", dir.path(), parity_envelope());
+  SupportBlend b;
+  b.physics.T = 1.4;
+  b.physics.s0 = 4.0;
+  b.physics.k_s = 0.2;
+  b.physics.k_v = 0.5;
+  b.physics.v_set = 20.0;
+  b.band = 0.3;
+  b.envelope = parity_envelope();
+  std::vector<double> v, z;
+  for (double speed = 4.0; speed <= 9.0; speed += 0.05)
+    for (double gap_error = -2.0; gap_error <= 2.0; gap_error += 0.25) {
+      v.push_back(speed);
+      z.push_back(b.physics.k_s * gap_error);
+    }
+  const auto ramps = SupportBlend::ramps(b.physics, b.band);
+  SupportGridSpec grid;
+  grid.min_count = 1;
+  b.support = SupportGrid::from_samples(grid, v, z, ramps[0], ramps[1]);
+  const SupportBlendModel blended(net.model->clone(), b);
+  const auto file = dir.path() / "blended.json";
+  save_model(file, blended, net.meta, Overwrite::kYes);
+  const LoadedModel m = load_model(file);
+  ASSERT_TRUE(m.model->defined_everywhere());
+  const auto [ds, dv] = parity(synthetic_lead(), *m.model, dir.path(), 12);
+  EXPECT_LT(ds, 1e-6);
+  EXPECT_LT(dv, 1e-7);
+  // The run did cross the edge: the learned part had authority on some steps and not on others.
+  PlatoonOptions o;
+  o.common = test::common_options(dir.path() / "shares");
+  o.followers = 1;
+  o.profile = synthetic_lead();
+  o.warmup_s = 1.2;
+  const StudyResult r = run_platoon(m.model.get(), o);
+  const double learned = r.metrics["drivers"]["learned_share"].get<double>();
+  EXPECT_GT(learned, 0.05);
+  EXPECT_LT(learned, 0.95);
+  EXPECT_GT(r.metrics["drivers"]["own_physics_share"].get<double>(), 0.05);
+}
 
 TEST(SumoParity, SyntheticLeadAgreesToMicrometres) {
   ScratchDir dir;
