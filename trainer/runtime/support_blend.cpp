@@ -20,7 +20,7 @@ void check_axis(double lo, double hi, double step, const JsonFields& f, const ch
     f.fail(key, "expected [lo, hi, step] with lo < hi and step > 0");
   }
   const double n = (hi - lo) / step;
-  if (std::abs(n - std::round(n)) > 1e-6 || n > 4096) f.fail(key, "(hi - lo) / step must be a whole number <= 4096");
+  if (std::abs(n - std::round(n)) > 1e-6 || n > 1024) f.fail(key, "(hi - lo) / step must be a whole number <= 1024");
 }
 
 }  // namespace
@@ -55,8 +55,8 @@ void SupportGrid::build_gate() {
   occupied_count_ = static_cast<std::size_t>(std::count(occupied_.begin(), occupied_.end(), std::uint8_t{1}));
   node_gate_.assign(static_cast<std::size_t>(nv + 1) * static_cast<std::size_t>(nz + 1), 0.0);
   // Cells farther than one ramp in either coordinate cannot lift a node's gate above 0.
-  const int reach_v = static_cast<int>(std::ceil(ramp_v_ / spec_.v_step)) + 1;
-  const int reach_z = static_cast<int>(std::ceil(ramp_z_ / spec_.z_step)) + 1;
+  const int reach_v = static_cast<int>(std::min<double>(nv, std::ceil(ramp_v_ / spec_.v_step))) + 1;
+  const int reach_z = static_cast<int>(std::min<double>(nz, std::ceil(ramp_z_ / spec_.z_step))) + 1;
   for (int a = 0; a <= nv; ++a) {
     const double v = spec_.v_lo + a * spec_.v_step;
     for (int b = 0; b <= nz; ++b) {
@@ -151,7 +151,10 @@ SupportGrid SupportGrid::from_json(const nlohmann::json& j, const JsonFields& f)
   g.ramp_z_ = f.number(j, "ramp_z");
   if (!(g.ramp_v_ > 0)) f.fail("ramp_v", "must be > 0");
   if (!(g.ramp_z_ > 0)) f.fail("ramp_z", "must be > 0");
+  if (g.spec_.min_count < 1) f.fail("min_count", "must be >= 1");
   const int nv = g.nv(), nz = g.nz();
+  // The gate is computed on load: bound its work (a grid of the default size has 50 x 96 cells).
+  if (static_cast<long long>(nv) * nz > 200000) f.fail("z", "the grid has more than 200000 cells");
   g.occupied_.assign(static_cast<std::size_t>(nv) * static_cast<std::size_t>(nz), 0);
   if (!j.contains("cells") || !j.at("cells").is_array()) f.fail("cells", "expected an array of [iv, iz_first, iz_last]");
   const auto& runs = j.at("cells");
