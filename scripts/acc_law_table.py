@@ -109,6 +109,24 @@ def lam2(alpha, beta, T):
     return alpha * T * T + 2 * beta * T - 2
 
 
+def speeds_and_gaps(data_dir, files, v_min=5.0):
+    """(v, s) of every row of the pair files with v > v_min m/s."""
+    out = []
+    for f in files:
+        with open(os.path.join(data_dir, f), newline="") as fh:
+            for r in csv.DictReader(fh):
+                v = float(r["follower_speed_mps"])
+                if v > v_min:
+                    out.append((v, float(r["spacing_m"])))
+    return out
+
+
+def median(x):
+    x = sorted(x)
+    n = len(x)
+    return float("nan") if n == 0 else (x[n // 2] if n % 2 else 0.5 * (x[n // 2 - 1] + x[n // 2]))
+
+
 def fmt(x, nd=3):
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return "–"
@@ -131,6 +149,9 @@ def table(out_dir, data_dir):
         test_rows = sum(int(index[f]["rows"]) for f in test)
         thw = sorted(float(index[f]["thw_median_s"]) for f in train)
         v_mean = sum(float(index[f]["foll_v_mean"]) * int(index[f]["rows"]) for f in train) / train_rows
+        vs = speeds_and_gaps(data_dir, train)
+        thw_data = median(s_ / v for v, s_ in vs)
+        thw_law = median((p["s0"] + p["T"] * v) / v for v, _ in vs)
         tests = {}
         for label, res in (("acc", ra), ("ovrv_trajectory", ot), ("ovrv_accel", oa)):
             tests[label] = [{"file": f, "cl_spacing_rmse": s, "crash": c, "crash_time_s": ct, "cl_min_spacing": ms}
@@ -146,6 +167,8 @@ def table(out_dir, data_dir):
             "lambda2": lam2(p["k_s"], p["k_v"], p["T"]),
             "lambda2_ca": lam2(p["k_s"] + p["k_ca_s"], p["k_v"] + p["k_ca_v"], p["T"]),
             "eq_time_gap_at_v_mean_s": p["T"] + p["s0"] / v_mean, "train_v_mean": v_mean,
+            "time_gap_train_rows_v_gt_5": {"data_median_s_over_v": thw_data,
+                                           "law_median_s0_plus_T_v_over_v": thw_law, "rows": len(vs)},
             "thw_median_s_train_runs": {"min": thw[0], "median": thw[len(thw) // 2], "max": thw[-1]},
             "ovrv_trajectory_params": op, "ovrv_accel_params": oa["calibration"]["params"],
             "ovrv_trajectory_lambda2": lam2(op["k1"], op["k2"], op["tau"]),
@@ -168,10 +191,11 @@ def table(out_dir, data_dir):
               "the collision-avoidance gains added (k_s + k_ca_s, k_v + k_ca_v: the closing side); "
               "[box]: the plausibility bounds the fit was under (calibrate's `bounds`); "
               "rows: all rows of those files (calibrate fits on the first 90 % of each train file); "
-              "T + s0/v̄ is the law's equilibrium time gap at the train runs' mean speed v̄, next to the "
-              "median of the train runs' `thw_median_s`; k_set = 0.4 fixed.\n")
+              "time gap law / data: over the train rows with v > 5 m/s, the median of the law's equilibrium "
+              "time gap (s0 + T v) / v at each row's speed and the median of the data's s / v; thw med: the "
+              "median of the train runs' `thw_median_s` (index.csv); k_set = 0.4 fixed.\n")
     md.append("| car | set | train runs (rows) | test runs (rows) | T s [box] | s0 m [box] | k_s | k_v | k_ca_s | k_ca_v | "
-              "v_set | a_max | b_max | λ₂ | λ₂ᶜᵃ | T+s0/v̄ s | thw med s | on bound |")
+              "v_set | a_max | b_max | λ₂ | λ₂ᶜᵃ | time gap law / data s | thw med s | on bound |")
     md.append("|" + "---|" * 18)
     for r in rows:
         if r.get("missing"):
@@ -184,7 +208,9 @@ def table(out_dir, data_dir):
                   f"{fmt(p['s0'], 2)} [{fmt(b['s0'][0], 1)}, {fmt(b['s0'][1], 1)}] | {fmt(p['k_s'], 3)} | {fmt(p['k_v'], 3)} | "
                   f"{fmt(p['k_ca_s'], 3)} | {fmt(p['k_ca_v'], 3)} | {fmt(p['v_set'], 1)} | {fmt(p['a_max'], 2)} | "
                   f"{fmt(p['b_max'], 2)} | {fmt(r['lambda2'], 2)} | {fmt(r['lambda2_ca'], 2)} | "
-                  f"{fmt(r['eq_time_gap_at_v_mean_s'], 2)} | {fmt(r['thw_median_s_train_runs']['median'], 2)} | "
+                  f"{fmt(r['time_gap_train_rows_v_gt_5']['law_median_s0_plus_T_v_over_v'], 2)} / "
+                  f"{fmt(r['time_gap_train_rows_v_gt_5']['data_median_s_over_v'], 2)} | "
+                  f"{fmt(r['thw_median_s_train_runs']['median'], 2)} | "
                   f"{' '.join(r['acc_on_bounds']) or '–'} |")
     md.append("")
     md.append("Held out: closed-loop spacing RMSE (m) on every test run's rows (each its own closed loop from its "
