@@ -15,6 +15,7 @@
 
 #include "calibrate/calibrate.h"
 #include "calibrate/physical_laws.h"
+#include "calibrate/sumo_vtype.h"
 #include "common/error.h"
 #include "data/dataset.h"
 #include "data/readers.h"
@@ -158,6 +159,30 @@ TEST(CalibrateAcc, NoTimeGapCanComeOutEvenWhereOvrvFitsNone) {
   EXPECT_GE(got.k_s, 0.02);
   EXPECT_GE(got.k_v, 0.05);
   EXPECT_GE(acc.bounds.at("T").at(0).get<double>(), 0.5);
+}
+
+TEST(SumoVtype, AccFitBecomesSumosAccModelWithItsGainsOnSumosModes) {
+  AccParams p;
+  p.T = 1.1;
+  p.s0 = 7.0;
+  p.k_s = 0.12;
+  p.k_v = 0.3;
+  p.k_ca_s = 0.2;
+  p.k_ca_v = 0.25;
+  const std::string xml = sumo_vtype_xml("acc", acc_params_to_json(p), "bmw");
+  for (const char* want : {"id=\"bmw\"", "carFollowModel=\"ACC\"", "tau=\"1.1\"", "length=\"5\"",
+                           "minGap=\"2\"",  // s0 - length: SUMO's ACC adds the car's length (measured)
+                           "gapControlGainSpace=\"0.12\"", "gapClosingControlGainSpeed=\"0.3\"",
+                           "collisionAvoidanceGainSpace=\"0.32\"", "collisionAvoidanceGainSpeed=\"0.55\"",
+                           "speedControlGain=\"-0.4\""}) {
+    EXPECT_NE(xml.find(want), std::string::npos) << want << " in " << xml;
+  }
+  p.s0 = 3.0;  // shorter than the car: minGap cannot go below 0
+  EXPECT_NE(sumo_vtype_xml("acc", acc_params_to_json(p), "x").find("minGap=\"0\""), std::string::npos);
+  EXPECT_THROW(sumo_vtype_xml("ovrv", nlohmann::json::object(), "x"), std::invalid_argument);
+  const std::string file = sumo_additional_xml(xml, "a -- comment");
+  EXPECT_EQ(file.find("a -- comment"), std::string::npos);  // "--" is not allowed inside an XML comment
+  EXPECT_NE(file.find("<additional>"), std::string::npos);
 }
 
 TEST(Calibrate, MultiStartKeepsTheBestStart) {

@@ -110,7 +110,7 @@ ParamBox<AccLaw::kParams> acc_param_box(std::span<const CalibrationSpan> spans, 
     s0_hi = std::clamp(1.2 * percentile(standstill_gaps, 0.90), s0_lo + 0.5, 10.0);
   }
   //         T      s0   k_s   k_v   k_ca_s k_ca_v v_set     k_set a_max  b_max
-  b.lo = {t_lo, s0_lo, 0.02, 0.05, 0.0, 0.0, v_top, 0.4, a_max, b_max};
+  b.lo = {t_lo, s0_lo, 0.02, 0.05, 0.1, 0.1, v_top, 0.4, a_max, b_max};
   b.hi = {t_hi, s0_hi, 1.0, 1.5, 1.5, 1.5, v_set_hi, 0.4, a_max, b_max};
   b.start_default = {t_mid, std::clamp(3.0, s0_lo, s0_hi), 0.1, 0.3, 0.2, 0.3, std::min(v_top + 5.0, v_set_hi), 0.4, a_max, b_max};
   b.fixed = {7, 8, 9};

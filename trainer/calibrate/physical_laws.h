@@ -88,7 +88,9 @@ struct GippsLaw {
 //   s0      the standstill gaps the data shows, [0.8 p10, 1.2 p90] of s over rows where both cars
 //           stand (at least 20 of them), else [1, 8] m (those of commercial ACCs);
 //   k_s     [0.02, 1] 1/s^2 and k_v [0.05, 1.5] 1/s: positive, so the gap is controlled at all;
-//   k_ca_s  [0, 1.5] and k_ca_v [0, 1.5]: the collision-avoidance gains on top;
+//   k_ca_s  [0.1, 1.5] and k_ca_v [0.1, 1.5]: the collision-avoidance gains on top, positive: an
+//           ACC has that mode, and a fit without it (both at 0 on AstaZero car 2's p7 run, which has
+//           no hard stop) crashed into the leader's stop on its held-out p8 run (docs/results.md);
 //   v_set   [highest speed in the data, max(45, that + 5)] m/s: where the data never shows the car
 //           cruising it is not identified (SUMO's lane limit caps the command anyway);
 //   fixed   k_set = 0.4 1/s (SUMO's ACC speed-control gain: car following does not identify it),

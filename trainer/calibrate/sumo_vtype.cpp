@@ -16,6 +16,9 @@ std::string num(double x) {
   return buf;
 }
 
+// A passenger car's length (SUMO's default), written explicitly since the ACC export depends on it.
+constexpr double kExportLength = 5.0;
+
 void attr(pugi::xml_node& n, const char* name, double x) { n.append_attribute(name).set_value(num(x).c_str()); }
 
 }  // namespace
@@ -29,7 +32,10 @@ std::string sumo_vtype_xml(const std::string& kind, const nlohmann::json& p, con
   if (kind == "acc") {
     vt.append_attribute("carFollowModel").set_value("ACC");
     attr(vt, "tau", p.at("T").get<double>());
-    attr(vt, "minGap", p.at("s0").get<double>());
+    // Measured on SUMO 1.15 (scripts/acc_vtype_check.sh): its ACC holds minGap + tau v + the
+    // follower's own length (+ up to 2 m below 15 m/s), so the length is written and taken off.
+    attr(vt, "length", kExportLength);
+    attr(vt, "minGap", std::max(0.0, p.at("s0").get<double>() - kExportLength));
     attr(vt, "accel", p.at("a_max").get<double>());
     attr(vt, "decel", p.at("b_max").get<double>());
     attr(vt, "emergencyDecel", std::max(9.0, p.at("b_max").get<double>()));

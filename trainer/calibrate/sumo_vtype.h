@@ -3,7 +3,10 @@
 // at SUMO's full speed with SUMO's own car-following model (no racer in the loop):
 //   acc  -> carFollowModel="ACC" (MSCFModel_ACC, Milanes & Shladover), every gain mapped onto its
 //           modes: speed control -k_set; gap control and gap closing (k_s, k_v); collision avoidance
-//           (k_s + k_ca_s, k_v + k_ca_v); tau = T, accel = a_max, decel = b_max, maxSpeed = v_set.
+//           (k_s + k_ca_s, k_v + k_ca_v); tau = T, accel = a_max, decel = b_max, maxSpeed = v_set;
+//           length 5 m and minGap = max(0, s0 - 5): SUMO 1.15's ACC was measured to hold
+//           minGap + T v + its own length (+ up to 2 m below 15 m/s; scripts/acc_vtype_check.sh),
+//           so a standstill gap s0 under 5 m cannot be matched through minGap (docs/results.md).
 //   idm  -> carFollowModel="IDM" (the same law as models/idm.h, SUMO's form of it).
 // SUMO's ACC is not racer's to the letter: it SWITCHES between its modes on thresholds (speed
 // control beyond 120 m of gap, gap control inside 0.2 m and 0.1 m/s of the desired state,
