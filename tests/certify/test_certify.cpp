@@ -357,7 +357,7 @@ TEST(Certify, BlendedModelIsProvedOverEveryStateThroughItsLearnedPartsEnvelope) 
   const CertifyReport rep = certify(m, quick());
   EXPECT_TRUE(rep.all_proved()) << rep.claim;
   EXPECT_NE(rep.claim.find("every state"), std::string::npos) << rep.claim;
-  EXPECT_NE(rep.claim.find("s=3:60"), std::string::npos) << rep.claim;  // the envelope box, not the default
+  EXPECT_NE(rep.claim.find("s 3..60 m"), std::string::npos) << rep.claim;  // the envelope box, not the default
 }
 
 }  // namespace

@@ -176,6 +176,28 @@ TEST(SupportBlend, RationalAcrossTheSupportsEdge) {
   }
 }
 
+TEST(SupportBlend, WhereTheLearnedPartReadsAClampedStateItIsNeverBolderThanTheLaw) {
+  // Above the envelope's v_max the learned part reads v_max, i.e. a slower car: rational, it then
+  // accelerates more than at the true speed. The band's upper edge is closed there.
+  const Rows rows = standstill_and_cruise();
+  const SupportBlend b = blend_of(rows, 1.0, box_of(rows));
+  const SupportBlendModel m(monotone_net(3).clone(), b);
+  const std::size_t H = static_cast<std::size_t>(m.history_length());
+  int checked = 0;
+  std::mt19937 rng(4);
+  std::uniform_real_distribution<double> S(5, 60), R(-0.4, 0.4), dV(1.0, 12.0);
+  for (int i = 0; i < 500; ++i) {
+    const double v = b.envelope.v_max + dV(rng), s = S(rng), r = R(rng);
+    const CfState x{s, v, v + r};
+    const double law = acc_acceleration(physics(), s, v, r);
+    EXPECT_LE(m.acceleration(std::vector<CfState>(H, x)), law + 1e-12) << s << " " << v << " " << r;
+    if (b.gate(x) > 0) ++checked;
+  }
+  EXPECT_GT(checked, 100) << "states where the support alone would still give the learned part authority";
+  // Inside the envelope the upper edge is open as before.
+  EXPECT_EQ(b.bolder_factor({acc_equilibrium_gap(physics(), 25.0), 25.0, 25.0}), 1.0);
+}
+
 nlohmann::json blended_doc(const SupportBlendModel& m) { return model_to_json(m, nlohmann::json::object()); }
 
 TEST(SupportBlend, ModelFileRoundTripsAndRefusesAGateSteeperThanTheGuarantee) {

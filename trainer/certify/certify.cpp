@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 
 #include "certify/branch_and_bound.h"
@@ -276,8 +277,12 @@ CertifyReport certify(const CarFollowingModel& model, const CertifyOptions& o) {
     CertifyOptions inner = o;
     inner.box = {{e.s_min, e.v_min, e.r_min}, {e.s_max, e.v_max, e.r_max}};
     CertifyReport rep = certify(blended->learned_model(), inner);
-    rep.claim = "for every state (any s, v, r) of the blended model: its learned part, whose inputs are clamped into " +
-                format_state_box(inner.box) + ", " + rep.claim +
+    char box[160];
+    std::snprintf(box, sizeof box, "s %.4g..%.4g m, v %.4g..%.4g m/s, r %.4g..%.4g m/s", e.s_min, e.s_max, e.v_min,
+                  e.v_max, e.r_min, e.r_max);
+    rep.claim = std::string("for every state (any s, v, r) of the blended model: its learned part, whose inputs are "
+                            "clamped into its envelope (") +
+                box + "), " + rep.claim +
                 "; the band around the car's ACC law and the law are rational by construction";
     return rep;
   }

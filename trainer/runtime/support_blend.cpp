@@ -181,11 +181,17 @@ double SupportBlend::gate(const CfState& x) const {
   return support.gate(x.v, acc_gap_law(physics, x.s, x.v, x.r()));
 }
 
+double SupportBlend::bolder_factor(const CfState& x) const {
+  const auto open = [](double beyond) { return std::clamp(1.0 - beyond / kClampRamp, 0.0, 1.0); };
+  return open(std::max(0.0, x.v - envelope.v_max)) * open(std::max(0.0, envelope.s_min - x.s)) *
+         open(std::max(0.0, envelope.r_min - x.r()));
+}
+
 double SupportBlend::command(double learned, const CfState& x) const {
   const double z = acc_gap_law(physics, x.s, x.v, x.r());
   const double e = support.gate(x.v, z);
   // std::clamp keeps a NaN: a learned part that failed releases the car, as a bare model would.
-  const double c = std::clamp(learned, z - band * e, z + band * e);
+  const double c = std::clamp(learned, z - band * e, z + band * e * bolder_factor(x));
   return std::isnan(c) ? c : acc_arbitrate(physics, c, x.v);
 }
 

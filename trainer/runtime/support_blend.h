@@ -31,6 +31,16 @@
 //                                           (z_v <= -T k_s < 0)
 // and the same for lo. The ramps are built as w_z = 2 B and w_v = 2 B / (T k_s), and a file whose
 // gate is steeper than that is refused.
+//
+// The learned part is fed its state clamped into its envelope, and a rational model fed a clamped
+// state is BOLDER than at the true one where the clamp moves the state the safe way: above v_max it
+// reads a lower speed, below s_min a longer gap, below r_min a slower closing. (Measured: a racer-s
+// trained to 31.6 m/s on SUMO's 44 m/s highway was bounded by SUMO's safe speed on 70 % of its steps,
+// its ACC law alone on 5 %.) So the band's upper edge also closes there, over kClampRamp:
+//   hi = z + B e b(x),  b = o(v - v_max) o(s_min - s) o(r_min - r),  o(d) = clamp(1 - d / kClampRamp, 0, 1)
+// (d taken as 0 inside). b is non-increasing in v and non-decreasing in s and r, so its own term in
+// d(hi)/dx, B e db/dx, has the constraint's sign whatever its slope, and b <= 1 keeps the bounds
+// above. Beyond those edges the learned model may still brake harder than the law, never less.
 #include <array>
 #include <cstdint>
 #include <memory>
@@ -93,6 +103,9 @@ struct SupportBlend {
   static std::array<double, 2> ramps(const AccParams& physics, double band);
   // The command for the learned acceleration L at the true current state x.
   double command(double learned, const CfState& x) const;
+  // b(x) of the band's upper edge: 1 inside the envelope's bold-side bounds, 0 beyond them.
+  double bolder_factor(const CfState& x) const;
+  static constexpr double kClampRamp = 1.0;  // m/s for v and r, m for s
   double gate(const CfState& x) const;  // e at x
   nlohmann::json to_json() const;
   // Validates the physics, the band, the envelope and that the gate is no steeper than the ramps
