@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The README's main command: on a fresh Debian 12 machine, install the packages, build, and run the
 # whole pipeline on the built-in data:
-#   synth (virtual ACC test track) -> calibrate OVRV/IDM/Gipps (Ceres) -> train RACER (own autodiff)
+#   synth (virtual ACC test track) -> calibrate OVRV/IDM/Gipps/ACC (Ceres) -> train RACER (own autodiff)
 #   -> evaluate both as closed-loop controllers -> drive RACER, OVRV and SUMO's ACC in a 10-car
 #   SUMO platoon -> plots.
 # Everything goes to OUT (default out/demo). An existing OUT is never overwritten: the script stops
