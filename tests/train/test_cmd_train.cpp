@@ -12,6 +12,7 @@
 #include <unistd.h>
 
 #include "common/atomic_file.h"
+#include <nlohmann/json.hpp>
 #include "data/readers.h"
 #include "runtime/model_file.h"
 #include "train_fixtures.h"
@@ -28,9 +29,9 @@ struct Outcome {
   std::string err;
 };
 
-// Runs racer-train with `args`; if interrupt_after is non-empty, sends SIGINT once that text has
-// appeared on its stderr.
-Outcome run(const std::vector<std::string>& args, const std::string& interrupt_after = "") {
+// Runs racer-train with `args`; if interrupt_after is non-empty, sends `signal` (SIGINT: Ctrl-C)
+// once that text has appeared on its stderr.
+Outcome run(const std::vector<std::string>& args, const std::string& interrupt_after = "", int signal = SIGINT) {
   int pipefd[2];
   if (pipe(pipefd) != 0) return {};
   const pid_t pid = fork();
@@ -54,7 +55,7 @@ Outcome run(const std::vector<std::string>& args, const std::string& interrupt_a
     if (n <= 0) break;
     o.err.append(buf, static_cast<std::size_t>(n));
     if (!sent && o.err.find(interrupt_after) != std::string::npos) {
-      kill(pid, SIGINT);
+      kill(pid, signal);
       sent = true;
     }
   }
@@ -108,6 +109,56 @@ TEST(CmdTrain, CtrlCCheckpointsAndResumeMatchesAnUninterruptedRun) {
   const Outcome again = run(with({"--out", straight.string(), "--seed", "1"}));
   EXPECT_EQ(again.exit_code, 2);
   EXPECT_EQ(read_file(straight), before);
+  fs::remove_all(dir);
+}
+
+// kill -9 mid-epoch (no handler runs): the checkpoint of the last finished epoch survives, and
+// --resume from it gives the same model as an uninterrupted run.
+TEST(CmdTrain, KilledMidEpochResumesFromTheLastEpochsCheckpointToTheSameModel) {
+  if (!fs::exists(kBinary)) GTEST_SKIP() << "racer-train not built at " << kBinary;
+  const fs::path dir = fs::temp_directory_path() / ("racer_cmd_train_kill_" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const fs::path csv = dir / "ovrv.csv";
+  write_file_atomically(csv, format_pair_csv(test::ovrv_trajectory(3000)), Overwrite::kNo);
+  const std::vector<std::string> common{"train", csv.string(), "--model", "racer-s", "--layers", "1", "--hidden", "6",
+                                        "--seq", "4", "--dense", "6", "--merge", "6", "--epochs", "12",
+                                        "--patience", "1000", "--threads", "1", "--progress-every", "1"};
+  auto with = [&](std::vector<std::string> extra) {
+    std::vector<std::string> a = common;
+    a.insert(a.end(), extra.begin(), extra.end());
+    return a;
+  };
+  const fs::path straight = dir / "straight.json", resumed = dir / "resumed.json";
+  const Outcome s = run(with({"--out", straight.string()}));
+  ASSERT_EQ(s.exit_code, 0) << s.err;
+  EXPECT_FALSE(fs::exists(straight.string() + ".ckpt"));  // a finished run leaves none
+
+  // The progress line of epoch 3 is printed after its checkpoint is written: the kill lands in epoch 4.
+  const Outcome killed = run(with({"--out", resumed.string()}), "epoch 3/12", SIGKILL);
+  ASSERT_EQ(killed.exit_code, 128 + SIGKILL) << killed.err;
+  EXPECT_FALSE(fs::exists(resumed));
+  ASSERT_TRUE(fs::exists(resumed.string() + ".ckpt"));
+  const auto ckpt = nlohmann::json::parse(read_file(resumed.string() + ".ckpt"));
+  // The kill landed after epoch 3's checkpoint and before epoch 4's (epoch 4 takes far longer than
+  // reading a line): the checkpoint is at an epoch's end.
+  EXPECT_GE(ckpt.at("state").at("epochs_done").get<int>(), 3);
+  EXPECT_LT(ckpt.at("state").at("epochs_done").get<int>(), 12);
+  EXPECT_EQ(ckpt.at("state").at("batches_done").get<int>(), 0);
+
+  const Outcome finished = run(with({"--out", resumed.string(), "--resume"}));
+  ASSERT_EQ(finished.exit_code, 0) << finished.err;
+  EXPECT_FALSE(fs::exists(resumed.string() + ".ckpt"));
+  const LoadedModel a = load_model(straight), b = load_model(resumed);
+  EXPECT_EQ(a.model->params_json(), b.model->params_json());
+  EXPECT_EQ(a.meta["history"].size(), 12u);
+  EXPECT_EQ(b.meta["history"].size(), 12u);
+  EXPECT_EQ(a.meta["metrics"], b.meta["metrics"]);
+  nlohmann::json blend_a = a.meta["training"]["blend"], blend_b = b.meta["training"]["blend"];
+  blend_a["physics"].erase("seconds");  // the calibration's wall time
+  blend_b["physics"].erase("seconds");
+  EXPECT_EQ(blend_a, blend_b);
+  EXPECT_EQ(nlohmann::json::parse(read_file(straight))["blend"], nlohmann::json::parse(read_file(resumed))["blend"]);
   fs::remove_all(dir);
 }
 

@@ -249,7 +249,8 @@ const Subcommand kTrain{
                      "When stderr is not a terminal: print the progress line every N epochs")
           ->capture_default_str();
       app.add_flag("--resume", o->run.resume,
-                   "Continue the run interrupted by Ctrl-C from OUT.ckpt (same data and settings)");
+                   "Continue an interrupted run from OUT.ckpt (same data and settings): written at the end of every\n"
+                   "epoch, so also after a kill -9, an OOM kill or a preemption, and mid-epoch on Ctrl-C");
       add_output_options(app, o->output);
       return std::function<int()>([o, alpha, lambda, derivative, bound, equilibrium, stream_options] {
         o->given_bound = bound->count() > 0;

@@ -316,7 +316,7 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   std::error_code ec;
   const bool have_ckpt = std::filesystem::exists(ckpt, ec);
   if (o.resume && !have_ckpt) {
-    throw InputError(ckpt.string(), 0, "", "--resume: no checkpoint here (it is written when training is interrupted with Ctrl-C)");
+    throw InputError(ckpt.string(), 0, "", "--resume: no checkpoint here (one is written at the end of every epoch, and on Ctrl-C)");
   }
   if (o.resume && o.selection == "auto") check_checkpoint_selection(ckpt, selection);
   if (!o.resume && have_ckpt && !o.force) {
@@ -450,8 +450,15 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   std::vector<double> times;
   for (const auto& r : state.history) times.push_back(r.seconds);
   const auto t_start = std::chrono::steady_clock::now();
+  // Every epoch's end is a checkpoint, written atomically (a SIGKILL, an OOM kill, a preemption or a
+  // power cut loses at most the epoch under way; Ctrl-C still saves mid-epoch). Its cost is recorded
+  // (training.checkpoint_s) next to the epochs' so it stays visibly small.
+  double checkpoint_s = 0;
   result.reason = trainer.run(state, o.should_stop, [&](const EpochRecord& rec, const TrainState& s) {
     times.push_back(rec.seconds);
+    const auto t_ckpt = std::chrono::steady_clock::now();
+    save_checkpoint(ckpt, identity, s);
+    checkpoint_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t_ckpt).count();
     if (o.log) progress.epoch(rec, s, median(times));
   });
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
@@ -496,6 +503,7 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
                              {"s_per_epoch", median(times)},
                              {"train_total_s", train_total},
                              {"wall_s_this_session", wall},
+                             {"checkpoint_s_this_session", checkpoint_s},
                              {"peak_rss_mb", peak_rss_mb()},
                              {"resumed", o.resume},
                              {"seed", config.seed},
