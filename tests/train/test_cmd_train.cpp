@@ -66,21 +66,34 @@ Outcome run(const std::vector<std::string>& args, const std::string& interrupt_a
   return o;
 }
 
-TEST(CmdTrain, CtrlCCheckpointsAndResumeMatchesAnUninterruptedRun) {
-  if (!fs::exists(kBinary)) GTEST_SKIP() << "racer-train not built at " << kBinary;
-  const fs::path dir = fs::temp_directory_path() / ("racer_cmd_train_" + std::to_string(getpid()));
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  const fs::path csv = dir / "ovrv.csv";
-  write_file_atomically(csv, format_pair_csv(test::ovrv_trajectory(3000)), Overwrite::kNo);
-  const std::vector<std::string> common{"train", csv.string(), "--model", "racer", "--layers", "1", "--hidden", "6",
-                                        "--seq", "4", "--dense", "6", "--merge", "6", "--epochs", "40",
-                                        "--patience", "1000", "--threads", "1", "--progress-every", "1"};
-  auto with = [&](std::vector<std::string> extra) {
+// A fresh folder with a small OVRV-driven run, and the arguments of a tiny training of `model` on it
+// for `epochs` epochs (more arguments appended by with()).
+struct TinyTraining {
+  fs::path dir;
+  std::vector<std::string> common;
+  TinyTraining(const std::string& name, const std::string& model, int epochs)
+      : dir(fs::temp_directory_path() / ("racer_cmd_train_" + name + "_" + std::to_string(getpid()))) {
+    fs::remove_all(dir);
+    fs::create_directories(dir);
+    const fs::path csv = dir / "ovrv.csv";
+    write_file_atomically(csv, format_pair_csv(test::ovrv_trajectory(3000)), Overwrite::kNo);
+    common = {"train", csv.string(), "--model", model, "--layers", "1", "--hidden", "6", "--seq", "4", "--dense", "6",
+              "--merge", "6", "--epochs", std::to_string(epochs), "--patience", "1000", "--threads", "1",
+              "--progress-every", "1"};
+  }
+  ~TinyTraining() { fs::remove_all(dir); }
+  std::vector<std::string> with(std::vector<std::string> extra) const {
     std::vector<std::string> a = common;
     a.insert(a.end(), extra.begin(), extra.end());
     return a;
-  };
+  }
+};
+
+TEST(CmdTrain, CtrlCCheckpointsAndResumeMatchesAnUninterruptedRun) {
+  if (!fs::exists(kBinary)) GTEST_SKIP() << "racer-train not built at " << kBinary;
+  const TinyTraining tiny("ctrlc", "racer", 40);
+  const fs::path& dir = tiny.dir;
+  auto with = [&](std::vector<std::string> extra) { return tiny.with(std::move(extra)); };
   const fs::path straight = dir / "straight.json", resumed = dir / "resumed.json";
   const Outcome s = run(with({"--out", straight.string()}));
   ASSERT_EQ(s.exit_code, 0) << s.err;
@@ -109,26 +122,15 @@ TEST(CmdTrain, CtrlCCheckpointsAndResumeMatchesAnUninterruptedRun) {
   const Outcome again = run(with({"--out", straight.string(), "--seed", "1"}));
   EXPECT_EQ(again.exit_code, 2);
   EXPECT_EQ(read_file(straight), before);
-  fs::remove_all(dir);
 }
 
 // kill -9 mid-epoch (no handler runs): the checkpoint of the last finished epoch survives, and
 // --resume from it gives the same model as an uninterrupted run.
 TEST(CmdTrain, KilledMidEpochResumesFromTheLastEpochsCheckpointToTheSameModel) {
   if (!fs::exists(kBinary)) GTEST_SKIP() << "racer-train not built at " << kBinary;
-  const fs::path dir = fs::temp_directory_path() / ("racer_cmd_train_kill_" + std::to_string(getpid()));
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  const fs::path csv = dir / "ovrv.csv";
-  write_file_atomically(csv, format_pair_csv(test::ovrv_trajectory(3000)), Overwrite::kNo);
-  const std::vector<std::string> common{"train", csv.string(), "--model", "racer-s", "--layers", "1", "--hidden", "6",
-                                        "--seq", "4", "--dense", "6", "--merge", "6", "--epochs", "12",
-                                        "--patience", "1000", "--threads", "1", "--progress-every", "1"};
-  auto with = [&](std::vector<std::string> extra) {
-    std::vector<std::string> a = common;
-    a.insert(a.end(), extra.begin(), extra.end());
-    return a;
-  };
+  const TinyTraining tiny("kill", "racer-s", 12);
+  const fs::path& dir = tiny.dir;
+  auto with = [&](std::vector<std::string> extra) { return tiny.with(std::move(extra)); };
   const fs::path straight = dir / "straight.json", resumed = dir / "resumed.json";
   const Outcome s = run(with({"--out", straight.string()}));
   ASSERT_EQ(s.exit_code, 0) << s.err;
@@ -159,7 +161,6 @@ TEST(CmdTrain, KilledMidEpochResumesFromTheLastEpochsCheckpointToTheSameModel) {
   blend_b["physics"].erase("seconds");
   EXPECT_EQ(blend_a, blend_b);
   EXPECT_EQ(nlohmann::json::parse(read_file(straight))["blend"], nlohmann::json::parse(read_file(resumed))["blend"]);
-  fs::remove_all(dir);
 }
 
 // --precision: float by default, recorded in the model's metadata; anything else is refused.
