@@ -1,5 +1,6 @@
 // The ACC law (models/acc.h): its modes, its equilibrium, its rationality everywhere (central
 // differences over random states, across the kinks), and its model file's validation.
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -38,6 +39,20 @@ TEST(AccLaw, ModesAreTheDocumentedFormulas) {
   EXPECT_DOUBLE_EQ(acc_gap_law(p, s, v, r), (p.k_s + p.k_ca_s) * e + (p.k_v + p.k_ca_v) * r);
   // Far behind a fast leader: the set speed binds (the smaller of the two).
   EXPECT_DOUBLE_EQ(acc_acceleration(p, 120, 29.5, 3.0), p.k_set * (p.v_set - 29.5));
+  // The closing brake: closing in fast on a gap that is still long for the gap law; it brakes at
+  // least the kinematic need n wherever n exceeds a_max, and caps nothing while opening.
+  // (Weak relative-speed gains, as several OpenACC fits have: the gap law alone would not.)
+  AccParams weak = p;
+  weak.k_v = 0.05;
+  weak.k_ca_v = 0.1;
+  s = 60, v = 25, r = -16.0;
+  const double n = r * r / (2 * (s - weak.s0));
+  ASSERT_GT(n, weak.a_max);
+  EXPECT_DOUBLE_EQ(acc_closing_brake(weak.s0, weak.a_max, s, r), weak.a_max - 2 * n);
+  EXPECT_LE(acc_acceleration(weak, s, v, r), -n);
+  EXPECT_GT(acc_gap_law(weak, s, v, r), -n) << "the gap law alone would brake less than the kinematics need";
+  EXPECT_EQ(acc_closing_brake(p.s0, p.a_max, s, 0.5), p.a_max);  // opening: nothing to avoid
+  EXPECT_NEAR(acc_closing_brake(p.s0, p.a_max, s, -1e-9), p.a_max, 1e-12);  // continuous at r = 0
   // The limits.
   EXPECT_DOUBLE_EQ(acc_acceleration(p, 150, 5, 5), p.a_max);
   EXPECT_DOUBLE_EQ(acc_acceleration(p, 4, 30, -10), -p.b_max);

@@ -126,7 +126,8 @@ TEST(SupportBlend, LearnedInsideWithinTheBandAndThePhysicsOutside) {
   std::vector<CfState> fed = w;
   policy.feed(std::span<CfState>(fed));
   const double z = acc_gap_law(physics(), inside.s, inside.v, inside.r());
-  const double expect = acc_arbitrate(physics(), std::clamp(bare.acceleration(fed), z - 1.0, z + 1.0), inside.v);
+  const double expect = acc_arbitrate(physics(), std::clamp(bare.acceleration(fed), z - 1.0, z + 1.0), inside.s,
+                                      inside.v, inside.r());
   EXPECT_DOUBLE_EQ(m.acceleration(w), expect);
   // Outside (the cut-in): exactly the car's ACC law at the true state.
   const CfState cut_in{3.0, 30.0, 30.0};

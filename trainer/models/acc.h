@@ -8,12 +8,19 @@
 //   gap control/closing  a_gap   = k_s e + k_v r                           e = s - s0 - T v
 //   collision avoidance           + k_ca_s min(e, 0) + k_ca_v min(r, 0)     stronger when too close
 //                                                                           or closing in
-// and arbitrates them:   a = clamp(min(a_speed, a_gap), -b_max, a_max).
+//   closing brake         a_brake = a_max - 2 n,  n = (v - vl)^2 / (2 max(s - s0, 0.1))  while
+//                         closing in (r < 0), a_max otherwise. n is the constant deceleration that
+//                         matches the leader's speed before the gap shrinks to s0 (kinematics); the
+//                         cap brakes at least that hard wherever it exceeds a_max (a_max - 2 n <= -n
+//                         iff n >= a_max) and fades continuously to no cap at r = 0: the last line of
+//                         collision avoidance, which the gap law's gains alone leave to the driver
+// and arbitrates them:   a = clamp(min(a_speed, a_gap, a_brake), -b_max, a_max).
 // SUMO switches between its modes on thresholds (a discontinuous command); here the modes are
 // combined so the law is continuous and RATIONAL by construction: every piece is non-decreasing
 // in s and r and non-increasing in v when all gains and T are >= 0 (min(e, 0) and min(r, 0) are
-// non-decreasing in their argument), and min and clamp keep those signs. So
-//   da/dv in {-k_set, -T (k_s [+ k_ca_s]), 0},  da/ds in {0, k_s [+ k_ca_s]},  da/dr in {0, k_v [+ k_ca_v]}.
+// non-decreasing in their argument; a_brake depends on s and r only, with da/ds = r^2 / d^2 >= 0
+// and da/dr = -2 r / d >= 0 for r < 0), and min and clamp keep those signs. So
+//   da/dv in {-k_set, -T (k_s [+ k_ca_s]), 0},  da/ds >= 0,  da/dr >= 0.
 // The gap law alone (a_gap, before the speed law and the limits) has slopes of at least
 // (T k_s, k_s, k_v) in magnitude everywhere: what lets a learned model be blended into it
 // (models/support_blend.h). Loading requires T, k_s, k_v, k_set > 0 for that reason, and every
@@ -54,7 +61,18 @@ inline T acc_gap_law(const T& time_gap, const T& s0, const T& k_s, const T& k_v,
   return k_s * e + k_v * r + k_ca_s * e_neg + k_ca_v * r_neg;
 }
 
-// The whole law: the smaller of speed control and the gap law, within the acceleration limits.
+// The closing brake's cap a_max - 2 n (see the top of this file); a_max while not closing in.
+inline constexpr double kClosingBrakeMinGap = 0.1;  // m of gap left over s0 below which it is "at s0"
+template <class T>
+inline T acc_closing_brake(const T& s0, const T& a_max, const T& s, const T& r) {
+  if (!(r < T(0.0))) return a_max;
+  const T d = s - s0;
+  const T room = d > T(kClosingBrakeMinGap) ? d : T(kClosingBrakeMinGap);
+  return a_max - (r * r) / room;  // a_max - 2 n, n = r^2 / (2 room)
+}
+
+// The whole law: the smallest of speed control, the gap law and the closing brake, within the
+// acceleration limits.
 template <class T>
 inline T acc_acceleration(const T& time_gap, const T& s0, const T& k_s, const T& k_v, const T& k_ca_s,
                           const T& k_ca_v, const T& v_set, const T& k_set, const T& a_max, const T& b_max,
@@ -62,6 +80,8 @@ inline T acc_acceleration(const T& time_gap, const T& s0, const T& k_s, const T&
   const T a_gap = acc_gap_law(time_gap, s0, k_s, k_v, k_ca_s, k_ca_v, s, v, r);
   const T a_speed = k_set * (v_set - v);
   T a = a_speed < a_gap ? a_speed : a_gap;
+  const T a_brake = acc_closing_brake(s0, a_max, s, r);
+  if (a_brake < a) a = a_brake;
   if (a > a_max) a = a_max;
   if (a < -b_max) a = -b_max;
   return a;
@@ -71,13 +91,14 @@ inline double acc_gap_law(const AccParams& p, double s, double v, double r) {
   return acc_gap_law(p.T, p.s0, p.k_s, p.k_v, p.k_ca_s, p.k_ca_v, s, v, r);
 }
 inline double acc_speed_law(const AccParams& p, double v) { return p.k_set * (p.v_set - v); }
-// The final arbitration, shared with the blend: min with the speed law, then the limits.
-inline double acc_arbitrate(const AccParams& p, double a_gap, double v) {
-  const double a = std::min(acc_speed_law(p, v), a_gap);
+// The final arbitration, shared with the blend: min with the speed law and the closing brake, then
+// the limits. Every argument enters monotonically, so a rational `a_gap` gives a rational result.
+inline double acc_arbitrate(const AccParams& p, double a_gap, double s, double v, double r) {
+  const double a = std::min({acc_speed_law(p, v), a_gap, acc_closing_brake(p.s0, p.a_max, s, r)});
   return std::clamp(a, -p.b_max, p.a_max);
 }
 inline double acc_acceleration(const AccParams& p, double s, double v, double r) {
-  return acc_arbitrate(p, acc_gap_law(p, s, v, r), v);
+  return acc_arbitrate(p, acc_gap_law(p, s, v, r), s, v, r);
 }
 // The smallest magnitude of the gap law's slopes in (v, s, r): |da_gap/dv| >= T k_s, da_gap/ds >=
 // k_s, da_gap/dr >= k_v everywhere.
