@@ -142,6 +142,17 @@ void print_drivers(const nlohmann::json& m) {
             << pct(d["free_road_share"]) << ", bounded by SUMO's safe speed " << pct(d["safe_speed_bounded_share"])
             << ", handed to SUMO " << pct(d["handed_to_sumo_share"]) << "; own command (free road left out) "
             << pct(m["own_command_share"]) << "\n";
+  if (d.contains("interventions_by_cause") && d["safe_speed_bounded"].get<std::size_t>() > 0) {
+    const auto& c = d["interventions_by_cause"];
+    std::cout << "  why SUMO's safe speed bounded the " << d["safe_speed_bounded"].get<std::size_t>() << " commands:";
+    const char* sep = " ";
+    for (const char* k : {"car_following", "cut_in", "own_lane_change", "merge_or_junction", "signal", "road_ahead", "insertion"}) {
+      if (!c.contains(k)) continue;
+      std::cout << sep << k << " " << pct(c[std::string(k) + "_share"]);
+      sep = ", ";
+    }
+    std::cout << "\n";
+  }
 }
 
 void write_outputs(const CommonOptions& o, const StudyResult& r) {

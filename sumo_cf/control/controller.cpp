@@ -6,6 +6,7 @@
 #include <iostream>
 #include <limits>
 #include <sstream>
+#include <string_view>
 
 #include "common/error.h"
 #include "eval/integrator.h"
@@ -24,7 +25,32 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
+bool internal_lane(const std::string& lane) { return !lane.empty() && lane.front() == ':'; }
+
+// The edge a lane belongs to: its id without the "_index" suffix.
+std::string_view edge_of(std::string_view lane) { return lane.substr(0, lane.rfind('_')); }
+
+// A traffic light's state for a vehicle that stops it: red, yellow, red-yellow, or a stop sign's.
+bool stopping_signal(char state) { return state == 'r' || state == 'y' || state == 'u' || state == 's' || state == 'R' || state == 'Y'; }
+
+// SUMO's speed is below the guard's speed behind the leader by more than this: the leader does
+// not explain the bound (getFollowSpeed and the step's safe speed agree to rounding).
+constexpr double kLeaderExplainsTolerance = 0.01;  // m/s
+
 }  // namespace
+
+const char* to_string(InterventionCause cause) {
+  switch (cause) {
+    case InterventionCause::kInsertion: return "insertion";
+    case InterventionCause::kCutIn: return "cut_in";
+    case InterventionCause::kOwnLaneChange: return "own_lane_change";
+    case InterventionCause::kMergeOrJunction: return "merge_or_junction";
+    case InterventionCause::kSignal: return "signal";
+    case InterventionCause::kRoadAhead: return "road_ahead";
+    case InterventionCause::kCarFollowing: return "car_following";
+  }
+  return "car_following";
+}
 
 double free_road_speed(double v, double v_set, double accel_max, double decel_max, double gain, double dt) {
   const double a = std::clamp(gain * (v_set - v), -std::abs(decel_max), std::max(0.0, accel_max));
@@ -162,6 +188,7 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
     d.learned += c->driver_.learned;
     d.own_physics += c->driver_.own_physics;
     d.free_road += c->driver_.free_road;
+    for (std::size_t k = 0; k < kInterventionCauses; ++k) d.by_cause[k] += c->driver_.by_cause[k];
     // Commands whose outcome the next step would tell: as issued (so the classes sum now).
     for (const ControlledVehicle& veh : c->vehicles_) {
       if (!veh.check_command) continue;
@@ -177,7 +204,7 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
   const auto per = [&](std::size_t n, double scale) { return steps > 0 ? scale * static_cast<double>(n) / steps : 0.0; };
   const SafetyMode mode = controllers.empty() ? SafetyMode::kOff : controllers.front()->options_.safety.mode;
   const auto share = [&](std::size_t k) { return steps > 0 ? nlohmann::json(static_cast<double>(k) / steps) : nlohmann::json(nullptr); };
-  const nlohmann::json drivers{{"learned", d.learned},
+  nlohmann::json drivers{{"learned", d.learned},
                                {"own_physics", d.own_physics},
                                {"free_road", d.free_road},
                                {"safe_speed_bounded", d.interventions},
@@ -187,6 +214,14 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
                                {"free_road_share", share(d.free_road)},
                                {"safe_speed_bounded_share", share(d.interventions)},
                                {"handed_to_sumo_share", share(d.handover_steps)}};
+  nlohmann::json causes = nlohmann::json::object();
+  for (std::size_t k = 0; k < kInterventionCauses; ++k) causes[to_string(static_cast<InterventionCause>(k))] = d.by_cause[k];
+  for (std::size_t k = 0; k < kInterventionCauses; ++k) {
+    causes[std::string(to_string(static_cast<InterventionCause>(k))) + "_share"] =
+        d.interventions > 0 ? nlohmann::json(static_cast<double>(d.by_cause[k]) / static_cast<double>(d.interventions))
+                            : nlohmann::json(nullptr);
+  }
+  drivers["interventions_by_cause"] = std::move(causes);
   // Free road is left out of the own-command share: there the set-speed rule drives, whatever the model.
   const std::size_t following = d.vehicle_steps - d.free_road;
   const nlohmann::json own = following > 0 ? nlohmann::json(static_cast<double>(d.learned + d.own_physics) / static_cast<double>(following))
@@ -237,9 +272,10 @@ void Controller::set_mode(const std::string& id, Mode mode) {
   v.mode = mode;
 }
 
-void Controller::count_outcome(const ControlledVehicle& veh, bool bounded) {
+void Controller::count_outcome(const ControlledVehicle& veh, bool bounded, InterventionCause cause) {
   if (bounded) {
     ++driver_.interventions;
+    ++driver_.by_cause[static_cast<std::size_t>(cause)];
     return;
   }
   switch (veh.driver) {
@@ -247,6 +283,44 @@ void Controller::count_outcome(const ControlledVehicle& veh, bool bounded) {
     case Driver::kOwnPhysics: ++driver_.own_physics; break;
     case Driver::kFreeRoad: ++driver_.free_road; break;
   }
+}
+
+InterventionCause Controller::cause_of(SumoBackend& api, const ControlledVehicle& veh, double v_now, double now,
+                                      const std::string& leader_now, const std::string& lane_before) const {
+  using C = InterventionCause;
+  if (now - veh.added_at < kCauseWindowS) return C::kInsertion;
+  const bool lane_change = now - veh.lane_changed_at <= kCauseWindowS;
+  // The leader's lane: known when racer drives it, else one read (bounded steps only).
+  const auto on_junction = [&] {
+    if (internal_lane(veh.lane) || internal_lane(lane_before)) return true;
+    if (leader_now.empty()) return false;
+    if (veh.leader_slot < vehicles_.size() && vehicles_[veh.leader_slot].id == leader_now) {
+      return internal_lane(vehicles_[veh.leader_slot].lane);
+    }
+    return internal_lane(api.lane_id(leader_now));
+  };
+  // Did the issued step's leader explain SUMO's speed? (veh.state is still the issued step's.)
+  bool explained = false;
+  if (!veh.leader.empty()) {
+    try {
+      const double v_follow =
+          api.follow_speed(veh.id, veh.last_speed, veh.state.s - veh.min_gap, veh.state.vl, veh.leader);
+      explained = v_now >= v_follow - kLeaderExplainsTolerance;
+    } catch (const std::exception&) {
+      explained = true;  // the leader has left the network since: its gap was what SUMO saw
+    }
+  }
+  if (explained) {
+    if (lane_change) return C::kOwnLaneChange;
+    if (now - veh.cut_in_at <= kCauseWindowS) return C::kCutIn;
+    if (on_junction()) return C::kMergeOrJunction;
+    return C::kCarFollowing;
+  }
+  if (on_junction()) return C::kMergeOrJunction;
+  const auto [signal_m, state] = api.next_signal(veh.id);
+  if (std::isfinite(signal_m) && stopping_signal(state) && (veh.leader.empty() || signal_m <= veh.state.s)) return C::kSignal;
+  if (lane_change) return C::kOwnLaneChange;
+  return C::kRoadAhead;
 }
 
 void Controller::hand_over(SumoBackend& api, ControlledVehicle& veh) {
@@ -445,8 +519,23 @@ void Controller::step(SumoBackend& api) {
         veh.zone_state = {std::max(d, 0.0), x.v, z.limit};
       }
     }
+    // What an intervention's cause reads: the lane (a change on the same edge is a lane change),
+    // and a cut-in (a new leader closer than the last one, or than 50 m after none).
+    std::string lane_before = api.lane_id(veh.id);
+    if (lane_before != veh.lane) {
+      if (!veh.lane.empty() && !internal_lane(veh.lane) && edge_of(lane_before) == edge_of(veh.lane)) veh.lane_changed_at = now;
+      std::swap(lane_before, veh.lane);  // (lane_before: the issued step's lane from here on)
+    }
+    if (veh.added_at < 0) veh.added_at = now;
+    if (veh.has_leader && lead.id != veh.leader && veh.history.size() > 0 &&
+        x.s < (veh.leader.empty() ? std::min(50.0, veh.state.s) : veh.state.s - 1.0)) {
+      veh.cut_in_at = now;
+    }
     // Last step's command against the speed SUMO gave the vehicle: that step's class is known now.
-    if (veh.check_command) count_outcome(veh, std::abs(x.v - veh.commanded_speed) > kInterventionTolerance);
+    if (veh.check_command) {
+      const bool bounded = std::abs(x.v - veh.commanded_speed) > kInterventionTolerance;
+      count_outcome(veh, bounded, bounded ? cause_of(api, veh, x.v, now, lead.id, lane_before) : InterventionCause::kCarFollowing);
+    }
     veh.check_command = false;
     // What racer drove, for the per-vehicle summary: realised deceleration, gaps, time to collision.
     ControlledStats& st = veh.stats;

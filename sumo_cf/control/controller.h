@@ -65,9 +65,34 @@
 // (handed over or released). SUMO's change is seen one step late (the next reading against the
 // command), so a step's class is counted when its outcome is known; commands still pending count
 // as issued (at remove(), and in metrics_json for the vehicles still driven).
+// Why SUMO's safe speed bounded a command (InterventionCause, DriverCounts::by_cause): each bounded
+// step gets exactly one cause, decided when the bound is seen (the next reading) from what the
+// step already read plus, on bounded steps only, one getFollowSpeed (and the leader's decel), the
+// leader's lane when racer does not drive the leader, and getNextTLS where the leader does not
+// explain the bound. Per step the controller reads one more value, the vehicle's lane (subscribed
+// over libtraci). First the bound is tested against the leader: SUMO's speed is at least what the
+// guard's car-following model allows behind the leader the command was computed for (the issued
+// state v, s, vl) less 0.01 m/s: the leader explains it. Then, in this order:
+//   insertion          the car has been driven for less than kCauseWindowS (SUMO inserted it at a
+//                      speed and gap of its choosing), whatever explains the bound;
+//   leader explains it:
+//     own_lane_change  the car changed lanes on an edge within kCauseWindowS;
+//     cut_in           its leader changed to a closer car (spacing 1 m less than before, behind a
+//                      leader or within 50 m) within kCauseWindowS, the car not having changed lanes;
+//     merge_or_junction the car or its leader is on a junction's internal lane (':...');
+//     car_following    none of these: the model's command was faster than the guard's safe speed
+//                      behind a leader it had been following (a genuinely tight command);
+//   the leader does not explain it (or there is none):
+//     merge_or_junction the car or its current leader is on a junction's internal lane;
+//     signal           a red or yellow traffic light ahead, closer than the leader;
+//     own_lane_change  a lane change within kCauseWindowS (LC2013's speed requests);
+//     road_ahead       something else SUMO sees ahead: the lane's end (an acceleration lane), a
+//                      lower speed limit on the next edge (racer caps the command at the current
+//                      lane's limit only), a junction's right of way before the car reaches it.
 // Non-finite model output: the vehicle is released to SUMO's own model (setSpeed -1, speed mode 31)
 // for the rest of the run and a warning is logged; the run continues. It stays released: a model
 // that produced NaN/inf once is outside its domain.
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <functional>
@@ -125,6 +150,14 @@ struct ControllerOptions {
   bool overlap_state_advance = true;
 };
 
+// Why SUMO's safe speed changed a command (see above); the names are metrics.json's.
+enum class InterventionCause : unsigned char {
+  kInsertion, kCutIn, kOwnLaneChange, kMergeOrJunction, kSignal, kRoadAhead, kCarFollowing
+};
+inline constexpr std::size_t kInterventionCauses = 7;
+const char* to_string(InterventionCause cause);  // "insertion", "cut_in", ...
+inline constexpr double kCauseWindowS = 3.0;    // how recent an insertion, lane change or cut-in counts
+
 // The free-road rule's speed after one step dt from speed v towards v_set (see above).
 double free_road_speed(double v, double v_set, double accel_max, double decel_max, double gain, double dt);
 
@@ -177,6 +210,8 @@ class Controller {
     std::size_t handovers = 0;       // hand-over events
     // Issued commands SUMO applied as given (outcome known), by who gave them.
     std::size_t learned = 0, own_physics = 0, free_road = 0;
+    // The interventions by cause (InterventionCause's order); they sum to interventions.
+    std::array<std::size_t, kInterventionCauses> by_cause{};
   };
   // The counts so far, the pending commands not yet included.
   const DriverCounts& driver_counts() const { return driver_; }
@@ -198,7 +233,9 @@ class Controller {
   // (step_seconds), and
   //   drivers: {learned, own_physics, free_road, safe_speed_bounded, handed_to_sumo} (the counts,
   //     summing to responsible_vehicle_steps) and each one's *_share of the responsible steps
-  //     (null without any);
+  //     (null without any); interventions_by_cause: {insertion, cut_in, own_lane_change,
+  //     merge_or_junction, signal, road_ahead, car_following} (counts summing to safe_speed_bounded)
+  //     and each one's *_share of the bounded steps (null without any);
   //   own_command_share: (learned + own_physics) / (responsible - free_road), the share of the steps
   //     where there was something to follow that the car's own model drove as it commanded; free
   //     road is left out because there the set-speed rule drives, whatever the model (null when
@@ -224,7 +261,12 @@ class Controller {
     if (!defined_everywhere_) policy_.feed(window);
   }
   // An issued command whose outcome is known: bounded (SUMO changed it) or as its driver gave it.
-  void count_outcome(const ControlledVehicle& veh, bool bounded);
+  void count_outcome(const ControlledVehicle& veh, bool bounded, InterventionCause cause = InterventionCause::kCarFollowing);
+  // The cause of the intervention seen at this reading (see above): called before the vehicle's
+  // state is updated (veh.state, last_speed and leader are still the issued step's), its lane,
+  // leader slot and timers already updated; `leader_now` is this step's leader ("" none).
+  InterventionCause cause_of(SumoBackend& api, const ControlledVehicle& veh, double v_now, double now,
+                             const std::string& leader_now, const std::string& lane_before) const;
   void hand_over(SumoBackend& api, ControlledVehicle& veh);
   void take_back(SumoBackend& api, ControlledVehicle& veh);
 

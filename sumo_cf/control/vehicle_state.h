@@ -135,6 +135,13 @@ struct ControlledVehicle {
   bool free_road = false;       // no leader within the look-ahead this step (free-road rule)
   double accel_max = 2.6, decel_max = 4.5;  // the vType's, read when control starts (free-road bounds)
   ControlledStats stats;
+  // For the cause of an intervention (Controller::InterventionCause): the lane at the last reading,
+  // and the simulation times of the first reading, of its last lane change on an edge and of its
+  // last cut-in (a new, closer leader).
+  std::string lane;
+  double added_at = -1.0;
+  double lane_changed_at = -std::numeric_limits<double>::infinity();
+  double cut_in_at = -std::numeric_limits<double>::infinity();
 };
 
 }  // namespace racer::sumo

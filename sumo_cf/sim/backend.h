@@ -69,6 +69,16 @@ class SumoBackend {
   virtual double min_gap(const std::string& id) = 0;
   virtual double length(const std::string& id) = 0;
   virtual double allowed_speed(const std::string& id) = 0;
+  // The lane it is on; an internal lane of a junction starts with ':'. Over libtraci subscribed like
+  // speed and leader (the controller reads it every step).
+  virtual std::string lane_id(const std::string& id) = 0;
+  // Read only where SUMO's safe speed changed a command (the cause of the intervention):
+  // the distance to the next traffic light on its route and that light's state for it ('r', 'y',
+  // 'G', ...; distance infinity when there is none), and the speed SUMO's car-following model of
+  // the vehicle's current vType allows behind a leader (Vehicle.getFollowSpeed; gap without minGap).
+  virtual std::pair<double, char> next_signal(const std::string& id) = 0;
+  virtual double follow_speed(const std::string& id, double speed, double gap_minus_min_gap, double leader_speed,
+                              const std::string& leader) = 0;
   virtual LeaderReading leader(const std::string& id, double lookahead_m) = 0;
   virtual void set_speed(const std::string& id, double speed) = 0;  // -1 releases
   virtual void set_speed_mode(const std::string& id, int mode) = 0;

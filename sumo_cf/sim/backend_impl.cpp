@@ -14,6 +14,7 @@ namespace api = libsumo;
 #endif
 
 #include <csignal>
+#include <limits>
 #include <unordered_map>
 
 #include "common/error.h"
@@ -145,8 +146,15 @@ class Backend final : public SumoBackend {
     want(id, kLeader, lookahead_m);
     return {std::move(r.first), r.second};
   }
+  std::string lane_id(const std::string& id) override {
+    if (Values* c = cached(id); c && c->has(kLane)) return c->lane;
+    std::string lane = api::Vehicle::getLaneID(id);
+    want(id, kLane, 0.0);
+    return lane;
+  }
 #else
   void set_subscriptions(bool) override {}
+  std::string lane_id(const std::string& id) override { return api::Vehicle::getLaneID(id); }
   double speed(const std::string& id) override { return api::Vehicle::getSpeed(id); }
   double allowed_speed(const std::string& id) override { return api::Vehicle::getAllowedSpeed(id); }
   LeaderReading leader(const std::string& id, double lookahead_m) override {
@@ -155,6 +163,14 @@ class Backend final : public SumoBackend {
   }
 #endif
   double odometer(const std::string& id) override { return api::Vehicle::getDistance(id); }
+  std::pair<double, char> next_signal(const std::string& id) override {
+    const auto tls = api::Vehicle::getNextTLS(id);
+    if (tls.empty()) return {std::numeric_limits<double>::infinity(), 'G'};
+    return {tls.front().dist, tls.front().state};
+  }
+  double follow_speed(const std::string& id, double speed, double gap, double leader_speed, const std::string& leader) override {
+    return api::Vehicle::getFollowSpeed(id, speed, gap, leader_speed, api::Vehicle::getDecel(leader), leader);
+  }
   double lane_position(const std::string& id) override { return api::Vehicle::getLanePosition(id); }
   std::string road_id(const std::string& id) override { return api::Vehicle::getRoadID(id); }
   double min_gap(const std::string& id) override { return api::Vehicle::getMinGap(id); }
@@ -181,11 +197,12 @@ class Backend final : public SumoBackend {
   TraciServer server_;
 
   // The subscription cache: what SUMO sent with the last step's answer, per vehicle.
-  enum Var : unsigned { kSpeed = 1, kLeader = 2, kAllowed = 4 };
+  enum Var : unsigned { kSpeed = 1, kLeader = 2, kAllowed = 4, kLane = 8 };
   struct Values {
     unsigned present = 0;
     double speed = 0.0, allowed = 0.0, lookahead = -1.0;
     LeaderReading leader;
+    std::string lane;
     bool has(Var v) const { return (present & v) != 0; }
   };
   struct Wanted {
@@ -221,6 +238,7 @@ class Backend final : public SumoBackend {
     libsumo::TraCIResults params;
     if (w.vars & kSpeed) vars.push_back(libsumo::VAR_SPEED);
     if (w.vars & kAllowed) vars.push_back(libsumo::VAR_ALLOWED_SPEED);
+    if (w.vars & kLane) vars.push_back(libsumo::VAR_LANE_ID);
     if (w.vars & kLeader) {
       vars.push_back(libsumo::VAR_LEADER);
       params[libsumo::VAR_LEADER] = std::make_shared<libsumo::TraCIDouble>(w.lookahead);
@@ -269,6 +287,8 @@ class Backend final : public SumoBackend {
           if (const auto* d = dynamic_cast<const libsumo::TraCIDouble*>(value.get())) { v.speed = d->value; v.present |= kSpeed; }
         } else if (var == libsumo::VAR_ALLOWED_SPEED) {
           if (const auto* d = dynamic_cast<const libsumo::TraCIDouble*>(value.get())) { v.allowed = d->value; v.present |= kAllowed; }
+        } else if (var == libsumo::VAR_LANE_ID) {
+          if (const auto* l = dynamic_cast<const libsumo::TraCIString*>(value.get())) { v.lane = l->value; v.present |= kLane; }
         } else if (var == libsumo::VAR_LEADER) {
           // libtraci 1.15 hands the (leader id, gap) pair over as a TraCIRoadPosition.
           if (const auto* p = dynamic_cast<const libsumo::TraCIRoadPosition*>(value.get())) {

@@ -223,7 +223,9 @@ const std::vector<std::string>& run_metric_names() {
       "amplification", "max_amplification", "collisions", "min_ttc_s", "min_gap_m", "fallbacks",
       "safety_interventions", "handover_share", "own_command_share", "learned_share", "own_physics_share",
       "free_road_share", "safe_speed_bounded_share", "handed_to_sumo_share", "model_vehicle_steps",
-      "fuel_l_100km", "fuel_l_100km_equipped", "fuel_l_100km_human", "co2_g_km", "co2_g_km_equipped", "co2_g_km_human"};
+      "fuel_l_100km", "fuel_l_100km_equipped", "fuel_l_100km_human", "co2_g_km", "co2_g_km_equipped", "co2_g_km_human",
+      "bounded_car_following_share", "bounded_cut_in_share", "bounded_own_lane_change_share",
+      "bounded_merge_or_junction_share", "bounded_signal_share", "bounded_road_ahead_share", "bounded_insertion_share"};
   return names;
 }
 
@@ -305,6 +307,8 @@ std::vector<double> run_metrics(const StudyResult& r, const RunMetricsOptions& o
   }
   const nlohmann::json fuel = m.contains("fuel") ? m["fuel"] : nlohmann::json();
   const nlohmann::json drivers = m.contains("drivers") ? m["drivers"] : nlohmann::json::object();
+  const nlohmann::json causes =
+      drivers.contains("interventions_by_cause") ? drivers["interventions_by_cause"] : nlohmann::json::object();
   return {throughput,
           max_flow,
           mean,
@@ -331,7 +335,14 @@ std::vector<double> run_metrics(const StudyResult& r, const RunMetricsOptions& o
           fleet_fuel_l_per_100km(fuel, "human"),
           fleet_co2_g_per_km(fuel, "all"),
           fleet_co2_g_per_km(fuel, "equipped"),
-          fleet_co2_g_per_km(fuel, "human")};
+          fleet_co2_g_per_km(fuel, "human"),
+          json_number(causes, "car_following_share", kNaN),
+          json_number(causes, "cut_in_share", kNaN),
+          json_number(causes, "own_lane_change_share", kNaN),
+          json_number(causes, "merge_or_junction_share", kNaN),
+          json_number(causes, "signal_share", kNaN),
+          json_number(causes, "road_ahead_share", kNaN),
+          json_number(causes, "insertion_share", kNaN)};
 }
 
 }  // namespace racer::sumo

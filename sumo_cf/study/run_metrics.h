@@ -70,6 +70,10 @@ const std::vector<std::string>& run_metric_names();
 // model_vehicle_steps  those vehicle-steps (the weight of the shares when runs are pooled)
 // fuel_l_100km, co2_g_km             fleet fuel (l/100 km) and CO2 (g/km) over every vehicle, then
 // ..._equipped, ..._human            over the equipped (model-driven or SUMO's ACC) and the human ones
+// bounded_<cause>_share  why SUMO's safe speed bounded the model's commands, each cause's share of
+//                    the bounded steps (drivers.interventions_by_cause, control/controller.h: car_following,
+//                    cut_in, own_lane_change, merge_or_junction, signal, road_ahead, insertion; NaN
+//                    without a bounded step)
 //                                    (totals over total distance, SUMO's emission model)
 // Runs of study/scenario_run.h (the on-ramp, a user's scenario) carry metrics["traffic"], computed
 // from every vehicle's trip: throughput (arrivals per hour after from_s), max flow (arrivals), mean

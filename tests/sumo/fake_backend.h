@@ -3,6 +3,7 @@
 // back the speeds the controller commanded. For the controller's per-step rules (free road, leader
 // changes) where a real scenario would make the case hard to stage.
 #include <chrono>
+#include <limits>
 #include <map>
 #include <optional>
 #include <string>
@@ -17,6 +18,10 @@ class FakeBackend final : public SumoBackend {
   struct Car {
     double speed = 0.0, allowed = 30.0, min_gap = 2.5, accel = 2.6, decel = 4.5;
     LeaderReading leader;
+    std::string lane = "road_0";
+    double signal_distance = std::numeric_limits<double>::infinity();
+    char signal_state = 'G';
+    double follow_speed = 0.0;  // the guard's speed behind its leader (0: the leader explains any bound)
     double commanded = -1.0;
     int speed_mode = 31;
   };
@@ -48,6 +53,13 @@ class FakeBackend final : public SumoBackend {
   double length(const std::string&) override { return 5.0; }
   double allowed_speed(const std::string& id) override { return cars.at(id).allowed; }
   LeaderReading leader(const std::string& id, double) override { return cars.at(id).leader; }
+  std::string lane_id(const std::string& id) override { return cars.at(id).lane; }
+  std::pair<double, char> next_signal(const std::string& id) override {
+    return {cars.at(id).signal_distance, cars.at(id).signal_state};
+  }
+  double follow_speed(const std::string& id, double, double, double, const std::string&) override {
+    return cars.at(id).follow_speed;
+  }
   void set_speed(const std::string& id, double v) override { cars.at(id).commanded = v; }
   void set_speed_mode(const std::string& id, int mode) override { cars.at(id).speed_mode = mode; }
   std::string type_id(const std::string&) override { return "car"; }

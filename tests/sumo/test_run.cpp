@@ -18,6 +18,7 @@
 
 #include "common/atomic_file.h"
 #include "common/error.h"
+#include "control/controller.h"
 #include "sim/process.h"
 #include "sim/session.h"
 #include "study/scenario_run.h"
@@ -215,6 +216,19 @@ TEST(Run, RampPassengersAreDrivenTrucksStaySumosAndAFleetDrivesBoth) {
     EXPECT_EQ(sum, e["responsible_vehicle_steps"].get<std::size_t>()) << e["type"];
     EXPECT_EQ(e["drivers"]["learned"], 0) << "OVRV is a law";
     EXPECT_EQ(e["drivers"]["handed_to_sumo"], 0) << "a law is never handed over for its state";
+    // Why SUMO bounded: exactly one cause per bounded step, in SUMO as on the fake backend.
+    std::size_t causes = 0;
+    for (std::size_t k = 0; k < kInterventionCauses; ++k) {
+      causes += e["drivers"]["interventions_by_cause"][to_string(static_cast<InterventionCause>(k))].get<std::size_t>();
+    }
+    EXPECT_EQ(causes, e["drivers"]["safe_speed_bounded"].get<std::size_t>()) << e["type"];
+  }
+  {
+    std::size_t causes = 0;
+    for (std::size_t k = 0; k < kInterventionCauses; ++k) {
+      causes += r.metrics["drivers"]["interventions_by_cause"][to_string(static_cast<InterventionCause>(k))].get<std::size_t>();
+    }
+    EXPECT_EQ(causes, r.metrics["drivers"]["safe_speed_bounded"].get<std::size_t>());
   }
   for (std::size_t c = 0; c < 5; ++c) EXPECT_EQ(r.metrics["drivers"][classes[c]].get<std::size_t>(), fleet_sum[c]) << classes[c];
   const auto& drivers = r.metrics["drivers"];

@@ -1,0 +1,138 @@
+// Why SUMO's safe speed bounded a command (Controller::InterventionCause, metrics
+// drivers.interventions_by_cause): each bounded step gets exactly one cause, and the causes sum to
+// the bounded steps. On the fake backend, where SUMO's change is scripted: a cut-in, the car's own
+// lane change, a plain bound behind the same leader, a junction, a red light, the road ahead, an
+// insertion.
+#include <string>
+
+#include <gtest/gtest.h>
+
+#include "control/controller.h"
+#include "fake_backend.h"
+
+namespace racer::sumo {
+namespace {
+
+// A gentle constant acceleration: the command is never what a test's SUMO gives, unless scripted.
+class Creep final : public CarFollowingModel {
+ public:
+  std::string kind() const override { return "test-creep"; }
+  double acceleration(std::span<const CfState>) const override { return 0.2; }
+  nlohmann::json params_json() const override { return {}; }
+  std::unique_ptr<CarFollowingModel> clone() const override { return std::make_unique<Creep>(*this); }
+};
+
+struct Drive {
+  test::FakeBackend api;
+  Controller ctl;
+  Drive() : ctl(Creep{}, options()) {
+    api.cars["ego"].speed = 20.0;
+    api.cars["a"].speed = 20.0;
+    api.cars["b"].speed = 15.0;
+    api.cars["ego"].leader = {"a", 30.0 - 2.5};
+    ctl.add(api, "ego");
+  }
+  static ControllerOptions options() {
+    ControllerOptions o;
+    o.safety.mode = SafetyMode::kSumo;
+    o.guard_type = "guard";
+    o.warn = [](const std::string&) {};
+    return o;
+  }
+  // One control step, then SUMO moves the car: by the command, or `change` m/s slower (a bound).
+  void step(double change = 0.0) {
+    ctl.step(api);
+    api.now += 0.1;
+    api.cars["ego"].speed = api.cars["ego"].commanded - change;
+  }
+  // Past the insertion window, applied as commanded.
+  void settle() {
+    while (api.now < kCauseWindowS + 0.5) step();
+  }
+  std::size_t count(InterventionCause c) const { return ctl.driver_counts().by_cause[static_cast<std::size_t>(c)]; }
+  // The bound of the last step, seen at this reading.
+  void see() { step(); }
+};
+
+TEST(InterventionCauses, ACutInIsCountedAsCutIn) {
+  Drive d;
+  d.settle();
+  d.api.cars["ego"].leader = {"b", 12.0 - 2.5};  // a closer car, the ego on its lane
+  d.step(0.5);
+  d.see();
+  EXPECT_EQ(d.ctl.driver_counts().interventions, 1u);
+  EXPECT_EQ(d.count(InterventionCause::kCutIn), 1u);
+}
+
+TEST(InterventionCauses, TheCarsOwnLaneChangeIsNotACutIn) {
+  Drive d;
+  d.settle();
+  d.api.cars["ego"].lane = "road_1";             // it changed lanes on its edge
+  d.api.cars["ego"].leader = {"b", 12.0 - 2.5};  // and so has a closer leader
+  d.step(0.5);
+  d.see();
+  EXPECT_EQ(d.count(InterventionCause::kOwnLaneChange), 1u);
+  EXPECT_EQ(d.count(InterventionCause::kCutIn), 0u);
+}
+
+TEST(InterventionCauses, APlainBoundBehindTheSameLeaderIsCarFollowingAndCausesSumToTheBoundedSteps) {
+  Drive d;
+  d.settle();
+  for (int k = 0; k < 3; ++k) d.step(0.3);
+  d.step();  // (the third bound is seen here)
+  d.see();
+  EXPECT_EQ(d.count(InterventionCause::kCarFollowing), 3u);
+  const auto m = d.ctl.metrics_json();
+  const auto& c = m["drivers"]["interventions_by_cause"];
+  std::size_t sum = 0;
+  for (std::size_t k = 0; k < kInterventionCauses; ++k) sum += c[to_string(static_cast<InterventionCause>(k))].get<std::size_t>();
+  EXPECT_EQ(sum, m["drivers"]["safe_speed_bounded"].get<std::size_t>());
+  EXPECT_EQ(sum, 3u);
+  EXPECT_DOUBLE_EQ(c["car_following_share"].get<double>(), 1.0);
+  EXPECT_DOUBLE_EQ(c["cut_in_share"].get<double>(), 0.0);
+  // A change from a leader far behind the last one is not a cut-in (a cut-out).
+  d.api.cars["ego"].leader = {"b", 60.0};
+  d.step(0.5);
+  d.see();
+  EXPECT_EQ(d.count(InterventionCause::kCutIn), 0u);
+  EXPECT_EQ(d.count(InterventionCause::kCarFollowing), 4u);
+}
+
+TEST(InterventionCauses, WhatTheLeaderDoesNotExplainIsAJunctionASignalOrTheRoadAhead) {
+  Drive d;
+  d.settle();
+  d.api.cars["ego"].follow_speed = 1e9;  // behind its leader the guard would allow any speed
+  d.api.cars["ego"].lane = ":j_0_0";     // on a junction
+  d.step(0.5);
+  d.see();
+  EXPECT_EQ(d.count(InterventionCause::kMergeOrJunction), 1u);
+  d.api.cars["ego"].lane = "next_0";
+  d.api.cars["ego"].signal_distance = 20.0;  // a red light before the leader (at 30 m)
+  d.api.cars["ego"].signal_state = 'r';
+  d.step(0.5);
+  d.see();
+  EXPECT_EQ(d.count(InterventionCause::kSignal), 1u);
+  d.api.cars["ego"].signal_state = 'G';  // green: the lane's end or a lower limit ahead
+  d.step(0.5);
+  d.see();
+  EXPECT_EQ(d.count(InterventionCause::kRoadAhead), 1u);
+  // Free road (no leader): the same, a red light ahead bounds it.
+  d.api.cars["ego"].leader = {"", -1.0};
+  d.api.cars["ego"].signal_distance = 300.0;
+  d.api.cars["ego"].signal_state = 'r';
+  d.step();
+  d.step(0.5);
+  d.see();
+  EXPECT_EQ(d.count(InterventionCause::kSignal), 2u);
+  EXPECT_EQ(d.ctl.driver_counts().interventions, 4u);
+}
+
+TEST(InterventionCauses, TheFirstSecondsAreInsertion) {
+  Drive d;
+  d.step(0.5);
+  d.see();
+  EXPECT_EQ(d.count(InterventionCause::kInsertion), 1u);
+}
+
+}  // namespace
+}  // namespace racer::sumo
