@@ -50,5 +50,5 @@ function(racer_add_fuzzer name)
   endif()
 endfunction()
 
-racer_add_fuzzer(fuzz_model_loader LIBS racer_common racer_runtime SEEDS model_loader MAX_LEN 8192 LABEL runtime)
+racer_add_fuzzer(fuzz_model_loader LIBS racer_common racer_data racer_eval racer_runtime SEEDS model_loader MAX_LEN 8192 LABEL runtime)
 racer_add_fuzzer(fuzz_readers LIBS racer_common racer_data SEEDS readers MAX_LEN 4096 LABEL data)
