@@ -188,6 +188,7 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
     d.learned += c->driver_.learned;
     d.own_physics += c->driver_.own_physics;
     d.free_road += c->driver_.free_road;
+    d.bounded_free_road += c->driver_.bounded_free_road;
     for (std::size_t k = 0; k < kInterventionCauses; ++k) d.by_cause[k] += c->driver_.by_cause[k];
     // Commands whose outcome the next step would tell: as issued (so the classes sum now).
     for (const ControlledVehicle& veh : c->vehicles_) {
@@ -223,7 +224,8 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
   }
   drivers["interventions_by_cause"] = std::move(causes);
   // Free road is left out of the own-command share: there the set-speed rule drives, whatever the model.
-  const std::size_t following = d.vehicle_steps - d.free_road;
+  // (A free-road command SUMO bounded, at a red light or a lane's end, is free road all the same.)
+  const std::size_t following = d.vehicle_steps - d.free_road - d.bounded_free_road;
   const nlohmann::json own = following > 0 ? nlohmann::json(static_cast<double>(d.learned + d.own_physics) / static_cast<double>(following))
                                            : nlohmann::json(nullptr);
   return {{"fallbacks", fallbacks},
@@ -276,6 +278,7 @@ void Controller::count_outcome(const ControlledVehicle& veh, bool bounded, Inter
   if (bounded) {
     ++driver_.interventions;
     ++driver_.by_cause[static_cast<std::size_t>(cause)];
+    if (veh.driver == Driver::kFreeRoad) ++driver_.bounded_free_road;
     return;
   }
   switch (veh.driver) {

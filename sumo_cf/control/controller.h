@@ -210,6 +210,8 @@ class Controller {
     std::size_t handovers = 0;       // hand-over events
     // Issued commands SUMO applied as given (outcome known), by who gave them.
     std::size_t learned = 0, own_physics = 0, free_road = 0;
+    // Of the interventions, those on a free-road rule's command (left out of own_command_share too).
+    std::size_t bounded_free_road = 0;
     // The interventions by cause (InterventionCause's order); they sum to interventions.
     std::array<std::size_t, kInterventionCauses> by_cause{};
   };
@@ -236,7 +238,8 @@ class Controller {
   //     (null without any); interventions_by_cause: {insertion, cut_in, own_lane_change,
   //     merge_or_junction, signal, road_ahead, car_following} (counts summing to safe_speed_bounded)
   //     and each one's *_share of the bounded steps (null without any);
-  //   own_command_share: (learned + own_physics) / (responsible - free_road), the share of the steps
+  //   own_command_share: (learned + own_physics) / (responsible - free_road - bounded free-road
+  //     steps), the share of the steps
   //     where there was something to follow that the car's own model drove as it commanded; free
   //     road is left out because there the set-speed rule drives, whatever the model (null when
   //     every responsible step was free road, or there was none).

@@ -2,6 +2,7 @@
 // (runtime/support_blend.h): what the support excludes that a box does not, the gate's slopes, the
 // blended command (learned inside, physics outside, rational across the edge), and its model file.
 #include <cmath>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -235,6 +236,67 @@ TEST(SupportBlend, ModelFileRoundTripsAndRefusesAGateSteeperThanTheGuarantee) {
   physical["kind"] = "ovrv";
   physical["params"] = {{"k1", 0.1}, {"k2", 0.3}, {"eta", 5}, {"tau", 1.2}};
   EXPECT_NE(error(physical).find("blend"), std::string::npos) << error(physical);
+}
+
+TEST(SupportBlend, HostileGridsAreRefusedOrLoadFast) {
+  const Rows rows = standstill_and_cruise();
+  NetSpec spec = test::small_spec(1, 6, 5, 4, 4, false);
+  spec.monotone = true;
+  NetWeights w = test::random_weights(spec, 4, 3.0);
+  project_monotone(w);
+  const SupportBlendModel m(std::make_unique<NetModel>("racer-m", spec, w), blend_of(rows, 1.0, box_of(rows)));
+  const nlohmann::json doc = blended_doc(m);
+  // An axis of no cell at all (its range below one step) would have the gate read outside its nodes.
+  nlohmann::json empty_axis = doc;
+  empty_axis["blend"]["support"]["v"] = {0, 1e-7, 1};
+  empty_axis["blend"]["support"]["cells"] = nlohmann::json::array();
+  EXPECT_THROW(model_from_json(empty_axis, "b.json"), InputError);
+  // The largest grid with a ramp that reaches every cell from every node: still a quick load
+  // (the distance field is separable), and the gate as flat as allowed is accepted.
+  nlohmann::json wide = doc;
+  wide["blend"]["support"]["v"] = {0, 200, 1};
+  wide["blend"]["support"]["z"] = {-125, 125, 0.25};
+  wide["blend"]["support"]["ramp_v"] = 1e6;
+  wide["blend"]["support"]["ramp_z"] = 1e6;
+  nlohmann::json cells = nlohmann::json::array();
+  for (int iv = 0; iv < 200; iv += 3) cells.push_back({iv, iv % 1000, iv % 1000 + 2});
+  wide["blend"]["support"]["cells"] = cells;
+  const LoadedModel loaded = model_from_json(wide, "b.json");
+  EXPECT_TRUE(loaded.model->defined_everywhere());
+}
+
+TEST(Support, GateIsTheDistanceToTheNearestOccupiedCell) {
+  // The separable distance field against the definition, node by node, on random grids.
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> V(0, 20), Z(-3, 3), U(0, 1);
+  for (int trial = 0; trial < 5; ++trial) {
+    std::vector<double> v, z;
+    for (int i = 0; i < 40; ++i) {
+      v.push_back(V(rng));
+      z.push_back(Z(rng));
+    }
+    SupportGridSpec spec;
+    spec.v_hi = 20;
+    spec.z_lo = -4;
+    spec.z_hi = 4;
+    spec.min_count = 1;
+    const double ramp_v = 1 + 5 * U(rng), ramp_z = 0.3 + 2 * U(rng);
+    const SupportGrid g = SupportGrid::from_samples(spec, v, z, ramp_v, ramp_z);
+    for (int a = 0; a <= 20; ++a)
+      for (int b = 0; b <= 32; ++b) {
+        const double vn = a * 1.0, zn = -4 + b * 0.25;
+        double d = std::numeric_limits<double>::infinity();
+        for (int iv = 0; iv < 20; ++iv)
+          for (int iz = 0; iz < 32; ++iz) {
+            const double cv = iv + 0.5, cz = -4 + (iz + 0.5) * 0.25;
+            if (!g.occupied(cv, cz)) continue;
+            const double dv = std::max({0.0, iv - vn, vn - (iv + 1.0)}) / ramp_v;
+            const double dz = std::max({0.0, (-4 + iz * 0.25) - zn, zn - (-4 + (iz + 1) * 0.25)}) / ramp_z;
+            d = std::min(d, std::max(dv, dz));
+          }
+        ASSERT_NEAR(g.gate(vn, zn), std::max(0.0, 1.0 - d), 1e-12) << trial << " " << vn << " " << zn;
+      }
+  }
 }
 
 TEST(SupportBlend, StreamingStepsAreTheWindowCalls) {

@@ -106,8 +106,9 @@ TEST(DriverAccounting, EveryStepIsOneClassAndAnInterventionReclassifiesTheStepIt
   EXPECT_DOUBLE_EQ(d["learned_share"].get<double>(), 2.0 / 6.0);
   EXPECT_DOUBLE_EQ(d["free_road_share"].get<double>(), 1.0 / 6.0);
   EXPECT_DOUBLE_EQ(d["handed_to_sumo_share"].get<double>(), m["handover_share"].get<double>());
-  // Own command: learned + own physics over the steps that had something to follow (free road out).
-  EXPECT_DOUBLE_EQ(m["own_command_share"].get<double>(), 3.0 / 5.0);
+  // Own command: learned + own physics over the steps that had something to follow: free road out,
+  // the free-road step SUMO bounded too (it had nothing to follow either).
+  EXPECT_DOUBLE_EQ(m["own_command_share"].get<double>(), 3.0 / 4.0);
   // One batched share call per step the model was called in (1, 2, 5), none on free road.
   EXPECT_EQ(GatedModel::share_calls, 3);
 }

@@ -97,7 +97,7 @@ ParamBox<AccLaw::kParams> acc_param_box(std::span<const CalibrationSpan> spans, 
   ParamBox<AccLaw::kParams> b;
   double t_lo = 0.6, t_hi = 3.0;
   if (time_gaps.size() >= 50) {
-    t_lo = std::max(0.5, 0.75 * percentile(time_gaps, 0.10));
+    t_lo = std::min(3.8, std::max(0.5, 0.75 * percentile(time_gaps, 0.10)));  // below t_hi's 4 s cap
     t_hi = std::min(4.0, std::max(percentile(time_gaps, 0.90), t_lo + 0.2));
   }
   const double t_mid = time_gaps.size() >= 50 ? std::clamp(0.8 * percentile(time_gaps, 0.5), t_lo, t_hi) : 1.2;

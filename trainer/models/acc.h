@@ -12,8 +12,10 @@
 //                         closing in (r < 0), a_max otherwise. n is the constant deceleration that
 //                         matches the leader's speed before the gap shrinks to s0 (kinematics); the
 //                         cap brakes at least that hard wherever it exceeds a_max (a_max - 2 n <= -n
-//                         iff n >= a_max) and fades continuously to no cap at r = 0: the last line of
-//                         collision avoidance, which the gap law's gains alone leave to the driver
+//                         iff n >= a_max), except within the last 0.1 m over s0, where the room is
+//                         held at 0.1 m (there b_max binds in practice), and fades continuously to no
+//                         cap at r = 0: the last line of collision avoidance, which the gap law's
+//                         gains alone leave to the driver
 // and arbitrates them:   a = clamp(min(a_speed, a_gap, a_brake), -b_max, a_max).
 // SUMO switches between its modes on thresholds (a discontinuous command); here the modes are
 // combined so the law is continuous and RATIONAL by construction: every piece is non-decreasing

@@ -20,7 +20,9 @@ void check_axis(double lo, double hi, double step, const JsonFields& f, const ch
     f.fail(key, "expected [lo, hi, step] with lo < hi and step > 0");
   }
   const double n = (hi - lo) / step;
-  if (std::abs(n - std::round(n)) > 1e-6 || n > 1024) f.fail(key, "(hi - lo) / step must be a whole number <= 1024");
+  if (std::abs(n - std::round(n)) > 1e-6 || std::lround(n) < 1 || n > 1024) {
+    f.fail(key, "(hi - lo) / step must be a whole number from 1 to 1024");
+  }
 }
 
 }  // namespace
@@ -54,34 +56,46 @@ void SupportGrid::build_gate() {
   const int nv = this->nv(), nz = this->nz();
   occupied_count_ = static_cast<std::size_t>(std::count(occupied_.begin(), occupied_.end(), std::uint8_t{1}));
   node_gate_.assign(static_cast<std::size_t>(nv + 1) * static_cast<std::size_t>(nz + 1), 0.0);
-  // Cells farther than one ramp in either coordinate cannot lift a node's gate above 0.
-  const int reach_v = static_cast<int>(std::min<double>(nv, std::ceil(ramp_v_ / spec_.v_step))) + 1;
-  const int reach_z = static_cast<int>(std::min<double>(nz, std::ceil(ramp_z_ / spec_.z_step))) + 1;
-  for (int a = 0; a <= nv; ++a) {
-    const double v = spec_.v_lo + a * spec_.v_step;
+  // The weighted Chebyshev distance from a node to the nearest occupied cell, separably: per row of
+  // cells, the z-distance from every z-node to that row's nearest occupied cell (two sweeps), then
+  // per node the smallest max(v-distance to the row, that z-distance). O(nv^2 nz), not O(cells^2):
+  // a file's ramps cannot make the load slow.
+  const std::size_t nodes_z = static_cast<std::size_t>(nz + 1);
+  std::vector<double> row_dz(static_cast<std::size_t>(nv) * nodes_z, std::numeric_limits<double>::infinity());
+  for (int iv = 0; iv < nv; ++iv) {
+    double* dz = row_dz.data() + static_cast<std::size_t>(iv) * nodes_z;
+    const std::uint8_t* occ = occupied_.data() + static_cast<std::size_t>(iv) * static_cast<std::size_t>(nz);
+    // Node b is the lower edge of cell b and the upper edge of cell b - 1: inside either, distance 0.
+    double last_upper = -std::numeric_limits<double>::infinity();  // z of the upper edge of the last occupied cell below
     for (int b = 0; b <= nz; ++b) {
       const double z = spec_.z_lo + b * spec_.z_step;
-      double d = std::numeric_limits<double>::infinity();
-      for (int iv = std::max(0, a - reach_v); iv < std::min(nv, a + reach_v); ++iv) {
-        const double v0 = spec_.v_lo + iv * spec_.v_step, v1 = v0 + spec_.v_step;
-        const double dv = std::max({0.0, v0 - v, v - v1}) / ramp_v_;
-        if (dv >= d) continue;
-        for (int iz = std::max(0, b - reach_z); iz < std::min(nz, b + reach_z); ++iz) {
-          if (!occupied_[static_cast<std::size_t>(iv) * static_cast<std::size_t>(nz) + static_cast<std::size_t>(iz)]) continue;
-          const double z0 = spec_.z_lo + iz * spec_.z_step, z1 = z0 + spec_.z_step;
-          const double dz = std::max({0.0, z0 - z, z - z1}) / ramp_z_;
-          d = std::min(d, std::max(dv, dz));
-        }
-      }
-      node_gate_[static_cast<std::size_t>(a) * static_cast<std::size_t>(nz + 1) + static_cast<std::size_t>(b)] =
-          std::max(0.0, 1.0 - d);
+      if (b < nz && occ[b]) last_upper = spec_.z_lo + (b + 1) * spec_.z_step;
+      if (b > 0 && occ[b - 1]) last_upper = z;
+      dz[b] = std::max(0.0, z - last_upper) / ramp_z_;
+    }
+    double next_lower = std::numeric_limits<double>::infinity();  // z of the lower edge of the next occupied cell above
+    for (int b = nz; b >= 0; --b) {
+      const double z = spec_.z_lo + b * spec_.z_step;
+      if (b < nz && occ[b]) next_lower = z;
+      dz[b] = std::min(dz[b], std::max(0.0, next_lower - z) / ramp_z_);
+    }
+  }
+  for (int a = 0; a <= nv; ++a) {
+    const double v = spec_.v_lo + a * spec_.v_step;
+    double* out = node_gate_.data() + static_cast<std::size_t>(a) * nodes_z;
+    for (int iv = 0; iv < nv; ++iv) {
+      const double v0 = spec_.v_lo + iv * spec_.v_step, v1 = v0 + spec_.v_step;
+      const double dv = std::max({0.0, v0 - v, v - v1}) / ramp_v_;
+      if (dv >= 1.0) continue;  // beyond one ramp in v: this row cannot lift a gate above 0
+      const double* dz = row_dz.data() + static_cast<std::size_t>(iv) * nodes_z;
+      for (std::size_t b = 0; b < nodes_z; ++b) out[b] = std::max(out[b], 1.0 - std::max(dv, dz[b]));
     }
   }
 }
 
 double SupportGrid::gate(double v, double z) const {
-  if (node_gate_.empty() || std::isnan(v) || std::isnan(z)) return 0.0;
   const int nv = this->nv(), nz = this->nz();
+  if (node_gate_.empty() || nv < 1 || nz < 1 || std::isnan(v) || std::isnan(z)) return 0.0;
   // Beyond the grid the gate keeps its edge value (constant: no slope to account for).
   const double fv = std::clamp((v - spec_.v_lo) / spec_.v_step, 0.0, static_cast<double>(nv));
   const double fz = std::clamp((z - spec_.z_lo) / spec_.z_step, 0.0, static_cast<double>(nz));
