@@ -223,6 +223,8 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
                             : nlohmann::json(nullptr);
   }
   drivers["interventions_by_cause"] = std::move(causes);
+  // Of safe_speed_bounded, the free-road rule's commands (own_command_share leaves them out).
+  drivers["safe_speed_bounded_free_road"] = d.bounded_free_road;
   // Free road is left out of the own-command share: there the set-speed rule drives, whatever the model.
   // (A free-road command SUMO bounded, at a red light or a lane's end, is free road all the same.)
   const std::size_t following = d.vehicle_steps - d.free_road - d.bounded_free_road;

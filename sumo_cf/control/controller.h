@@ -237,7 +237,8 @@ class Controller {
   //     summing to responsible_vehicle_steps) and each one's *_share of the responsible steps
   //     (null without any); interventions_by_cause: {insertion, cut_in, own_lane_change,
   //     merge_or_junction, signal, road_ahead, car_following} (counts summing to safe_speed_bounded)
-  //     and each one's *_share of the bounded steps (null without any);
+  //     and each one's *_share of the bounded steps (null without any); safe_speed_bounded_free_road:
+  //     of the bounded steps, those on a free-road rule's command;
   //   own_command_share: (learned + own_physics) / (responsible - free_road - bounded free-road
   //     steps), the share of the steps
   //     where there was something to follow that the car's own model drove as it commanded; free

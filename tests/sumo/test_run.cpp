@@ -232,7 +232,8 @@ TEST(Run, RampPassengersAreDrivenTrucksStaySumosAndAFleetDrivesBoth) {
   }
   for (std::size_t c = 0; c < 5; ++c) EXPECT_EQ(r.metrics["drivers"][classes[c]].get<std::size_t>(), fleet_sum[c]) << classes[c];
   const auto& drivers = r.metrics["drivers"];
-  const double following = r.metrics["responsible_vehicle_steps"].get<double>() - drivers["free_road"].get<double>();
+  const double following = r.metrics["responsible_vehicle_steps"].get<double>() - drivers["free_road"].get<double>() -
+                           drivers["safe_speed_bounded_free_road"].get<double>();
   EXPECT_NEAR(r.metrics["own_command_share"].get<double>(),
               (drivers["learned"].get<double>() + drivers["own_physics"].get<double>()) / following, 1e-12);
   // Naming the distribution drives every type drawn from it.
