@@ -202,13 +202,15 @@ TEST(SupportBlend, WhereTheLearnedPartReadsAClampedStateItIsNeverBolderThanTheLa
 
 nlohmann::json blended_doc(const SupportBlendModel& m) { return model_to_json(m, nlohmann::json::object()); }
 
-TEST(SupportBlend, ModelFileRoundTripsAndRefusesAGateSteeperThanTheGuarantee) {
+// A racer-m in the precision model files load as (fp32), blended over standstill_and_cruise().
+SupportBlendModel blended_racer_m() {
   const Rows rows = standstill_and_cruise();
-  NetSpec spec = test::small_spec(1, 6, 5, 4, 4, false);
-  spec.monotone = true;
-  NetWeights w = test::random_weights(spec, 4, 3.0);
-  project_monotone(w);
-  const SupportBlendModel m(std::make_unique<NetModel>("racer-m", spec, w), blend_of(rows, 1.0, box_of(rows)));
+  const NetModel net = monotone_net(4);
+  return SupportBlendModel(std::make_unique<NetModel>("racer-m", net.spec(), net.weights()), blend_of(rows, 1.0, box_of(rows)));
+}
+
+TEST(SupportBlend, ModelFileRoundTripsAndRefusesAGateSteeperThanTheGuarantee) {
+  const SupportBlendModel m = blended_racer_m();
   const nlohmann::json doc = blended_doc(m);
   ASSERT_TRUE(doc.contains("blend"));
   const LoadedModel back = model_from_json(doc, "blend.json");
@@ -238,13 +240,8 @@ TEST(SupportBlend, ModelFileRoundTripsAndRefusesAGateSteeperThanTheGuarantee) {
   EXPECT_NE(error(physical).find("blend"), std::string::npos) << error(physical);
 }
 
-TEST(SupportBlend, HostileGridsAreRefusedOrLoadFast) {
-  const Rows rows = standstill_and_cruise();
-  NetSpec spec = test::small_spec(1, 6, 5, 4, 4, false);
-  spec.monotone = true;
-  NetWeights w = test::random_weights(spec, 4, 3.0);
-  project_monotone(w);
-  const SupportBlendModel m(std::make_unique<NetModel>("racer-m", spec, w), blend_of(rows, 1.0, box_of(rows)));
+TEST(SupportBlend, HostileGridsAreRefusedOrLoad) {
+  const SupportBlendModel m = blended_racer_m();
   const nlohmann::json doc = blended_doc(m);
   // An axis of no cell at all (its range below one step) would have the gate read outside its nodes.
   nlohmann::json empty_axis = doc;
