@@ -36,7 +36,7 @@ NetBatch make_batch(const NetSpec& s, int B, std::mt19937& rng) {
   b.seq.resize(B, rows * 4);
   b.phy.resize(B, 3);
   b.target.resize(B);
-  b.target_ovrv.resize(B);
+  b.target_physics.resize(B);
   for (int i = 0; i < B; ++i) {
     for (int k = 0; k < rows; ++k) {
       const double sp = us(rng), v = uv(rng), vl = v + ur(rng);
@@ -45,7 +45,7 @@ NetBatch make_batch(const NetSpec& s, int B, std::mt19937& rng) {
     const int last = (rows - 1) * 4;
     b.phy.row(i) << b.seq(i, last + 1), b.seq(i, last), b.seq(i, last + 3);
     b.target(i) = ua(rng);
-    b.target_ovrv(i) = ua(rng);
+    b.target_physics(i) = ua(rng);
   }
   return b;
 }

@@ -24,7 +24,26 @@ using racer::test::random_matrix;
 // increments: racer-mi's change-reading LSTM (implies sees_current). physics: racer-phys's head
 // (past-only), with an envelope inside random_batch's states so they fall inside, on the ramps and
 // beyond them.
-NetSpec small_spec(bool sees_current, bool increments = false, bool physics = false) {
+// The ACC law racer-phys's ACC head corrects in these tests: over random_batch's states (v 5-25,
+// s 10-40, r -3..3) every piece acts somewhere: the gap law, the set speed (18 m/s), the closing
+// brake and both limits.
+AccParams test_acc_law() {
+  AccParams p;
+  p.T = 1.2;
+  p.s0 = 3.0;
+  p.k_s = 0.15;
+  p.k_v = 0.4;
+  p.k_ca_s = 0.2;
+  p.k_ca_v = 0.3;
+  p.v_set = 18.0;
+  p.k_set = 0.4;
+  p.a_max = 2.0;
+  p.b_max = 4.0;
+  return p;
+}
+
+// acc: racer-phys's head on the ACC law instead of OVRV.
+NetSpec small_spec(bool sees_current, bool increments = false, bool physics = false, bool acc = false) {
   NetSpec s;
   s.layers = 2;
   s.hidden = 5;
@@ -48,7 +67,8 @@ NetSpec small_spec(bool sees_current, bool increments = false, bool physics = fa
     s.seq_increments = true;
     s.inc_mean = {0.3, -0.2, 0.1, 0.3};
     s.inc_std = {12, 8, 8, 3};
-    s.physics = make_physics_head(0.3, 0.6, 5.0, 1.0, 0.8, {10, 18, -1}, {20, 32, 1});
+    s.physics = acc ? make_acc_physics_head(test_acc_law(), 0.8, {10, 18, -1}, {20, 32, 1})
+                    : make_physics_head(0.3, 0.6, 5.0, 1.0, 0.8, {10, 18, -1}, {20, 32, 1});
   }
   return s;
 }
@@ -59,11 +79,13 @@ struct Layout {
   bool sees_current, increments;
   const char* name;
   bool physics = false;
+  bool acc = false;  // the head on the ACC law
 };
 constexpr Layout kLayouts[] = {{true, false, "sees_current"},
                                {false, false, "past_only"},
                                {true, true, "increments"},
-                               {false, false, "physics_head", true}};
+                               {false, false, "physics_head", true},
+                               {false, false, "acc_physics_head", true, true}};
 
 NetWeights random_weights(const NetSpec& s, unsigned seed, double scale = 0.8) {
   std::mt19937 rng(seed);
@@ -96,7 +118,7 @@ NetBatch random_batch(const NetSpec& s, int B, unsigned seed) {
   b.seq.resize(B, rows * 4);
   b.phy.resize(B, 3);
   b.target.resize(B);
-  b.target_ovrv.resize(B);
+  b.target_physics.resize(B);
   for (int i = 0; i < B; ++i) {
     for (int k = 0; k < rows; ++k) {
       const double sp = us(rng), v = uv(rng), vl = v + ur(rng);
@@ -105,7 +127,7 @@ NetBatch random_batch(const NetSpec& s, int B, unsigned seed) {
     const int last = (rows - 1) * 4;
     b.phy.row(i) << b.seq(i, last + 1), b.seq(i, last), b.seq(i, last + 3);
     b.target(i) = ua(rng);
-    b.target_ovrv(i) = ua(rng);
+    b.target_physics(i) = ua(rng);
   }
   return b;
 }
@@ -168,6 +190,19 @@ double reference_predict(const NetSpec& s, const NetWeights& w, const NetBatch& 
     for (int k = 0; k < 2 * s.dense; ++k) acc += w.merge_W(mi, k) * cat[static_cast<std::size_t>(k)];
     a += w.out_W(0, mi) * std::tanh(acc);
   }
+  if (s.physics && s.physics->law == PhysicsLaw::kAcc) {
+    // models/physics_head.h, written out: clamp(min(gap law + B tanh(a / B), set speed, closing
+    // brake), -b_max, a_max).
+    const PhysicsHead& h = *s.physics;
+    const AccParams& p = h.acc;
+    const double v = b.phy(i, 0), sp = b.phy(i, 1), r = b.phy(i, 2);
+    const double e = sp - p.s0 - p.T * v;
+    const double gap = p.k_s * e + p.k_v * r + p.k_ca_s * std::min(e, 0.0) + p.k_ca_v * std::min(r, 0.0);
+    const double u = gap + h.bound * std::tanh(a / h.bound);
+    const double speed = p.k_set * (p.v_set - v);
+    const double brake = r < 0 ? p.a_max - r * r / std::max(sp - p.s0, 0.1) : p.a_max;
+    return std::clamp(std::min({u, speed, brake}), -p.b_max, p.a_max);
+  }
   if (s.physics) {  // models/physics_head.h, written out: OVRV + B e_v e_s e_r tanh(a / B)
     const PhysicsHead& h = *s.physics;
     const double p[3] = {b.phy(i, 0), b.phy(i, 1), b.phy(i, 2)};
@@ -185,7 +220,7 @@ double reference_predict(const NetSpec& s, const NetWeights& w, const NetBatch& 
 TEST(NetPredict, MatchesIndependentScalarImplementation) {
   for (const Layout& lay : kLayouts) {
     SCOPED_TRACE(lay.name);
-    const NetSpec s = small_spec(lay.sees_current, lay.increments, lay.physics);
+    const NetSpec s = small_spec(lay.sees_current, lay.increments, lay.physics, lay.acc);
     const NetWeights w = random_weights(s, 3);
     const NetBatch b = random_batch(s, 7, 4);
     const Eigen::VectorXd a = net_predict(s, w, b);
@@ -260,10 +295,36 @@ Eigen::MatrixXd fd_input_derivatives(const NetSpec& s, const NetWeights& w, cons
   return d;
 }
 
+// racer-phys's ACC head: the tangents are the slopes of whichever piece acts (the gap law plus the
+// corrected network, the set speed, the closing brake, a limit), against central differences, over
+// enough windows that every piece acts on some.
+TEST(NetInputDerivatives, AccHeadsTangentsAreThoseOfThePieceActing) {
+  const NetSpec s = small_spec(false, false, true, true);
+  const AccParams& p = s.physics->acc;
+  const NetWeights w = random_weights(s, 7);
+  const NetBatch b = random_batch(s, 300, 8);
+  const Eigen::MatrixXd d = net_input_derivatives(s, w, b, InputDerivative::kPhy);
+  const Eigen::MatrixXd fd = fd_input_derivatives(s, w, b, InputDerivative::kPhy);
+  const Eigen::VectorXd a = net_predict(s, w, b);
+  int speed = 0, brake = 0, limit = 0, gap = 0;
+  for (Eigen::Index i = 0; i < b.phy.rows(); ++i) {
+    const double v = b.phy(i, 0), sp = b.phy(i, 1), r = b.phy(i, 2);
+    if (a(i) >= p.a_max || a(i) <= -p.b_max) ++limit;
+    else if (a(i) == acc_speed_law(p, v)) ++speed;
+    else if (r < 0 && a(i) == acc_closing_brake(p.s0, p.a_max, sp, r)) ++brake;
+    else ++gap;
+    for (int j = 0; j < 3; ++j) EXPECT_NEAR(d(i, j), fd(i, j), 1e-6 * (1 + std::abs(fd(i, j)))) << "window " << i << " column " << j;
+  }
+  EXPECT_GT(speed, 0);
+  EXPECT_GT(brake, 0);
+  EXPECT_GT(limit, 0);
+  EXPECT_GT(gap, 0);
+}
+
 TEST(NetInputDerivatives, MatchFiniteDifferences) {
   for (const Layout& lay : kLayouts) {
     const bool sees = lay.sees_current;
-    const NetSpec s = small_spec(lay.sees_current, lay.increments, lay.physics);
+    const NetSpec s = small_spec(lay.sees_current, lay.increments, lay.physics, lay.acc);
     const NetWeights w = random_weights(s, 5);
     const NetBatch b = random_batch(s, 6, 6);
     for (auto which : {InputDerivative::kPhy, InputDerivative::kTotal, InputDerivative::kWindow}) {
@@ -338,13 +399,14 @@ struct GradCase {
   bool monotone = false;  // racer-m's sign pattern on the X_phy path (models/net_monotone.h)
   bool physics = false;   // racer-phys's physics head (models/physics_head.h)
   double equilibrium = 0;  // racer-phys: the equilibrium anchor's weight (net_loss.h)
+  bool acc = false;        // racer-phys's head on the ACC law
 };
 
 std::string case_name(const GradCase& c) {
   const char* k = c.kind == LossKind::kMse ? "mse" : c.kind == LossKind::kPinn ? "pinn" : "racer";
   const char* d = c.derivative == RdcDerivative::kPhy ? "_phy" : c.derivative == RdcDerivative::kTotal ? "_total" : "_window";
   return std::string(k) + d +
-         (c.physics ? "_physics_head" : c.increments ? "_increments" : c.sees_current ? "_sees_current" : "_past_only") +
+         (c.acc ? "_acc_physics_head" : c.physics ? "_physics_head" : c.increments ? "_increments" : c.sees_current ? "_sees_current" : "_past_only") +
          (c.monotone ? "_monotone" : "") + (c.equilibrium > 0 ? "_equilibrium_anchor" : "");
 }
 
@@ -355,8 +417,8 @@ class NetLossGradient : public ::testing::TestWithParam<GradCase> {};
 
 TEST_P(NetLossGradient, MatchesCentralDifferencesForEveryWeight) {
   const GradCase c = GetParam();
-  NetSpec s = small_spec(c.sees_current, c.increments, c.physics);
-  if (c.physics) {
+  NetSpec s = small_spec(c.sees_current, c.increments, c.physics, c.acc);
+  if (c.physics && !c.acc) {
     // An envelope around every window of the batch: the gates then pass the whole gradient (with
     // most windows faded, the weights' gradient shrinks to where central differences lose their
     // digits; the gates' share is checked by the input tangents above and the rollout gradient).
@@ -384,7 +446,10 @@ TEST_P(NetLossGradient, MatchesCentralDifferencesForEveryWeight) {
                      : c.derivative == RdcDerivative::kTotal ? InputDerivative::kTotal
                                                              : InputDerivative::kWindow;
   const Eigen::MatrixXd da = net_input_derivatives(s, w, b, which);
-  ASSERT_GT(da.cwiseAbs().minCoeff(), 1e-4) << "a derivative sits on a ReLU kink";
+  // (Not for the ACC head: where a limit or the set speed acts, a slope is exactly 0 by design.)
+  if (!c.acc) {
+    ASSERT_GT(da.cwiseAbs().minCoeff(), 1e-4) << "a derivative sits on a ReLU kink";
+  }
   NetWeights g;
   const LossTerms terms = net_loss(s, w, b, cfg, &g);
   if (c.kind == LossKind::kRacer) {
@@ -436,7 +501,10 @@ INSTANTIATE_TEST_SUITE_P(
                       // racer-phys: the physics head on changes between past rows, its data loss
                       GradCase{LossKind::kMse, RdcDerivative::kPhy, false, false, false, true},
                       // ... plus its equilibrium anchor: a second pass of the same weights
-                      GradCase{LossKind::kMse, RdcDerivative::kPhy, false, false, false, true, 1.7}),
+                      GradCase{LossKind::kMse, RdcDerivative::kPhy, false, false, false, true, 1.7},
+                      // racer-phys on the ACC law, with and without its anchor
+                      GradCase{LossKind::kMse, RdcDerivative::kPhy, false, false, false, true, 0, true},
+                      GradCase{LossKind::kMse, RdcDerivative::kPhy, false, false, false, true, 1.7, true}),
     [](const ::testing::TestParamInfo<GradCase>& i) { return case_name(i.param); });
 
 TEST(NetLoss, TermsMatchTheirDefinitions) {
@@ -444,7 +512,7 @@ TEST(NetLoss, TermsMatchTheirDefinitions) {
   const NetWeights w = random_weights(s, 31);
   const NetBatch b = random_batch(s, 9, 32);
   const Eigen::VectorXd a = net_predict(s, w, b);
-  const double mse = (a - b.target).squaredNorm() / 9, mse_o = (a - b.target_ovrv).squaredNorm() / 9;
+  const double mse = (a - b.target).squaredNorm() / 9, mse_o = (a - b.target_physics).squaredNorm() / 9;
   for (auto deriv : {RdcDerivative::kPhy, RdcDerivative::kTotal}) {
     const Eigen::MatrixXd d =
         net_input_derivatives(s, w, b, deriv == RdcDerivative::kPhy ? InputDerivative::kPhy : InputDerivative::kTotal);
@@ -458,7 +526,7 @@ TEST(NetLoss, TermsMatchTheirDefinitions) {
       cfg.kind = kind;
       const LossTerms t = net_loss(s, w, b, cfg, nullptr);
       EXPECT_NEAR(t.mse, mse, 1e-12);
-      EXPECT_NEAR(t.mse_ovrv, mse_o, 1e-12);
+      EXPECT_NEAR(t.mse_physics, mse_o, 1e-12);
       EXPECT_NEAR(t.rdc_v, pv, 1e-12);
       EXPECT_NEAR(t.rdc_s, ps, 1e-12);
       EXPECT_NEAR(t.rdc_r, pr, 1e-12);
@@ -468,6 +536,33 @@ TEST(NetLoss, TermsMatchTheirDefinitions) {
       EXPECT_NEAR(t.total, want, 1e-12);
     }
   }
+}
+
+// On the ACC law the equilibrium is s = s0 + T v, and the anchor is the squared correction there:
+// the prediction less the law alone, which is 0 below the set speed and the speed law above it
+// (random_batch's speeds reach past test_acc_law's 18 m/s).
+TEST(NetLoss, AccHeadsAnchorIsTheSquaredCorrectionAtTheLawsEquilibrium) {
+  const NetSpec s = small_spec(false, false, true, true);
+  const PhysicsHead& h = *s.physics;
+  const NetWeights w = random_weights(s, 43);
+  const NetBatch b = random_batch(s, 9, 44);
+  const NetBatch eq = equilibrium_batch(s, b);
+  double anchor = 0;
+  bool above_set_speed = false;
+  const Eigen::VectorXd a = net_predict(s, w, eq);
+  for (Eigen::Index i = 0; i < 9; ++i) {
+    const double v = b.phy(i, 0);
+    EXPECT_DOUBLE_EQ(eq.phy(i, 1), h.acc.s0 + h.acc.T * v);
+    const double law = acc_acceleration(h.acc, eq.phy(i, 1), v, 0.0);
+    if (v > h.acc.v_set) above_set_speed = true;
+    EXPECT_NEAR(law, v > h.acc.v_set ? std::max(-h.acc.b_max, h.acc.k_set * (h.acc.v_set - v)) : 0.0, 1e-12);
+    anchor += (a(i) - law) * (a(i) - law) / 9;
+  }
+  ASSERT_TRUE(above_set_speed);
+  ASSERT_GT(anchor, 1e-4);
+  LossConfig cfg;
+  cfg.equilibrium_weight = 1.5;
+  EXPECT_NEAR(net_loss(s, w, b, cfg, nullptr).equilibrium, anchor, 1e-12);
 }
 
 // racer-phys's equilibrium anchor (net_loss.h): the batch is every window's speed at the physics'
@@ -544,7 +639,7 @@ TEST(NetLoss, BadShapesThrow) {
   LossConfig cfg;
   cfg.kind = LossKind::kPinn;
   NetBatch no_ovrv = b;
-  no_ovrv.target_ovrv.resize(0);
+  no_ovrv.target_physics.resize(0);
   EXPECT_THROW(net_loss(s, w, no_ovrv, cfg, nullptr), std::invalid_argument);
   NetBatch short_seq = b;
   short_seq.seq.conservativeResize(3, 12);

@@ -107,6 +107,35 @@ TEST(Certify, APhysicsHeadFadingFasterThanThePhysicsAllowsIsNotProvable) {
   EXPECT_GT(b.d[kTotalDerivative][0].hi, 0.0);  // da/dv <= 0 not shown
 }
 
+// racer-phys on the car's ACC law: the correction enters the gap law inside the arbitration. Proved
+// at the root box for any history, whatever piece acts; and the bounds are not vacuous: the same
+// head over weights off the sign pattern cannot be proved.
+TEST(Certify, AccPhysicsHeadIsProvedAndAHeadOverAnUnsignedNetIsNot) {
+  NetSpec spec = test::physics_spec(1, 8, 5, 6, 5);
+  AccParams law;
+  law.v_set = 25.0;
+  spec.physics = make_acc_physics_head(law, 0.8, spec.physics->lo, spec.physics->hi);
+  for (double bias : {0.0, 3.0}) {  // a correction at rest, and one pressed against its bound
+    NetWeights w = sign_projected(spec, 35);
+    w.out_b(0) = bias;
+    const NetModel model("racer-phys", spec, w);
+    for (HistoryClaim claim : {HistoryClaim::kAny, HistoryClaim::kBox}) {
+      CertifyOptions o = quick();
+      o.history = claim;
+      const CertifyReport rep = certify(model, o);
+      EXPECT_TRUE(rep.all_proved()) << "bias " << bias;
+      for (const auto& v : rep.verdicts) {
+        if (v.constraint == "da/dv<=0") EXPECT_LE(v.bound, 0.0);
+        else EXPECT_GE(v.bound, 0.0);
+      }
+    }
+  }
+  NetWeights unsigned_w = test::random_weights(spec, 36, 2.0);
+  NetBounder bounder(spec, unsigned_w, HistoryClaim::kAny, default_state_box());
+  const NetDerivativeBounds b = bounder.bounds(default_state_box());
+  EXPECT_TRUE(b.d[kTotalDerivative][0].hi > 0 || b.d[kTotalDerivative][1].lo < 0 || b.d[kTotalDerivative][2].lo < 0);
+}
+
 TEST(Certify, ChangeReadingMonotoneNetIsProvedForXphyAndSaysItIsThePersistentDerivative) {
   NetSpec spec = test::increments_spec(2, 8, 5, 6, 5);
   spec.monotone = true;

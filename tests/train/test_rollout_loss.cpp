@@ -52,15 +52,29 @@ NetSpec physics_spec_for(int seq_len = 4) {
   return spec;
 }
 
+// The same net on racer-phys's ACC head: ovrv_trajectory's states (v 14-15.5 m/s, s 20-24 m) sit
+// around this law's equilibrium gap, and its set speed (15 m/s) binds on part of them.
+NetSpec acc_physics_spec_for(int seq_len = 4) {
+  NetSpec spec = physics_spec_for(seq_len);
+  AccParams p;
+  p.T = 1.2;
+  p.s0 = 4.0;
+  p.k_s = 0.2;
+  p.k_v = 0.4;
+  p.v_set = 15.0;
+  spec.physics = make_acc_physics_head(p, 0.5, {14, 20, -0.3}, {15.5, 24, 0.3});
+  return spec;
+}
+
 TEST(RolloutLoss, TheTapeRolloutIsTheEvaluatorsClosedLoop) {
   const Trajectory tr = test::ovrv_trajectory(600);
   const RolloutSet set = set_from(tr, tr.size());
   const std::vector<double> a_target = target_acceleration(tr, 1);
   // The LSTM reads the current row too, past rows only, the changes, (racer-s) carries its state,
   // or (racer-phys) reads the changes between past rows under its physics head.
-  for (const int layout : {0, 1, 2, 3, 4}) {
+  for (const int layout : {0, 1, 2, 3, 4, 5}) {
     const bool sees_current = layout == 0 || layout == 2;
-    NetSpec spec = layout == 4 ? physics_spec_for() : spec_for(sees_current);
+    NetSpec spec = layout == 4 ? physics_spec_for() : layout == 5 ? acc_physics_spec_for() : spec_for(sees_current);
     if (layout == 2) {
       spec = test::increments_spec(2, 6, 4, 5, 4);
       spec.monotone = true;
@@ -70,7 +84,7 @@ TEST(RolloutLoss, TheTapeRolloutIsTheEvaluatorsClosedLoop) {
     spec.streaming = layout == 3;
     NetWeights w = weights_for(spec, 11);
     if (spec.monotone) project_monotone(w);
-    const char* kinds[] = {"nn", "racer-past", "racer-mi", "racer-s", "racer-phys"};
+    const char* kinds[] = {"nn", "racer-past", "racer-mi", "racer-s", "racer-phys", "racer-phys"};
     const NetModel model(kinds[layout], spec, w, NetPrecision::kDouble);
     const std::vector<std::size_t> starts{20, 133, 400};
     // For racer-s far longer than the warm-up window: the state is carried, not re-read.
@@ -126,9 +140,9 @@ TEST(RolloutLoss, GradientMatchesCentralDifferences) {
   const RolloutSet set = set_from(tr, tr.size());
   const std::vector<std::size_t> starts{10, 77, 150, 230};
   const int K = 25;
-  for (const int layout : {0, 1, 2, 3}) {  // as above: current row too, past only, changes, physics head
-    const bool sees_current = layout != 1 && layout != 3;
-    NetSpec spec = layout == 3 ? physics_spec_for(3) : spec_for(sees_current, 3);
+  for (const int layout : {0, 1, 2, 3, 4}) {  // as above: current row too, past only, changes, the heads
+    const bool sees_current = layout != 1 && layout != 3 && layout != 4;
+    NetSpec spec = layout == 3 ? physics_spec_for(3) : layout == 4 ? acc_physics_spec_for(3) : spec_for(sees_current, 3);
     if (layout == 2) {
       spec = test::increments_spec(2, 6, 3, 5, 4);
       spec.inc_std = {0.2, 0.05, 0.05, 0.06};

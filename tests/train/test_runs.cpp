@@ -177,6 +177,7 @@ TEST(Runs, LeaveRunsOutNeverLetsATestFileReachTrainingOrNormalisation) {
     // identified; this test is about the rows training reads.
     o.blend = false;
     o.model = "pinn";  // the OVRV it blends with is calibrated on the train rows too
+    o.physics = "ovrv";
     o.arch = test::small_spec(1, 6, 5, 6, 6, true);
     o.train.max_epochs = 3;
     o.train.patience = 10;
@@ -189,7 +190,7 @@ TEST(Runs, LeaveRunsOutNeverLetsATestFileReachTrainingOrNormalisation) {
   const TrainRunResult a = train(r1, "a.json"), b = train(r2, "b.json");
   const LoadedModel ma = load_model(dir / "a.json"), mb = load_model(dir / "b.json");
   EXPECT_EQ(ma.model->params_json(), mb.model->params_json());
-  EXPECT_EQ(a.meta["training"]["ovrv"], b.meta["training"]["ovrv"]);
+  EXPECT_EQ(a.meta["training"]["pinn_physics"], b.meta["training"]["pinn_physics"]);
   EXPECT_EQ(a.meta["envelope"], b.meta["envelope"]);
   // Every epoch's train and validation loss and closed-loop score (its wall time aside).
   auto without_times = [](nlohmann::json h) {

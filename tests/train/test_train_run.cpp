@@ -248,8 +248,9 @@ TEST_F(TrainRun, ChangeReadingMonotoneRacerIsRationalForEveryPersistentChange) {
     for (const char* k : {"viol_dv_pct", "viol_ds_pct", "viol_dr_pct"}) EXPECT_EQ(rdc[d][k], 0.0) << d << " " << k;
 }
 
-TEST_F(TrainRun, PhysicsRacerCorrectsTheTrajectoryCalibratedOvrvAndStaysRational) {
+TEST_F(TrainRun, PhysicsRacerOnOvrvCorrectsTheTrajectoryCalibratedOvrvAndStaysRational) {
   TrainRunOptions o = options("racer-phys", "phys.json", 3);
+  o.physics = "ovrv";
   o.correction_bound = 0.7;
   const TrainRunResult r = run_training(tr_, o);
   const auto& t = r.meta["training"];
@@ -305,6 +306,7 @@ TEST_F(TrainRun, PhysicsRacerCorrectsTheTrajectoryCalibratedOvrvAndStaysRational
 // merge layer included (a zero output layer, held at 0 by its sign projection, left them unmoved).
 TEST_F(TrainRun, PhysicsRacerStartsAsItsPhysicsAndKeepsItWhereNoCorrectionHelps) {
   TrainRunOptions o = options("racer-phys", "phys0.json", 4);
+  o.physics = "ovrv";  // the law of the data, so no correction can help
   const TrainRunResult r = run_training(tr_, o);
   const auto& t = r.meta["training"];
   ASSERT_TRUE(t.contains("initial"));
@@ -423,16 +425,65 @@ TEST_F(TrainRun, MetaRecordsTheTrainingEnvelope) {
   EXPECT_LT(env["v"][0].get<double>(), env["v"][1].get<double>());
 }
 
-TEST_F(TrainRun, PinnUsesTheCalibratedOvrv) {
-  const TrainRunOptions o = options("pinn", "pinn.json", 1);
+// The car's ACC law, calibrated once, is what PINN is pulled toward, what racer-phys corrects and
+// what the blend falls back on; racer-phys's correction of it is bounded, rational and, with
+// c = 0, exactly the law.
+TEST_F(TrainRun, PinnAndPhysicsRacerAreBuiltOnTheCarsAccLaw) {
+  const TrainRunResult pinn = run_training(tr_, options("pinn", "pinn_acc.json", 1));
+  const auto& pt = pinn.meta["training"];
+  EXPECT_EQ(pt["pinn_physics"]["law"], "acc");
+  EXPECT_EQ(pt["pinn_physics"]["fit"]["objective"], "trajectory");
+  EXPECT_EQ(pt["pinn_physics"]["fit"]["params"], pt["blend"]["physics"]["params"]);  // one calibration
+  EXPECT_GT(pinn.meta["history"][0]["val"]["mse_physics"].get<double>(), 0.0);
+
+  TrainRunOptions o = options("racer-phys", "phys_acc.json", 2);
+  o.correction_bound = 0.7;
+  const TrainRunResult r = run_training(tr_, o);
+  const auto& t = r.meta["training"];
+  const auto& head = t["physics"]["head"];
+  EXPECT_EQ(head["law"], "acc");
+  EXPECT_EQ(head["bound"], 0.7);
+  EXPECT_EQ(head["params"], t["blend"]["physics"]["params"]);
+  EXPECT_FALSE(head.contains("ramp"));  // no fade of its own: the blend's support fades it
+  EXPECT_FALSE(r.meta.contains("envelope"));  // the head must see the true state
+  const LoadedModel m = load_model(o.out);
+  ASSERT_EQ(m.model->kind(), "racer-phys");
+  ASSERT_TRUE(m.model->learned());  // blended
+  const auto& net = *network_of(*m.model);
+  ASSERT_TRUE(net.spec().physics.has_value());
+  const PhysicsHead& h = *net.spec().physics;
+  EXPECT_EQ(h.law, PhysicsLaw::kAcc);
+  EXPECT_FALSE(physics_head_violation(h).has_value());
+  const auto& rdc = r.meta["metrics"]["rdc_test"];
+  for (const char* d : {"phy", "total", "window"})
+    for (const char* k : {"viol_dv_pct", "viol_ds_pct", "viol_dr_pct"}) EXPECT_EQ(rdc[d][k], 0.0) << d << " " << k;
+  // c = 0 (the start: a zero merge layer and output bias) is the ACC law itself, at every test row.
+  NetWeights zero = zero_weights(net.spec());
+  const Runs runs = make_runs({tr_}, 0.1);
+  const SplitWindows test = split_windows(runs, runs.split.test, "test", net.spec(), nullptr);
+  const Eigen::VectorXd a = net_predict(net.spec(), zero, test.batch);
+  for (Eigen::Index i = 0; i < a.size(); ++i) {
+    const auto& x = test.batch.phy;
+    ASSERT_NEAR(a(i), acc_acceleration(h.acc, x(i, 1), x(i, 0), x(i, 2)), 1e-12) << i;
+  }
+  // The paper's law stays one option away, and only for the kinds built on a law.
+  o.physics = "idm";
+  o.out = dir_ / "bad.json";
+  EXPECT_THROW(run_training(tr_, o), InputError);
+}
+
+TEST_F(TrainRun, PinnOnOvrvUsesTheCalibratedOvrv) {
+  TrainRunOptions o = options("pinn", "pinn.json", 1);
+  o.physics = "ovrv";
   const TrainRunResult r = run_training(tr_, o);
   // Noise-free OVRV data with an Euler-consistent target: the accel calibration recovers the law.
-  const auto& ovrv = r.meta["training"]["ovrv"];
+  const auto& ovrv = r.meta["training"]["pinn_physics"];
+  EXPECT_EQ(ovrv["law"], "ovrv");
   EXPECT_NEAR(ovrv["k1"].get<double>(), 0.2, 1e-4);
   EXPECT_NEAR(ovrv["k2"].get<double>(), 0.4, 1e-4);
   EXPECT_NEAR(ovrv["tau"].get<double>(), 1.2, 1e-3);
   EXPECT_EQ(r.meta["training"]["loss"]["alpha"], 0.7);
-  EXPECT_GT(r.meta["history"][0]["val"]["mse_ovrv"].get<double>(), 0.0);
+  EXPECT_GT(r.meta["history"][0]["val"]["mse_physics"].get<double>(), 0.0);
 }
 
 TEST_F(TrainRun, RejectsBadSettings) {

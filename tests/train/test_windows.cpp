@@ -10,6 +10,7 @@
 #include "train/rng.h"
 #include "train/trainer.h"
 #include "train/windows.h"
+#include "models/ovrv.h"
 #include "train_fixtures.h"
 
 namespace racer {
@@ -72,7 +73,7 @@ TEST(Windows, LayoutIsOldestFirstInPhysicalUnits) {
   for (std::size_t i = 0; i < 10; ++i) a[i] = 0.1 * static_cast<double>(i);
   NetSpec spec;
   spec.seq_len = 3;
-  const OvrvParams p{0.2, 0.4, 4.0, 1.2};
+  const PhysicsTarget p = [](double s, double v, double r) { return ovrv_acceleration(0.2, 0.4, 4.0, 1.2, s, v, r); };
   const NetBatch b = make_windows(tr, a, {2, 7}, spec, &p);
   ASSERT_EQ(b.seq.rows(), 2);
   ASSERT_EQ(b.seq.cols(), 12);
@@ -88,9 +89,9 @@ TEST(Windows, LayoutIsOldestFirstInPhysicalUnits) {
   EXPECT_EQ(b.phy(1, 2), tr.r(7));
   EXPECT_EQ(b.target(0), a[2]);
   EXPECT_EQ(b.target(1), a[7]);
-  EXPECT_DOUBLE_EQ(b.target_ovrv(1), 0.2 * (tr.s[7] - 4.0 - 1.2 * tr.v[7]) + 0.4 * tr.r(7));
-  // Without OVRV there is no physics target at all (not a column of zeros).
-  EXPECT_EQ(make_windows(tr, a, {2}, spec, nullptr).target_ovrv.size(), 0);
+  EXPECT_DOUBLE_EQ(b.target_physics(1), 0.2 * (tr.s[7] - 4.0 - 1.2 * tr.v[7]) + 0.4 * tr.r(7));
+  // Without a law there is no physics target at all (not a column of zeros).
+  EXPECT_EQ(make_windows(tr, a, {2}, spec, nullptr).target_physics.size(), 0);
   // Past-only: one more state, the current one still last.
   spec.seq_sees_current = false;
   const NetBatch past = make_windows(tr, a, {3}, spec, nullptr);
@@ -111,7 +112,7 @@ TEST(Windows, GatherRowsPicksTheRowsInOrder) {
   ASSERT_EQ(b.seq.rows(), 3);
   EXPECT_EQ(b.seq.row(0), all.seq.row(4));
   EXPECT_EQ(b.phy.row(1), all.phy.row(0));
-  EXPECT_EQ(b.target_ovrv.size(), 0);
+  EXPECT_EQ(b.target_physics.size(), 0);
 }
 
 TEST(Windows, PreparedSplitsStayInsideTheirRows) {

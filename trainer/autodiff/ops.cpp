@@ -237,6 +237,20 @@ void bw_square(Tape<S>& t, int id) {  // dA = 2 dC .* A
   acc(t, n.in[0], (S(2) * n.grad.array() * t.node(n.in[0]).value.array()).matrix());
 }
 
+// ---------------------------------------------------------------- C = 1 ./ A
+// For racer-phys's closing brake (models/acc.h), whose room max(s - s0, 0.1) is never 0.
+template <class S>
+Var reciprocal(Tape<S>& t, Var a) {
+  const int id = unary(t, OpCode::kReciprocal, a, "reciprocal");
+  t.node(id).value = t.value(a).array().inverse().matrix();
+  return Var{id};
+}
+template <class S>
+void bw_reciprocal(Tape<S>& t, int id) {  // dA = -dC .* C^2
+  const auto& n = t.node(id);
+  acc(t, n.in[0], (-n.grad.array() * n.value.array().square()).matrix());
+}
+
 // ---------------------------------------------------------------- C = A[r0 : r0+n, :]
 template <class S>
 Var slice_rows(Tape<S>& t, Var a, int row0, int rows) {
@@ -558,6 +572,7 @@ void backward_op(Tape<S>& t, int id) {
     case OpCode::kSigmoid: return bw_sigmoid(t, id);
     case OpCode::kRelu: return bw_relu(t, id);
     case OpCode::kSquare: return bw_square(t, id);
+    case OpCode::kReciprocal: return bw_reciprocal(t, id);
     case OpCode::kSliceRows: return bw_slice_rows(t, id);
     case OpCode::kSliceCols: return bw_slice_cols(t, id);
     case OpCode::kConcatRows: return bw_concat_rows(t, id);
@@ -585,6 +600,7 @@ template void backward_op<double>(Tape<double>&, int);
   template Var sigmoid<S>(Tape<S>&, Var);                                 \
   template Var relu<S>(Tape<S>&, Var);                                    \
   template Var square<S>(Tape<S>&, Var);                                  \
+  template Var reciprocal<S>(Tape<S>&, Var);                              \
   template Var slice_rows<S>(Tape<S>&, Var, int, int);                    \
   template Var slice_cols<S>(Tape<S>&, Var, int, int);                    \
   template Var concat_rows<S>(Tape<S>&, Var, Var);                        \

@@ -36,6 +36,7 @@ enum class OpCode {
   kSigmoid,
   kRelu,
   kSquare,
+  kReciprocal,  // 1 / A
   kSliceRows,
   kSliceCols,
   kConcatRows,

@@ -21,6 +21,63 @@ Interval inverse(double x) {
 
 Interval neg(Interval a) { return {-a.hi, -a.lo}; }  // exact
 
+// An enclosure of a value computed in double with a few roundings.
+Interval widened(double lo, double hi) { return {iv::down(lo, kRel, DBL_MIN), iv::up(hi, kRel, DBL_MIN)}; }
+
+Interval hull(Interval a, Interval b) { return {std::min(a.lo, b.lo), std::max(a.hi, b.hi)}; }
+
+// racer-phys on the ACC law: a = clamp(min(U, a_speed, a_brake), -b_max, a_max), U = a_gap + B
+// tanh(c / B) (models/physics_head.h). Every piece is monotone in (s, v, r) and U in c, so each
+// piece's range over the box is spanned by its values at two corners; its slope is that of the
+// piece acting, so the slope's enclosure is the hull over the pieces that CAN act on the box (their
+// lower end at most the others' upper ends), plus 0 where a limit can bind.
+void bound_acc_head(const PhysicsHead& h, const Interval (&x)[3], NetDerivativeBounds& b) {
+  const AccParams& p = h.acc;
+  const Interval v = x[0], s = x[1], r = x[2];
+  const Interval T = iv::tanh(iv::mul(inverse(h.bound), b.a)), S2 = iv::dtanh(iv::mul(inverse(h.bound), b.a));
+  const Interval corr = iv::mul(point(h.bound), T);
+  // The gap law is non-decreasing in s and r and non-increasing in v.
+  const Interval gap = widened(acc_gap_law(p, s.lo, v.hi, r.lo), acc_gap_law(p, s.hi, v.lo, r.hi));
+  const Interval U = iv::add(gap, corr);
+  const Interval speed = widened(acc_speed_law(p, v.hi), acc_speed_law(p, v.lo));
+  const Interval brake = widened(acc_closing_brake(p.s0, p.a_max, s.lo, r.lo), acc_closing_brake(p.s0, p.a_max, s.hi, r.hi));
+  const Interval m{std::min({U.lo, speed.lo, brake.lo}), std::min({U.hi, speed.hi, brake.hi})};
+  b.a = {std::clamp(m.lo, -p.b_max, p.a_max), std::clamp(m.hi, -p.b_max, p.a_max)};
+  const bool gap_can = U.lo <= std::min(speed.hi, brake.hi);
+  const bool speed_can = speed.lo <= std::min(U.hi, brake.hi);
+  const bool brake_can = r.lo < 0 && brake.lo <= std::min(U.hi, speed.hi);
+  const bool limit_can = m.hi >= p.a_max || m.lo <= -p.b_max;
+  // The gap law's slopes: the collision-avoidance gains add where e = s - s0 - T v or r can be < 0.
+  const double e_lo = s.lo - p.s0 - p.T * v.hi, e_hi = s.hi - p.s0 - p.T * v.lo;
+  const Interval ks = widened(p.k_s + (e_hi < 0 ? p.k_ca_s : 0.0), p.k_s + (e_lo <= 0 ? p.k_ca_s : 0.0));
+  const Interval kv = widened(p.k_v + (r.hi < 0 ? p.k_ca_v : 0.0), p.k_v + (r.lo <= 0 ? p.k_ca_v : 0.0));
+  const Interval g_gap[3] = {neg(iv::mul(point(p.T), ks)), ks, kv};
+  // The closing brake a_max - r^2 / room, room = max(s - s0, 0.1): d/ds = r^2 / room^2 (0 within
+  // the last 0.1 m), d/dr = -2 r / room; both in [0, their largest at r.lo and the smallest room].
+  const double room_min = std::max(s.lo - p.s0, kClosingBrakeMinGap);
+  const double r_neg = std::min(r.lo, 0.0);
+  // (Exactly 0 below: both slopes are >= 0 by their form, and a widened 0 would read as negative.)
+  const Interval g_brake[3] = {{0, 0},
+                               {0, iv::up(r_neg * r_neg / (room_min * room_min), kRel, DBL_MIN)},
+                               {0, iv::up(-2 * r_neg / room_min, kRel, DBL_MIN)}};
+  const Interval g_speed[3] = {widened(-p.k_set, -p.k_set), {0, 0}, {0, 0}};
+  for (auto& set : b.d) {
+    for (std::size_t j = 0; j < 3; ++j) {
+      bool any = false;
+      Interval out{0, 0};
+      const auto include = [&](Interval piece) {
+        out = any ? hull(out, piece) : piece;
+        any = true;
+      };
+      if (gap_can) include(iv::add(g_gap[j], iv::mul(S2, set[j])));
+      if (speed_can) include(g_speed[j]);
+      if (brake_can) include(g_brake[j]);
+      if (limit_can || !any) include({0, 0});
+      set[j] = out;
+    }
+  }
+}
+
 }  // namespace
 
 Interval gate_bounds(Interval x, double lo, double hi, double w) {
@@ -51,6 +108,7 @@ Interval gate_slope_bounds(Interval x, double lo, double hi, double w) {
 void bound_physics_head(const PhysicsHead& h, const StateBox& box, NetDerivativeBounds& b) {
   // X_phy order (v, s, r); StateBox order (s, v, r).
   const Interval x[3] = {{box.lo[1], box.hi[1]}, {box.lo[0], box.hi[0]}, {box.lo[2], box.hi[2]}};
+  if (h.law == PhysicsLaw::kAcc) return bound_acc_head(h, x, b);
   Interval e[3], de[3];
   for (std::size_t i = 0; i < 3; ++i) {
     e[i] = gate_bounds(x[i], h.lo[i], h.hi[i], h.ramp[i]);

@@ -1,10 +1,13 @@
 #pragma once
 // Interval enclosures of racer-phys's head (models/physics_head.h) over a box of current states:
-// from the network's enclosures of its output c and of dc (net_bounds.h), the enclosures of
+// from the network's enclosures of its output c and of dc (net_bounds.h), the enclosures of a and
+// da_x for both derivative sets. On the ACC law a = clamp(min(a_gap + B tanh(c / B), a_speed,
+// a_brake)), whose slope is the hull of the slopes of the pieces that can act on the box (the gap
+// piece's: g_x + sech^2(c / B) dc_x). On OVRV
 //   a    = a_ovrv + B e tanh(c / B)
-//   da_x = g_x + e sech^2(c / B) dc_x + B tanh(c / B) de_x
-// for both derivative sets. Sound with rounding (interval.h), including the gates' kinks (their
-// slope over a box is the hull of the slopes of every piece the box touches).
+//   da_x = g_x + e sech^2(c / B) dc_x + B tanh(c / B) de_x.
+// Sound with rounding (interval.h), including the kinks (a slope over a box is the hull of the
+// slopes of every piece the box touches).
 #include "certify/interval.h"
 #include "certify/net_bounds.h"
 #include "certify/state_box.h"

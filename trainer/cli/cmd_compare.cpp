@@ -62,6 +62,7 @@ struct CompareOptions {
   // certify (certify/certify.h) every model over the default box and any history, this long each
   // (0 = skip).
   double certify_budget_s = 10;
+  std::string physics = TrainRunOptions{}.physics;                // PINN's and racer-phys's law
   double correction_bound = TrainRunOptions{}.correction_bound;  // racer-phys's B
   double equilibrium_weight = TrainRunOptions{}.equilibrium_weight;  // racer-phys's anchor
 };
@@ -139,6 +140,7 @@ json compare_identity(const Runs& runs, const CompareOptions& o) {
           {"certify_budget_s", o.certify_budget_s}};
   // Only when not the default, so folders made before the option continue without --force.
   if (o.correction_bound != TrainRunOptions{}.correction_bound) id["correction_bound"] = o.correction_bound;
+  id["physics"] = o.physics;
   if (o.equilibrium_weight != TrainRunOptions{}.equilibrium_weight) id["equilibrium_weight"] = o.equilibrium_weight;
   // Only racer-s reads the stream settings: folders without it keep the identity they had.
   const auto models = split_list(o.models);
@@ -184,6 +186,13 @@ std::string net_mismatch(const json& meta, const Runs& runs, const TrainRunOptio
     const std::string selection = resolve_selection(r.selection, r.model, rollout_used.steps);
     if (!t.contains("selection")) return "it records no model selection (made before --select)";
     if (t.at("selection") != selection) return "its model selection differs";
+    // Made before the ACC law, PINN recorded its OVRV as "ovrv" and racer-phys's head had law "ovrv".
+    if (r.model == "pinn" && t.value("pinn_physics", json::object()).value("law", "ovrv") != r.physics) {
+      return "its PINN physics differs (--physics)";
+    }
+    if (r.model == "racer-phys" && t.at("physics").at("head").value("law", "ovrv") != r.physics) {
+      return "its racer-phys physics differs (--physics)";
+    }
     if (r.model == "racer-phys" &&
         t.at("physics").at("head").at("bound").get<double>() != r.correction_bound) {
       return "its --correction-bound differs";
@@ -311,6 +320,7 @@ TrainRunOptions train_options(const Context& c, const CompareRun& run) {
   r.arch = c.o.arch;
   r.train = c.o.train;
   r.train.seed = run.seed;
+  r.physics = c.o.physics;
   r.correction_bound = c.o.correction_bound;
   r.equilibrium_weight = c.o.equilibrium_weight;
   // As `train` does by default: float is as accurate here and about 2.5x faster (bench_train.sh).
@@ -681,6 +691,11 @@ const Subcommand kCompare{
       app.add_option("--threads", o->train.threads, "Training threads per batch")->capture_default_str();
       add_rollout_options(app, o->train.rollout);
       add_stream_options(app, o->train.stream);
+      app.add_option("--physics", o->physics,
+                     "pinn, racer-phys: the law they are built on, acc (the car's ACC law) or ovrv (the paper's)\n"
+                     "(train's --physics)")
+          ->check(CLI::IsMember({"acc", "ovrv"}))
+          ->capture_default_str();
       app.add_option("--correction-bound", o->correction_bound,
                      "racer-phys: the largest correction of the physics, m/s^2 (train's --correction-bound)")
           ->check(CLI::PositiveNumber)

@@ -32,7 +32,7 @@ struct TrainOptions {
   // Which loss options were given on the command line (not left at their defaults): an option the
   // chosen model does not use is refused rather than silently ignored.
   bool given_alpha = false, given_lambda = false, given_derivative = false, given_bound = false, given_stream = false,
-       given_equilibrium = false;
+       given_equilibrium = false, given_physics = false;
 };
 
 // The loss options each model reads (train_run.cpp): --alpha only PINN; --lambda the RACER family;
@@ -40,7 +40,10 @@ struct TrainOptions {
 void check_loss_options(const TrainOptions& o) {
   const std::string& m = o.run.model;
   if (o.given_alpha && m != "pinn") {
-    throw InputError("", 0, "--alpha", "applies to --model pinn only (the OVRV blend), not to " + m);
+    throw InputError("", 0, "--alpha", "applies to --model pinn only (its blend of data and physics), not to " + m);
+  }
+  if (o.given_physics && m != "pinn" && m != "racer-phys") {
+    throw InputError("", 0, "--physics", "applies to --model pinn and racer-phys only (the law they are built on), not to " + m);
   }
   const bool racer_family = m == "racer" || m == "racer-past" || m == "racer-m" || m == "racer-s";
   if (o.given_lambda && !racer_family) {
@@ -161,7 +164,8 @@ const Subcommand kTrain{
       add_data_options(app, o->data);
       add_validation_option(app, o->data);
       app.add_option("--model", o->run.model,
-                     "nn (MSE), pinn (0.7 MSE + 0.3 MSE to calibrated OVRV), racer (MSE + rationality\n"
+                     "nn (MSE), pinn (0.7 MSE + 0.3 MSE to the car's calibrated ACC law, see --physics),\n"
+                     "racer (MSE + rationality\n"
                      "penalties on da/dX_phy), racer-past (RACER whose LSTM sees only past states, so the\n"
                      "penalised derivative is the total one), racer-m (past-only and monotone by\n"
                      "construction: da/dv <= 0, da/ds >= 0, da/dr >= 0 for any history and weights;\n"
@@ -172,10 +176,10 @@ const Subcommand kTrain{
                      "step per simulation step instead of a whole window; trained on teacher-forced streams,\n"
                      "see --stream-steps, with racer-m's whole-window penalties), racer-phys (a monotone\n"
                      "network reading the changes between past rows, as a correction of at most\n"
-                     "--correction-bound to the OVRV calibrated on the same train rows (trajectory objective),\n"
-                     "fading to pure OVRV outside the train rows' ranges of s, v and r: rational in the current\n"
-                     "state and every persistent change by construction, physics where the data ends; data\n"
-                     "loss only)")
+                     "--correction-bound to the car's ACC law calibrated on the same train rows (trajectory\n"
+                     "objective), faded out by the blend with the distance to the training support: rational in\n"
+                     "the current state and every persistent change by construction, physics where the data\n"
+                     "ends; data loss only)")
           ->required()
           ->check(CLI::IsMember(trainable_kinds()));
       app.add_option("--out", o->out, "Model file to write (JSON); refused if it exists unless --force")->required();
@@ -194,19 +198,25 @@ const Subcommand kTrain{
       app.add_option("--seed", o->run.train.seed, "Seed of the initial weights and the batch order")
           ->capture_default_str();
       CLI::Option* alpha = app.add_option("--alpha", o->run.train.loss.alpha,
-                                          "PINN: weight of the data MSE (1 - alpha on OVRV)")
+                                          "PINN: weight of the data MSE (1 - alpha on its physics)")
                                ->capture_default_str();
+      CLI::Option* physics =
+          app.add_option("--physics", o->run.physics,
+                         "pinn, racer-phys: the law they are built on: acc (the car's ACC law, calibrated once with the\n"
+                         "trajectory objective; the blend's physics too) or ovrv (the paper's: PINN's one-step OVRV fit,\n"
+                         "racer-phys's trajectory OVRV fit with a fade outside the train rows' box)")
+              ->check(CLI::IsMember({"acc", "ovrv"}))
+              ->capture_default_str();
       CLI::Option* lambda = app.add_option("--lambda", o->lambda,
                                            "racer, racer-past, racer-m, racer-s: penalty weights for da/dv, da/ds, da/dr")
                                 ->capture_default_str();
       CLI::Option* bound = app.add_option("--correction-bound", o->run.correction_bound,
-                                          "racer-phys: the largest correction of the physics, m/s^2 (the fade outside\n"
-                                          "the data is as wide as this bound over the physics' slopes allows)")
+                                          "racer-phys: the largest correction of the physics, m/s^2")
                                ->check(CLI::PositiveNumber)
                                ->capture_default_str();
       CLI::Option* equilibrium =
           app.add_option("--equilibrium-weight", o->run.equilibrium_weight,
-                         "racer-phys: weight of the squared correction at the physics' equilibrium (s = eta + tau v,\n"
+                         "racer-phys: weight of the squared correction at the physics' equilibrium (s = s0 + T v,\n"
                          "r = 0, a steady history) next to the data MSE; keeps the calibrated equilibrium gap (0 = off)")
               ->check(CLI::NonNegativeNumber)
               ->capture_default_str();
@@ -252,11 +262,12 @@ const Subcommand kTrain{
                    "Continue an interrupted run from OUT.ckpt (same data and settings): written at the end of every\n"
                    "epoch, so also after a kill -9, an OOM kill or a preemption, and mid-epoch on Ctrl-C");
       add_output_options(app, o->output);
-      return std::function<int()>([o, alpha, lambda, derivative, bound, equilibrium, stream_options] {
+      return std::function<int()>([o, alpha, physics, lambda, derivative, bound, equilibrium, stream_options] {
         o->given_bound = bound->count() > 0;
         o->given_equilibrium = equilibrium->count() > 0;
         for (const CLI::Option* opt : stream_options) o->given_stream = o->given_stream || opt->count() > 0;
         o->given_alpha = alpha->count() > 0;
+        o->given_physics = physics->count() > 0;
         o->given_lambda = lambda->count() > 0;
         o->given_derivative = derivative->count() > 0;
         return run_train(*o);

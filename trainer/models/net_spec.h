@@ -28,8 +28,9 @@
 // and the same, and the sign pattern makes all three rational for any history.
 //
 // With physics ("racer-phys") the network's output is not the acceleration but the input of
-// models/physics_head.h: a bounded correction of a calibrated OVRV that fades out where the training
-// data ends (applied after out_W, in every place that evaluates the network).
+// models/physics_head.h: a bounded correction of the car's calibrated physics, its ACC law (or, in
+// files made before it, an OVRV that fades out where the training data ends), applied after out_W,
+// in every place that evaluates the network.
 #include <array>
 #include <optional>
 #include <vector>
@@ -67,8 +68,8 @@ struct NetSpec {
   std::array<double, 3> phy_mean{0, 0, 0}, phy_std{1, 1, 1};
   // seq_increments only: z-score statistics of the per-step changes of [s, v, vl, r] on the train split
   std::array<double, 4> inc_mean{0, 0, 0, 0}, inc_std{1, 1, 1, 1};
-  // racer-phys (models/physics_head.h): the output is a bounded, fading correction of this
-  // calibrated OVRV, a = a_ovrv + B e tanh(net / B). Requires monotone and past-only.
+  // racer-phys (models/physics_head.h): the output is a bounded correction of this calibrated
+  // physics, a = arbitrate(a_gap + B tanh(net / B)) for the ACC law. Requires monotone and past-only.
   std::optional<PhysicsHead> physics;
 
   static constexpr int kSeqFeatures = 4;

@@ -136,28 +136,47 @@ json physics_head_to_json(const PhysicsHead& h) {
     env[kPhyNames[i]] = {h.lo[i], h.hi[i]};
     ramp[kPhyNames[i]] = std::isfinite(h.ramp[i]) ? json(h.ramp[i]) : json(nullptr);  // null: no fade
   }
+  if (h.law == PhysicsLaw::kAcc) {
+    return {{"law", "acc"}, {"params", acc_params_to_json(h.acc)}, {"bound", h.bound}, {"envelope", env}};
+  }
   return {{"law", "ovrv"}, {"k1", h.k1},      {"k2", h.k2},     {"eta", h.eta},
           {"tau", h.tau},  {"bound", h.bound}, {"envelope", env}, {"ramp", ramp}};
 }
 
 namespace {
 
+// The envelope [lo, hi] per X_phy coordinate.
+void envelope_from_json(const json& p, const JsonFields& f, PhysicsHead& h) {
+  const json& env = f.object(p, "envelope");
+  const JsonFields ef = f.child("envelope");
+  for (std::size_t i = 0; i < 3; ++i) {
+    const std::vector<double> range = ef.numbers(env, kPhyNames[i]);
+    if (range.size() != 2) ef.fail(kPhyNames[i], "must be [lo, hi]");
+    h.lo[i] = range[0];
+    h.hi[i] = range[1];
+  }
+}
+
 PhysicsHead physics_from_json(const json& p, const JsonFields& f) {
-  if (f.string(p, "law") != "ovrv") f.fail("law", "must be \"ovrv\" (the only physics a correction is built on)");
+  const std::string law = f.string(p, "law");
+  if (law == "acc") {
+    // The ACC law's own validation names a bad parameter; the head does not fade (ramps +inf).
+    PhysicsHead h = make_acc_physics_head(acc_params_from_json(f.object(p, "params"), f.child("params")),
+                                          f.number(p, "bound"), {}, {});
+    envelope_from_json(p, f, h);
+    return h;
+  }
+  if (law != "ovrv") f.fail("law", "must be \"acc\" or \"ovrv\" (the physics a correction is built on)");
   PhysicsHead h;
   h.k1 = f.number(p, "k1");
   h.k2 = f.number(p, "k2");
   h.eta = f.number(p, "eta");
   h.tau = f.number(p, "tau");
   h.bound = f.number(p, "bound");
-  const json& env = f.object(p, "envelope");
+  envelope_from_json(p, f, h);
   const json& ramp = f.object(p, "ramp");
-  const JsonFields ef = f.child("envelope"), rf = f.child("ramp");
+  const JsonFields rf = f.child("ramp");
   for (std::size_t i = 0; i < 3; ++i) {
-    const std::vector<double> range = ef.numbers(env, kPhyNames[i]);
-    if (range.size() != 2) ef.fail(kPhyNames[i], "must be [lo, hi]");
-    h.lo[i] = range[0];
-    h.hi[i] = range[1];
     if (!ramp.contains(kPhyNames[i])) rf.fail(kPhyNames[i], "missing (a number, or null for no fade)");
     h.ramp[i] = ramp.at(kPhyNames[i]).is_null() ? std::numeric_limits<double>::infinity() : rf.number(ramp, kPhyNames[i]);
   }
@@ -365,7 +384,7 @@ void check_net_kind(const std::string& kind, const NetSpec& spec, const JsonFiel
   if (kind != "racer-s" && spec.streaming) {
     where.fail("spec.streaming", "is true, which only kind 'racer-s' may be (the file says '" + kind + "')");
   }
-  if (kind == "racer-phys" && !spec.physics) where.fail("spec.physics", "missing: kind 'racer-phys' corrects a calibrated OVRV");
+  if (kind == "racer-phys" && !spec.physics) where.fail("spec.physics", "missing: kind 'racer-phys' corrects a calibrated physics");
   if (kind != "racer-phys" && spec.physics) {
     where.fail("spec.physics", "is present, which only kind 'racer-phys' may be (the file says '" + kind + "')");
   }

@@ -36,7 +36,7 @@ LossTerms loss_terms_from(const nlohmann::json& j, const JsonFields& f) {
   LossTerms t;
   t.total = f.number(j, "total");
   t.mse = f.number(j, "mse");
-  t.mse_ovrv = f.number(j, "mse_ovrv");
+  t.mse_physics = f.number(j, "mse_physics");
   t.rdc_v = f.number(j, "rdc_v");
   t.rdc_s = f.number(j, "rdc_s");
   t.rdc_r = f.number(j, "rdc_r");
@@ -58,7 +58,7 @@ std::filesystem::path checkpoint_path(const std::filesystem::path& model_path) {
 }
 
 nlohmann::json loss_terms_to_json(const LossTerms& t) {
-  nlohmann::json j = {{"total", t.total}, {"mse", t.mse},     {"mse_ovrv", t.mse_ovrv},
+  nlohmann::json j = {{"total", t.total}, {"mse", t.mse},     {"mse_physics", t.mse_physics},
                       {"rdc_v", t.rdc_v}, {"rdc_s", t.rdc_s}, {"rdc_r", t.rdc_r}, {"rollout", t.rollout}};
   // Only a run with the anchor has it (racer-phys): every other record stays as it was.
   if (t.equilibrium != 0) j["equilibrium"] = t.equilibrium;

@@ -1,5 +1,7 @@
 #include "train/net_graph.h"
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -36,7 +38,78 @@ HeadVars head_vars(ad::Tape<S>& t, const WeightVars<S>& w, Var h_last, Var xp) {
   return v;
 }
 
-// racer-phys (models/physics_head.h): out.a is the network's output c; make it
+// racer-phys on the ACC law (models/physics_head.h): out.a is the network's output c; make it
+//   a = clamp(min(a_gap + B tanh(c / B), a_speed, a_brake), -b_max, a_max)
+// on the tape (min(x, y) = x - relu(x - y), clamp through two more relus), differentiable w.r.t. the
+// weights AND the state (rollout training moves the state through the law), and the tangents: the
+// active piece's slope, which for the gap piece is g_x + sech^2(c/B) dc_x. As for OVRV, tangents
+// are only recorded when X_phy is a leaf (one-step batches), so which piece is active is a constant
+// of the batch, read off the values. relu'(0) = 0 settles ties the way the values below do.
+template <class S>
+void apply_acc_head(ad::Tape<S>& t, const PhysicsHead& h, const Var (&x)[3], Var xp, int B, Outputs<S>& out) {
+  const AccParams& p = h.acc;
+  const Var& v = x[0];
+  const Var& s = x[1];
+  const Var& r = x[2];
+  const auto k = [](double value) { return static_cast<S>(value); };
+  const S bound = k(h.bound);
+  const Var T = tanh(t, affine(t, out.a, S(1) / bound, S(0)));
+  // a_gap = k_s e + k_v r + k_ca_s min(e, 0) + k_ca_v min(r, 0), e = s - s0 - T v.
+  const Var e = affine(t, lincomb(t, s, S(1), v, k(-p.T)), S(1), k(-p.s0));
+  const Var e_short = relu(t, affine(t, e, S(-1), S(0)));    // -min(e, 0)
+  const Var closing = relu(t, affine(t, r, S(-1), S(0)));    // -min(r, 0)
+  const Var gap = lincomb(t, lincomb(t, e, k(p.k_s), r, k(p.k_v)), S(1),
+                          lincomb(t, e_short, k(-p.k_ca_s), closing, k(-p.k_ca_v)), S(1));
+  const Var u = add(t, gap, affine(t, T, bound, S(0)));
+  const Var speed = affine(t, v, k(-p.k_set), k(p.k_set * p.v_set));
+  // a_max - r^2 / room while closing in (a_max otherwise), room = max(s - s0, 0.1).
+  const Var room = affine(t, relu(t, affine(t, s, S(1), k(-p.s0 - kClosingBrakeMinGap))), S(1), k(kClosingBrakeMinGap));
+  const Var brake = affine(t, mul(t, square(t, closing), reciprocal(t, room)), S(-1), k(p.a_max));
+  const Var m1 = sub(t, u, relu(t, sub(t, u, speed)));
+  const Var m2 = sub(t, m1, relu(t, sub(t, m1, brake)));
+  const Var c_tangent = out.da;
+  out.a = add(t, sub(t, m2, relu(t, affine(t, m2, S(1), k(-p.a_max)))), relu(t, affine(t, m2, S(-1), k(-p.b_max))));
+  if (!c_tangent.valid()) return;
+  if (t.requires_grad(xp)) {
+    throw std::invalid_argument("net: physics-head tangents need X_phy to be an input, not a function of the weights");
+  }
+  // Per window: 1 where the gap piece is the one acting, and the slope of whichever piece acts
+  // (the gap law's own slope g_x where it does), as 1 x 3B rows in the block layout [v | s | r].
+  Var sel3, slope3;
+  auto& SEL = t.leaf_in_place(1, 3 * B, false, &sel3);
+  auto& SLOPE = t.leaf_in_place(1, 3 * B, false, &slope3);
+  const auto& U = t.value(u);
+  for (int b = 0; b < B; ++b) {
+    const double vv = static_cast<double>(t.value(v)(0, b)), ss = static_cast<double>(t.value(s)(0, b)),
+                 rr = static_cast<double>(t.value(r)(0, b));
+    const double uu = static_cast<double>(U(0, b)), sp = acc_speed_law(p, vv), br = acc_closing_brake(p.s0, p.a_max, ss, rr);
+    const double m = std::min({uu, sp, br});
+    std::array<double, 3> slope{0, 0, 0};
+    bool gap_acts = false;
+    if (m > p.a_max || m < -p.b_max) {
+      // the limit binds: no slope
+    } else if (uu <= sp && uu <= br) {
+      gap_acts = true;
+      const bool short_gap = ss - p.s0 - p.T * vv < 0, closing_in = rr < 0;
+      const double ks = p.k_s + (short_gap ? p.k_ca_s : 0.0);
+      slope = {-p.T * ks, ks, p.k_v + (closing_in ? p.k_ca_v : 0.0)};
+    } else if (sp <= br) {
+      slope = {-p.k_set, 0, 0};
+    } else if (rr < 0) {  // the closing brake
+      const double d = ss - p.s0, here = std::max(d, kClosingBrakeMinGap);
+      slope = {0, d > kClosingBrakeMinGap ? rr * rr / (here * here) : 0.0, -2 * rr / here};
+    }  // else the brake is not closing (r >= 0): its cap is the constant a_max, no slope
+    for (int j = 0; j < 3; ++j) {
+      SEL(0, j * B + b) = gap_acts ? S(1) : S(0);
+      SLOPE(0, j * B + b) = static_cast<S>(slope[static_cast<std::size_t>(j)]);
+    }
+  }
+  const Var T3 = tile_cols(t, T, 3);
+  const Var sech2 = affine(t, square(t, T3), S(-1), S(1));
+  out.da = add(t, mul(t, sel3, mul(t, sech2, c_tangent)), slope3);
+}
+
+// racer-phys on OVRV (models/physics_head.h): out.a is the network's output c; make it
 //   a = a_ovrv + B e tanh(c / B)
 // on the tape, differentiable w.r.t. the weights AND the state (rollout training moves the state
 // through the physics and the gates), and the tangents
@@ -52,6 +125,7 @@ void apply_physics_head(ad::Tape<S>& t, const NetSpec& spec, Var xp, int B, Outp
     const auto ii = static_cast<std::size_t>(i);
     x[i] = affine(t, slice_rows(t, xp, i, 1), static_cast<S>(spec.phy_std[ii]), static_cast<S>(spec.phy_mean[ii]));
   }
+  if (h.law == PhysicsLaw::kAcc) return apply_acc_head(t, h, x, xp, B, out);
   const Var& v = x[0];
   const Var& s = x[1];
   const Var& r = x[2];
@@ -113,7 +187,7 @@ void apply_physics_head(ad::Tape<S>& t, const NetSpec& spec, Var xp, int B, Outp
 
 }  // namespace
 
-void check_batch(const NetSpec& spec, const NetBatch& batch, bool need_target, bool need_ovrv) {
+void check_batch(const NetSpec& spec, const NetBatch& batch, bool need_target, bool need_physics) {
   const Eigen::Index B = batch.seq.rows();
   if (B == 0) bad("empty batch");
   const Eigen::Index want = static_cast<Eigen::Index>(spec.history_length()) * NetSpec::kSeqFeatures;
@@ -124,9 +198,9 @@ void check_batch(const NetSpec& spec, const NetBatch& batch, bool need_target, b
     bad("batch.phy is " + shape(batch.phy.rows(), batch.phy.cols()) + ", expected " + shape(B, 3));
   if (need_target && batch.target.size() != B)
     bad("batch.target has " + std::to_string(batch.target.size()) + " entries for " + std::to_string(B) + " windows");
-  if ((need_ovrv || batch.target_ovrv.size() != 0) && batch.target_ovrv.size() != B)
-    bad("batch.target_ovrv has " + std::to_string(batch.target_ovrv.size()) + " entries for " + std::to_string(B) +
-        " windows" + (need_ovrv ? " (the PINN loss needs it)" : ""));
+  if ((need_physics || batch.target_physics.size() != 0) && batch.target_physics.size() != B)
+    bad("batch.target_physics has " + std::to_string(batch.target_physics.size()) + " entries for " + std::to_string(B) +
+        " windows" + (need_physics ? " (the PINN loss needs it)" : ""));
 }
 
 template <class S>

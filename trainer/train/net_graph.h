@@ -56,6 +56,6 @@ template <class S>
 void copy_gradients(ad::Tape<S>& t, const WeightVars<S>& w, NetWeights* grad);
 
 // std::invalid_argument when the batch does not fit spec (column counts, target sizes, finite stds).
-void check_batch(const NetSpec& spec, const NetBatch& batch, bool need_target, bool need_ovrv);
+void check_batch(const NetSpec& spec, const NetBatch& batch, bool need_target, bool need_physics);
 
 }  // namespace racer::net_graph

@@ -55,7 +55,7 @@ NetBatch batch_rows(const NetBatch& b, Eigen::Index at, Eigen::Index len) {
   sub.seq = b.seq.middleRows(at, len);
   sub.phy = b.phy.middleRows(at, len);
   if (b.target.size() != 0) sub.target = b.target.segment(at, len);
-  if (b.target_ovrv.size() != 0) sub.target_ovrv = b.target_ovrv.segment(at, len);
+  if (b.target_physics.size() != 0) sub.target_physics = b.target_physics.segment(at, len);
   return sub;
 }
 
@@ -78,7 +78,7 @@ LossTerms loss_impl(const NetSpec& spec, const NetWeights& w, const NetBatch& ba
                     NetWeights* grad) {
   check_spec(spec);
   check_net_weights(spec, w);
-  net_graph::check_batch(spec, batch, /*need_target=*/true, /*need_ovrv=*/cfg.kind == LossKind::kPinn);
+  net_graph::check_batch(spec, batch, /*need_target=*/true, /*need_physics=*/cfg.kind == LossKind::kPinn);
   auto& t = thread_tape<S>(grad != nullptr ? TapeUse::kGradient : TapeUse::kEvaluate);
   const int B = static_cast<int>(batch.seq.rows());
   const auto wv = net_graph::record_weights(t, w, grad != nullptr);
@@ -89,8 +89,8 @@ LossTerms loss_impl(const NetSpec& spec, const NetWeights& w, const NetBatch& ba
 
   const Var y = t.leaf(batch.target.transpose(), false);
   const Var mse = mean(t, square(t, sub(t, out.a, y)));
-  Var mse_ovrv;
-  if (batch.target_ovrv.size() != 0) mse_ovrv = mean(t, square(t, sub(t, out.a, t.leaf(batch.target_ovrv.transpose(), false))));
+  Var mse_physics;
+  if (batch.target_physics.size() != 0) mse_physics = mean(t, square(t, sub(t, out.a, t.leaf(batch.target_physics.transpose(), false))));
   // Penalties on the sign of each derivative: da/dv <= 0, da/ds >= 0, da/dr >= 0.
   const Var pv = mean(t, relu(t, slice_cols(t, out.da, 0, B)));
   const Var ps = mean(t, relu(t, affine(t, slice_cols(t, out.da, B, B), S(-1), S(0))));
@@ -100,12 +100,23 @@ LossTerms loss_impl(const NetSpec& spec, const NetWeights& w, const NetBatch& ba
   Var equilibrium;
   if (cfg.equilibrium_weight > 0 && spec.physics) {
     // The same weights on the batch's speeds at the physics' equilibrium (no tangents needed).
-    const auto eq = net_graph::record_net(t, spec, wv, equilibrium_batch(spec, batch), net_graph::Tangent::kNone);
-    equilibrium = mean(t, square(t, eq.a));
+    const NetBatch eq_batch = equilibrium_batch(spec, batch);
+    const auto eq = net_graph::record_net(t, spec, wv, eq_batch, net_graph::Tangent::kNone);
+    // The correction there: the prediction less the physics alone. OVRV's is 0 at its equilibrium;
+    // the ACC law's is 0 below its set speed and its speed law above it.
+    Var correction = eq.a;
+    if (spec.physics->law == PhysicsLaw::kAcc) {
+      Eigen::Matrix<S, 1, Eigen::Dynamic> phys(eq_batch.phy.rows());
+      for (Eigen::Index b = 0; b < eq_batch.phy.rows(); ++b) {
+        phys(b) = static_cast<S>(physics_acceleration(*spec.physics, eq_batch.phy(b, 0), eq_batch.phy(b, 1), 0.0));
+      }
+      correction = sub(t, eq.a, t.leaf(phys, false));
+    }
+    equilibrium = mean(t, square(t, correction));
   }
   switch (cfg.kind) {
     case LossKind::kMse: break;
-    case LossKind::kPinn: total = lincomb(t, mse, S(cfg.alpha), mse_ovrv, S(1.0 - cfg.alpha)); break;
+    case LossKind::kPinn: total = lincomb(t, mse, S(cfg.alpha), mse_physics, S(1.0 - cfg.alpha)); break;
     case LossKind::kRacer:
       total = lincomb(t, mse, S(cfg.mse_weight), pv, S(cfg.lambda[0]));
       total = lincomb(t, total, S(1), ps, S(cfg.lambda[1]));
@@ -116,7 +127,7 @@ LossTerms loss_impl(const NetSpec& spec, const NetWeights& w, const NetBatch& ba
   LossTerms terms;
   terms.total = static_cast<double>(t.scalar(total));
   terms.mse = static_cast<double>(t.scalar(mse));
-  terms.mse_ovrv = mse_ovrv.valid() ? static_cast<double>(t.scalar(mse_ovrv)) : 0.0;
+  terms.mse_physics = mse_physics.valid() ? static_cast<double>(t.scalar(mse_physics)) : 0.0;
   terms.rdc_v = static_cast<double>(t.scalar(pv));
   terms.rdc_s = static_cast<double>(t.scalar(ps));
   terms.rdc_r = static_cast<double>(t.scalar(pr));
@@ -179,7 +190,7 @@ NetBatch equilibrium_batch(const NetSpec& spec, const NetBatch& batch) {
   eq.seq.resize(B, Eigen::Index{rows} * NetSpec::kSeqFeatures);
   eq.phy.resize(B, NetSpec::kPhyFeatures);
   for (Eigen::Index b = 0; b < B; ++b) {
-    const double v = batch.phy(b, 0), s = h.eta + h.tau * v;
+    const double v = batch.phy(b, 0), s = physics_equilibrium_gap(h, v);
     for (int k = 0; k < rows; ++k) {  // [s, v, vl, r], vl = v
       eq.seq(b, k * NetSpec::kSeqFeatures + 0) = s;
       eq.seq(b, k * NetSpec::kSeqFeatures + 1) = v;

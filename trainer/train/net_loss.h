@@ -26,13 +26,13 @@ namespace racer {
 
 // B windows, physical units. seq rows are windows, columns history_length()*4 laid out oldest row
 // first: [s, v, vl, r] per row; phy is (v, s, r) of the CURRENT state (the last row).
-// target: measured acceleration (B). target_ovrv: the calibrated OVRV's acceleration (B; needed
-// by kPinn, optional otherwise: when present, LossTerms::mse_ovrv is reported for every kind).
+// target: measured acceleration (B). target_physics: the calibrated OVRV's acceleration (B; needed
+// by kPinn, optional otherwise: when present, LossTerms::mse_physics is reported for every kind).
 struct NetBatch {
   Eigen::MatrixXd seq;
   Eigen::MatrixXd phy;
   Eigen::VectorXd target;
-  Eigen::VectorXd target_ovrv;
+  Eigen::VectorXd target_physics;
 };
 
 enum class LossKind { kMse, kPinn, kRacer };
@@ -67,7 +67,7 @@ struct LossConfig {
 // rollout: the rollout spacing MSE (m^2, train/rollout_loss.h) when rollout training is on; it is
 // filled by the trainer (net_loss never sets it) and enters total with the rollout weight.
 struct LossTerms {
-  double total = 0, mse = 0, mse_ovrv = 0, rdc_v = 0, rdc_s = 0, rdc_r = 0, rollout = 0;
+  double total = 0, mse = 0, mse_physics = 0, rdc_v = 0, rdc_s = 0, rdc_r = 0, rollout = 0;
   double equilibrium = 0;  // racer-phys: mean squared correction at the physics' equilibrium, (m/s^2)^2
 };
 

@@ -6,18 +6,26 @@
 
 namespace racer {
 
+AccLawFit fit_acc_law(const Runs& runs) {
+  const CalibrationResult cal = calibrate("acc", Objective::kTrajectory, runs);
+  AccLawFit fit;
+  fit.params = AccLaw::params(cal.params.data());
+  fit.record = {{"objective", "trajectory"}, {"train_rmse_m", cal.rmse}, {"bounds", cal.bounds},
+                {"seconds", cal.seconds}, {"params", acc_params_to_json(fit.params)}};
+  return fit;
+}
+
 SupportFit fit_support_blend(const Runs& runs, const Envelope& envelope, const SupportFitOptions& options) {
   if (!(std::isfinite(options.band) && options.band > 0)) throw InputError("", 0, "--band", "must be a positive number of m/s^2");
   SupportFit out;
   nlohmann::json physics_record;
   if (options.physics) {
     out.blend.physics = *options.physics;
-    physics_record = {{"given", true}};
+    physics_record = options.physics_record.is_object() ? options.physics_record : nlohmann::json{{"given", true}};
   } else {
-    const CalibrationResult cal = calibrate("acc", Objective::kTrajectory, runs);
-    out.blend.physics = AccLaw::params(cal.params.data());
-    physics_record = {{"objective", "trajectory"}, {"train_rmse_m", cal.rmse}, {"bounds", cal.bounds},
-                      {"seconds", cal.seconds}};
+    const AccLawFit fit = fit_acc_law(runs);
+    out.blend.physics = fit.params;
+    physics_record = fit.record;
   }
   out.blend.band = options.band;
   out.blend.envelope = envelope;

@@ -17,7 +17,17 @@ struct SupportFitOptions {
   double band = 1.0;                 // B, m/s^2
   SupportGridSpec grid;              // cells and min_count
   std::optional<AccParams> physics;  // given: not calibrated again (compare calibrates once per car)
+  nlohmann::json physics_record;     // what is known of a given law's fit (recorded as is)
 };
+
+// The car's ACC law as every learned model uses it (the blend's physics, PINN's target, racer-phys's
+// head): Ceres, the trajectory objective, the train rows, the plausibility bounds; and the record of
+// that fit (objective, train RMSE, bounds, seconds, params).
+struct AccLawFit {
+  AccParams params;
+  nlohmann::json record;
+};
+AccLawFit fit_acc_law(const Runs& runs);
 
 struct SupportFit {
   SupportBlend blend;

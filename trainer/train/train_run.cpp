@@ -16,6 +16,8 @@
 #include "data/dataset.h"
 #include "eval/closed_loop.h"
 #include "eval/envelope.h"
+#include "models/acc.h"
+#include "models/ovrv.h"
 #include "runtime/support_blend.h"
 #include "train/support_fit.h"
 #include "runtime/model_file.h"
@@ -217,6 +219,9 @@ nlohmann::json run_identity(const Runs& runs, const TrainRunOptions& o, const Ne
   // Only streaming nets read the stream settings, so only they record them (identities of every
   // other kind, and so their checkpoints, stay as they were).
   if (spec.streaming) id["stream"] = to_json(c.stream);
+  // Only the kinds built on a physical law record which (their checkpoints from before the ACC law
+  // were made on OVRV and do not resume under it).
+  if (o.model == "pinn" || o.model == "racer-phys") id["physics"] = o.physics;
   // Likewise only racer-phys starts from physics and keeps epoch 0 as a candidate; its checkpoints
   // made before that started from a random correction and must not resume under the new rule.
   if (c.select_initial) id["initial_candidate"] = true;
@@ -325,28 +330,54 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
                      "with --force (which discards it)");
   }
 
-  // PINN's physics target: OVRV calibrated on the train rows with the one-step (accel) objective,
-  // as the reference does.
-  OvrvParams ovrv;
-  nlohmann::json ovrv_json;
+  if (o.physics != "acc" && o.physics != "ovrv") {
+    throw InputError("", 0, "--physics", "is '" + o.physics + "': choose acc (the car's ACC law) or ovrv (the paper's)");
+  }
   const bool pinn = loss.kind == LossKind::kPinn;
-  if (pinn) {
+  // The car's ACC law, calibrated once (Ceres, trajectory objective, train rows) and used by all
+  // that ask for it: PINN's physics target and racer-phys's head with --physics acc, and the blend.
+  std::optional<AccLawFit> acc;
+  if (o.blend_options.physics) {
+    acc = AccLawFit{*o.blend_options.physics, o.blend_options.physics_record.is_object()
+                                                  ? o.blend_options.physics_record
+                                                  : nlohmann::json{{"given", true}}};
+  } else if (o.blend || (o.physics == "acc" && (pinn || phys))) {
+    acc = fit_acc_law(runs);
+  }
+  // What PINN and racer-phys record of that fit: all but its wall time, so the same data and
+  // settings give the same meta (the blend's record keeps the time).
+  nlohmann::json acc_fit_record = acc ? acc->record : nlohmann::json();
+  if (acc_fit_record.is_object()) acc_fit_record.erase("seconds");
+  // PINN's physics target: the car's ACC law (default), or the paper's OVRV calibrated on the train
+  // rows with the one-step (accel) objective, as the reference does.
+  PhysicsTarget pinn_target;
+  nlohmann::json pinn_json;
+  if (pinn && o.physics == "acc") {
+    const AccParams p = acc->params;
+    pinn_target = [p](double s, double v, double r) { return acc_acceleration(p, s, v, r); };
+    pinn_json = {{"law", "acc"}, {"fit", acc_fit_record}};
+  } else if (pinn) {
     const CalibrationResult cal = calibrate("ovrv", Objective::kAccel, runs);
+    OvrvParams ovrv;
     for (std::size_t i = 0; i < cal.names.size(); ++i) {
       if (cal.names[i] == "k1") ovrv.k1 = cal.params[i];
       if (cal.names[i] == "k2") ovrv.k2 = cal.params[i];
       if (cal.names[i] == "eta") ovrv.eta = cal.params[i];
       if (cal.names[i] == "tau") ovrv.tau = cal.params[i];
     }
-    ovrv_json = {{"k1", ovrv.k1}, {"k2", ovrv.k2}, {"eta", ovrv.eta}, {"tau", ovrv.tau},
+    pinn_target = [ovrv](double s, double v, double r) {
+      return ovrv_acceleration(ovrv.k1, ovrv.k2, ovrv.eta, ovrv.tau, s, v, r);
+    };
+    pinn_json = {{"law", "ovrv"}, {"k1", ovrv.k1}, {"k2", ovrv.k2}, {"eta", ovrv.eta}, {"tau", ovrv.tau},
                  {"objective", "accel"}, {"train_rmse", cal.rmse}};
   }
   if (runs.k != target_steps(runs.files.front(), o.accel_interval_s)) {
     throw std::invalid_argument("run_training: runs.k is not the target interval of accel_interval_s");
   }
-  // racer-phys: the physics under the correction is the OVRV calibrated with the trajectory
-  // objective on the same train rows (what `calibrate` and compare's ovrv_trajectory fit), and the
-  // correction fades out beyond the envelope of those rows.
+  // racer-phys: the physics under the correction. With --physics acc (default) the car's ACC law,
+  // with no fade of its own: the blend fades the correction by the distance to the training support.
+  // With ovrv, the OVRV calibrated with the trajectory objective on the same train rows, fading out
+  // beyond the box of those rows (the files made before the ACC law).
   nlohmann::json physics_json;
   if (phys) {
     if (!(std::isfinite(o.correction_bound) && o.correction_bound > 0)) {
@@ -355,30 +386,39 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
     if (!(std::isfinite(o.equilibrium_weight) && o.equilibrium_weight >= 0)) {
       throw InputError("", 0, "--equilibrium-weight", "must be a finite number >= 0");
     }
-    const CalibrationResult cal = calibrate("ovrv", Objective::kTrajectory, runs);
     const nlohmann::json env = training_envelope(runs);
     const std::array<double, 3> lo{env["v"][0], env["s"][0], env["r"][0]}, hi{env["v"][1], env["s"][1], env["r"][1]};
-    spec.physics = make_physics_head(cal.params[0], cal.params[1], cal.params[2], cal.params[3], o.correction_bound, lo, hi);
-    if (const auto bad = physics_head_violation(*spec.physics)) {
-      throw InputError(describe(runs), 0, "", "the calibrated OVRV cannot carry a rational correction: " + bad->field + " " +
-                                                  bad->message);
+    if (o.physics == "acc") {
+      spec.physics = make_acc_physics_head(acc->params, o.correction_bound, lo, hi);
+      physics_json = {{"fit", acc_fit_record}};
+    } else {
+      const CalibrationResult cal = calibrate("ovrv", Objective::kTrajectory, runs);
+      spec.physics = make_physics_head(cal.params[0], cal.params[1], cal.params[2], cal.params[3], o.correction_bound, lo, hi);
+      physics_json = {{"objective", "trajectory"}, {"train_rmse_m", cal.rmse}};
     }
-    physics_json = {{"objective", "trajectory"}, {"train_rmse_m", cal.rmse}, {"head", physics_head_to_json(*spec.physics)}};
+    if (const auto bad = physics_head_violation(*spec.physics)) {
+      throw InputError(describe(runs), 0, "", "the calibrated " + o.physics + " law cannot carry a rational correction: " +
+                                                  bad->field + " " + bad->message);
+    }
+    physics_json["head"] = physics_head_to_json(*spec.physics);
   }
   // The car's physics where the data ends (runtime/support_blend.h): its ACC law and the support of
   // the train rows. Selection scores the blended model, the car that will be driven. racer-phys's
-  // inputs are not clamped (its own head answers every state with its physics), so its learned part
-  // reads the wide default box.
+  // inputs are not clamped (its head must see the true state to answer it with its physics), so
+  // its learned part reads the wide default box.
   std::optional<SupportFit> blend;
   if (o.blend) {
     const Envelope box = phys ? Envelope{} : Envelope::from_meta(nlohmann::json{{"envelope", training_envelope(runs)}}, describe(runs));
-    blend = fit_support_blend(runs, box, o.blend_options);
+    SupportFitOptions options = o.blend_options;
+    options.physics = acc->params;
+    options.physics_record = acc->record;
+    blend = fit_support_blend(runs, box, options);
   }
   const auto as_driven = [&](const NetModel& net) -> std::unique_ptr<CarFollowingModel> {
     if (!blend) return net.clone();
     return std::make_unique<SupportBlendModel>(net.clone(), blend->blend);
   };
-  const TrainingData data = prepare_training_data(runs, spec, pinn ? &ovrv : nullptr);
+  const TrainingData data = prepare_training_data(runs, spec, pinn ? &pinn_target : nullptr);
   // Closed-loop selection: the candidate weights drive the follower over the validation rows exactly
   // as `evaluate` drives it over the test rows (each file's span from its true initial state, then
   // its own simulated history); the score is the spacing RMSE over all those rows together.
@@ -517,7 +557,7 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
                              {"windows", {{"train", data.train.ends.size()},
                                           {"val", data.val.ends.size()},
                                           {"test", data.test.ends.size()}}}};
-  if (pinn) training["ovrv"] = ovrv_json;
+  if (pinn) training["pinn_physics"] = pinn_json;
   if (blend) training["blend"] = blend->record;
   if (phys) training["physics"] = physics_json;
   // Epoch 0, the untrained candidate (racer-phys: the calibrated physics alone); best_epoch 0 kept it.

@@ -1,6 +1,6 @@
 #pragma once
 // One complete `racer-train train` run, independent of the command line: prepare the windows,
-// calibrate OVRV for PINN, train (or resume), and on success save the model file with its
+// calibrate the physics of PINN and racer-phys and the blend, train (or resume), and on success save the model file with its
 // metadata (data fingerprint, settings, history, test metrics); on interruption save the
 // checkpoint instead. cmd_train.cpp only parses options and wires Ctrl-C to should_stop.
 #include <filesystem>
@@ -18,7 +18,8 @@
 
 namespace racer {
 
-// "nn" (MSE), "pinn" (alpha MSE + (1-alpha) MSE to OVRV), "racer" (MSE + RDC penalties),
+// "nn" (MSE), "pinn" (alpha MSE + (1-alpha) MSE to its physics: the car's ACC law, or the paper's
+// OVRV with TrainRunOptions.physics), "racer" (MSE + RDC penalties),
 // "racer-past" (RACER on the past-only window, NetSpec.seq_sees_current = false), "racer-m"
 // (past-only and monotone by construction, NetSpec.monotone; projected Adam; its RDC penalties go on
 // the whole-window derivative, or none with lambda 0), "racer-mi" (monotone X_phy path with an LSTM
@@ -27,11 +28,11 @@ namespace racer {
 // from step to step, NetSpec.streaming: one LSTM step per simulation step; trained on teacher-forced
 // streams, TrainConfig.stream, and with --rollout-steps on streaming closed-loop rollouts; data loss
 // only), "racer-phys" (a monotone network whose LSTM reads the changes between past rows, as a
-// bounded correction, at most correction_bound, of the OVRV calibrated with the trajectory
-// objective on the same train rows, fading to pure OVRV outside the train rows' envelope:
-// models/physics_head.h; rational in the current state and in every persistent change by
-// construction; its data loss plus an anchor that asks the correction to vanish at the physics'
-// equilibrium, LossConfig.equilibrium_weight).
+// bounded correction, at most correction_bound, of the car's ACC law calibrated with the trajectory
+// objective on the same train rows, which the blend fades out by the distance to the training
+// support; or of the paper's OVRV with a box fade: models/physics_head.h; rational in the current
+// state and in every persistent change by construction; its data loss plus an anchor that asks the
+// correction to vanish at the physics' equilibrium, LossConfig.equilibrium_weight).
 const std::vector<std::string>& trainable_kinds();
 
 // The selection a run uses: `requested` unless it is "auto", which is "val-loss" for racer-m trained
@@ -67,6 +68,11 @@ struct TrainRunOptions {
   NetSpec arch;          // sizes only; the normalisation is fitted here
   TrainConfig train;     // loss.kind and spec flags are set from `model`
   double accel_interval_s = 0.1;
+  // PINN and racer-phys: the law PINN is pulled toward and racer-phys corrects. "acc" (default): the
+  // car's ACC law (models/acc.h, the blend's physics, one calibration for all). "ovrv": the paper's,
+  // PINN's target its one-step OVRV fit and racer-phys's physics its trajectory OVRV fit, with the
+  // box fade of models/physics_head.h.
+  std::string physics = "acc";
   double correction_bound = 1.0;  // racer-phys: B, the largest correction of the physics, m/s^2
   // racer-phys: the weight of its equilibrium anchor (LossConfig.equilibrium_weight, net_loss.h):
   // 1 counts the squared correction at the physics' equilibrium like a data point's squared error.

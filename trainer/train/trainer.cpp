@@ -74,7 +74,7 @@ LossTerms scaled(const LossTerms& t, double f) {
   LossTerms r;
   r.total = t.total * f;
   r.mse = t.mse * f;
-  r.mse_ovrv = t.mse_ovrv * f;
+  r.mse_physics = t.mse_physics * f;
   r.rdc_v = t.rdc_v * f;
   r.rdc_s = t.rdc_s * f;
   r.rdc_r = t.rdc_r * f;
@@ -87,7 +87,7 @@ LossTerms plus(const LossTerms& a, const LossTerms& b) {
   LossTerms r;
   r.total = a.total + b.total;
   r.mse = a.mse + b.mse;
-  r.mse_ovrv = a.mse_ovrv + b.mse_ovrv;
+  r.mse_physics = a.mse_physics + b.mse_physics;
   r.rdc_v = a.rdc_v + b.rdc_v;
   r.rdc_s = a.rdc_s + b.rdc_s;
   r.rdc_r = a.rdc_r + b.rdc_r;
@@ -184,7 +184,7 @@ LossTerms Trainer::evaluate(const NetWeights& w, const NetBatch& batch) {
       sub.seq = batch.seq.middleRows(at, len);
       sub.phy = batch.phy.middleRows(at, len);
       sub.target = batch.target.segment(at, len);
-      if (batch.target_ovrv.size() > 0) sub.target_ovrv = batch.target_ovrv.segment(at, len);
+      if (batch.target_physics.size() > 0) sub.target_physics = batch.target_physics.segment(at, len);
       sums[c] = scaled(net_loss(spec_, w, sub, config_.loss, nullptr), static_cast<double>(hi - lo));
     }
   });

@@ -104,15 +104,15 @@ void fit_normalisation(const Trajectory& tr, std::size_t train_end, NetSpec& spe
 }
 
 NetBatch make_windows(const Trajectory& tr, const std::vector<double>& a, const std::vector<std::size_t>& ends,
-                      const NetSpec& spec, const OvrvParams* ovrv) {
+                      const NetSpec& spec, const PhysicsTarget* physics) {
   const int h = spec.history_length();
   const auto B = static_cast<Eigen::Index>(ends.size());
   NetBatch b;
   b.seq.resize(B, h * NetSpec::kSeqFeatures);
   b.phy.resize(B, NetSpec::kPhyFeatures);
   b.target.resize(B);
-  // Left empty without OVRV: net_loss would otherwise report an MSE against zeros as 'mse_ovrv'.
-  if (ovrv) b.target_ovrv.resize(B);
+  // Left empty without a law: net_loss would otherwise report an MSE against zeros as 'mse_physics'.
+  if (physics) b.target_physics.resize(B);
   for (Eigen::Index i = 0; i < B; ++i) {
     const std::size_t t = ends[static_cast<std::size_t>(i)];
     if (t + 1 < static_cast<std::size_t>(h) || t >= tr.size() || t >= a.size()) {
@@ -129,9 +129,7 @@ NetBatch make_windows(const Trajectory& tr, const std::vector<double>& a, const 
     b.phy(i, 1) = tr.s[t];
     b.phy(i, 2) = tr.r(t);
     b.target(i) = a[t];
-    if (ovrv) {
-      b.target_ovrv(i) = ovrv_acceleration(ovrv->k1, ovrv->k2, ovrv->eta, ovrv->tau, tr.s[t], tr.v[t], tr.r(t));
-    }
+    if (physics) b.target_physics(i) = (*physics)(tr.s[t], tr.v[t], tr.r(t));
   }
   return b;
 }
@@ -148,19 +146,19 @@ void gather_rows_into(const NetBatch& all, std::span<const std::size_t> rows, Ne
   b.seq.resize(B, all.seq.cols());
   b.phy.resize(B, all.phy.cols());
   b.target.resize(B);
-  const bool ovrv = all.target_ovrv.size() > 0;
-  b.target_ovrv.resize(ovrv ? B : 0);
+  const bool physics = all.target_physics.size() > 0;
+  b.target_physics.resize(physics ? B : 0);
   for (Eigen::Index i = 0; i < B; ++i) {
     const auto r = static_cast<Eigen::Index>(rows[static_cast<std::size_t>(i)]);
     b.seq.row(i) = all.seq.row(r);
     b.phy.row(i) = all.phy.row(r);
     b.target(i) = all.target(r);
-    if (ovrv) b.target_ovrv(i) = all.target_ovrv(r);
+    if (physics) b.target_physics(i) = all.target_physics(r);
   }
 }
 
 SplitWindows split_windows(const Runs& runs, const std::vector<RowSpan>& spans, const char* split_name,
-                           const NetSpec& spec, const OvrvParams* ovrv) {
+                           const NetSpec& spec, const PhysicsTarget* physics) {
   const int h = spec.history_length();
   SplitWindows out;
   std::vector<NetBatch> parts;
@@ -175,7 +173,7 @@ SplitWindows split_windows(const Runs& runs, const std::vector<RowSpan>& spans, 
                            " rows plus the " + std::to_string(runs.k) + "-row target; the file is too short");
     }
     for (std::size_t t : ends) out.ends.push_back({sp.file, t});
-    parts.push_back(make_windows(tr, runs.accel[sp.file], ends, spec, ovrv));
+    parts.push_back(make_windows(tr, runs.accel[sp.file], ends, spec, physics));
     total += parts.back().seq.rows();
   }
   if (parts.size() == 1) {
@@ -186,31 +184,31 @@ SplitWindows split_windows(const Runs& runs, const std::vector<RowSpan>& spans, 
   b.seq.resize(total, h * NetSpec::kSeqFeatures);
   b.phy.resize(total, NetSpec::kPhyFeatures);
   b.target.resize(total);
-  if (ovrv) b.target_ovrv.resize(total);
+  if (physics) b.target_physics.resize(total);
   Eigen::Index at = 0;
   for (const NetBatch& p : parts) {
     const Eigen::Index n = p.seq.rows();
     b.seq.middleRows(at, n) = p.seq;
     b.phy.middleRows(at, n) = p.phy;
     b.target.segment(at, n) = p.target;
-    if (ovrv) b.target_ovrv.segment(at, n) = p.target_ovrv;
+    if (physics) b.target_physics.segment(at, n) = p.target_physics;
     at += n;
   }
   return out;
 }
 
-TrainingData prepare_training_data(const Runs& runs, NetSpec& spec, const OvrvParams* ovrv) {
+TrainingData prepare_training_data(const Runs& runs, NetSpec& spec, const PhysicsTarget* physics) {
   fit_normalisation(runs, spec);
   TrainingData d;
-  d.train = split_windows(runs, runs.split.train, "train", spec, ovrv);
-  d.val = split_windows(runs, runs.split.val, "validation", spec, ovrv);
-  d.test = split_windows(runs, runs.split.test, "test", spec, ovrv);
+  d.train = split_windows(runs, runs.split.train, "train", spec, physics);
+  d.val = split_windows(runs, runs.split.val, "validation", spec, physics);
+  d.test = split_windows(runs, runs.split.test, "test", spec, physics);
   return d;
 }
 
 TrainingData prepare_training_data(const Trajectory& tr, double accel_interval_s, NetSpec& spec,
-                                   const OvrvParams* ovrv) {
-  return prepare_training_data(make_runs({tr}, accel_interval_s), spec, ovrv);
+                                   const PhysicsTarget* physics) {
+  return prepare_training_data(make_runs({tr}, accel_interval_s), spec, physics);
 }
 
 }  // namespace racer

@@ -15,7 +15,7 @@
 #include "data/dataset.h"
 #include "data/trajectory.h"
 #include "models/net_spec.h"
-#include "models/ovrv.h"
+#include <functional>
 #include "train/net_loss.h"
 
 namespace racer {
@@ -29,10 +29,14 @@ void fit_normalisation(const Runs& runs, NetSpec& spec);
 // One file's rows [0, train_end).
 void fit_normalisation(const Trajectory& trajectory, std::size_t train_end, NetSpec& spec);
 
-// All windows ending at `ends` of one file, in that order. target = a[t]; target_ovrv = the OVRV
-// law with `ovrv` at the state of row t (PINN's physics target), left empty when ovrv is null.
+// A physical law's acceleration at the state (s, v, r): PINN's physics target (its ACC law, or the
+// paper's OVRV), models/acc.h and models/ovrv.h.
+using PhysicsTarget = std::function<double(double s, double v, double r)>;
+
+// All windows ending at `ends` of one file, in that order. target = a[t]; target_physics = `physics`
+// at the state of row t (PINN's physics target), left empty when physics is null.
 NetBatch make_windows(const Trajectory& trajectory, const std::vector<double>& a,
-                      const std::vector<std::size_t>& ends, const NetSpec& spec, const OvrvParams* ovrv);
+                      const std::vector<std::size_t>& ends, const NetSpec& spec, const PhysicsTarget* physics);
 
 // The rows `rows` of `all`, in that order (one mini-batch).
 NetBatch gather_rows(const NetBatch& all, std::span<const std::size_t> rows);
@@ -59,13 +63,13 @@ struct TrainingData {
 // a file boundary), with the window length spec.history_length(). InputError naming the file if a
 // span holds no complete window (the file is too short for the protocol).
 SplitWindows split_windows(const Runs& runs, const std::vector<RowSpan>& spans, const char* split_name,
-                           const NetSpec& spec, const OvrvParams* ovrv);
+                           const NetSpec& spec, const PhysicsTarget* physics);
 
 // The whole preparation: normalisation (written into `spec`, from the train rows only) and the
 // windows of each split.
-TrainingData prepare_training_data(const Runs& runs, NetSpec& spec, const OvrvParams* ovrv);
+TrainingData prepare_training_data(const Runs& runs, NetSpec& spec, const PhysicsTarget* physics);
 // One file, split 80/10/10.
 TrainingData prepare_training_data(const Trajectory& trajectory, double accel_interval_s, NetSpec& spec,
-                                   const OvrvParams* ovrv);
+                                   const PhysicsTarget* physics);
 
 }  // namespace racer
