@@ -77,14 +77,16 @@ LossTerms net_loss(const NetSpec& spec, const NetWeights& w, const NetBatch& bat
 
 // racer-phys's equilibrium anchor. Why: a one-step acceleration fit barely sees the equilibrium
 // gap (a bias of 0.05 m/s^2 is noise in one step and metres of spacing after a few seconds of
-// following), while the trajectory-calibrated OVRV under the correction was fitted on exactly that.
+// following), while the trajectory-calibrated law under the correction was fitted on exactly that.
 // Left free, the correction moved the held-out runs' steady-state gap by about a metre from the
 // physics' (Mercedes GLE p22: 14.7 m against the physics' 13.6 m, the car 12.9 m). The anchor asks
 // the correction to vanish where an ACC holds its set gap behind a leader at its own speed, a state the
 // physics already gets right, and leaves it free everywhere else.
-// The batch: for every window of `batch`, its current speed v at the physics' equilibrium, s =
-// eta + tau v, r = 0, with every row of the window that same state (so the change-reading LSTM sees
-// no change). The physics' own acceleration there is 0, so the model's prediction IS the correction.
+// The batch: for every window of `batch`, its current speed v at the physics' equilibrium (OVRV: s =
+// eta + tau v; the ACC law: s = s0 + T v), r = 0, with every row of the window that same state (so
+// the change-reading LSTM sees no change). The term is the squared prediction less the physics
+// alone there: OVRV's acceleration is 0 at its equilibrium, the ACC law's too below its set speed
+// (above it, its speed law).
 // Needs spec.physics (std::invalid_argument otherwise).
 NetBatch equilibrium_batch(const NetSpec& spec, const NetBatch& batch);
 
