@@ -91,6 +91,7 @@ int run_platoon_cmd(const PlatoonCliOptions& o) {
 const Subcommand kPlatoon{"platoon", "N followers behind a scripted leader on a straight road", [](CLI::App& app) {
   auto o = std::make_shared<PlatoonCliOptions>();
   o->common.safety = "off";  // model evaluation: the model's command exactly
+  o->common.set_speed = "model";  // a replay of test-track runs: the setting they were driven with
   add_common_options(app, o->common);
   app.add_option("--vehicles", o->vehicles,
                  "Number of followers behind the leader (all driven by --model; with --models, one per model)")

@@ -29,6 +29,7 @@ struct RunCliOptions {
   int threads = 1;
   std::string safety = "sumo";
   SafetyOptions safety_options;
+  std::string set_speed = "road";
 };
 
 int run_cmd(const RunCliOptions& o) {
@@ -57,6 +58,7 @@ int run_cmd(const RunCliOptions& o) {
   ro.session.sumo_binary = o.sumo_binary;
   ro.safety = o.safety_options;
   ro.safety.mode = parse_safety(o.safety);
+  ro.set_speed_from_road = o.set_speed == "road";
   ro.step_length_s = o.step_length;
   ro.end_s = o.end;
   ro.warmup_s = o.warmup;
@@ -136,6 +138,7 @@ const Subcommand kRun{"run", "Drive the ACC cars of any SUMO scenario (.sumocfg)
       ->required();
   app.add_flag("--force", o->force, "Replace outputs that already exist in --out");
   add_safety_options(app, o->safety, o->safety_options);
+  add_set_speed_option(app, o->set_speed);
   app.add_option("--threads", o->threads,
                  "Threads each learned model may split a step's vehicles over (pays from about a hundred\n"
                  "vehicles of one model; 2 on a 2-core machine). Results do not depend on it")

@@ -38,6 +38,7 @@ struct SweepCliOptions {
   std::string job;
   std::string plot_script;
   std::string safety = "sumo";
+  std::string set_speed = "road";
 };
 
 std::vector<std::string> split_list(const std::string& s) {
@@ -145,6 +146,7 @@ SweepConfig build_config(const SweepCliOptions& o) {
   c.out_dir = o.config.out_dir;
   c.trajectories = !o.no_trajectories;
   c.safety.mode = parse_safety(o.safety);
+  c.set_speed_from_road = o.set_speed == "road";
   return c;
 }
 
@@ -329,6 +331,7 @@ const Subcommand kSweep{"sweep", "ACC-penetration study: scenario x model x pene
   app.add_option("--backend", c.backend, "libsumo or libtraci")->check(CLI::IsMember({"libsumo", "libtraci"}))->capture_default_str();
   app.add_option("--netconvert", c.netconvert, "SUMO's network builder")->capture_default_str();
   add_safety_options(app, o->safety, c.safety);
+  add_set_speed_option(app, o->set_speed);
   app.add_option("--step-length", c.step_length, "Simulation step, s")->check(CLI::Range(0.001, 10.0))->capture_default_str();
   app.add_option("--ring-vehicles", c.ring_vehicles, "Vehicles on the ring")->check(CLI::Range(2, 10000))->capture_default_str();
   app.add_option("--ring-length", c.ring_length_m, "Ring circumference, m")->check(CLI::Range(40.0, 1e6))->capture_default_str();

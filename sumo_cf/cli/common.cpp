@@ -54,6 +54,16 @@ void add_common_options(CLI::App& app, CommonOptions& o) {
       ->check(CLI::Range(1, 64))
       ->capture_default_str();
   add_safety_options(app, o.safety, o.safety_options);
+  add_set_speed_option(app, o.set_speed);
+}
+
+void add_set_speed_option(CLI::App& app, std::string& mode) {
+  app.add_option("--set-speed", mode,
+                 "The ACC's set speed of every car with one (the ACC law, blended models, racer-phys): road (the "
+                 "desired speed SUMO gives the car on its lane, as a driver sets an ACC to the road) or model (the "
+                 "calibrated one, which test-track runs that never cruise do not identify)")
+      ->check(CLI::IsMember({"road", "model"}))
+      ->capture_default_str();
 }
 
 void add_safety_options(CLI::App& app, std::string& mode, SafetyOptions& s) {
@@ -102,6 +112,7 @@ Prepared prepare(const CommonOptions& o) {
   p.common.record = true;  // metrics such as amplification need the traces
   p.common.safety = o.safety_options;
   p.common.safety.mode = parse_safety(o.safety);
+  p.common.set_speed_from_road = o.set_speed == "road";
   return p;
 }
 

@@ -43,10 +43,14 @@ struct CommonOptions {
   // off for platoon (model evaluation), sumo for ring and bottleneck (traffic studies).
   std::string safety = "sumo";
   SafetyOptions safety_options;
+  // The ACC's set speed (--set-speed): road for traffic studies, model for platoon (a replay).
+  std::string set_speed = "road";
 };
 void add_common_options(CLI::App& app, CommonOptions& o);
 // --safety, --safety-headway, --safety-decel (also used by sweep).
 void add_safety_options(CLI::App& app, std::string& mode, SafetyOptions& options);
+// --set-speed road|model (ControllerOptions::set_speed_from_road); `mode` holds the command's default.
+void add_set_speed_option(CLI::App& app, std::string& mode);
 
 // Loaded model (nullptr without --model) and the StudyCommon built from the options; checks that
 // the outputs may be written (--force) before anything runs.

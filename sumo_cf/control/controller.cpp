@@ -165,7 +165,9 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
   ClampCounts clamped;
   DriverCounts d;
   StepSeconds t;
+  bool road_set_speed = false;  // (one study sets it alike for all its controllers)
   for (const Controller* c : controllers) {
+    road_set_speed = road_set_speed || c->options_.set_speed_from_road;
     t.read += c->step_seconds_.read;
     t.model += c->step_seconds_.model;
     t.command += c->step_seconds_.command;
@@ -238,6 +240,7 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
           {"envelope_clamped", {{"s", clamped.s}, {"v", clamped.v}, {"r", clamped.r}, {"any", clamped.any}}},
           {"envelope_clamped_fraction", calls > 0 ? static_cast<double>(clamped.any) / calls : 0.0},
           {"safety", to_string(mode)},
+          {"set_speed", road_set_speed ? "road" : "model"},
           {"responsible_vehicle_steps", d.vehicle_steps},
           {"interventions", d.interventions},
           {"safety_interventions", per(d.interventions, 1000.0)},
@@ -497,6 +500,10 @@ void Controller::step(SumoBackend& api) {
     }
     CfState x;
     x.v = veh.state.v;
+    // The lane's limit for this car (its speedFactor and the vType's maxSpeed included): what the
+    // speed cap, the free road's virtual leader and (--set-speed road) the ACC's set speed read.
+    const double allowed = api.allowed_speed(veh.id);
+    if (options_.set_speed_from_road) x.set_speed = allowed;
     LeaderReading lead = api.leader(veh.id, options_.lookahead_m);
     veh.has_leader = !lead.id.empty();
     if (veh.has_leader) {
@@ -511,17 +518,16 @@ void Controller::step(SumoBackend& api) {
       x.vl = ours ? vehicles_[veh.leader_slot].state.v : api.speed(lead.id);
     } else {
       x.s = options_.envelope.s_max;
-      x.vl = api.allowed_speed(veh.id);
+      x.vl = allowed;
     }
-    veh.speed_cap = options_.cap_at_speed_limit ? (veh.has_leader ? api.allowed_speed(veh.id) : x.vl)
-                                                : std::numeric_limits<double>::infinity();
+    veh.speed_cap = options_.cap_at_speed_limit ? allowed : std::numeric_limits<double>::infinity();
     veh.in_zone = false;
     for (const SpeedZone& z : options_.zones) {
       if (x.v <= z.limit || api.road_id(veh.id) != z.approach_edge) continue;
       const double d = z.approach_edge_length - api.lane_position(veh.id);
       if (d < options_.lookahead_m && (!veh.in_zone || d < veh.zone_state.s)) {
         veh.in_zone = true;
-        veh.zone_state = {std::max(d, 0.0), x.v, z.limit};
+        veh.zone_state = {std::max(d, 0.0), x.v, z.limit, x.set_speed};
       }
     }
     // What an intervention's cause reads: the lane (a change on the same edge is a lane change),

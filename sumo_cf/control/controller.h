@@ -23,7 +23,8 @@
 // Free road (no leader within the look-ahead, which is at least the envelope's s_max): a car-following
 // model has nothing to follow, and an ACC then runs its set-speed controller. So does racer:
 //   a = clamp(free_road_gain (v_set - v), -decel, accel),  v_set = Vehicle.getAllowedSpeed
-// (the lane's limit times the car's speedFactor, capped by the vType's maxSpeed), bounded by the
+// (the lane's limit times the car's speedFactor, capped by the vType's maxSpeed; with
+// set_speed_from_road also the ACC law's set speed while following), bounded by the
 // vType's accel and decel; the model is not called. Its history keeps being pushed with a virtual
 // leader at s_max driving at v_set, and when a leader appears the leader-change rule below rebases it.
 // Leader changes (a cut-in, a cut-out, the car's own lane change, a merge; in SUMO each is one step):
@@ -140,6 +141,11 @@ struct ControllerOptions {
   // accelerating (a linear law at s = 150 m wants 120 m/s).
   bool cap_at_speed_limit = true;
   bool free_road_rule = true;   // off: the model reads the virtual leader at s_max instead
+  // The ACC's set speed (CfState::set_speed): the road's desired speed for the car (the lane's
+  // limit with its speedFactor, Vehicle.getAllowedSpeed) when on, as a driver sets an ACC on a
+  // road; off: the model's calibrated v_set (a test-track replay, where that is the setting the
+  // data was driven with). Only models with a set speed read it (the ACC law, blends, racer-phys).
+  bool set_speed_from_road = true;
   double free_road_gain = 0.4;  // 1/s: a typical ACC speed-control gain (reaches v_set in ~ 5-10 s)
   std::function<void(const std::string&)> warn;  // default: "racer-sumo: warning: ..." on stderr
   // Threads one batched model call may use (CarFollowingModel::set_threads; the network splits

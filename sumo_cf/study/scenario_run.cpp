@@ -275,6 +275,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
     co.envelope = f.entry.envelope;
     co.warn = warn;
     co.safety = o.safety;
+    co.set_speed_from_road = o.set_speed_from_road;
     co.guard_types = guards[i];
     co.threads = o.threads;
     f.controller = std::make_unique<Controller>(*f.entry.model, co);

@@ -73,6 +73,7 @@ struct ScenarioRunOptions {
   // its own element: append_guard_vtype), SUMO's safe speed bounds every command and a car outside
   // its model's envelope is handed to SUMO's model of its own type.
   SafetyOptions safety;
+  bool set_speed_from_road = true;  // ControllerOptions::set_speed_from_road
   double step_length_s = 0.0; // > 0: forced; 0: the models' data step (the scenario's without models)
   double end_s = -1.0;        // > 0: stop there instead of the configuration's end
   double warmup_s = 0.0;      // metrics["traffic"] counts trips departing / arriving after this

@@ -37,6 +37,7 @@ struct StudyCommon {
   // Traces then carry the role "controlled" (model), "equipped" (SUMO's `type`) or "human".
   MixedTraffic mixed;
   int threads = 1;  // threads one batched model call may use (ControllerOptions::threads)
+  bool set_speed_from_road = true;  // ControllerOptions::set_speed_from_road
 };
 
 // The controller's options for a study: its step, the model's envelope, the warnings and the

@@ -125,7 +125,8 @@ std::string run_parameters(const SweepConfig& c, const std::string& scenario) {
   os << "metrics-v5|" << c.human_model << "|" << exact(c.sigma) << "|" << c.backend << "|" << exact(c.step_length) << "|"
      << to_string(c.safety.mode) << " " << exact(c.safety.headway_s) << " " << exact(c.safety.decel) << " "
      << exact(c.safety.accel) << " " << exact(c.safety.handover.take_back_margin_v) << " "
-     << exact(c.safety.handover.take_back_margin_s) << " " << c.safety.handover.hold_steps << "|" << scenario;
+     << exact(c.safety.handover.take_back_margin_s) << " " << c.safety.handover.hold_steps << "|set-speed "
+     << (c.set_speed_from_road ? "road" : "model") << "|" << scenario;
   if (scenario == "ring") {
     os << " " << c.ring_vehicles << " " << exact(c.ring_length_m) << " " << exact(c.ring_duration_s) << " "
        << exact(c.ring_perturb_at_s) << " " << exact(c.ring_perturb_decel) << " " << exact(c.ring_perturb_s);
@@ -331,6 +332,7 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
   common.mixed.sigma = c.sigma;
   common.warn = [](const std::string& msg) { std::fprintf(stderr, "racer-sumo: warning: %s\n", msg.c_str()); };
   common.safety = c.safety;
+  common.set_speed_from_road = c.set_speed_from_road;
 
   StudyResult r;
   RunMetricsOptions mo;
@@ -384,6 +386,7 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
     o.sumocfg = c.sumocfg;
     o.session = common.session;
     o.safety = common.safety;
+    o.set_speed_from_road = common.set_speed_from_road;
     o.sumo_seed_set = true;
     o.seed = static_cast<std::uint64_t>(job.seed);
     o.step_length_s = c.step_length;

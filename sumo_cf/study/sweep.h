@@ -36,6 +36,7 @@ struct SweepConfig {
   // The driver layer behind the models (control/safety.h): on by default, so no study number
   // comes from cars driving into each other; interventions and hand-overs are reported per run.
   SafetyOptions safety = [] { SafetyOptions s; s.mode = SafetyMode::kSumo; return s; }();
+  bool set_speed_from_road = true;  // ControllerOptions::set_speed_from_road, on every road
   // Run lengths: short enough that the default sweep fits in 30 minutes on 2 cores.
   int ring_vehicles = 22;
   double ring_length_m = RingSpec{}.circumference_m, ring_duration_s = 300.0, ring_perturb_at_s = 20.0;

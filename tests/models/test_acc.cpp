@@ -2,7 +2,9 @@
 // differences over random states, across the kinks), and its model file's validation.
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <random>
+#include <span>
 
 #include <gtest/gtest.h>
 
@@ -56,6 +58,28 @@ TEST(AccLaw, ModesAreTheDocumentedFormulas) {
   // The limits.
   EXPECT_DOUBLE_EQ(acc_acceleration(p, 150, 5, 5), p.a_max);
   EXPECT_DOUBLE_EQ(acc_acceleration(p, 4, 30, -10), -p.b_max);
+}
+
+// The set speed is the driver's: a state that carries one (SUMO's road, --set-speed road) is
+// driven to it, one without (NaN, the data offline) to the calibrated v_set.
+TEST(AccLaw, ASetSpeedInTheStateReplacesTheCalibratedOne) {
+  AccParams p;
+  p.v_set = 15.0;
+  const AccModel model(p);
+  CfState far{150.0, 20.0, 30.0};  // an open gap: the speed law decides
+  EXPECT_DOUBLE_EQ(model.acceleration(std::span<const CfState>(&far, 1)), std::max(-p.b_max, p.k_set * (15.0 - 20.0)));
+  far.set_speed = 30.0;
+  EXPECT_DOUBLE_EQ(model.acceleration(std::span<const CfState>(&far, 1)), std::min(p.a_max, p.k_set * (30.0 - 20.0)));
+  // Nothing but the speed law moves: a short gap brakes the same whatever the setting.
+  CfState close{8.0, 20.0, 18.0};
+  const double a_model = model.acceleration(std::span<const CfState>(&close, 1));
+  close.set_speed = 40.0;
+  EXPECT_DOUBLE_EQ(model.acceleration(std::span<const CfState>(&close, 1)), a_model);
+  // A nonsense setting (0, negative, infinite) is no setting.
+  for (double bad : {0.0, -5.0, std::numeric_limits<double>::infinity()}) {
+    far.set_speed = bad;
+    EXPECT_DOUBLE_EQ(model.acceleration(std::span<const CfState>(&far, 1)), std::max(-p.b_max, p.k_set * (15.0 - 20.0)));
+  }
 }
 
 TEST(AccLaw, EquilibriumIsTheConstantTimeGap) {

@@ -145,6 +145,12 @@ TEST(SupportBlend, LearnedInsideWithinTheBandAndThePhysicsOutside) {
   m.acceleration_batch(both, out);
   EXPECT_DOUBLE_EQ(out[0], m.acceleration(window(inside)));
   EXPECT_DOUBLE_EQ(out[1], m.acceleration(window(cut_in)));
+  // A set speed carried by the state (SUMO's road) is the law's, in the blend too: an open road
+  // at 30 m/s, the physics' calibrated v_set below it.
+  CfState open{150.0, 30.0, 35.0};
+  open.set_speed = physics().v_set + 10.0;
+  EXPECT_DOUBLE_EQ(m.acceleration(window(open)), acc_acceleration(physics(), 150.0, 30.0, 5.0, open.set_speed));
+  EXPECT_NE(m.acceleration(window(open)), acc_acceleration(physics(), 150.0, 30.0, 5.0));
 }
 
 TEST(SupportBlend, RationalAcrossTheSupportsEdge) {

@@ -12,6 +12,7 @@
 #include "control/controller.h"
 #include "control/vehicle_state.h"
 #include "fake_backend.h"
+#include "models/acc.h"
 #include "models/ovrv.h"
 #include "sim/user_scenario.h"
 #include "sim/xml.h"
@@ -280,6 +281,30 @@ TEST(Xml, IdsAndPathsWithSpecialCharactersSurviveTheRoundTrip) {
   // SUMO's own id rule, which racer checks for the types it creates.
   EXPECT_TRUE(is_valid_sumo_id("acc.v2-x"));
   for (const char* bad : {"", "a b", "a&b", "a<b", "a\"b", "a,b", "a;b", "a|b"}) EXPECT_FALSE(is_valid_sumo_id(bad)) << bad;
+}
+
+// --set-speed: with the road's set speed (the default of traffic studies) a car whose calibrated
+// v_set is 15 m/s follows a far leader on a 30 m/s road up to the road's speed; with the model's
+// it slows to 15 m/s behind that same leader. The free-road rule targets the road's speed either way.
+TEST(Controller, TheAccsSetSpeedIsTheRoadsUnlessTheModelsIsAskedFor) {
+  AccParams p;
+  p.v_set = 15.0;
+  const AccModel model(p);
+  for (const bool road : {true, false}) {
+    test::FakeBackend api;
+    api.cars["ego"].speed = 20.0;
+    api.cars["ego"].allowed = 30.0;
+    api.cars["a"].speed = 30.0;
+    api.cars["ego"].leader = {"a", 150.0 - 2.5};
+    ControllerOptions o;
+    o.set_speed_from_road = road;
+    Controller ctl(model, o);
+    ctl.add(api, "ego");
+    ctl.step(api);
+    const double want = road ? std::min(p.a_max, p.k_set * (30.0 - 20.0)) : std::max(-p.b_max, p.k_set * (15.0 - 20.0));
+    EXPECT_NEAR(ctl.vehicle("ego").accel, want, 1e-9) << (road ? "road" : "model");
+    EXPECT_EQ(ctl.metrics_json()["set_speed"], road ? "road" : "model");
+  }
 }
 
 }  // namespace

@@ -31,6 +31,7 @@
 // double; both see the same formula.
 #include <algorithm>
 #include <array>
+#include <limits>
 #include <memory>
 #include <string>
 
@@ -92,15 +93,27 @@ inline T acc_acceleration(const T& time_gap, const T& s0, const T& k_s, const T&
 inline double acc_gap_law(const AccParams& p, double s, double v, double r) {
   return acc_gap_law(p.T, p.s0, p.k_s, p.k_v, p.k_ca_s, p.k_ca_v, s, v, r);
 }
-inline double acc_speed_law(const AccParams& p, double v) { return p.k_set * (p.v_set - v); }
+// The set speed that acts: the driver's (`set_speed`, CfState::set_speed: the road's in SUMO) where
+// one is given, else the calibrated v_set. Why: test-track runs that never cruise do not identify
+// v_set (calibration leaves it at the fastest speed seen + 5 m/s), and on a faster road that
+// number would make the car a moving bottleneck; a driver sets an ACC to the road.
+inline double acc_set_speed(const AccParams& p, double set_speed) {
+  return set_speed > 0 && set_speed < std::numeric_limits<double>::infinity() ? set_speed : p.v_set;
+}
+inline double acc_speed_law(const AccParams& p, double v, double set_speed = std::numeric_limits<double>::quiet_NaN()) {
+  return p.k_set * (acc_set_speed(p, set_speed) - v);
+}
 // The final arbitration, shared with the blend: min with the speed law and the closing brake, then
-// the limits. Every argument enters monotonically, so a rational `a_gap` gives a rational result.
-inline double acc_arbitrate(const AccParams& p, double a_gap, double s, double v, double r) {
-  const double a = std::min({acc_speed_law(p, v), a_gap, acc_closing_brake(p.s0, p.a_max, s, r)});
+// the limits. Every argument enters monotonically, so a rational `a_gap` gives a rational result,
+// whatever the set speed.
+inline double acc_arbitrate(const AccParams& p, double a_gap, double s, double v, double r,
+                            double set_speed = std::numeric_limits<double>::quiet_NaN()) {
+  const double a = std::min({acc_speed_law(p, v, set_speed), a_gap, acc_closing_brake(p.s0, p.a_max, s, r)});
   return std::clamp(a, -p.b_max, p.a_max);
 }
-inline double acc_acceleration(const AccParams& p, double s, double v, double r) {
-  return acc_arbitrate(p, acc_gap_law(p, s, v, r), s, v, r);
+inline double acc_acceleration(const AccParams& p, double s, double v, double r,
+                               double set_speed = std::numeric_limits<double>::quiet_NaN()) {
+  return acc_arbitrate(p, acc_gap_law(p, s, v, r), s, v, r, set_speed);
 }
 // The smallest magnitude of the gap law's slopes in (v, s, r): |da_gap/dv| >= T k_s, da_gap/ds >=
 // k_s, da_gap/dr >= k_v everywhere.
@@ -152,7 +165,7 @@ class AccModel final : public CarFollowingModel {
   bool defined_everywhere() const override { return true; }
   double acceleration(std::span<const CfState> history) const override {
     const CfState& x = history.back();
-    return acc_acceleration(p_, x.s, x.v, x.r());
+    return acc_acceleration(p_, x.s, x.v, x.r(), x.set_speed);
   }
   nlohmann::json params_json() const override { return acc_params_to_json(p_); }
   std::unique_ptr<CarFollowingModel> clone() const override { return std::make_unique<AccModel>(p_); }

@@ -8,6 +8,8 @@
 #include <stdexcept>
 #include <string>
 
+#include <limits>
+
 #include <nlohmann/json.hpp>
 
 namespace racer {
@@ -18,6 +20,11 @@ struct CfState {
   double s = 0.0;   // spacing (bumper to bumper), m
   double v = 0.0;   // follower speed, m/s
   double vl = 0.0;  // leader speed, m/s
+  // The ACC's set speed at that instant, a setting of its driver, not a property of the car: NaN
+  // (offline, on the data) means the model's own calibrated one; the SUMO controller sets the
+  // road's desired speed here (--set-speed road). Only a model with a set speed reads it (the ACC
+  // law, and through it every blend and racer-phys); it moves no s, v or r derivative.
+  double set_speed = std::numeric_limits<double>::quiet_NaN();
   double r() const { return vl - v; }
 };
 

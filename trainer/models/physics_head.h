@@ -136,9 +136,13 @@ inline double physics_equilibrium_gap(const PhysicsHead& h, double v) {
 }
 
 // a for the network output c at the current state (v, s, r).
-inline double physics_head_acceleration(const PhysicsHead& h, double v, double s, double r, double c) {
+// set_speed: the ACC law's set speed (CfState::set_speed; NaN: its calibrated one; OVRV has none).
+inline double physics_head_acceleration(const PhysicsHead& h, double v, double s, double r, double c,
+                                        double set_speed = std::numeric_limits<double>::quiet_NaN()) {
   const double correction = h.bound * std::tanh(c / h.bound);
-  if (h.law == PhysicsLaw::kAcc) return acc_arbitrate(h.acc, acc_gap_law(h.acc, s, v, r) + correction, s, v, r);
+  if (h.law == PhysicsLaw::kAcc) {
+    return acc_arbitrate(h.acc, acc_gap_law(h.acc, s, v, r) + correction, s, v, r, set_speed);
+  }
   const auto e = envelope_gates(h, v, s, r);
   return physics_acceleration(h, v, s, r) + e[0] * e[1] * e[2] * correction;
 }

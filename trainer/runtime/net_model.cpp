@@ -64,7 +64,7 @@ void apply_physics_head(const NetSpec& spec, const CfState* current, std::size_t
   if (!spec.physics) return;
   for (std::size_t j = 0; j < n; ++j) {
     const CfState& st = current[j * stride];
-    out[j] = physics_head_acceleration(*spec.physics, st.v, st.s, st.r(), out[j]);
+    out[j] = physics_head_acceleration(*spec.physics, st.v, st.s, st.r(), out[j], st.set_speed);
   }
 }
 

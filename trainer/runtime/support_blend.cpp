@@ -206,7 +206,7 @@ double SupportBlend::command(double learned, const CfState& x) const {
   const double e = support.gate(x.v, z);
   // std::clamp keeps a NaN: a learned part that failed releases the car, as a bare model would.
   const double c = std::clamp(learned, z - band * e, z + band * e * bolder_factor(x));
-  return std::isnan(c) ? c : acc_arbitrate(physics, c, x.s, x.v, x.r());
+  return std::isnan(c) ? c : acc_arbitrate(physics, c, x.s, x.v, x.r(), x.set_speed);
 }
 
 nlohmann::json SupportBlend::to_json() const {
