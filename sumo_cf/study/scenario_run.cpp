@@ -480,6 +480,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
     m[key] = all[key];
   }
   m["safety"] = to_string(o.safety.mode);
+  m["set_speed"] = o.set_speed_from_road ? "road" : "model";
   m["own_command_share"] = all["own_command_share"];  // (null without a step where the model had a leader)
   m["drivers"] = all["drivers"];
   const auto role_of = [&](const std::string& id) {

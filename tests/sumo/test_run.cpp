@@ -166,6 +166,7 @@ TEST(Run, HighwayEveryPassengerCarIsDrivenFromDepartureToArrival) {
   // The safety layer on: no collision, and its counts are reported.
   EXPECT_EQ(m["collisions"], 0);
   EXPECT_EQ(m["safety"], "sumo");
+  EXPECT_EQ(m["set_speed"], "road");  // run's default: the ACC is set to the road
   for (const char* k : {"safety_interventions", "handover_share", "own_command_share"}) EXPECT_TRUE(m[k].is_number()) << k;
 }
 
