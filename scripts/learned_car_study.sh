@@ -76,8 +76,13 @@ run_group() {  # id car setting train_files test_files (comma lists, relative to
         { echo "learned_car_study.sh: $id: train $kind failed (see $g/train_$kind.log)" >&2; return 1; }
     fi
     if [ ! -s "$g/certify_$kind.json" ]; then
-      "$BIN" certify "$g/$kind.json" --json "$g/certify_$kind.json" >"$g/certify_$kind.log" 2>&1 ||
-        { echo "learned_car_study.sh: $id: certify $kind failed (see $g/certify_$kind.log)" >&2; return 1; }
+      # certify exits 3 (refuted) or 4 (unknown) with its verdict written: a result, not a failure.
+      local rc=0
+      "$BIN" certify "$g/$kind.json" --json "$g/certify_$kind.json" >"$g/certify_$kind.log" 2>&1 || rc=$?
+      if [ "$rc" -ne 0 ] && { [ "$rc" -ne 3 ] && [ "$rc" -ne 4 ] || [ ! -s "$g/certify_$kind.json" ]; }; then
+        echo "learned_car_study.sh: $id: certify $kind failed (exit $rc, see $g/certify_$kind.log)" >&2
+        return 1
+      fi
     fi
     judge "$g" "$kind" "$g/$kind.json" "${tests[0]}" "${tests[@]}" || return 1
   done

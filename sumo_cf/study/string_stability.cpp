@@ -10,7 +10,8 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 double steady_acceleration(const CarFollowingModel& model, double s, double v, double vl) {
   const auto h = static_cast<std::size_t>(std::max(1, model.history_length()));
-  std::vector<CfState> window(h, CfState{s, v, vl});
+  // The set speed does not bind: an ACC follows below it, and in a traffic study it is the road's.
+  std::vector<CfState> window(h, CfState{s, v, vl, std::numeric_limits<double>::infinity()});
   return model.acceleration(window);
 }
 

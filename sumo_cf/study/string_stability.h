@@ -5,7 +5,8 @@
 // and the platoon is string stable at that speed when lambda2 <= 0 (for OVRV this is exactly
 // k2 tau + k1 tau^2 / 2 >= 1). Any CarFollowingModel works: the derivatives are central
 // differences of its acceleration() with the whole history window held at the state (the
-// steady-state response, which is what the equilibrium analysis linearises).
+// steady-state response, which is what the equilibrium analysis linearises). An ACC law's set
+// speed is taken not to bind (CfState::set_speed = +inf): the analysis is of following.
 #include <vector>
 
 #include "models/car_following_model.h"

@@ -538,25 +538,26 @@ TEST(NetLoss, TermsMatchTheirDefinitions) {
   }
 }
 
-// On the ACC law the equilibrium is s = s0 + T v, and the anchor is the squared correction there:
-// the prediction less the law alone, which is 0 below the set speed and the speed law above it
-// (random_batch's speeds reach past test_acc_law's 18 m/s).
+// On the ACC law the equilibrium is s = s0 + T v, and the anchor is the squared correction there,
+// B tanh(c / B), taken before the law's arbitration: also where the set speed binds (random_batch's
+// speeds reach past test_acc_law's 18 m/s), the prediction then being the speed law whatever c.
 TEST(NetLoss, AccHeadsAnchorIsTheSquaredCorrectionAtTheLawsEquilibrium) {
   const NetSpec s = small_spec(false, false, true, true);
   const PhysicsHead& h = *s.physics;
   const NetWeights w = random_weights(s, 43);
   const NetBatch b = random_batch(s, 9, 44);
   const NetBatch eq = equilibrium_batch(s, b);
+  NetSpec bare = s;
+  bare.physics.reset();
+  const Eigen::VectorXd c = net_predict(bare, w, eq);
   double anchor = 0;
   bool above_set_speed = false;
-  const Eigen::VectorXd a = net_predict(s, w, eq);
   for (Eigen::Index i = 0; i < 9; ++i) {
     const double v = b.phy(i, 0);
     EXPECT_DOUBLE_EQ(eq.phy(i, 1), h.acc.s0 + h.acc.T * v);
-    const double law = acc_acceleration(h.acc, eq.phy(i, 1), v, 0.0);
     if (v > h.acc.v_set) above_set_speed = true;
-    EXPECT_NEAR(law, v > h.acc.v_set ? std::max(-h.acc.b_max, h.acc.k_set * (h.acc.v_set - v)) : 0.0, 1e-12);
-    anchor += (a(i) - law) * (a(i) - law) / 9;
+    const double corr = h.bound * std::tanh(c(i) / h.bound);
+    anchor += corr * corr / 9;
   }
   ASSERT_TRUE(above_set_speed);
   ASSERT_GT(anchor, 1e-4);

@@ -6,6 +6,8 @@
 #include <random>
 #include <string>
 
+#include <limits>
+
 #include <gtest/gtest.h>
 
 #include "certify/counterexample_search.h"
@@ -25,13 +27,14 @@ struct Case {
   int seq_len = 4;
   bool increments = false;  // racer-mi's change-reading LSTM (with sees_current)
   bool physics = false;     // racer-phys's head on a past-only net (test::physics_spec)
+  bool acc = false;         // ... on the ACC law instead of OVRV
 };
 
 // e.g. "L2_past_box_seq4": names the layout, in test names and in gtest's parameter printout (the
 // default printout dumps Case's bytes, padding included, into ctest's test names).
 std::string case_name(const Case& c) {
   return "L" + std::to_string(c.layers) +
-         (c.physics ? "_physics" : c.increments ? "_changes" : c.sees_current ? "_current" : "_past") +
+         (c.acc ? "_acc_physics" : c.physics ? "_physics" : c.increments ? "_changes" : c.sees_current ? "_current" : "_past") +
          (c.claim == HistoryClaim::kAny ? "_any" : "_box") + "_seq" + std::to_string(c.seq_len);
 }
 void PrintTo(const Case& c, std::ostream* os) { *os << case_name(c); }
@@ -43,9 +46,16 @@ TEST_P(NetBoundsSoundness, ExactDerivativesLieInsideTheBounds) {
   std::mt19937_64 rng(1234 + static_cast<unsigned>(c.layers) * 7 + (c.sees_current ? 1 : 0));
   auto u = [&](double lo, double hi) { return std::uniform_real_distribution<double>(lo, hi)(rng); };
   for (int net = 0; net < 3; ++net) {
-    const NetSpec spec = c.physics      ? test::physics_spec(c.layers, 6, c.seq_len, 5, 4)
-                         : c.increments ? test::increments_spec(c.layers, 6, c.seq_len, 5, 4)
-                                        : test::small_spec(c.layers, 6, c.seq_len, 5, 4, c.sees_current);
+    NetSpec spec = c.physics      ? test::physics_spec(c.layers, 6, c.seq_len, 5, 4)
+                   : c.increments ? test::increments_spec(c.layers, 6, c.seq_len, 5, 4)
+                                  : test::small_spec(c.layers, 6, c.seq_len, 5, 4, c.sees_current);
+    if (c.acc) {
+      // Over the root box every piece acts somewhere: the gap law, the set speed (25 m/s), the
+      // closing brake, both limits.
+      AccParams law;
+      law.v_set = 25.0;
+      spec.physics = make_acc_physics_head(law, 0.8, spec.physics->lo, spec.physics->hi);
+    }
     // Scale 2 drives gates into saturation; the small seq_len keeps the history bounds meaningful.
     const NetWeights w = test::random_weights(spec, 100 + static_cast<unsigned>(net), 2.0);
     NetBounder bounder(spec, w, c.claim, kRoot);
@@ -97,7 +107,9 @@ TEST_P(NetBoundsSoundness, ExactDerivativesLieInsideTheBounds) {
         // Level LSTMs read rows 0..L-1; a change-reading one the changes over all L + 1 rows.
         std::vector<CfState> lstm_rows(win.begin(), win.begin() + (spec.seq_increments ? spec.seq_len + 1 : spec.seq_len));
         double a = test::reference_head(spec, w, test::reference_lstm(spec, w, lstm_rows), win.back());
-        if (spec.physics) a = physics_head_acceleration(*spec.physics, win.back().v, win.back().s, win.back().r(), a);
+        // The ACC head's bounds hold for any set speed (the driver's): a random one, or the law's.
+        const double set_speed = c.acc && i % 2 == 1 ? u(1.0, 60.0) : std::numeric_limits<double>::quiet_NaN();
+        if (spec.physics) a = physics_head_acceleration(*spec.physics, win.back().v, win.back().s, win.back().r(), a, set_speed);
         ASSERT_TRUE(b.a.contains(a)) << a << " outside [" << b.a.lo << ", " << b.a.hi << "]";
       }
     }
@@ -117,7 +129,10 @@ INSTANTIATE_TEST_SUITE_P(AllLayouts, NetBoundsSoundness,
                                            Case{2, true, HistoryClaim::kBox, 4, true}, Case{2, true, HistoryClaim::kBox, 1, true},
                                            // racer-phys: the physics head, its gates' kinks inside the sub-boxes.
                                            Case{1, false, HistoryClaim::kAny, 4, false, true},
-                                           Case{2, false, HistoryClaim::kBox, 4, false, true}),
+                                           Case{2, false, HistoryClaim::kBox, 4, false, true},
+                                           // ... on the ACC law: its pieces' kinks inside the sub-boxes.
+                                           Case{1, false, HistoryClaim::kAny, 4, false, true, true},
+                                           Case{2, false, HistoryClaim::kBox, 4, false, true, true}),
                          [](const ::testing::TestParamInfo<Case>& p) { return case_name(p.param); });
 
 // A streaming net's carried state has read an unbounded stream: its bounds must hold for the

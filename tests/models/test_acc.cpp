@@ -75,11 +75,13 @@ TEST(AccLaw, ASetSpeedInTheStateReplacesTheCalibratedOne) {
   const double a_model = model.acceleration(std::span<const CfState>(&close, 1));
   close.set_speed = 40.0;
   EXPECT_DOUBLE_EQ(model.acceleration(std::span<const CfState>(&close, 1)), a_model);
-  // A nonsense setting (0, negative, infinite) is no setting.
-  for (double bad : {0.0, -5.0, std::numeric_limits<double>::infinity()}) {
+  // A nonsense setting (0, negative) is no setting; +inf is a set speed that never binds.
+  for (double bad : {0.0, -5.0}) {
     far.set_speed = bad;
     EXPECT_DOUBLE_EQ(model.acceleration(std::span<const CfState>(&far, 1)), std::max(-p.b_max, p.k_set * (15.0 - 20.0)));
   }
+  far.set_speed = std::numeric_limits<double>::infinity();
+  EXPECT_DOUBLE_EQ(model.acceleration(std::span<const CfState>(&far, 1)), p.a_max);
 }
 
 TEST(AccLaw, EquilibriumIsTheConstantTimeGap) {

@@ -54,6 +54,10 @@ TEST(Envelope, FeedClampsSpacingSpeedAndRelativeSpeed) {
   const CfState inside = p.feed({20.0, 10.0, 12.0});
   EXPECT_DOUBLE_EQ(inside.s, 20.0);
   EXPECT_DOUBLE_EQ(inside.vl, 12.0);
+  // The set speed is the driver's setting, not a state: it passes the clamp unchanged (a racer-phys
+  // fed through its blend's envelope still reads the road's).
+  EXPECT_DOUBLE_EQ(p.feed({400.0, 35.0, 10.0, 27.5}).set_speed, 27.5);
+  EXPECT_TRUE(std::isnan(p.feed({20.0, 10.0, 12.0}).set_speed));
 }
 
 // The clamp defect of the controller before the policy (it clamped vl and v separately): below

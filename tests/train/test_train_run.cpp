@@ -13,6 +13,7 @@
 #include "common/error.h"
 #include "data/dataset.h"
 #include "eval/closed_loop.h"
+#include "models/acc.h"
 #include "models/net_monotone.h"
 #include "models/physics_head.h"
 #include "runtime/model_file.h"
@@ -434,7 +435,18 @@ TEST_F(TrainRun, PinnAndPhysicsRacerAreBuiltOnTheCarsAccLaw) {
   EXPECT_EQ(pt["pinn_physics"]["law"], "acc");
   EXPECT_EQ(pt["pinn_physics"]["fit"]["objective"], "trajectory");
   EXPECT_EQ(pt["pinn_physics"]["fit"]["params"], pt["blend"]["physics"]["params"]);  // one calibration
-  EXPECT_GT(pinn.meta["history"][0]["val"]["mse_physics"].get<double>(), 0.0);
+  // Its physics term is the MSE to that law: recomputed from the saved (epoch 1) weights on the
+  // validation windows, against the law's accelerations there.
+  ASSERT_EQ(pt["best_epoch"], 1);
+  const AccParams law = acc_params_from_json(pt["pinn_physics"]["fit"]["params"], JsonFields{"pinn_acc.json", "pinn_physics"});
+  const PhysicsTarget target = [law](double s, double v, double r) { return acc_acceleration(law, s, v, r); };
+  const LoadedModel pm = load_model(dir_ / "pinn_acc.json");
+  const NetModel& pnet = *network_of(*pm.model);
+  const Runs pruns = make_runs({tr_}, 0.1);
+  const SplitWindows val = split_windows(pruns, pruns.split.val, "validation", pnet.spec(), &target);
+  const Eigen::VectorXd pred = net_predict(pnet.spec(), pnet.weights(), val.batch);
+  const double mse_law = (pred - val.batch.target_physics).squaredNorm() / static_cast<double>(pred.size());
+  EXPECT_NEAR(pinn.meta["history"][0]["val"]["mse_physics"].get<double>(), mse_law, 1e-9 * (1 + mse_law));
 
   TrainRunOptions o = options("racer-phys", "phys_acc.json", 2);
   o.correction_bound = 0.7;

@@ -21,26 +21,47 @@ Interval inverse(double x) {
 
 Interval neg(Interval a) { return {-a.hi, -a.lo}; }  // exact
 
-// An enclosure of a value computed in double with a few roundings.
+// An enclosure of a product or quotient of exact doubles computed with a few roundings (no
+// cancellation, so the error is relative to the result).
 Interval widened(double lo, double hi) { return {iv::down(lo, kRel, DBL_MIN), iv::up(hi, kRel, DBL_MIN)}; }
 
 Interval hull(Interval a, Interval b) { return {std::min(a.lo, b.lo), std::max(a.hi, b.hi)}; }
 
-// racer-phys on the ACC law: a = clamp(min(U, a_speed, a_brake), -b_max, a_max), U = a_gap + B
-// tanh(c / B) (models/physics_head.h). Every piece is monotone in (s, v, r) and U in c, so each
-// piece's range over the box is spanned by its values at two corners; its slope is that of the
-// piece acting, so the slope's enclosure is the hull over the pieces that CAN act on the box (their
-// lower end at most the others' upper ends), plus 0 where a limit can bind.
+Interval sub(Interval a, Interval b) { return iv::add(a, neg(b)); }
+
+// 1 / x for an interval x > 0.
+Interval inverse(Interval x) { return {iv::down(1.0 / x.hi, kRel, 0), iv::up(1.0 / x.lo, kRel, 0)}; }
+
+// The ACC law's pieces over intervals (models/acc.h), in interval arithmetic: their sums cancel,
+// so a rounding is not relative to the result. e = s - s0 - T v.
+Interval gap_error(const AccParams& p, Interval s, Interval v) { return sub(s, iv::add(point(p.s0), iv::mul(point(p.T), v))); }
+Interval gap_law(const AccParams& p, Interval s, Interval v, Interval r) {
+  const Interval e = gap_error(p, s, v);
+  const Interval e_neg{std::min(e.lo, 0.0), std::min(e.hi, 0.0)}, r_neg{std::min(r.lo, 0.0), std::min(r.hi, 0.0)};
+  return iv::add(iv::add(iv::mul(point(p.k_s), e), iv::mul(point(p.k_v), r)),
+                 iv::add(iv::mul(point(p.k_ca_s), e_neg), iv::mul(point(p.k_ca_v), r_neg)));
+}
+// a_max - r^2 / max(s - s0, 0.1) at a point (s, r) with r < 0; a_max where r >= 0.
+Interval closing_brake(const AccParams& p, double s, double r) {
+  if (!(r < 0)) return point(p.a_max);
+  const Interval d = sub(point(s), point(p.s0));
+  const Interval room{std::max(d.lo, kClosingBrakeMinGap), std::max(d.hi, kClosingBrakeMinGap)};
+  return sub(point(p.a_max), iv::mul(iv::mul(point(r), point(r)), inverse(room)));
+}
+
 void bound_acc_head(const PhysicsHead& h, const Interval (&x)[3], NetDerivativeBounds& b) {
   const AccParams& p = h.acc;
   const Interval v = x[0], s = x[1], r = x[2];
   const Interval T = iv::tanh(iv::mul(inverse(h.bound), b.a)), S2 = iv::dtanh(iv::mul(inverse(h.bound), b.a));
   const Interval corr = iv::mul(point(h.bound), T);
-  // The gap law is non-decreasing in s and r and non-increasing in v.
-  const Interval gap = widened(acc_gap_law(p, s.lo, v.hi, r.lo), acc_gap_law(p, s.hi, v.lo, r.hi));
+  // The gap law is non-decreasing in s and r and non-increasing in v, the brake non-decreasing in s
+  // and r: each piece's range is spanned by its values at two corners (each an enclosure).
+  const Interval gap{gap_law(p, point(s.lo), point(v.hi), point(r.lo)).lo, gap_law(p, point(s.hi), point(v.lo), point(r.hi)).hi};
   const Interval U = iv::add(gap, corr);
-  const Interval speed = widened(acc_speed_law(p, v.hi), acc_speed_law(p, v.lo));
-  const Interval brake = widened(acc_closing_brake(p.s0, p.a_max, s.lo, r.lo), acc_closing_brake(p.s0, p.a_max, s.hi, r.hi));
+  // The speed law k_set (v_set - v) for ANY set speed: the driver's (CfState::set_speed; the road's
+  // in SUMO), not only the calibrated one, so it may act anywhere and take any value.
+  const Interval speed{-INFINITY, INFINITY};
+  const Interval brake{closing_brake(p, s.lo, r.lo).lo, closing_brake(p, s.hi, r.hi).hi};
   const Interval m{std::min({U.lo, speed.lo, brake.lo}), std::min({U.hi, speed.hi, brake.hi})};
   b.a = {std::clamp(m.lo, -p.b_max, p.a_max), std::clamp(m.hi, -p.b_max, p.a_max)};
   const bool gap_can = U.lo <= std::min(speed.hi, brake.hi);
@@ -48,13 +69,13 @@ void bound_acc_head(const PhysicsHead& h, const Interval (&x)[3], NetDerivativeB
   const bool brake_can = r.lo < 0 && brake.lo <= std::min(U.hi, speed.hi);
   const bool limit_can = m.hi >= p.a_max || m.lo <= -p.b_max;
   // The gap law's slopes: the collision-avoidance gains add where e = s - s0 - T v or r can be < 0.
-  const double e_lo = s.lo - p.s0 - p.T * v.hi, e_hi = s.hi - p.s0 - p.T * v.lo;
-  const Interval ks = widened(p.k_s + (e_hi < 0 ? p.k_ca_s : 0.0), p.k_s + (e_lo <= 0 ? p.k_ca_s : 0.0));
+  const Interval e = gap_error(p, s, v);
+  const Interval ks = widened(p.k_s + (e.hi < 0 ? p.k_ca_s : 0.0), p.k_s + (e.lo <= 0 ? p.k_ca_s : 0.0));
   const Interval kv = widened(p.k_v + (r.hi < 0 ? p.k_ca_v : 0.0), p.k_v + (r.lo <= 0 ? p.k_ca_v : 0.0));
   const Interval g_gap[3] = {neg(iv::mul(point(p.T), ks)), ks, kv};
   // The closing brake a_max - r^2 / room, room = max(s - s0, 0.1): d/ds = r^2 / room^2 (0 within
   // the last 0.1 m), d/dr = -2 r / room; both in [0, their largest at r.lo and the smallest room].
-  const double room_min = std::max(s.lo - p.s0, kClosingBrakeMinGap);
+  const double room_min = std::max(sub(point(s.lo), point(p.s0)).lo, kClosingBrakeMinGap);
   const double r_neg = std::min(r.lo, 0.0);
   // (Exactly 0 below: both slopes are >= 0 by their form, and a widened 0 would read as negative.)
   const Interval g_brake[3] = {{0, 0},

@@ -140,7 +140,9 @@ json compare_identity(const Runs& runs, const CompareOptions& o) {
           {"certify_budget_s", o.certify_budget_s}};
   // Only when not the default, so folders made before the option continue without --force.
   if (o.correction_bound != TrainRunOptions{}.correction_bound) id["correction_bound"] = o.correction_bound;
-  id["physics"] = o.physics;
+  // Likewise: a folder made before --physics continues; its PINN and racer-phys files are retrained
+  // when their law differs (net_mismatch reads it per file).
+  if (o.physics != TrainRunOptions{}.physics) id["physics"] = o.physics;
   if (o.equilibrium_weight != TrainRunOptions{}.equilibrium_weight) id["equilibrium_weight"] = o.equilibrium_weight;
   // Only racer-s reads the stream settings: folders without it keep the identity they had.
   const auto models = split_list(o.models);

@@ -216,8 +216,8 @@ const Subcommand kTrain{
                                ->capture_default_str();
       CLI::Option* equilibrium =
           app.add_option("--equilibrium-weight", o->run.equilibrium_weight,
-                         "racer-phys: weight of the squared correction at the physics' equilibrium (s = s0 + T v,\n"
-                         "r = 0, a steady history) next to the data MSE; keeps the calibrated equilibrium gap (0 = off)")
+                         "racer-phys: weight of the squared correction at the physics' equilibrium (the ACC law: s = s0 + T v;\n"
+                         "OVRV: s = eta + tau v; r = 0, a steady history) next to the data MSE; keeps the calibrated equilibrium gap (0 = off)")
               ->check(CLI::NonNegativeNumber)
               ->capture_default_str();
       CLI::Option* derivative = app.add_option("--rdc-derivative", o->derivative,

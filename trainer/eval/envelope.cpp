@@ -98,7 +98,7 @@ EnvelopePolicy::EnvelopePolicy(Envelope envelope, EnvelopePolicyOptions options)
 }
 
 CfState EnvelopePolicy::feed(const CfState& x) const {
-  CfState c;
+  CfState c = x;  // the set speed is the driver's setting, not a state to clamp: it passes through
   c.s = std::clamp(x.s, env_.s_min, env_.s_max);
   c.v = std::clamp(x.v, env_.v_min, env_.v_max);
   c.vl = c.v + std::clamp(x.r(), env_.r_min, env_.r_max);

@@ -31,6 +31,7 @@
 // double; both see the same formula.
 #include <algorithm>
 #include <array>
+#include <cmath>
 #include <limits>
 #include <memory>
 #include <string>
@@ -97,9 +98,9 @@ inline double acc_gap_law(const AccParams& p, double s, double v, double r) {
 // one is given, else the calibrated v_set. Why: test-track runs that never cruise do not identify
 // v_set (calibration leaves it at the fastest speed seen + 5 m/s), and on a faster road that
 // number would make the car a moving bottleneck; a driver sets an ACC to the road.
-inline double acc_set_speed(const AccParams& p, double set_speed) {
-  return set_speed > 0 && set_speed < std::numeric_limits<double>::infinity() ? set_speed : p.v_set;
-}
+// +inf: no set speed binds (the equilibrium analyses of sumo_cf/study/string_stability.h, which
+// study following below the set speed, whatever the road sets it to).
+inline double acc_set_speed(const AccParams& p, double set_speed) { return set_speed > 0 ? set_speed : p.v_set; }
 inline double acc_speed_law(const AccParams& p, double v, double set_speed = std::numeric_limits<double>::quiet_NaN()) {
   return p.k_set * (acc_set_speed(p, set_speed) - v);
 }
@@ -108,6 +109,9 @@ inline double acc_speed_law(const AccParams& p, double v, double set_speed = std
 // whatever the set speed.
 inline double acc_arbitrate(const AccParams& p, double a_gap, double s, double v, double r,
                             double set_speed = std::numeric_limits<double>::quiet_NaN()) {
+  // A NaN gap term (a learned correction that failed) stays NaN, which releases the car; std::min
+  // would drop it wherever it is not the first argument.
+  if (std::isnan(a_gap)) return a_gap;
   const double a = std::min({acc_speed_law(p, v, set_speed), a_gap, acc_closing_brake(p.s0, p.a_max, s, r)});
   return std::clamp(a, -p.b_max, p.a_max);
 }

@@ -22,8 +22,9 @@ struct CfState {
   double vl = 0.0;  // leader speed, m/s
   // The ACC's set speed at that instant, a setting of its driver, not a property of the car: NaN
   // (offline, on the data) means the model's own calibrated one; the SUMO controller sets the
-  // road's desired speed here (--set-speed road). Only a model with a set speed reads it (the ACC
-  // law, and through it every blend and racer-phys); it moves no s, v or r derivative.
+  // road's desired speed here (--set-speed road); +inf: none binds (the equilibrium analyses). Only
+  // a model with a set speed reads it (the ACC law, and through it every blend and racer-phys); it
+  // moves no s, v or r derivative.
   double set_speed = std::numeric_limits<double>::quiet_NaN();
   double r() const { return vl - v; }
 };

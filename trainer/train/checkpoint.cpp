@@ -36,7 +36,8 @@ LossTerms loss_terms_from(const nlohmann::json& j, const JsonFields& f) {
   LossTerms t;
   t.total = f.number(j, "total");
   t.mse = f.number(j, "mse");
-  t.mse_physics = f.number(j, "mse_physics");
+  // "mse_ovrv" in checkpoints written before PINN's physics could be the ACC law.
+  t.mse_physics = j.contains("mse_physics") || !j.contains("mse_ovrv") ? f.number(j, "mse_physics") : f.number(j, "mse_ovrv");
   t.rdc_v = f.number(j, "rdc_v");
   t.rdc_s = f.number(j, "rdc_s");
   t.rdc_r = f.number(j, "rdc_r");

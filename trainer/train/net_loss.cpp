@@ -101,16 +101,19 @@ LossTerms loss_impl(const NetSpec& spec, const NetWeights& w, const NetBatch& ba
   if (cfg.equilibrium_weight > 0 && spec.physics) {
     // The same weights on the batch's speeds at the physics' equilibrium (no tangents needed).
     const NetBatch eq_batch = equilibrium_batch(spec, batch);
-    const auto eq = net_graph::record_net(t, spec, wv, eq_batch, net_graph::Tangent::kNone);
-    // The correction there: the prediction less the physics alone. OVRV's is 0 at its equilibrium;
-    // the ACC law's is 0 below its set speed and its speed law above it.
-    Var correction = eq.a;
+    Var correction;
     if (spec.physics->law == PhysicsLaw::kAcc) {
-      Eigen::Matrix<S, 1, Eigen::Dynamic> phys(eq_batch.phy.rows());
-      for (Eigen::Index b = 0; b < eq_batch.phy.rows(); ++b) {
-        phys(b) = static_cast<S>(physics_acceleration(*spec.physics, eq_batch.phy(b, 0), eq_batch.phy(b, 1), 0.0));
-      }
-      correction = sub(t, eq.a, t.leaf(phys, false));
+      // The correction itself, B tanh(c / B), before the law's arbitration: where the set speed or
+      // a limit binds at the equilibrium the prediction no longer moves with c, and an anchor on the
+      // prediction would have no gradient there while the correction stayed where it was.
+      NetSpec bare = spec;
+      bare.physics.reset();
+      const auto c = net_graph::record_net(t, bare, wv, eq_batch, net_graph::Tangent::kNone);
+      const S bound = static_cast<S>(spec.physics->bound);
+      correction = affine(t, tanh(t, affine(t, c.a, S(1) / bound, S(0))), bound, S(0));
+    } else {
+      // OVRV's acceleration is 0 at its equilibrium: the prediction there IS the (gated) correction.
+      correction = net_graph::record_net(t, spec, wv, eq_batch, net_graph::Tangent::kNone).a;
     }
     equilibrium = mean(t, square(t, correction));
   }

@@ -26,7 +26,7 @@ namespace racer {
 
 // B windows, physical units. seq rows are windows, columns history_length()*4 laid out oldest row
 // first: [s, v, vl, r] per row; phy is (v, s, r) of the CURRENT state (the last row).
-// target: measured acceleration (B). target_physics: the calibrated OVRV's acceleration (B; needed
+// target: measured acceleration (B). target_physics: PINN's physics' acceleration (B; needed
 // by kPinn, optional otherwise: when present, LossTerms::mse_physics is reported for every kind).
 struct NetBatch {
   Eigen::MatrixXd seq;
@@ -84,9 +84,9 @@ LossTerms net_loss(const NetSpec& spec, const NetWeights& w, const NetBatch& bat
 // physics already gets right, and leaves it free everywhere else.
 // The batch: for every window of `batch`, its current speed v at the physics' equilibrium (OVRV: s =
 // eta + tau v; the ACC law: s = s0 + T v), r = 0, with every row of the window that same state (so
-// the change-reading LSTM sees no change). The term is the squared prediction less the physics
-// alone there: OVRV's acceleration is 0 at its equilibrium, the ACC law's too below its set speed
-// (above it, its speed law).
+// the change-reading LSTM sees no change). The term is the squared correction there: for OVRV the
+// prediction (its acceleration is 0 at its equilibrium), for the ACC law B tanh(c / B) before its
+// arbitration (so it keeps its gradient where the set speed or a limit binds).
 // Needs spec.physics (std::invalid_argument otherwise).
 NetBatch equilibrium_batch(const NetSpec& spec, const NetBatch& batch);
 

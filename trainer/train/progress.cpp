@@ -41,7 +41,7 @@ std::string ProgressLine::format(const EpochRecord& rec, const TrainState& state
   }
   line += "  val mse " + num("%.5f", rec.val.mse);
   if (rec.train.rollout > 0) line += "  train rollout spacing RMSE " + num("%.3f", std::sqrt(rec.train.rollout)) + " m";
-  if (kind_ == LossKind::kPinn) line += "  ovrv-mse " + num("%.5f", rec.val.mse_physics);
+  if (kind_ == LossKind::kPinn) line += "  physics-mse " + num("%.5f", rec.val.mse_physics);
   // racer-phys's anchor: how far from zero its correction is at the physics' equilibrium (RMS, m/s^2).
   if (rec.train.equilibrium > 0) line += "  eq correction " + num("%.3f", std::sqrt(rec.train.equilibrium)) + " m/s^2";
   if (kind_ == LossKind::kRacer) {

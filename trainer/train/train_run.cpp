@@ -401,6 +401,10 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
                                                   bad->field + " " + bad->message);
     }
     physics_json["head"] = physics_head_to_json(*spec.physics);
+    if (o.physics == "acc" && !o.blend && o.log) {
+      *o.log << "note: racer-phys on the ACC law has no fade of its own (the blend fades it by the support); with "
+                "--no-blend its correction of up to --correction-bound applies at every state\n";
+    }
   }
   // The car's physics where the data ends (runtime/support_blend.h): its ACC law and the support of
   // the train rows. Selection scores the blended model, the car that will be driven. racer-phys's
