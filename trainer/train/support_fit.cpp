@@ -15,17 +15,21 @@ AccLawFit fit_acc_law(const Runs& runs) {
   return fit;
 }
 
-SupportFit fit_support_blend(const Runs& runs, const Envelope& envelope, const SupportFitOptions& options) {
+SupportFit fit_support_blend(const Runs& runs, const Envelope& envelope, const SupportFitOptions& options,
+                             const AccLawFit* fit) {
   if (!(std::isfinite(options.band) && options.band > 0)) throw InputError("", 0, "--band", "must be a positive number of m/s^2");
   SupportFit out;
   nlohmann::json physics_record;
-  if (options.physics) {
+  if (fit) {
+    out.blend.physics = fit->params;
+    physics_record = fit->record;
+  } else if (options.physics) {
     out.blend.physics = *options.physics;
-    physics_record = options.physics_record.is_object() ? options.physics_record : nlohmann::json{{"given", true}};
+    physics_record = {{"given", true}};
   } else {
-    const AccLawFit fit = fit_acc_law(runs);
-    out.blend.physics = fit.params;
-    physics_record = fit.record;
+    const AccLawFit here = fit_acc_law(runs);
+    out.blend.physics = here.params;
+    physics_record = here.record;
   }
   out.blend.band = options.band;
   out.blend.envelope = envelope;

@@ -17,7 +17,6 @@ struct SupportFitOptions {
   double band = 1.0;                 // B, m/s^2
   SupportGridSpec grid;              // cells and min_count
   std::optional<AccParams> physics;  // given: not calibrated again (compare calibrates once per car)
-  nlohmann::json physics_record;     // what is known of a given law's fit (recorded as is)
 };
 
 // The car's ACC law as every learned model uses it (the blend's physics, PINN's target, racer-phys's
@@ -35,6 +34,9 @@ struct SupportFit {
 };
 
 // `envelope` is the box the learned part's inputs are clamped into (its training envelope).
-SupportFit fit_support_blend(const Runs& runs, const Envelope& envelope, const SupportFitOptions& options);
+// `fit`: the car's law already fitted on these runs (its record is kept); null: options.physics, or
+// a calibration here.
+SupportFit fit_support_blend(const Runs& runs, const Envelope& envelope, const SupportFitOptions& options,
+                             const AccLawFit* fit = nullptr);
 
 }  // namespace racer

@@ -338,9 +338,7 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   // that ask for it: PINN's physics target and racer-phys's head with --physics acc, and the blend.
   std::optional<AccLawFit> acc;
   if (o.blend_options.physics) {
-    acc = AccLawFit{*o.blend_options.physics, o.blend_options.physics_record.is_object()
-                                                  ? o.blend_options.physics_record
-                                                  : nlohmann::json{{"given", true}}};
+    acc = AccLawFit{*o.blend_options.physics, nlohmann::json{{"given", true}}};
   } else if (o.blend || (o.physics == "acc" && (pinn || phys))) {
     acc = fit_acc_law(runs);
   }
@@ -413,10 +411,7 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   std::optional<SupportFit> blend;
   if (o.blend) {
     const Envelope box = phys ? Envelope{} : Envelope::from_meta(nlohmann::json{{"envelope", training_envelope(runs)}}, describe(runs));
-    SupportFitOptions options = o.blend_options;
-    options.physics = acc->params;
-    options.physics_record = acc->record;
-    blend = fit_support_blend(runs, box, options);
+    blend = fit_support_blend(runs, box, o.blend_options, &*acc);
   }
   const auto as_driven = [&](const NetModel& net) -> std::unique_ptr<CarFollowingModel> {
     if (!blend) return net.clone();
