@@ -52,22 +52,20 @@ Interval closing_brake(const AccParams& p, double s, double r) {
 void bound_acc_head(const PhysicsHead& h, const Interval (&x)[3], NetDerivativeBounds& b) {
   const AccParams& p = h.acc;
   const Interval v = x[0], s = x[1], r = x[2];
-  const Interval T = iv::tanh(iv::mul(inverse(h.bound), b.a)), S2 = iv::dtanh(iv::mul(inverse(h.bound), b.a));
+  const Interval u = iv::mul(inverse(h.bound), b.a);  // c / B
+  const Interval T = iv::tanh(u), S2 = iv::dtanh(u);
   const Interval corr = iv::mul(point(h.bound), T);
   // The gap law is non-decreasing in s and r and non-increasing in v, the brake non-decreasing in s
   // and r: each piece's range is spanned by its values at two corners (each an enclosure).
   const Interval gap{gap_law(p, point(s.lo), point(v.hi), point(r.lo)).lo, gap_law(p, point(s.hi), point(v.lo), point(r.hi)).hi};
   const Interval U = iv::add(gap, corr);
-  // The speed law k_set (v_set - v) for ANY set speed: the driver's (CfState::set_speed; the road's
-  // in SUMO), not only the calibrated one, so it may act anywhere and take any value.
-  const Interval speed{-INFINITY, INFINITY};
   const Interval brake{closing_brake(p, s.lo, r.lo).lo, closing_brake(p, s.hi, r.hi).hi};
-  const Interval m{std::min({U.lo, speed.lo, brake.lo}), std::min({U.hi, speed.hi, brake.hi})};
-  b.a = {std::clamp(m.lo, -p.b_max, p.a_max), std::clamp(m.hi, -p.b_max, p.a_max)};
-  const bool gap_can = U.lo <= std::min(speed.hi, brake.hi);
-  const bool speed_can = speed.lo <= std::min(U.hi, brake.hi);
-  const bool brake_can = r.lo < 0 && brake.lo <= std::min(U.hi, speed.hi);
-  const bool limit_can = m.hi >= p.a_max || m.lo <= -p.b_max;
+  // The speed law k_set (v_set - v) holds for ANY set speed, the driver's (CfState::set_speed; the
+  // road's in SUMO), not only the calibrated one: it may take any value anywhere. So it can always
+  // act, the lower limit -b_max can always bind, and the value's lower end is -b_max.
+  b.a = {-p.b_max, std::clamp(std::min(U.hi, brake.hi), -p.b_max, p.a_max)};
+  const bool gap_can = U.lo <= brake.hi;
+  const bool brake_can = r.lo < 0 && brake.lo <= U.hi;
   // The gap law's slopes: the collision-avoidance gains add where e = s - s0 - T v or r can be < 0.
   const Interval e = gap_error(p, s, v);
   const Interval ks = widened(p.k_s + (e.hi < 0 ? p.k_ca_s : 0.0), p.k_s + (e.lo <= 0 ? p.k_ca_s : 0.0));
@@ -81,19 +79,13 @@ void bound_acc_head(const PhysicsHead& h, const Interval (&x)[3], NetDerivativeB
   const Interval g_brake[3] = {{0, 0},
                                {0, iv::up(r_neg * r_neg / (room_min * room_min), kRel, DBL_MIN)},
                                {0, iv::up(-2 * r_neg / room_min, kRel, DBL_MIN)}};
-  const Interval g_speed[3] = {widened(-p.k_set, -p.k_set), {0, 0}, {0, 0}};
+  // The speed law's slope and a limit's 0, always in the hull.
+  const Interval g_always[3] = {{-p.k_set, 0}, {0, 0}, {0, 0}};
   for (auto& set : b.d) {
     for (std::size_t j = 0; j < 3; ++j) {
-      bool any = false;
-      Interval out{0, 0};
-      const auto include = [&](Interval piece) {
-        out = any ? hull(out, piece) : piece;
-        any = true;
-      };
-      if (gap_can) include(iv::add(g_gap[j], iv::mul(S2, set[j])));
-      if (speed_can) include(g_speed[j]);
-      if (brake_can) include(g_brake[j]);
-      if (limit_can || !any) include({0, 0});
+      Interval out = g_always[j];
+      if (gap_can) out = hull(out, iv::add(g_gap[j], iv::mul(S2, set[j])));
+      if (brake_can) out = hull(out, g_brake[j]);
       set[j] = out;
     }
   }
