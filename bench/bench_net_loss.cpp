@@ -55,7 +55,7 @@ NetBatch make_batch(const NetSpec& s, int B, std::mt19937& rng) {
 void BM_NetLoss(benchmark::State& state) {
   const NetSpec s = spec_for(static_cast<int>(state.range(0)));
   std::mt19937 rng(0);
-  TrainRng init_rng(0);
+  SeededRng init_rng(0);
   const NetWeights w = init_weights(s, init_rng);  // the trainer's own (PyTorch-like) initialisation
   const NetBatch b = make_batch(s, 64, rng);
   LossConfig cfg;
@@ -93,7 +93,7 @@ BENCHMARK(BM_NetLoss)->Apply(args);
 void BM_RolloutLoss(benchmark::State& state) {
   const NetSpec s = spec_for(static_cast<int>(state.range(0)));
   const int K = static_cast<int>(state.range(1));
-  TrainRng init_rng(0);
+  SeededRng init_rng(0);
   const NetWeights w = init_weights(s, init_rng);
   RolloutSet set;
   for (int i = 0; i < 2000; ++i) {

@@ -6,6 +6,11 @@ set(RACER_SHARED_DATA "${PROJECT_SOURCE_DIR}/../shared/data/real" CACHE PATH "Re
 
 function(racer_add_test name)
   cmake_parse_arguments(ARG "" "" "SOURCES;LIBS;LABELS" ${ARGN})
+  # Every test has a stage label, so `ctest -L STAGE` (and the label list in docs/guide.md, which
+  # scripts/check_docs.sh compares with `ctest --print-labels`) covers every test.
+  if(NOT ARG_LABELS)
+    message(FATAL_ERROR "racer_add_test(${name}): LABELS is required (the stage the test belongs to)")
+  endif()
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gtest GTest::gtest_main racer_warnings)
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests)

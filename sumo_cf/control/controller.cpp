@@ -70,10 +70,10 @@ Controller::Controller(const CarFollowingModel& model, ControllerOptions options
     finish_model_ = model_->clone();
     finish_model_->set_threads(1);
   }
-  h_ = static_cast<std::size_t>(std::max(1, model_->history_length()));
+  history_length_ = static_cast<std::size_t>(std::max(1, model_->history_length()));
   defined_everywhere_ = model_->defined_everywhere();
   policy_ = EnvelopePolicy(options_.envelope, options_.safety.handover);
-  hold_steps_ = policy_.hold_steps(static_cast<int>(h_));
+  hold_steps_ = policy_.hold_steps(static_cast<int>(history_length_));
   options_.lookahead_m = std::max(options_.lookahead_m, options_.envelope.s_max);
   if (options_.safety.on() && options_.guard_type.empty() && options_.guard_types.empty()) {
     throw std::invalid_argument("Controller: the safety layer needs the guard vType (ControllerOptions::guard_type)");
@@ -119,7 +119,7 @@ void Controller::add(SumoBackend& api, const std::string& id, Mode mode) {
   v.id = id;
   v.min_gap = api.min_gap(id);
   v.own_type = api.type_id(id);
-  v.history = HistoryBuffer(h_);
+  v.history = HistoryBuffer(history_length_);
   v.recurrent.assign(model_->recurrent_size(), 0.0);
   v.mode = mode;
   v.scripted_speed = api.speed(id);
@@ -367,10 +367,10 @@ void Controller::compute_recurrent(std::span<ControlledVehicle* const> vehicles)
     read_states_[i] = states_[i];
     if (!veh.recurrent_started) {
       // The warm-up: the state the model has after reading the window's rows before the current one.
-      windows_.resize(windows_.size() + h_);
-      CfState* w = windows_.data() + windows_.size() - h_;
+      windows_.resize(windows_.size() + history_length_);
+      CfState* w = windows_.data() + windows_.size() - history_length_;
       veh.history.window(w);
-      feed(std::span<CfState>(w, h_));
+      feed(std::span<CfState>(w, history_length_));
       start_states_.push_back(states_[i]);
       veh.recurrent_started = true;
     }
@@ -411,17 +411,17 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
   if (recurrent) {
     compute_recurrent(vehicles);
   } else {
-    windows_.resize(calls * h_);
+    windows_.resize(calls * history_length_);
     for (std::size_t j = 0; j < zone_of_.size(); ++j) {
-      CfState* w = windows_.data() + (n + j) * h_;
+      CfState* w = windows_.data() + (n + j) * history_length_;
       vehicles[zone_of_[j]]->history.window(w);
-      w[h_ - 1] = vehicles[zone_of_[j]]->zone_state;
-      feed(std::span<CfState>(w, h_));
+      w[history_length_ - 1] = vehicles[zone_of_[j]]->zone_state;
+      feed(std::span<CfState>(w, history_length_));
     }
     for (std::size_t i = 0; i < n; ++i) {
-      CfState* w = windows_.data() + i * h_;
+      CfState* w = windows_.data() + i * history_length_;
       vehicles[i]->history.window(w);
-      feed(std::span<CfState>(w, h_));
+      feed(std::span<CfState>(w, history_length_));
     }
     if (calls > 0) model_->acceleration_batch(windows_, accel_);
   }
@@ -433,7 +433,7 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
     fed_now = std::span<const CfState>(current_.data(), calls);
   } else {
     fed_now_.resize(calls);
-    for (std::size_t c = 0; c < calls; ++c) fed_now_[c] = windows_[c * h_ + h_ - 1];
+    for (std::size_t c = 0; c < calls; ++c) fed_now_[c] = windows_[c * history_length_ + history_length_ - 1];
     fed_now = fed_now_;
   }
   shares_.resize(calls);

@@ -290,7 +290,7 @@ class Controller {
   void advance_chunks(const CarFollowingModel& model);
   ControllerOptions options_;
   EnvelopePolicy policy_;
-  std::size_t h_;
+  std::size_t history_length_;
   int hold_steps_ = 1;
   bool defined_everywhere_ = false;  // model_->defined_everywhere(), read once
   std::vector<ControlledVehicle> vehicles_;
@@ -316,10 +316,11 @@ class Controller {
   std::vector<CfState> current_;
   std::vector<double*> states_, start_states_;
   std::vector<const double*> read_states_;
-  // It polls for the next advance for 3 ms after each one instead of sleeping (AsyncWorker): a
-  // libsumo step at N = 1000 takes ~2 ms here, and waking a sleeping thread cost ~50 us of it.
-  // Polling yields the core: two such runs at once on 2 cores (as a sweep's --jobs 2 runs them)
-  // measured racer-s at 0.35-0.36x SUMO alone each, against 0.32-0.35x with the thread sleeping.
+  // It polls for the next advance for 3 ms after each one instead of sleeping (AsyncWorker): that is
+  // longer than a libsumo step at N = 1000, and waking a sleeping thread costs a visible share of a
+  // step. Polling yields the core, so two such runs at once on 2 cores (as a sweep's --jobs 2 runs
+  // them) still gain. bench_sumo prints racer-s's steps per second next to SUMO alone and the
+  // advance's wait per step (docs/results.md, "Learned ACC at traffic scale").
   AsyncWorker advance_{std::chrono::milliseconds(3)};
   // The launched advance: its rows (the first advance_total_ of current_), and the next chunk to
   // claim; written before the launch and read by both threads until finish_state_advance returns.

@@ -1,4 +1,4 @@
-// The network and its losses (train/net_loss.h): predictions against an independent scalar
+// The network (net/net_eval.h) and its losses (train/net_loss.h): predictions against an independent scalar
 // implementation and a hand-computed case, input derivatives against central differences of
 // net_predict, and the full NN / PINN / RACER loss gradient w.r.t. every weight against central
 // differences, for every RDC derivative (X_phy, total, whole window) and every window layout.
@@ -14,6 +14,7 @@
 
 #include "grad_check.h"
 #include "models/net_monotone.h"
+#include "net/net_eval.h"
 #include "train/net_loss.h"
 
 namespace racer {

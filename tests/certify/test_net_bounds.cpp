@@ -13,7 +13,7 @@
 #include "certify/counterexample_search.h"
 #include "certify/net_bounds.h"
 #include "runtime/net_test_util.h"
-#include "train/net_loss.h"
+#include "net/net_eval.h"
 
 namespace racer {
 namespace {

@@ -28,7 +28,7 @@ namespace {
 NetSpec spec_for(bool sees_current, int seq_len = 4) { return test::small_spec(2, 6, seq_len, 5, 4, sees_current); }
 
 NetWeights weights_for(const NetSpec& spec, std::uint64_t seed) {
-  TrainRng rng(seed);
+  SeededRng rng(seed);
   return init_weights(spec, rng);
 }
 

@@ -7,7 +7,7 @@
 
 #include "train/adam.h"
 #include "train/init.h"
-#include "train/rng.h"
+#include "common/rng.h"
 #include "train/weight_vector.h"
 
 namespace racer {
@@ -22,11 +22,11 @@ NetSpec small_spec(int layers = 2, int hidden = 64) {
   return s;
 }
 
-TEST(TrainRng, SeedsThroughSplitmix64) {
+TEST(SeededRng, SeedsThroughSplitmix64) {
   // splitmix64's first output from state 0 is the published 0xE220A8397B1DCDAF: the seeding is the
   // standard one, not an accident of this implementation.
-  EXPECT_EQ(TrainRng(0).state()[0], 0xE220A8397B1DCDAFULL);
-  TrainRng a(7), b(7), c(8);
+  EXPECT_EQ(SeededRng(0).state()[0], 0xE220A8397B1DCDAFULL);
+  SeededRng a(7), b(7), c(8);
   for (int i = 0; i < 100; ++i) {
     const auto x = a.next_u64();
     EXPECT_EQ(x, b.next_u64());
@@ -34,8 +34,8 @@ TEST(TrainRng, SeedsThroughSplitmix64) {
   }
 }
 
-TEST(TrainRng, BelowIsInRangeAndRoughlyUniform) {
-  TrainRng rng(3);
+TEST(SeededRng, BelowIsInRangeAndRoughlyUniform) {
+  SeededRng rng(3);
   std::vector<int> count(10, 0);
   const int n = 100000;
   for (int i = 0; i < n; ++i) {
@@ -54,8 +54,8 @@ TEST(TrainRng, BelowIsInRangeAndRoughlyUniform) {
   }
 }
 
-TEST(TrainRng, PermutationIsAPermutationAndStateRestores) {
-  TrainRng rng(11);
+TEST(SeededRng, PermutationIsAPermutationAndStateRestores) {
+  SeededRng rng(11);
   const auto saved = rng.state();
   const auto p = random_permutation(1000, rng);
   std::set<std::size_t> seen(p.begin(), p.end());
@@ -63,7 +63,7 @@ TEST(TrainRng, PermutationIsAPermutationAndStateRestores) {
   EXPECT_EQ(*seen.begin(), 0u);
   EXPECT_EQ(*seen.rbegin(), 999u);
   EXPECT_FALSE(std::is_sorted(p.begin(), p.end()));
-  TrainRng again;
+  SeededRng again;
   again.set_state(saved);
   EXPECT_EQ(random_permutation(1000, again), p);
 }
@@ -75,7 +75,7 @@ TEST(WeightVector, CountsEveryWeightAndRoundTrips) {
   const std::size_t expected = 4 * H * (4 + H + 1) + 4 * H * (H + H + 1) + (D * H + D) + (D * 3 + D) +
                                (M * 2 * D + M) + (M + 1);
   EXPECT_EQ(weight_count(w), expected);
-  TrainRng rng(1);
+  SeededRng rng(1);
   w = init_weights(spec, rng);
   const Eigen::VectorXd flat = flatten(w);
   NetWeights back = zero_weights(spec);
@@ -88,7 +88,7 @@ TEST(WeightVector, CountsEveryWeightAndRoundTrips) {
 
 TEST(Init, PyTorchBoundsAndUniformSpread) {
   const NetSpec spec = small_spec(2, 64);
-  TrainRng rng(0);
+  SeededRng rng(0);
   const NetWeights w = init_weights(spec, rng);
   const double k = 1.0 / 8.0;  // 1/sqrt(64)
   for (const auto& layer : w.lstm) {
@@ -109,7 +109,7 @@ TEST(Init, PyTorchBoundsAndUniformSpread) {
   EXPECT_GT(w.phy_W.cwiseAbs().maxCoeff(), 1.0 / 8.0);               // and not the LSTM's bound
   EXPECT_LE(w.merge_W.cwiseAbs().maxCoeff(), 1.0 / 8.0);             // fan_in = 2D = 64
   EXPECT_LE(w.out_W.cwiseAbs().maxCoeff(), 1.0 / std::sqrt(32.0));   // fan_in = M = 32
-  TrainRng same(0), other(1);
+  SeededRng same(0), other(1);
   EXPECT_EQ(flatten(init_weights(spec, same)), flatten(w));
   EXPECT_NE(flatten(init_weights(spec, other)), flatten(w));
 }

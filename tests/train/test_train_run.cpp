@@ -19,6 +19,7 @@
 #include "runtime/model_file.h"
 #include "runtime/net_model.h"
 #include "runtime/support_blend.h"
+#include "net/net_eval.h"
 #include "train/checkpoint.h"
 #include "train/init.h"
 #include "train/train_run.h"
@@ -195,7 +196,7 @@ TEST_F(TrainRun, MonotoneRacerStaysOnItsSignPatternAndHasNoViolations) {
   EXPECT_FALSE(monotone_violation(net.weights()).has_value());
   // Projected Adam moved the constrained weights: they differ from the signed initial ones, and
   // some are strictly inside the feasible set.
-  TrainRng rng(o.train.seed);
+  SeededRng rng(o.train.seed);
   NetSpec spec = net.spec();
   NetWeights init = init_weights(spec, rng);
   sign_initial_weights(init);

@@ -7,6 +7,7 @@
 #include <iostream>
 
 #include "common/error.h"
+#include "net/net_eval.h"
 #include "train/checkpoint.h"
 #include "train/rdc_analysis.h"
 #include "train/trainer.h"

@@ -7,7 +7,7 @@
 
 #include "common/error.h"
 #include "data/dataset.h"
-#include "train/rng.h"
+#include "common/rng.h"
 #include "train/trainer.h"
 #include "train/windows.h"
 #include "models/ovrv.h"
@@ -148,7 +148,7 @@ TEST(Batches, EveryTrainWindowExactlyOncePerEpochLastPartialKept) {
   const auto bounds = batch_bounds(n, 64);
   ASSERT_EQ(bounds.size(), 3u);
   EXPECT_EQ(bounds[2].second - bounds[2].first, 2u);  // the partial batch is kept, not dropped
-  TrainRng rng(5);
+  SeededRng rng(5);
   for (int epoch = 0; epoch < 3; ++epoch) {
     const auto order = random_permutation(n, rng);
     std::vector<int> seen(n, 0);

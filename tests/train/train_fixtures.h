@@ -8,7 +8,7 @@
 
 #include "data/trajectory.h"
 #include "models/ovrv.h"
-#include "train/rng.h"
+#include "common/rng.h"
 
 namespace racer::test {
 
@@ -17,7 +17,7 @@ inline Trajectory ovrv_trajectory(std::size_t n, std::uint64_t seed = 1, OvrvPar
   Trajectory tr;
   tr.source = "test:ovrv:seed=" + std::to_string(seed);
   tr.dt = 0.1;
-  TrainRng rng(seed);
+  SeededRng rng(seed);
   double vl = 15, v = 14, s = 4 + 1.2 * 14 + 2;
   double lead_accel = 0;
   for (std::size_t i = 0; i < n; ++i) {

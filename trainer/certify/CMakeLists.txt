@@ -11,5 +11,5 @@ add_library(racer_certify STATIC
   certify.cpp
 )
 target_link_libraries(racer_certify
-  PUBLIC racer_train racer_runtime racer_models racer_common Eigen3::Eigen nlohmann_json::nlohmann_json
+  PUBLIC racer_net racer_runtime racer_models racer_common Eigen3::Eigen nlohmann_json::nlohmann_json
   PRIVATE racer_warnings)

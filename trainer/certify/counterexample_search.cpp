@@ -7,8 +7,8 @@
 #include "certify/certify.h"
 #include "certify/net_bounds.h"
 #include "runtime/net_model.h"
-#include "train/net_loss.h"
-#include "train/rng.h"
+#include "net/net_eval.h"
+#include "common/rng.h"
 
 namespace racer {
 namespace {
@@ -16,12 +16,12 @@ namespace {
 constexpr double kDt = 0.1;  // s, the data's step
 constexpr int kRefineKeep = 4, kRefineTries = 32, kRefineRounds = 10;
 
-double normal(TrainRng& rng) {
+double normal(SeededRng& rng) {
   const double u1 = std::max(rng.uniform(), 1e-300), u2 = rng.uniform();
   return std::sqrt(-2.0 * std::log(u1)) * std::cos(6.283185307179586 * u2);
 }
 
-double pick(TrainRng& rng, double lo, double hi) { return lo == hi ? lo : rng.uniform(lo, hi); }
+double pick(SeededRng& rng, double lo, double hi) { return lo == hi ? lo : rng.uniform(lo, hi); }
 
 void clip_into(const StateBox& box, CfState& st) {
   st.s = std::clamp(st.s, box.lo[0], box.hi[0]);
@@ -107,7 +107,7 @@ class Generator {
   StateBox box_;
   HistoryClaim claim_;
   int n_;
-  TrainRng rng_;
+  SeededRng rng_;
 };
 
 // The network's inputs for windows of history_length() states each: rows [s, v, vl, r] oldest

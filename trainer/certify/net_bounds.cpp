@@ -14,7 +14,7 @@ namespace {
 
 using iv::Interval;
 
-// The state directions of net_graph.cpp on the window features [s, v, vl, r] and on X_phy (v, s, r).
+// The state directions of net/net_graph.cpp on the window features [s, v, vl, r] and on X_phy (v, s, r).
 constexpr double kSeqDir[3][NetSpec::kSeqFeatures] = {{0, 1, 1, 0}, {1, 0, 0, 0}, {0, 0, 1, 1}};
 
 // 1 / std, as an enclosure (the division rounds; std > 0 is validated by NetModel).
@@ -86,15 +86,15 @@ void set(iv::IMat& m, Eigen::Index row, Eigen::Index col, Interval x) {
 
 NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryClaim claim,
                        const StateBox& history_box)
-    : spec_(spec), w_(weights), claim_(claim), history_box_(history_box), H_(spec.hidden), D_(spec.dense),
-      M_(spec.merge) {
+    : spec_(spec), w_(weights), claim_(claim), history_box_(history_box), hidden_(spec.hidden), dense_(spec.dense),
+      merge_(spec.merge) {
   const std::size_t layers = w_.lstm.size();
   for (const auto& l : w_.lstm) abs_W_ih_.push_back(l.W_ih.cwiseAbs());
   abs_seq_W_ = w_.seq_W.cwiseAbs();
   abs_phy_W_ = w_.phy_W.cwiseAbs();
   abs_merge_W_ = w_.merge_W.cwiseAbs();
   abs_out_W_ = w_.out_W.cwiseAbs();
-  const auto H = static_cast<std::size_t>(H_);
+  const auto H = static_cast<std::size_t>(hidden_);
 
   // History: interval LSTM steps from h = c = 0, every layer-0 input either unbounded (kAny) or a
   // row of the box (kBox), each step intersected with the generic bounds |h| <= 1, |c_t| <= t.
@@ -110,7 +110,7 @@ NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryCl
   std::vector<std::vector<Interval>> h(layers, std::vector<Interval>(H, Interval{0, 0})), c = h;
   std::vector<Eigen::MatrixXd> w_cat;
   for (const auto& l : w_.lstm) {
-    Eigen::MatrixXd wc(4 * H_, l.W_ih.cols() + H_);
+    Eigen::MatrixXd wc(4 * hidden_, l.W_ih.cols() + hidden_);
     wc << l.W_ih, l.W_hh;
     w_cat.push_back(std::move(wc));
   }
@@ -122,7 +122,7 @@ NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryCl
   std::vector<iv::SymVec> hs(layers), cs(layers);
   if (symbolic)
     for (std::size_t l = 0; l < layers; ++l) {
-      hs[l] = {Eigen::VectorXd::Zero(H_), Eigen::MatrixXd::Zero(H_, m), Eigen::VectorXd::Zero(H_)};
+      hs[l] = {Eigen::VectorXd::Zero(hidden_), Eigen::MatrixXd::Zero(hidden_, m), Eigen::VectorXd::Zero(hidden_)};
       cs[l] = hs[l];
     }
   auto both = [](std::vector<Interval>& in, iv::SymVec& sym) {
@@ -151,10 +151,10 @@ NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryCl
         hs[l].pad(m);
         zs = iv::sym_linear(w_cat[l], iv::sym_stack(sym_in, hs[l]), w_.lstm[l].b);
         both(z, zs);
-        gi = iv::sym_activation(iv::sym_rows(zs, 0, H_), iv::Activation::kSigmoid);
-        gf = iv::sym_activation(iv::sym_rows(zs, H_, H_), iv::Activation::kSigmoid);
-        gg = iv::sym_activation(iv::sym_rows(zs, 2 * H_, H_), iv::Activation::kTanh);
-        go = iv::sym_activation(iv::sym_rows(zs, 3 * H_, H_), iv::Activation::kSigmoid);
+        gi = iv::sym_activation(iv::sym_rows(zs, 0, hidden_), iv::Activation::kSigmoid);
+        gf = iv::sym_activation(iv::sym_rows(zs, hidden_, hidden_), iv::Activation::kSigmoid);
+        gg = iv::sym_activation(iv::sym_rows(zs, 2 * hidden_, hidden_), iv::Activation::kTanh);
+        go = iv::sym_activation(iv::sym_rows(zs, 3 * hidden_, hidden_), iv::Activation::kSigmoid);
       }
       for (std::size_t k = 0; k < H; ++k) {
         const Interval i = iv::sigmoid(z[k]), f = iv::sigmoid(z[H + k]), g = iv::tanh(z[2 * H + k]);
@@ -185,38 +185,38 @@ NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryCl
 
   if (spec_.seq_sees_current) {
     // What the current step adds to its gates from the history (W_hh h_prev + b), and c_prev.
-    hist_z_.resize(layers);
-    c_prev_.resize(layers);
+    history_gate_pre_.resize(layers);
+    prev_cell_.resize(layers);
     iv::IMat hp;
     for (std::size_t l = 0; l < layers; ++l) {
-      hp.resize(H_, 1);
-      c_prev_[l].resize(H_, 1);
+      hp.resize(hidden_, 1);
+      prev_cell_[l].resize(hidden_, 1);
       for (std::size_t k = 0; k < H; ++k) {
         set(hp, static_cast<Eigen::Index>(k), 0, h[l][k]);
-        set(c_prev_[l], static_cast<Eigen::Index>(k), 0, c[l][k]);
+        set(prev_cell_[l], static_cast<Eigen::Index>(k), 0, c[l][k]);
       }
-      mm_(w_.lstm[l].W_hh, w_.lstm[l].W_hh.cwiseAbs(), hp, &w_.lstm[l].b, hist_z_[l]);
+      interval_matmul_(w_.lstm[l].W_hh, w_.lstm[l].W_hh.cwiseAbs(), hp, &w_.lstm[l].b, history_gate_pre_[l]);
     }
-    X_.resize(layers + 1);
-    X_[0].resize(NetSpec::kSeqFeatures, 4);
+    layer_inputs_.resize(layers + 1);
+    layer_inputs_[0].resize(NetSpec::kSeqFeatures, 4);
     for (int j = 0; j < 3; ++j)
       for (int f = 0; f < NetSpec::kSeqFeatures; ++f) {
         const Interval inv = inverse(spec_.lstm_in_std()[static_cast<std::size_t>(f)]);
-        set(X_[0], f, 1 + j, kSeqDir[j][f] == 0 ? Interval{0, 0} : inv);
+        set(layer_inputs_[0], f, 1 + j, kSeqDir[j][f] == 0 ? Interval{0, 0} : inv);
       }
-    for (std::size_t l = 1; l <= layers; ++l) X_[l].resize(H_, 4);
+    for (std::size_t l = 1; l <= layers; ++l) layer_inputs_[l].resize(hidden_, 4);
   } else {
     // Past-only: the sequence branch never sees the current state; its output is one interval.
     // A streaming net's carried state has read an unbounded stream (its c has no bound), so for
     // it, under either claim, the last layer's h is anything in [-1, 1]^H (h = o tanh(c)).
     iv::IMat hl, pre;
-    hl.resize(H_, 1);
+    hl.resize(hidden_, 1);
     for (std::size_t k = 0; k < H; ++k) {
       set(hl, static_cast<Eigen::Index>(k), 0, spec_.streaming ? Interval{-1, 1} : h[layers - 1][k]);
     }
-    mm_(w_.seq_W, abs_seq_W_, hl, &w_.seq_b, pre);
-    zs_const_.resize(D_, 1);
-    iv::tanh(pre.lo.col(0), pre.hi.col(0), zs_const_.lo.col(0), zs_const_.hi.col(0));
+    interval_matmul_(w_.seq_W, abs_seq_W_, hl, &w_.seq_b, pre);
+    past_only_seq_out_.resize(dense_, 1);
+    iv::tanh(pre.lo.col(0), pre.hi.col(0), past_only_seq_out_.lo.col(0), past_only_seq_out_.hi.col(0));
   }
 
   // X_phy seeds: direction j moves feature j of (v, s, r) by 1 / std_j.
@@ -224,34 +224,36 @@ NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryCl
   seeds.resize(NetSpec::kPhyFeatures, 3);
   seeds.set_zero();
   for (int j = 0; j < 3; ++j) set(seeds, j, j, inverse(spec_.phy_std[static_cast<std::size_t>(j)]));
-  mm_(w_.phy_W, abs_phy_W_, seeds, nullptr, dpre_phy_);
+  interval_matmul_(w_.phy_W, abs_phy_W_, seeds, nullptr, phy_pre_tangents_);
 
-  Z_.resize(4 * H_, 4);
-  G_.resize(4 * H_, 1);
-  GD_.resize(4 * H_, 1);
-  dG_.resize(4 * H_, 3);
-  c_.resize(H_, 1);
-  dc_.resize(H_, 3);
-  tc_.resize(H_, 1);
-  tcd_.resize(H_, 1);
-  t1_.resize(std::max(H_, D_), 1);
-  t2_.resize(H_, 1);
-  Xp_.resize(NetSpec::kPhyFeatures, 1);
-  cat_.resize(2 * D_, 7);
-  mout_.resize(M_, 7);
-  mt_.resize(M_, 1);
+  gate_pre_.resize(4 * hidden_, 4);
+  gates_.resize(4 * hidden_, 1);
+  gate_slopes_.resize(4 * hidden_, 1);
+  gate_tangents_.resize(4 * hidden_, 3);
+  cell_.resize(hidden_, 1);
+  cell_tangents_.resize(hidden_, 3);
+  tanh_cell_.resize(hidden_, 1);
+  tanh_cell_slopes_.resize(hidden_, 1);
+  product_sum_.resize(hidden_, 1);
+  dense_slopes_.resize(dense_, 1);
+  product_term_.resize(hidden_, 1);
+  phy_input_.resize(NetSpec::kPhyFeatures, 1);
+  merge_input_.resize(2 * dense_, 7);
+  merge_out_.resize(merge_, 7);
+  merge_slopes_.resize(merge_, 1);
 }
 
 void NetBounder::lstm_current_step(std::size_t l) {
-  const Eigen::Index H = H_;
+  const Eigen::Index H = hidden_;
   const auto L = static_cast<double>(spec_.seq_len);
-  mm_(w_.lstm[l].W_ih, abs_W_ih_[l], X_[l], nullptr, Z_);
-  iv::add(Z_.lo.col(0), Z_.hi.col(0), hist_z_[l].lo.col(0), hist_z_[l].hi.col(0), Z_.lo.col(0), Z_.hi.col(0));
+  interval_matmul_(w_.lstm[l].W_ih, abs_W_ih_[l], layer_inputs_[l], nullptr, gate_pre_);
+  iv::add(gate_pre_.lo.col(0), gate_pre_.hi.col(0), history_gate_pre_[l].lo.col(0), history_gate_pre_[l].hi.col(0),
+          gate_pre_.lo.col(0), gate_pre_.hi.col(0));
   // Gates i, f, g, o and their derivatives at the gate inputs.
   for (int blk = 0; blk < 4; ++blk) {
-    auto zl = Z_.lo.col(0).segment(blk * H, H), zh = Z_.hi.col(0).segment(blk * H, H);
-    auto gl = G_.lo.col(0).segment(blk * H, H), gh = G_.hi.col(0).segment(blk * H, H);
-    auto dl = GD_.lo.col(0).segment(blk * H, H), dh = GD_.hi.col(0).segment(blk * H, H);
+    auto zl = gate_pre_.lo.col(0).segment(blk * H, H), zh = gate_pre_.hi.col(0).segment(blk * H, H);
+    auto gl = gates_.lo.col(0).segment(blk * H, H), gh = gates_.hi.col(0).segment(blk * H, H);
+    auto dl = gate_slopes_.lo.col(0).segment(blk * H, H), dh = gate_slopes_.hi.col(0).segment(blk * H, H);
     if (blk == 2) {
       iv::tanh(zl, zh, gl, gh);
       iv::dtanh(zl, zh, dl, dh);
@@ -261,60 +263,68 @@ void NetBounder::lstm_current_step(std::size_t l) {
     }
   }
   for (int j = 0; j < 3; ++j)
-    iv::mul(GD_.lo.col(0), GD_.hi.col(0), Z_.lo.col(1 + j), Z_.hi.col(1 + j), dG_.lo.col(j), dG_.hi.col(j));
+    iv::mul(gate_slopes_.lo.col(0), gate_slopes_.hi.col(0), gate_pre_.lo.col(1 + j), gate_pre_.hi.col(1 + j),
+            gate_tangents_.lo.col(j), gate_tangents_.hi.col(j));
   auto seg_lo = [H](iv::IMat& m, int col, int blk) { return m.lo.col(col).segment(blk * H, H); };
   auto seg_hi = [H](iv::IMat& m, int col, int blk) { return m.hi.col(col).segment(blk * H, H); };
-  auto t1l = t1_.lo.col(0).head(H), t1h = t1_.hi.col(0).head(H);
-  auto t2l = t2_.lo.col(0), t2h = t2_.hi.col(0);
-  const auto cpl = c_prev_[l].lo.col(0), cph = c_prev_[l].hi.col(0);
+  auto sum_lo = product_sum_.lo.col(0).head(H), sum_hi = product_sum_.hi.col(0).head(H);
+  auto term_lo = product_term_.lo.col(0), term_hi = product_term_.hi.col(0);
+  const auto prev_cell_lo = prev_cell_[l].lo.col(0), prev_cell_hi = prev_cell_[l].hi.col(0);
   // c = f c_prev + i g, and |c| <= L after L steps.
-  iv::mul(seg_lo(G_, 0, 1), seg_hi(G_, 0, 1), cpl, cph, t1l, t1h);
-  iv::mul(seg_lo(G_, 0, 0), seg_hi(G_, 0, 0), seg_lo(G_, 0, 2), seg_hi(G_, 0, 2), t2l, t2h);
-  iv::add(t1l, t1h, t2l, t2h, c_.lo.col(0), c_.hi.col(0));
-  c_.lo = c_.lo.cwiseMax(-L);
-  c_.hi = c_.hi.cwiseMin(L);
+  iv::mul(seg_lo(gates_, 0, 1), seg_hi(gates_, 0, 1), prev_cell_lo, prev_cell_hi, sum_lo, sum_hi);
+  iv::mul(seg_lo(gates_, 0, 0), seg_hi(gates_, 0, 0), seg_lo(gates_, 0, 2), seg_hi(gates_, 0, 2), term_lo, term_hi);
+  iv::add(sum_lo, sum_hi, term_lo, term_hi, cell_.lo.col(0), cell_.hi.col(0));
+  cell_.lo = cell_.lo.cwiseMax(-L);
+  cell_.hi = cell_.hi.cwiseMin(L);
   // dc = df c_prev + di g + i dg (c_prev carries no tangent).
   for (int j = 0; j < 3; ++j) {
-    iv::mul(seg_lo(dG_, j, 1), seg_hi(dG_, j, 1), cpl, cph, t1l, t1h);
-    iv::mul(seg_lo(dG_, j, 0), seg_hi(dG_, j, 0), seg_lo(G_, 0, 2), seg_hi(G_, 0, 2), t2l, t2h);
-    iv::add(t1l, t1h, t2l, t2h, t1l, t1h);
-    iv::mul(seg_lo(G_, 0, 0), seg_hi(G_, 0, 0), seg_lo(dG_, j, 2), seg_hi(dG_, j, 2), t2l, t2h);
-    iv::add(t1l, t1h, t2l, t2h, dc_.lo.col(j), dc_.hi.col(j));
+    iv::mul(seg_lo(gate_tangents_, j, 1), seg_hi(gate_tangents_, j, 1), prev_cell_lo, prev_cell_hi, sum_lo, sum_hi);
+    iv::mul(seg_lo(gate_tangents_, j, 0), seg_hi(gate_tangents_, j, 0), seg_lo(gates_, 0, 2), seg_hi(gates_, 0, 2),
+            term_lo, term_hi);
+    iv::add(sum_lo, sum_hi, term_lo, term_hi, sum_lo, sum_hi);
+    iv::mul(seg_lo(gates_, 0, 0), seg_hi(gates_, 0, 0), seg_lo(gate_tangents_, j, 2), seg_hi(gate_tangents_, j, 2),
+            term_lo, term_hi);
+    iv::add(sum_lo, sum_hi, term_lo, term_hi, cell_tangents_.lo.col(j), cell_tangents_.hi.col(j));
   }
-  iv::tanh(c_.lo.col(0), c_.hi.col(0), tc_.lo.col(0), tc_.hi.col(0));
-  iv::dtanh(c_.lo.col(0), c_.hi.col(0), tcd_.lo.col(0), tcd_.hi.col(0));
+  iv::tanh(cell_.lo.col(0), cell_.hi.col(0), tanh_cell_.lo.col(0), tanh_cell_.hi.col(0));
+  iv::dtanh(cell_.lo.col(0), cell_.hi.col(0), tanh_cell_slopes_.lo.col(0), tanh_cell_slopes_.hi.col(0));
   // h = o tanh(c); dh = do tanh(c) + o tanh'(c) dc.
-  iv::IMat& X = X_[l + 1];
-  iv::mul(seg_lo(G_, 0, 3), seg_hi(G_, 0, 3), tc_.lo.col(0), tc_.hi.col(0), X.lo.col(0), X.hi.col(0));
+  iv::IMat& X = layer_inputs_[l + 1];
+  iv::mul(seg_lo(gates_, 0, 3), seg_hi(gates_, 0, 3), tanh_cell_.lo.col(0), tanh_cell_.hi.col(0), X.lo.col(0),
+          X.hi.col(0));
   X.lo.col(0) = X.lo.col(0).cwiseMax(-1.0);
   X.hi.col(0) = X.hi.col(0).cwiseMin(1.0);
   for (int j = 0; j < 3; ++j) {
-    iv::mul(seg_lo(dG_, j, 3), seg_hi(dG_, j, 3), tc_.lo.col(0), tc_.hi.col(0), t1l, t1h);
-    iv::mul(tcd_.lo.col(0), tcd_.hi.col(0), dc_.lo.col(j), dc_.hi.col(j), t2l, t2h);
-    iv::mul(seg_lo(G_, 0, 3), seg_hi(G_, 0, 3), t2l, t2h, t2l, t2h);
-    iv::add(t1l, t1h, t2l, t2h, X.lo.col(1 + j), X.hi.col(1 + j));
+    iv::mul(seg_lo(gate_tangents_, j, 3), seg_hi(gate_tangents_, j, 3), tanh_cell_.lo.col(0), tanh_cell_.hi.col(0),
+            sum_lo, sum_hi);
+    iv::mul(tanh_cell_slopes_.lo.col(0), tanh_cell_slopes_.hi.col(0), cell_tangents_.lo.col(j),
+            cell_tangents_.hi.col(j), term_lo, term_hi);
+    iv::mul(seg_lo(gates_, 0, 3), seg_hi(gates_, 0, 3), term_lo, term_hi, term_lo, term_hi);
+    iv::add(sum_lo, sum_hi, term_lo, term_hi, X.lo.col(1 + j), X.hi.col(1 + j));
   }
 }
 
 NetDerivativeBounds NetBounder::bounds(const StateBox& b) {
-  const Eigen::Index D = D_;
-  // Physical branch: X_phy = (v, s, r) z-scored; constant tangents dpre_phy_ through tanh.
+  const Eigen::Index D = dense_;
+  // Physical branch: X_phy = (v, s, r) z-scored; constant tangents phy_pre_tangents_ through tanh.
   const Interval s{b.lo[0], b.hi[0]}, v{b.lo[1], b.hi[1]}, r{b.lo[2], b.hi[2]};
-  set(Xp_, 0, 0, iv::zscore(v, spec_.phy_mean[0], spec_.phy_std[0]));
-  set(Xp_, 1, 0, iv::zscore(s, spec_.phy_mean[1], spec_.phy_std[1]));
-  set(Xp_, 2, 0, iv::zscore(r, spec_.phy_mean[2], spec_.phy_std[2]));
-  mm_(w_.phy_W, abs_phy_W_, Xp_, &w_.phy_b, P_);
-  iv::tanh(P_.lo.col(0), P_.hi.col(0), cat_.lo.col(0).tail(D), cat_.hi.col(0).tail(D));
-  auto tl = t1_.lo.col(0).head(D), th = t1_.hi.col(0).head(D);
-  iv::dtanh(P_.lo.col(0), P_.hi.col(0), tl, th);
+  set(phy_input_, 0, 0, iv::zscore(v, spec_.phy_mean[0], spec_.phy_std[0]));
+  set(phy_input_, 1, 0, iv::zscore(s, spec_.phy_mean[1], spec_.phy_std[1]));
+  set(phy_input_, 2, 0, iv::zscore(r, spec_.phy_mean[2], spec_.phy_std[2]));
+  interval_matmul_(w_.phy_W, abs_phy_W_, phy_input_, &w_.phy_b, phy_dense_pre_);
+  iv::tanh(phy_dense_pre_.lo.col(0), phy_dense_pre_.hi.col(0), merge_input_.lo.col(0).tail(D),
+           merge_input_.hi.col(0).tail(D));
+  auto slope_lo = dense_slopes_.lo.col(0), slope_hi = dense_slopes_.hi.col(0);
+  iv::dtanh(phy_dense_pre_.lo.col(0), phy_dense_pre_.hi.col(0), slope_lo, slope_hi);
   for (int j = 0; j < 3; ++j) {
-    iv::mul(tl, th, dpre_phy_.lo.col(j), dpre_phy_.hi.col(j), cat_.lo.col(1 + j).tail(D), cat_.hi.col(1 + j).tail(D));
-    cat_.lo.col(4 + j).tail(D) = cat_.lo.col(1 + j).tail(D);
-    cat_.hi.col(4 + j).tail(D) = cat_.hi.col(1 + j).tail(D);
+    iv::mul(slope_lo, slope_hi, phy_pre_tangents_.lo.col(j), phy_pre_tangents_.hi.col(j),
+            merge_input_.lo.col(1 + j).tail(D), merge_input_.hi.col(1 + j).tail(D));
+    merge_input_.lo.col(4 + j).tail(D) = merge_input_.lo.col(1 + j).tail(D);
+    merge_input_.hi.col(4 + j).tail(D) = merge_input_.hi.col(1 + j).tail(D);
   }
   // The phy derivative holds the sequence branch fixed.
-  cat_.lo.block(0, 4, D, 3).setZero();
-  cat_.hi.block(0, 4, D, 3).setZero();
+  merge_input_.lo.block(0, 4, D, 3).setZero();
+  merge_input_.hi.block(0, 4, D, 3).setZero();
 
   if (spec_.seq_sees_current) {
     // The current step reads the current row (levels), or the change into it from the previous
@@ -327,33 +337,36 @@ NetDerivativeBounds NetBounder::bounds(const StateBox& b) {
     } else {
       f.fill(Interval{-INFINITY, INFINITY});
     }
-    for (int k = 0; k < NetSpec::kSeqFeatures; ++k) set(X_[0], k, 0, f[static_cast<std::size_t>(k)]);
+    for (int k = 0; k < NetSpec::kSeqFeatures; ++k) set(layer_inputs_[0], k, 0, f[static_cast<std::size_t>(k)]);
     for (std::size_t l = 0; l < w_.lstm.size(); ++l) lstm_current_step(l);
-    mm_(w_.seq_W, abs_seq_W_, X_.back(), &w_.seq_b, S_);
-    iv::tanh(S_.lo.col(0), S_.hi.col(0), cat_.lo.col(0).head(D), cat_.hi.col(0).head(D));
-    iv::dtanh(S_.lo.col(0), S_.hi.col(0), tl, th);
+    interval_matmul_(w_.seq_W, abs_seq_W_, layer_inputs_.back(), &w_.seq_b, seq_dense_pre_);
+    iv::tanh(seq_dense_pre_.lo.col(0), seq_dense_pre_.hi.col(0), merge_input_.lo.col(0).head(D),
+             merge_input_.hi.col(0).head(D));
+    iv::dtanh(seq_dense_pre_.lo.col(0), seq_dense_pre_.hi.col(0), slope_lo, slope_hi);
     for (int j = 0; j < 3; ++j)
-      iv::mul(tl, th, S_.lo.col(1 + j), S_.hi.col(1 + j), cat_.lo.col(1 + j).head(D), cat_.hi.col(1 + j).head(D));
+      iv::mul(slope_lo, slope_hi, seq_dense_pre_.lo.col(1 + j), seq_dense_pre_.hi.col(1 + j),
+              merge_input_.lo.col(1 + j).head(D), merge_input_.hi.col(1 + j).head(D));
   } else {
-    cat_.lo.col(0).head(D) = zs_const_.lo.col(0);
-    cat_.hi.col(0).head(D) = zs_const_.hi.col(0);
-    cat_.lo.block(0, 1, D, 3).setZero();
-    cat_.hi.block(0, 1, D, 3).setZero();
+    merge_input_.lo.col(0).head(D) = past_only_seq_out_.lo.col(0);
+    merge_input_.hi.col(0).head(D) = past_only_seq_out_.hi.col(0);
+    merge_input_.lo.block(0, 1, D, 3).setZero();
+    merge_input_.hi.block(0, 1, D, 3).setZero();
   }
 
   // Merge and output: columns 0 value, 1-3 total tangents, 4-6 phy tangents.
-  mm_(w_.merge_W, abs_merge_W_, cat_, &w_.merge_b, MG_);
-  iv::tanh(MG_.lo.col(0), MG_.hi.col(0), mout_.lo.col(0), mout_.hi.col(0));
-  iv::dtanh(MG_.lo.col(0), MG_.hi.col(0), mt_.lo.col(0), mt_.hi.col(0));
+  interval_matmul_(w_.merge_W, abs_merge_W_, merge_input_, &w_.merge_b, merge_pre_);
+  iv::tanh(merge_pre_.lo.col(0), merge_pre_.hi.col(0), merge_out_.lo.col(0), merge_out_.hi.col(0));
+  iv::dtanh(merge_pre_.lo.col(0), merge_pre_.hi.col(0), merge_slopes_.lo.col(0), merge_slopes_.hi.col(0));
   for (int k = 1; k < 7; ++k)
-    iv::mul(mt_.lo.col(0), mt_.hi.col(0), MG_.lo.col(k), MG_.hi.col(k), mout_.lo.col(k), mout_.hi.col(k));
-  mm_(w_.out_W, abs_out_W_, mout_, &w_.out_b, out_);
+    iv::mul(merge_slopes_.lo.col(0), merge_slopes_.hi.col(0), merge_pre_.lo.col(k), merge_pre_.hi.col(k),
+            merge_out_.lo.col(k), merge_out_.hi.col(k));
+  interval_matmul_(w_.out_W, abs_out_W_, merge_out_, &w_.out_b, output_);
 
   NetDerivativeBounds res;
-  res.a = {out_.lo(0, 0), out_.hi(0, 0)};
+  res.a = {output_.lo(0, 0), output_.hi(0, 0)};
   for (int j = 0; j < 3; ++j) {
-    res.d[kTotalDerivative][static_cast<std::size_t>(j)] = {out_.lo(0, 1 + j), out_.hi(0, 1 + j)};
-    res.d[kPhyDerivative][static_cast<std::size_t>(j)] = {out_.lo(0, 4 + j), out_.hi(0, 4 + j)};
+    res.d[kTotalDerivative][static_cast<std::size_t>(j)] = {output_.lo(0, 1 + j), output_.hi(0, 1 + j)};
+    res.d[kPhyDerivative][static_cast<std::size_t>(j)] = {output_.lo(0, 4 + j), output_.hi(0, 4 + j)};
   }
   if (spec_.physics) bound_physics_head(*spec_.physics, b, res);  // racer-phys: the output is a correction
   return res;

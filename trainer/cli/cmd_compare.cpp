@@ -36,6 +36,7 @@
 #include "runtime/model_file.h"
 #include "runtime/net_model.h"
 #include "train/checkpoint.h"
+#include "net/net_eval.h"
 #include "train/net_loss.h"
 #include "train/rdc_analysis.h"
 #include "train/train_run.h"
@@ -325,7 +326,7 @@ TrainRunOptions train_options(const Context& c, const CompareRun& run) {
   r.physics = c.o.physics;
   r.correction_bound = c.o.correction_bound;
   r.equilibrium_weight = c.o.equilibrium_weight;
-  // As `train` does by default: float is as accurate here and about 2.5x faster (bench_train.sh).
+  // As `train` does by default: float is as accurate here and faster (bench_net_loss prints both).
   r.train.loss.precision = Precision::kFloat;
   r.accel_interval_s = c.runs.k * c.runs.dt();
   r.out = run.model_file;

@@ -49,8 +49,9 @@ class WorkerPool {
 // The thread starts with the first job and is joined by the destructor (after the job in flight).
 // With a spin time, the thread keeps polling for the next job (yielding the core to anything else
 // runnable) for that long after each job before it sleeps: waking a sleeping thread is a futex call
-// and, on a virtual machine, the wake-up of an idle vCPU, measured at ~50 us per start() in
-// bench_sumo, where a job comes every ~2 ms. Zero (the default) always sleeps.
+// and, on a virtual machine, the wake-up of an idle vCPU, a visible share of a SUMO step where a job
+// comes every step (bench_sumo prints the step's parts, the advance's wait among them). Zero (the
+// default) always sleeps.
 class AsyncWorker {
  public:
   explicit AsyncWorker(std::chrono::microseconds spin = std::chrono::microseconds(0)) : spin_(spin) {}

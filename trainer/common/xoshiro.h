@@ -1,8 +1,8 @@
 #pragma once
 // The project's one random-number core: xoshiro256** seeded through splitmix64 (both public
 // domain, Blackman & Vigna). Small, fast and fully specified, unlike std:: engines' seeding and
-// std:: distributions, so a seed means the same stream on every machine. The trainer's TrainRng
-// (train/rng.h) and the synthetic track's streams (data/deterministic.h) seed it and draw from it
+// std:: distributions, so a seed means the same stream on every machine. The trainer's and the verifier's SeededRng
+// (common/rng.h) and the synthetic track's streams (data/deterministic.h) seed it and draw from it
 // each in their own way.
 #include <array>
 #include <cstdint>

@@ -5,8 +5,8 @@
 // Why not Eigen's GEMM: a layer here is a small weight matrix (at most 4H x 2H = 256 x 128 for the
 // default net) times a few hundred vehicle columns, called 20 times per window. Eigen re-packs the
 // weights on every call, keeps a 48 x 4 register tile on AVX-512, and the gates then need a second
-// pass over the 4H x n pre-activations: measured on the 2x64 window at N = 1000, about 30 % of the
-// core's fp32 FMA peak. Here the weights are packed ONCE (at model construction) into the order the
+// pass over the 4H x n pre-activations, far from the core's fp32 FMA peak (bench_runtime prints
+// each kernel's GFLOP/s next to the measured peak). Here the weights are packed ONCE (at model construction) into the order the
 // micro-kernel reads them, the register tile is 4 gate packets x NR vehicles, and the LSTM cell
 // (sigmoid, tanh, c and h) is applied to the tile while it is still in registers, so the
 // pre-activations never reach memory.

@@ -22,14 +22,14 @@
 namespace racer {
 namespace {
 
-// Vehicles per block. bench_runtime at 2x64, N = 1000 (fp32): 32..128 are within a few per cent of
-// each other; a block's activations must stay in L2.
+// Vehicles per block: a block's activations must stay in L2, and the throughput is flat over a wide
+// range of block sizes around this one (bench_runtime prints the GFLOP/s at N = 1000 to check it).
 constexpr std::size_t kBlock = 64;
 // A call is split over the pool only when it has at least this many multiply-adds (~8 MFLOP): below
-// that, waking a thread costs a visible share of the call. Measured: racer-s's step at N = 1000
-// (1.2 M multiply-adds of small dense layers, ~50 us on one thread) took 0.28 us per vehicle inside
-// a SUMO step on two threads against 0.20 on one (bench_sumo); every window call of N > 64 vehicles
-// is far above this and still splits.
+// that, waking a thread costs a visible share of the call. racer-s's step at N = 1000 (1.2 M
+// multiply-adds of small dense layers) is below it and runs on one thread, because split it was
+// slower per vehicle inside a SUMO step (`bench_sumo --threads 1` and `--threads 2` print both);
+// every window call of N > 64 vehicles is far above this and still splits.
 constexpr double kParallelWork = 4e6;
 
 // ---------------------------------------------------------------------------------------------

@@ -34,9 +34,10 @@
 //
 // The learned part is fed its state clamped into its envelope, and a rational model fed a clamped
 // state is BOLDER than at the true one where the clamp moves the state the safe way: above v_max it
-// reads a lower speed, below s_min a longer gap, below r_min a slower closing. (Measured: a racer-s
-// trained to 31.6 m/s on SUMO's 44 m/s highway was bounded by SUMO's safe speed on 70 % of its steps,
-// its ACC law alone on 5 %.) So the band's upper edge also closes there, over kClampRamp:
+// reads a lower speed, below s_min a longer gap, below r_min a slower closing: a racer-s trained
+// below a motorway's speeds was bounded by SUMO's safe speed on most of its steps there, its ACC law
+// alone on few (docs/results.md, "Plausible cars"). So the band's upper edge also closes there,
+// over kClampRamp:
 //   hi = z + B e b(x),  b = o(v - v_max) o(s_min - s) o(r_min - r),  o(d) = clamp(1 - d / kClampRamp, 0, 1)
 // (d taken as 0 inside). b is non-increasing in v and non-decreasing in s and r, so its own term in
 // d(hi)/dx, B e db/dx, has the constraint's sign whatever its slope, and b <= 1 keeps the bounds

@@ -1,11 +1,8 @@
-# Training NN / PINN / RACER: the differentiable network and its losses (net_graph, net_loss; on
-# racer_autodiff), and the training machinery around them (windows, init, Adam, the loop with
-# early stopping and checkpoints, progress, RDC analysis, the whole `train` run).
+# Training NN / PINN / RACER: the losses on the network's graph (net_loss; on racer_net), and the
+# training machinery around them (windows, init, Adam, the loop with early stopping and checkpoints, progress, RDC analysis, the whole `train` run).
 add_library(racer_train STATIC
-  net_graph.cpp
   net_loss.cpp
   rollout_loss.cpp
-  rng.cpp
   weight_vector.cpp
   init.cpp
   adam.cpp
@@ -18,5 +15,5 @@ add_library(racer_train STATIC
   support_fit.cpp
 )
 target_link_libraries(racer_train
-  PUBLIC racer_autodiff racer_runtime racer_eval racer_data racer_calibrate racer_models Eigen3::Eigen Threads::Threads
+  PUBLIC racer_net racer_autodiff racer_runtime racer_eval racer_data racer_calibrate racer_models Eigen3::Eigen Threads::Threads
   PRIVATE racer_warnings)

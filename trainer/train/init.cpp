@@ -8,7 +8,7 @@ namespace racer {
 namespace {
 
 template <class M>
-void fill_uniform(M& m, double bound, TrainRng& rng) {
+void fill_uniform(M& m, double bound, SeededRng& rng) {
   // Column-major order, like flatten(): the draw order is part of what a seed means.
   for (Eigen::Index j = 0; j < m.cols(); ++j)
     for (Eigen::Index i = 0; i < m.rows(); ++i) m(i, j) = rng.uniform(-bound, bound);
@@ -16,7 +16,7 @@ void fill_uniform(M& m, double bound, TrainRng& rng) {
 
 }  // namespace
 
-NetWeights init_weights(const NetSpec& spec, TrainRng& rng) {
+NetWeights init_weights(const NetSpec& spec, SeededRng& rng) {
   NetWeights w = zero_weights(spec);
   const double lstm_bound = 1.0 / std::sqrt(static_cast<double>(spec.hidden));
   for (auto& layer : w.lstm) {

@@ -6,10 +6,10 @@
 //   Linear(fan_in -> out): weight and bias ~ U(-1/sqrt(fan_in), 1/sqrt(fan_in)) (kaiming_uniform
 //         with a = sqrt(5) reduces to this bound).
 #include "models/net_spec.h"
-#include "train/rng.h"
+#include "common/rng.h"
 
 namespace racer {
 
-NetWeights init_weights(const NetSpec& spec, TrainRng& rng);
+NetWeights init_weights(const NetSpec& spec, SeededRng& rng);
 
 }  // namespace racer

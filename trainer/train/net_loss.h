@@ -1,39 +1,20 @@
 #pragma once
-// The differentiable core of NN / PINN / RACER training (paper §5.2-5.4): the network of
-// models/net_spec.h on a batch, its loss, the exact gradient of the loss w.r.t. every weight, and
-// the exact derivatives of the predicted acceleration w.r.t. the physical state (RDC analysis).
+// The losses of NN / PINN / RACER training (paper §5.2-5.4) on the network's graph (net/): the
+// loss on a batch and its exact gradient w.r.t. every weight, with the RDC penalties on the exact
+// derivatives of the predicted acceleration w.r.t. the physical state.
 //
-// Derivative conventions (docs/autodiff.md): the state coordinates are (v, s, r), r = vl - v.
-//   da/dv  at fixed s and r (the leader's speed moves with v),
-//   da/ds  at fixed v and r,
-//   da/dr  at fixed v and s (the leader's speed changes).
-// kPhy differentiates only X_phy, whose inputs (v, s, r) are independent: the paper's and the
-// reference's RACER derivative. kTotal also moves the current state's row of the window by the
-// same state change ([s, v, vl, r] += [0, dv, dv, 0], [ds, 0, 0, 0], [0, 0, dr, dr]); kWindow moves
-// every row of the window (a persistent change of state). These are the reference's "last" and
-// "win" derivatives. With NetSpec::seq_sees_current == false the LSTM never reads the current row,
-// so kTotal == kPhy exactly.
-//
-// All functions are thread-safe (one internal tape per thread), so a trainer may evaluate batch
-// shards on several threads and average. Shapes are validated: std::invalid_argument on mismatch.
+// Derivative conventions: net/net_eval.h (the state coordinates are (v, s, r), r = vl - v; kPhy,
+// kTotal and kWindow below are the same three state changes as its InputDerivative). Thread-safe
+// (one tape per thread, net/thread_tapes.h), so a trainer may evaluate batch shards on several
+// threads and average.
 #include <array>
 
 #include <Eigen/Core>
 
 #include "models/net_spec.h"
+#include "net/net_batch.h"
 
 namespace racer {
-
-// B windows, physical units. seq rows are windows, columns history_length()*4 laid out oldest row
-// first: [s, v, vl, r] per row; phy is (v, s, r) of the CURRENT state (the last row).
-// target: measured acceleration (B). target_physics: PINN's physics' acceleration (B; needed
-// by kPinn, optional otherwise: when present, LossTerms::mse_physics is reported for every kind).
-struct NetBatch {
-  Eigen::MatrixXd seq;
-  Eigen::MatrixXd phy;
-  Eigen::VectorXd target;
-  Eigen::VectorXd target_physics;
-};
 
 enum class LossKind { kMse, kPinn, kRacer };
 enum class RdcDerivative {
@@ -89,24 +70,5 @@ LossTerms net_loss(const NetSpec& spec, const NetWeights& w, const NetBatch& bat
 // arbitration (so it keeps its gradient where the set speed or a limit binds).
 // Needs spec.physics (std::invalid_argument otherwise).
 NetBatch equilibrium_batch(const NetSpec& spec, const NetBatch& batch);
-
-// Predicted accelerations (B).
-Eigen::VectorXd net_predict(const NetSpec& spec, const NetWeights& w, const NetBatch& batch);
-
-enum class InputDerivative {
-  kPhy,     // X_phy only
-  kTotal,   // X_phy + current window row
-  kWindow,  // X_phy + every window row changed together: the persistent-state sensitivity
-};
-// Exact input derivatives, B x 3: columns da/dv, da/ds, da/dr (physical units, conventions above).
-Eigen::MatrixXd net_input_derivatives(const NetSpec& spec, const NetWeights& w, const NetBatch& batch,
-                                      InputDerivative which);
-
-// The tapes keep their largest graph for reuse; this frees the calling thread's (e.g. the
-// training tapes before the test analysis, so the two phases' peaks do not add up).
-void release_thread_tapes();
-
-// Throws std::invalid_argument naming the first weight whose shape disagrees with spec.
-void check_net_weights(const NetSpec& spec, const NetWeights& w);
 
 }  // namespace racer

@@ -2,6 +2,8 @@
 
 #include <stdexcept>
 
+#include "net/net_eval.h"
+
 namespace racer {
 
 RdcRates rdc_rates(const Eigen::MatrixXd& d) {

@@ -13,7 +13,7 @@
 #include <nlohmann/json.hpp>
 
 #include "models/net_spec.h"
-#include "train/net_loss.h"
+#include "net/net_batch.h"
 
 namespace racer {
 

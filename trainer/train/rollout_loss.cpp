@@ -8,8 +8,8 @@
 #include <string>
 
 #include "autodiff/ops.h"
-#include "train/net_graph.h"
-#include "train/rng.h"
+#include "net/net_graph.h"
+#include "common/rng.h"
 
 namespace racer {
 namespace {
@@ -367,7 +367,7 @@ std::vector<std::size_t> draw_rollout_starts(const RolloutSet& set, int h, int K
                                              int epoch, std::size_t batch, std::uint64_t salt) {
   if (!set.fits(h, K) || count < 1) return {};
   // Distinct odd multipliers keep (seed, epoch, batch) triples from colliding in the seed.
-  TrainRng rng(seed * 0x9E3779B97F4A7C15ULL ^ static_cast<std::uint64_t>(epoch) * 0xBF58476D1CE4E5B9ULL ^
+  SeededRng rng(seed * 0x9E3779B97F4A7C15ULL ^ static_cast<std::uint64_t>(epoch) * 0xBF58476D1CE4E5B9ULL ^
                static_cast<std::uint64_t>(batch) * 0x94D049BB133111EBULL ^ salt);
   // The valid starts of all stretches as one range [0, total): index i is start lo_j + (i - before_j).
   std::vector<std::pair<std::size_t, std::size_t>> ranges;  // (first valid start, how many)

@@ -18,6 +18,7 @@
 #include "eval/envelope.h"
 #include "models/acc.h"
 #include "models/ovrv.h"
+#include "net/net_eval.h"
 #include "runtime/support_blend.h"
 #include "train/support_fit.h"
 #include "runtime/model_file.h"
@@ -276,7 +277,8 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   // go on the whole-window derivative (--lambda 0,0,0 leaves the bare monotone network).
   if (o.model == "racer-m") {
     loss.derivative = RdcDerivative::kWindow;
-    // With every lambda 0 the window tangents would cost 6x a plain step and add nothing.
+    // With every lambda 0 the window tangents would cost several plain steps (bench_net_loss prints
+    // each derivative's step time) and add nothing.
     if (loss.lambda == std::array<double, 3>{0, 0, 0}) loss.kind = LossKind::kMse;
   }
   // racer-mi reads the changes of state in its LSTM and the levels only through the monotone X_phy
@@ -291,8 +293,8 @@ TrainRunResult run_training(const Runs& runs, const TrainRunOptions& o) {
   // derivative, rational by construction for any history, and the physics head keeps it so
   // (models/physics_head.h): nothing is left to penalise, it trains on the data loss alone. (With
   // racer-m's level-reading LSTM under the head, the free history branch made a persistent change
-  // move the correction the wrong way at 16-62 % of the BMW i3 test points without a penalty, and
-  // the closed loop on held-out runs fell behind the bare OVRV.)
+  // move the correction the wrong way at many of the BMW i3 test points without a penalty, and the
+  // closed loop on held-out runs fell behind the bare physics; docs/results.md.)
   if (phys) loss.kind = LossKind::kMse;
   // Its data loss plus the equilibrium anchor: the correction vanishes where the trajectory-fitted
   // physics holds its gap (net_loss.h, equilibrium_batch). A loss term, not a constraint: the

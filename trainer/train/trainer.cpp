@@ -8,6 +8,7 @@
 #include <string>
 
 #include "models/net_monotone.h"
+#include "net/thread_tapes.h"
 #include "train/init.h"
 #include "train/rollout_loss.h"
 #include "train/weight_vector.h"
@@ -124,7 +125,7 @@ Trainer::Trainer(NetSpec spec, TrainConfig config, const NetBatch& train, const 
 }
 
 TrainState Trainer::initial_state() const {
-  TrainRng rng(config_.seed);
+  SeededRng rng(config_.seed);
   TrainState s;
   NetWeights init = init_weights(spec_, rng);
   if (spec_.monotone) sign_initial_weights(init);
@@ -379,7 +380,7 @@ StopReason Trainer::run(TrainState& state, const std::function<bool()>& should_s
   }
   while (state.epochs_done < config_.max_epochs) {
     const auto t0 = Clock::now();
-    TrainRng rng;
+    SeededRng rng;
     rng.set_state(state.epoch_rng);
     const std::vector<std::size_t> order = random_permutation(n, rng);
     for (std::size_t b = state.batches_done; b < n_batches; ++b) {

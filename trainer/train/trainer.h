@@ -26,7 +26,7 @@
 #include "models/net_spec.h"
 #include "train/adam.h"
 #include "train/net_loss.h"
-#include "train/rng.h"
+#include "common/rng.h"
 #include "train/rollout_loss.h"
 #include "common/worker_pool.h"
 
@@ -82,7 +82,7 @@ struct TrainState {
   std::size_t batches_done = 0;
   LossTerms partial_sum;      // sum over the applied batches of terms * batch size
   double partial_seconds = 0;
-  TrainRng::State epoch_rng{};  // the RNG state from which the current epoch's order is drawn
+  SeededRng::State epoch_rng{};  // the RNG state from which the current epoch's order is drawn
   Eigen::VectorXd params;     // flat weights (train/weight_vector.h order)
   AdamState adam;
   Eigen::VectorXd best_params;
@@ -103,7 +103,7 @@ class Trainer {
   // train and val must outlive the trainer. Throws std::invalid_argument on bad settings.
   Trainer(NetSpec spec, TrainConfig config, const NetBatch& train, const NetBatch& val);
 
-  // The state before epoch 1: weights from init_weights() with TrainRng(seed), which then goes on to
+  // The state before epoch 1: weights from init_weights() with SeededRng(seed), which then goes on to
   // draw the batch orders.
   TrainState initial_state() const;
 

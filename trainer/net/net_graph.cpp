@@ -1,4 +1,4 @@
-#include "train/net_graph.h"
+#include "net/net_graph.h"
 
 #include <algorithm>
 #include <array>
@@ -13,7 +13,7 @@ namespace {
 
 using ad::Var;
 
-// The three state directions in physical units (see net_loss.h), on the window's features
+// The three state directions in physical units (see net/net_eval.h), on the window's features
 // [s, v, vl, r] and on X_phy's features [v, s, r]. v moves at fixed r, so vl moves with it; r moves
 // at fixed v, so vl moves alone.
 constexpr double kSeqDir[3][NetSpec::kSeqFeatures] = {{0, 1, 1, 0}, {1, 0, 0, 0}, {0, 0, 1, 1}};

@@ -1,11 +1,12 @@
 #pragma once
 // Records the network of models/net_spec.h, and optionally the forward-mode tangents of its output
-// w.r.t. the physical state, on an autodiff tape. net_loss.cpp builds the losses on top of it.
+// w.r.t. the physical state, on an autodiff tape. train/net_loss.cpp builds the losses on top of
+// it, net_eval.cpp the predictions and input derivatives.
 // Templated on the scalar so training may run in float while the gradient checks run in double.
 #include <vector>
 
 #include "autodiff/tape.h"
-#include "train/net_loss.h"
+#include "net/net_batch.h"
 
 namespace racer::net_graph {
 
@@ -22,7 +23,7 @@ struct WeightVars {
 template <class S>
 WeightVars<S> record_weights(ad::Tape<S>& t, const NetWeights& w, bool requires_grad);
 
-// Which state change the tangents describe (see net_loss.h): none, X_phy, X_phy + current row,
+// Which state change the tangents describe (see net/net_eval.h): none, X_phy, X_phy + current row,
 // X_phy + every row of the window.
 enum class Tangent { kNone, kPhy, kTotal, kWindow };
 
