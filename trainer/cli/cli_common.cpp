@@ -54,7 +54,7 @@ void add_data_options(CLI::App& app, DataOptions& opts) {
   app.add_option("data", opts.paths,
                  "Trajectory CSVs, one or several runs of one car (paths or quoted globs like\n"
                  "'runs/dyn_*_BMW_I3.csv'): time_s,lead_speed_mps,follower_speed_mps,spacing_m (10 Hz),\n"
-                 "3-vehicle platoon files or OpenACC files (see README, 'Data formats'), all of one\n"
+                 "3-vehicle platoon files or OpenACC files (see docs/guide.md, 'Data formats'), all of one\n"
                  "format and time step. Every file is split 80/10/10 in time order, unless --test-files")
       ->required();
   app.add_option("--test-files", opts.test_paths,

@@ -722,7 +722,7 @@ const Subcommand kCompare{
           "Runs: ovrv_accel / ovrv_trajectory and acc_trajectory (Ceres, on the train rows) and <model>_seed<k> for each\n"
           "learned model and seed; each is judged on the test rows of every file as 'evaluate' does\n"
           "(per test file and pooled), plus its RDC violation rates at the test windows. Several\n"
-          "runs and --test-files: as for train (README, 'One model per car from all its runs').\n"
+          "runs and --test-files: as for train (docs/guide.md, 'Several runs per car').\n"
           "Files in --out: models/<run>.json (model files; nets keep their loss history in meta),\n"
           "traces/<run>.csv (closed-loop trace; traces/<run>__<file>.csv per test file when there are\n"
           "several), rdc/<run>.csv (per-point derivatives, for plots),\n"
