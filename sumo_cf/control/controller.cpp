@@ -131,7 +131,7 @@ void Controller::add(SumoBackend& api, const std::string& id, Mode mode) {
   } else {
     api.set_speed_mode(id, kSpeedModeExact);
   }
-  index_[id] = vehicles_.size();
+  index_of_id_[id] = vehicles_.size();
   vehicles_.push_back(std::move(v));
 }
 
@@ -141,16 +141,16 @@ const std::string& Controller::guard_of(const ControlledVehicle& veh) const {
 }
 
 void Controller::remove(const std::string& id) {
-  auto it = index_.find(id);
-  if (it == index_.end()) return;
+  auto it = index_of_id_.find(id);
+  if (it == index_of_id_.end()) return;
   finish_state_advance();  // the advance in flight may be writing this vehicle's state
   const std::size_t i = it->second;
   // Its last command's outcome will never be read: it counts as issued.
   if (vehicles_[i].check_command) count_outcome(vehicles_[i], false);
-  index_.erase(it);
+  index_of_id_.erase(it);
   if (i + 1 != vehicles_.size()) {
     vehicles_[i] = std::move(vehicles_.back());
-    index_[vehicles_[i].id] = i;
+    index_of_id_[vehicles_[i].id] = i;
   }
   vehicles_.pop_back();
 }
@@ -182,16 +182,16 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
     clamped.v += c->clamped_.v;
     clamped.r += c->clamped_.r;
     clamped.any += c->clamped_.any;
-    d.vehicle_steps += c->driver_.vehicle_steps;
-    d.model_steps += c->driver_.model_steps;
-    d.interventions += c->driver_.interventions;
-    d.handover_steps += c->driver_.handover_steps;
-    d.handovers += c->driver_.handovers;
-    d.learned += c->driver_.learned;
-    d.own_physics += c->driver_.own_physics;
-    d.free_road += c->driver_.free_road;
-    d.bounded_free_road += c->driver_.bounded_free_road;
-    for (std::size_t k = 0; k < kInterventionCauses; ++k) d.by_cause[k] += c->driver_.by_cause[k];
+    d.vehicle_steps += c->driver_counts_.vehicle_steps;
+    d.model_steps += c->driver_counts_.model_steps;
+    d.interventions += c->driver_counts_.interventions;
+    d.handover_steps += c->driver_counts_.handover_steps;
+    d.handovers += c->driver_counts_.handovers;
+    d.learned += c->driver_counts_.learned;
+    d.own_physics += c->driver_counts_.own_physics;
+    d.free_road += c->driver_counts_.free_road;
+    d.bounded_free_road += c->driver_counts_.bounded_free_road;
+    for (std::size_t k = 0; k < kInterventionCauses; ++k) d.by_cause[k] += c->driver_counts_.by_cause[k];
     // Commands whose outcome the next step would tell: as issued (so the classes sum now).
     for (const ControlledVehicle& veh : c->vehicles_) {
       if (!veh.check_command) continue;
@@ -253,20 +253,20 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
 }
 
 const ControlledVehicle& Controller::vehicle(const std::string& id) const {
-  auto it = index_.find(id);
-  if (it == index_.end()) throw std::out_of_range("not a controlled vehicle: " + id);
+  auto it = index_of_id_.find(id);
+  if (it == index_of_id_.end()) throw std::out_of_range("not a controlled vehicle: " + id);
   return vehicles_[it->second];
 }
 
 void Controller::set_scripted_speed(const std::string& id, double speed) {
-  auto it = index_.find(id);
-  if (it == index_.end()) throw std::out_of_range("not a controlled vehicle: " + id);
+  auto it = index_of_id_.find(id);
+  if (it == index_of_id_.end()) throw std::out_of_range("not a controlled vehicle: " + id);
   vehicles_[it->second].scripted_speed = speed;
 }
 
 void Controller::set_mode(const std::string& id, Mode mode) {
-  auto it = index_.find(id);
-  if (it == index_.end()) throw std::out_of_range("not a controlled vehicle: " + id);
+  auto it = index_of_id_.find(id);
+  if (it == index_of_id_.end()) throw std::out_of_range("not a controlled vehicle: " + id);
   auto& v = vehicles_[it->second];
   if (v.mode == Mode::kReleased || mode == Mode::kHandedOver || mode == Mode::kReleased) return;  // ours to decide
   // A handed-over vehicle the caller scripts or hands back is taken back in the next step();
@@ -281,15 +281,15 @@ void Controller::set_mode(const std::string& id, Mode mode) {
 
 void Controller::count_outcome(const ControlledVehicle& veh, bool bounded, InterventionCause cause) {
   if (bounded) {
-    ++driver_.interventions;
-    ++driver_.by_cause[static_cast<std::size_t>(cause)];
-    if (veh.driver == Driver::kFreeRoad) ++driver_.bounded_free_road;
+    ++driver_counts_.interventions;
+    ++driver_counts_.by_cause[static_cast<std::size_t>(cause)];
+    if (veh.driver == Driver::kFreeRoad) ++driver_counts_.bounded_free_road;
     return;
   }
   switch (veh.driver) {
-    case Driver::kLearned: ++driver_.learned; break;
-    case Driver::kOwnPhysics: ++driver_.own_physics; break;
-    case Driver::kFreeRoad: ++driver_.free_road; break;
+    case Driver::kLearned: ++driver_counts_.learned; break;
+    case Driver::kOwnPhysics: ++driver_counts_.own_physics; break;
+    case Driver::kFreeRoad: ++driver_counts_.free_road; break;
   }
 }
 
@@ -336,7 +336,7 @@ void Controller::hand_over(SumoBackend& api, ControlledVehicle& veh) {
   api.set_speed(veh.id, -1.0);
   api.set_speed_mode(veh.id, kSpeedModeSumo);
   veh.mode = Mode::kHandedOver;
-  ++driver_.handovers;
+  ++driver_counts_.handovers;
 }
 
 void Controller::take_back(SumoBackend& api, ControlledVehicle& veh) {
@@ -484,7 +484,7 @@ void Controller::step(SumoBackend& api) {
   using Clock = std::chrono::steady_clock;
   const auto t_read = Clock::now();
   batch_.clear();
-  free_.clear();
+  free_road_batch_.clear();
   const bool safety = options_.safety.on();
   const double now = api.time();
   // Speeds first, so that a leader which is itself controlled costs no second call (over libtraci
@@ -494,8 +494,8 @@ void Controller::step(SumoBackend& api) {
   }
   for (auto& veh : vehicles_) {
     if (veh.mode == Mode::kReleased) {
-      ++driver_.vehicle_steps;
-      ++driver_.handover_steps;
+      ++driver_counts_.vehicle_steps;
+      ++driver_counts_.handover_steps;
       continue;
     }
     CfState x;
@@ -511,8 +511,8 @@ void Controller::step(SumoBackend& api) {
       // The leader's slot from the last step, while it is the same car (no hash lookup; remove()
       // moves slots, so the id is compared).
       if (veh.leader_slot >= vehicles_.size() || vehicles_[veh.leader_slot].id != lead.id) {
-        const auto it = index_.find(lead.id);
-        veh.leader_slot = it == index_.end() ? vehicles_.size() : it->second;
+        const auto it = index_of_id_.find(lead.id);
+        veh.leader_slot = it == index_of_id_.end() ? vehicles_.size() : it->second;
       }
       const bool ours = veh.leader_slot < vehicles_.size() && vehicles_[veh.leader_slot].mode != Mode::kReleased;
       x.vl = ours ? vehicles_[veh.leader_slot].state.v : api.speed(lead.id);
@@ -587,12 +587,12 @@ void Controller::step(SumoBackend& api) {
       api.set_speed(veh.id, veh.scripted_speed);
       continue;
     }
-    ++driver_.vehicle_steps;
+    ++driver_counts_.vehicle_steps;
     if (safety && !defined_everywhere_) {  // (a model defined everywhere is not handed over for its state)
       const bool model_drives = veh.latch.update(policy_, x, hold_steps_);
       if (!model_drives) {
         if (veh.mode != Mode::kHandedOver) hand_over(api, veh);
-        ++driver_.handover_steps;
+        ++driver_counts_.handover_steps;
         veh.recurrent_started = false;
         veh.accel = std::numeric_limits<double>::quiet_NaN();
         veh.commanded_speed = std::numeric_limits<double>::quiet_NaN();
@@ -608,7 +608,7 @@ void Controller::step(SumoBackend& api) {
       ++st.free_road_steps;
       ++free_road_steps_;
       veh.recurrent_started = false;
-      free_.push_back(&veh);
+      free_road_batch_.push_back(&veh);
     } else {
       batch_.push_back(&veh);
     }
@@ -618,7 +618,7 @@ void Controller::step(SumoBackend& api) {
   compute(batch_, commanded_);
   const auto t_command = Clock::now();
   // The free-road rule's commands join the model's: the same guard, counts and setSpeed.
-  for (ControlledVehicle* veh : free_) {
+  for (ControlledVehicle* veh : free_road_batch_) {
     const double v_next = free_road_speed(veh->state.v, veh->state.vl, veh->accel_max, veh->decel_max,
                                           options_.free_road_gain, options_.dt);
     veh->accel = (v_next - veh->state.v) / options_.dt;
@@ -631,7 +631,7 @@ void Controller::step(SumoBackend& api) {
     if (std::isnan(commanded_[i])) {
       veh.mode = Mode::kReleased;
       ++fallbacks_;
-      ++driver_.handover_steps;
+      ++driver_counts_.handover_steps;
       if (safety) api.set_type(veh.id, veh.own_type);
       api.set_speed(veh.id, -1.0);
       api.set_speed_mode(veh.id, kSpeedModeSumo);
@@ -642,7 +642,7 @@ void Controller::step(SumoBackend& api) {
       options_.warn(msg.str());
       continue;
     }
-    ++driver_.model_steps;  // racer's command (the model's or the free-road rule's) was issued
+    ++driver_counts_.model_steps;  // racer's command (the model's or the free-road rule's) was issued
     veh.commanded_speed = commanded_[i];
     veh.check_command = safety;  // SUMO's safe speed may change it: counted at the next reading
     if (!safety) count_outcome(veh, false);  // applied exactly (speed mode 0)

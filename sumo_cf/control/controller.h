@@ -177,7 +177,7 @@ class Controller {
   // Starts controlling (or scripting) a vehicle that is in the network now.
   void add(SumoBackend& api, const std::string& id, Mode mode = Mode::kControlled);
   void remove(const std::string& id);  // e.g. it arrived; no SUMO call
-  bool has(const std::string& id) const { return index_.count(id) != 0; }
+  bool has(const std::string& id) const { return index_of_id_.count(id) != 0; }
 
   // A scripted vehicle's speed for the coming step; switch a vehicle between scripted and controlled.
   void set_scripted_speed(const std::string& id, double speed);
@@ -222,7 +222,7 @@ class Controller {
     std::array<std::size_t, kInterventionCauses> by_cause{};
   };
   // The counts so far, the pending commands not yet included.
-  const DriverCounts& driver_counts() const { return driver_; }
+  const DriverCounts& driver_counts() const { return driver_counts_; }
   // Wall-clock seconds step() spent, summed over the run: reading the vehicles from SUMO (speeds,
   // leaders, limits), the model (the batched call and, for a recurrent model, waiting for the last
   // step's advance), and commanding the speeds. What bench_sumo reports per vehicle and step.
@@ -294,16 +294,16 @@ class Controller {
   int hold_steps_ = 1;
   bool defined_everywhere_ = false;  // model_->defined_everywhere(), read once
   std::vector<ControlledVehicle> vehicles_;
-  std::unordered_map<std::string, std::size_t> index_;
+  std::unordered_map<std::string, std::size_t> index_of_id_;
   std::size_t fallbacks_ = 0;
   std::size_t inference_calls_ = 0;
   std::size_t model_calls_ = 0;
   std::size_t free_road_steps_ = 0, leader_changes_ = 0;
   ClampCounts clamped_;
-  DriverCounts driver_;
+  DriverCounts driver_counts_;
   StepSeconds step_seconds_;
   // Scratch reused every step (no allocation in steady state).
-  std::vector<ControlledVehicle*> batch_, free_;
+  std::vector<ControlledVehicle*> batch_, free_road_batch_;
   std::vector<CfState> windows_;
   std::vector<std::size_t> zone_of_;
   std::vector<double> accel_, commanded_;

@@ -66,7 +66,8 @@ struct RingSpec {
   double speed_limit = 30.0;
   int arc_points = 12;  // shape points per quarter circle
   // Laps in the route (its repeat count). SUMO builds the repeated route edge by edge when it loads
-  // it, in time quadratic in its length: 100000 laps took ~10 s to load, so studies size it to the run.
+  // it, in time quadratic in its length (a long ring's load time dominates a short run: time it with
+  // `racer-sumo ring --duration 1`), so studies size it to the run.
   int laps = 100000;
 };
 

@@ -33,9 +33,9 @@ struct CalibrationOptions {
   Integrator integrator = Integrator::kPaperEuler;  // trajectory objective only
   int warmup = 10;            // true history rows before the rollout (the evaluator's protocol)
   int max_iterations = 200;   // per start
-  // Ceres' relative cost-change and parameter-step tolerances. 1e-10 puts the parameters well
-  // inside 0.1 % of the optimum on the data we tested while keeping the solve fast where the
-  // optimum sits on a bound (Ceres projects onto bounds, so convergence there is only linear).
+  // Ceres' relative cost-change and parameter-step tolerances. 1e-10 recovers the parameters of
+  // a law from its own data (tests/calibrate) while keeping the solve fast where the optimum sits
+  // on a bound (Ceres projects onto bounds, so convergence there is only linear).
   double tolerance = 1e-10;
   // Starting points (each a full parameter vector in physical_laws.h order); empty = the model's
   // defaults. They are clamped into the bounds.

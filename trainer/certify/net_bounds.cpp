@@ -84,16 +84,20 @@ void set(iv::IMat& m, Eigen::Index row, Eigen::Index col, Interval x) {
 
 }  // namespace
 
-NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryClaim claim,
-                       const StateBox& history_box)
-    : spec_(spec), w_(weights), claim_(claim), history_box_(history_box), hidden_(spec.hidden), dense_(spec.dense),
+NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryClaim claim, const StateBox& history_box)
+    : spec_(spec),
+      weights_(weights),
+      claim_(claim),
+      history_box_(history_box),
+      hidden_(spec.hidden),
+      dense_(spec.dense),
       merge_(spec.merge) {
-  const std::size_t layers = w_.lstm.size();
-  for (const auto& l : w_.lstm) abs_W_ih_.push_back(l.W_ih.cwiseAbs());
-  abs_seq_W_ = w_.seq_W.cwiseAbs();
-  abs_phy_W_ = w_.phy_W.cwiseAbs();
-  abs_merge_W_ = w_.merge_W.cwiseAbs();
-  abs_out_W_ = w_.out_W.cwiseAbs();
+  const std::size_t layers = weights_.lstm.size();
+  for (const auto& l : weights_.lstm) abs_W_ih_.push_back(l.W_ih.cwiseAbs());
+  abs_seq_W_ = weights_.seq_W.cwiseAbs();
+  abs_phy_W_ = weights_.phy_W.cwiseAbs();
+  abs_merge_W_ = weights_.merge_W.cwiseAbs();
+  abs_out_W_ = weights_.out_W.cwiseAbs();
   const auto H = static_cast<std::size_t>(hidden_);
 
   // History: interval LSTM steps from h = c = 0, every layer-0 input either unbounded (kAny) or a
@@ -103,16 +107,16 @@ NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryCl
   std::vector<Interval> x0(NetSpec::kSeqFeatures, Interval{-INFINITY, INFINITY});
   if (claim == HistoryClaim::kBox) {
     // A change-reading LSTM reads, at every history step, the change between two rows of the box.
-    const auto f = spec_.seq_increments ? change_features(spec_, history_box, history_box)
-                                        : seq_features(spec_, history_box);
+    const auto f =
+        spec_.seq_increments ? change_features(spec_, history_box, history_box) : seq_features(spec_, history_box);
     x0.assign(f.begin(), f.end());
   }
   std::vector<std::vector<Interval>> h(layers, std::vector<Interval>(H, Interval{0, 0})), c = h;
-  std::vector<Eigen::MatrixXd> w_cat;
-  for (const auto& l : w_.lstm) {
-    Eigen::MatrixXd wc(4 * hidden_, l.W_ih.cols() + hidden_);
-    wc << l.W_ih, l.W_hh;
-    w_cat.push_back(std::move(wc));
+  std::vector<Eigen::MatrixXd> w_ih_hh;
+  for (const auto& l : weights_.lstm) {
+    Eigen::MatrixXd w_stacked(4 * hidden_, l.W_ih.cols() + hidden_);
+    w_stacked << l.W_ih, l.W_hh;
+    w_ih_hh.push_back(std::move(w_stacked));
   }
   // kBox also carries symbolic intervals (sym_interval.h) in the history rows' coordinates: each
   // step both enclosures are computed and each is tightened by the other, entry by entry.
@@ -135,50 +139,51 @@ NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryCl
       sym.tighten(kk, in[k]);
     }
   };
-  std::vector<Interval> u, z(4 * H), ci(H), hi(H);
+  std::vector<Interval> layer_in, gate_pre(4 * H), c_next(H), h_next(H);
   for (int t = 1; t <= steps; ++t) {
     const Interval cbound{-static_cast<double>(t), static_cast<double>(t)};
     std::vector<Interval> input = x0;
     iv::SymVec sym_in;
     if (symbolic) sym_in = history_row_symbolic(spec_, history_box, t - 1, 3 * steps);
     for (std::size_t l = 0; l < layers; ++l) {
-      u = input;
-      u.insert(u.end(), h[l].begin(), h[l].end());
-      iv::matvec(w_cat[l], u.data(), &w_.lstm[l].b, z.data());
+      layer_in = input;
+      layer_in.insert(layer_in.end(), h[l].begin(), h[l].end());
+      iv::matvec(w_ih_hh[l], layer_in.data(), &weights_.lstm[l].b, gate_pre.data());
       iv::SymVec zs, gi, gf, gg, go;
       if (symbolic) {
         sym_in.pad(m);
         hs[l].pad(m);
-        zs = iv::sym_linear(w_cat[l], iv::sym_stack(sym_in, hs[l]), w_.lstm[l].b);
-        both(z, zs);
+        zs = iv::sym_linear(w_ih_hh[l], iv::sym_stack(sym_in, hs[l]), weights_.lstm[l].b);
+        both(gate_pre, zs);
         gi = iv::sym_activation(iv::sym_rows(zs, 0, hidden_), iv::Activation::kSigmoid);
         gf = iv::sym_activation(iv::sym_rows(zs, hidden_, hidden_), iv::Activation::kSigmoid);
         gg = iv::sym_activation(iv::sym_rows(zs, 2 * hidden_, hidden_), iv::Activation::kTanh);
         go = iv::sym_activation(iv::sym_rows(zs, 3 * hidden_, hidden_), iv::Activation::kSigmoid);
       }
       for (std::size_t k = 0; k < H; ++k) {
-        const Interval i = iv::sigmoid(z[k]), f = iv::sigmoid(z[H + k]), g = iv::tanh(z[2 * H + k]);
-        ci[k] = iv::intersect(iv::add(iv::mul(f, c[l][k]), iv::mul(i, g)), cbound);
+        const Interval i = iv::sigmoid(gate_pre[k]), f = iv::sigmoid(gate_pre[H + k]),
+                       g = iv::tanh(gate_pre[2 * H + k]);
+        c_next[k] = iv::intersect(iv::add(iv::mul(f, c[l][k]), iv::mul(i, g)), cbound);
       }
       if (symbolic) {
         cs[l].pad(m);
         cs[l] = iv::sym_add(iv::sym_mul(gf, cs[l]), iv::sym_mul(gi, gg));
-        both(ci, cs[l]);
+        both(c_next, cs[l]);
         m = cs[l].consolidate(m);
       }
       for (std::size_t k = 0; k < H; ++k) {
-        const Interval o = iv::sigmoid(z[3 * H + k]);
-        hi[k] = iv::intersect(iv::mul(o, iv::tanh(ci[k])), Interval{-1, 1});
+        const Interval o = iv::sigmoid(gate_pre[3 * H + k]);
+        h_next[k] = iv::intersect(iv::mul(o, iv::tanh(c_next[k])), Interval{-1, 1});
       }
       if (symbolic) {
         go.pad(m);
         hs[l] = iv::sym_mul(go, iv::sym_activation(cs[l], iv::Activation::kTanh));
-        both(hi, hs[l]);
+        both(h_next, hs[l]);
         m = hs[l].consolidate(m);
         sym_in = hs[l];
       }
-      c[l] = ci;
-      h[l] = hi;
+      c[l] = c_next;
+      h[l] = h_next;
       input = h[l];
     }
   }
@@ -187,15 +192,16 @@ NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryCl
     // What the current step adds to its gates from the history (W_hh h_prev + b), and c_prev.
     history_gate_pre_.resize(layers);
     prev_cell_.resize(layers);
-    iv::IMat hp;
+    iv::IMat h_prev;
     for (std::size_t l = 0; l < layers; ++l) {
-      hp.resize(hidden_, 1);
+      h_prev.resize(hidden_, 1);
       prev_cell_[l].resize(hidden_, 1);
       for (std::size_t k = 0; k < H; ++k) {
-        set(hp, static_cast<Eigen::Index>(k), 0, h[l][k]);
+        set(h_prev, static_cast<Eigen::Index>(k), 0, h[l][k]);
         set(prev_cell_[l], static_cast<Eigen::Index>(k), 0, c[l][k]);
       }
-      interval_matmul_(w_.lstm[l].W_hh, w_.lstm[l].W_hh.cwiseAbs(), hp, &w_.lstm[l].b, history_gate_pre_[l]);
+      interval_matmul_(weights_.lstm[l].W_hh, weights_.lstm[l].W_hh.cwiseAbs(), h_prev, &weights_.lstm[l].b,
+                       history_gate_pre_[l]);
     }
     layer_inputs_.resize(layers + 1);
     layer_inputs_[0].resize(NetSpec::kSeqFeatures, 4);
@@ -209,14 +215,14 @@ NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryCl
     // Past-only: the sequence branch never sees the current state; its output is one interval.
     // A streaming net's carried state has read an unbounded stream (its c has no bound), so for
     // it, under either claim, the last layer's h is anything in [-1, 1]^H (h = o tanh(c)).
-    iv::IMat hl, pre;
-    hl.resize(hidden_, 1);
+    iv::IMat h_last, seq_pre;
+    h_last.resize(hidden_, 1);
     for (std::size_t k = 0; k < H; ++k) {
-      set(hl, static_cast<Eigen::Index>(k), 0, spec_.streaming ? Interval{-1, 1} : h[layers - 1][k]);
+      set(h_last, static_cast<Eigen::Index>(k), 0, spec_.streaming ? Interval{-1, 1} : h[layers - 1][k]);
     }
-    interval_matmul_(w_.seq_W, abs_seq_W_, hl, &w_.seq_b, pre);
+    interval_matmul_(weights_.seq_W, abs_seq_W_, h_last, &weights_.seq_b, seq_pre);
     past_only_seq_out_.resize(dense_, 1);
-    iv::tanh(pre.lo.col(0), pre.hi.col(0), past_only_seq_out_.lo.col(0), past_only_seq_out_.hi.col(0));
+    iv::tanh(seq_pre.lo.col(0), seq_pre.hi.col(0), past_only_seq_out_.lo.col(0), past_only_seq_out_.hi.col(0));
   }
 
   // X_phy seeds: direction j moves feature j of (v, s, r) by 1 / std_j.
@@ -224,7 +230,7 @@ NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryCl
   seeds.resize(NetSpec::kPhyFeatures, 3);
   seeds.set_zero();
   for (int j = 0; j < 3; ++j) set(seeds, j, j, inverse(spec_.phy_std[static_cast<std::size_t>(j)]));
-  interval_matmul_(w_.phy_W, abs_phy_W_, seeds, nullptr, phy_pre_tangents_);
+  interval_matmul_(weights_.phy_W, abs_phy_W_, seeds, nullptr, phy_pre_tangents_);
 
   gate_pre_.resize(4 * hidden_, 4);
   gates_.resize(4 * hidden_, 1);
@@ -243,12 +249,12 @@ NetBounder::NetBounder(const NetSpec& spec, const NetWeights& weights, HistoryCl
   merge_slopes_.resize(merge_, 1);
 }
 
-void NetBounder::lstm_current_step(std::size_t l) {
+void NetBounder::lstm_current_step(std::size_t layer) {
   const Eigen::Index H = hidden_;
   const auto L = static_cast<double>(spec_.seq_len);
-  interval_matmul_(w_.lstm[l].W_ih, abs_W_ih_[l], layer_inputs_[l], nullptr, gate_pre_);
-  iv::add(gate_pre_.lo.col(0), gate_pre_.hi.col(0), history_gate_pre_[l].lo.col(0), history_gate_pre_[l].hi.col(0),
-          gate_pre_.lo.col(0), gate_pre_.hi.col(0));
+  interval_matmul_(weights_.lstm[layer].W_ih, abs_W_ih_[layer], layer_inputs_[layer], nullptr, gate_pre_);
+  iv::add(gate_pre_.lo.col(0), gate_pre_.hi.col(0), history_gate_pre_[layer].lo.col(0),
+          history_gate_pre_[layer].hi.col(0), gate_pre_.lo.col(0), gate_pre_.hi.col(0));
   // Gates i, f, g, o and their derivatives at the gate inputs.
   for (int blk = 0; blk < 4; ++blk) {
     auto zl = gate_pre_.lo.col(0).segment(blk * H, H), zh = gate_pre_.hi.col(0).segment(blk * H, H);
@@ -269,7 +275,7 @@ void NetBounder::lstm_current_step(std::size_t l) {
   auto seg_hi = [H](iv::IMat& m, int col, int blk) { return m.hi.col(col).segment(blk * H, H); };
   auto sum_lo = product_sum_.lo.col(0).head(H), sum_hi = product_sum_.hi.col(0).head(H);
   auto term_lo = product_term_.lo.col(0), term_hi = product_term_.hi.col(0);
-  const auto prev_cell_lo = prev_cell_[l].lo.col(0), prev_cell_hi = prev_cell_[l].hi.col(0);
+  const auto prev_cell_lo = prev_cell_[layer].lo.col(0), prev_cell_hi = prev_cell_[layer].hi.col(0);
   // c = f c_prev + i g, and |c| <= L after L steps.
   iv::mul(seg_lo(gates_, 0, 1), seg_hi(gates_, 0, 1), prev_cell_lo, prev_cell_hi, sum_lo, sum_hi);
   iv::mul(seg_lo(gates_, 0, 0), seg_hi(gates_, 0, 0), seg_lo(gates_, 0, 2), seg_hi(gates_, 0, 2), term_lo, term_hi);
@@ -289,7 +295,7 @@ void NetBounder::lstm_current_step(std::size_t l) {
   iv::tanh(cell_.lo.col(0), cell_.hi.col(0), tanh_cell_.lo.col(0), tanh_cell_.hi.col(0));
   iv::dtanh(cell_.lo.col(0), cell_.hi.col(0), tanh_cell_slopes_.lo.col(0), tanh_cell_slopes_.hi.col(0));
   // h = o tanh(c); dh = do tanh(c) + o tanh'(c) dc.
-  iv::IMat& X = layer_inputs_[l + 1];
+  iv::IMat& X = layer_inputs_[layer + 1];
   iv::mul(seg_lo(gates_, 0, 3), seg_hi(gates_, 0, 3), tanh_cell_.lo.col(0), tanh_cell_.hi.col(0), X.lo.col(0),
           X.hi.col(0));
   X.lo.col(0) = X.lo.col(0).cwiseMax(-1.0);
@@ -311,7 +317,7 @@ NetDerivativeBounds NetBounder::bounds(const StateBox& b) {
   set(phy_input_, 0, 0, iv::zscore(v, spec_.phy_mean[0], spec_.phy_std[0]));
   set(phy_input_, 1, 0, iv::zscore(s, spec_.phy_mean[1], spec_.phy_std[1]));
   set(phy_input_, 2, 0, iv::zscore(r, spec_.phy_mean[2], spec_.phy_std[2]));
-  interval_matmul_(w_.phy_W, abs_phy_W_, phy_input_, &w_.phy_b, phy_dense_pre_);
+  interval_matmul_(weights_.phy_W, abs_phy_W_, phy_input_, &weights_.phy_b, phy_dense_pre_);
   iv::tanh(phy_dense_pre_.lo.col(0), phy_dense_pre_.hi.col(0), merge_input_.lo.col(0).tail(D),
            merge_input_.hi.col(0).tail(D));
   auto slope_lo = dense_slopes_.lo.col(0), slope_hi = dense_slopes_.hi.col(0);
@@ -338,8 +344,8 @@ NetDerivativeBounds NetBounder::bounds(const StateBox& b) {
       f.fill(Interval{-INFINITY, INFINITY});
     }
     for (int k = 0; k < NetSpec::kSeqFeatures; ++k) set(layer_inputs_[0], k, 0, f[static_cast<std::size_t>(k)]);
-    for (std::size_t l = 0; l < w_.lstm.size(); ++l) lstm_current_step(l);
-    interval_matmul_(w_.seq_W, abs_seq_W_, layer_inputs_.back(), &w_.seq_b, seq_dense_pre_);
+    for (std::size_t l = 0; l < weights_.lstm.size(); ++l) lstm_current_step(l);
+    interval_matmul_(weights_.seq_W, abs_seq_W_, layer_inputs_.back(), &weights_.seq_b, seq_dense_pre_);
     iv::tanh(seq_dense_pre_.lo.col(0), seq_dense_pre_.hi.col(0), merge_input_.lo.col(0).head(D),
              merge_input_.hi.col(0).head(D));
     iv::dtanh(seq_dense_pre_.lo.col(0), seq_dense_pre_.hi.col(0), slope_lo, slope_hi);
@@ -354,13 +360,13 @@ NetDerivativeBounds NetBounder::bounds(const StateBox& b) {
   }
 
   // Merge and output: columns 0 value, 1-3 total tangents, 4-6 phy tangents.
-  interval_matmul_(w_.merge_W, abs_merge_W_, merge_input_, &w_.merge_b, merge_pre_);
+  interval_matmul_(weights_.merge_W, abs_merge_W_, merge_input_, &weights_.merge_b, merge_pre_);
   iv::tanh(merge_pre_.lo.col(0), merge_pre_.hi.col(0), merge_out_.lo.col(0), merge_out_.hi.col(0));
   iv::dtanh(merge_pre_.lo.col(0), merge_pre_.hi.col(0), merge_slopes_.lo.col(0), merge_slopes_.hi.col(0));
   for (int k = 1; k < 7; ++k)
     iv::mul(merge_slopes_.lo.col(0), merge_slopes_.hi.col(0), merge_pre_.lo.col(k), merge_pre_.hi.col(k),
             merge_out_.lo.col(k), merge_out_.hi.col(k));
-  interval_matmul_(w_.out_W, abs_out_W_, merge_out_, &w_.out_b, output_);
+  interval_matmul_(weights_.out_W, abs_out_W_, merge_out_, &weights_.out_b, output_);
 
   NetDerivativeBounds res;
   res.a = {output_.lo(0, 0), output_.hi(0, 0)};

@@ -20,8 +20,9 @@
 // input (gates then span their whole range; upper layers still tighten), kBox with every row in the
 // claim box, both intersected with the generic bounds at every step. kBox also carries symbolic
 // intervals (sym_interval.h) in the rows' coordinates and takes the tighter enclosure entry by
-// entry: plain intervals double in width per LSTM step (wrapping), which made even a 1 m x 0.5 m/s
-// box unprovable for a trained 2x64 net, while the symbolic forms prove its phy constraints there.
+// entry: plain intervals double in width per LSTM step (wrapping), which left even small boxes
+// unprovable for a trained 2x64 net, while the symbolic forms prove its phy constraints there
+// (tests/certify/test_net_bounds.cpp).
 #include <array>
 
 #include <Eigen/Core>
@@ -54,7 +55,7 @@ class NetBounder {
   void lstm_current_step(std::size_t layer);
 
   const NetSpec& spec_;
-  const NetWeights& w_;
+  const NetWeights& weights_;
   HistoryClaim claim_;
   StateBox history_box_;
   Eigen::Index hidden_, dense_, merge_;

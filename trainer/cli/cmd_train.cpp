@@ -96,8 +96,9 @@ std::array<double, 3> parse_lambda(const std::string& text) {
 // Eigen's matrix products allocate their packing workspace (some hundred KB) on every call, and
 // the tapes' matrices change size between the train, last and validation batches. glibc's defaults
 // hand such blocks back to the kernel on free (heap trim above 128 KB free, mmap for big blocks),
-// so every training step page-faulted the same memory back in: a fifth of the epoch in perf. Keep
-// freed memory in the process instead; the peak RSS is the same, it is merely not given back.
+// so every training step page-faulted the same memory back in, a large share of an epoch under
+// perf (bench_net_loss prints a step's time, with or without this). Keep freed memory in the
+// process instead; the peak RSS is the same, it is merely not given back.
 void keep_freed_memory() {
 #ifdef __GLIBC__
   mallopt(M_TRIM_THRESHOLD, 1 << 30);

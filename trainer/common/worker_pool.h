@@ -3,8 +3,8 @@
 // trainer splits each mini-batch into one contiguous part per thread and sums the parts'
 // gradients in part order afterwards, so a given thread count gives the same numbers on every run;
 // the inference runtime (runtime/net_model.h) splits a batched call's vehicle blocks the same way.
-// Threads are started once (not per batch): a batch takes about a millisecond, thread start-up
-// would eat a visible share of that.
+// Threads are started once (not per batch): a training batch is short (bench_net_loss prints its
+// time), and thread start-up would eat a visible share of it.
 #include <atomic>
 #include <chrono>
 #include <condition_variable>

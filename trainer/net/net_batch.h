@@ -10,8 +10,8 @@ namespace racer {
 
 // B windows, physical units. seq rows are windows, columns history_length()*4 laid out oldest row
 // first: [s, v, vl, r] per row; phy is (v, s, r) of the CURRENT state (the last row).
-// target: measured acceleration (B). target_physics: PINN's physics' acceleration (B; needed
-// by kPinn, optional otherwise: when present, LossTerms::mse_physics is reported for every kind).
+// target: measured acceleration (B). target_physics: the physics' acceleration that PINN's loss
+// blends in (B; the losses of train/net_loss.h say when they need it).
 struct NetBatch {
   Eigen::MatrixXd seq;
   Eigen::MatrixXd phy;

@@ -12,7 +12,7 @@ namespace {
 // Windows per recorded graph in net_predict / net_input_derivatives. The graph holds every
 // intermediate matrix, in double. With kWindow every LSTM step of every layer is spelled out with
 // its tangents (about a dozen nodes of up to 4H x 3B each per step), so a whole test split in one
-// graph made `train` peak at 1-2 GB RSS. A chunk is sized to about kAnalysisSteps window-steps
+// graph made `train`'s peak memory (its last line prints it) grow with the split to gigabytes. A chunk is sized to about kAnalysisSteps window-steps
 // (layers x steps x windows); the other derivatives use the fused layer and need far less.
 constexpr Eigen::Index kAnalysisSteps = 320;
 constexpr Eigen::Index kAnalysisChunk = 128;

@@ -1,7 +1,7 @@
 #pragma once
 // Inference-only evaluation of the learned network (NN, PINN, RACER, ...; architecture and weight
 // layout in models/net_spec.h). No autodiff: batched over vehicles, for the offline evaluator and
-// the SUMO controller. The trainer's differentiable version (train/net_loss.*) computes the same
+// the SUMO controller. The differentiable version on the tape (net/net_eval.*) computes the same
 // function; the two are cross-checked, so every formula here follows net_spec.h literally.
 //
 // Two precisions. kFloat (the default, what model files load as) runs the fp32 kernels of

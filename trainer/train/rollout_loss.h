@@ -61,7 +61,7 @@ struct RolloutConfig {
   int starts = 8;          // rollouts per optimiser step (fewer when the memory cap needs it)
   double weight = 1.0;     // total loss = one-step loss + weight * rollout spacing MSE (m^2)
   // Memory cap: starts x K model evaluations per step at most (each keeps its graph for the
-  // reverse pass, ~0.2 MB per window for a 2x64 net in float).
+  // reverse pass; `train` prints its peak memory).
   int max_window_evals = 2048;
 
   bool enabled() const { return steps > 0; }

@@ -213,7 +213,7 @@ LossTerms Trainer::train_step(TrainState& state, const std::vector<std::size_t>&
   // penalties, when there are any (the window network on the batch is the stream's warm-up).
   const bool windows = !streams_ || config_.loss.kind == LossKind::kRacer;
   if (windows) {
-    // Each part runs on its own thread with its own thread_local tape (net_loss.cpp) and its own
+    // Each part runs on its own thread with its own thread_local tape (net/thread_tapes.cpp) and its own
     // batch and gradient buffers, reused across steps so a step allocates nothing.
     pool_->run([&](int p) {
       const auto part = static_cast<std::size_t>(p);
