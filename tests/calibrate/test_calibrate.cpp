@@ -138,7 +138,15 @@ TEST(CalibrateAcc, RecoversTheGapLawFromItsOwnData) {
   EXPECT_EQ(r.model->kind(), "acc");
   // The box is recorded with the fit, the data's own ranges in it.
   EXPECT_EQ(r.bounds.at("k_set").at("fixed"), 0.4);
-  EXPECT_GE(r.bounds.at("v_set").at(0).get<double>(), *std::max_element(d.v.begin(), d.v.begin() + 5000) - 1e-12);
+  const double v_top = *std::max_element(d.v.begin(), d.v.begin() + 5000);
+  EXPECT_GE(r.bounds.at("v_set").at(0).get<double>(), v_top - 1e-12);
+  // The set speed is never reached here, so the data does not identify it: the fit starts at the
+  // lowest one the data allows, the fastest speed seen, and raises it only as far as the speed law
+  // would otherwise cut the data's accelerations near that speed (not to an invented margin above
+  // it, which made ten copies of a car outrun their lead), never beyond that + 5 m/s.
+  EXPECT_GE(got.v_set, v_top - 1e-9);
+  EXPECT_LT(got.v_set, v_top + 2.5);
+  EXPECT_LE(r.bounds.at("v_set").at(1).get<double>(), v_top + 5.0 + 1e-12);
 }
 
 TEST(CalibrateAcc, NoTimeGapCanComeOutEvenWhereOvrvFitsNone) {

@@ -103,7 +103,7 @@ ParamBox<AccLaw::kParams> acc_param_box(std::span<const CalibrationSpan> spans, 
   const double t_mid = time_gaps.size() >= 50 ? std::clamp(0.8 * percentile(time_gaps, 0.5), t_lo, t_hi) : 1.2;
   const double a_max = std::clamp(accels.empty() ? 2.0 : percentile(accels, 0.999), 1.0, 3.5);
   const double b_max = std::clamp(accels.empty() ? 6.0 : -percentile(accels, 0.001), 6.0, 9.0);
-  const double v_set_hi = std::max(45.0, v_top + 5.0);
+  const double v_set_hi = v_top + 5.0;
   double s0_lo = 1.0, s0_hi = 8.0;
   if (standstill_gaps.size() >= 20) {  // the car was seen standing behind its leader: its own s0
     s0_lo = std::clamp(0.8 * percentile(standstill_gaps, 0.10), 0.5, 8.0);
@@ -112,7 +112,7 @@ ParamBox<AccLaw::kParams> acc_param_box(std::span<const CalibrationSpan> spans, 
   //         T      s0   k_s   k_v   k_ca_s k_ca_v v_set     k_set a_max  b_max
   b.lo = {t_lo, s0_lo, 0.02, 0.05, 0.1, 0.1, v_top, 0.4, a_max, b_max};
   b.hi = {t_hi, s0_hi, 1.0, 1.5, 1.5, 1.5, v_set_hi, 0.4, a_max, b_max};
-  b.start_default = {t_mid, std::clamp(3.0, s0_lo, s0_hi), 0.1, 0.3, 0.2, 0.3, std::min(v_top + 5.0, v_set_hi), 0.4, a_max, b_max};
+  b.start_default = {t_mid, std::clamp(3.0, s0_lo, s0_hi), 0.1, 0.3, 0.2, 0.3, v_top, 0.4, a_max, b_max};
   b.fixed = {7, 8, 9};
   return b;
 }

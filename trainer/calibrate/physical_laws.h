@@ -91,8 +91,11 @@ struct GippsLaw {
 //   k_ca_s  [0.1, 1.5] and k_ca_v [0.1, 1.5]: the collision-avoidance gains on top, positive: an
 //           ACC has that mode, and a fit without it (both at 0 on AstaZero car 2's p7 run, which has
 //           no hard stop) crashed into the leader's stop on its held-out p8 run (docs/results.md);
-//   v_set   [highest speed in the data, max(45, that + 5)] m/s: where the data never shows the car
-//           cruising it is not identified (SUMO's lane limit caps the command anyway);
+//   v_set   [highest speed in the data, that + 5] m/s, starting at the highest speed: a car seen
+//           at that speed was set to at least it, and where the data never shows it cruising the
+//           set speed is not identified, so it stays at that lowest value the data allows (an
+//           invented margin above it let ten copies outrun their lead by up to 61 %,
+//           docs/results.md); the road's limit is the driver's choice in SUMO (--set-speed road);
 //   fixed   k_set = 0.4 1/s (SUMO's ACC speed-control gain: car following does not identify it),
 //           a_max = p99.9 of the target acceleration in [1, 3.5] m/s^2 and b_max = the hardest
 //           braking seen (p0.1) but at least 6 m/s^2 (the collision-avoidance capability), at most 9.

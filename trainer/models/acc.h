@@ -96,7 +96,7 @@ inline double acc_gap_law(const AccParams& p, double s, double v, double r) {
 }
 // The set speed that acts: the driver's (`set_speed`, CfState::set_speed: the road's in SUMO) where
 // one is given, else the calibrated v_set. Why: test-track runs that never cruise do not identify
-// v_set (calibration leaves it at the fastest speed seen + 5 m/s), and on a faster road that
+// v_set (calibration leaves it at the fastest speed seen), and on a faster road that
 // number would make the car a moving bottleneck; a driver sets an ACC to the road.
 // +inf: no set speed binds (the equilibrium analyses of sumo_cf/study/string_stability.h, which
 // study following below the set speed, whatever the road sets it to).
