@@ -297,27 +297,41 @@ Eigen::MatrixXd fd_input_derivatives(const NetSpec& s, const NetWeights& w, cons
 }
 
 // racer-phys's ACC head: the tangents are the slopes of whichever piece acts (the gap law plus the
-// corrected network, the set speed, the closing brake, a limit), against central differences, over
+// corrected network, the set speed, the closing brake, the safe speed, a limit), against central differences, over
 // enough windows that every piece acts on some.
 TEST(NetInputDerivatives, AccHeadsTangentsAreThoseOfThePieceActing) {
-  const NetSpec s = small_spec(false, false, true, true);
-  const AccParams& p = s.physics->acc;
-  const NetWeights w = random_weights(s, 7);
-  const NetBatch b = random_batch(s, 300, 8);
-  const Eigen::MatrixXd d = net_input_derivatives(s, w, b, InputDerivative::kPhy);
-  const Eigen::MatrixXd fd = fd_input_derivatives(s, w, b, InputDerivative::kPhy);
-  const Eigen::VectorXd a = net_predict(s, w, b);
-  int speed = 0, brake = 0, limit = 0, gap = 0;
-  for (Eigen::Index i = 0; i < b.phy.rows(); ++i) {
-    const double v = b.phy(i, 0), sp = b.phy(i, 1), r = b.phy(i, 2);
-    if (a(i) >= p.a_max || a(i) <= -p.b_max) ++limit;
-    else if (a(i) == acc_speed_law(p, v)) ++speed;
-    else if (r < 0 && a(i) == acc_closing_brake(p.s0, p.a_max, sp, r)) ++brake;
-    else ++gap;
-    for (int j = 0; j < 3; ++j) EXPECT_NEAR(d(i, j), fd(i, j), 1e-6 * (1 + std::abs(fd(i, j)))) << "window " << i << " column " << j;
+  // The tests' law, and one with weak gap gains and a short time gap (as some AstaZero fits have),
+  // under which the safe speed, not the gap law, is what binds at the batch's shortest gaps.
+  AccParams weak = test_acc_law();
+  weak.T = 0.6;
+  weak.k_s = 0.02;
+  weak.k_ca_s = 0.02;
+  weak.k_v = 0.05;
+  weak.k_ca_v = 0.0;
+  int speed = 0, brake = 0, safe = 0, limit = 0, gap = 0;
+  for (const AccParams& law : {test_acc_law(), weak}) {
+    NetSpec s = small_spec(false, false, true, true);
+    s.physics = make_acc_physics_head(law, 0.8, {10, 18, -1}, {20, 32, 1});
+    const AccParams& p = s.physics->acc;
+    const NetWeights w = random_weights(s, 7);
+    const NetBatch b = random_batch(s, 300, 8);
+    const Eigen::MatrixXd d = net_input_derivatives(s, w, b, InputDerivative::kPhy);
+    const Eigen::MatrixXd fd = fd_input_derivatives(s, w, b, InputDerivative::kPhy);
+    const Eigen::VectorXd a = net_predict(s, w, b);
+    for (Eigen::Index i = 0; i < b.phy.rows(); ++i) {
+      const double v = b.phy(i, 0), sp = b.phy(i, 1), r = b.phy(i, 2);
+      if (a(i) >= p.a_max || a(i) <= -p.b_max) ++limit;
+      else if (a(i) == acc_speed_law(p, v)) ++speed;
+      else if (r < 0 && a(i) == acc_closing_brake(p.s0, p.a_max, sp, r)) ++brake;
+      else if (a(i) == acc_safe_speed_law(p.s0, p.b_max, sp, v, r)) ++safe;
+      else ++gap;
+      for (int j = 0; j < 3; ++j)
+        EXPECT_NEAR(d(i, j), fd(i, j), 1e-6 * (1 + std::abs(fd(i, j)))) << "window " << i << " column " << j;
+    }
   }
   EXPECT_GT(speed, 0);
   EXPECT_GT(brake, 0);
+  EXPECT_GT(safe, 0);
   EXPECT_GT(limit, 0);
   EXPECT_GT(gap, 0);
 }

@@ -96,6 +96,9 @@ TEST_F(OpGradient, Activations) {
   EXPECT_LE(check_op({m(3, 5)}, [](T& t, auto& v) { return square(t, v[0]); }), kTol);
   // Away from its pole: entries of magnitude 0.4 .. 2.
   EXPECT_LE(check_op({away_from_zero(3, 5) * 2.0}, [](T& t, auto& v) { return reciprocal(t, v[0]); }), kTol);
+  // On its domain, away from 0 (the safe speed's radicand is at least (b_max t_r)^2): 0.4 .. 2.
+  const Eigen::MatrixXd positive = (away_from_zero(3, 5) * 2.0).cwiseAbs();
+  EXPECT_LE(check_op({positive}, [](T& t, auto& v) { return sqrt(t, v[0]); }), kTol);
 }
 TEST_F(OpGradient, SlicesConcatTile) {
   EXPECT_LE(check_op({m(6, 4)}, [](T& t, auto& v) { return slice_rows(t, v[0], 2, 3); }), kTol);

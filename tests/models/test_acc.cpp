@@ -5,10 +5,12 @@
 #include <limits>
 #include <random>
 #include <span>
+#include <vector>
 
 #include <gtest/gtest.h>
 
 #include "common/error.h"
+#include "eval/integrator.h"
 #include "models/acc.h"
 #include "runtime/model_file.h"
 
@@ -109,6 +111,65 @@ TEST(AccLaw, RationalEverywhereIncludingAcrossItsKinks) {
     ASSERT_GE(ds, -1e-9) << s << " " << v << " " << r;
     ASSERT_GE(dr, -1e-9) << s << " " << v << " " << r;
   }
+}
+
+// The safe speed: it acts only where the car could not stop behind a leader braking as hard as it
+// can itself, which at equal speeds is a time gap shorter than the reaction time.
+TEST(AccLaw, SafeSpeedBindsOnlyBelowTheReactionTimeGap) {
+  const AccParams p = params();
+  for (double v : {5.0, 15.0, 30.0}) {
+    // At equal speeds v_safe = v exactly at s - s0 = v t_r.
+    EXPECT_NEAR(acc_safe_speed_law(p.s0, p.b_max, p.s0 + v * kSafeReactionTime, v, 0.0), 0.0, 1e-9) << v;
+    EXPECT_GT(acc_safe_speed_law(p.s0, p.b_max, p.s0 + 1.1 * v * kSafeReactionTime, v, 0.0), 0.0) << v;
+    EXPECT_LT(acc_safe_speed_law(p.s0, p.b_max, p.s0 + 0.9 * v * kSafeReactionTime, v, 0.0), 0.0) << v;
+    // At the law's own equilibrium (T > t_r) it leaves the gap law alone.
+    EXPECT_GT(acc_safe_speed_law(p.s0, p.b_max, acc_equilibrium_gap(p, v), v, 0.0), 1.0) << v;
+  }
+  // Closing in fast on a leader that is slower: from 30 m/s at 20 m behind a car at 10 m/s it asks
+  // for more than the closing brake and the gap law (which assume the leader keeps its speed).
+  AccParams weak = p;
+  weak.k_v = 0.05;
+  weak.k_ca_v = 0.1;
+  const double s = 25, v = 30, r = -20;
+  const double safe = acc_safe_speed_law(weak.s0, weak.b_max, s, v, r);
+  EXPECT_LT(safe, acc_closing_brake(weak.s0, weak.a_max, s, r));
+  EXPECT_DOUBLE_EQ(acc_acceleration(weak, s, v, r), std::max(-weak.b_max, safe));
+}
+
+// Ten copies of a string-unstable law (AstaZero car 5's calibration, lambda_2 < 0) behind a lead
+// that brakes hard from motorway speed again and again: the copies amplify each braking into
+// harder ones down the platoon, until each car has to out-brake the one ahead. The safe speed keeps
+// every gap open; without it SUMO's 10-car platoons of this car collided (docs/results.md).
+TEST(AccLaw, TenCopiesOfAStringUnstableCarNeverCollideBehindAHardBrakingLead) {
+  AccParams p;
+  p.T = 0.95;
+  p.s0 = 2.2;
+  p.k_s = 0.066;
+  p.k_v = 0.25;
+  p.k_ca_s = 0.17;
+  p.k_ca_v = 0.1;
+  p.v_set = 34.3;
+  p.a_max = 1.58;
+  p.b_max = 6.0;
+  ASSERT_LT(p.k_s * p.T * p.T + 2 * p.k_v * p.T - 2, 0.0) << "string unstable";
+  const double dt = 0.1, top = 33.0;
+  const int n = 10;
+  std::vector<double> s(n, acc_equilibrium_gap(p, top)), v(n, top), a(n);
+  double lead = top, min_gap = std::numeric_limits<double>::infinity(), hardest = 0;
+  for (int k = 0; k < 6000; ++k) {  // 600 s: ten brakings
+    const double phase = std::fmod(k * dt, 60.0);
+    const double a_lead = phase < 10 ? 0.0 : phase < 30 ? (lead > 10.0 ? -4.0 : 0.0) : (lead < top ? 1.5 : 0.0);
+    for (int i = 0; i < n; ++i) a[i] = acc_acceleration(p, s[i], v[i], (i == 0 ? lead : v[i - 1]) - v[i]);
+    for (int i = n - 1; i >= 0; --i) {  // each with its leader's speed before the step (the paper's Euler)
+      const double vl = i == 0 ? lead : v[i - 1];
+      integrate_step(Integrator::kPaperEuler, dt, a[i], vl, vl, s[i], v[i]);
+      min_gap = std::min(min_gap, s[i]);
+      hardest = std::min(hardest, a[i]);
+    }
+    lead = std::clamp(lead + a_lead * dt, 0.0, top);
+  }
+  EXPECT_LT(hardest, -4.0) << "the platoon amplified the lead's braking";
+  EXPECT_GT(min_gap, 0.5 * p.s0);
 }
 
 TEST(AccLaw, GapLawSlopesAreBoundedBelowEverywhere) {

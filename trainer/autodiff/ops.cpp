@@ -251,6 +251,20 @@ void bw_reciprocal(Tape<S>& t, int id) {  // dA = -dC .* C^2
   acc(t, n.in[0], (-n.grad.array() * n.value.array().square()).matrix());
 }
 
+// ---------------------------------------------------------------- C = sqrt(A)
+// For the ACC law's safe speed (models/acc.h), whose radicand is at least (b_max t_r)^2 > 0.
+template <class S>
+Var sqrt(Tape<S>& t, Var a) {
+  const int id = unary(t, OpCode::kSqrt, a, "sqrt");
+  t.node(id).value = t.value(a).array().sqrt().matrix();
+  return Var{id};
+}
+template <class S>
+void bw_sqrt(Tape<S>& t, int id) {  // dA = dC ./ (2 C)
+  const auto& n = t.node(id);
+  acc(t, n.in[0], (n.grad.array() / (S(2) * n.value.array())).matrix());
+}
+
 // ---------------------------------------------------------------- C = A[r0 : r0+n, :]
 template <class S>
 Var slice_rows(Tape<S>& t, Var a, int row0, int rows) {
@@ -573,6 +587,7 @@ void backward_op(Tape<S>& t, int id) {
     case OpCode::kRelu: return bw_relu(t, id);
     case OpCode::kSquare: return bw_square(t, id);
     case OpCode::kReciprocal: return bw_reciprocal(t, id);
+    case OpCode::kSqrt: return bw_sqrt(t, id);
     case OpCode::kSliceRows: return bw_slice_rows(t, id);
     case OpCode::kSliceCols: return bw_slice_cols(t, id);
     case OpCode::kConcatRows: return bw_concat_rows(t, id);
@@ -601,6 +616,7 @@ template void backward_op<double>(Tape<double>&, int);
   template Var relu<S>(Tape<S>&, Var);                                    \
   template Var square<S>(Tape<S>&, Var);                                  \
   template Var reciprocal<S>(Tape<S>&, Var);                              \
+  template Var sqrt<S>(Tape<S>&, Var);                                    \
   template Var slice_rows<S>(Tape<S>&, Var, int, int);                    \
   template Var slice_cols<S>(Tape<S>&, Var, int, int);                    \
   template Var concat_rows<S>(Tape<S>&, Var, Var);                        \

@@ -19,6 +19,7 @@ template <class S> Var sigmoid(Tape<S>& t, Var a);
 template <class S> Var relu(Tape<S>& t, Var a);                         // relu'(0) = 0, as torch
 template <class S> Var square(Tape<S>& t, Var a);
 template <class S> Var reciprocal(Tape<S>& t, Var a);                   // 1 ./ A (A must not be 0)
+template <class S> Var sqrt(Tape<S>& t, Var a);                         // sqrt(A) (A must be > 0)
 template <class S> Var slice_rows(Tape<S>& t, Var a, int row0, int rows);
 template <class S> Var slice_cols(Tape<S>& t, Var a, int col0, int cols);
 template <class S> Var concat_rows(Tape<S>& t, Var a, Var b);          // [A; B]

@@ -37,6 +37,7 @@ enum class OpCode {
   kRelu,
   kSquare,
   kReciprocal,  // 1 / A
+  kSqrt,        // sqrt(A)
   kSliceRows,
   kSliceCols,
   kConcatRows,

@@ -11,7 +11,8 @@
 // SUMO's ACC is not racer's to the letter: it SWITCHES between its modes on thresholds (speed
 // control beyond 120 m of gap, gap control inside 0.2 m and 0.1 m/s of the desired state,
 // collision avoidance whenever the gap is short of the desired one, with the stronger speed gain
-// also while opening), where racer's law takes the smaller of the continuous pieces. Its
+// also while opening), where racer's law takes the smaller of the continuous pieces, and it has no
+// closing brake or safe-speed piece (SUMO bounds every car by its own safe speed instead). Its
 // trajectories therefore differ where the modes disagree; docs/results.md measures by how much.
 #include <string>
 

@@ -301,8 +301,9 @@ CertifyReport certify(const CarFollowingModel& model, const CertifyOptions& o) {
   }
   if (const auto* acc = dynamic_cast<const AccModel*>(&model)) {
     // The ACC law (models/acc.h): pieces with slopes (-k_set, 0, 0) (speed control), the gap law's
-    // (-T (k_s [+ k_ca_s]), k_s [+ k_ca_s], k_v [+ k_ca_v]), the closing brake's (0, >= 0, >= 0) and
-    // (0, 0, 0) at the limits: the worst over the pieces, the closing brake's 0 included.
+    // (-T (k_s [+ k_ca_s]), k_s [+ k_ca_s], k_v [+ k_ca_v]), the closing brake's (0, >= 0, >= 0), the
+    // safe speed's ([-k_safe, 0], >= 0, >= 0) and (0, 0, 0) at the limits: the worst over the
+    // pieces, the 0s included.
     check_options(o);
     const auto& p = acc->params();
     const double dv = std::max({-p.k_set, -p.T * p.k_s, -p.T * (p.k_s + p.k_ca_s), 0.0});

@@ -79,8 +79,13 @@ void bound_acc_head(const PhysicsHead& h, const Interval (&x)[3], NetDerivativeB
   const Interval g_brake[3] = {{0, 0},
                                {0, iv::up(r_neg * r_neg / (room_min * room_min), kRel, DBL_MIN)},
                                {0, iv::up(-2 * r_neg / room_min, kRel, DBL_MIN)}};
-  // The speed law's slope and a limit's 0, always in the hull.
-  const Interval g_always[3] = {{-p.k_set, 0}, {0, 0}, {0, 0}};
+  // The safe speed k_safe (v_safe - v) may act anywhere (it binds where the gap is short for the
+  // speed): its slopes k_safe (vl / R - 1) in [-k_safe, 0], k_safe b / R in [0, k_safe / t_r] (R >= b
+  // t_r) and k_safe vl / R in [0, k_safe] (R >= vl), models/acc.h; with the speed law's slope and a
+  // limit's 0, always in the hull. (Their signs are the constraints', so they cost no proof.)
+  const Interval g_always[3] = {{-std::max(p.k_set, kSafeGain), 0},
+                                {0, iv::up(kSafeGain / kSafeReactionTime, kRel, DBL_MIN)},
+                                {0, kSafeGain}};
   for (auto& set : b.d) {
     for (std::size_t j = 0; j < 3; ++j) {
       Interval out = g_always[j];

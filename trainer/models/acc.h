@@ -16,13 +16,27 @@
 //                         held at 0.1 m (there b_max binds in practice), and fades continuously to no
 //                         cap at r = 0: the last line of collision avoidance, which the gap law's
 //                         gains alone leave to the driver
-// and arbitrates them:   a = clamp(min(a_speed, a_gap, a_brake), -b_max, a_max).
+//   safe speed            a_safe = k_safe (v_safe - v),  v_safe = -b t_r + sqrt((b t_r)^2 + vl^2
+//                         + 2 b max(s - s0, 0)),  b = b_max, vl = max(v + r, 0): toward the fastest
+//                         speed from which, after a reaction time t_r, the car can still stop behind
+//                         a leader that brakes as hard as it can itself (Gipps 1981; SUMO's Krauss
+//                         safe speed). The closing brake assumes a leader at constant speed; this
+//                         piece does not. Without it ten copies of a string-unstable AstaZero car
+//                         amplified a braking lead into a chain of emergency stops, each car
+//                         needing to out-brake the one ahead, and collided (docs/results.md). At
+//                         equal speeds it binds only below a time gap of t_r (v_safe >= v iff
+//                         s - s0 >= v t_r), so it leaves the gap law alone wherever a real ACC keeps
+//                         its gap. t_r and k_safe are fixed (like k_set): car following does not
+//                         identify them
+// and arbitrates them:   a = clamp(min(a_speed, a_gap, a_brake, a_safe), -b_max, a_max).
 // SUMO switches between its modes on thresholds (a discontinuous command); here the modes are
 // combined so the law is continuous and RATIONAL by construction: every piece is non-decreasing
 // in s and r and non-increasing in v when all gains and T are >= 0 (min(e, 0) and min(r, 0) are
 // non-decreasing in their argument; a_brake depends on s and r only, with da/ds = r^2 / d^2 >= 0
-// and da/dr = -2 r / d >= 0 for r < 0), and min and clamp keep those signs. So
-//   da/dv in {-k_set, -T (k_s [+ k_ca_s]), 0},  da/ds >= 0,  da/dr >= 0.
+// and da/dr = -2 r / d >= 0 for r < 0; a_safe has da/ds = k_safe b / R >= 0, da/dr = k_safe vl / R
+// >= 0 and da/dv = k_safe (vl / R - 1) <= 0, R = the square root >= vl), and min and clamp keep
+// those signs. So
+//   da/dv in {-k_set, -T (k_s [+ k_ca_s]), [-k_safe, 0], 0},  da/ds >= 0,  da/dr >= 0.
 // The gap law alone (a_gap, before the speed law and the limits) has slopes of at least
 // (T k_s, k_s, k_v) in magnitude everywhere: what lets a learned model be blended into it
 // (models/support_blend.h). Loading requires T, k_s, k_v, k_set > 0 for that reason, and every
@@ -75,8 +89,21 @@ inline T acc_closing_brake(const T& s0, const T& a_max, const T& s, const T& r) 
   return a_max - (r * r) / room;  // a_max - 2 n, n = r^2 / (2 room)
 }
 
-// The whole law: the smallest of speed control, the gap law and the closing brake, within the
-// acceleration limits.
+// The safe-speed piece k_safe (v_safe - v) (see the top of this file).
+inline constexpr double kSafeReactionTime = 0.5;  // t_r, s: an ACC's sensing and actuation latency
+inline constexpr double kSafeGain = 5.0;          // k_safe, 1/s: reaches v_safe within a few steps
+template <class T>
+inline T acc_safe_speed_law(const T& s0, const T& b_max, const T& s, const T& v, const T& r) {
+  using std::sqrt;  // ceres::Jet's by argument-dependent lookup
+  const T vl = v + r > T(0.0) ? v + r : T(0.0);
+  const T room = s - s0 > T(0.0) ? s - s0 : T(0.0);
+  const T bt = b_max * kSafeReactionTime;
+  const T v_safe = sqrt(bt * bt + vl * vl + T(2.0) * b_max * room) - bt;
+  return kSafeGain * (v_safe - v);
+}
+
+// The whole law: the smallest of speed control, the gap law, the closing brake and the safe speed,
+// within the acceleration limits.
 template <class T>
 inline T acc_acceleration(const T& time_gap, const T& s0, const T& k_s, const T& k_v, const T& k_ca_s,
                           const T& k_ca_v, const T& v_set, const T& k_set, const T& a_max, const T& b_max,
@@ -86,6 +113,8 @@ inline T acc_acceleration(const T& time_gap, const T& s0, const T& k_s, const T&
   T a = a_speed < a_gap ? a_speed : a_gap;
   const T a_brake = acc_closing_brake(s0, a_max, s, r);
   if (a_brake < a) a = a_brake;
+  const T a_safe = acc_safe_speed_law(s0, b_max, s, v, r);
+  if (a_safe < a) a = a_safe;
   if (a > a_max) a = a_max;
   if (a < -b_max) a = -b_max;
   return a;
@@ -104,15 +133,16 @@ inline double acc_set_speed(const AccParams& p, double set_speed) { return set_s
 inline double acc_speed_law(const AccParams& p, double v, double set_speed = std::numeric_limits<double>::quiet_NaN()) {
   return p.k_set * (acc_set_speed(p, set_speed) - v);
 }
-// The final arbitration, shared with the blend: min with the speed law and the closing brake, then
-// the limits. Every argument enters monotonically, so a rational `a_gap` gives a rational result,
+// The final arbitration, shared with the blend: min with the speed law, the closing brake and the
+// safe speed, then the limits. Every argument enters monotonically, so a rational `a_gap` gives a rational result,
 // whatever the set speed.
 inline double acc_arbitrate(const AccParams& p, double a_gap, double s, double v, double r,
                             double set_speed = std::numeric_limits<double>::quiet_NaN()) {
   // A NaN gap term (a learned correction that failed) stays NaN, which releases the car; std::min
   // would drop it wherever it is not the first argument.
   if (std::isnan(a_gap)) return a_gap;
-  const double a = std::min({acc_speed_law(p, v, set_speed), a_gap, acc_closing_brake(p.s0, p.a_max, s, r)});
+  const double a = std::min({acc_speed_law(p, v, set_speed), a_gap, acc_closing_brake(p.s0, p.a_max, s, r),
+                             acc_safe_speed_law(p.s0, p.b_max, s, v, r)});
   return std::clamp(a, -p.b_max, p.a_max);
 }
 inline double acc_acceleration(const AccParams& p, double s, double v, double r,

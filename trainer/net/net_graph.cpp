@@ -39,7 +39,7 @@ HeadVars head_vars(ad::Tape<S>& t, const WeightVars<S>& w, Var h_last, Var xp) {
 }
 
 // racer-phys on the ACC law (models/physics_head.h): out.a is the network's output c; make it
-//   a = clamp(min(a_gap + B tanh(c / B), a_speed, a_brake), -b_max, a_max)
+//   a = clamp(min(a_gap + B tanh(c / B), a_speed, a_brake, a_safe), -b_max, a_max)
 // on the tape (min(x, y) = x - relu(x - y), clamp through two more relus), differentiable w.r.t. the
 // weights AND the state (rollout training moves the state through the law), and the tangents: the
 // active piece's slope, which for the gap piece is g_x + sech^2(c/B) dc_x. As for OVRV, tangents
@@ -65,10 +65,17 @@ void apply_acc_head(ad::Tape<S>& t, const PhysicsHead& h, const Var (&x)[3], Var
   // a_max - r^2 / room while closing in (a_max otherwise), room = max(s - s0, 0.1).
   const Var room = affine(t, relu(t, affine(t, s, S(1), k(-p.s0 - kClosingBrakeMinGap))), S(1), k(kClosingBrakeMinGap));
   const Var brake = affine(t, mul(t, square(t, closing), reciprocal(t, room)), S(-1), k(p.a_max));
+  // k_safe (v_safe - v), v_safe = sqrt((b t_r)^2 + vl^2 + 2 b max(s - s0, 0)) - b t_r, vl = max(v + r, 0).
+  const double bt = p.b_max * kSafeReactionTime;
+  const Var vl = relu(t, add(t, v, r));
+  const Var radicand = affine(t, lincomb(t, square(t, vl), S(1), relu(t, affine(t, s, S(1), k(-p.s0))), k(2 * p.b_max)),
+                              S(1), k(bt * bt));
+  const Var safe = affine(t, sub(t, sqrt(t, radicand), v), k(kSafeGain), k(-kSafeGain * bt));
   const Var m1 = sub(t, u, relu(t, sub(t, u, speed)));
   const Var m2 = sub(t, m1, relu(t, sub(t, m1, brake)));
+  const Var m3 = sub(t, m2, relu(t, sub(t, m2, safe)));
   const Var c_tangent = out.da;
-  out.a = add(t, sub(t, m2, relu(t, affine(t, m2, S(1), k(-p.a_max)))), relu(t, affine(t, m2, S(-1), k(-p.b_max))));
+  out.a = add(t, sub(t, m3, relu(t, affine(t, m3, S(1), k(-p.a_max)))), relu(t, affine(t, m3, S(-1), k(-p.b_max))));
   if (!c_tangent.valid()) return;
   if (t.requires_grad(xp)) {
     throw std::invalid_argument("net: physics-head tangents need X_phy to be an input, not a function of the weights");
@@ -83,18 +90,25 @@ void apply_acc_head(ad::Tape<S>& t, const PhysicsHead& h, const Var (&x)[3], Var
     const double vv = static_cast<double>(t.value(v)(0, b)), ss = static_cast<double>(t.value(s)(0, b)),
                  rr = static_cast<double>(t.value(r)(0, b));
     const double uu = static_cast<double>(U(0, b)), sp = acc_speed_law(p, vv), br = acc_closing_brake(p.s0, p.a_max, ss, rr);
-    const double m = std::min({uu, sp, br});
+    const double sf = acc_safe_speed_law(p.s0, p.b_max, ss, vv, rr);
+    const double m = std::min({uu, sp, br, sf});
     std::array<double, 3> slope{0, 0, 0};
     bool gap_acts = false;
     if (m > p.a_max || m < -p.b_max) {
       // the limit binds: no slope
-    } else if (uu <= sp && uu <= br) {
+    } else if (uu <= sp && uu <= br && uu <= sf) {
       gap_acts = true;
       const bool short_gap = ss - p.s0 - p.T * vv < 0, closing_in = rr < 0;
       const double ks = p.k_s + (short_gap ? p.k_ca_s : 0.0);
       slope = {-p.T * ks, ks, p.k_v + (closing_in ? p.k_ca_v : 0.0)};
-    } else if (sp <= br) {
+    } else if (sp <= br && sp <= sf) {
       slope = {-p.k_set, 0, 0};
+    } else if (sf < br) {  // the safe speed: k_safe (vl / R - 1), k_safe b / R, k_safe vl / R
+      const double lead = std::max(vv + rr, 0.0), spare = std::max(ss - p.s0, 0.0);
+      const double R = std::sqrt(bt * bt + lead * lead + 2 * p.b_max * spare);
+      slope = {kSafeGain * (lead / R - 1), ss > p.s0 ? kSafeGain * p.b_max / R : 0.0,
+               vv + rr > 0 ? kSafeGain * lead / R : 0.0};
+      if (!(vv + rr > 0)) slope[0] = -kSafeGain;
     } else if (rr < 0) {  // the closing brake
       const double d = ss - p.s0, here = std::max(d, kClosingBrakeMinGap);
       slope = {0, d > kClosingBrakeMinGap ? rr * rr / (here * here) : 0.0, -2 * rr / here};

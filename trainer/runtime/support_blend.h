@@ -17,7 +17,7 @@
 // The blended command, with L the learned model's acceleration (its window clamped into its
 // training envelope box, eval/envelope.h, which keeps its signs) and x the TRUE state:
 //   a = arbitrate(clamp(L, z - B e, z + B e))       z = a_gap(x), e = e(v, z(x))
-//   arbitrate(c) = clamp(min(k_set (v_set - v), c, a_brake(s, r)), -b_max, a_max)   (the ACC law's own)
+//   arbitrate(c) = clamp(min(k_set (v_set - v), c, a_brake(s, r), a_safe(s, v, r)), -b_max, a_max)  (the law's own)
 // Inside the support the learned model drives within a band of +-B of the car's physics; the band
 // closes continuously as the state leaves the support, and beyond the ramps the command IS the
 // car's ACC law. The car's set-speed control and limits bound it everywhere.
