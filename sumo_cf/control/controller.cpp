@@ -168,30 +168,14 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
   bool road_set_speed = false;  // (one study sets it alike for all its controllers)
   for (const Controller* c : controllers) {
     road_set_speed = road_set_speed || c->options_.set_speed_from_road;
-    t.read += c->step_seconds_.read;
-    t.model += c->step_seconds_.model;
-    t.command += c->step_seconds_.command;
-    t.advance += c->step_seconds_.advance;
-    t.wait += c->step_seconds_.wait;
+    t += c->step_seconds_;
     fallbacks += c->fallbacks_;
     inference_calls += c->inference_calls_;
     model_calls += c->model_calls_;
     free_road_steps += c->free_road_steps_;
     leader_changes += c->leader_changes_;
-    clamped.s += c->clamped_.s;
-    clamped.v += c->clamped_.v;
-    clamped.r += c->clamped_.r;
-    clamped.any += c->clamped_.any;
-    d.vehicle_steps += c->driver_counts_.vehicle_steps;
-    d.model_steps += c->driver_counts_.model_steps;
-    d.interventions += c->driver_counts_.interventions;
-    d.handover_steps += c->driver_counts_.handover_steps;
-    d.handovers += c->driver_counts_.handovers;
-    d.learned += c->driver_counts_.learned;
-    d.own_physics += c->driver_counts_.own_physics;
-    d.free_road += c->driver_counts_.free_road;
-    d.bounded_free_road += c->driver_counts_.bounded_free_road;
-    for (std::size_t k = 0; k < kInterventionCauses; ++k) d.by_cause[k] += c->driver_counts_.by_cause[k];
+    clamped += c->clamped_;
+    d += c->driver_counts_;
     // Commands whose outcome the next step would tell: as issued (so the classes sum now).
     for (const ControlledVehicle& veh : c->vehicles_) {
       if (!veh.check_command) continue;

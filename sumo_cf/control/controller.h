@@ -199,6 +199,13 @@ class Controller {
   // current state clamped into the envelope (per coordinate, and in any coordinate).
   struct ClampCounts {
     std::size_t s = 0, v = 0, r = 0, any = 0;
+    ClampCounts& operator+=(const ClampCounts& o) {
+      s += o.s;
+      v += o.v;
+      r += o.r;
+      any += o.any;
+      return *this;
+    }
   };
   std::size_t model_calls() const { return model_calls_; }
   std::size_t free_road_steps() const { return free_road_steps_; }
@@ -220,6 +227,20 @@ class Controller {
     std::size_t bounded_free_road = 0;
     // The interventions by cause (InterventionCause's order); they sum to interventions.
     std::array<std::size_t, kInterventionCauses> by_cause{};
+    // A fleet's counts are the sums of its controllers' (metrics_json).
+    DriverCounts& operator+=(const DriverCounts& o) {
+      vehicle_steps += o.vehicle_steps;
+      model_steps += o.model_steps;
+      interventions += o.interventions;
+      handover_steps += o.handover_steps;
+      handovers += o.handovers;
+      learned += o.learned;
+      own_physics += o.own_physics;
+      free_road += o.free_road;
+      bounded_free_road += o.bounded_free_road;
+      for (std::size_t k = 0; k < kInterventionCauses; ++k) by_cause[k] += o.by_cause[k];
+      return *this;
+    }
   };
   // The counts so far, the pending commands not yet included.
   const DriverCounts& driver_counts() const { return driver_counts_; }
@@ -233,6 +254,14 @@ class Controller {
   struct StepSeconds {
     double read = 0, model = 0, command = 0;
     double advance = 0, wait = 0;
+    StepSeconds& operator+=(const StepSeconds& o) {
+      read += o.read;
+      model += o.model;
+      command += o.command;
+      advance += o.advance;
+      wait += o.wait;
+      return *this;
+    }
   };
   const StepSeconds& step_seconds() const { return step_seconds_; }
   // For a study's metrics.json: fallbacks, inference_calls, model_calls, the clamp counts and
