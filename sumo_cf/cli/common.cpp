@@ -151,18 +151,22 @@ void print_drivers(const nlohmann::json& m) {
   std::cout << "  who drove the " << m["responsible_vehicle_steps"].get<std::size_t>() << " model vehicle-steps: learned "
             << pct(d["learned_share"]) << ", own physics " << pct(d["own_physics_share"]) << ", free road "
             << pct(d["free_road_share"]) << ", bounded by SUMO's safe speed " << pct(d["safe_speed_bounded_share"])
-            << ", handed to SUMO " << pct(d["handed_to_sumo_share"]) << "; own command (free road left out) "
+            << ", stopped for a signal " << pct(d.value("signal_stop_share", nlohmann::json())) << ", handed to SUMO " << pct(d["handed_to_sumo_share"]) << "; own command (free road left out) "
             << pct(m["own_command_share"]) << "\n";
   if (d.contains("interventions_by_cause") && d["safe_speed_bounded"].get<std::size_t>() > 0) {
     const auto& c = d["interventions_by_cause"];
     std::cout << "  why SUMO's safe speed bounded the " << d["safe_speed_bounded"].get<std::size_t>() << " commands:";
     const char* sep = " ";
-    for (const char* k : {"car_following", "cut_in", "own_lane_change", "merge_or_junction", "signal", "road_ahead", "insertion"}) {
+    for (const char* k : {"car_following", "cut_in", "own_lane_change", "merge_or_junction", "road_ahead", "insertion"}) {
       if (!c.contains(k)) continue;
       std::cout << sep << k << " " << pct(c[std::string(k) + "_share"]);
       sep = ", ";
     }
     std::cout << "\n";
+  }
+  if (m.contains("red_light_violations")) {
+    std::cout << "  signals: " << m.value("signal_stops", std::size_t{0}) << " steps stopped for a light (not interventions), "
+              << m["red_light_violations"].get<std::size_t>() << " red lights crossed\n";
   }
 }
 

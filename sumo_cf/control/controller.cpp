@@ -37,6 +37,9 @@ bool stopping_signal(char state) { return state == 'r' || state == 'y' || state 
 // not explain the bound (getFollowSpeed and the step's safe speed agree to rounding).
 constexpr double kLeaderExplainsTolerance = 0.01;  // m/s
 
+// A red light read at most this much beyond a step's travel and passed since counts as run.
+constexpr double kStopLineTolerance = 0.5;  // m
+
 }  // namespace
 
 const char* to_string(InterventionCause cause) {
@@ -129,7 +132,7 @@ void Controller::add(SumoBackend& api, const std::string& id, Mode mode) {
     api.set_type(id, guard_of(v));
     api.set_speed_mode(id, kGuardSpeedMode);
   } else {
-    api.set_speed_mode(id, kSpeedModeExact);
+    api.set_speed_mode(id, kSpeedModeRules);
   }
   index_of_id_[id] = vehicles_.size();
   vehicles_.push_back(std::move(v));
@@ -195,11 +198,13 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
                                {"own_physics", d.own_physics},
                                {"free_road", d.free_road},
                                {"safe_speed_bounded", d.interventions},
+                               {"signal_stop", d.signal_stops},
                                {"handed_to_sumo", d.handover_steps},
                                {"learned_share", share(d.learned)},
                                {"own_physics_share", share(d.own_physics)},
                                {"free_road_share", share(d.free_road)},
                                {"safe_speed_bounded_share", share(d.interventions)},
+                               {"signal_stop_share", share(d.signal_stops)},
                                {"handed_to_sumo_share", share(d.handover_steps)}};
   nlohmann::json causes = nlohmann::json::object();
   for (std::size_t k = 0; k < kInterventionCauses; ++k) causes[to_string(static_cast<InterventionCause>(k))] = d.by_cause[k];
@@ -227,6 +232,8 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
           {"set_speed", road_set_speed ? "road" : "model"},
           {"responsible_vehicle_steps", d.vehicle_steps},
           {"interventions", d.interventions},
+          {"signal_stops", d.signal_stops},
+          {"red_light_violations", d.red_light_violations},
           {"safety_interventions", per(d.interventions, 1000.0)},
           {"handovers", d.handovers},
           {"handover_share", per(d.handover_steps, 1.0)},
@@ -264,6 +271,10 @@ void Controller::set_mode(const std::string& id, Mode mode) {
 }
 
 void Controller::count_outcome(const ControlledVehicle& veh, bool bounded, InterventionCause cause) {
+  if (bounded && cause == InterventionCause::kSignal) {
+    ++driver_counts_.signal_stops;
+    return;
+  }
   if (bounded) {
     ++driver_counts_.interventions;
     ++driver_counts_.by_cause[static_cast<std::size_t>(cause)];
@@ -309,24 +320,40 @@ InterventionCause Controller::cause_of(SumoBackend& api, const ControlledVehicle
     return C::kCarFollowing;
   }
   if (on_junction()) return C::kMergeOrJunction;
-  const auto [signal_m, state] = api.next_signal(veh.id);
-  if (std::isfinite(signal_m) && stopping_signal(state) && (veh.leader.empty() || signal_m <= veh.state.s)) return C::kSignal;
+  const SignalReading& signal = veh.signal;  // (this reading's)
+  if (std::isfinite(signal.distance) && stopping_signal(signal.state) && (veh.leader.empty() || signal.distance <= veh.state.s)) {
+    return C::kSignal;
+  }
   if (lane_change) return C::kOwnLaneChange;
   return C::kRoadAhead;
 }
 
-void Controller::hand_over(SumoBackend& api, ControlledVehicle& veh) {
-  api.set_type(veh.id, veh.own_type);
-  api.set_speed(veh.id, -1.0);
-  api.set_speed_mode(veh.id, kSpeedModeSumo);
-  veh.mode = Mode::kHandedOver;
-  ++driver_counts_.handovers;
+void Controller::hand_over(SumoBackend& api, ControlledVehicle& veh, bool gap_too_short) {
+  if (veh.mode != Mode::kHandedOver) {
+    veh.mode = Mode::kHandedOver;
+    ++driver_counts_.handovers;
+    veh.guarded_handover = !gap_too_short;  // (so that the switch below happens)
+  }
+  if (gap_too_short == veh.guarded_handover) return;
+  veh.guarded_handover = gap_too_short;
+  if (gap_too_short) {
+    // Closer than the model was ever trained: the guard stays on. SUMO's safe speed with the
+    // layer's braking bounds the car, whatever the user's model of its vType would do (which
+    // need not be collision-free: an IDM, or a type that may brake less than the cut-in needs).
+    api.set_type(veh.id, guard_of(veh));
+    api.set_speed_mode(veh.id, kGuardSpeedMode);
+  } else {
+    api.set_type(veh.id, veh.own_type);
+    api.set_speed(veh.id, -1.0);
+    api.set_speed_mode(veh.id, kSpeedModeSumo);
+  }
 }
 
 void Controller::take_back(SumoBackend& api, ControlledVehicle& veh) {
   api.set_type(veh.id, guard_of(veh));
   api.set_speed_mode(veh.id, kGuardSpeedMode);
   veh.take_back_pending = false;
+  veh.guarded_handover = false;
 }
 
 void Controller::compute_recurrent(std::span<ControlledVehicle* const> vehicles) {
@@ -526,6 +553,17 @@ void Controller::step(SumoBackend& api) {
         x.s < (veh.leader.empty() ? std::min(50.0, veh.state.s) : veh.state.s - 1.0)) {
       veh.cut_in_at = now;
     }
+    // A red light passed: the last reading had it red ahead within what the car could cover in a
+    // step, and now another light (or none) is next. (Yellow is not counted: SUMO's own cars pass on
+    // yellow where they cannot stop.)
+    SignalReading signal = api.next_signal(veh.id);
+    const SignalReading& was = veh.signal;
+    const bool passed = signal.tls != was.tls || signal.link != was.link || signal.distance > was.distance + 1.0;
+    if ((was.state == 'r' || was.state == 'R') && passed &&
+        was.distance <= std::max(x.v, veh.last_speed) * options_.dt + kStopLineTolerance) {
+      ++driver_counts_.red_light_violations;
+    }
+    veh.signal = std::move(signal);
     // Last step's command against the speed SUMO gave the vehicle: that step's class is known now.
     if (veh.check_command) {
       const bool bounded = std::abs(x.v - veh.commanded_speed) > kInterventionTolerance;
@@ -575,11 +613,19 @@ void Controller::step(SumoBackend& api) {
     if (safety && !defined_everywhere_) {  // (a model defined everywhere is not handed over for its state)
       const bool model_drives = veh.latch.update(policy_, x, hold_steps_);
       if (!model_drives) {
-        if (veh.mode != Mode::kHandedOver) hand_over(api, veh);
+        hand_over(api, veh, veh.has_leader && policy_.gap_too_short(x));
         ++driver_counts_.handover_steps;
         veh.recurrent_started = false;
         veh.accel = std::numeric_limits<double>::quiet_NaN();
         veh.commanded_speed = std::numeric_limits<double>::quiet_NaN();
+        if (veh.guarded_handover) {
+          // The driver's part: back towards the set speed at the vType's own accel and decel (the
+          // free-road rule), and SUMO's safe speed brakes it as the gap needs, until the gap is
+          // back where the model may take over.
+          veh.commanded_speed = std::min(free_road_speed(x.v, allowed, veh.accel_max, veh.decel_max, options_.free_road_gain,
+                                                         options_.dt), veh.speed_cap);
+          api.set_speed(veh.id, veh.commanded_speed);
+        }
         continue;
       }
       if (veh.mode == Mode::kHandedOver) {
@@ -628,8 +674,7 @@ void Controller::step(SumoBackend& api) {
     }
     ++driver_counts_.model_steps;  // racer's command (the model's or the free-road rule's) was issued
     veh.commanded_speed = commanded_[i];
-    veh.check_command = safety;  // SUMO's safe speed may change it: counted at the next reading
-    if (!safety) count_outcome(veh, false);  // applied exactly (speed mode 0)
+    veh.check_command = true;  // SUMO's safe speed or (both modes) a traffic rule may change it: seen next reading
     api.set_speed(veh.id, commanded_[i]);
   }
   const auto t_end = Clock::now();

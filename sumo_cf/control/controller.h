@@ -85,7 +85,9 @@
 //                      behind a leader it had been following (a genuinely tight command);
 //   the leader does not explain it (or there is none):
 //     merge_or_junction the car or its current leader is on a junction's internal lane;
-//     signal           a red or yellow traffic light ahead, closer than the leader;
+//     signal           a red or yellow traffic light ahead, closer than the leader: a signal stop,
+//                      counted apart from the interventions (also with --safety off, where the
+//                      speed mode keeps the traffic rules: safety.h);
 //     own_lane_change  a lane change within kCauseWindowS (LC2013's speed requests);
 //     road_ahead       something else SUMO sees ahead: the lane's end (an acceleration lane), a
 //                      lower speed limit on the next edge (racer caps the command at the current
@@ -157,10 +159,12 @@ struct ControllerOptions {
 };
 
 // Why SUMO's safe speed changed a command (see above); the names are metrics.json's.
+// kSignal comes last and is not an intervention: a step SUMO bounded for a traffic light is a
+// signal stop (DriverCounts::signal_stops), which a car stopping at a red light does whoever drives.
 enum class InterventionCause : unsigned char {
-  kInsertion, kCutIn, kOwnLaneChange, kMergeOrJunction, kSignal, kRoadAhead, kCarFollowing
+  kInsertion, kCutIn, kOwnLaneChange, kMergeOrJunction, kRoadAhead, kCarFollowing, kSignal
 };
-inline constexpr std::size_t kInterventionCauses = 7;
+inline constexpr std::size_t kInterventionCauses = 6;  // the causes before kSignal
 const char* to_string(InterventionCause cause);  // "insertion", "cut_in", ...
 inline constexpr double kCauseWindowS = 3.0;    // how recent an insertion, lane change or cut-in counts
 
@@ -227,6 +231,10 @@ class Controller {
     std::size_t bounded_free_road = 0;
     // The interventions by cause (InterventionCause's order); they sum to interventions.
     std::array<std::size_t, kInterventionCauses> by_cause{};
+    // Issued commands SUMO changed for a traffic light (signal_stop; not interventions), and the
+    // stop lines racer's cars crossed on red (a reading of red at the last step, passed since).
+    std::size_t signal_stops = 0;
+    std::size_t red_light_violations = 0;
     // A fleet's counts are the sums of its controllers' (metrics_json).
     DriverCounts& operator+=(const DriverCounts& o) {
       vehicle_steps += o.vehicle_steps;
@@ -239,6 +247,8 @@ class Controller {
       free_road += o.free_road;
       bounded_free_road += o.bounded_free_road;
       for (std::size_t k = 0; k < kInterventionCauses; ++k) by_cause[k] += o.by_cause[k];
+      signal_stops += o.signal_stops;
+      red_light_violations += o.red_light_violations;
       return *this;
     }
   };
@@ -306,7 +316,10 @@ class Controller {
   // leader slot and timers already updated; `leader_now` is this step's leader ("" none).
   InterventionCause cause_of(SumoBackend& api, const ControlledVehicle& veh, double v_now, double now,
                              const std::string& leader_now, const std::string& lane_before) const;
-  void hand_over(SumoBackend& api, ControlledVehicle& veh);
+  // Hands the car over (a hand-over event the first time): with the gap too short for the model it
+  // keeps its guard (racer asks for the free-road rule's speed, SUMO's safe speed bounds it),
+  // otherwise SUMO's model of its own vType drives it. Switches between the two as the gap changes.
+  void hand_over(SumoBackend& api, ControlledVehicle& veh, bool gap_too_short);
   void take_back(SumoBackend& api, ControlledVehicle& veh);
 
   std::unique_ptr<CarFollowingModel> model_;

@@ -35,7 +35,7 @@ bool guard_keeps(const std::string& attr) {
   static const char* kept[] = {"vClass", "emissionClass", "length", "minGap", "maxSpeed", "desiredMaxSpeed", "width",
                                "height", "color", "guiShape", "imgFile", "osgFile", "speedFactor", "speedDev", "mass",
                                "personCapacity", "containerCapacity", "boardingDuration", "loadingDuration",
-                               "latAlignment", "minGapLat", "maxSpeedLat", "actionStepLength", "laneChangeModel"};
+                               "latAlignment", "minGapLat", "maxSpeedLat", "laneChangeModel"};
   for (const char* k : kept) {
     if (attr == k) return true;
   }
@@ -43,8 +43,13 @@ bool guard_keeps(const std::string& attr) {
 }
 
 // What makes a vType the guard: SUMO's safe speed with the layer's reaction time and braking, no
-// driver imperfection.
-void set_guard_driving(pugi::xml_node type, const SafetyOptions& safety) {
+// driver imperfection, and a decision at every step. SUMO applies its safe speed only at a
+// vehicle's action steps: with a user's actionStepLength longer than the reaction time the bound
+// is not collision-free (SUMO warns "may lead to collisions"; measured: a car of a vType with
+// actionStepLength 1.0 behind a lead braking at 9 m/s^2 collided under the guard when it kept the
+// user's 1.0). So the guard decides every step, as racer commands every step.
+void set_guard_driving(pugi::xml_node type, const SafetyOptions& safety, double step_s) {
+  type.append_attribute("actionStepLength") = step_s;
   type.append_attribute("carFollowModel") = "Krauss";
   type.append_attribute("sigma") = 0.0;
   type.append_attribute("tau") = safety.headway_s;
@@ -63,7 +68,7 @@ void append_guard_vtype(pugi::xml_node parent, const std::string& guard_id, pugi
   for (pugi::xml_attribute a : user_vtype.attributes()) {
     if (guard_keeps(a.name())) type.append_attribute(a.name()) = a.value();
   }
-  set_guard_driving(type, safety);
+  set_guard_driving(type, safety, step_s);
   for (pugi::xml_node p : user_vtype.children("param")) type.append_copy(p);
 }
 
@@ -78,7 +83,7 @@ std::filesystem::path write_guard_vtype(const std::filesystem::path& dir, const 
   type.append_attribute("maxSpeed") = base.max_speed;
   type.append_attribute("speedFactor") = 1.0;
   type.append_attribute("speedDev") = 0.0;  // a type change must not draw a new speed factor
-  set_guard_driving(type, safety);
+  set_guard_driving(type, safety, step_s);
   std::ostringstream os;
   doc.save(os, "  ");
   const auto path = dir / "guard_vtype.add.xml";

@@ -10,6 +10,7 @@
 
 #include "eval/envelope.h"
 #include "models/car_following_model.h"
+#include "sim/backend.h"
 
 namespace racer::sumo {
 
@@ -125,7 +126,8 @@ struct ControlledVehicle {
   HandoverLatch latch;           // the envelope policy's hysteresis
   bool check_command = false;    // a model command was issued last step: compare it with what SUMO did
   Driver driver = Driver::kFreeRoad;  // who gave the last issued command (counted once its outcome is known)
-  bool take_back_pending = false;  // set_mode() moved it off kHandedOver: restore the guard next step
+  bool take_back_pending = false;
+  bool guarded_handover = false;  // handed over with the guard kept (the gap is below the model's)  // set_mode() moved it off kHandedOver: restore the guard next step
   double scripted_speed = 0.0;
   std::string leader;
   double commanded_speed = 0.0;  // the last command (for recording)
@@ -142,6 +144,8 @@ struct ControlledVehicle {
   double added_at = -1.0;
   double lane_changed_at = -std::numeric_limits<double>::infinity();
   double cut_in_at = -std::numeric_limits<double>::infinity();
+  // The next traffic light at the last reading (a red one passed since is a violation).
+  SignalReading signal;
 };
 
 }  // namespace racer::sumo

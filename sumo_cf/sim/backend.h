@@ -5,6 +5,7 @@
 // controller, scenarios and studies are written once and pick the backend at run time.
 #include <chrono>
 #include <functional>
+#include <limits>
 #include <memory>
 #include <optional>
 #include <string>
@@ -18,6 +19,15 @@ namespace racer::sumo {
 struct LeaderReading {
   std::string id;       // empty: no leader within the look-ahead
   double gap_minus_min_gap = -1.0;
+};
+
+// What getNextTLS says of the first traffic light on a vehicle's route: which light and which of
+// its links, the distance to its stop line and its state for the vehicle ('r', 'y', 'G', ...).
+struct SignalReading {
+  std::string tls;  // empty: no traffic light ahead on the route
+  int link = -1;
+  double distance = std::numeric_limits<double>::infinity();
+  char state = 'G';
 };
 
 struct CollisionReading {
@@ -72,11 +82,11 @@ class SumoBackend {
   // The lane it is on; an internal lane of a junction starts with ':'. Over libtraci subscribed like
   // speed and leader (the controller reads it every step).
   virtual std::string lane_id(const std::string& id) = 0;
-  // Read only where SUMO's safe speed changed a command (the cause of the intervention):
-  // the distance to the next traffic light on its route and that light's state for it ('r', 'y',
-  // 'G', ...; distance infinity when there is none), and the speed SUMO's car-following model of
-  // the vehicle's current vType allows behind a leader (Vehicle.getFollowSpeed; gap without minGap).
-  virtual std::pair<double, char> next_signal(const std::string& id) = 0;
+  // The next traffic light on its route (read every step: a red light passed is a violation), and,
+  // read only where SUMO's safe speed changed a command (the cause of the intervention), the speed
+  // SUMO's car-following model of the vehicle's current vType allows behind a leader
+  // (Vehicle.getFollowSpeed; gap without minGap).
+  virtual SignalReading next_signal(const std::string& id) = 0;
   virtual double follow_speed(const std::string& id, double speed, double gap_minus_min_gap, double leader_speed,
                               const std::string& leader) = 0;
   virtual LeaderReading leader(const std::string& id, double lookahead_m) = 0;

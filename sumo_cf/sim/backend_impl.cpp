@@ -163,10 +163,10 @@ class Backend final : public SumoBackend {
   }
 #endif
   double odometer(const std::string& id) override { return api::Vehicle::getDistance(id); }
-  std::pair<double, char> next_signal(const std::string& id) override {
+  SignalReading next_signal(const std::string& id) override {
     const auto tls = api::Vehicle::getNextTLS(id);
-    if (tls.empty()) return {std::numeric_limits<double>::infinity(), 'G'};
-    return {tls.front().dist, tls.front().state};
+    if (tls.empty()) return {};
+    return {tls.front().id, tls.front().tlIndex, tls.front().dist, tls.front().state};
   }
   double follow_speed(const std::string& id, double speed, double gap, double leader_speed, const std::string& leader) override {
     return api::Vehicle::getFollowSpeed(id, speed, gap, leader_speed, api::Vehicle::getDecel(leader), leader);

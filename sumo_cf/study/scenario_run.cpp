@@ -234,12 +234,20 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
       append_sumo_acc_type(racer_root, sc, o.from_type, f.type);
       continue;
     }
-    if (!o.safety.on()) continue;
     for (const auto& t : f.type == target ? std::vector<std::string>{target} : sc.member_types(f.type)) {
+      pugi::xml_document holder;
+      const pugi::xml_node element = user_vtype(sc, t == target ? o.from_type : t, holder);
+      const double action_s = element.attribute("actionStepLength").as_double(0.0);
+      if (action_s > dt + 1e-9) {
+        note("vType '" + t + "' decides every " + fmt(action_s, 2) + " s (actionStepLength): racer commands its cars every " +
+               fmt(dt, 2) + " s step" + (o.safety.on() ? " and their guard decides every step too (SUMO bounds only at action steps)" : "") +
+               "; SUMO's own model of it (after a hand-over) keeps the " + fmt(action_s, 2) +
+               " s, and SUMO switches the whole run to the ballistic update for it");
+      }
+      if (!o.safety.on()) continue;
       std::string guard = t + "_guard";
       while (sc.defines(guard)) guard += "_racer";
-      pugi::xml_document holder;
-      append_guard_vtype(racer_root, guard, user_vtype(sc, t == target ? o.from_type : t, holder), o.safety, dt);
+      append_guard_vtype(racer_root, guard, element, o.safety, dt);
       guards[i][t] = guard;
     }
   }
@@ -476,7 +484,8 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   // The driver layer and the model calls over every controlled vehicle-step of the whole fleet.
   const nlohmann::json all = Controller::metrics_json(controllers);
   for (const char* key : {"model_calls", "fallbacks", "responsible_vehicle_steps", "interventions",
-                          "safety_interventions", "handovers", "handover_share", "envelope_clamped_fraction"}) {
+                          "safety_interventions", "handovers", "handover_share", "envelope_clamped_fraction", "signal_stops",
+                          "red_light_violations"}) {
     m[key] = all[key];
   }
   m["safety"] = to_string(o.safety.mode);

@@ -3,6 +3,7 @@
 // back the speeds the controller commanded. For the controller's per-step rules (free road, leader
 // changes) where a real scenario would make the case hard to stage.
 #include <chrono>
+#include <cmath>
 #include <limits>
 #include <map>
 #include <optional>
@@ -21,6 +22,7 @@ class FakeBackend final : public SumoBackend {
     std::string lane = "road_0";
     double signal_distance = std::numeric_limits<double>::infinity();
     char signal_state = 'G';
+    std::string signal_tls = "tls";
     double follow_speed = 0.0;  // the guard's speed behind its leader (0: the leader explains any bound)
     double commanded = -1.0;
     int speed_mode = 31;
@@ -54,8 +56,9 @@ class FakeBackend final : public SumoBackend {
   double allowed_speed(const std::string& id) override { return cars.at(id).allowed; }
   LeaderReading leader(const std::string& id, double) override { return cars.at(id).leader; }
   std::string lane_id(const std::string& id) override { return cars.at(id).lane; }
-  std::pair<double, char> next_signal(const std::string& id) override {
-    return {cars.at(id).signal_distance, cars.at(id).signal_state};
+  SignalReading next_signal(const std::string& id) override {
+    const Car& c = cars.at(id);
+    return {std::isfinite(c.signal_distance) ? c.signal_tls : std::string(), 0, c.signal_distance, c.signal_state};
   }
   double follow_speed(const std::string& id, double, double, double, const std::string&) override {
     return cars.at(id).follow_speed;

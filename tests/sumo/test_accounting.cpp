@@ -51,7 +51,7 @@ ControllerOptions guarded() {
 
 std::size_t sum_of_classes(const nlohmann::json& d) {
   return d["learned"].get<std::size_t>() + d["own_physics"].get<std::size_t>() + d["free_road"].get<std::size_t>() +
-         d["safe_speed_bounded"].get<std::size_t>() + d["handed_to_sumo"].get<std::size_t>();
+         d["safe_speed_bounded"].get<std::size_t>() + d["signal_stop"].get<std::size_t>() + d["handed_to_sumo"].get<std::size_t>();
 }
 
 // SUMO applies the last command exactly (the fake's speed is what it reads next).
@@ -137,7 +137,8 @@ TEST(DriverAccounting, OneShareCallPerStepForTheBatchAndPendingCommandsFlushAtRe
   EXPECT_EQ(d["own_physics"], 1);
 }
 
-TEST(DriverAccounting, WithoutTheSafetyLayerEachStepCountsAtOnceAndAllFreeRoadHasNoOwnCommandShare) {
+TEST(DriverAccounting, WithoutTheSafetyLayerTheOutcomeIsSeenAtTheNextReadingAndAllFreeRoadHasNoOwnCommandShare) {
+  // (--safety off keeps the traffic rules, which may change a command: its class is known a step late.)
   test::FakeBackend api;
   api.cars["ego"].speed = 20.0;
   api.cars["ego"].leader = {"", -1.0};
@@ -146,17 +147,21 @@ TEST(DriverAccounting, WithoutTheSafetyLayerEachStepCountsAtOnceAndAllFreeRoadHa
   Controller ctl(OvrvModel({0.1, 0.3, 5.0, 1.5}), o);
   ctl.add(api, "ego");
   ctl.step(api);
-  EXPECT_EQ(ctl.driver_counts().free_road, 1u);
+  EXPECT_EQ(ctl.driver_counts().free_road, 0u) << "pending until the next reading";
   auto m = ctl.metrics_json();
+  EXPECT_EQ(m["drivers"]["free_road"], 1u) << "a pending command counts as issued";
   EXPECT_TRUE(m["own_command_share"].is_null()) << "nothing to follow: the model never had the chance";
   EXPECT_DOUBLE_EQ(m["drivers"]["free_road_share"].get<double>(), 1.0);
   api.cars["a"].speed = 20.0;
   api.cars["ego"].leader = {"a", 30.0};
+  api.cars["ego"].speed = api.cars["ego"].commanded;  // applied as given
   ctl.step(api);
-  EXPECT_EQ(ctl.driver_counts().own_physics, 1u) << "a physical law: its own physics drives";
+  EXPECT_EQ(ctl.driver_counts().free_road, 1u);
   m = ctl.metrics_json();
+  EXPECT_EQ(m["drivers"]["own_physics"], 1u) << "a physical law: its own physics drives";
   EXPECT_DOUBLE_EQ(m["own_command_share"].get<double>(), 1.0);
   EXPECT_DOUBLE_EQ(m["drivers"]["own_physics_share"].get<double>(), 0.5);
+  EXPECT_EQ(m["interventions"], 0u);
 }
 
 // A small random window network: learned, not defined everywhere.
@@ -204,7 +209,18 @@ TEST(DefinedEverywhere, ALawBelowTheEnvelopeIsFedItsTrueStateAndKeptANetworkIsHa
       EXPECT_EQ(v.mode, Mode::kHandedOver);
       EXPECT_EQ(m["handovers"], 1);
       EXPECT_EQ(m["drivers"]["handed_to_sumo"], 3);
+      // Closer than it was trained: handed over, but the guard's safe speed stays on (safety.h).
+      EXPECT_EQ(api.cars["ego"].speed_mode, kGuardSpeedMode);
+      EXPECT_TRUE(ctl.vehicle("ego").guarded_handover);
+      // The gap back where a take-back may start (s_min + 1 m): SUMO's model of its vType drives
+      // until the hold is over.
+      api.cars["ego"].leader = {"a", 9.5 - 2.5};
+      ctl.step(api);
+      EXPECT_EQ(ctl.vehicle("ego").mode, Mode::kHandedOver);
+      EXPECT_FALSE(ctl.vehicle("ego").guarded_handover);
       EXPECT_EQ(api.cars["ego"].speed_mode, kSpeedModeSumo);
+      EXPECT_EQ(api.cars["ego"].commanded, -1.0);
+      EXPECT_EQ(ctl.metrics_json()["handovers"], 1) << "one excursion, one hand-over";
     }
     EXPECT_EQ(sum_of_classes(m["drivers"]), 3u);
   }

@@ -3,6 +3,7 @@
 // the bounded steps. On the fake backend, where SUMO's change is scripted: a cut-in, the car's own
 // lane change, a plain bound behind the same leader, a junction, a red light, the road ahead, an
 // insertion.
+#include <limits>
 #include <string>
 
 #include <gtest/gtest.h>
@@ -123,8 +124,41 @@ TEST(InterventionCauses, WhatTheLeaderDoesNotExplainIsAJunctionASignalOrTheRoadA
   d.step();
   d.step(0.5);
   d.see();
-  EXPECT_EQ(d.count(InterventionCause::kSignal), 2u);
-  EXPECT_EQ(d.ctl.driver_counts().interventions, 4u);
+  // The two signal steps are signal stops, not interventions (a car stops at a red light whoever drives).
+  EXPECT_EQ(d.ctl.driver_counts().signal_stops, 2u);
+  EXPECT_EQ(d.ctl.driver_counts().interventions, 2u);
+  const auto m = d.ctl.metrics_json();
+  EXPECT_EQ(m["signal_stops"], 2u);
+  EXPECT_EQ(m["drivers"]["signal_stop"], 2u);
+  EXPECT_FALSE(m["drivers"]["interventions_by_cause"].contains("signal"));
+  EXPECT_EQ(m["red_light_violations"], 0u);  // it never passed the light
+}
+
+TEST(InterventionCauses, AStopLinePassedOnRedIsAViolationAndOnGreenOrAfterStoppingIsNot) {
+  Drive d;
+  d.settle();
+  auto& ego = d.api.cars["ego"];
+  ego.signal_distance = 1.5;  // within a step's travel at 20 m/s
+  ego.signal_state = 'r';
+  d.step();
+  ego.signal_distance = std::numeric_limits<double>::infinity();  // passed: none is next
+  d.step();
+  EXPECT_EQ(d.ctl.driver_counts().red_light_violations, 1u);
+  // Green: passing is fine.
+  ego.signal_distance = 1.5;
+  ego.signal_state = 'G';
+  d.step();
+  ego.signal_distance = std::numeric_limits<double>::infinity();
+  d.step();
+  // Red but far ahead, and the next reading names another light (a reroute, not a crossing).
+  ego.signal_distance = 80.0;
+  ego.signal_state = 'r';
+  d.step();
+  ego.signal_tls = "other";
+  ego.signal_distance = 60.0;
+  d.step();
+  EXPECT_EQ(d.ctl.driver_counts().red_light_violations, 1u);
+  EXPECT_EQ(d.ctl.metrics_json()["red_light_violations"], 1u);
 }
 
 TEST(InterventionCauses, TheFirstSecondsAreInsertion) {

@@ -285,6 +285,42 @@ TEST(Run, PenetrationSwitchesAReproducibleNestedShareToACopyOfTheType) {
   expect_finite_metrics(half.metrics);
 }
 
+// SUMO's signalised corridor with a third of its cars switched to racer: they stop at red lights
+// in both modes (--safety off removes only the car-following safe speed: safety.h), and the steps
+// SUMO changed for a light are signal stops, not safety interventions. A car at a constant
+// command runs reds under speed mode 0 (measured: 98 crossings in 300 s, safety.h).
+TEST(Run, CorridorCarsStopAtRedLightsInBothModesAndSignalStopsAreNoInterventions) {
+  ScratchDir dir;
+  const auto model = ovrv_file(dir.path());
+  for (const SafetyMode mode : {SafetyMode::kOff, SafetyMode::kSumo}) {
+    SCOPED_TRACE(to_string(mode));
+    ScenarioRunOptions o = run_options(dir.path() / to_string(mode), game("corridor.sumocfg"), 300.0);
+    o.fleet.push_back(load_fleet_entry("acc", model));
+    o.share = 0.3;
+    o.from_type = "DEFAULT_VEHTYPE";
+    o.safety.mode = mode;
+    const ScenarioRunResult r = run_scenario(o);
+    const auto& m = r.metrics;
+    EXPECT_GT(m["controlled_vehicles"].get<int>(), 30);
+    EXPECT_EQ(m["red_light_violations"], 0);
+    EXPECT_EQ(m["collisions"], 0);
+    const auto stops = m["signal_stops"].get<std::size_t>();
+    EXPECT_GT(stops, 100u) << "the cars that reach a red light first are stopped by it";
+    EXPECT_EQ(m["drivers"]["signal_stop"].get<std::size_t>(), stops);
+    EXPECT_FALSE(m["drivers"]["interventions_by_cause"].contains("signal"));
+    const auto& d = m["drivers"];
+    std::size_t sum = 0;
+    for (const char* k : {"learned", "own_physics", "free_road", "safe_speed_bounded", "signal_stop", "handed_to_sumo"}) {
+      sum += d[k].get<std::size_t>();
+    }
+    EXPECT_EQ(sum, m["responsible_vehicle_steps"].get<std::size_t>());
+    if (mode == SafetyMode::kOff) {
+      // No car-following bound without the layer: what SUMO changed was the rules (lights, right of way).
+      EXPECT_EQ(d["interventions_by_cause"]["car_following"], 0);
+    }
+  }
+}
+
 TEST(Run, OnRampRoadMergesAndEveryCarIsDriven) {
   ScratchDir dir;
   auto model = test::ovrv_through_file(dir.path());

@@ -89,7 +89,7 @@ TEST(ControllerStep, CutInRebasesTheWindowFreeRoadSkipsTheModelANewLeaderRebases
   ControllerOptions o;
   Controller ctl(spy, o);
   ctl.add(api, "ego");
-  EXPECT_EQ(api.cars["ego"].speed_mode, 0);
+  EXPECT_EQ(api.cars["ego"].speed_mode, kSpeedModeRules);  // --safety off: the command, under the traffic rules
   for (int k = 0; k < 5; ++k) ctl.step(api);
   ASSERT_EQ(WindowSpy::last.size(), 4u);
   for (const auto& x : WindowSpy::last) EXPECT_DOUBLE_EQ(x.s, 30.0);

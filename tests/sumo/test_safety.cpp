@@ -1,14 +1,19 @@
 // The driver layer (--safety sumo, control/safety.h) in real SUMO: a model that drives into its
 // leader collides without it and never with it (every step SUMO changed the command counted as an
 // intervention); a model outside its training envelope (one not defined everywhere) is handed to
-// SUMO's model of the vType and taken back, once per excursion, by the policy's hysteresis.
+// SUMO's model of the vType and taken back, once per excursion, by the policy's hysteresis. On a
+// user's scenario: a vType that decides only every 1.0 s (actionStepLength) and a cut-in 3 m ahead
+// at 30 m/s of a car whose own model may brake at 3 m/s^2 only, neither of which may collide.
 #include <algorithm>
 #include <cmath>
+#include <fstream>
 #include <memory>
 
 #include <gtest/gtest.h>
 
 #include "models/ovrv.h"
+#include "sim/scenario.h"
+#include "study/scenario_run.h"
 #include "study/study.h"
 #include "sumo_test_util.h"
 
@@ -103,6 +108,91 @@ TEST(SumoSafety, OutsideTheEnvelopeSumoDrivesAndTheModelTakesBackOnce) {
   }
   // The envelope check said before the run that the platoon's slowest state is outside.
   EXPECT_FALSE(r.metrics["envelope_check"]["inside"].get<bool>());
+}
+
+// A straight 3 km road at 30 m/s (racer's own builder) with the routes and configuration a user
+// would write beside it: the follower F of vType `acc_type`, the vehicles of `others`.
+std::filesystem::path user_road(const std::filesystem::path& dir, const std::string& acc_type, const std::string& others) {
+  StraightSpec spec;
+  spec.length_m = 3000.0;
+  spec.speed_limit = 30.0;
+  build_straight(dir / "net", spec, VehicleTypeSpec{}, {}, "netconvert");
+  std::ofstream(dir / "r.rou.xml") << "<routes>\n" << acc_type << "\n<route id=\"r\" edges=\"road\"/>\n" << others << "\n</routes>\n";
+  std::ofstream(dir / "s.sumocfg") << "<configuration><input><net-file value=\"net/road.net.xml\"/><route-files value=\"r.rou.xml\"/>"
+                                   << "</input><time><end value=\"60\"/><step-length value=\"0.1\"/></time></configuration>\n";
+  return dir / "s.sumocfg";
+}
+
+ScenarioRunResult run_user_road(const std::filesystem::path& cfg, std::shared_ptr<const CarFollowingModel> model, Envelope env) {
+  ScenarioRunOptions o;
+  o.sumocfg = cfg;
+  o.work_dir = cfg.parent_path() / "out";
+  o.warn = [](const std::string&) {};
+  o.note = [](const std::string&) {};
+  o.record_trajectories = true;
+  o.safety.mode = SafetyMode::kSumo;
+  FleetEntry f;
+  f.type = "acc";
+  f.source = "test model";
+  f.model = std::move(model);
+  f.envelope = env;
+  o.fleet.push_back(f);
+  return run_scenario(o);
+}
+
+// SUMO applies its safe speed only at a vehicle's action steps, and warns that an action step longer
+// than tau "may lead to collisions". The guard decides every step (safety.cpp), so it holds.
+TEST(SumoSafety, AVTypeDecidingEverySecondBehindAHardBrakingLeadDoesNotCollide) {
+  ScratchDir dir;
+  const auto cfg = user_road(dir.path(),
+                             R"(<vType id="acc" accel="2.6" decel="4.5" tau="0.5" actionStepLength="1.0" sigma="0"/>
+<vType id="lead" accel="2.6" decel="9" emergencyDecel="9" sigma="0"/>)",
+                             R"(<vehicle id="L" type="lead" route="r" depart="0" departSpeed="30"><stop lane="road_0" endPos="1200" duration="5"/></vehicle>
+<vehicle id="F" type="acc" route="r" depart="1.5" departSpeed="30"/>)");
+  // a = 0.01 (s + 200): about 2 m/s^2 whatever the gap, a model that drives into its leader.
+  const auto model = std::make_shared<OvrvModel>(OvrvParams{0.01, 0.0, -200.0, 0.0});
+  const ScenarioRunResult r = run_user_road(cfg, model, Envelope{});
+  EXPECT_EQ(r.metrics["controlled_vehicles"], 1);
+  EXPECT_EQ(r.metrics["collisions"], 0) << "(with the user's actionStepLength kept in the guard it collided)";
+  EXPECT_GT(r.metrics["interventions"].get<int>(), 10) << "the guard braked it";
+  EXPECT_GT(r.metrics["min_gap_m"].get<double>(), 0.0);
+}
+
+// A car cuts in 3 m ahead at 30 m/s and brakes at 9 m/s^2 to a stop. The follower's model was
+// trained on gaps of 6 m and more, so it is handed over; its vType's own model (an IDM that may
+// brake at 3 m/s^2) could not avoid the crash. The hand-over keeps the guard while the gap is
+// below the trained ones, and SUMO's safe speed with the layer's 9 m/s^2 holds.
+TEST(SumoSafety, ACutInAt3mAnd30mpsIsHandedOverUnderTheGuardAndDoesNotCollide) {
+  ScratchDir dir;
+  const auto cfg = user_road(dir.path(),
+                             R"(<vType id="acc" carFollowModel="IDM" accel="2.6" decel="3" emergencyDecel="3" sigma="0" speedDev="0"/>
+<vType id="cutter" accel="2.6" decel="9" emergencyDecel="9" sigma="0"/>)",
+                             // F drives at 30 m/s from 0 s (front at 5 m + 30 m/s x (t - 0.1 s)): C's back is 3 m ahead of it.
+                             R"(<vehicle id="F" type="acc" route="r" depart="0" departSpeed="30"/>
+<vehicle id="C" type="cutter" route="r" depart="20" departSpeed="30" departPos="614" insertionChecks="none"><stop lane="road_0" endPos="669" duration="5"/></vehicle>)");
+  Envelope env;
+  env.s_min = 6.0;
+  env.s_max = 120.0;
+  env.v_min = 0.0;
+  env.v_max = 45.0;
+  env.from_model = true;
+  const ScenarioRunResult r = run_user_road(cfg, std::make_shared<test::BareOvrv>(), env);
+  const auto& m = r.metrics;
+  EXPECT_EQ(m["collisions"], 0) << "(handed to its IDM, it collided)";
+  EXPECT_GE(m["handovers"].get<int>(), 1);
+  // The cut-in happened as staged: a gap of about 3 m at 30 m/s.
+  ASSERT_EQ(r.traces.size(), 1u);
+  const auto& tr = r.traces[0];
+  double first_gap = -1.0;
+  for (std::size_t k = 0; k < tr.t.size(); ++k) {
+    if (std::isfinite(tr.s[k]) && tr.s[k] < 100.0) {
+      first_gap = tr.s[k];
+      EXPECT_NEAR(tr.v[k], 30.0, 0.5);
+      break;
+    }
+  }
+  EXPECT_NEAR(first_gap, 3.9, 1.0);
+  EXPECT_GT(m["min_gap_m"].get<double>(), 0.0);
 }
 
 }  // namespace

@@ -90,6 +90,8 @@ class EnvelopePolicy {
   bool hands_over(const CfState& x) const { return (envelope_exits(env_, x) & kHandOverExits) != 0; }
   // Inside the hand-over bounds by the take-back margins.
   bool may_take_back(const CfState& x) const;
+  // The gap is below where a take-back may start (s_min plus its margin): too close for the model.
+  bool gap_too_short(const CfState& x) const { return x.s < env_.s_min + margin_s_; }
   // Steps to hold inside before taking back a model that reads history_length states.
   int hold_steps(int history_length) const { return std::max(opt_.hold_steps, std::max(1, history_length)); }
 
