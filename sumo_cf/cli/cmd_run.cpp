@@ -21,6 +21,8 @@ struct RunCliOptions {
   double step_length = 0.0;
   double end = -1.0;
   double warmup = 0.0;
+  double gridlock = 300.0;
+  std::string teleport = "scenario";
   std::string backend = "libsumo";
   std::string sumo_binary = "sumo";
   std::string out_dir;
@@ -62,6 +64,8 @@ int run_cmd(const RunCliOptions& o) {
   ro.step_length_s = o.step_length;
   ro.end_s = o.end;
   ro.warmup_s = o.warmup;
+  ro.gridlock_s = o.gridlock;
+  ro.keep_configured_teleports = o.teleport == "scenario";
   ro.work_dir = std::filesystem::absolute(out) / "sumo";
   ro.record_trajectories = o.trajectory;
   ro.threads = o.threads;
@@ -94,7 +98,10 @@ int run_cmd(const RunCliOptions& o) {
             << "  " << m["departed"].get<std::size_t>() << " vehicles departed, " << m["controlled_vehicles"].get<std::size_t>()
             << " driven by racer; collisions " << m["collisions"].get<std::size_t>() << " (" << m["collisions_involving_controlled"].get<std::size_t>()
             << " involving them), min gap " << num(m["min_gap_m"], 2) << " m, min TTC " << num(m["min_ttc_s"], 2) << " s, hard brakes "
-            << m["hard_brakes"].get<std::size_t>() << "\n";
+            << m["hard_brakes"].get<std::size_t>() << "\n"
+            << "  ended by " << m["ended_by"].get<std::string>() << " at t = " << num(nlohmann::json(m["begin_s"].get<double>() + m["duration_s"].get<double>()), 1)
+            << " s; SUMO teleported " << m["teleports"].get<std::size_t>() << " vehicles (" << m["teleports_controlled"].get<std::size_t>()
+            << " of racer's; --teleport " << o.teleport << ")\n";
   if (m["safety"] == "sumo") {
     std::cout << "  driver layer (--safety sumo): " << num(m["safety_interventions"], 2) << " interventions per 1000 vehicle-steps, "
               << m["handovers"].get<std::size_t>() << " hand-overs, " << num(nlohmann::json(100.0 * m["handover_share"].get<double>()), 1)
@@ -129,6 +136,16 @@ const Subcommand kRun{"run", "Drive the ACC cars of any SUMO scenario (.sumocfg)
                  "Force the simulation step, s (default: the models' data step, whatever the scenario's)");
   app.add_option("--end", o->end, "Stop at this simulation time, s (default: the configuration's end)");
   app.add_option("--warmup", o->warmup, "The traffic statistics (throughput, mean speed, stops) count from here, s")
+      ->capture_default_str();
+  app.add_option("--gridlock", o->gridlock,
+                 "End the run once no vehicle has moved, departed or arrived for this long, s (0: never; a scenario "
+                 "without an end would otherwise run forever in a gridlock)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  app.add_option("--teleport", o->teleport,
+                 "scenario: SUMO teleports a vehicle stuck in a jam as the configuration says (--time-to-teleport, "
+                 "SUMO's 300 s by default), so the scenario is the one its author knows; off: never (a jam stays a jam)")
+      ->check(CLI::IsMember({"scenario", "off"}))
       ->capture_default_str();
   app.add_option("--backend", o->backend, "libsumo (in-process, fast) or libtraci (a separate sumo/sumo-gui)")
       ->check(CLI::IsMember({"libsumo", "libtraci"}))

@@ -99,14 +99,24 @@ class Backend final : public SumoBackend {
   int min_expected_vehicles() override { return sim_.valid ? sim_.min_expected : api::Simulation::getMinExpectedNumber(); }
   std::vector<std::string> departed_ids() override { return sim_.valid ? sim_.departed : api::Simulation::getDepartedIDList(); }
   std::vector<std::string> arrived_ids() override { return sim_.valid ? sim_.arrived : api::Simulation::getArrivedIDList(); }
+  std::vector<std::string> teleported_ids() override {
+    return sim_.valid ? sim_.teleported : api::Simulation::getStartingTeleportIDList();
+  }
 #else
   void step() override { api::Simulation::step(); }
   double time() override { return api::Simulation::getTime(); }
   int min_expected_vehicles() override { return api::Simulation::getMinExpectedNumber(); }
   std::vector<std::string> departed_ids() override { return api::Simulation::getDepartedIDList(); }
   std::vector<std::string> arrived_ids() override { return api::Simulation::getArrivedIDList(); }
+  std::vector<std::string> teleported_ids() override { return api::Simulation::getStartingTeleportIDList(); }
 #endif
   std::vector<std::string> vehicle_ids() override { return api::Vehicle::getIDList(); }
+  bool any_vehicle_moving(double min_speed) override {
+    for (const auto& id : api::Vehicle::getIDList()) {
+      if (api::Vehicle::getSpeed(id) > min_speed) return true;
+    }
+    return false;
+  }
   std::vector<CollisionReading> collisions() override {
     std::vector<CollisionReading> out;
 #ifndef RACER_SUMO_LIBTRACI
@@ -215,7 +225,7 @@ class Backend final : public SumoBackend {
     bool valid = false;
     double time = 0.0;
     int min_expected = 0;
-    std::vector<std::string> departed, arrived;
+    std::vector<std::string> departed, arrived, teleported;
   } sim_;
   std::unordered_map<std::string, Values> cache_;
   std::unordered_map<std::string, Wanted> wanted_;
@@ -255,7 +265,8 @@ class Backend final : public SumoBackend {
     if (!sim_subscribed_) {
       // From the next step on; this one's values come by round trip.
       api::Simulation::subscribe(std::vector<int>{libsumo::VAR_TIME, libsumo::VAR_MIN_EXPECTED_VEHICLES,
-                                                  libsumo::VAR_DEPARTED_VEHICLES_IDS, libsumo::VAR_ARRIVED_VEHICLES_IDS});
+                                                  libsumo::VAR_DEPARTED_VEHICLES_IDS, libsumo::VAR_ARRIVED_VEHICLES_IDS,
+                                                  libsumo::VAR_TELEPORT_STARTING_VEHICLES_IDS});
       sim_subscribed_ = true;
     } else {
       const libsumo::TraCIResults r = api::Simulation::getSubscriptionResults();
@@ -269,9 +280,11 @@ class Backend final : public SumoBackend {
           if (const auto* l = dynamic_cast<const libsumo::TraCIStringList*>(value.get())) { sim_.departed = l->value; got |= 4; }
         } else if (var == libsumo::VAR_ARRIVED_VEHICLES_IDS) {
           if (const auto* l = dynamic_cast<const libsumo::TraCIStringList*>(value.get())) { sim_.arrived = l->value; got |= 8; }
+        } else if (var == libsumo::VAR_TELEPORT_STARTING_VEHICLES_IDS) {
+          if (const auto* l = dynamic_cast<const libsumo::TraCIStringList*>(value.get())) { sim_.teleported = l->value; got |= 16; }
         }
       }
-      sim_.valid = got == 15;  // anything missing: the round trips answer
+      sim_.valid = got == 31;  // anything missing: the round trips answer
     }
     if (wanted_.empty()) return;
     const libsumo::SubscriptionResults all = api::Vehicle::getAllSubscriptionResults();

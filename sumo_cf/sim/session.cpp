@@ -73,13 +73,13 @@ Session::Session(const SessionOptions& options) : options_(options), gui_(is_sum
   if (!options.route_files.empty()) args_.insert(args_.end(), {"-r", join(options.route_files)});
   if (!options.additional_files.empty()) args_.insert(args_.end(), {"-a", join(options.additional_files)});
   // Collisions are logged, not resolved (so a bad controller shows as a count instead of vanishing
-  // vehicles), a touching pair counts (mingap-factor 0) and nothing is ever teleported. Every
+  // vehicles), a touching pair counts (mingap-factor 0) and, unless the configuration's teleports
+  // are kept (keep_configured_teleports), nothing is ever teleported. Every
   // vehicle carries an emissions device and its trip is recorded, also when it is still driving at
   // the end, so every study reports fuel and CO2 from SUMO's own emission model.
   args_.insert(args_.end(), {"--step-length", std::to_string(options.step_length_s),
                              "--collision.action", "warn",
                              "--collision.mingap-factor", "0",
-                             "--time-to-teleport", "-1",
                              "--collision-output", collision_file_.string(),
                              "--tripinfo-output", tripinfo_file_.string(),
                              "--tripinfo-output.write-unfinished", "true",
@@ -87,6 +87,7 @@ Session::Session(const SessionOptions& options) : options_(options), gui_(is_sum
                              "--error-log", log_file_.string(),
                              "--no-step-log", "true",
                              "--duration-log.disable", "true"});
+  if (!options.keep_configured_teleports) args_.insert(args_.end(), {"--time-to-teleport", "-1"});
   if (options.set_seed) args_.insert(args_.end(), {"--seed", std::to_string(options.seed)});
   // sumo-gui would otherwise wait for someone to press play, and stay open after the run with its
   // outputs unwritten (it writes them as it exits).

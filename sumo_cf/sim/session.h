@@ -45,6 +45,10 @@ struct SessionOptions {
   // configuration that names them keeps its files (redirected into racer's output folder).
   std::filesystem::path collision_file, tripinfo_file, log_file;
   std::vector<std::string> extra_args;
+  // Teleports: off (racer's own roads: a jam stays a jam, measured as one) or the configuration's
+  // (a user's scenario: --time-to-teleport as its author set it, SUMO's 300 s by default; a
+  // scenario whose jams SUMO resolves by teleporting is not the same scenario without them).
+  bool keep_configured_teleports = false;
 };
 
 struct CollisionEvent {

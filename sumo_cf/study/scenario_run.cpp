@@ -271,6 +271,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   so.log_file = sc.log_file;
   const double end = o.end_s > 0.0 ? o.end_s : sc.end_s;
   if (o.end_s > 0.0) so.extra_args.insert(so.extra_args.end(), {"--end", xml_number(o.end_s)});
+  so.keep_configured_teleports = o.keep_configured_teleports;
   Session session(so);
   SumoBackend& api = session.api();
   api.set_subscriptions(o.subscriptions);
@@ -299,6 +300,10 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   std::unordered_map<std::string, std::size_t> trace_of;
   std::map<std::string, std::size_t> departed_by_type;
   std::size_t candidates = 0, switched = 0, departed = 0, arrived = 0;
+  std::size_t teleports = 0, teleports_controlled = 0;
+  std::string ended_by = end >= 0.0 ? "end" : "no_vehicles_left";
+  double last_motion_t = -1.0, next_gridlock_check = -1.0;  // (the first step sets them)
+  std::size_t departed_at_check = 0, arrived_at_check = 0;
   ScenarioRunResult res;
   const auto start = std::chrono::steady_clock::now();
   const double cpu_start = process_cpu_s();
@@ -392,7 +397,26 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
       }
     }
     if (o.progress && res.steps % 500 == 0) o.progress(t, end);
+    for (const auto& id : api.teleported_ids()) {
+      ++teleports;
+      if (const auto it = fleet_of.find(id); it != fleet_of.end() && fleet[it->second].controller) ++teleports_controlled;
+    }
     if (end >= 0.0 ? t >= end - 1e-9 : api.min_expected_vehicles() == 0) break;
+    if (o.gridlock_s > 0.0 && t >= next_gridlock_check - 1e-9) {
+      if (last_motion_t < 0.0 || departed != departed_at_check || arrived != arrived_at_check ||
+          api.any_vehicle_moving(kGridlockSpeed)) {
+        last_motion_t = t;
+      }
+      departed_at_check = departed;
+      arrived_at_check = arrived;
+      next_gridlock_check = t + kGridlockCheckS;
+      if (t - last_motion_t >= o.gridlock_s - 1e-9) {
+        ended_by = "gridlock";
+        warn_and_keep("gridlock at t = " + fmt(t) + " s: no vehicle has moved, departed or arrived since t = " + fmt(last_motion_t) +
+             " s (--gridlock " + fmt(o.gridlock_s) + " s); the run ends here and its metrics cover the time until now");
+        break;
+      }
+    }
   }
   res.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   res.cpu_s = process_cpu_s() - cpu_start;
@@ -415,6 +439,10 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   m["max_speed_limit_mps"] = sc.max_speed_limit_mps;
   m["fastest_edge"] = sc.fastest_edge;
   m["end_s"] = number_or_null(end);
+  m["ended_by"] = ended_by;  // end | no_vehicles_left | gridlock
+  m["teleports"] = teleports;
+  m["teleports_controlled"] = teleports_controlled;
+  m["time_to_teleport"] = o.keep_configured_teleports ? "configured" : "off";
   m["steps"] = res.steps;
   m["duration_s"] = dt * static_cast<double>(res.steps);
   m["wall_time_s"] = res.wall_s;

@@ -77,6 +77,13 @@ struct ScenarioRunOptions {
   double step_length_s = 0.0; // > 0: forced; 0: the models' data step (the scenario's without models)
   double end_s = -1.0;        // > 0: stop there instead of the configuration's end
   double warmup_s = 0.0;      // metrics["traffic"] counts trips departing / arriving after this
+  // The gridlock rule: the run ends once no vehicle in the network has moved (faster than
+  // kGridlockSpeed) and none has departed or arrived for this long (checked every
+  // kGridlockCheckS simulated seconds); <= 0: off. A run then ends at the configured end, --end,
+  // no vehicle left to come, or this rule (metrics["ended_by"]).
+  double gridlock_s = 300.0;
+  // SUMO's teleports as the configuration sets them (false: never, --time-to-teleport -1).
+  bool keep_configured_teleports = true;
   std::filesystem::path work_dir;  // OUT/sumo: derived scenario, SUMO's outputs, logs
   bool record_trajectories = false;  // per-step traces of the controlled vehicles
   int threads = 1;            // threads each fleet model's batched call may use (ControllerOptions::threads)
@@ -102,6 +109,9 @@ struct ScenarioRunResult {
   double wall_s = 0.0;  // the loop only (reading the scenario and starting SUMO excluded)
   double cpu_s = 0.0;   // this process's CPU time over the loop
 };
+
+inline constexpr double kGridlockSpeed = 0.1;   // m/s
+inline constexpr double kGridlockCheckS = 10.0;  // s
 
 ScenarioRunResult run_scenario(const ScenarioRunOptions& options);
 

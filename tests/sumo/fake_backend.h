@@ -44,6 +44,13 @@ class FakeBackend final : public SumoBackend {
   }
   std::vector<std::string> departed_ids() override { return {}; }
   std::vector<std::string> arrived_ids() override { return {}; }
+  std::vector<std::string> teleported_ids() override { return {}; }
+  bool any_vehicle_moving(double min_speed) override {
+    for (const auto& [id, c] : cars) {
+      if (c.speed > min_speed) return true;
+    }
+    return false;
+  }
   std::vector<CollisionReading> collisions() override { return {}; }
   bool reports_collisions() const override { return false; }
   void set_subscriptions(bool) override {}

@@ -12,6 +12,7 @@
 #include <map>
 #include <set>
 #include <sstream>
+#include <tuple>
 
 #include <gtest/gtest.h>
 #include <pugixml.hpp>
@@ -24,6 +25,7 @@
 #include "study/scenario_run.h"
 #include "study/study.h"
 #include "sumo_test_util.h"
+#include "../common/run_program.h"
 
 namespace racer::sumo {
 namespace {
@@ -319,6 +321,85 @@ TEST(Run, CorridorCarsStopAtRedLightsInBothModesAndSignalStopsAreNoInterventions
       EXPECT_EQ(d["interventions_by_cause"]["car_following"], 0);
     }
   }
+}
+
+// The 0 % run is the scenario its author knows: SUMO's corridor, whose jams SUMO resolves by
+// teleporting (6 in its 600 s), gives trip for trip the tripinfo of SUMO alone (unfinished trips
+// written alike) when racer keeps the configuration's teleports, its default; without teleports
+// (--teleport off) it is another scenario.
+TEST(Run, TheZeroPercentRunReproducesSumoAlonesTripsTeleportsIncluded) {
+  ScratchDir dir;
+  const fs::path scen = dir.path() / "game";
+  fs::create_directories(scen / "corridor");
+  for (const char* f : {"corridor.sumocfg", "input_additional.add.xml", "corridor/corridor.net.xml", "corridor/corridor.rou.xml",
+                        "corridor/corridor.settings.xml"}) {
+    fs::copy_file(game(f), scen / f);
+  }
+  const fs::path alone = dir.path() / "alone_tripinfo.xml";
+  const auto sumo = racer::test::run_program("/usr/bin/sumo", {"-c", (scen / "corridor.sumocfg").string(), "--tripinfo-output", alone.string(),
+                                                        "--tripinfo-output.write-unfinished", "true", "--no-step-log", "true"},
+                                      dir.path());
+  ASSERT_EQ(sumo.exit_code, 0) << sumo.err;
+  using Trip = std::tuple<double, double, double, bool>;
+  auto trips_of = [](const fs::path& f) {
+    std::map<std::string, Trip> trips;
+    for (const auto& t : read_tripinfo(f)) trips[t.id] = {t.depart_s, t.arrival_s, t.duration_s, t.arrived};
+    return trips;
+  };
+  const auto sumo_alone = trips_of(alone);
+  ASSERT_GT(sumo_alone.size(), 200u);
+  const auto model = ovrv_file(dir.path());
+  for (const bool keep : {true, false}) {
+    SCOPED_TRACE(keep ? "teleports as configured" : "no teleports");
+    ScenarioRunOptions o = run_options(dir.path() / (keep ? "keep" : "off"), scen / "corridor.sumocfg", -1.0);
+    o.fleet.push_back(load_fleet_entry("acc", model));
+    o.share = 0.0;
+    o.from_type = "DEFAULT_VEHTYPE";
+    o.step_length_s = 0.2;  // the scenario's (racer would run it at the model's 0.1 s)
+    o.keep_configured_teleports = keep;
+    const ScenarioRunResult r = run_scenario(o);
+    EXPECT_EQ(r.metrics["ended_by"], "end");
+    const auto with_racer = trips_of(o.work_dir / "tripinfo.xml");
+    if (keep) {
+      EXPECT_GT(r.metrics["teleports"].get<int>(), 0);
+      EXPECT_EQ(with_racer, sumo_alone);
+    } else {
+      EXPECT_EQ(r.metrics["teleports"], 0);
+      EXPECT_NE(with_racer, sumo_alone);
+    }
+  }
+}
+
+// A gridlock in a scenario without an end time: a car stopped for good blocks the only lane and
+// the cars behind it can neither pass nor teleport. The run ends by the gridlock rule, says so,
+// and writes its metrics.
+TEST(Run, AGridlockWithoutAnEndEndsTheRunByTheGridlockRule) {
+  ScratchDir dir;
+  StraightSpec spec;
+  spec.length_m = 1000.0;
+  spec.speed_limit = 20.0;
+  build_straight(dir.path() / "net", spec, VehicleTypeSpec{}, {}, "netconvert");
+  std::ofstream(dir.path() / "r.rou.xml") << R"(<routes><vType id="acc" sigma="0"/><route id="r" edges="road"/>
+<vehicle id="blocker" route="r" depart="0"><stop lane="road_0" endPos="500" duration="1000000"/></vehicle>
+<flow id="f" type="acc" route="r" begin="1" end="30" period="3"/></routes>)";
+  std::ofstream(dir.path() / "s.sumocfg") << R"(<configuration><input><net-file value="net/road.net.xml"/>
+<route-files value="r.rou.xml"/></input><time><step-length value="0.1"/></time></configuration>)";
+  ScenarioRunOptions o = run_options(dir.path(), dir.path() / "s.sumocfg", -1.0);
+  o.fleet.push_back(load_fleet_entry("acc", ovrv_file(dir.path())));
+  o.keep_configured_teleports = false;
+  o.gridlock_s = 60.0;
+  std::vector<std::string> warnings;
+  o.warn = [&](const std::string& w) { warnings.push_back(w); };
+  const ScenarioRunResult r = run_scenario(o);
+  EXPECT_EQ(r.metrics["ended_by"], "gridlock");
+  const double t_end = r.metrics["duration_s"].get<double>();
+  EXPECT_GT(t_end, 60.0);
+  EXPECT_LT(t_end, 200.0) << "the queue stands still about a minute after the last car joined it";
+  EXPECT_EQ(r.metrics["collisions"], 0);
+  EXPECT_EQ(r.metrics["controlled_vehicles"], 10);
+  bool said = false;
+  for (const auto& w : warnings) said = said || w.find("gridlock") != std::string::npos;
+  EXPECT_TRUE(said);
 }
 
 TEST(Run, OnRampRoadMergesAndEveryCarIsDriven) {
