@@ -37,8 +37,9 @@ bool stopping_signal(char state) { return state == 'r' || state == 'y' || state 
 // not explain the bound (getFollowSpeed and the step's safe speed agree to rounding).
 constexpr double kLeaderExplainsTolerance = 0.01;  // m/s
 
-// A red light read at most this much beyond a step's travel and passed since counts as run.
-constexpr double kStopLineTolerance = 0.5;  // m
+// A red light read at most this much beyond a step's travel and passed since counts as run
+// (rounding: SUMO's positions and distances are doubles of the same update).
+constexpr double kStopLineTolerance = 1e-3;  // m
 
 }  // namespace
 
@@ -553,9 +554,11 @@ void Controller::step(SumoBackend& api) {
         x.s < (veh.leader.empty() ? std::min(50.0, veh.state.s) : veh.state.s - 1.0)) {
       veh.cut_in_at = now;
     }
-    // A red light passed: the last reading had it red ahead within what the car could cover in a
-    // step, and now another light (or none) is next. (Yellow is not counted: SUMO's own cars pass on
-    // yellow where they cannot stop.)
+    // A red light passed: the last reading had it red ahead within what the car covered in the
+    // step (at most its faster speed of the two readings times dt, whether SUMO integrates by Euler
+    // or ballistically), and now another light (or none) is next. A car standing at the line that
+    // SUMO teleports away (a jam) covered nothing and ran no light. (Yellow is not counted: SUMO's
+    // own cars pass on yellow where they cannot stop.)
     SignalReading signal = api.next_signal(veh.id);
     const SignalReading& was = veh.signal;
     const bool passed = signal.tls != was.tls || signal.link != was.link || signal.distance > was.distance + 1.0;

@@ -158,6 +158,16 @@ TEST(InterventionCauses, AStopLinePassedOnRedIsAViolationAndOnGreenOrAfterStoppi
   ego.signal_distance = 60.0;
   d.step();
   EXPECT_EQ(d.ctl.driver_counts().red_light_violations, 1u);
+  // Standing at the line on red, then teleported past it by SUMO (a jam): it covered nothing.
+  ego.signal_tls = "tls";
+  ego.signal_distance = 0.3;
+  ego.speed = 0.0;
+  d.ctl.step(d.api);
+  ego.speed = 0.0;
+  d.ctl.step(d.api);
+  ego.signal_distance = std::numeric_limits<double>::infinity();
+  d.ctl.step(d.api);
+  EXPECT_EQ(d.ctl.driver_counts().red_light_violations, 1u);
   EXPECT_EQ(d.ctl.metrics_json()["red_light_violations"], 1u);
 }
 
