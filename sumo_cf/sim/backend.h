@@ -62,9 +62,10 @@ class SumoBackend {
   virtual std::vector<std::string> departed_ids() = 0;  // entered the network in the last step
   virtual std::vector<std::string> arrived_ids() = 0;   // left it in the last step
   virtual std::vector<std::string> teleported_ids() = 0;  // started a teleport in the last step
-  // Whether any vehicle in the network drives faster than min_speed (the gridlock rule; one read
-  // per vehicle, not subscribed: called every few simulated seconds only).
-  virtual bool any_vehicle_moving(double min_speed) = 0;
+  // The gridlock rule's reading: vehicles are in the network, none drives faster than min_speed,
+  // and not all of them are parked at a stop of their route (an idle taxi, a bus at its stop). One
+  // read per vehicle, not subscribed: called every few simulated seconds only.
+  virtual bool network_stuck(double min_speed) = 0;
   virtual std::vector<CollisionReading> collisions() = 0;  // this step; empty where unsupported
   // libsumo only: 1.15's TraCI answers getCollisions with an empty list even in a step where sumo
   // logs one (tried with libtraci), so over libtraci the collision output file is the only record.

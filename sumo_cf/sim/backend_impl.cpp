@@ -111,11 +111,13 @@ class Backend final : public SumoBackend {
   std::vector<std::string> teleported_ids() override { return api::Simulation::getStartingTeleportIDList(); }
 #endif
   std::vector<std::string> vehicle_ids() override { return api::Vehicle::getIDList(); }
-  bool any_vehicle_moving(double min_speed) override {
+  bool network_stuck(double min_speed) override {
+    bool waiting = false;  // a vehicle that stands without a stop to stand at
     for (const auto& id : api::Vehicle::getIDList()) {
-      if (api::Vehicle::getSpeed(id) > min_speed) return true;
+      if (api::Vehicle::getSpeed(id) > min_speed) return false;
+      waiting = waiting || (api::Vehicle::getStopState(id) & 1) == 0;
     }
-    return false;
+    return waiting;
   }
   std::vector<CollisionReading> collisions() override {
     std::vector<CollisionReading> out;

@@ -404,7 +404,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
     if (end >= 0.0 ? t >= end - 1e-9 : api.min_expected_vehicles() == 0) break;
     if (o.gridlock_s > 0.0 && t >= next_gridlock_check - 1e-9) {
       if (last_motion_t < 0.0 || departed != departed_at_check || arrived != arrived_at_check ||
-          api.any_vehicle_moving(kGridlockSpeed)) {
+          !api.network_stuck(kGridlockSpeed)) {
         last_motion_t = t;
       }
       departed_at_check = departed;

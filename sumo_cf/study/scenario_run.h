@@ -77,9 +77,10 @@ struct ScenarioRunOptions {
   double step_length_s = 0.0; // > 0: forced; 0: the models' data step (the scenario's without models)
   double end_s = -1.0;        // > 0: stop there instead of the configuration's end
   double warmup_s = 0.0;      // metrics["traffic"] counts trips departing / arriving after this
-  // The gridlock rule: the run ends once no vehicle in the network has moved (faster than
-  // kGridlockSpeed) and none has departed or arrived for this long (checked every
-  // kGridlockCheckS simulated seconds); <= 0: off. A run then ends at the configured end, --end,
+  // The gridlock rule: the run ends once vehicles stand in the network, none has moved (faster
+  // than kGridlockSpeed), departed or arrived, and not all of them are parked at a stop of their
+  // route (SumoBackend::network_stuck), for this long (checked every kGridlockCheckS simulated
+  // seconds); <= 0: off. An empty network waiting for later departures is no gridlock. A run then ends at the configured end, --end,
   // no vehicle left to come, or this rule (metrics["ended_by"]).
   double gridlock_s = 300.0;
   // SUMO's teleports as the configuration sets them (false: never, --time-to-teleport -1).

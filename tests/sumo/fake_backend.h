@@ -45,11 +45,11 @@ class FakeBackend final : public SumoBackend {
   std::vector<std::string> departed_ids() override { return {}; }
   std::vector<std::string> arrived_ids() override { return {}; }
   std::vector<std::string> teleported_ids() override { return {}; }
-  bool any_vehicle_moving(double min_speed) override {
+  bool network_stuck(double min_speed) override {
     for (const auto& [id, c] : cars) {
-      if (c.speed > min_speed) return true;
+      if (c.speed > min_speed) return false;
     }
-    return false;
+    return !cars.empty();
   }
   std::vector<CollisionReading> collisions() override { return {}; }
   bool reports_collisions() const override { return false; }

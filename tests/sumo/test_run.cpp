@@ -400,6 +400,18 @@ TEST(Run, AGridlockWithoutAnEndEndsTheRunByTheGridlockRule) {
   bool said = false;
   for (const auto& w : warnings) said = said || w.find("gridlock") != std::string::npos;
   EXPECT_TRUE(said);
+  // A car parked at a stop of its route for good and nobody else for 150 s is no gridlock: the
+  // next departure comes (and arrives before the parked car), and the run ends at its end.
+  std::ofstream(dir.path() / "r.rou.xml") << R"(<routes><vType id="acc" sigma="0"/><route id="r" edges="road"/>
+<vehicle id="parked" route="r" depart="0"><stop lane="road_0" endPos="500" duration="1000000"/></vehicle>
+<vehicle id="late" type="acc" route="r" depart="150" arrivalPos="400"/></routes>)";
+  ScenarioRunOptions p = run_options(dir.path() / "parked", dir.path() / "s.sumocfg", 300.0);
+  p.fleet = o.fleet;
+  p.keep_configured_teleports = false;
+  p.gridlock_s = 60.0;
+  const ScenarioRunResult q = run_scenario(p);
+  EXPECT_EQ(q.metrics["ended_by"], "end");
+  EXPECT_NEAR(q.metrics["duration_s"].get<double>(), 300.0, 0.2);
 }
 
 TEST(Run, OnRampRoadMergesAndEveryCarIsDriven) {
