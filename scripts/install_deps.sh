@@ -4,7 +4,7 @@
 set -euo pipefail
 PACKAGES=(
   build-essential cmake pkg-config git
-  libeigen3-dev libceres-dev libcli11-dev nlohmann-json3-dev libpugixml-dev
+  libeigen3-dev libceres-dev libcli11-dev nlohmann-json3-dev libpugixml-dev zlib1g-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   sumo sumo-tools
   xvfb

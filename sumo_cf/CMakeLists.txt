@@ -5,6 +5,7 @@
 #   racer_sumo          session, scenarios, controller, studies (backend chosen at run time)
 #   racer-sumo          the CLI: platoon, ring, bottleneck, sweep (dispatch: racer_subcommand, trainer/cli)
 find_package(pugixml REQUIRED)
+find_package(ZLIB REQUIRED)  # SUMO reads .gz networks, routes and additional files: so does racer
 
 add_library(racer_sumo_process STATIC sim/process.cpp)
 target_include_directories(racer_sumo_process PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
@@ -41,7 +42,7 @@ add_library(racer_sumo STATIC
   study/onramp.cpp
 )
 target_link_libraries(racer_sumo PUBLIC racer_sumo_libsumo racer_sumo_libtraci racer_runtime racer_eval racer_data
-  pugixml::pugixml PRIVATE racer_warnings)
+  pugixml::pugixml PRIVATE ZLIB::ZLIB racer_warnings)
 
 file(GLOB RACER_SUMO_COMMANDS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cli/cmd_*.cpp)
 add_executable(racer-sumo cli/main.cpp cli/common.cpp ${RACER_SUMO_COMMANDS})

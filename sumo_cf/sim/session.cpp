@@ -8,6 +8,7 @@
 
 #include "common/error.h"
 #include "sim/process.h"
+#include "sim/xml.h"
 
 namespace racer::sumo {
 
@@ -161,8 +162,7 @@ std::vector<CollisionEvent> read_collision_output(const std::filesystem::path& p
   std::vector<CollisionEvent> out;
   if (!std::filesystem::exists(path)) return out;
   pugi::xml_document doc;
-  const auto result = doc.load_file(path.c_str());
-  if (!result) throw InputError(path.string(), 0, "", std::string("unreadable collision output: ") + result.description());
+  load_xml(doc, path, "SUMO's collision output");  // (gzipped when its configured name ends in .gz)
   std::set<std::pair<std::string, std::string>> seen;
   for (const auto& c : doc.child("collisions").children("collision")) {
     CollisionEvent e{c.attribute("time").as_double(), c.attribute("collider").as_string(),
@@ -180,8 +180,7 @@ std::vector<TripRecord> read_tripinfo(const std::filesystem::path& path) {
   std::vector<TripRecord> out;
   if (!std::filesystem::exists(path)) return out;
   pugi::xml_document doc;
-  const auto result = doc.load_file(path.c_str());
-  if (!result) throw InputError(path.string(), 0, "", std::string("unreadable tripinfo output: ") + result.description());
+  load_xml(doc, path, "SUMO's tripinfo output");  // (gzipped when its configured name ends in .gz)
   for (const auto& t : doc.child("tripinfos").children("tripinfo")) {
     TripRecord r;
     r.id = t.attribute("id").as_string();

@@ -275,7 +275,7 @@ class Preparer {
         }
       }
     });
-    const fs::path copy = scenario_dir_ / ("additional_" + std::to_string(index) + "_" + file.filename().string());
+    const fs::path copy = scenario_dir_ / ("additional_" + std::to_string(index) + "_" + plain_name(file));
     save_xml(doc, copy);
     return copy;
   }
@@ -316,9 +316,7 @@ class Preparer {
   }
 
   void read_speed_limits() {
-    const std::string name = sc_.net_file.string();
-    if (name.size() > 3 && name.compare(name.size() - 3, 3, ".gz") == 0) return;  // SUMO reads it; we skip the check
-    pugi::xml_document doc;
+    pugi::xml_document doc;  // (a gzipped net too: load_xml reads what SUMO reads)
     load_xml(doc, sc_.net_file, "the network of the configuration");
     for (pugi::xml_node e : doc.document_element().children("edge")) {
       if (std::string(e.attribute("function").as_string()) == "internal") continue;

@@ -1,22 +1,41 @@
 #include "sim/xml.h"
 
+#include <algorithm>
 #include <cstdio>
 #include <fstream>
 #include <sstream>
+
+#include <zlib.h>
 
 #include "common/error.h"
 
 namespace racer::sumo {
 
+std::optional<std::string> read_maybe_gzipped(const std::filesystem::path& path) {
+  // zlib's gz reader passes a file that is not gzip through as it is.
+  gzFile f = gzopen(path.c_str(), "rb");
+  if (!f) return std::nullopt;
+  std::string text;
+  char buf[1 << 16];
+  int n = 0;
+  while ((n = gzread(f, buf, sizeof(buf))) > 0) text.append(buf, static_cast<std::size_t>(n));
+  const bool ok = n == 0;
+  gzclose(f);
+  if (!ok) return std::nullopt;
+  return text;
+}
+
+std::string plain_name(const std::filesystem::path& file) {
+  std::string name = file.filename().string();
+  if (name.size() > 3 && name.compare(name.size() - 3, 3, ".gz") == 0) name.resize(name.size() - 3);
+  return name;
+}
+
 std::size_t line_of_offset(const std::filesystem::path& path, std::ptrdiff_t offset) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return 0;
-  std::size_t line = 1;
-  char c = 0;
-  for (std::ptrdiff_t i = 0; i < offset && in.get(c); ++i) {
-    if (c == '\n') ++line;
-  }
-  return line;
+  const auto text = read_maybe_gzipped(path);
+  if (!text || offset < 0) return 0;
+  const auto end = text->begin() + std::min<std::ptrdiff_t>(offset, static_cast<std::ptrdiff_t>(text->size()));
+  return 1 + static_cast<std::size_t>(std::count(text->begin(), end, '\n'));
 }
 
 void load_xml(pugi::xml_document& doc, const std::filesystem::path& path, const std::string& what) {
@@ -24,11 +43,10 @@ void load_xml(pugi::xml_document& doc, const std::filesystem::path& path, const 
   if (!std::filesystem::is_regular_file(path, ec)) {
     throw InputError(path.string(), 0, "", what + " does not exist (or is not a file)");
   }
-  const pugi::xml_parse_result r = doc.load_file(path.c_str(), pugi::parse_default | pugi::parse_declaration);
+  const auto text = read_maybe_gzipped(path);
+  if (!text) throw InputError(path.string(), 0, "", what + " cannot be read (or is a broken gzip file)");
+  const pugi::xml_parse_result r = doc.load_buffer(text->data(), text->size(), pugi::parse_default | pugi::parse_declaration);
   if (r) return;
-  if (r.status == pugi::status_file_not_found || r.status == pugi::status_io_error) {
-    throw InputError(path.string(), 0, "", what + " cannot be read: " + r.description());
-  }
   throw InputError(path.string(), line_of_offset(path, r.offset), "",
                    what + " is not well-formed XML: " + std::string(r.description()));
 }

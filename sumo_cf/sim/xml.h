@@ -3,6 +3,7 @@
 // way out and unescaped on the way in, so ids and paths with '&', '<', '"' or spaces survive, and a
 // file that is not well-formed XML is an InputError naming the file and the line.
 #include <filesystem>
+#include <optional>
 #include <string>
 
 #include <pugixml.hpp>
@@ -11,7 +12,7 @@
 
 namespace racer::sumo {
 
-// Parses `path`; InputError(path, line, "", "<what> is not well-formed XML: ...") on a parse error,
+// Parses `path` (plain or gzip-compressed); InputError(path, line, "", "<what> is not well-formed XML: ...") on a parse error,
 // InputError(path, 0, ...) when it cannot be read.
 void load_xml(pugi::xml_document& doc, const std::filesystem::path& path, const std::string& what);
 
@@ -28,7 +29,14 @@ std::string xml_number(double x);
 void set_attr(pugi::xml_node node, const char* name, const std::string& value);
 void set_attr(pugi::xml_node node, const char* name, double value);
 
-// The 1-based line of byte `offset` in `path` (0 if unreadable).
+// The 1-based line of byte `offset` in `path`'s (decompressed) text (0 if unreadable).
 std::size_t line_of_offset(const std::filesystem::path& path, std::ptrdiff_t offset);
+
+// A file's bytes, gunzipped when it is gzip-compressed (by its content, as SUMO reads it, whatever
+// its name); nullopt when it cannot be read or is a broken gzip stream.
+std::optional<std::string> read_maybe_gzipped(const std::filesystem::path& path);
+
+// `file`'s name without a trailing ".gz" (the name of racer's plain-text copy of it).
+std::string plain_name(const std::filesystem::path& file);
 
 }  // namespace racer::sumo

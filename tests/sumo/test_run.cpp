@@ -414,6 +414,41 @@ TEST(Run, AGridlockWithoutAnEndEndsTheRunByTheGridlockRule) {
   EXPECT_NEAR(q.metrics["duration_s"].get<double>(), 300.0, 0.2);
 }
 
+// SUMO reads gzipped networks, routes and additional files; so does racer: SUMO's ramp with all
+// three gzipped (the additional one writes outputs, which racer redirects) runs as the plain one,
+// the speed limit read from the gzipped net, and nothing is written beside the user's files.
+TEST(Run, GzippedNetRoutesAndAdditionalFilesRunAsThePlainOnes) {
+  ScratchDir dir;
+  const auto model = ovrv_file(dir.path());
+  auto run = [&](const fs::path& cfg, const std::string& name) {
+    ScenarioRunOptions o = run_options(dir.path() / name, cfg, 60.0);
+    o.fleet.push_back(load_fleet_entry("passenger", model));
+    return run_scenario(o);
+  };
+  const fs::path scen = dir.path() / "gz";
+  fs::create_directories(scen / "ramp");
+  for (const char* f : {"ramp/ramp.net.xml", "ramp/ramp.rou.xml", "input_additional.add.xml"}) {
+    fs::copy_file(game(f), scen / f);
+    const auto z = racer::test::run_program("/bin/gzip", {(scen / f).string()}, dir.path());
+    ASSERT_EQ(z.exit_code, 0) << z.err;
+  }
+  std::ofstream(scen / "ramp.sumocfg") << R"(<configuration><input><net-file value="ramp/ramp.net.xml.gz"/>
+<route-files value="ramp/ramp.rou.xml.gz"/><additional-files value="input_additional.add.xml.gz"/></input>
+<time><begin value="0"/><end value="400"/><step-length value="0.2"/></time></configuration>)";
+  std::set<fs::path> before;
+  for (const auto& e : fs::recursive_directory_iterator(scen)) before.insert(e.path());
+  const ScenarioRunResult gz = run(scen / "ramp.sumocfg", "run_gz");
+  const ScenarioRunResult plain = run(game("ramp.sumocfg"), "run_plain");
+  EXPECT_GT(gz.metrics["max_speed_limit_mps"].get<double>(), 20.0);
+  EXPECT_EQ(gz.metrics["max_speed_limit_mps"], plain.metrics["max_speed_limit_mps"]);
+  EXPECT_EQ(gz.metrics["controlled_vehicles"], plain.metrics["controlled_vehicles"]);
+  EXPECT_GT(gz.metrics["controlled_vehicles"].get<int>(), 10);
+  EXPECT_EQ(gz.metrics["outputs"].size(), plain.metrics["outputs"].size()) << "the gzipped additional's outputs redirected too";
+  std::set<fs::path> after;
+  for (const auto& e : fs::recursive_directory_iterator(scen)) after.insert(e.path());
+  EXPECT_EQ(after, before) << "nothing written into the scenario folder";
+}
+
 TEST(Run, OnRampRoadMergesAndEveryCarIsDriven) {
   ScratchDir dir;
   auto model = test::ovrv_through_file(dir.path());
