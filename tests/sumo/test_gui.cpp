@@ -226,7 +226,8 @@ TEST(SumoOutputs, ATruncatedCollisionOutputIsAnErrorNamingTheFile) {
     FAIL() << "expected InputError";
   } catch (const InputError& e) {
     EXPECT_EQ(e.file(), file.string());
-    EXPECT_NE(std::string(e.what()).find("unreadable collision output"), std::string::npos) << e.what();
+    EXPECT_EQ(e.line(), 3u) << "the line where it breaks off";
+    EXPECT_NE(std::string(e.what()).find("collision output is not well-formed XML"), std::string::npos) << e.what();
   }
 }
 
