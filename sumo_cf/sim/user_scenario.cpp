@@ -107,6 +107,44 @@ void for_each_element(pugi::xml_node node, const std::function<void(pugi::xml_no
   }
 }
 
+// Loads an additional or route file with every <include href="..."/> replaced by the children of
+// the included file's root (SUMO reads includes at that place), recursively. The included
+// elements' file names (inputs and outputs) are made absolute against the included file's folder,
+// where SUMO resolves them, so the caller can treat the whole document as one file's.
+void load_with_includes(pugi::xml_document& doc, const fs::path& file, const std::string& what, int depth = 0) {
+  load_xml(doc, file, what);
+  std::vector<pugi::xml_node> includes;
+  for_each_element(doc.document_element(), [&](pugi::xml_node e) {
+    if (std::string(e.name()) == "include") includes.push_back(e);
+  });
+  for (pugi::xml_node inc : includes) {
+    const std::string href = inc.attribute("href").as_string();
+    const std::size_t line = line_of_offset(file, inc.offset_debug());
+    if (href.empty()) throw InputError(file.string(), line, "href", "an <include> without href");
+    if (depth >= 8) throw InputError(file.string(), line, "href", "includes nested more than 8 deep (a cycle?)");
+    const fs::path included = resolve(file.parent_path(), href);
+    pugi::xml_document sub;
+    load_with_includes(sub, included, "a file included by " + file.string(), depth + 1);
+    const fs::path dir = included.parent_path();
+    for (pugi::xml_node c = sub.document_element().first_child(); c; c = c.next_sibling()) {
+      pugi::xml_node copy = inc.parent().insert_copy_before(c, inc);
+      auto absolutize = [&](pugi::xml_node e) {
+        const char* out_attr = output_attribute(e.name());
+        for (pugi::xml_attribute a : e.attributes()) {
+          const std::string name = a.name();
+          if ((out_attr && name == out_attr) || (!out_attr && is_input_path_attribute(name))) {
+            if (!std::string(a.value()).empty()) a.set_value(resolve(dir, a.value()).string().c_str());
+          }
+        }
+      };
+      if (copy.type() != pugi::node_element) continue;
+      absolutize(copy);
+      for_each_element(copy, absolutize);
+    }
+    inc.parent().remove_child(inc);
+  }
+}
+
 // Option elements of a configuration: children of the sections (SUMO ignores the section names) or
 // of the root itself.
 std::vector<pugi::xml_node> option_nodes(pugi::xml_node root) {
@@ -251,10 +289,11 @@ class Preparer {
     return target;
   }
 
-  // The additional file itself when it writes nothing, else racer's copy with the outputs moved.
+  // The additional file itself when it writes nothing (its includes included), else racer's copy
+  // with the outputs moved and the includes inlined.
   fs::path prepare_additional(const fs::path& file, std::size_t index) {
     pugi::xml_document doc;
-    load_xml(doc, file, "an additional file of the configuration");
+    load_with_includes(doc, file, "an additional file of the configuration");
     const fs::path dir = file.parent_path();
     bool writes = false;
     for_each_element(doc.document_element(), [&](pugi::xml_node e) {
@@ -282,7 +321,7 @@ class Preparer {
 
   void read_types(const fs::path& file, const std::string& what) {
     pugi::xml_document doc;
-    load_xml(doc, file, what);
+    load_with_includes(doc, file, what);
     auto add_type = [&](pugi::xml_node t, const std::string& distribution) {
       VTypeDefinition d;
       d.id = t.attribute("id").as_string();

@@ -449,6 +449,45 @@ TEST(Run, GzippedNetRoutesAndAdditionalFilesRunAsThePlainOnes) {
   EXPECT_EQ(after, before) << "nothing written into the scenario folder";
 }
 
+// <include href> as SUMO reads it: the ramp's vTypes from a route file included by the route file,
+// and its additional outputs from a file in another folder included by the additional file. The
+// included vType is driven, the included outputs land in racer's folder (resolved against the
+// included file's folder, as SUMO does), and nothing is written beside the user's files.
+TEST(Run, IncludedRouteAndAdditionalFilesAreFollowedAndTheirOutputsRedirected) {
+  ScratchDir dir;
+  const fs::path scen = dir.path() / "inc";
+  fs::create_directories(scen / "ramp");
+  fs::create_directories(scen / "parts" / "more");
+  fs::copy_file(game("ramp/ramp.net.xml"), scen / "ramp/ramp.net.xml");
+  std::string routes = read_file(game("ramp/ramp.rou.xml"));
+  const auto b = routes.find("<vTypeDistribution"), e = routes.find("</vTypeDistribution>") + std::string("</vTypeDistribution>").size();
+  std::ofstream(scen / "parts" / "types.rou.xml") << "<routes>\n" << routes.substr(b, e - b) << "\n</routes>\n";
+  routes.replace(b, e - b, "<include href=\"../parts/types.rou.xml\"/>");
+  std::ofstream(scen / "ramp" / "ramp.rou.xml") << routes;
+  std::ofstream(scen / "parts" / "more" / "outputs.add.xml")
+      << R"(<additional><edgeData id="dump" file="netstate.xml" excludeEmpty="true"/></additional>)";
+  std::ofstream(scen / "my.add.xml") << R"(<additional><include href="parts/more/outputs.add.xml"/></additional>)";
+  std::ofstream(scen / "ramp.sumocfg") << R"(<configuration><input><net-file value="ramp/ramp.net.xml"/>
+<route-files value="ramp/ramp.rou.xml"/><additional-files value="my.add.xml"/></input>
+<time><begin value="0"/><end value="400"/><step-length value="0.2"/></time></configuration>)";
+  std::set<fs::path> before;
+  for (const auto& f : fs::recursive_directory_iterator(scen)) before.insert(f.path());
+  ScenarioRunOptions o = run_options(dir.path() / "run", scen / "ramp.sumocfg", 60.0);
+  o.fleet.push_back(load_fleet_entry("passenger", ovrv_file(dir.path())));
+  const ScenarioRunResult r = run_scenario(o);
+  EXPECT_GT(r.metrics["controlled_vehicles"].get<int>(), 10) << "the included vType is known and driven";
+  bool redirected = false;
+  for (const auto& out : r.metrics["outputs"]) {
+    if (out.dump().find("netstate.xml") == std::string::npos) continue;
+    redirected = true;
+    EXPECT_NE(out.dump().find((scen / "parts" / "more" / "netstate.xml").string()), std::string::npos) << out.dump();
+  }
+  EXPECT_TRUE(redirected) << r.metrics["outputs"].dump();
+  std::set<fs::path> after;
+  for (const auto& f : fs::recursive_directory_iterator(scen)) after.insert(f.path());
+  EXPECT_EQ(after, before) << "nothing written into the scenario folder (the included edgeData's netstate.xml above all)";
+}
+
 TEST(Run, OnRampRoadMergesAndEveryCarIsDriven) {
   ScratchDir dir;
   auto model = test::ovrv_through_file(dir.path());
