@@ -1,5 +1,6 @@
 #include "sim/user_scenario.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
@@ -111,8 +112,10 @@ void for_each_element(pugi::xml_node node, const std::function<void(pugi::xml_no
 // the included file's root (SUMO reads includes at that place), recursively. The included
 // elements' file names (inputs and outputs) are made absolute against the included file's folder,
 // where SUMO resolves them, so the caller can treat the whole document as one file's.
-void load_with_includes(pugi::xml_document& doc, const fs::path& file, const std::string& what, int depth = 0) {
+void load_with_includes(pugi::xml_document& doc, const fs::path& file, const std::string& what, std::vector<fs::path>& read,
+                        int depth = 0) {
   load_xml(doc, file, what);
+  read.push_back(file);
   std::vector<pugi::xml_node> includes;
   for_each_element(doc.document_element(), [&](pugi::xml_node e) {
     if (std::string(e.name()) == "include") includes.push_back(e);
@@ -124,7 +127,7 @@ void load_with_includes(pugi::xml_document& doc, const fs::path& file, const std
     if (depth >= 8) throw InputError(file.string(), line, "href", "includes nested more than 8 deep (a cycle?)");
     const fs::path included = resolve(file.parent_path(), href);
     pugi::xml_document sub;
-    load_with_includes(sub, included, "a file included by " + file.string(), depth + 1);
+    load_with_includes(sub, included, "a file included by " + file.string(), read, depth + 1);
     const fs::path dir = included.parent_path();
     for (pugi::xml_node c = sub.document_element().first_child(); c; c = c.next_sibling()) {
       pugi::xml_node copy = inc.parent().insert_copy_before(c, inc);
@@ -183,6 +186,7 @@ class Preparer {
   UserScenario run() {
     pugi::xml_document doc;
     load_xml(doc, sc_.config, "the SUMO configuration");
+    sc_.read_files.push_back(sc_.config);
     pugi::xml_node root = doc.document_element();
     const auto options = option_nodes(root);
     if (options.empty()) {
@@ -293,7 +297,7 @@ class Preparer {
   // with the outputs moved and the includes inlined.
   fs::path prepare_additional(const fs::path& file, std::size_t index) {
     pugi::xml_document doc;
-    load_with_includes(doc, file, "an additional file of the configuration");
+    load_with_includes(doc, file, "an additional file of the configuration", sc_.read_files);
     const fs::path dir = file.parent_path();
     bool writes = false;
     for_each_element(doc.document_element(), [&](pugi::xml_node e) {
@@ -321,7 +325,11 @@ class Preparer {
 
   void read_types(const fs::path& file, const std::string& what) {
     pugi::xml_document doc;
-    load_with_includes(doc, file, what);
+    std::vector<fs::path> read;  // (additional files were listed by prepare_additional)
+    load_with_includes(doc, file, what, read);
+    for (const auto& f : read) {
+      if (std::find(sc_.read_files.begin(), sc_.read_files.end(), f) == sc_.read_files.end()) sc_.read_files.push_back(f);
+    }
     auto add_type = [&](pugi::xml_node t, const std::string& distribution) {
       VTypeDefinition d;
       d.id = t.attribute("id").as_string();
@@ -357,6 +365,7 @@ class Preparer {
   void read_speed_limits() {
     pugi::xml_document doc;  // (a gzipped net too: load_xml reads what SUMO reads)
     load_xml(doc, sc_.net_file, "the network of the configuration");
+    sc_.read_files.push_back(sc_.net_file);
     for (pugi::xml_node e : doc.document_element().children("edge")) {
       if (std::string(e.attribute("function").as_string()) == "internal") continue;
       for (pugi::xml_node l : e.children("lane")) {

@@ -63,6 +63,9 @@ struct UserScenario {
   std::filesystem::path outputs_dir;
   std::filesystem::path net_file;
   std::vector<std::filesystem::path> route_files, additional_files;  // the user's (absolute)
+  // Every file the reader parsed, in order: the configuration, its additional files and the files
+  // they include, its route files and theirs, the network (what a sweep's resume hash covers).
+  std::vector<std::filesystem::path> read_files;
   double step_length_s = 1.0;  // the configuration's (SUMO's default 1 s when it sets none)
   bool step_length_set = false;
   double begin_s = 0.0, end_s = -1.0;  // -1: no end, SUMO runs until every vehicle has arrived

@@ -13,6 +13,7 @@
 #include <limits>
 #include <set>
 #include <sstream>
+#include <tuple>
 
 #include "common/atomic_file.h"
 #include "common/error.h"
@@ -97,25 +98,49 @@ const SweepModel* find_model(const SweepConfig& c, const std::string& name) {
   return nullptr;
 }
 
-// FNV-1a over the configuration and the network, route and additional files it names (read the
-// simple way, without SUMO's option table: the usual option names and their short synonyms).
-std::uint64_t user_scenario_hash(const std::filesystem::path& sumocfg) {
-  std::uint64_t h = fnv1a(read_file(sumocfg));
-  pugi::xml_document doc;
-  load_xml(doc, sumocfg, "the SUMO configuration");
-  const auto dir = std::filesystem::absolute(sumocfg).parent_path();
-  static const std::set<std::string> files{"net-file", "n", "net", "route-files", "r", "routes", "additional-files", "a", "additional"};
-  for (pugi::xml_node section : doc.document_element().children()) {
-    for (pugi::xml_node o : section.children()) {
-      if (!files.count(o.name())) continue;
-      for (const auto& part : split(o.attribute("value").as_string(), ',')) {
-        if (part.empty()) continue;
-        const std::filesystem::path p(part);
-        const auto f = p.is_absolute() ? p : dir / p;
-        if (std::filesystem::is_regular_file(f)) h = fnv1a(read_file(f), h);
-      }
+// FNV-1a over the bytes of every file the scenario reader parses (the configuration, the network,
+// route and additional files with their includes: UserScenario::read_files), read by the one
+// reader `run` uses, so the hash sees what the run sees; a missing file is the reader's
+// InputError, not a silent skip. Once per configuration and process (it starts sumo once for its
+// option table), in a scratch folder it removes again.
+struct ScenarioHash {
+  // Each file's time of last change and size when it was hashed: unchanged, the hash stands.
+  std::vector<std::tuple<std::filesystem::path, std::filesystem::file_time_type, std::uintmax_t>> stamps;
+  std::uint64_t hash = 0;
+  bool current() const {
+    for (const auto& [f, t, n] : stamps) {
+      std::error_code ec;
+      if (std::filesystem::last_write_time(f, ec) != t || ec || std::filesystem::file_size(f, ec) != n || ec) return false;
     }
+    return true;
   }
+};
+
+std::uint64_t user_scenario_hash(const std::filesystem::path& sumocfg, const std::string& sumo_binary) {
+  static std::map<std::filesystem::path, ScenarioHash> known;
+  const auto key = std::filesystem::absolute(sumocfg).lexically_normal();
+  if (const auto it = known.find(key); it != known.end() && it->second.current()) return it->second.hash;
+  ScenarioHash entry;
+  const auto scratch = std::filesystem::temp_directory_path() / ("racer_scenario_hash_" + std::to_string(::getpid()));
+  UserScenarioOptions o;
+  o.sumo_binary = sumo_binary;
+  o.work_dir = scratch;
+  std::uint64_t h = 1469598103934665603ULL;
+  try {
+    const UserScenario sc = read_user_scenario(key, o);
+    for (const auto& f : sc.read_files) {
+      entry.stamps.emplace_back(f, std::filesystem::last_write_time(f), std::filesystem::file_size(f));
+      h = fnv1a(f.string() + "\n" + read_file(f), h);
+    }
+  } catch (...) {
+    std::error_code ec;
+    std::filesystem::remove_all(scratch, ec);
+    throw;
+  }
+  std::error_code ec;
+  std::filesystem::remove_all(scratch, ec);
+  entry.hash = h;
+  known[key] = entry;
   return h;
 }
 
@@ -142,7 +167,7 @@ std::string run_parameters(const SweepConfig& c, const std::string& scenario) {
   } else {
     // A user's scenario: its files' contents (a changed route file must not reuse old rows).
     os << " " << c.from_type << " " << exact(c.scenario_end_s) << " " << exact(c.scenario_warmup_s) << " "
-       << std::hex << user_scenario_hash(c.sumocfg) << std::dec;
+       << std::hex << user_scenario_hash(c.sumocfg, UserScenarioOptions{}.sumo_binary) << std::dec;
   }
   return os.str();
 }

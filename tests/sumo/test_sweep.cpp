@@ -15,6 +15,7 @@
 #include "common/atomic_file.h"
 #include "common/error.h"
 #include "models/ovrv.h"
+#include "sim/process.h"
 #include "study/mixed.h"
 #include "study/run_metrics.h"
 #include "study/string_stability.h"
@@ -40,6 +41,38 @@ std::vector<std::string> lines_of(const std::string& text) {
   std::istringstream in(text);
   for (std::string l; std::getline(in, l);) out.push_back(l);
   return out;
+}
+
+// The resume key of a user's scenario covers the bytes of every file the scenario reader (the one
+// `run` uses) parses: a change in a file only an <include> names is a new key, so resumed rows are
+// never reused for another scenario; a missing route file is an error naming it, not a skip.
+TEST(SweepResumeKey, CoversIncludedFilesAndAMissingFileIsAnError) {
+  ScratchDir dir;
+  const auto scen = dir.path() / "s";
+  std::filesystem::create_directories(scen / "parts");
+  ensure_sumo_home();
+  const auto game = std::filesystem::path(std::getenv("SUMO_HOME")) / "tools" / "game";
+  std::filesystem::copy_file(game / "ramp" / "ramp.net.xml", scen / "ramp.net.xml");
+  std::ofstream(scen / "parts" / "types.rou.xml") << R"(<routes><vType id="passenger" speedDev="0.1"/></routes>)";
+  std::ofstream(scen / "r.rou.xml") << R"(<routes><include href="parts/types.rou.xml"/></routes>)";
+  std::ofstream(scen / "s.sumocfg") << R"(<configuration><input><net-file value="ramp.net.xml"/>
+<route-files value=" r.rou.xml "/></input></configuration>)";
+  SweepConfig c;
+  c.sumocfg = scen / "s.sumocfg";
+  c.from_type = "passenger";
+  const std::string name = c.user_scenario_name();
+  const std::string before = config_fingerprint(c, name, kHumanModel);
+  EXPECT_EQ(config_fingerprint(c, name, kHumanModel), before) << "the same files, the same key";
+  std::ofstream(scen / "parts" / "types.rou.xml") << R"(<routes><vType id="passenger" speedDev="0.2"/></routes>)";
+  EXPECT_NE(config_fingerprint(c, name, kHumanModel), before) << "the included file changed";
+  std::ofstream(scen / "s.sumocfg") << R"(<configuration><input><net-file value="ramp.net.xml"/>
+<route-files value="r.rou.xml,gone.rou.xml"/></input></configuration>)";
+  try {
+    config_fingerprint(c, name, kHumanModel);
+    FAIL() << "a missing route file must be an error";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("gone.rou.xml"), std::string::npos) << e.what();
+  }
 }
 
 TEST(SweepMixed, AssignmentHasExactShareAndDependsOnlyOnTheSeed) {
