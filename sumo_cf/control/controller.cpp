@@ -40,6 +40,8 @@ constexpr double kLeaderExplainsTolerance = 0.01;  // m/s
 // A red light read at most this much beyond a step's travel and passed since counts as run
 // (rounding: SUMO's positions and distances are doubles of the same update).
 constexpr double kStopLineTolerance = 1e-3;  // m
+constexpr double kImplausibleGap = 1e6;  // m
+constexpr std::size_t kViolationsReported = 5;  // per controller: warned with their details
 
 }  // namespace
 
@@ -187,6 +189,7 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
         case Driver::kLearned: ++d.learned; break;
         case Driver::kOwnPhysics: ++d.own_physics; break;
         case Driver::kFreeRoad: ++d.free_road; break;
+        case Driver::kSignal: ++d.signal_stops; break;
       }
     }
   }
@@ -286,7 +289,28 @@ void Controller::count_outcome(const ControlledVehicle& veh, bool bounded, Inter
     case Driver::kLearned: ++driver_counts_.learned; break;
     case Driver::kOwnPhysics: ++driver_counts_.own_physics; break;
     case Driver::kFreeRoad: ++driver_counts_.free_road; break;
+    case Driver::kSignal: ++driver_counts_.signal_stops; break;
   }
+}
+
+void Controller::teleported(const std::string& id) {
+  const auto it = index_of_id_.find(id);
+  if (it != index_of_id_.end()) vehicles_[it->second].signal = {};
+}
+
+double Controller::signal_speed_cap(const ControlledVehicle& veh) const {
+  const char c = veh.signal.state;
+  const bool red = c == 'r' || c == 'R' || c == 'u';  // ('u': red-yellow, still red for the car)
+  const bool yellow = c == 'y' || c == 'Y';
+  if (!(red || yellow) || !std::isfinite(veh.signal.distance)) return std::numeric_limits<double>::infinity();
+  // The fastest next speed from which the car, moving v dt in the step and then braking at its
+  // vType's decel, stops before the line: v dt + v^2 / (2 b) = d.
+  const double b = std::max(0.1, std::abs(veh.decel_max)), dt = options_.dt, d = std::max(0.0, veh.signal.distance);
+  const double v_stop = -b * dt + std::sqrt(b * b * dt * dt + 2.0 * b * d);
+  // Yellow: stop where the car can at its decel, else pass (SUMO's rule for its own cars). Red: stop
+  // (braking harder where it must, as SUMO's speed-mode bit 4 would).
+  if (yellow && veh.state.v - b * dt > v_stop) return std::numeric_limits<double>::infinity();
+  return v_stop;
 }
 
 InterventionCause Controller::cause_of(SumoBackend& api, const ControlledVehicle& veh, double v_now, double now,
@@ -517,6 +541,9 @@ void Controller::step(SumoBackend& api) {
     const double allowed = api.allowed_speed(veh.id);
     if (options_.set_speed_from_road) x.set_speed = allowed;
     LeaderReading lead = api.leader(veh.id, options_.lookahead_m);
+    // SUMO 1.15 now and then names a junction foe with a gap of -DBL_MAX (seen once in 185k
+    // vehicle-steps of cross_demo): no distance to follow, so no leader this step.
+    if (!lead.id.empty() && !(lead.gap_minus_min_gap > -kImplausibleGap)) lead = {};
     veh.has_leader = !lead.id.empty();
     if (veh.has_leader) {
       x.s = lead.gap_minus_min_gap + veh.min_gap;
@@ -564,7 +591,14 @@ void Controller::step(SumoBackend& api) {
     const bool passed = signal.tls != was.tls || signal.link != was.link || signal.distance > was.distance + 1.0;
     if ((was.state == 'r' || was.state == 'R') && passed &&
         was.distance <= std::max(x.v, veh.last_speed) * options_.dt + kStopLineTolerance) {
-      ++driver_counts_.red_light_violations;
+      if (++driver_counts_.red_light_violations <= kViolationsReported) {
+        std::ostringstream msg;
+        msg << "t=" << now << " s: vehicle '" << veh.id << "' crossed the stop line of traffic light '" << was.tls << "' (link "
+            << was.link << ") on red at " << x.v << " m/s (" << was.distance << " m ahead at the last step, "
+            << (veh.mode == Mode::kHandedOver ? "SUMO's model" : "racer") << " driving)"
+            << (driver_counts_.red_light_violations == kViolationsReported ? "; further ones are counted, not shown" : "");
+        options_.warn(msg.str());
+      }
     }
     veh.signal = std::move(signal);
     // Last step's command against the speed SUMO gave the vehicle: that step's class is known now.
@@ -674,6 +708,14 @@ void Controller::step(SumoBackend& api) {
           << " m/s); it is handed to SUMO's own car-following model for the rest of the run";
       options_.warn(msg.str());
       continue;
+    }
+    // A light that says stop caps every command (with --safety off SUMO's own red-light rule does
+    // not hold a car that stands at the line: measured on cross_demo, racer's free-road creep from
+    // standstill crossed on red 49 times in 1500 s under speed mode 24).
+    if (const double v_signal = signal_speed_cap(veh); v_signal < commanded_[i]) {
+      commanded_[i] = v_signal;
+      veh.accel = (v_signal - veh.state.v) / options_.dt;
+      veh.driver = Driver::kSignal;
     }
     ++driver_counts_.model_steps;  // racer's command (the model's or the free-road rule's) was issued
     veh.commanded_speed = commanded_[i];

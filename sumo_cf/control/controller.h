@@ -184,6 +184,9 @@ class Controller {
   bool has(const std::string& id) const { return index_of_id_.count(id) != 0; }
 
   // A scripted vehicle's speed for the coming step; switch a vehicle between scripted and controlled.
+  // SUMO teleported the vehicle (a jam): what it passed meanwhile it did not drive past (no
+  // red-light violation for a car SUMO moved past the light). Call before step().
+  void teleported(const std::string& id);
   void set_scripted_speed(const std::string& id, double speed);
   void set_mode(const std::string& id, Mode mode);
 
@@ -311,6 +314,9 @@ class Controller {
   }
   // An issued command whose outcome is known: bounded (SUMO changed it) or as its driver gave it.
   void count_outcome(const ControlledVehicle& veh, bool bounded, InterventionCause cause = InterventionCause::kCarFollowing);
+  // The speed a command may have at the next traffic light when it says stop (red: always; yellow:
+  // where the car can stop at its decel), from this step's reading; infinity otherwise.
+  double signal_speed_cap(const ControlledVehicle& veh) const;
   // The cause of the intervention seen at this reading (see above): called before the vehicle's
   // state is updated (veh.state, last_speed and leader are still the issued step's), its lane,
   // leader slot and timers already updated; `leader_now` is this step's leader ("" none).

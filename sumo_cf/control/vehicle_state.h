@@ -75,7 +75,9 @@ enum class Mode {
 // Who drove a vehicle-step whose command racer issued (Controller::DriverCounts): the model with
 // its learned part in authority, the model's own physics, or the free-road rule. (Whether SUMO's
 // safe speed then changed the command is known only at the next step.)
-enum class Driver : unsigned char { kLearned, kOwnPhysics, kFreeRoad };
+// kSignal: racer's command, capped by racer itself at a light that says stop
+// (Controller::signal_speed_cap).
+enum class Driver : unsigned char { kLearned, kOwnPhysics, kFreeRoad, kSignal };
 
 // Per-vehicle totals over the steps racer drove it (the per-vehicle summary of `racer-sumo run`).
 struct ControlledStats {

@@ -381,6 +381,14 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
       }
       vehicles.emplace(id, std::move(v));
     }
+    // (Before the controllers read: a teleported car moved without driving, e.g. past a red light.)
+    for (const auto& id : api.teleported_ids()) {
+      ++teleports;
+      const auto it = fleet_of.find(id);
+      if (it == fleet_of.end() || !fleet[it->second].controller) continue;
+      ++teleports_controlled;
+      fleet[it->second].controller->teleported(id);
+    }
     const auto c0 = std::chrono::steady_clock::now();
     for (auto& f : fleet) {
       if (f.controller) f.controller->step(api);
@@ -397,10 +405,6 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
       }
     }
     if (o.progress && res.steps % 500 == 0) o.progress(t, end);
-    for (const auto& id : api.teleported_ids()) {
-      ++teleports;
-      if (const auto it = fleet_of.find(id); it != fleet_of.end() && fleet[it->second].controller) ++teleports_controlled;
-    }
     if (end >= 0.0 ? t >= end - 1e-9 : api.min_expected_vehicles() == 0) break;
     if (o.gridlock_s > 0.0 && t >= next_gridlock_check - 1e-9) {
       if (last_motion_t < 0.0 || departed != departed_at_check || arrived != arrived_at_check ||

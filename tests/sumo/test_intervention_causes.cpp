@@ -3,6 +3,7 @@
 // the bounded steps. On the fake backend, where SUMO's change is scripted: a cut-in, the car's own
 // lane change, a plain bound behind the same leader, a junction, a red light, the road ahead, an
 // insertion.
+#include <cmath>
 #include <limits>
 #include <string>
 
@@ -169,6 +170,52 @@ TEST(InterventionCauses, AStopLinePassedOnRedIsAViolationAndOnGreenOrAfterStoppi
   d.ctl.step(d.api);
   EXPECT_EQ(d.ctl.driver_counts().red_light_violations, 1u);
   EXPECT_EQ(d.ctl.metrics_json()["red_light_violations"], 1u);
+}
+
+// racer caps its own command at a light that says stop (with --safety off SUMO's red-light rule
+// does not hold a car standing at the line), counted as a signal stop: red always, yellow only
+// where the car can stop at its decel.
+TEST(InterventionCauses, ACommandStopsAtARedLightAndAtAYellowItCanStopFor) {
+  test::FakeBackend api;
+  auto& ego = api.cars["ego"];
+  ego.leader = {"", -1.0};  // free road: the set-speed rule would start off
+  ControllerOptions o;      // --safety off
+  o.warn = [](const std::string&) {};
+  Controller ctl(Creep{}, o);
+  ctl.add(api, "ego");
+  // One step from speed v, the light d ahead in state c; SUMO applies the command.
+  auto step = [&](double v, double d, char c) {
+    ego.speed = v;
+    ego.signal_distance = d;
+    ego.signal_state = c;
+    ctl.step(api);
+    return ego.commanded;
+  };
+  EXPECT_DOUBLE_EQ(step(0.0, 0.0, 'r'), 0.0) << "standing at the line on red: it stays";
+  const double b = 4.5, dt = 0.1;
+  const auto v_stop = [&](double d) { return -b * dt + std::sqrt(b * b * dt * dt + 2.0 * b * d); };
+  EXPECT_NEAR(step(0.0, 0.0, 'r'), 0.0, 1e-12);
+  // 20 m before a red light at 15 m/s: the fastest speed from which it stops at 4.5 m/s^2.
+  EXPECT_NEAR(step(15.0, 20.0, 'r'), v_stop(20.0), 1e-9);
+  // Yellow 20 m ahead at 13 m/s: it can stop at its decel (12.97 m/s would do): capped.
+  EXPECT_NEAR(step(13.0, 20.0, 'y'), v_stop(20.0), 1e-9);
+  // Yellow 3 m ahead at 15 m/s: it cannot stop at its decel, and passes as SUMO's cars do.
+  EXPECT_GT(step(15.0, 3.0, 'y'), 14.9);
+  // Green: not capped.
+  EXPECT_GT(step(15.0, 3.0, 'G'), 14.9);
+  // (Each staged speed differs from the last command, so those outcomes read as SUMO's changes;
+  // the counting of an applied cap is checked from a standing start.)
+  Controller again(Creep{}, o);
+  again.add(api, "ego");
+  ego.signal_distance = 0.0;
+  ego.signal_state = 'r';
+  ego.speed = 0.0;
+  again.step(api);
+  again.step(api);  // (SUMO applied the 0 m/s)
+  const auto m = again.metrics_json();
+  EXPECT_EQ(m["signal_stops"], 2u) << "the capped commands, one seen applied, one pending";
+  EXPECT_EQ(m["drivers"]["signal_stop"], 2u);
+  EXPECT_EQ(m["interventions"], 0u);
 }
 
 TEST(InterventionCauses, TheFirstSecondsAreInsertion) {
