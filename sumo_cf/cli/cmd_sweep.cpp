@@ -16,6 +16,7 @@
 
 #include "cli/common.h"
 #include "common/error.h"
+#include "common/text.h"
 #include "runtime/model_file.h"
 #include "sim/process.h"
 #include "sim/user_scenario.h"
@@ -40,20 +41,6 @@ struct SweepCliOptions {
   std::string safety = "sumo";
   std::string set_speed = "road";
 };
-
-std::vector<std::string> split_list(const std::string& s) {
-  std::vector<std::string> out;
-  std::string cur;
-  for (char c : s + ",") {
-    if (c == ',') {
-      if (!cur.empty()) out.push_back(cur);
-      cur.clear();
-    } else if (c != ' ') {
-      cur += c;
-    }
-  }
-  return out;
-}
 
 // The argv this process got (from /proc, so the children repeat it exactly).
 std::vector<std::string> own_argv() {

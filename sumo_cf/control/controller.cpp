@@ -9,6 +9,7 @@
 #include <string_view>
 
 #include "common/error.h"
+#include "common/timing.h"
 #include "eval/integrator.h"
 
 namespace racer::sumo {
@@ -20,10 +21,6 @@ constexpr double kInterventionTolerance = 1e-6;  // m/s
 // Vehicles per chunk of an overlapped advance: two of the network's blocks, so a chunk keeps the
 // kernels' efficiency, and about ten chunks at N = 1000 for the calling thread to share.
 constexpr std::size_t kAdvanceChunk = 128;
-
-double seconds_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
 
 bool internal_lane(const std::string& lane) { return !lane.empty() && lane.front() == ':'; }
 

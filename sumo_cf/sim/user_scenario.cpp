@@ -11,6 +11,7 @@
 #include <pugixml.hpp>
 
 #include "common/error.h"
+#include "common/text.h"
 #include "sim/process.h"
 #include "sim/xml.h"
 
@@ -18,27 +19,6 @@ namespace racer::sumo {
 namespace {
 
 namespace fs = std::filesystem;
-
-std::vector<std::string> split_list(const std::string& value) {
-  // SUMO separates file lists by commas only (a space is part of a file name).
-  std::vector<std::string> out;
-  std::string cur;
-  for (char c : value) {
-    if (c == ',') {
-      out.push_back(cur);
-      cur.clear();
-    } else {
-      cur += c;
-    }
-  }
-  out.push_back(cur);
-  for (auto& s : out) {
-    const auto b = s.find_first_not_of(" \t"), e = s.find_last_not_of(" \t");
-    s = b == std::string::npos ? "" : s.substr(b, e - b + 1);
-  }
-  std::erase_if(out, [](const std::string& s) { return s.empty(); });
-  return out;
-}
 
 std::string join_list(const std::vector<std::string>& parts) {
   std::string out;

@@ -3,6 +3,7 @@
 #include <cmath>
 
 #include "common/error.h"
+#include "common/text.h"
 #include "sim/xml.h"
 
 namespace racer::sumo {
@@ -34,11 +35,7 @@ std::vector<bool> mixed_assignment(std::size_t n, double share, std::uint64_t se
 }
 
 double penetration_draw(const std::string& vehicle_id, std::uint64_t seed) {
-  std::uint64_t h = 1469598103934665603ULL;  // FNV-1a of the id, then mixed with the seed
-  for (unsigned char c : vehicle_id) {
-    h ^= c;
-    h *= 1099511628211ULL;
-  }
+  const std::uint64_t h = fnv1a(vehicle_id);  // the id's hash, then mixed with the seed
   std::uint64_t state = h ^ (seed * 0x9E3779B97F4A7C15ULL) ^ 0x5241434552ULL;
   return static_cast<double>(next(state) >> 11) * 0x1.0p-53;
 }

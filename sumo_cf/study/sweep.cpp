@@ -17,11 +17,12 @@
 
 #include "common/atomic_file.h"
 #include "common/error.h"
+#include "common/text.h"
 #include "runtime/model_file.h"
 #include "sim/user_scenario.h"
 #include "sim/xml.h"
-#include "study/run_metrics.h"
 #include "study/envelope_check.h"
+#include "study/run_metrics.h"
 #include "study/scenario_run.h"
 #include "study/string_stability.h"
 
@@ -42,29 +43,6 @@ std::string fixed(double x, int digits) {
   char buf[40];
   std::snprintf(buf, sizeof(buf), "%.*f", digits, x);
   return buf;
-}
-
-std::uint64_t fnv1a(const std::string& text, std::uint64_t h = 1469598103934665603ULL) {
-  for (unsigned char c : text) {
-    h ^= c;
-    h *= 1099511628211ULL;
-  }
-  return h;
-}
-
-std::vector<std::string> split(const std::string& line, char sep) {
-  std::vector<std::string> out;
-  std::string cur;
-  for (char c : line) {
-    if (c == sep) {
-      out.push_back(cur);
-      cur.clear();
-    } else {
-      cur += c;
-    }
-  }
-  out.push_back(cur);
-  return out;
 }
 
 bool parse_int(const std::string& s, int& out) {
@@ -125,7 +103,7 @@ std::uint64_t user_scenario_hash(const std::filesystem::path& sumocfg, const std
   UserScenarioOptions o;
   o.sumo_binary = sumo_binary;
   o.work_dir = scratch;
-  std::uint64_t h = 1469598103934665603ULL;
+  std::uint64_t h = kFnvOffset;
   try {
     const UserScenario sc = read_user_scenario(key, o);
     for (const auto& f : sc.read_files) {

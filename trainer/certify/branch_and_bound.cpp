@@ -7,13 +7,12 @@
 #include <queue>
 
 #include "certify/counterexample_search.h"
+#include "common/timing.h"
 
 namespace racer {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-
-double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
 struct Node {
   StateBox box;

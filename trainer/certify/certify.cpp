@@ -10,10 +10,11 @@
 #include "certify/counterexample_search.h"
 #include "certify/net_bounds.h"
 #include "common/error.h"
+#include "common/timing.h"
 #include "models/acc.h"
-#include "runtime/support_blend.h"
 #include "models/ovrv.h"
 #include "runtime/net_model.h"
+#include "runtime/support_blend.h"
 
 namespace racer {
 namespace {
@@ -22,8 +23,6 @@ using Clock = std::chrono::steady_clock;
 
 constexpr const char* kConstraintNames[3] = {"da/dv<=0", "da/ds>=0", "da/dr>=0"};
 constexpr const char* kDerivativeNames[2] = {"total", "phy"};
-
-double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
 std::vector<int> requested_derivatives(DerivativeSet s) {
   if (s == DerivativeSet::kTotal) return {kTotalDerivative};

@@ -83,6 +83,13 @@ Interval zscore(Interval a, double mean, double std) {
   return {down((a.lo - mean) / std, kRel, kTiny), up((a.hi - mean) / std, kRel, kTiny)};
 }
 
+Interval inverse(double x) {
+  const double y = 1.0 / x;
+  return {down(y, kRel, 0), up(y, kRel, 0)};
+}
+
+Interval inverse(Interval x) { return {down(1.0 / x.hi, kRel, 0), up(1.0 / x.lo, kRel, 0)}; }
+
 void matvec(const Eigen::MatrixXd& W, const Interval* x, const Eigen::VectorXd* b, Interval* out) {
   for (Eigen::Index i = 0; i < W.rows(); ++i) {
     double lo = 0, hi = 0, mag = 0;

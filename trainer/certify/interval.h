@@ -36,6 +36,9 @@ Interval dtanh(Interval a);     // {1 - tanh(x)^2 : x in a}
 Interval dsigmoid(Interval a);  // {sig(x)(1 - sig(x)) : x in a}
 // (x - mean) / std for std > 0 (the network's z-score).
 Interval zscore(Interval a, double mean, double std);
+// 1 / x for x > 0: of an exact double (a z-score's 1 / std, a gain's inverse), and of an interval.
+Interval inverse(double x);
+Interval inverse(Interval x);
 // Endpoint form of W x + b for possibly infinite x (zero weights are skipped, so 0 * inf never
 // occurs); used for the history bounds, where the layer-0 input of an arbitrary history is unbounded.
 void matvec(const Eigen::MatrixXd& W, const Interval* x, const Eigen::VectorXd* b, Interval* out);

@@ -13,15 +13,10 @@ namespace racer {
 namespace {
 
 using iv::Interval;
+using iv::inverse;
 
 // The state directions of net/net_graph.cpp on the window features [s, v, vl, r] and on X_phy (v, s, r).
 constexpr double kSeqDir[3][NetSpec::kSeqFeatures] = {{0, 1, 1, 0}, {1, 0, 0, 0}, {0, 0, 1, 1}};
-
-// 1 / std, as an enclosure (the division rounds; std > 0 is validated by NetModel).
-Interval inverse(double std) {
-  const double x = 1.0 / std;
-  return {iv::down(x, 4 * DBL_EPSILON, 0), iv::up(x, 4 * DBL_EPSILON, 0)};
-}
 
 // The window features [s, v, vl = v + r, r] of a box of states, in physical units.
 std::array<Interval, 4> level_features(const StateBox& b) {

@@ -8,16 +8,11 @@ namespace racer {
 namespace {
 
 using iv::Interval;
+using iv::inverse;
 
 constexpr double kRel = 8 * DBL_EPSILON;  // a few roundings, with margin
 
 Interval point(double x) { return {x, x}; }
-
-// 1 / x for x > 0, as an enclosure.
-Interval inverse(double x) {
-  const double y = 1.0 / x;
-  return {iv::down(y, kRel, 0), iv::up(y, kRel, 0)};
-}
 
 Interval neg(Interval a) { return {-a.hi, -a.lo}; }  // exact
 
@@ -28,9 +23,6 @@ Interval widened(double lo, double hi) { return {iv::down(lo, kRel, DBL_MIN), iv
 Interval hull(Interval a, Interval b) { return {std::min(a.lo, b.lo), std::max(a.hi, b.hi)}; }
 
 Interval sub(Interval a, Interval b) { return iv::add(a, neg(b)); }
-
-// 1 / x for an interval x > 0.
-Interval inverse(Interval x) { return {iv::down(1.0 / x.hi, kRel, 0), iv::up(1.0 / x.lo, kRel, 0)}; }
 
 // The ACC law's pieces over intervals (models/acc.h), in interval arithmetic: their sums cancel,
 // so a rounding is not relative to the result. e = s - s0 - T v.

@@ -26,6 +26,7 @@
 #include "cli/compare_report.h"
 #include "cli/subcommand.h"
 #include "common/error.h"
+#include "common/text.h"
 #include "data/dataset.h"
 #include "data/readers.h"
 #include "eval/closed_loop.h"
@@ -68,17 +69,9 @@ struct CompareOptions {
   double equilibrium_weight = TrainRunOptions{}.equilibrium_weight;  // racer-phys's anchor
 };
 
-std::vector<std::string> split_list(const std::string& text) {
-  std::vector<std::string> parts;
-  std::istringstream in(text);
-  std::string part;
-  while (std::getline(in, part, ',')) parts.push_back(part);
-  return parts;
-}
-
 std::vector<std::uint64_t> parse_seeds(const std::string& text) {
   std::vector<std::uint64_t> seeds;
-  for (const auto& part : split_list(text)) {
+  for (const auto& part : split(text, ',')) {
     try {
       std::size_t used = 0;
       if (part.empty() || part[0] == '-') throw std::invalid_argument(part);
@@ -102,7 +95,7 @@ std::vector<std::string> parse_models(const std::string& text) {
   std::vector<std::string> known{"ovrv", "acc"};
   for (const auto& k : trainable_kinds()) known.push_back(k);
   std::vector<std::string> models;
-  for (const auto& m : split_list(text)) {
+  for (const auto& m : split(text, ',')) {
     if (std::find(known.begin(), known.end(), m) == known.end()) {
       std::string names;
       for (const auto& k : known) names += (names.empty() ? "" : ",") + k;
@@ -146,7 +139,7 @@ json compare_identity(const Runs& runs, const CompareOptions& o) {
   if (o.physics != TrainRunOptions{}.physics) id["physics"] = o.physics;
   if (o.equilibrium_weight != TrainRunOptions{}.equilibrium_weight) id["equilibrium_weight"] = o.equilibrium_weight;
   // Only racer-s reads the stream settings: folders without it keep the identity they had.
-  const auto models = split_list(o.models);
+  const auto models = split(o.models, ',');
   if (std::find(models.begin(), models.end(), "racer-s") != models.end()) id["stream"] = to_json(o.train.stream);
   return id;
 }

@@ -9,6 +9,7 @@
 #include <stdexcept>
 
 #include "common/error.h"
+#include "common/text.h"
 
 namespace racer {
 
@@ -79,10 +80,10 @@ namespace {
 
 // FNV-1a 64, fed least significant byte first so a fingerprint is the same on any machine.
 struct Fnv {
-  std::uint64_t h = 0xcbf29ce484222325ULL;
+  std::uint64_t h = kFnvOffset;
   void byte(unsigned b) {
     h ^= b & 0xffU;
-    h *= 0x100000001b3ULL;
+    h *= kFnvPrime;
   }
   void feed(double x) {
     const auto bits = std::bit_cast<std::uint64_t>(x);

@@ -7,6 +7,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "common/timing.h"
 #include "models/net_monotone.h"
 #include "net/thread_tapes.h"
 #include "train/init.h"
@@ -18,10 +19,6 @@ namespace racer {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-
-double seconds_since(Clock::time_point t0) {
-  return std::chrono::duration<double>(Clock::now() - t0).count();
-}
 
 // Validation rows per net_loss call: the autodiff graph's memory grows with it (every layer's gates
 // of every step), and 256 windows are still wide enough for full-rate matrix products.
