@@ -2,7 +2,8 @@
 #   racer_sumo_process  child processes (netconvert, sumo over TraCI), no SUMO library
 #   racer_sumo_libsumo  sim/backend_impl.cpp against libsumo (in-process)
 #   racer_sumo_libtraci the same source against libtraci (socket client of sumo / sumo-gui)
-#   racer_sumo          session, scenarios, controller, studies (backend chosen at run time)
+#   racer_sumo          sim/ (session, scenarios), control/ (controller, safety), measure/ (what a
+#                       study measures), study/ (the studies); the backend is chosen at run time
 #   racer-sumo          the CLI: platoon, ring, bottleneck, sweep (dispatch: racer_subcommand, trainer/cli)
 find_package(pugixml REQUIRED)
 find_package(ZLIB REQUIRED)  # SUMO reads .gz networks, routes and additional files: so does racer
@@ -26,13 +27,13 @@ add_library(racer_sumo STATIC
   control/safety.cpp
   control/controller.cpp
   study/leader_profile.cpp
-  study/trace.cpp
-  study/metrics.cpp
-  study/emissions.cpp
+  measure/trace.cpp
+  measure/metrics.cpp
+  measure/emissions.cpp
   study/mixed.cpp
-  study/run_metrics.cpp
-  study/string_stability.cpp
-  study/envelope_check.cpp
+  measure/run_metrics.cpp
+  measure/string_stability.cpp
+  measure/envelope_check.cpp
   study/study_common.cpp
   study/sweep.cpp
   study/platoon.cpp

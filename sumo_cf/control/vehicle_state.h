@@ -95,7 +95,7 @@ struct ControlledStats {
 // "Hard braking" as naturalistic-driving studies count it: about 0.3 g.
 inline constexpr double kHardBrakeMps2 = 3.0;
 
-// The trace's mode column (study/trace.h): 0 scripted, 1 controlled, 2 released, 4 handed over.
+// The trace's mode column (measure/trace.h): 0 scripted, 1 controlled, 2 released, 4 handed over.
 inline int trace_mode(Mode m) {
   switch (m) {
     case Mode::kScripted: return 0;

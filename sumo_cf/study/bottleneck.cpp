@@ -7,8 +7,8 @@
 
 #include "common/error.h"
 #include "control/controller.h"
-#include "study/emissions.h"
-#include "study/metrics.h"
+#include "measure/emissions.h"
+#include "measure/metrics.h"
 #include "study/study.h"
 
 namespace racer::sumo {

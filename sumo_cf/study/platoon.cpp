@@ -8,9 +8,9 @@
 
 #include "common/error.h"
 #include "control/controller.h"
-#include "study/emissions.h"
-#include "study/metrics.h"
-#include "study/string_stability.h"
+#include "measure/emissions.h"
+#include "measure/metrics.h"
+#include "measure/string_stability.h"
 #include "study/study.h"
 
 namespace racer::sumo {

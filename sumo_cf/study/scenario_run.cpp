@@ -20,9 +20,9 @@
 #include "runtime/model_file.h"
 #include "sim/user_scenario.h"
 #include "sim/xml.h"
-#include "study/emissions.h"
-#include "study/envelope_check.h"
-#include "study/metrics.h"
+#include "measure/emissions.h"
+#include "measure/envelope_check.h"
+#include "measure/metrics.h"
 #include "study/mixed.h"
 
 namespace racer::sumo {
@@ -190,7 +190,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   note(step_note);
 
   // --- Envelope check: the fastest lane, at the driven type's desired speed, against each model's
-  // training envelope (study/envelope_check.h, as every study checks its equilibria) -------------
+  // training envelope (measure/envelope_check.h, as every study checks its equilibria) -------------
   std::vector<nlohmann::json> envelope_checks(o.fleet.size());
   for (std::size_t i = 0; i < o.fleet.size(); ++i) {
     const FleetEntry& f = o.fleet[i];

@@ -43,7 +43,7 @@
 #include "control/vehicle_state.h"
 #include "models/car_following_model.h"
 #include "sim/session.h"
-#include "study/trace.h"
+#include "measure/trace.h"
 
 namespace racer::sumo {
 

@@ -15,11 +15,11 @@
 #include "eval/envelope.h"
 #include "models/car_following_model.h"
 #include "sim/scenario.h"
-#include "study/envelope_check.h"
+#include "measure/envelope_check.h"
 #include "sim/session.h"
 #include "study/leader_profile.h"
 #include "study/mixed.h"
-#include "study/trace.h"
+#include "measure/trace.h"
 
 namespace racer::sumo {
 
@@ -56,7 +56,7 @@ nlohmann::json no_controller_metrics();
 
 struct StudyResult {
   std::vector<VehicleTrace> traces;
-  std::string vehicles_csv;  // one row per vehicle: trip, fuel, CO2 (study/emissions.h)
+  std::string vehicles_csv;  // one row per vehicle: trip, fuel, CO2 (measure/emissions.h)
   std::vector<CollisionEvent> collisions;
   nlohmann::json metrics;
   std::size_t steps = 0;
@@ -111,7 +111,7 @@ struct BottleneckOptions {
   double warmup_s = 60.0;         // the detector counts after this
   // At perturb_at_s (< 0: at warmup_s) the vehicle nearest to the middle of the neck brakes at
   // perturb_decel for perturb_s (scripted), the disturbance whose growth along its followers is the
-  // bottleneck's string-stability measure (study/run_metrics.h). perturb_decel 0: none.
+  // bottleneck's string-stability measure (measure/run_metrics.h). perturb_decel 0: none.
   double perturb_at_s = -1.0, perturb_s = 1.0, perturb_decel = 1.0;
 };
 StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptions& options);

@@ -21,10 +21,10 @@
 #include "runtime/model_file.h"
 #include "sim/user_scenario.h"
 #include "sim/xml.h"
-#include "study/envelope_check.h"
-#include "study/run_metrics.h"
+#include "measure/envelope_check.h"
+#include "measure/run_metrics.h"
 #include "study/scenario_run.h"
-#include "study/string_stability.h"
+#include "measure/string_stability.h"
 
 namespace racer::sumo {
 namespace {

@@ -16,7 +16,7 @@
 #include "models/ovrv.h"
 #include "sim/user_scenario.h"
 #include "sim/xml.h"
-#include "study/emissions.h"
+#include "measure/emissions.h"
 #include "study/mixed.h"
 
 namespace racer::sumo {

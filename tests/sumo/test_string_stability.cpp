@@ -1,6 +1,6 @@
 // The sweep's measured string stability against the analytic one: for an OVRV parameter set on
-// each side of the boundary k2 tau + k1 tau^2 / 2 = 1 (lambda2 of study/string_stability.h), the
-// ring's and the bottleneck's amplification (study/run_metrics.h), measured in SUMO with every
+// each side of the boundary k2 tau + k1 tau^2 / 2 = 1 (lambda2 of measure/string_stability.h), the
+// ring's and the bottleneck's amplification (measure/run_metrics.h), measured in SUMO with every
 // vehicle driven by the model, must be > 1 exactly when lambda2 > 0.
 #include <algorithm>
 #include <cmath>
@@ -10,8 +10,8 @@
 
 #include "models/ovrv.h"
 #include "runtime/model_file.h"
-#include "study/run_metrics.h"
-#include "study/string_stability.h"
+#include "measure/run_metrics.h"
+#include "measure/string_stability.h"
 #include "study/sweep.h"
 #include "sumo_test_util.h"
 

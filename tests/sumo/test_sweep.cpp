@@ -17,8 +17,8 @@
 #include "models/ovrv.h"
 #include "sim/process.h"
 #include "study/mixed.h"
-#include "study/run_metrics.h"
-#include "study/string_stability.h"
+#include "measure/run_metrics.h"
+#include "measure/string_stability.h"
 #include "study/sweep.h"
 #include "sumo_test_util.h"
 

@@ -127,7 +127,7 @@ inline double acc_gap_law(const AccParams& p, double s, double v, double r) {
 // one is given, else the calibrated v_set. Why: test-track runs that never cruise do not identify
 // v_set (calibration leaves it at the fastest speed seen), and on a faster road that
 // number would make the car a moving bottleneck; a driver sets an ACC to the road.
-// +inf: no set speed binds (the equilibrium analyses of sumo_cf/study/string_stability.h, which
+// +inf: no set speed binds (the equilibrium analyses of sumo_cf/measure/string_stability.h, which
 // study following below the set speed, whatever the road sets it to).
 inline double acc_set_speed(const AccParams& p, double set_speed) { return set_speed > 0 ? set_speed : p.v_set; }
 inline double acc_speed_law(const AccParams& p, double v, double set_speed = std::numeric_limits<double>::quiet_NaN()) {

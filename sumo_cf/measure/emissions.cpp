@@ -1,4 +1,4 @@
-#include "study/emissions.h"
+#include "measure/emissions.h"
 
 #include <algorithm>
 #include <cctype>
@@ -6,7 +6,7 @@
 #include <cstdio>
 #include <limits>
 
-#include "study/metrics.h"
+#include "measure/metrics.h"
 
 namespace racer::sumo {
 namespace {

@@ -1,10 +1,10 @@
-#include "study/run_metrics.h"
+#include "measure/run_metrics.h"
 
 #include <algorithm>
 #include <cmath>
 #include <limits>
 
-#include "study/emissions.h"
+#include "measure/emissions.h"
 
 namespace racer::sumo {
 namespace {

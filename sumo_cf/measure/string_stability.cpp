@@ -1,4 +1,4 @@
-#include "study/string_stability.h"
+#include "measure/string_stability.h"
 
 #include <cmath>
 #include <limits>

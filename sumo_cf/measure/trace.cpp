@@ -1,4 +1,4 @@
-#include "study/trace.h"
+#include "measure/trace.h"
 
 #include <cmath>
 #include <cstdio>

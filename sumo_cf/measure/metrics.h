@@ -9,7 +9,7 @@
 #include <nlohmann/json.hpp>
 
 #include "sim/session.h"
-#include "study/trace.h"
+#include "measure/trace.h"
 
 namespace racer::sumo {
 

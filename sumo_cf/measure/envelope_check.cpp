@@ -1,12 +1,12 @@
-#include "study/envelope_check.h"
+#include "measure/envelope_check.h"
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <utility>
 
-#include "study/metrics.h"
-#include "study/string_stability.h"
+#include "measure/metrics.h"
+#include "measure/string_stability.h"
 
 namespace racer::sumo {
 namespace {
