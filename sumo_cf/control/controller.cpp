@@ -581,13 +581,14 @@ void Controller::step(SumoBackend& api) {
     // A red light passed: the last reading had it red ahead within what the car covered in the
     // step (at most its faster speed of the two readings times dt, whether SUMO integrates by Euler
     // or ballistically), and now another light (or none) is next. A car standing at the line that
-    // SUMO teleports away (a jam) covered nothing and ran no light. (Yellow is not counted: SUMO's
+    // SUMO teleports away (a jam; the teleport may end steps later) covered nothing and ran no
+    // light (highway.sumocfg had such a one). (Yellow is not counted: SUMO's
     // own cars pass on yellow where they cannot stop.)
     SignalReading signal = api.next_signal(veh.id);
     const SignalReading& was = veh.signal;
     const bool passed = signal.tls != was.tls || signal.link != was.link || signal.distance > was.distance + 1.0;
-    if ((was.state == 'r' || was.state == 'R') && passed &&
-        was.distance <= std::max(x.v, veh.last_speed) * options_.dt + kStopLineTolerance) {
+    const double covered = std::max(x.v, veh.last_speed) * options_.dt;
+    if ((was.state == 'r' || was.state == 'R') && passed && covered > 0.0 && was.distance <= covered + kStopLineTolerance) {
       if (++driver_counts_.red_light_violations <= kViolationsReported) {
         std::ostringstream msg;
         msg << "t=" << now << " s: vehicle '" << veh.id << "' crossed the stop line of traffic light '" << was.tls << "' (link "

@@ -169,6 +169,13 @@ TEST(InterventionCauses, AStopLinePassedOnRedIsAViolationAndOnGreenOrAfterStoppi
   ego.signal_distance = std::numeric_limits<double>::infinity();
   d.ctl.step(d.api);
   EXPECT_EQ(d.ctl.driver_counts().red_light_violations, 1u);
+  // The same right at the line (0 m: SUMO's reading of a car standing there; seen on highway).
+  ego.signal_distance = 0.0;
+  d.ctl.step(d.api);
+  d.ctl.step(d.api);
+  ego.signal_distance = std::numeric_limits<double>::infinity();
+  d.ctl.step(d.api);
+  EXPECT_EQ(d.ctl.driver_counts().red_light_violations, 1u);
   EXPECT_EQ(d.ctl.metrics_json()["red_light_violations"], 1u);
 }
 
