@@ -1,6 +1,7 @@
 #!/usr/bin/python3
 """The table of scripts/game_scenarios_study.sh: one row per scenario and run, from each run's
-metrics.json. Who drove (learned, own physics, free road, bounded, signal stops, handed over),
+metrics.json. Who drove (learned, own physics, free road, bounded, signal stops, held at a stop of its route,
+handed over),
 interventions by cause, collisions, red-light violations, teleports, how the run ended, and the
 mean speed against SUMO alone on the same scenario and step.
 
@@ -46,7 +47,8 @@ def main(out):
             ctrl = m.get("controlled_vehicles", 0)
             who = "-" if label == "alone" or not m.get("responsible_vehicle_steps") else (
                 f"{pct(d.get('learned_share'))} / {pct(d.get('own_physics_share'))} / {pct(d.get('free_road_share'))} / "
-                f"{pct(d.get('safe_speed_bounded_share'))} / {pct(d.get('signal_stop_share'))} / {pct(d.get('handed_to_sumo_share'))}")
+                f"{pct(d.get('safe_speed_bounded_share'))} / {pct(d.get('signal_stop_share'))} / "
+                f"{pct(d.get('scheduled_stop_share'))} / {pct(d.get('handed_to_sumo_share'))}")
             rows.append(
                 f"| {sc} | {label} | {m['departed']} | {ctrl} | {m['collisions']} ({m['collisions_involving_controlled']}) | "
                 f"{m.get('red_light_violations', 'n/a')} | {m.get('teleports', 'n/a')} ({m.get('teleports_controlled', 'n/a')}) | "
@@ -54,7 +56,7 @@ def main(out):
                 f"{m.get('signal_stops', 0)} | {'n/a' if v is None else f'{v:.2f}'}{dv} | "
                 f"{wall.get((sc, label), float('nan')):.0f} |")
     print("| scenario | run | departed | racer's cars | collisions (racer's) | red lights run | teleports (racer's) | "
-          "ended by, at | drove: learned / own physics / free road / bounded / signal stop / handed over, % | hand-overs | "
+          "ended by, at | drove: learned / own physics / free road / bounded / signal stop / at a stop / handed over, % | hand-overs | "
           "bounded by cause, % (top 3) | signal-stop steps | mean speed m/s (vs alone) | wall s |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:

@@ -151,7 +151,8 @@ void print_drivers(const nlohmann::json& m) {
   std::cout << "  who drove the " << m["responsible_vehicle_steps"].get<std::size_t>() << " model vehicle-steps: learned "
             << pct(d["learned_share"]) << ", own physics " << pct(d["own_physics_share"]) << ", free road "
             << pct(d["free_road_share"]) << ", bounded by SUMO's safe speed " << pct(d["safe_speed_bounded_share"])
-            << ", stopped for a signal " << pct(d.value("signal_stop_share", nlohmann::json())) << ", handed to SUMO " << pct(d["handed_to_sumo_share"]) << "; own command (free road left out) "
+            << ", stopped for a signal " << pct(d.value("signal_stop_share", nlohmann::json())) << ", held at a stop of its route "
+            << pct(d.value("scheduled_stop_share", nlohmann::json())) << ", handed to SUMO " << pct(d["handed_to_sumo_share"]) << "; own command (free road left out) "
             << pct(m["own_command_share"]) << "\n";
   if (d.contains("interventions_by_cause") && d["safe_speed_bounded"].get<std::size_t>() > 0) {
     const auto& c = d["interventions_by_cause"];

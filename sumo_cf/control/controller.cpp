@@ -49,6 +49,7 @@ const char* to_string(InterventionCause cause) {
     case InterventionCause::kOwnLaneChange: return "own_lane_change";
     case InterventionCause::kMergeOrJunction: return "merge_or_junction";
     case InterventionCause::kSignal: return "signal";
+    case InterventionCause::kScheduledStop: return "scheduled_stop";
     case InterventionCause::kRoadAhead: return "road_ahead";
     case InterventionCause::kCarFollowing: return "car_following";
   }
@@ -200,12 +201,14 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
                                {"free_road", d.free_road},
                                {"safe_speed_bounded", d.interventions},
                                {"signal_stop", d.signal_stops},
+                               {"scheduled_stop", d.scheduled_stops},
                                {"handed_to_sumo", d.handover_steps},
                                {"learned_share", share(d.learned)},
                                {"own_physics_share", share(d.own_physics)},
                                {"free_road_share", share(d.free_road)},
                                {"safe_speed_bounded_share", share(d.interventions)},
                                {"signal_stop_share", share(d.signal_stops)},
+                               {"scheduled_stop_share", share(d.scheduled_stops)},
                                {"handed_to_sumo_share", share(d.handover_steps)}};
   nlohmann::json causes = nlohmann::json::object();
   for (std::size_t k = 0; k < kInterventionCauses; ++k) causes[to_string(static_cast<InterventionCause>(k))] = d.by_cause[k];
@@ -235,6 +238,7 @@ nlohmann::json Controller::metrics_json(std::span<const Controller* const> contr
           {"interventions", d.interventions},
           {"signal_stops", d.signal_stops},
           {"red_light_violations", d.red_light_violations},
+          {"scheduled_stops", d.scheduled_stops},
           {"safety_interventions", per(d.interventions, 1000.0)},
           {"handovers", d.handovers},
           {"handover_share", per(d.handover_steps, 1.0)},
@@ -276,6 +280,10 @@ void Controller::count_outcome(const ControlledVehicle& veh, bool bounded, Inter
     ++driver_counts_.signal_stops;
     return;
   }
+  if (bounded && cause == InterventionCause::kScheduledStop) {
+    ++driver_counts_.scheduled_stops;
+    return;
+  }
   if (bounded) {
     ++driver_counts_.interventions;
     ++driver_counts_.by_cause[static_cast<std::size_t>(cause)];
@@ -313,6 +321,7 @@ double Controller::signal_speed_cap(const ControlledVehicle& veh) const {
 InterventionCause Controller::cause_of(SumoBackend& api, const ControlledVehicle& veh, double v_now, double now,
                                       const std::string& leader_now, const std::string& lane_before) const {
   using C = InterventionCause;
+  if (api.stopped(veh.id)) return C::kScheduledStop;
   if (now - veh.added_at < kCauseWindowS) return C::kInsertion;
   const bool lane_change = now - veh.lane_changed_at <= kCauseWindowS;
   // The leader's lane: known when racer drives it, else one read (bounded steps only).

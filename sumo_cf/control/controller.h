@@ -161,8 +161,10 @@ struct ControllerOptions {
 // Why SUMO's safe speed changed a command (see above); the names are metrics.json's.
 // kSignal comes last and is not an intervention: a step SUMO bounded for a traffic light is a
 // signal stop (DriverCounts::signal_stops), which a car stopping at a red light does whoever drives.
+// kScheduledStop neither: SUMO holds a car standing at a stop of its route (a taxi waiting for its
+// next request, a bus at its stop) whatever racer commands.
 enum class InterventionCause : unsigned char {
-  kInsertion, kCutIn, kOwnLaneChange, kMergeOrJunction, kRoadAhead, kCarFollowing, kSignal
+  kInsertion, kCutIn, kOwnLaneChange, kMergeOrJunction, kRoadAhead, kCarFollowing, kSignal, kScheduledStop
 };
 inline constexpr std::size_t kInterventionCauses = 6;  // the causes before kSignal
 const char* to_string(InterventionCause cause);  // "insertion", "cut_in", ...
@@ -238,6 +240,8 @@ class Controller {
     // stop lines racer's cars crossed on red (a reading of red at the last step, passed since).
     std::size_t signal_stops = 0;
     std::size_t red_light_violations = 0;
+    // Issued commands SUMO held because the car stands at a stop of its route (scheduled_stop).
+    std::size_t scheduled_stops = 0;
     // A fleet's counts are the sums of its controllers' (metrics_json).
     DriverCounts& operator+=(const DriverCounts& o) {
       vehicle_steps += o.vehicle_steps;
@@ -251,6 +255,7 @@ class Controller {
       bounded_free_road += o.bounded_free_road;
       for (std::size_t k = 0; k < kInterventionCauses; ++k) by_cause[k] += o.by_cause[k];
       signal_stops += o.signal_stops;
+      scheduled_stops += o.scheduled_stops;
       red_light_violations += o.red_light_violations;
       return *this;
     }

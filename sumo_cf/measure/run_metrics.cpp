@@ -226,7 +226,7 @@ const std::vector<std::string>& run_metric_names() {
       "fuel_l_100km", "fuel_l_100km_equipped", "fuel_l_100km_human", "co2_g_km", "co2_g_km_equipped", "co2_g_km_human",
       "bounded_car_following_share", "bounded_cut_in_share", "bounded_own_lane_change_share",
       "bounded_merge_or_junction_share", "bounded_road_ahead_share", "bounded_insertion_share", "signal_stop_share",
-      "red_light_violations"};
+      "red_light_violations", "scheduled_stop_share"};
   return names;
 }
 
@@ -344,7 +344,8 @@ std::vector<double> run_metrics(const StudyResult& r, const RunMetricsOptions& o
           json_number(causes, "road_ahead_share", kNaN),
           json_number(causes, "insertion_share", kNaN),
           json_number(drivers, "signal_stop_share", kNaN),
-          json_number(m, "red_light_violations", 0.0)};
+          json_number(m, "red_light_violations", 0.0),
+          json_number(drivers, "scheduled_stop_share", kNaN)};
 }
 
 }  // namespace racer::sumo

@@ -95,6 +95,9 @@ class SumoBackend {
   virtual double follow_speed(const std::string& id, double speed, double gap_minus_min_gap, double leader_speed,
                               const std::string& leader) = 0;
   virtual LeaderReading leader(const std::string& id, double lookahead_m) = 0;
+  // Whether it stands at a stop of its route (a bus stop, a taxi's pick-up, a parking place), where
+  // SUMO holds it whatever it is commanded. Read only where a command was changed.
+  virtual bool stopped(const std::string& id) = 0;
   virtual void set_speed(const std::string& id, double speed) = 0;  // -1 releases
   virtual void set_speed_mode(const std::string& id, int mode) = 0;
 

@@ -175,6 +175,7 @@ class Backend final : public SumoBackend {
   }
 #endif
   double odometer(const std::string& id) override { return api::Vehicle::getDistance(id); }
+  bool stopped(const std::string& id) override { return (api::Vehicle::getStopState(id) & 1) != 0; }
   SignalReading next_signal(const std::string& id) override {
     const auto tls = api::Vehicle::getNextTLS(id);
     if (tls.empty()) return {};

@@ -517,7 +517,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   const nlohmann::json all = Controller::metrics_json(controllers);
   for (const char* key : {"model_calls", "fallbacks", "responsible_vehicle_steps", "interventions",
                           "safety_interventions", "handovers", "handover_share", "envelope_clamped_fraction", "signal_stops",
-                          "red_light_violations"}) {
+                          "red_light_violations", "scheduled_stops"}) {
     m[key] = all[key];
   }
   m["safety"] = to_string(o.safety.mode);

@@ -50,12 +50,12 @@ nlohmann::json no_controller_metrics() {
   return {{"fallbacks", 0},          {"inference_calls", 0},  {"model_calls", 0},          {"safety", "n/a"},
           {"responsible_vehicle_steps", 0}, {"interventions", 0}, {"safety_interventions", 0.0},
           {"handovers", 0},          {"handover_share", 0.0}, {"own_command_share", nullptr},
-          {"signal_stops", 0},       {"red_light_violations", 0},
+          {"signal_stops", 0},       {"red_light_violations", 0}, {"scheduled_stops", 0},
           {"drivers",
            {{"learned", 0}, {"own_physics", 0}, {"free_road", 0}, {"safe_speed_bounded", 0}, {"signal_stop", 0},
-            {"handed_to_sumo", 0}, {"learned_share", nullptr}, {"own_physics_share", nullptr},
+            {"scheduled_stop", 0}, {"handed_to_sumo", 0}, {"learned_share", nullptr}, {"own_physics_share", nullptr},
             {"free_road_share", nullptr}, {"safe_speed_bounded_share", nullptr}, {"signal_stop_share", nullptr},
-            {"handed_to_sumo_share", nullptr}}}};
+            {"scheduled_stop_share", nullptr}, {"handed_to_sumo_share", nullptr}}}};
 }
 
 }  // namespace racer::sumo

@@ -23,6 +23,7 @@ class FakeBackend final : public SumoBackend {
     double signal_distance = std::numeric_limits<double>::infinity();
     char signal_state = 'G';
     std::string signal_tls = "tls";
+    bool stopped = false;       // at a stop of its route
     double follow_speed = 0.0;  // the guard's speed behind its leader (0: the leader explains any bound)
     double commanded = -1.0;
     int speed_mode = 31;
@@ -63,6 +64,7 @@ class FakeBackend final : public SumoBackend {
   double allowed_speed(const std::string& id) override { return cars.at(id).allowed; }
   LeaderReading leader(const std::string& id, double) override { return cars.at(id).leader; }
   std::string lane_id(const std::string& id) override { return cars.at(id).lane; }
+  bool stopped(const std::string& id) override { return cars.at(id).stopped; }
   SignalReading next_signal(const std::string& id) override {
     const Car& c = cars.at(id);
     return {std::isfinite(c.signal_distance) ? c.signal_tls : std::string(), 0, c.signal_distance, c.signal_state};

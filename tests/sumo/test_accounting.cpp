@@ -51,7 +51,7 @@ ControllerOptions guarded() {
 
 std::size_t sum_of_classes(const nlohmann::json& d) {
   return d["learned"].get<std::size_t>() + d["own_physics"].get<std::size_t>() + d["free_road"].get<std::size_t>() +
-         d["safe_speed_bounded"].get<std::size_t>() + d["signal_stop"].get<std::size_t>() + d["handed_to_sumo"].get<std::size_t>();
+         d["safe_speed_bounded"].get<std::size_t>() + d["signal_stop"].get<std::size_t>() + d["scheduled_stop"].get<std::size_t>() + d["handed_to_sumo"].get<std::size_t>();
 }
 
 // SUMO applies the last command exactly (the fake's speed is what it reads next).

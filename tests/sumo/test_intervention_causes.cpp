@@ -225,6 +225,21 @@ TEST(InterventionCauses, ACommandStopsAtARedLightAndAtAYellowItCanStopFor) {
   EXPECT_EQ(m["interventions"], 0u);
 }
 
+// A car standing at a stop of its route (a taxi waiting for its next request) is held there by
+// SUMO whatever racer commands: a scheduled stop, neither an intervention nor a signal stop.
+TEST(InterventionCauses, ACarHeldAtAStopOfItsRouteIsAScheduledStop) {
+  Drive d;
+  d.settle();
+  d.api.cars["ego"].stopped = true;
+  d.step(0.5);
+  d.see();
+  const auto m = d.ctl.metrics_json();
+  EXPECT_EQ(m["scheduled_stops"], 1u);
+  EXPECT_EQ(m["drivers"]["scheduled_stop"], 1u);
+  EXPECT_EQ(m["interventions"], 0u);
+  EXPECT_FALSE(m["drivers"]["interventions_by_cause"].contains("scheduled_stop"));
+}
+
 TEST(InterventionCauses, TheFirstSecondsAreInsertion) {
   Drive d;
   d.step(0.5);

@@ -312,7 +312,7 @@ TEST(Run, CorridorCarsStopAtRedLightsInBothModesAndSignalStopsAreNoInterventions
     EXPECT_FALSE(m["drivers"]["interventions_by_cause"].contains("signal"));
     const auto& d = m["drivers"];
     std::size_t sum = 0;
-    for (const char* k : {"learned", "own_physics", "free_road", "safe_speed_bounded", "signal_stop", "handed_to_sumo"}) {
+    for (const char* k : {"learned", "own_physics", "free_road", "safe_speed_bounded", "signal_stop", "scheduled_stop", "handed_to_sumo"}) {
       sum += d[k].get<std::size_t>();
     }
     EXPECT_EQ(sum, m["responsible_vehicle_steps"].get<std::size_t>());
