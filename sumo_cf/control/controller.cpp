@@ -593,7 +593,7 @@ void Controller::step(SumoBackend& api) {
     // SUMO teleports away (a jam; the teleport may end steps later) covered nothing and ran no
     // light (highway.sumocfg had such a one). (Yellow is not counted: SUMO's
     // own cars pass on yellow where they cannot stop.)
-    SignalReading signal = api.next_signal(veh.id);
+    SignalReading signal = options_.read_signals ? api.next_signal(veh.id) : SignalReading{};
     const SignalReading& was = veh.signal;
     const bool passed = signal.tls != was.tls || signal.link != was.link || signal.distance > was.distance + 1.0;
     const double covered = std::max(x.v, veh.last_speed) * options_.dt;

@@ -156,6 +156,10 @@ struct ControllerOptions {
   // Recurrent models: advance the states on a background thread while SUMO steps (the results
   // are the same either way; off runs the advance inside step()).
   bool overlap_state_advance = true;
+  // The network has traffic lights: every car's next one is read every step (the signal cap, the
+  // red-light count, the cause of a bound). Off where there are none (racer's own roads), saving a
+  // getNextTLS per car and step.
+  bool read_signals = true;
 };
 
 // Why SUMO's safe speed changed a command (see above); the names are metrics.json's.

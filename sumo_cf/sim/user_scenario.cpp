@@ -356,6 +356,9 @@ class Preparer {
         }
       }
     }
+    // The net's signal programs (an additional file may give a light another program, never a
+    // light the net does not have).
+    for ([[maybe_unused]] pugi::xml_node t : doc.document_element().children("tlLogic")) ++sc_.traffic_lights;
   }
 };
 

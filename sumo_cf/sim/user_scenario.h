@@ -77,6 +77,7 @@ struct UserScenario {
   // racer reads its numbers from them instead of adding its own.
   std::filesystem::path collision_file, tripinfo_file, log_file;
   double max_speed_limit_mps = 0.0;  // the fastest lane of the network (internal lanes excluded)
+  std::size_t traffic_lights = 0;    // signalised junctions of the network (0: no light to read)
   std::string fastest_edge;
 
   // A vType or vTypeDistribution of the scenario, or one of SUMO's default types.

@@ -284,6 +284,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
     co.envelope = f.entry.envelope;
     co.warn = warn;
     co.safety = o.safety;
+    co.read_signals = sc.traffic_lights > 0;
     co.set_speed_from_road = o.set_speed_from_road;
     co.guard_types = guards[i];
     co.threads = o.threads;
@@ -442,6 +443,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   m["begin_s"] = sc.begin_s;
   m["max_speed_limit_mps"] = sc.max_speed_limit_mps;
   m["fastest_edge"] = sc.fastest_edge;
+  m["traffic_lights"] = sc.traffic_lights;  // (0: racer's cars read no signal, there is none)
   m["end_s"] = number_or_null(end);
   m["ended_by"] = ended_by;  // end | no_vehicles_left | gridlock
   m["teleports"] = teleports;

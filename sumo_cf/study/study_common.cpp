@@ -15,6 +15,7 @@ ControllerOptions controller_options(const StudyCommon& common, SessionOptions& 
   co.threads = common.threads;
   co.warn = common.warn;
   co.safety = common.safety;
+  co.read_signals = false;  // racer's own roads have no traffic lights
   co.set_speed_from_road = common.set_speed_from_road;
   if (common.safety.on()) {
     session.additional_files.push_back(

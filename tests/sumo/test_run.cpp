@@ -304,6 +304,7 @@ TEST(Run, CorridorCarsStopAtRedLightsInBothModesAndSignalStopsAreNoInterventions
     const ScenarioRunResult r = run_scenario(o);
     const auto& m = r.metrics;
     EXPECT_GT(m["controlled_vehicles"].get<int>(), 30);
+    EXPECT_GT(m["traffic_lights"].get<int>(), 0);
     EXPECT_EQ(m["red_light_violations"], 0);
     EXPECT_EQ(m["collisions"], 0);
     const auto stops = m["signal_stops"].get<std::size_t>();
@@ -440,6 +441,7 @@ TEST(Run, GzippedNetRoutesAndAdditionalFilesRunAsThePlainOnes) {
   const ScenarioRunResult gz = run(scen / "ramp.sumocfg", "run_gz");
   const ScenarioRunResult plain = run(game("ramp.sumocfg"), "run_plain");
   EXPECT_GT(gz.metrics["max_speed_limit_mps"].get<double>(), 20.0);
+  EXPECT_EQ(gz.metrics["traffic_lights"], plain.metrics["traffic_lights"]);
   EXPECT_EQ(gz.metrics["max_speed_limit_mps"], plain.metrics["max_speed_limit_mps"]);
   EXPECT_EQ(gz.metrics["controlled_vehicles"], plain.metrics["controlled_vehicles"]);
   EXPECT_GT(gz.metrics["controlled_vehicles"].get<int>(), 10);
