@@ -27,6 +27,9 @@ bool internal_lane(const std::string& lane) { return !lane.empty() && lane.front
 // The edge a lane belongs to: its id without the "_index" suffix.
 std::string_view edge_of(std::string_view lane) { return lane.substr(0, lane.rfind('_')); }
 
+// Red for the car: red, or red-yellow (still red until green).
+bool red_signal(char state) { return state == 'r' || state == 'R' || state == 'u'; }
+
 // A traffic light's state for a vehicle that stops it: red, yellow, red-yellow, or a stop sign's.
 bool stopping_signal(char state) { return state == 'r' || state == 'y' || state == 'u' || state == 's' || state == 'R' || state == 'Y'; }
 
@@ -298,6 +301,30 @@ void Controller::count_outcome(const ControlledVehicle& veh, bool bounded, Inter
   }
 }
 
+void Controller::read_signal(SumoBackend& api, ControlledVehicle& veh, double v_now, double now) {
+  SignalReading signal = api.next_signal(veh.id);
+  // A red light passed: the last reading had it red ahead within what the car covered in the
+  // step (at most its faster speed of the two readings times dt, whether SUMO integrates by Euler
+  // or ballistically), and now another light (or none) is next. A car standing at the line that
+  // SUMO teleports away (a jam; the teleport may end steps later) covered nothing and ran no
+  // light (highway.sumocfg had such a one). Yellow is not counted: SUMO's own cars pass on
+  // yellow where they cannot stop.
+  const SignalReading& was = veh.signal;
+  const bool passed = signal.tls != was.tls || signal.link != was.link || signal.distance > was.distance + 1.0;
+  const double covered = std::max(v_now, veh.last_speed) * options_.dt;
+  if ((was.state == 'r' || was.state == 'R') && passed && covered > 0.0 && was.distance <= covered + kStopLineTolerance) {
+    if (++driver_counts_.red_light_violations <= kViolationsReported) {
+      std::ostringstream msg;
+      msg << "t=" << now << " s: vehicle '" << veh.id << "' crossed the stop line of traffic light '" << was.tls << "' (link "
+          << was.link << ") on red at " << v_now << " m/s (" << was.distance << " m ahead at the last step, "
+          << (veh.mode == Mode::kHandedOver ? "SUMO's model" : "racer") << " driving)"
+          << (driver_counts_.red_light_violations == kViolationsReported ? "; further ones are counted, not shown" : "");
+      options_.warn(msg.str());
+    }
+  }
+  veh.signal = std::move(signal);
+}
+
 void Controller::teleported(const std::string& id) {
   const auto it = index_of_id_.find(id);
   if (it != index_of_id_.end()) vehicles_[it->second].signal = {};
@@ -305,7 +332,7 @@ void Controller::teleported(const std::string& id) {
 
 double Controller::signal_speed_cap(const ControlledVehicle& veh) const {
   const char c = veh.signal.state;
-  const bool red = c == 'r' || c == 'R' || c == 'u';  // ('u': red-yellow, still red for the car)
+  const bool red = red_signal(c);
   const bool yellow = c == 'y' || c == 'Y';
   if (!(red || yellow) || !std::isfinite(veh.signal.distance)) return std::numeric_limits<double>::infinity();
   // The fastest next speed from which the car, moving v dt in the step and then braking at its
@@ -360,12 +387,12 @@ InterventionCause Controller::cause_of(SumoBackend& api, const ControlledVehicle
 }
 
 void Controller::hand_over(SumoBackend& api, ControlledVehicle& veh, bool gap_too_short) {
-  if (veh.mode != Mode::kHandedOver) {
+  const bool entering = veh.mode != Mode::kHandedOver;
+  if (!entering && gap_too_short == veh.guarded_handover) return;
+  if (entering) {
     veh.mode = Mode::kHandedOver;
     ++driver_counts_.handovers;
-    veh.guarded_handover = !gap_too_short;  // (so that the switch below happens)
   }
-  if (gap_too_short == veh.guarded_handover) return;
   veh.guarded_handover = gap_too_short;
   if (gap_too_short) {
     // Closer than the model was ever trained: the guard stays on. SUMO's safe speed with the
@@ -587,27 +614,7 @@ void Controller::step(SumoBackend& api) {
         x.s < (veh.leader.empty() ? std::min(50.0, veh.state.s) : veh.state.s - 1.0)) {
       veh.cut_in_at = now;
     }
-    // A red light passed: the last reading had it red ahead within what the car covered in the
-    // step (at most its faster speed of the two readings times dt, whether SUMO integrates by Euler
-    // or ballistically), and now another light (or none) is next. A car standing at the line that
-    // SUMO teleports away (a jam; the teleport may end steps later) covered nothing and ran no
-    // light (highway.sumocfg had such a one). (Yellow is not counted: SUMO's
-    // own cars pass on yellow where they cannot stop.)
-    SignalReading signal = options_.read_signals ? api.next_signal(veh.id) : SignalReading{};
-    const SignalReading& was = veh.signal;
-    const bool passed = signal.tls != was.tls || signal.link != was.link || signal.distance > was.distance + 1.0;
-    const double covered = std::max(x.v, veh.last_speed) * options_.dt;
-    if ((was.state == 'r' || was.state == 'R') && passed && covered > 0.0 && was.distance <= covered + kStopLineTolerance) {
-      if (++driver_counts_.red_light_violations <= kViolationsReported) {
-        std::ostringstream msg;
-        msg << "t=" << now << " s: vehicle '" << veh.id << "' crossed the stop line of traffic light '" << was.tls << "' (link "
-            << was.link << ") on red at " << x.v << " m/s (" << was.distance << " m ahead at the last step, "
-            << (veh.mode == Mode::kHandedOver ? "SUMO's model" : "racer") << " driving)"
-            << (driver_counts_.red_light_violations == kViolationsReported ? "; further ones are counted, not shown" : "");
-        options_.warn(msg.str());
-      }
-    }
-    veh.signal = std::move(signal);
+    if (options_.read_signals) read_signal(api, veh, x.v, now);
     // Last step's command against the speed SUMO gave the vehicle: that step's class is known now.
     if (veh.check_command) {
       const bool bounded = std::abs(x.v - veh.commanded_speed) > kInterventionTolerance;

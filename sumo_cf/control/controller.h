@@ -323,6 +323,9 @@ class Controller {
   }
   // An issued command whose outcome is known: bounded (SUMO changed it) or as its driver gave it.
   void count_outcome(const ControlledVehicle& veh, bool bounded, InterventionCause cause = InterventionCause::kCarFollowing);
+  // This step's reading of the car's next traffic light (veh.signal), counting a red light it
+  // crossed since the last one (red_light_violations).
+  void read_signal(SumoBackend& api, ControlledVehicle& veh, double v_now, double now);
   // The speed a command may have at the next traffic light when it says stop (red: always; yellow:
   // where the car can stop at its decel), from this step's reading; infinity otherwise.
   double signal_speed_cap(const ControlledVehicle& veh) const;

@@ -8,8 +8,8 @@
 
 #include <nlohmann/json.hpp>
 
-#include "sim/session.h"
 #include "measure/trace.h"
+#include "sim/session.h"
 
 namespace racer::sumo {
 

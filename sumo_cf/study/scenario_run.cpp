@@ -17,12 +17,12 @@
 #include "common/error.h"
 #include "control/controller.h"
 #include "control/safety.h"
-#include "runtime/model_file.h"
-#include "sim/user_scenario.h"
-#include "sim/xml.h"
 #include "measure/emissions.h"
 #include "measure/envelope_check.h"
 #include "measure/metrics.h"
+#include "runtime/model_file.h"
+#include "sim/user_scenario.h"
+#include "sim/xml.h"
 #include "study/mixed.h"
 
 namespace racer::sumo {
@@ -52,6 +52,27 @@ pugi::xml_node user_vtype(const UserScenario& sc, const std::string& type, pugi:
   }
   return holder.document_element();
 }
+
+// The gridlock rule (ScenarioRunOptions::gridlock_s): every kGridlockCheckS, whether anything
+// moved, departed or arrived since the last check; stuck() once nothing has for gridlock_s.
+class GridlockWatch {
+ public:
+  explicit GridlockWatch(double gridlock_s) : gridlock_s_(gridlock_s) {}
+  bool stuck(SumoBackend& api, double t, std::size_t departed, std::size_t arrived) {
+    if (gridlock_s_ <= 0.0 || t < next_check_ - 1e-9) return false;
+    if (last_motion_ < 0.0 || departed != departed_ || arrived != arrived_ || !api.network_stuck(kGridlockSpeed)) last_motion_ = t;
+    departed_ = departed;
+    arrived_ = arrived;
+    next_check_ = t + kGridlockCheckS;
+    return t - last_motion_ >= gridlock_s_ - 1e-9;
+  }
+  double last_motion() const { return last_motion_; }
+
+ private:
+  double gridlock_s_;
+  double last_motion_ = -1.0, next_check_ = -1.0;  // (the first check sets them)
+  std::size_t departed_ = 0, arrived_ = 0;
+};
 
 // The vType SUMO's ACC drives in a penetration sweep: the source type's own element (or SUMO's
 // defaults for a type the scenario does not write out) with another id and carFollowModel="ACC".
@@ -303,8 +324,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   std::size_t candidates = 0, switched = 0, departed = 0, arrived = 0;
   std::size_t teleports = 0, teleports_controlled = 0;
   std::string ended_by = end >= 0.0 ? "end" : "no_vehicles_left";
-  double last_motion_t = -1.0, next_gridlock_check = -1.0;  // (the first step sets them)
-  std::size_t departed_at_check = 0, arrived_at_check = 0;
+  GridlockWatch gridlock(o.gridlock_s);
   ScenarioRunResult res;
   const auto start = std::chrono::steady_clock::now();
   const double cpu_start = process_cpu_s();
@@ -407,20 +427,11 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
     }
     if (o.progress && res.steps % 500 == 0) o.progress(t, end);
     if (end >= 0.0 ? t >= end - 1e-9 : api.min_expected_vehicles() == 0) break;
-    if (o.gridlock_s > 0.0 && t >= next_gridlock_check - 1e-9) {
-      if (last_motion_t < 0.0 || departed != departed_at_check || arrived != arrived_at_check ||
-          !api.network_stuck(kGridlockSpeed)) {
-        last_motion_t = t;
-      }
-      departed_at_check = departed;
-      arrived_at_check = arrived;
-      next_gridlock_check = t + kGridlockCheckS;
-      if (t - last_motion_t >= o.gridlock_s - 1e-9) {
-        ended_by = "gridlock";
-        warn_and_keep("gridlock at t = " + fmt(t) + " s: no vehicle has moved, departed or arrived since t = " + fmt(last_motion_t) +
-             " s (--gridlock " + fmt(o.gridlock_s) + " s); the run ends here and its metrics cover the time until now");
-        break;
-      }
+    if (gridlock.stuck(api, t, departed, arrived)) {
+      ended_by = "gridlock";
+      warn_and_keep("gridlock at t = " + fmt(t) + " s: no vehicle has moved, departed or arrived since t = " + fmt(gridlock.last_motion()) +
+                    " s (--gridlock " + fmt(o.gridlock_s) + " s); the run ends here and its metrics cover the time until now");
+      break;
     }
   }
   res.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

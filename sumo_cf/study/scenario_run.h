@@ -38,12 +38,12 @@
 
 #include <nlohmann/json.hpp>
 
-#include "eval/envelope.h"
 #include "control/safety.h"
 #include "control/vehicle_state.h"
+#include "eval/envelope.h"
+#include "measure/trace.h"
 #include "models/car_following_model.h"
 #include "sim/session.h"
-#include "measure/trace.h"
 
 namespace racer::sumo {
 

@@ -13,13 +13,13 @@
 #include "control/controller.h"
 #include "control/safety.h"
 #include "eval/envelope.h"
+#include "measure/envelope_check.h"
+#include "measure/trace.h"
 #include "models/car_following_model.h"
 #include "sim/scenario.h"
-#include "measure/envelope_check.h"
 #include "sim/session.h"
 #include "study/leader_profile.h"
 #include "study/mixed.h"
-#include "measure/trace.h"
 
 namespace racer::sumo {
 

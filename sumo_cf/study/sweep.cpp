@@ -18,13 +18,13 @@
 #include "common/atomic_file.h"
 #include "common/error.h"
 #include "common/text.h"
+#include "measure/envelope_check.h"
+#include "measure/run_metrics.h"
+#include "measure/string_stability.h"
 #include "runtime/model_file.h"
 #include "sim/user_scenario.h"
 #include "sim/xml.h"
-#include "measure/envelope_check.h"
-#include "measure/run_metrics.h"
 #include "study/scenario_run.h"
-#include "measure/string_stability.h"
 
 namespace racer::sumo {
 namespace {
@@ -98,28 +98,23 @@ std::uint64_t user_scenario_hash(const std::filesystem::path& sumocfg, const std
   static std::map<std::filesystem::path, ScenarioHash> known;
   const auto key = std::filesystem::absolute(sumocfg).lexically_normal();
   if (const auto it = known.find(key); it != known.end() && it->second.current()) return it->second.hash;
-  ScenarioHash entry;
-  const auto scratch = std::filesystem::temp_directory_path() / ("racer_scenario_hash_" + std::to_string(::getpid()));
+  struct Scratch {  // the reader's derived files, removed however the reading ends
+    std::filesystem::path dir;
+    ~Scratch() {
+      std::error_code ec;
+      std::filesystem::remove_all(dir, ec);
+    }
+  } scratch{std::filesystem::temp_directory_path() / ("racer_scenario_hash_" + std::to_string(::getpid()))};
   UserScenarioOptions o;
   o.sumo_binary = sumo_binary;
-  o.work_dir = scratch;
-  std::uint64_t h = kFnvOffset;
-  try {
-    const UserScenario sc = read_user_scenario(key, o);
-    for (const auto& f : sc.read_files) {
-      entry.stamps.emplace_back(f, std::filesystem::last_write_time(f), std::filesystem::file_size(f));
-      h = fnv1a(f.string() + "\n" + read_file(f), h);
-    }
-  } catch (...) {
-    std::error_code ec;
-    std::filesystem::remove_all(scratch, ec);
-    throw;
+  o.work_dir = scratch.dir;
+  ScenarioHash entry;
+  entry.hash = kFnvOffset;
+  for (const auto& f : read_user_scenario(key, o).read_files) {
+    entry.stamps.emplace_back(f, std::filesystem::last_write_time(f), std::filesystem::file_size(f));
+    entry.hash = fnv1a(f.string() + "\n" + read_file(f), entry.hash);
   }
-  std::error_code ec;
-  std::filesystem::remove_all(scratch, ec);
-  entry.hash = h;
-  known[key] = entry;
-  return h;
+  return (known[key] = std::move(entry)).hash;
 }
 
 // What changes a run of `scenario` besides the model: the shared settings and that scenario's own.

@@ -12,11 +12,11 @@
 #include "control/controller.h"
 #include "control/vehicle_state.h"
 #include "fake_backend.h"
+#include "measure/emissions.h"
 #include "models/acc.h"
 #include "models/ovrv.h"
 #include "sim/user_scenario.h"
 #include "sim/xml.h"
-#include "measure/emissions.h"
 #include "study/mixed.h"
 
 namespace racer::sumo {

@@ -8,10 +8,10 @@
 
 #include <gtest/gtest.h>
 
-#include "models/ovrv.h"
-#include "runtime/model_file.h"
 #include "measure/run_metrics.h"
 #include "measure/string_stability.h"
+#include "models/ovrv.h"
+#include "runtime/model_file.h"
 #include "study/sweep.h"
 #include "sumo_test_util.h"
 

@@ -14,11 +14,11 @@
 
 #include "common/atomic_file.h"
 #include "common/error.h"
+#include "measure/run_metrics.h"
+#include "measure/string_stability.h"
 #include "models/ovrv.h"
 #include "sim/process.h"
 #include "study/mixed.h"
-#include "measure/run_metrics.h"
-#include "measure/string_stability.h"
 #include "study/sweep.h"
 #include "sumo_test_util.h"
 
