@@ -13,6 +13,8 @@
 //    set_threads(T). GFLOP/s counts the multiply-adds of the matrix products (weights times
 //    inputs, padding excluded) as 2 flops each; the activations, the input scaling and the state
 //    copies are work that is not counted.
+//    The same calls for racer and racer-s with Eigen's approximate tanh in the dense layers
+//    ("(Eigen's tanh)"): what the monotone tanh costs.
 // 3. The double reference path of the same RACER (one thread) as the yardstick of the old runtime.
 // Times are wall-clock medians over several rounds. --json writes
 //   {"peak_gflops": x, "runs": [{"kind": k, "n": n, "gflops": g, "peak_fraction": f, ...}], ...}.
@@ -202,6 +204,16 @@ int main(int argc, char** argv) {
     for (const std::size_t n : sizes) {
       const double s = time_model(model, n, round_s, rounds);
       runs.push_back({kind, n, s, flops_per_call(model, n) / s / 1e9});
+    }
+  }
+  // The price of the monotone tanh (runtime/monotone_tanh.h) in the dense layers: the same calls
+  // with Eigen's approximate tanh there instead, side by side in this run.
+  for (const std::string kind : {"racer", "racer-s"}) {
+    NetModel model = racer::bench::random_model(kind, 2, 64, 0.125, NetPrecision::kFloatApproxTanh);
+    model.set_threads(threads);
+    for (const std::size_t n : sizes) {
+      const double s = time_model(model, n, round_s, rounds);
+      runs.push_back({kind + " (Eigen's tanh)", n, s, flops_per_call(model, n) / s / 1e9});
     }
   }
   // The streaming step's two halves on their own: a SUMO step waits for the first, the second

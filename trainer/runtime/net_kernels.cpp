@@ -10,6 +10,8 @@
 #include <algorithm>
 #include <stdexcept>
 
+#include "runtime/monotone_tanh.h"
+
 namespace racer::kernels {
 namespace {
 
@@ -76,7 +78,7 @@ struct DenseArgs {
   int ldx;
   float* Y;
   int ldy;
-  bool tanh;
+  DenseActivation act;
   const float* start = nullptr;  // apply_onto's S, or null: the bias
   int ldstart = 0;
 };
@@ -88,7 +90,10 @@ inline void dense_tile(const float* w, const float* bias, int K, int row0, int j
   accumulate<1, NR>(w, bias, K, a.X + static_cast<std::ptrdiff_t>(j0) * a.ldx, a.ldx, acc, start, a.ldstart);
   for (int j = 0; j < NR; ++j) {
     float* y = a.Y + static_cast<std::ptrdiff_t>(j0 + j) * a.ldy + row0;
-    ei::pstoreu(y, a.tanh ? ei::ptanh(acc[0][j]) : acc[0][j]);
+    const Packet z = acc[0][j];
+    ei::pstoreu(y, a.act == DenseActivation::kTanh         ? monotone_tanh(z)
+                   : a.act == DenseActivation::kApproxTanh ? ei::ptanh(z)
+                                                           : z);
   }
 }
 
@@ -156,8 +161,8 @@ void PackedLstm::step(int n, const float* U, int ldu, float* C, int ldc, float* 
   }
 }
 
-PackedDense::PackedDense(const Eigen::MatrixXd& W, const Eigen::VectorXd& b, const InputMap& map, bool tanh)
-    : rows_(static_cast<int>(W.rows())), rp_(padded(static_cast<int>(W.rows()))), k_(map.input_rows), tanh_(tanh) {
+PackedDense::PackedDense(const Eigen::MatrixXd& W, const Eigen::VectorXd& b, const InputMap& map, DenseActivation act)
+    : rows_(static_cast<int>(W.rows())), rp_(padded(static_cast<int>(W.rows()))), k_(map.input_rows), act_(act) {
   if (b.size() != W.rows()) throw std::invalid_argument("PackedDense: shapes");
   check_map(map, W.cols());
   w_.assign(static_cast<std::size_t>(rp_) * static_cast<std::size_t>(k_), 0.0f);
@@ -182,7 +187,7 @@ void PackedDense::apply_onto(int n, const float* X, int ldx, const float* S, int
 }
 
 void PackedDense::apply_impl(int n, const float* X, int ldx, float* Y, int ldy, const float* S, int lds) const {
-  const DenseArgs a{X, ldx, Y, ldy, tanh_, S, lds};
+  const DenseArgs a{X, ldx, Y, ldy, act_, S, lds};
   for (int g = 0; g < rp_ / kP; ++g) {
     const float* w = w_.data() + static_cast<std::size_t>(g) * static_cast<std::size_t>(k_) * kP;
     const float* bias = b_.data() + static_cast<std::size_t>(g) * kP;

@@ -11,8 +11,8 @@
 // (sigmoid, tanh, c and h) is applied to the tile while it is still in registers, so the
 // pre-activations never reach memory.
 //
-// Portable: written with Eigen's packet primitives (pload, pmadd, pset1 and its vectorised
-// logistic and tanh), so it compiles to AVX-512, AVX2/FMA, SSE or NEON, whatever -march gives
+// Portable: written with Eigen's packet primitives (pload, pmadd, pset1, its vectorised logistic
+// and tanh in the LSTM cell, and runtime/monotone_tanh.h in the dense layers), so it compiles to AVX-512, AVX2/FMA, SSE or NEON, whatever -march gives
 // Eigen. Every dimension is padded to a multiple of the packet size P with zero weights: a padded
 // LSTM unit has zero pre-activations, so its c stays 0 and its h = sigma(0) tanh(0) = 0, and padded
 // dense rows give tanh(0) = 0; zero weights read them, so padding changes no result.
@@ -64,11 +64,17 @@ class PackedLstm {
   FloatBuffer b_;  // per group: [P i, P f, P g, P o]
 };
 
-// A dense layer y = act(W x + b) with act tanh or identity, packed for apply().
+// A dense layer's activation. kTanh is monotone_tanh (runtime/monotone_tanh.h): monotone as
+// rounded, so a network rational by its sign pattern stays rational in fp32. kApproxTanh is Eigen's
+// vectorised tanh, whose rounding is not monotone: kept only to show what that costs
+// (NetPrecision::kFloatApproxTanh; certify's fp32 check refutes a sign it breaks).
+enum class DenseActivation { kIdentity, kTanh, kApproxTanh };
+
+// A dense layer y = act(W x + b), packed for apply().
 class PackedDense {
  public:
   PackedDense() = default;
-  PackedDense(const Eigen::MatrixXd& W, const Eigen::VectorXd& b, const InputMap& map, bool tanh);
+  PackedDense(const Eigen::MatrixXd& W, const Eigen::VectorXd& b, const InputMap& map, DenseActivation act);
 
   int rows() const { return rows_; }
   int padded_rows() const { return rp_; }
@@ -86,7 +92,7 @@ class PackedDense {
   void apply_impl(int n, const float* X, int ldx, float* Y, int ldy, const float* S, int lds) const;
 
   int rows_ = 0, rp_ = 0, k_ = 0;
-  bool tanh_ = false;
+  DenseActivation act_ = DenseActivation::kIdentity;
   FloatBuffer w_;  // per group of P rows: K rows of P weights
   FloatBuffer b_;
 };

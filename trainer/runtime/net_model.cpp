@@ -239,7 +239,9 @@ struct NetModel::FloatNet {
   // (no activation), merge_current = tanh(. + merge_W_phy phy), started from the state part.
   kernels::PackedDense seq, phy, merge_state, merge_current, out;
 
-  FloatNet(const NetSpec& spec, const NetWeights& w)
+  // tanh: the dense layers' activation (kernels::DenseActivation::kTanh, the monotone one, unless a
+  // test or bench asks for Eigen's approximation).
+  FloatNet(const NetSpec& spec, const NetWeights& w, kernels::DenseActivation tanh)
       : layers(spec.layers), H(spec.hidden), Hp(kernels::padded(spec.hidden)), D(spec.dense),
         Dp(kernels::padded(spec.dense)), Mp(kernels::padded(spec.merge)) {
     for (int l = 0; l < layers; ++l) {
@@ -255,14 +257,15 @@ struct NetModel::FloatNet {
       cat << lw.W_ih, lw.W_hh;
       lstm.emplace_back(cat, lw.b, H, map);
     }
-    seq = kernels::PackedDense(w.seq_W, w.seq_b, kernels::identity_map(H, Hp), true);
-    phy = kernels::PackedDense(w.phy_W, w.phy_b, kernels::identity_map(NetSpec::kPhyFeatures, NetSpec::kPhyFeatures), true);
+    constexpr auto kIdentity = kernels::DenseActivation::kIdentity;
+    seq = kernels::PackedDense(w.seq_W, w.seq_b, kernels::identity_map(H, Hp), tanh);
+    phy = kernels::PackedDense(w.phy_W, w.phy_b, kernels::identity_map(NetSpec::kPhyFeatures, NetSpec::kPhyFeatures), tanh);
     // Each part reads one branch (Dp rows, D used). Split this way the sums are merge's over
     // [seq; phy] in the same order, so the window kinds' results are the one-layer merge's bit for bit.
-    merge_state = kernels::PackedDense(w.merge_W.leftCols(D), w.merge_b, kernels::identity_map(D, Dp), false);
+    merge_state = kernels::PackedDense(w.merge_W.leftCols(D), w.merge_b, kernels::identity_map(D, Dp), kIdentity);
     merge_current = kernels::PackedDense(w.merge_W.rightCols(D), Eigen::VectorXd::Zero(w.merge_b.size()),
-                                         kernels::identity_map(D, Dp), true);
-    out = kernels::PackedDense(w.out_W, w.out_b, kernels::identity_map(spec.merge, Mp), false);
+                                         kernels::identity_map(D, Dp), tanh);
+    out = kernels::PackedDense(w.out_W, w.out_b, kernels::identity_map(spec.merge, Mp), kIdentity);
   }
 };
 
@@ -432,8 +435,10 @@ NetModel::NetModel(std::string kind, NetSpec spec, NetWeights weights, NetPrecis
   }
   check_net_kind(kind_, spec_, where);
   validate_net(spec_, weights_, where);
-  if (precision_ == NetPrecision::kFloat) {
-    float_ = std::make_shared<const FloatNet>(spec_, weights_);
+  if (precision_ != NetPrecision::kDouble) {
+    float_ = std::make_shared<const FloatNet>(spec_, weights_, precision_ == NetPrecision::kFloatApproxTanh
+                                                                   ? kernels::DenseActivation::kApproxTanh
+                                                                   : kernels::DenseActivation::kTanh);
     return;
   }
   const Eigen::Index H = spec_.hidden;

@@ -31,7 +31,10 @@
 
 namespace racer {
 
-enum class NetPrecision { kFloat, kDouble };
+// kFloatApproxTanh: the fp32 kernels with Eigen's approximate tanh in the dense layers instead of
+// the monotone one (runtime/monotone_tanh.h). Its rounding breaks monotonicity, so it exists only
+// to show that (certify's fp32 check refutes a sign it breaks; bench_runtime prices the two).
+enum class NetPrecision { kFloat, kDouble, kFloatApproxTanh };
 
 class NetModel final : public CarFollowingModel {
  public:
@@ -135,7 +138,7 @@ class NetModel final : public CarFollowingModel {
   // [W_ih W_hh] * [x; h_prev]. The cell-candidate (g) rows are scaled by 2 (exact), see net_model.cpp.
   std::vector<Eigen::MatrixXd> lstm_w_cat_;
   std::vector<Eigen::VectorXd> lstm_b_;
-  std::shared_ptr<const FloatNet> float_;  // kFloat only; immutable, so copies may share it
+  std::shared_ptr<const FloatNet> float_;  // the fp32 precisions only; immutable, so copies may share it
   BlockRunner runner_;
 };
 
