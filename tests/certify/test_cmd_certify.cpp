@@ -150,5 +150,49 @@ TEST(CmdCertify, OvrvRefutedWithNegativeRelativeSpeedGain) {
   EXPECT_EQ(doc["verdicts"][0]["status"], "proved");
 }
 
+// A past-only net whose only violation lies at s near 135 m: da/ds < 0 there (one X_phy unit
+// tanh(30 z_s - 366.7) read with a negative weight), flat to 1e-40 below 120 m. SUMO and evaluate
+// feed such a network s up to its envelope's 150 m (the wide default here, the file has none), so
+// that is the box certify must speak about by default; the old default, s 2..120, missed it.
+TEST(CmdCertify, TheDefaultBoxIsTheOneTheRuntimeFeedsTheModel) {
+  const test::TempDir dir;
+  const auto p = [&](const std::string& name) { return (dir.path() / name).string(); };
+  const NetSpec spec = test::small_spec(1, 2, 3, 2, 1, false);
+  NetWeights w = test::random_weights(spec, 4, 1.0);
+  w.phy_W.setZero();
+  w.phy_b.setZero();
+  w.phy_W(0, 1) = 30.0;  // z_s = (s - 25) / 9: zero pre-activation at s = 135 m
+  w.phy_b(0) = -30.0 * (135.0 - 25.0) / 9.0;
+  w.merge_W.setZero();
+  w.merge_W(0, spec.dense) = -1.0;  // a falls as that unit rises with s
+  w.merge_b.setZero();
+  w.out_W.setConstant(1.0);
+  save_model(p("far.json"), NetModel("racer-past", spec, w), {}, Overwrite::kNo);
+
+  auto r = test::run_program(kBinary, {"certify", p("far.json"), "--budget", "5", "--derivative", "total", "--json", "-"},
+                             dir.path());
+  ASSERT_EQ(r.exit_code, 3) << r.out << r.err;
+  const json doc = json::parse(r.out);
+  EXPECT_EQ(doc["box"]["s"], json({0.5, 150.0}));
+  EXPECT_EQ(doc["box"]["v"], json({0.0, 45.0}));
+  EXPECT_EQ(doc["box"]["r"], json({-20.0, 20.0}));
+  bool refuted_ds = false;
+  for (const auto& v : doc["verdicts"])
+    if (v["constraint"] == "da/ds>=0" && v["status"] == "refuted") {
+      refuted_ds = true;
+      EXPECT_GT(v["counterexample"]["s"].get<double>(), 120.0);
+    }
+  EXPECT_TRUE(refuted_ds) << r.out;
+
+  // A coordinate given keeps the others at the runtime's box; the old box finds nothing to refute.
+  r = test::run_program(kBinary, {"certify", p("far.json"), "--budget", "5", "--derivative", "total", "--box", "s=2:120",
+                                  "--json", "-"},
+                        dir.path());
+  EXPECT_NE(r.exit_code, 3) << r.out << r.err;
+  const json old_box = json::parse(r.out);
+  EXPECT_EQ(old_box["box"]["s"], json({2.0, 120.0}));
+  EXPECT_EQ(old_box["box"]["v"], json({0.0, 45.0}));
+}
+
 }  // namespace
 }  // namespace racer

@@ -167,11 +167,14 @@ TEST_F(CompareTest, WritesEveryRunFiniteAndResumesByReusingModels) {
     const json& r = *std::find_if(doc["runs"].begin(), doc["runs"].end(), [&](const json& x) { return x["id"] == id; });
     EXPECT_EQ(r["rdc_test"]["phy"], r["rdc_test"]["total"]) << id;
   }
-  // racer-m is rational by construction: certify proves all six (total, phy) x (v, s, r) at once,
-  // and its test-point rates are 0 for both derivatives.
+  // racer-m is rational by construction: certify proves all six (total, phy) x (v, s, r) at once
+  // and its fp32 path, over its envelope's box, and its test-point rates are 0 for both derivatives.
   EXPECT_NE(md.find("## Certified over the operating envelope"), std::string::npos);
   for (const char* id : {"racer-m_seed0", "racer-m_seed1"}) {
-    EXPECT_EQ(count(md, std::string("| ") + id + " | P P P | P P P | **yes** |"), 1u) << id;
+    const auto row = md.find(std::string("\n| ") + id + " | s ");
+    ASSERT_NE(row, std::string::npos) << id;
+    const std::string line = md.substr(row + 1, md.find('\n', row + 1) - row - 1);
+    EXPECT_NE(line.find(" | P P P | P P P | proved | **yes** |"), std::string::npos) << line;
     const json& r = *std::find_if(doc["runs"].begin(), doc["runs"].end(), [&](const json& x) { return x["id"] == id; });
     for (const char* how : {"phy", "total"})
       for (const char* key : {"viol_dv_pct", "viol_ds_pct", "viol_dr_pct"}) EXPECT_EQ(r["rdc_test"][how][key], 0.0) << id;

@@ -120,7 +120,10 @@ TEST_F(RunsCli, LeaveRunsOutCompareAndEvaluateReportEveryTestFileAndThePool) {
   EXPECT_NE(md.find("- split: leave runs out: every row of the test files `run1.csv` `run2.csv`"), std::string::npos) << md;
   EXPECT_NE(md.find("## Closed-loop spacing RMSE per test file"), std::string::npos) << md;
   EXPECT_NE(md.find("| model | run1 | run2 | pooled |"), std::string::npos) << md;
-  EXPECT_NE(md.find("| racer-phys_seed0 | P P P | P P P | **yes** |"), std::string::npos) << md;
+  const auto row = md.find("\n| racer-phys_seed0 | s ");
+  ASSERT_NE(row, std::string::npos) << md;
+  const std::string line = md.substr(row + 1, md.find('\n', row + 1) - row - 1);
+  EXPECT_NE(line.find(" | P P P | P P P | proved | **yes** |"), std::string::npos) << line;
 
   const json doc = json::parse(slurp(cmp / "compare.json"));
   EXPECT_EQ(doc["split"]["protocol"], "leave-runs-out");

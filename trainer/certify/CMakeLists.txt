@@ -8,6 +8,7 @@ add_library(racer_certify STATIC
   physics_head_bounds.cpp
   counterexample_search.cpp
   branch_and_bound.cpp
+  fp32_path.cpp
   certify.cpp
 )
 target_link_libraries(racer_certify

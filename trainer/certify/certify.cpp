@@ -8,9 +8,11 @@
 
 #include "certify/branch_and_bound.h"
 #include "certify/counterexample_search.h"
+#include "certify/fp32_path.h"
 #include "certify/net_bounds.h"
 #include "common/error.h"
 #include "common/timing.h"
+#include "eval/envelope.h"
 #include "models/acc.h"
 #include "models/ovrv.h"
 #include "runtime/net_model.h"
@@ -204,14 +206,26 @@ const char* to_string(ConstraintVerdict::Status s) {
   return "unknown";
 }
 
+const char* to_string(Fp32PathVerdict::Status s) {
+  switch (s) {
+    case Fp32PathVerdict::kProved: return "proved";
+    case Fp32PathVerdict::kRefuted: return "refuted";
+    case Fp32PathVerdict::kNotClaimed: break;
+  }
+  return "not_claimed";
+}
+
+// A refuted fp32 path is a refutation like any other: it is the function that drives.
 bool CertifyReport::all_proved() const {
   return std::all_of(verdicts.begin(), verdicts.end(),
-                     [](const ConstraintVerdict& v) { return v.status == ConstraintVerdict::kProved; });
+                     [](const ConstraintVerdict& v) { return v.status == ConstraintVerdict::kProved; }) &&
+         !(fp32 && fp32->status == Fp32PathVerdict::kRefuted);
 }
 
 bool CertifyReport::any_refuted() const {
   return std::any_of(verdicts.begin(), verdicts.end(),
-                     [](const ConstraintVerdict& v) { return v.status == ConstraintVerdict::kRefuted; });
+                     [](const ConstraintVerdict& v) { return v.status == ConstraintVerdict::kRefuted; }) ||
+         (fp32 && fp32->status == Fp32PathVerdict::kRefuted);
 }
 
 nlohmann::json CertifyReport::to_json() const {
@@ -246,6 +260,23 @@ nlohmann::json CertifyReport::to_json() const {
     }
     vs.push_back(std::move(j));
   }
+  json fp32_json = nullptr;
+  if (fp32) {
+    json ce = nullptr;
+    if (fp32->counterexample) {
+      const auto& c = *fp32->counterexample;
+      json rows = json::array();
+      for (const auto& r : c.window) rows.push_back({r[0], r[1], r[2]});
+      ce = {{"coordinate", c.coordinate}, {"from", c.from},     {"to", c.to},
+            {"a_from", c.a_from},         {"a_to", c.a_to},     {"window", rows},
+            {"window_columns", {"s", "v", "vl"}}};
+    }
+    fp32_json = {{"status", to_string(fp32->status)},
+                 {"argument", fp32->argument},
+                 {"pairs", fp32->pairs},
+                 {"worst_wrong_way", fp32->worst_wrong_way},
+                 {"counterexample", ce}};
+  }
   const char* derivs = options.derivatives == DerivativeSet::kBoth    ? "both"
                        : options.derivatives == DerivativeSet::kTotal ? "total"
                                                                        : "phy";
@@ -262,7 +293,17 @@ nlohmann::json CertifyReport::to_json() const {
           {"boxes", boxes},
           {"seconds", seconds},
           {"all_proved", all_proved()},
-          {"verdicts", vs}};
+          {"verdicts", vs},
+          {"fp32_path", fp32_json}};
+}
+
+StateBox runtime_state_box(const CarFollowingModel& model, const nlohmann::json& meta, const std::string& source) {
+  const auto box_of = [](const Envelope& e) {
+    return StateBox{{e.s_min, e.v_min, e.r_min}, {e.s_max, e.v_max, e.r_max}};
+  };
+  if (const auto* blended = dynamic_cast<const SupportBlendModel*>(&model)) return box_of(blended->blend().envelope);
+  if (model.defined_everywhere()) return box_of(Envelope{});
+  return box_of(Envelope::from_meta(meta, source));
 }
 
 CertifyReport certify(const CarFollowingModel& model, const CertifyOptions& o) {
@@ -274,7 +315,7 @@ CertifyReport certify(const CarFollowingModel& model, const CertifyOptions& o) {
     check_options(o);
     const Envelope& e = blended->blend().envelope;
     CertifyOptions inner = o;
-    inner.box = {{e.s_min, e.v_min, e.r_min}, {e.s_max, e.v_max, e.r_max}};
+    inner.box = runtime_state_box(*blended, {}, "");
     CertifyReport rep = certify(blended->learned_model(), inner);
     char box[160];
     std::snprintf(box, sizeof box, "s %.4g..%.4g m, v %.4g..%.4g m/s, r %.4g..%.4g m/s", e.s_min, e.s_max, e.v_min,
@@ -290,7 +331,10 @@ CertifyReport certify(const CarFollowingModel& model, const CertifyOptions& o) {
     // The finite differences that confirm a counterexample need the double reference: fp32 rounding
     // (~1e-7 m/s^2) over a 1e-3 step would put ~1e-4 of noise into the derivative.
     const NetModel reference(net->kind(), net->spec(), net->weights(), NetPrecision::kDouble);
-    return certify_net(reference, o, t0);
+    CertifyReport rep = certify_net(reference, o, t0);
+    rep.fp32 = check_fp32_path(*net, o.box, o.history, o.fp32_samples, o.seed);
+    rep.seconds = seconds_since(t0);
+    return rep;
   }
   if (const auto* ovrv = dynamic_cast<const OvrvModel*>(&model)) {
     // OVRV: a = k1 (s - eta - tau v) + k2 r, one linear piece.

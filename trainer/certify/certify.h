@@ -49,6 +49,7 @@ struct CertifyOptions {
   std::size_t max_boxes = 200000;  // boxes evaluated, all constraints together
   std::uint64_t seed = 0;
   int search_samples = 4096;       // concrete (state, history) samples of the counterexample search
+  int fp32_samples = 256;          // (state, history) samples of the fp32 check, 3 x 32 steps each
   std::function<void(const CertifyProgress&)> progress;  // called about every 0.25 s when set
 };
 
@@ -81,17 +82,53 @@ struct ConstraintVerdict {
 
 const char* to_string(ConstraintVerdict::Status s);
 
+// The fp32 path: what SUMO and evaluate run (runtime/net_kernels.h), not the double network the
+// verdicts above are about (certify/fp32_path.h).
+//   proved      a network rational by its sign pattern (monotone, past-only) whose fp32 kernels
+//               use only operations monotone as rounded: the command is non-increasing in v (at
+//               fixed leader speed) and non-decreasing in s and in the leader's speed, exactly,
+//               for every state and history; the search below found nothing against it.
+//   refuted     a concrete pair of states, one coordinate a few ulps apart, where the fp32
+//               command moves against its sign (for any network).
+//   not_claimed any other network: the signs are proved for the double network only; its fp32
+//               rounding (mixed-sign sums cancel) can move the command the wrong way by a few
+//               ulps, and worst_wrong_way says by how much the search saw it do so.
+struct Fp32Counterexample {
+  std::string coordinate;  // "v", "s" or "vl" (the one moved; the others held)
+  std::vector<std::array<double, 3>> window;  // [s, v, vl] rows of the first state, oldest first
+  double from = 0, to = 0;                    // the coordinate's two values
+  double a_from = 0, a_to = 0;                // the fp32 commands there (m/s^2)
+};
+struct Fp32PathVerdict {
+  enum Status { kProved, kRefuted, kNotClaimed } status = kNotClaimed;
+  std::string argument;         // why it holds, or what was not claimed, in words
+  std::size_t pairs = 0;        // neighbouring pairs of states the search compared
+  double worst_wrong_way = 0;   // the largest step against a sign it saw (m/s^2, 0 if none)
+  std::optional<Fp32Counterexample> counterexample;
+};
+const char* to_string(Fp32PathVerdict::Status s);
+
 struct CertifyReport {
   std::string kind;
   CertifyOptions options;  // what was asked (the progress callback is not reported)
   std::string claim;       // the claim a "proved" makes, in words
   std::vector<ConstraintVerdict> verdicts;
+  std::optional<Fp32PathVerdict> fp32;  // networks only
   std::size_t boxes = 0;   // boxes evaluated in total
   double seconds = 0;
   bool all_proved() const;
   bool any_refuted() const;
   nlohmann::json to_json() const;
 };
+
+// The box of current states the runtime feeds `model`, certify's and compare's default (meta: the
+// model file's). A network not defined everywhere reads every state, and every history row,
+// clamped into its envelope (eval/envelope.h: the file's, or the wide default s 0.5..150, v 0..45,
+// r -20..20), so that box covers every state it can be asked about in SUMO or evaluate; a blend's
+// learned part reads its own envelope the same way (certify uses that one whatever the box). A law
+// defined everywhere reads the true state; its bound is over all states, and the wide default box
+// only names where it is reported. InputError (naming `source`) on a malformed envelope.
+StateBox runtime_state_box(const CarFollowingModel& model, const nlohmann::json& meta, const std::string& source);
 
 // Throws InputError for kinds other than ovrv and networks, and for an invalid box or budget.
 CertifyReport certify(const CarFollowingModel& model, const CertifyOptions& o);

@@ -172,7 +172,20 @@ double finite_difference(const CarFollowingModel& model, const std::vector<CfSta
   return (model.acceleration(plus) - model.acceleration(minus)) / (2 * kFdStep);
 }
 
+void draw_windows(Generator& gen, std::size_t count, int window, std::vector<CfState>& out) {
+  out.resize(count * static_cast<std::size_t>(window));
+  for (std::size_t i = 0; i < count; ++i) gen.draw(static_cast<int>(i), &out[i * static_cast<std::size_t>(window)]);
+}
+
 }  // namespace
+
+std::vector<CfState> sample_windows(const StateBox& box, HistoryClaim claim, int window, std::size_t count,
+                                    std::uint64_t seed) {
+  Generator gen(box, claim, window, seed);
+  std::vector<CfState> windows;
+  draw_windows(gen, count, window, windows);
+  return windows;
+}
 
 Counterexample make_counterexample(const CarFollowingModel& model, const std::vector<CfState>& window, int direction,
                                    int derivative, double exact) {
@@ -205,7 +218,7 @@ std::vector<SearchBest> search_counterexamples(const NetSpec& spec, const NetWei
   Generator gen(box, claim, n, seed ^ 0x5eedc0de);
   const auto count = static_cast<std::size_t>(std::max(samples, 1));
   std::vector<CfState> windows(count * un);
-  for (std::size_t i = 0; i < count; ++i) gen.draw(static_cast<int>(i), &windows[i * un]);
+  draw_windows(gen, count, n, windows);
 
   // One batch per derivative kind serves every target of that kind.
   Eigen::MatrixXd d[2];

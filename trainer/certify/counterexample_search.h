@@ -51,6 +51,11 @@ std::vector<SearchBest> search_counterexamples(const NetSpec& spec, const NetWei
 Counterexample make_counterexample(const CarFollowingModel& model, const std::vector<CfState>& window, int direction,
                                    int derivative, double exact);
 
+// `count` windows of `window` states (oldest first, back to back) drawn as the search draws them:
+// every history style in turn, admissible for the claim (certify's fp32 check samples with it).
+std::vector<CfState> sample_windows(const StateBox& box, HistoryClaim claim, int window, std::size_t count,
+                                    std::uint64_t seed);
+
 // The exact derivatives (B x 3: da/dv, da/ds, da/dr) of windows (B * history_length() states).
 Eigen::MatrixXd window_derivatives(const NetSpec& spec, const NetWeights& weights, const std::vector<CfState>& windows,
                                    int derivative);

@@ -31,8 +31,10 @@ double number(const std::string& text, const std::string& part, const std::strin
 
 StateBox default_state_box() { return {{2.0, 0.0, -10.0}, {120.0, 40.0, 10.0}}; }
 
-StateBox parse_state_box(const std::string& text) {
-  StateBox box = default_state_box();
+StateBox parse_state_box(const std::string& text) { return parse_state_box(text, default_state_box()); }
+
+StateBox parse_state_box(const std::string& text, const StateBox& base) {
+  StateBox box = base;
   if (text.empty()) bad(text, "empty box");
   bool seen[3] = {false, false, false};
   std::stringstream in(text);

@@ -19,7 +19,7 @@ namespace {
 struct CertifyCliOptions {
   OutputOptions out;
   std::string model_path;
-  std::string box = "s=2:120,v=0:40,r=-10:10";
+  std::string box;  // empty: the box the runtime feeds the model (runtime_state_box)
   std::string history = "any";
   std::string derivative = "both";
   double budget_s = 50;
@@ -60,13 +60,28 @@ void print_report(const CertifyReport& rep) {
     for (const auto& r : c.window) std::printf(" [%s, %s, %s]", fmt(r[0], 3).c_str(), fmt(r[1], 3).c_str(), fmt(r[2], 3).c_str());
     std::printf("\n");
   }
+  if (rep.fp32) {
+    const Fp32PathVerdict& f = *rep.fp32;
+    std::printf("\nfp32 path (what SUMO and evaluate run): %s\n  %s\n  %zu neighbouring pairs compared, worst step "
+                "against a sign %.3g m/s^2\n",
+                to_string(f.status), f.argument.c_str(), f.pairs, f.worst_wrong_way);
+    if (f.counterexample) {
+      const auto& c = *f.counterexample;
+      std::printf("  %s %.9g -> %.9g: a %.9g -> %.9g m/s^2 at the window [s, v, vl], oldest first:", c.coordinate.c_str(),
+                  c.from, c.to, c.a_from, c.a_to);
+      for (const auto& r : c.window) std::printf(" [%s, %s, %s]", fmt(r[0], 3).c_str(), fmt(r[1], 3).c_str(), fmt(r[2], 3).c_str());
+      std::printf("\n");
+    }
+  }
   std::printf("\n%zu boxes, %s s\n", rep.boxes, fmt(rep.seconds, 2).c_str());
 }
 
 int run_certify(const CertifyCliOptions& o) {
   if (!o.out.json_path.empty() && o.out.json_path != "-") check_can_write(o.out.json_path, o.out.overwrite());
+  const LoadedModel loaded = load_model(o.model_path);
   CertifyOptions copt;
-  copt.box = parse_state_box(o.box);
+  const StateBox runtime = runtime_state_box(*loaded.model, loaded.meta, o.model_path);
+  copt.box = o.box.empty() ? runtime : parse_state_box(o.box, runtime);
   copt.history = o.history == "box" ? HistoryClaim::kBox : HistoryClaim::kAny;
   copt.derivatives = o.derivative == "total" ? DerivativeSet::kTotal
                      : o.derivative == "phy" ? DerivativeSet::kPhy
@@ -84,7 +99,6 @@ int run_certify(const CertifyCliOptions& o) {
     };
   }
 
-  const LoadedModel loaded = load_model(o.model_path);
   const CertifyReport rep = certify(*loaded.model, copt);
   if (tty) std::fprintf(stderr, "\r%70s\r", "");
   std::printf("model: %s (%s)\n", o.model_path.c_str(), rep.kind.c_str());
@@ -105,8 +119,10 @@ const Subcommand kCertify{
       app.add_option("model", o->model_path, "Model file (ovrv or a network: nn, pinn, racer, racer-past, ...)")
           ->required()
           ->check(CLI::ExistingFile);
-      app.add_option("--box", o->box, "Box of current states, e.g. s=2:120,v=0:40,r=-10:10 (m, m/s, m/s)")
-          ->capture_default_str();
+      app.add_option("--box", o->box,
+                     "Box of current states, e.g. s=2:120,v=0:40,r=-10:10 (m, m/s, m/s); coordinates not\n"
+                     "given keep the default: the box the runtime feeds the model (its envelope from the\n"
+                     "model file, or s=0.5:150,v=0:45,r=-20:20 where it has none)");
       app.add_option("--history", o->history,
                      "any: the claim covers every history (default); box: histories whose rows all lie in\n"
                      "the box (a weaker claim, tighter bounds)")
@@ -132,7 +148,9 @@ const Subcommand kCertify{
           "Exit codes: 0 all requested constraints proved, 3 some refuted (a counterexample is shown),\n"
           "4 none refuted but some unknown (budget exhausted), 2 bad input.\n"
           "A proof is interval bound propagation with outward rounding plus branch-and-bound on the\n"
-          "box; a counterexample is checked with the exact autodiff and a central finite difference.");
+          "box; a counterexample is checked with the exact autodiff and a central finite difference.\n"
+          "Networks: the fp32 path that runs is checked too (rational by construction for racer-m,\n"
+          "racer-s and racer-phys: monotone operations as rounded; a step against a sign refutes it).");
       return std::function<int()>([o] { return run_certify(*o); });
     },
     /*order=*/45};

@@ -287,7 +287,8 @@ int common_warmup(const std::vector<std::string>& models, const NetSpec& arch) {
 }
 
 // Closed loop (with the trace) and one-step error on every test span, and the trace files.
-void judge(const Context& c, const CarFollowingModel& model, CompareRun& run) {
+// meta: the model file's (its envelope is the box the runtime feeds a network, so the one certified).
+void judge(const Context& c, const CarFollowingModel& model, const json& meta, CompareRun& run) {
   ClosedLoopOptions eopt;
   eopt.keep_trace = true;
   eopt.min_warmup = c.warmup;
@@ -300,6 +301,7 @@ void judge(const Context& c, const CarFollowingModel& model, CompareRun& run) {
   if (c.o.certify_budget_s > 0) {
     // The paper's rates are at test points; the certificate is over the whole operating envelope.
     CertifyOptions co;
+    co.box = runtime_state_box(model, meta, run.model_file.string());
     co.budget_s = c.o.certify_budget_s;
     co.seed = run.seed;
     run.cert = certify(model, co);
@@ -396,7 +398,7 @@ void run_physical(const Context& c, CompareRun& run) {
     run.training["params"] = cal.model->params_json();
     model = cal.model->clone();
   }
-  judge(c, *model, run);
+  judge(c, *model, json::object(), run);  // (a law defined everywhere: no envelope to read)
   // A memoryless law: phy, total and window derivatives coincide. OVRV's are the constants
   // (-k1 tau, k1, k2), exact, so the strict sign tests are not fooled by rounding; the ACC law's are
   // the slopes of the piece each state is in, which a central difference inside that piece gives
@@ -461,7 +463,7 @@ bool run_net(const Context& c, CompareRun& run) {
                   {"train_total_s", t["train_total_s"]},
                   {"threads", t["threads"]}};
   // The car as it drives: the network blended with its ACC law where the data ends.
-  judge(c, *loaded.model, run);
+  judge(c, *loaded.model, loaded.meta, run);
 
   // The test windows of this network (its own history length; the windows are in physical units and
   // the network normalises inside, so no normalisation is fitted here).

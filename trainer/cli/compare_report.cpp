@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <functional>
 #include <sstream>
 #include <utility>
@@ -104,16 +105,24 @@ std::string certification_markdown(const std::vector<CompareRun>& runs, double b
   if (budget_s <= 0) return "";
   std::ostringstream md;
   md << "\n## Certified over the operating envelope\n\n"
-     << "`racer-train certify` on every model, box " << format_state_box(default_state_box())
-     << ", any history, " << fmt(budget_s, 0) << " s each. Per constraint (da/dv<=0, da/ds>=0,\n"
+     << "`racer-train certify` on every model over the box the runtime feeds it (a network's envelope, in which\n"
+     << "SUMO and evaluate clamp every state it reads; the wide default s 0.5..150, v 0..45, r -20..20 for a law),\n"
+     << "any history, " << fmt(budget_s, 0) << " s each. Per constraint (da/dv<=0, da/ds>=0,\n"
      << "da/dr>=0): P proved over the whole box, R refuted by a counterexample (re-checked by autodiff), ? neither.\n"
      << "For racer-mi and racer-phys, whose LSTMs read the changes between rows, phy is also the derivative\n"
      << "w.r.t. a persistent change of state (every row moved alike); racer-phys's total is the same one again.\n\n"
-     << "| run | total | phy | all proved |\n|---|---|---|---|\n";
+     << "fp32: the network as it runs (certify's fp32 check): proved by construction (racer-m, racer-s,\n"
+     << "racer-phys), refuted by a step against a sign, or not claimed (other networks; rounding only).\n\n"
+     << "| run | box | total | phy | fp32 | all proved |\n|---|---|---|---|---|---|\n";
   for (const CompareRun& r : runs) {
     if (!r.cert) continue;
-    md << "| " << r.id << " | " << verdict_letters(*r.cert, "total") << " | " << verdict_letters(*r.cert, "phy")
-       << " | " << (r.cert->all_proved() ? "**yes**" : "no") << " |\n";
+    const StateBox& b = r.cert->options.box;
+    char box[128];
+    std::snprintf(box, sizeof box, "s %.4g..%.4g, v %.4g..%.4g, r %.4g..%.4g", b.lo[0], b.hi[0], b.lo[1], b.hi[1],
+                  b.lo[2], b.hi[2]);
+    md << "| " << r.id << " | " << box << " | " << verdict_letters(*r.cert, "total") << " | "
+       << verdict_letters(*r.cert, "phy") << " | " << (r.cert->fp32 ? to_string(r.cert->fp32->status) : "-") << " | "
+       << (r.cert->all_proved() ? "**yes**" : "no") << " |\n";
   }
   return md.str();
 }
