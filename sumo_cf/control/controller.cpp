@@ -60,7 +60,7 @@ const char* to_string(InterventionCause cause) {
 }
 
 double free_road_speed(double v, double v_set, double accel_max, double decel_max, double gain, double dt) {
-  const double a = std::clamp(gain * (v_set - v), -std::abs(decel_max), std::max(0.0, accel_max));
+  const double a = set_speed_accel({v_set, gain, accel_max, decel_max}, v);
   double s = 0.0, v_next = v;
   integrate_step(Integrator::kSumoEuler, dt, a, v_set, v_set, s, v_next);
   return v_next;
@@ -82,6 +82,8 @@ Controller::Controller(const CarFollowingModel& model, ControllerOptions options
   policy_ = EnvelopePolicy(options_.envelope, options_.safety.handover);
   hold_steps_ = policy_.hold_steps(static_cast<int>(history_length_));
   options_.lookahead_m = std::max(options_.lookahead_m, options_.envelope.s_max);
+  if (!(options_.free_road_band_m > 0.0)) throw InputError("the free-road band must be > 0 m");
+  options_.free_road_band_m = std::min(options_.free_road_band_m, options_.lookahead_m);
   if (options_.safety.on() && options_.guard_type.empty() && options_.guard_types.empty()) {
     throw std::invalid_argument("Controller: the safety layer needs the guard vType (ControllerOptions::guard_type)");
   }
@@ -507,6 +509,11 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
   }
   shares_.resize(calls);
   if (calls > 0) model_->learned_shares(fed_now, shares_);  // one call for the batch
+  // The spacing each applied command was computed for (the set-speed rule's fade reads it): the
+  // leader's (or the free road's virtual one's, with the free-road rule off), or the zone's when
+  // its command is the one applied.
+  followed_s_.resize(n);
+  for (std::size_t i = 0; i < n; ++i) followed_s_[i] = vehicles[i]->state.s;
   for (std::size_t j = 0; j < zone_of_.size(); ++j) {
     const std::size_t i = zone_of_[j];
     double& a = accel_[i];
@@ -514,6 +521,7 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
     if (std::isfinite(a) && (a_zone < a || !std::isfinite(a_zone))) {  // NaN from either releases
       a = a_zone;
       shares_[i] = shares_[n + j];  // the zone's command is the one applied: so is its share
+      followed_s_[i] = vehicles[i]->zone_state.s;
     }
   }
   // One pass over the vehicles for what follows the model call (a pass costs cache misses per
@@ -535,7 +543,12 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
     veh.driver = !veh.has_leader && !veh.in_zone ? Driver::kFreeRoad
                  : shares_[i] >= 0.5             ? Driver::kLearned
                                                  : Driver::kOwnPhysics;
-    const double a = accel_[i];
+    double a = accel_[i];
+    if (options_.free_road_rule) {
+      const SetSpeedCommand c = follow_under_set_speed(set_speed_control(veh), a, followed_s_[i], veh.state.v);
+      a = c.a;
+      if (c.set_speed_drives) veh.driver = Driver::kFreeRoad;
+    }
     if (!std::isfinite(a)) {
       commanded[i] = std::numeric_limits<double>::quiet_NaN();
       veh.accel = a;
@@ -572,6 +585,7 @@ void Controller::step(SumoBackend& api) {
     // The lane's limit for this car (its speedFactor and the vType's maxSpeed included): what the
     // speed cap, the free road's virtual leader and (--set-speed road) the ACC's set speed read.
     const double allowed = api.allowed_speed(veh.id);
+    veh.road_set_speed = allowed;
     if (options_.set_speed_from_road) x.set_speed = allowed;
     LeaderReading lead = api.leader(veh.id, options_.lookahead_m);
     // SUMO 1.15 now and then names a junction foe with a gap of -DBL_MAX (seen once in 185k
@@ -700,7 +714,7 @@ void Controller::step(SumoBackend& api) {
   const auto t_command = Clock::now();
   // The free-road rule's commands join the model's: the same guard, counts and setSpeed.
   for (ControlledVehicle* veh : free_road_batch_) {
-    const double v_next = free_road_speed(veh->state.v, veh->state.vl, veh->accel_max, veh->decel_max,
+    const double v_next = free_road_speed(veh->state.v, veh->road_set_speed, veh->accel_max, veh->decel_max,
                                           options_.free_road_gain, options_.dt);
     veh->accel = (v_next - veh->state.v) / options_.dt;
     veh->driver = Driver::kFreeRoad;

@@ -23,6 +23,10 @@
 // Free road (no leader within the look-ahead, which is at least the envelope's s_max): a car-following
 // model has nothing to follow, and an ACC then runs its set-speed controller. So does racer:
 //   a = clamp(free_road_gain (v_set - v), -decel, accel),  v_set = Vehicle.getAllowedSpeed
+// and while following, as an ACC does, the smaller of that and the model's command, the model's
+// fading into it over the look-ahead's last free_road_band_m (eval/set_speed.h: continuous and
+// rational across the look-ahead; a step where the set-speed rule has the command counts as free
+// road)
 // (the lane's limit times the car's speedFactor, capped by the vType's maxSpeed; with
 // set_speed_from_road also the ACC law's set speed while following), bounded by the
 // vType's accel and decel; the model is not called. Its history keeps being pushed with a virtual
@@ -61,8 +65,8 @@
 // Accounting (DriverCounts): every vehicle-step the model is responsible for (not scripted) is
 // exactly one of learned (the model's command, its learned part in authority:
 // CarFollowingModel::learned_shares >= 0.5, one batched call per step over the fed current
-// states), own physics (the model's command, share < 0.5), free road (no leader: the set-speed
-// rule's command), bounded by SUMO's safe speed (racer's command, changed by SUMO), handed to SUMO
+// states), own physics (the model's command, share < 0.5), free road (the set-speed rule's command:
+// no leader, or the smaller one while following), bounded by SUMO's safe speed (racer's command, changed by SUMO), handed to SUMO
 // (handed over or released). SUMO's change is seen one step late (the next reading against the
 // command), so a step's class is counted when its outcome is known; commands still pending count
 // as issued (at remove(), and in metrics_json for the vehicles still driven).
@@ -110,6 +114,7 @@
 #include "control/safety.h"
 #include "control/vehicle_state.h"
 #include "eval/envelope.h"
+#include "eval/set_speed.h"
 #include "models/car_following_model.h"
 #include "sim/backend.h"
 
@@ -149,6 +154,10 @@ struct ControllerOptions {
   // data was driven with). Only models with a set speed read it (the ACC law, blends, racer-phys).
   bool set_speed_from_road = true;
   double free_road_gain = 0.4;  // 1/s: a typical ACC speed-control gain (reaches v_set in ~ 5-10 s)
+  // While following (free_road_rule on), the command is at most the set-speed rule's, and over the
+  // look-ahead's last free_road_band_m metres the model's command fades into it, so the command is
+  // continuous and rational where a leader enters or leaves the look-ahead (eval/set_speed.h).
+  double free_road_band_m = 50.0;
   std::function<void(const std::string&)> warn;  // default: "racer-sumo: warning: ..." on stderr
   // Threads one batched model call may use (CarFollowingModel::set_threads; the network splits
   // large batches of vehicles over them).
@@ -174,7 +183,8 @@ inline constexpr std::size_t kInterventionCauses = 6;  // the causes before kSig
 const char* to_string(InterventionCause cause);  // "insertion", "cut_in", ...
 inline constexpr double kCauseWindowS = 3.0;    // how recent an insertion, lane change or cut-in counts
 
-// The free-road rule's speed after one step dt from speed v towards v_set (see above).
+// The free-road rule's speed after one step dt from speed v towards v_set (see above;
+// set_speed_accel of eval/set_speed.h, integrated).
 double free_road_speed(double v, double v_set, double accel_max, double decel_max, double gain, double dt);
 
 class Controller {
@@ -318,6 +328,11 @@ class Controller {
   // What the model reads for a state or a window: the envelope policy's clamp, or the true state
   // for a model that is defined everywhere.
   CfState fed(const CfState& x) const { return defined_everywhere_ ? x : policy_.feed(x); }
+  // The vehicle's set-speed rule (eval/set_speed.h): its lane's limit, its vType's bounds.
+  SetSpeedControl set_speed_control(const ControlledVehicle& veh) const {
+    return {veh.road_set_speed, options_.free_road_gain, veh.accel_max, veh.decel_max, options_.lookahead_m,
+            options_.free_road_band_m};
+  }
   void feed(std::span<CfState> window) const {
     if (!defined_everywhere_) policy_.feed(window);
   }
@@ -370,6 +385,7 @@ class Controller {
   // The learned part's share per model call (learned_shares), and for window models the fed current
   // states it reads (each window's last row; a recurrent model's are current_).
   std::vector<double> shares_;
+  std::vector<double> followed_s_;  // per vehicle of a compute(): the spacing its applied command was for
   std::vector<CfState> fed_now_;
   // Recurrent models: the batch's (fed) current states and state pointers, the windows of the
   // states to start, and the thread that advances the states between steps.

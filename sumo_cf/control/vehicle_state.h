@@ -113,6 +113,9 @@ struct ControlledVehicle {
   CfState zone_state;  // in_zone: the virtual leader of the lower speed limit ahead
   double accel = 0.0;  // model output (after the guard) at the last step; NaN if released then
   double speed_cap = std::numeric_limits<double>::infinity();  // the ACC set speed (lane limit)
+  // The lane's limit for the car (getAllowedSpeed), read every step: the set-speed rule's v_set
+  // (infinite until read: no speed to hold, only the vType's accel bounds the command).
+  double road_set_speed = std::numeric_limits<double>::infinity();
   // Recurrent models (CarFollowingModel::recurrent()): the state carried from step to step, and
   // whether it has been started (from `history`'s window) since the model last took over (controller.h).
   std::vector<double> recurrent;

@@ -234,6 +234,7 @@ TEST(DefinedEverywhere, ALawIsFedTheTrueStateAndANetworkTheClampedOne) {
   e.v_min = 4.0;
   ControllerOptions o;
   o.envelope = e;
+  o.free_road_rule = false;  // the law's own command at s = 90 m (8.5 m/s^2), not the set-speed cap
   const OvrvParams p{0.1, 0.3, 5.0, 1.5};
   const OvrvModel law(p);
   const NetModel net = network();

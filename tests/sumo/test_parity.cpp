@@ -5,9 +5,11 @@
 // floating-point rounding. Covered: OVRV, and learned window models (RACER, racer-m) under an
 // envelope the run leaves, behind a synthetic and a real lead, and the streaming
 // racer-s with its carried state.
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <limits>
+#include <optional>
 
 #include <gtest/gtest.h>
 
@@ -28,10 +30,14 @@ using test::ScratchDir;
 
 // Runs the lead profile through SUMO and through closed_loop; returns the worst spacing and speed
 // differences over the simulated rows.
+// set_speed: the offline loop's copy of the controller's set-speed rule (the platoon road's).
 std::pair<double, double> parity(const LeaderProfile& profile, const CarFollowingModel& model, const std::filesystem::path& dir,
-                                 int warmup_rows, const Envelope& envelope = {}) {
+                                 int warmup_rows, const Envelope& envelope = {},
+                                 const std::optional<SetSpeedControl>& set_speed = std::nullopt,
+                                 double max_speed = VehicleTypeSpec{}.max_speed) {
   PlatoonOptions o;
   o.common = test::common_options(dir);
+  o.common.type.max_speed = max_speed;
   o.common.envelope = envelope;
   o.followers = 1;
   o.profile = profile;
@@ -56,6 +62,7 @@ std::pair<double, double> parity(const LeaderProfile& profile, const CarFollowin
   co.min_warmup = warmup_rows;
   co.keep_trace = true;
   co.envelope = EnvelopePolicy(envelope);
+  co.set_speed = set_speed;
   const std::vector<double> a_target(d.size(), std::numeric_limits<double>::quiet_NaN());
   const ClosedLoopResult off = closed_loop(model, d, a_target, 0, d.size(), co);
   EXPECT_EQ(off.nonfinite_accel, 0u);
@@ -192,6 +199,30 @@ TEST(SumoParity, BlendedModelAgreesToMicrometresAcrossItsSupportsEdge) {
   EXPECT_GT(learned, 0.05);
   EXPECT_LT(learned, 0.95);
   EXPECT_GT(r.metrics["drivers"]["own_physics_share"].get<double>(), 0.05);
+}
+
+// The set-speed rule (eval/set_speed.h) in both: a strongly spacing-controlled OVRV of a vType
+// whose maxSpeed is 15 m/s (so the lane's limit for it, its set speed, is 15) behind a lead that
+// speeds up from 9 to 14.5 m/s at 2.5 m/s^2. Near 15 m/s the model wants more than the rule's
+// 0.4 (15 - v); the controller caps it, and the offline loop given the same rule (v_set 15, the
+// vType's 2.6 / 4.5 m/s^2, the default gain, look-ahead and band) drives the same trajectory.
+TEST(SumoParity, TheSetSpeedCapAgreesToMicrometres) {
+  ScratchDir dir;
+  auto model = test::ovrv_through_file(dir.path(), OvrvParams{0.6, 0.8, 5.0, 1.2});
+  LeaderProfile lead;
+  lead.source = "ramp 9 -> 14.5 m/s at 2.5 m/s^2";
+  for (int k = 0; k < 400; ++k) lead.speed.push_back(std::clamp(9.0 + 2.5 * 0.1 * (k - 30), 9.0, 14.5));
+  SetSpeedControl c;
+  c.v_set = 15.0;
+  c.accel_max = 2.6;
+  c.decel_max = 4.5;
+  const auto [ds, dv] = parity(lead, *model, dir.path(), 12, {}, c, 15.0);
+  EXPECT_LT(ds, 1e-6);
+  EXPECT_LT(dv, 1e-9);
+  // The cap did bind: without it offline, the two part.
+  const auto [ds_off, dv_off] = parity(lead, *model, dir.path() / "uncapped", 12, {}, std::nullopt, 15.0);
+  EXPECT_GT(ds_off, 0.1);
+  EXPECT_GT(dv_off, 0.01);
 }
 
 TEST(SumoParity, SyntheticLeadAgreesToMicrometres) {

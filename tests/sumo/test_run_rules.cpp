@@ -307,5 +307,48 @@ TEST(Controller, TheAccsSetSpeedIsTheRoadsUnlessTheModelsIsAskedFor) {
   }
 }
 
+
+// The look-ahead (issue 25): a leader entering it used to switch the command in one step from the
+// free-road rule's to the model's. A weakly spacing-controlled OVRV behind a leader seen from 260 m
+// down to 120 m (0.5 m a step, the ego's speed held): behind a slow leader the model wants to brake
+// (-2.9 m/s^2 at 200 m against the rule's +2.0), behind a fast one to accelerate beyond the rule
+// (+3.1). Now the command changes by at most 0.06 m/s^2 a step, and as the gap shrinks it never
+// rises; before, it jumped by 4.9 down and 1.1 up at the look-ahead.
+TEST(Controller, TheCommandIsContinuousAndRationalWhereALeaderEntersTheLookAhead) {
+  const OvrvModel model(OvrvParams{0.01, 0.3, 2.0, 1.5});
+  for (const double vl : {10.0, 30.0}) {
+    test::FakeBackend api;
+    api.cars["ego"].speed = 25.0;
+    api.cars["ego"].allowed = 30.0;
+    api.cars["a"].speed = vl;
+    ControllerOptions o;
+    ASSERT_EQ(o.lookahead_m, 200.0);
+    ASSERT_EQ(o.free_road_band_m, 50.0);
+    Controller ctl(model, o);
+    ctl.add(api, "ego");
+    double last = std::nan(""), worst_step = 0.0, worst_rise = 0.0;
+    std::size_t set_speed_steps = 0, model_steps = 0;
+    for (double s = 260.0; s >= 120.0; s -= 0.5) {
+      // getLeader sees nothing beyond the look-ahead; its gap excludes the minGap.
+      api.cars["ego"].leader = s < o.lookahead_m ? LeaderReading{"a", s - 2.5} : LeaderReading{"", -1.0};
+      api.cars["ego"].speed = 25.0;
+      ctl.step(api);
+      const double a = (api.cars["ego"].commanded - 25.0) / o.dt;
+      if (std::isfinite(last)) {
+        worst_step = std::max(worst_step, std::abs(a - last));
+        worst_rise = std::max(worst_rise, a - last);
+      }
+      last = a;
+      (ctl.vehicle("ego").driver == Driver::kFreeRoad ? set_speed_steps : model_steps) += 1;
+    }
+    EXPECT_LT(worst_step, 0.06) << "vl " << vl;
+    EXPECT_LE(worst_rise, 1e-9) << "vl " << vl;
+    // Behind the fast leader the rule's command is the smaller one all the way: it drives. Behind
+    // the slow one the model takes over inside the band.
+    EXPECT_EQ(model_steps == 0, vl > 25.0) << "vl " << vl << ": " << model_steps << " model steps";
+    EXPECT_GT(set_speed_steps, 100u);
+  }
+}
+
 }  // namespace
 }  // namespace racer::sumo

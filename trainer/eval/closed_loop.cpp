@@ -83,7 +83,7 @@ ClosedLoopResult closed_loop(const CarFollowingModel& model, const Trajectory& d
     out.envelope_policy = true;
     out.envelope = policy->envelope();
   }
-  auto accel = [&](std::span<const CfState> window) {
+  auto model_accel = [&](std::span<const CfState> window) {
     if (!policy) return vehicle.step(window);
     fed.assign(window.begin(), window.end());
     policy->feed(fed);
@@ -91,6 +91,11 @@ ClosedLoopResult closed_loop(const CarFollowingModel& model, const Trajectory& d
     if (fed.back().s != now.s || fed.back().v != now.v || fed.back().r() != now.r()) ++out.envelope_clamped;
     if (policy->hands_over(now)) ++out.envelope_handover;
     return vehicle.step(fed);
+  };
+  auto accel = [&](std::span<const CfState> window) {
+    const double a = model_accel(window);
+    if (!options.set_speed) return a;
+    return follow_under_set_speed(*options.set_speed, a, window.back().s, window.back().v).a;
   };
   rollout<double>(
       d, span, options.integrator, options.clamp_v, states, accel,

@@ -15,6 +15,7 @@
 #include "data/trajectory.h"
 #include "eval/envelope.h"
 #include "eval/integrator.h"
+#include "eval/set_speed.h"
 #include "models/car_following_model.h"
 
 namespace racer {
@@ -28,6 +29,10 @@ struct ClosedLoopOptions {
   // through it. Off by default (the paper's protocol). Offline nothing can take over, so the
   // steps where SUMO's driver layer would hand the vehicle over are counted, not acted on.
   std::optional<EnvelopePolicy> envelope;
+  // The SUMO controller's set-speed rule (eval/set_speed.h): the model's command capped by it and
+  // faded into it near the look-ahead, as racer-sumo drives a car on a road with a speed limit. Off
+  // by default (a test track has no road speed; the paper's protocol).
+  std::optional<SetSpeedControl> set_speed;
 };
 
 // One row of the per-step trace, for plots. Simulated a is NaN where nothing was simulated (the
