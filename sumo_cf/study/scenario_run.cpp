@@ -97,45 +97,42 @@ struct FleetRuntime {
   std::size_t departed = 0, arrived = 0;
 };
 
-}  // namespace
-
-FleetEntry load_fleet_entry(const std::string& type, const std::filesystem::path& model_file) {
-  LoadedModel loaded = load_model(model_file);
-  FleetEntry e;
-  e.type = type;
-  e.source = model_file.string();
-  e.model = std::shared_ptr<const CarFollowingModel>(std::move(loaded.model));
-  e.envelope = Envelope::from_meta(loaded.meta, model_file.string());
-  const auto& meta = loaded.meta;
-  if (meta.is_object() && meta.contains("data") && meta["data"].is_object() && meta["data"].contains("dt") &&
-      meta["data"]["dt"].is_number()) {
-    e.data_step_s = meta["data"]["dt"].get<double>();
-    e.data_step_known = true;
-    if (!(e.data_step_s > 0.0)) throw InputError(model_file.string(), 0, "meta.data.dt", "the data step must be > 0 s");
-  }
-  return e;
-}
-
-ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
-  auto warn = o.warn ? o.warn : [](const std::string& m) { std::cerr << "racer-sumo: warning: " << m << "\n"; };
-  auto note = o.note ? o.note : [](const std::string& m) { std::cerr << "racer-sumo: " << m << "\n"; };
+// What the run says to its user (the caller's warn and note; stderr by default), each warning
+// also kept for metrics["warnings"], so whoever reads the metrics later sees what the terminal said.
+struct RunMessages {
+  std::function<void(const std::string&)> warn, note;
   std::vector<std::string> warnings;
-  auto warn_and_keep = [&](const std::string& m) {
+
+  explicit RunMessages(const ScenarioRunOptions& o)
+      : warn(o.warn ? o.warn : [](const std::string& m) { std::cerr << "racer-sumo: warning: " << m << "\n"; }),
+        note(o.note ? o.note : [](const std::string& m) { std::cerr << "racer-sumo: " << m << "\n"; }) {}
+  void warn_and_keep(const std::string& m) {
     warnings.push_back(m);
     warn(m);
-  };
+  }
+};
 
-  // --- Who drives whom, checked against the scenario before anything runs ---------------------
-  if (o.share >= 0.0 && !(o.share <= 1.0)) throw InputError("--share must be within [0, 1] (got " + fmt(o.share, 3) + ")");
-  if (o.share < 0.0 && !o.from_type.empty()) throw InputError("--from-type needs --share P (the fraction of its vehicles to switch)");
-  if (o.share >= 0.0 && o.from_type.empty()) throw InputError("--share needs --from-type T (the vType whose vehicles are switched)");
-  UserScenarioOptions uo;
-  uo.sumo_binary = o.session.sumo_binary;
-  uo.work_dir = o.work_dir;
-  const UserScenario sc = read_user_scenario(o.sumocfg, uo);
-  const bool penetration = o.share >= 0.0;
-  std::string target;  // the penetration target's type id
+// ---------------------------------------------------------------------------------------------
+// read: the user's scenario and the options, checked against each other.
+
+// What the read stage settled: the scenario as racer read it, who drives whom in it, at which
+// step and until when. Fixed from here on: the later stages only read it.
+struct RunPlan {
+  UserScenario sc;
+  bool penetration = false;  // --share: a share of from_type's departing vehicles is switched to target
+  std::string target;        // the penetration target's type id
+  std::size_t target_index = 0;  // its fleet entry (the fleet's size: none)
   std::map<std::string, std::size_t> fleet_of_type;  // vType -> fleet index (direct mappings, members resolved)
+  double dt = 0.0;
+  std::string step_note;  // how dt was chosen (metrics["step_length_note"])
+  double end = -1.0;      // --end, else the configuration's end; < 0: none
+  std::vector<nlohmann::json> envelope_checks;  // per fleet entry (null: SUMO's ACC drives it)
+};
+
+// Who drives whom, checked against the scenario before anything runs, so a wrong --control is an
+// InputError naming the scenario's types instead of a run that drives nobody.
+void resolve_drivers(const ScenarioRunOptions& o, RunPlan& plan) {
+  const UserScenario& sc = plan.sc;
   std::set<std::string> seen_names;
   for (std::size_t i = 0; i < o.fleet.size(); ++i) {
     const FleetEntry& f = o.fleet[i];
@@ -143,25 +140,25 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
     if (sc.defines(f.type)) {
       if (!f.model) throw InputError("SUMO's ACC can only drive a penetration target, not the scenario's type '" + f.type + "'");
       for (const auto& m : sc.member_types(f.type)) {
-        if (!fleet_of_type.emplace(m, i).second) {
+        if (!plan.fleet_of_type.emplace(m, i).second) {
           throw InputError("--control " + f.type + ": vType '" + m + "' is already driven by another --control");
         }
       }
       continue;
     }
-    if (!penetration) {
+    if (!plan.penetration) {
       throw InputError(sc.config.string(), 0, "", "--control " + f.type + ": no route or additional file of this scenario defines a vType or vTypeDistribution '" +
                                                       f.type + "' (defined: " + sc.defined_types_text() +
                                                       "); to drive a share of a type's vehicles with a new type, add --share P --from-type T");
     }
-    if (!target.empty()) throw InputError("--share switches vehicles to one new type; both '" + target + "' and '" + f.type + "' are not types of the scenario");
+    if (!plan.target.empty()) throw InputError("--share switches vehicles to one new type; both '" + plan.target + "' and '" + f.type + "' are not types of the scenario");
     if (!is_valid_sumo_id(f.type)) {
       throw InputError("--control " + f.type + ": not a valid SUMO vType id (no spaces, nor any of | \\ ' \" ; , < > &)");
     }
-    target = f.type;
+    plan.target = f.type;
   }
-  if (penetration) {
-    if (target.empty()) throw InputError("--share P --from-type T needs a --control NAME=MODEL whose NAME is not a type of the scenario (the new type)");
+  if (plan.penetration) {
+    if (plan.target.empty()) throw InputError("--share P --from-type T needs a --control NAME=MODEL whose NAME is not a type of the scenario (the new type)");
     if (!sc.defines(o.from_type)) {
       throw InputError(sc.config.string(), 0, "", "--from-type " + o.from_type + ": the scenario defines no such vType (defined: " + sc.defined_types_text() + ")");
     }
@@ -169,10 +166,19 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
       throw InputError("--from-type " + o.from_type + " is a vTypeDistribution; name one of its vTypes (" +
                        [&] { std::string s; for (const auto& m : sc.member_types(o.from_type)) s += (s.empty() ? "" : ", ") + m; return s; }() + ")");
     }
-    if (fleet_of_type.count(o.from_type)) throw InputError("--from-type " + o.from_type + " is also driven by a --control of its own");
+    if (plan.fleet_of_type.count(o.from_type)) throw InputError("--from-type " + o.from_type + " is also driven by a --control of its own");
   }
+  plan.target_index = o.fleet.size();
+  for (std::size_t i = 0; i < o.fleet.size(); ++i) {
+    if (o.fleet[i].type == plan.target) plan.target_index = i;
+  }
+}
 
-  // --- Step length --------------------------------------------------------------------------
+// The step length (scenario_run.h: the models' data step unless the caller forces one), with a
+// note of how it was chosen and a warning per model it does not fit: a model stepped at another
+// step than it learned from sees its window stretched.
+void choose_step_length(const ScenarioRunOptions& o, RunPlan& plan, RunMessages& messages) {
+  const UserScenario& sc = plan.sc;
   double model_step = 0.0;
   for (const auto& f : o.fleet) {
     if (!f.model) continue;
@@ -182,15 +188,16 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
     }
     model_step = f.data_step_s;
   }
-  double dt = sc.step_length_s;
-  std::string step_note;
+  double& dt = plan.dt;
+  std::string& step_note = plan.step_note;
+  dt = sc.step_length_s;
   if (o.step_length_s > 0.0) {
     dt = o.step_length_s;
     step_note = "the run uses the step length given, " + fmt(dt, 3) + " s";
     for (const auto& f : o.fleet) {
       if (f.model && std::abs(f.data_step_s - dt) > 1e-9) {
-        warn_and_keep("model " + f.source + " learned from data at " + fmt(f.data_step_s, 3) + " s steps, the run steps " + fmt(dt, 3) +
-                      " s: its window then spans " + fmt(dt / f.data_step_s, 2) + "x the time it learned from");
+        messages.warn_and_keep("model " + f.source + " learned from data at " + fmt(f.data_step_s, 3) + " s steps, the run steps " + fmt(dt, 3) +
+                               " s: its window then spans " + fmt(dt / f.data_step_s, 2) + "x the time it learned from");
       }
     }
   } else if (model_step > 0.0) {
@@ -205,18 +212,22 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   }
   for (const auto& f : o.fleet) {
     if (f.model && !f.data_step_known) {
-      note("model " + f.source + " records no data step; racer assumes 0.1 s (the step of racer's data)");
+      messages.note("model " + f.source + " records no data step; racer assumes 0.1 s (the step of racer's data)");
     }
   }
-  note(step_note);
+  messages.note(step_note);
+}
 
-  // --- Envelope check: the fastest lane, at the driven type's desired speed, against each model's
-  // training envelope (measure/envelope_check.h, as every study checks its equilibria) -------------
-  std::vector<nlohmann::json> envelope_checks(o.fleet.size());
+// The fastest lane, at the driven type's desired speed, against each model's training envelope
+// (measure/envelope_check.h, as every study checks its equilibria): a model asked to drive where it
+// never learned is warned about before the run, not found out from its numbers after.
+void check_envelopes(const ScenarioRunOptions& o, RunPlan& plan, RunMessages& messages) {
+  const UserScenario& sc = plan.sc;
+  plan.envelope_checks.resize(o.fleet.size());
   for (std::size_t i = 0; i < o.fleet.size(); ++i) {
     const FleetEntry& f = o.fleet[i];
     if (!f.model) continue;
-    const std::vector<std::string> types = f.type == target ? std::vector<std::string>{o.from_type} : sc.member_types(f.type);
+    const std::vector<std::string> types = f.type == plan.target ? std::vector<std::string>{o.from_type} : sc.member_types(f.type);
     // The fastest of the driven types: the lane's limit times its speedFactor, at most its maxSpeed.
     double desired = 0.0, factor = 1.0;
     for (const auto& t : types) {
@@ -231,7 +242,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
     const std::string where = "this scenario's fastest lane (edge '" + sc.fastest_edge + "', " + fmt(sc.max_speed_limit_mps) +
                               " m/s) at the desired speed of '" + f.type + "' (speedFactor " + fmt(factor, 2) + ", maxSpeed included)";
     const EnvelopeCheck check = check_speeds(*f.model, f.envelope, {{where, desired}});
-    envelope_checks[i] = check.to_json();
+    plan.envelope_checks[i] = check.to_json();
     for (const auto& problem : check.problems(o.safety.on())) {
       std::string m = "model " + f.source + ": " + problem;
       if (problem.find("trained v") == std::string::npos) {
@@ -239,31 +250,63 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
              "-" + fmt(f.envelope.s_max) + " m)";
       }
       if (f.envelope.v_max < 20.0) m += "; a model trained on an OpenACC dynamic run (16-18 m/s at most) says nothing about a motorway";
-      warn_and_keep(m);
+      messages.warn_and_keep(m);
     }
   }
+}
 
-  // --- racer's own vTypes: SUMO's ACC of a sweep, and with the safety layer each driven type's guard ---
-  std::vector<FleetRuntime> fleet(o.fleet.size());
+// The read stage: the options checked against the user's scenario before the session starts, so a
+// wrong --control, --share or --from-type costs an error message, not a run.
+RunPlan read_run(const ScenarioRunOptions& o, RunMessages& messages) {
+  if (o.share >= 0.0 && !(o.share <= 1.0)) throw InputError("--share must be within [0, 1] (got " + fmt(o.share, 3) + ")");
+  if (o.share < 0.0 && !o.from_type.empty()) throw InputError("--from-type needs --share P (the fraction of its vehicles to switch)");
+  if (o.share >= 0.0 && o.from_type.empty()) throw InputError("--share needs --from-type T (the vType whose vehicles are switched)");
+  UserScenarioOptions uo;
+  uo.sumo_binary = o.session.sumo_binary;
+  uo.work_dir = o.work_dir;
+  RunPlan plan;
+  plan.sc = read_user_scenario(o.sumocfg, uo);
+  plan.penetration = o.share >= 0.0;
+  resolve_drivers(o, plan);
+  choose_step_length(o, plan, messages);
+  check_envelopes(o, plan, messages);
+  plan.end = o.end_s > 0.0 ? o.end_s : plan.sc.end_s;
+  return plan;
+}
+
+// ---------------------------------------------------------------------------------------------
+// prepare: racer's vTypes, the session, the controllers.
+
+// What the loop drives: SUMO running the derived scenario, and a Controller per fleet model.
+struct PreparedRun {
+  std::vector<FleetRuntime> fleet;   // o.fleet's order
+  std::unique_ptr<Session> session;  // (a Session does not move; declared after fleet, it ends first)
+};
+
+// racer's own vTypes, added to the derived scenario as one additional file: SUMO's ACC of a sweep,
+// and with the safety layer each driven type's guard. Returns, per fleet entry, own vType -> guard.
+std::vector<std::map<std::string, std::string>> add_racer_vtypes(const ScenarioRunOptions& o, const RunPlan& plan,
+                                                                 RunMessages& messages) {
+  const UserScenario& sc = plan.sc;
+  const double dt = plan.dt;
   pugi::xml_document racer_types;
   auto racer_root = racer_types.append_child("additional");
   std::vector<std::map<std::string, std::string>> guards(o.fleet.size());  // per entry: own vType -> guard
   for (std::size_t i = 0; i < o.fleet.size(); ++i) {
-    fleet[i].entry = o.fleet[i];
     const FleetEntry& f = o.fleet[i];
     if (!f.model) {
       append_sumo_acc_type(racer_root, sc, o.from_type, f.type);
       continue;
     }
-    for (const auto& t : f.type == target ? std::vector<std::string>{target} : sc.member_types(f.type)) {
+    for (const auto& t : f.type == plan.target ? std::vector<std::string>{plan.target} : sc.member_types(f.type)) {
       pugi::xml_document holder;
-      const pugi::xml_node element = user_vtype(sc, t == target ? o.from_type : t, holder);
+      const pugi::xml_node element = user_vtype(sc, t == plan.target ? o.from_type : t, holder);
       const double action_s = element.attribute("actionStepLength").as_double(0.0);
       if (action_s > dt + 1e-9) {
-        note("vType '" + t + "' decides every " + fmt(action_s, 2) + " s (actionStepLength): racer commands its cars every " +
-               fmt(dt, 2) + " s step" + (o.safety.on() ? " and their guard decides every step too (SUMO bounds only at action steps)" : "") +
-               "; SUMO's own model of it (after a hand-over) keeps the " + fmt(action_s, 2) +
-               " s, and SUMO switches the whole run to the ballistic update for it");
+        messages.note("vType '" + t + "' decides every " + fmt(action_s, 2) + " s (actionStepLength): racer commands its cars every " +
+                      fmt(dt, 2) + " s step" + (o.safety.on() ? " and their guard decides every step too (SUMO bounds only at action steps)" : "") +
+                      "; SUMO's own model of it (after a hand-over) keeps the " + fmt(action_s, 2) +
+                      " s, and SUMO switches the whole run to the ballistic update for it");
       }
       if (!o.safety.on()) continue;
       std::string guard = t + "_guard";
@@ -277,78 +320,157 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
     save_xml(racer_types, file);
     add_additional_file(sc, file);
   }
+  return guards;
+}
 
-  // --- Start SUMO -----------------------------------------------------------------------------
+// SUMO's options for the derived scenario: the configuration names every input, racer sets the
+// step, the seed and the end, and SUMO's outputs go where the scenario reader redirected them.
+SessionOptions session_options(const ScenarioRunOptions& o, const RunPlan& plan) {
+  const UserScenario& sc = plan.sc;
   SessionOptions so = o.session;
   so.config_file = sc.derived;
   so.net_file.clear();
   so.route_files.clear();
   so.additional_files.clear();
   so.work_dir = std::filesystem::absolute(o.work_dir);
-  so.step_length_s = dt;
+  so.step_length_s = plan.dt;
   so.set_seed = o.sumo_seed_set;  // SUMO's seed: o.session.seed
   so.collision_file = sc.collision_file;
   so.tripinfo_file = sc.tripinfo_file;
   so.log_file = sc.log_file;
-  const double end = o.end_s > 0.0 ? o.end_s : sc.end_s;
   if (o.end_s > 0.0) so.extra_args.insert(so.extra_args.end(), {"--end", xml_number(o.end_s)});
   so.keep_configured_teleports = o.keep_configured_teleports;
-  Session session(so);
-  SumoBackend& api = session.api();
+  return so;
+}
+
+// The prepare stage: everything the loop needs that the plan does not decide, in the order SUMO
+// needs it (racer's vTypes are in the derived scenario before SUMO reads it; the penetration
+// target's type is copied once SUMO runs).
+PreparedRun prepare_run(const ScenarioRunOptions& o, const RunPlan& plan, RunMessages& messages) {
+  PreparedRun run;
+  run.fleet.resize(o.fleet.size());
+  for (std::size_t i = 0; i < o.fleet.size(); ++i) run.fleet[i].entry = o.fleet[i];
+  const auto guards = add_racer_vtypes(o, plan, messages);
+  run.session = std::make_unique<Session>(session_options(o, plan));
+  SumoBackend& api = run.session->api();
   api.set_subscriptions(o.subscriptions);
-  for (std::size_t i = 0; i < fleet.size(); ++i) {
-    FleetRuntime& f = fleet[i];
-    if (f.entry.type == target && f.entry.model) api.copy_type(o.from_type, target);
+  for (std::size_t i = 0; i < run.fleet.size(); ++i) {
+    FleetRuntime& f = run.fleet[i];
+    if (f.entry.type == plan.target && f.entry.model) api.copy_type(o.from_type, plan.target);
     if (!f.entry.model) continue;
     ControllerOptions co;
-    co.dt = dt;
+    co.dt = plan.dt;
     co.envelope = f.entry.envelope;
-    co.warn = warn;
+    co.warn = messages.warn;
     co.safety = o.safety;
-    co.read_signals = sc.traffic_lights > 0;
+    co.read_signals = plan.sc.traffic_lights > 0;
     co.set_speed_from_road = o.set_speed_from_road;
     co.guard_types = guards[i];
     co.threads = o.threads;
     f.controller = std::make_unique<Controller>(*f.entry.model, co);
   }
-  std::size_t target_index = fleet.size();
-  for (std::size_t i = 0; i < fleet.size(); ++i) {
-    if (fleet[i].entry.type == target) target_index = i;
-  }
+  return run;
+}
 
-  // --- The loop -------------------------------------------------------------------------------
-  std::unordered_map<std::string, RunVehicle> vehicles;
-  std::unordered_map<std::string, std::size_t> fleet_of;  // controlled vehicle -> fleet index
-  std::unordered_map<std::string, std::size_t> trace_of;
+// ---------------------------------------------------------------------------------------------
+// loop: the steps.
+
+// What the loop carries from step to step, and the report reads once it has ended.
+struct RunState {
+  ScenarioRunResult result;  // steps and traces; wall and CPU time once the loop ends
+  std::unordered_map<std::string, RunVehicle> vehicles;   // every vehicle taken on, by id
+  std::unordered_map<std::string, std::size_t> fleet_of;  // fleet vehicle still driving -> fleet index
+  std::unordered_map<std::string, std::size_t> trace_of;  // controlled vehicle -> index in result.traces
   std::map<std::string, std::size_t> departed_by_type;
-  std::size_t candidates = 0, switched = 0, departed = 0, arrived = 0;
+  std::size_t candidates = 0, switched = 0, departed = 0, arrived = 0;  // candidates: from_type's departures
   std::size_t teleports = 0, teleports_controlled = 0;
-  std::string ended_by = end >= 0.0 ? "end" : "no_vehicles_left";
+  std::string ended_by;    // end | no_vehicles_left | gridlock
+  double control_s = 0.0;  // wall time in the controllers (their reads, model calls and commands)
+  std::vector<CollisionEvent> collisions;  // what SUMO logged, once the session has closed
+};
+
+// A controlled vehicle's numbers are kept when it leaves its controller (its controller forgets it).
+void finish_controlled(RunState& state, std::vector<FleetRuntime>& fleet, const std::string& id) {
+  const auto it = state.fleet_of.find(id);
+  if (it == state.fleet_of.end()) return;
+  FleetRuntime& f = fleet[it->second];
+  if (f.controller && f.controller->has(id)) {
+    state.vehicles[id].stats = f.controller->vehicle(id).stats;
+    f.controller->remove(id);
+  }
+}
+
+// A departing vehicle: by its type (or the penetration draw) driven by a fleet entry, or human.
+void take_on(const ScenarioRunOptions& o, const RunPlan& plan, PreparedRun& run, RunState& state, const std::string& id) {
+  SumoBackend& api = run.session->api();
+  auto& fleet = run.fleet;
+  ++state.departed;
+  RunVehicle v;
+  v.id = id;
+  v.departed_type = api.type_id(id);
+  v.vtype = v.departed_type;
+  ++state.departed_by_type[v.departed_type];
+  std::size_t fi = fleet.size();
+  if (const auto d = plan.fleet_of_type.find(v.departed_type); d != plan.fleet_of_type.end()) {
+    fi = d->second;
+  } else if (plan.penetration && v.departed_type == o.from_type) {
+    ++state.candidates;
+    if (penetration_draw(id, o.seed) < o.share) {
+      api.set_type(id, plan.target);
+      v.vtype = plan.target;
+      ++state.switched;
+      fi = plan.target_index;
+    }
+  }
+  if (fi < fleet.size()) {
+    FleetRuntime& f = fleet[fi];
+    ++f.departed;
+    v.model = f.entry.source.empty() ? "sumo:ACC" : f.entry.source;
+    if (f.controller) {
+      v.role = "controlled";
+      v.controlled = true;
+      f.controller->add(api, id, Mode::kControlled);
+    } else {
+      v.role = "equipped";
+    }
+    state.fleet_of[id] = fi;
+    if (o.record_trajectories && v.controlled) {
+      auto& traces = state.result.traces;
+      state.trace_of[id] = traces.size();
+      traces.push_back({});
+      traces.back().id = id;
+      traces.back().role = v.role;
+    }
+  } else {
+    v.role = "human";
+  }
+  state.vehicles.emplace(id, std::move(v));
+}
+
+// The loop stage: SUMO steps, racer's controllers drive their cars, until the configured end,
+// no vehicle left to come, or the gridlock rule; then the session closes (its outputs are read).
+RunState run_loop(const ScenarioRunOptions& o, const RunPlan& plan, PreparedRun& run, RunMessages& messages) {
+  Session& session = *run.session;
+  SumoBackend& api = session.api();
+  auto& fleet = run.fleet;
+  const double dt = plan.dt, end = plan.end;
+  RunState state;
+  ScenarioRunResult& res = state.result;
+  state.ended_by = end >= 0.0 ? "end" : "no_vehicles_left";
   GridlockWatch gridlock(o.gridlock_s);
-  ScenarioRunResult res;
   const auto start = std::chrono::steady_clock::now();
   const double cpu_start = process_cpu_s();
-  double control_s = 0.0;  // wall time in the controllers (their reads, model calls and commands)
-  auto finish_controlled = [&](const std::string& id) {
-    const auto it = fleet_of.find(id);
-    if (it == fleet_of.end()) return;
-    FleetRuntime& f = fleet[it->second];
-    if (f.controller && f.controller->has(id)) {
-      vehicles[id].stats = f.controller->vehicle(id).stats;
-      f.controller->remove(id);
-    }
-  };
   for (;;) {
     session.step();
     ++res.steps;
     const double t = api.time();
     for (const auto& id : api.arrived_ids()) {
-      ++arrived;
-      const auto it = fleet_of.find(id);
-      if (it != fleet_of.end()) {
+      ++state.arrived;
+      const auto it = state.fleet_of.find(id);
+      if (it != state.fleet_of.end()) {
         ++fleet[it->second].arrived;
-        finish_controlled(id);
-        fleet_of.erase(it);
+        finish_controlled(state, fleet, id);
+        state.fleet_of.erase(it);
       }
     }
     std::vector<std::string> new_ids = api.departed_ids();
@@ -360,66 +482,25 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
         if (!now.count(id)) new_ids.push_back(id);
       }
     }
-    for (const auto& id : new_ids) {
-      ++departed;
-      RunVehicle v;
-      v.id = id;
-      v.departed_type = api.type_id(id);
-      v.vtype = v.departed_type;
-      ++departed_by_type[v.departed_type];
-      std::size_t fi = fleet.size();
-      if (const auto d = fleet_of_type.find(v.departed_type); d != fleet_of_type.end()) {
-        fi = d->second;
-      } else if (penetration && v.departed_type == o.from_type) {
-        ++candidates;
-        if (penetration_draw(id, o.seed) < o.share) {
-          api.set_type(id, target);
-          v.vtype = target;
-          ++switched;
-          fi = target_index;
-        }
-      }
-      if (fi < fleet.size()) {
-        FleetRuntime& f = fleet[fi];
-        ++f.departed;
-        v.model = f.entry.source.empty() ? "sumo:ACC" : f.entry.source;
-        if (f.controller) {
-          v.role = "controlled";
-          v.controlled = true;
-          f.controller->add(api, id, Mode::kControlled);
-        } else {
-          v.role = "equipped";
-        }
-        fleet_of[id] = fi;
-        if (o.record_trajectories && v.controlled) {
-          trace_of[id] = res.traces.size();
-          res.traces.push_back({});
-          res.traces.back().id = id;
-          res.traces.back().role = v.role;
-        }
-      } else {
-        v.role = "human";
-      }
-      vehicles.emplace(id, std::move(v));
-    }
+    for (const auto& id : new_ids) take_on(o, plan, run, state, id);
     // (Before the controllers read: a teleported car moved without driving, e.g. past a red light.)
     for (const auto& id : api.teleported_ids()) {
-      ++teleports;
-      const auto it = fleet_of.find(id);
-      if (it == fleet_of.end() || !fleet[it->second].controller) continue;
-      ++teleports_controlled;
+      ++state.teleports;
+      const auto it = state.fleet_of.find(id);
+      if (it == state.fleet_of.end() || !fleet[it->second].controller) continue;
+      ++state.teleports_controlled;
       fleet[it->second].controller->teleported(id);
     }
     const auto c0 = std::chrono::steady_clock::now();
     for (auto& f : fleet) {
       if (f.controller) f.controller->step(api);
     }
-    control_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - c0).count();
+    state.control_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - c0).count();
     if (o.record_trajectories) {
       for (auto& f : fleet) {
         if (!f.controller) continue;
         for (const auto& cv : f.controller->vehicles()) {
-          auto& tr = res.traces[trace_of[cv.id]];
+          auto& tr = res.traces[state.trace_of[cv.id]];
           tr.push(t, api.odometer(cv.id), cv.state.v, dt, cv.has_leader ? cv.state.s : kNaN, cv.has_leader ? cv.state.vl : kNaN,
                   cv.mode == Mode::kControlled ? 1 : cv.mode == Mode::kReleased ? 2 : 0);
         }
@@ -427,10 +508,11 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
     }
     if (o.progress && res.steps % 500 == 0) o.progress(t, end);
     if (end >= 0.0 ? t >= end - 1e-9 : api.min_expected_vehicles() == 0) break;
-    if (gridlock.stuck(api, t, departed, arrived)) {
-      ended_by = "gridlock";
-      warn_and_keep("gridlock at t = " + fmt(t) + " s: no vehicle has moved, departed or arrived since t = " + fmt(gridlock.last_motion()) +
-                    " s (--gridlock " + fmt(o.gridlock_s) + " s); the run ends here and its metrics cover the time until now");
+    if (gridlock.stuck(api, t, state.departed, state.arrived)) {
+      state.ended_by = "gridlock";
+      messages.warn_and_keep("gridlock at t = " + fmt(t) + " s: no vehicle has moved, departed or arrived since t = " +
+                             fmt(gridlock.last_motion()) + " s (--gridlock " + fmt(o.gridlock_s) +
+                             " s); the run ends here and its metrics cover the time until now");
       break;
     }
   }
@@ -438,27 +520,97 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   res.cpu_s = process_cpu_s() - cpu_start;
   for (auto& f : fleet) {
     if (!f.controller) continue;
-    for (const auto& cv : f.controller->vehicles()) vehicles[cv.id].stats = cv.stats;
+    for (const auto& cv : f.controller->vehicles()) state.vehicles[cv.id].stats = cv.stats;
   }
-  const auto collisions = session.close();
+  state.collisions = session.close();
+  return state;
+}
 
-  // --- Metrics --------------------------------------------------------------------------------
+// ---------------------------------------------------------------------------------------------
+// report: the metrics and the per-vehicle CSV.
+
+// Traffic after the warm-up, from the trips: arrivals per hour (and the best 60 s window), the
+// distance-weighted mean speed, the share of time stopped and stops per vehicle.
+nlohmann::json traffic_json(const ScenarioRunOptions& o, const RunPlan& plan, std::size_t steps, const std::vector<VehicleFuel>& fuel) {
+  std::vector<double> arrivals;
+  double dist = 0.0, time = 0.0, waiting = 0.0, stops = 0.0;
+  std::size_t trips = 0;
+  for (const auto& fv : fuel) {
+    if (fv.arrived && fv.arrival_s >= o.warmup_s) arrivals.push_back(fv.arrival_s);
+    if (fv.depart_s < o.warmup_s) continue;
+    ++trips;
+    dist += fv.distance_m;
+    time += fv.travel_time_s;
+    waiting += fv.waiting_time_s;
+    stops += fv.stops;
+  }
+  std::sort(arrivals.begin(), arrivals.end());
+  const double t_end = plan.sc.begin_s + plan.dt * static_cast<double>(steps);
+  const double observed = t_end - std::max(o.warmup_s, plan.sc.begin_s);
+  std::size_t best = 0, lo = 0;
+  for (std::size_t hi = 0; hi < arrivals.size(); ++hi) {
+    while (arrivals[hi] - arrivals[lo] >= 60.0) ++lo;
+    best = std::max(best, hi - lo + 1);
+  }
+  return {{"from_s", o.warmup_s},
+          {"throughput_veh_h", number_or_null(observed > 0 ? 3600.0 * static_cast<double>(arrivals.size()) / observed : kNaN)},
+          {"max_flow_veh_h", number_or_null(observed >= 60.0 ? 60.0 * static_cast<double>(best) : kNaN)},
+          {"mean_speed_mps", number_or_null(time > 0 ? dist / time : kNaN)},
+          {"stop_share", number_or_null(time > 0 ? waiting / time : kNaN)},
+          {"stops_per_vehicle", number_or_null(trips ? stops / static_cast<double>(trips) : kNaN)},
+          {"trips", trips}};
+}
+
+// Per-vehicle summary: the trip and fuel columns every study writes, then who drove and racer's numbers.
+std::string vehicles_csv(const std::vector<VehicleFuel>& fuel, const std::unordered_map<std::string, RunVehicle>& vehicles) {
+  std::ostringstream csv;
+  csv << fuel_csv_header()
+      << ",departed_type,model,control_from_s,control_to_s,controlled_steps,free_road_steps,leader_changes,hard_brakes,min_gap_m,"
+         "min_ttc_s,min_accel_mps2\n";
+  auto num = [](double x, int digits) { return std::isfinite(x) ? fmt(x, digits) : std::string(); };
+  for (VehicleFuel fv : fuel) {
+    const auto it = vehicles.find(fv.id);
+    const RunVehicle* v = it == vehicles.end() ? nullptr : &it->second;
+    if (v) fv.vtype = v->vtype;  // its own type, not the safety guard it may have arrived as
+    csv << fuel_csv_fields(fv) << "," << (v ? v->departed_type : "") << "," << (v ? v->model : "");
+    if (v && v->controlled) {
+      csv << "," << num(v->stats.first_time_s, 2) << "," << num(v->stats.last_time_s, 2) << "," << v->stats.steps << ","
+          << v->stats.free_road_steps << "," << v->stats.leader_changes << "," << v->stats.hard_brakes
+          << "," << num(v->stats.min_gap_m, 3) << "," << num(v->stats.min_ttc_s, 3) << "," << num(v->stats.min_accel_mps2, 3);
+    } else {
+      csv << ",,,,,,,,,";
+    }
+    csv << "\n";
+  }
+  return csv.str();
+}
+
+// The report stage: the run's metrics (what racer decided, what its controllers and SUMO counted,
+// fuel and traffic from SUMO's trips) and the per-vehicle CSV, once SUMO's outputs are closed.
+ScenarioRunResult report_run(const ScenarioRunOptions& o, const RunPlan& plan, const PreparedRun& run, RunState state,
+                             RunMessages& messages) {
+  const UserScenario& sc = plan.sc;
+  const Session& session = *run.session;
+  const auto& fleet = run.fleet;
+  const double dt = plan.dt;
+  ScenarioRunResult res = std::move(state.result);
+  const auto& vehicles = state.vehicles;
   nlohmann::json m;
   m["scenario"] = "run";
   m["sumocfg"] = sc.config.string();
   m["derived_config"] = sc.derived.string();
-  m["backend"] = to_string(so.backend);
+  m["backend"] = to_string(o.session.backend);
   m["dt_s"] = dt;
   m["scenario_step_length_s"] = sc.step_length_s;
-  m["step_length_note"] = step_note;
+  m["step_length_note"] = plan.step_note;
   m["begin_s"] = sc.begin_s;
   m["max_speed_limit_mps"] = sc.max_speed_limit_mps;
   m["fastest_edge"] = sc.fastest_edge;
   m["traffic_lights"] = sc.traffic_lights;  // (0: racer's cars read no signal, there is none)
-  m["end_s"] = number_or_null(end);
-  m["ended_by"] = ended_by;  // end | no_vehicles_left | gridlock
-  m["teleports"] = teleports;
-  m["teleports_controlled"] = teleports_controlled;
+  m["end_s"] = number_or_null(plan.end);
+  m["ended_by"] = state.ended_by;  // end | no_vehicles_left | gridlock
+  m["teleports"] = state.teleports;
+  m["teleports_controlled"] = state.teleports_controlled;
   m["time_to_teleport"] = o.keep_configured_teleports ? "configured" : "off";
   m["steps"] = res.steps;
   m["duration_s"] = dt * static_cast<double>(res.steps);
@@ -467,15 +619,17 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   // CPU time of this process over the loop (libsumo runs in it): on a shared machine a steadier
   // measure of the cost than the wall clock.
   m["cpu_time_s"] = res.cpu_s;
-  m["controller_wall_s"] = control_s;
+  m["controller_wall_s"] = state.control_s;
   m["sumo_seed"] = o.sumo_seed_set ? nlohmann::json(o.session.seed) : nlohmann::json("the configuration's");
-  m["departed"] = departed;
-  m["arrived"] = arrived;
-  m["departed_by_type"] = departed_by_type;
-  if (penetration) {
-    m["penetration"] = {{"from_type", o.from_type}, {"target", target}, {"share", o.share}, {"seed", o.seed},
-                        {"candidates", candidates}, {"switched", switched},
-                        {"realised_share", number_or_null(candidates ? static_cast<double>(switched) / static_cast<double>(candidates) : kNaN)}};
+  m["departed"] = state.departed;
+  m["arrived"] = state.arrived;
+  m["departed_by_type"] = state.departed_by_type;
+  if (plan.penetration) {
+    m["penetration"] = {{"from_type", o.from_type}, {"target", plan.target}, {"share", o.share}, {"seed", o.seed},
+                        {"candidates", state.candidates}, {"switched", state.switched},
+                        {"realised_share", number_or_null(state.candidates ? static_cast<double>(state.switched) /
+                                                                                 static_cast<double>(state.candidates)
+                                                                           : kNaN)}};
   }
   // What racer drove, over every controlled vehicle.
   std::set<std::string> controlled_ids;
@@ -493,12 +647,12 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
     total.min_ttc_s = std::min(total.min_ttc_s, v.stats.min_ttc_s);
   }
   std::size_t involving = 0;
-  for (const auto& c : collisions) {
+  for (const auto& c : state.collisions) {
     if (controlled_ids.count(c.collider) || controlled_ids.count(c.victim)) ++involving;
   }
-  m["collisions"] = collisions.size();
+  m["collisions"] = state.collisions.size();
   m["collisions_involving_controlled"] = involving;
-  nlohmann::json events = collisions_json(collisions);
+  nlohmann::json events = collisions_json(state.collisions);
   if (events.size() > 100) events.erase(events.begin() + 100, events.end());
   m["collision_events"] = events;  // the first 100
   m["controlled_vehicles"] = controlled;
@@ -516,8 +670,8 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
                      {"kind", f.entry.model ? f.entry.model->kind() : "sumo-acc"},
                      {"envelope", f.entry.envelope.to_json()}, {"data_step_s", f.entry.data_step_s},
                      {"departed", f.departed}, {"arrived", f.arrived}};
-    if (!envelope_checks[static_cast<std::size_t>(&f - fleet.data())].is_null()) {
-      e["envelope_check"] = envelope_checks[static_cast<std::size_t>(&f - fleet.data())];
+    if (!plan.envelope_checks[static_cast<std::size_t>(&f - fleet.data())].is_null()) {
+      e["envelope_check"] = plan.envelope_checks[static_cast<std::size_t>(&f - fleet.data())];
     }
     if (f.controller) {
       e.update(f.controller->metrics_json());
@@ -543,37 +697,7 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   };
   const auto fuel = vehicle_fuel(session.trips(), session.emission_classes(), session.fuel_in_ml(), role_of);
   m["fuel"] = fuel_json(fuel, session.emission_classes());
-  // Traffic after the warm-up, from the trips: arrivals per hour (and the best 60 s window), the
-  // distance-weighted mean speed, the share of time stopped and stops per vehicle.
-  {
-    std::vector<double> arrivals;
-    double dist = 0.0, time = 0.0, waiting = 0.0, stops = 0.0;
-    std::size_t trips = 0;
-    for (const auto& fv : fuel) {
-      if (fv.arrived && fv.arrival_s >= o.warmup_s) arrivals.push_back(fv.arrival_s);
-      if (fv.depart_s < o.warmup_s) continue;
-      ++trips;
-      dist += fv.distance_m;
-      time += fv.travel_time_s;
-      waiting += fv.waiting_time_s;
-      stops += fv.stops;
-    }
-    std::sort(arrivals.begin(), arrivals.end());
-    const double t_end = sc.begin_s + dt * static_cast<double>(res.steps);
-    const double observed = t_end - std::max(o.warmup_s, sc.begin_s);
-    std::size_t best = 0, lo = 0;
-    for (std::size_t hi = 0; hi < arrivals.size(); ++hi) {
-      while (arrivals[hi] - arrivals[lo] >= 60.0) ++lo;
-      best = std::max(best, hi - lo + 1);
-    }
-    m["traffic"] = {{"from_s", o.warmup_s},
-                    {"throughput_veh_h", number_or_null(observed > 0 ? 3600.0 * static_cast<double>(arrivals.size()) / observed : kNaN)},
-                    {"max_flow_veh_h", number_or_null(observed >= 60.0 ? 60.0 * static_cast<double>(best) : kNaN)},
-                    {"mean_speed_mps", number_or_null(time > 0 ? dist / time : kNaN)},
-                    {"stop_share", number_or_null(time > 0 ? waiting / time : kNaN)},
-                    {"stops_per_vehicle", number_or_null(trips ? stops / static_cast<double>(trips) : kNaN)},
-                    {"trips", trips}};
-  }
+  m["traffic"] = traffic_json(o, plan, res.steps, fuel);
   m["trip_records"] = session.trips().size();
   nlohmann::json outputs = nlohmann::json::array();
   for (const auto& out : sc.outputs) outputs.push_back({{"what", out.what}, {"original", out.original.string()}, {"written", out.redirected.string()}});
@@ -582,37 +706,47 @@ ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
   // Types the fleet names that never departed: said after the run, when it is known.
   for (const auto& f : fleet) {
     if (f.departed > 0) continue;
-    std::string m2 = f.entry.type == target
-                         ? "no vehicle of type '" + o.from_type + "' was switched to '" + target + "' (" + std::to_string(candidates) +
+    std::string m2 = f.entry.type == plan.target
+                         ? "no vehicle of type '" + o.from_type + "' was switched to '" + plan.target + "' (" + std::to_string(state.candidates) +
                                " departed with --share " + fmt(o.share, 3) + ")"
                          : "--control " + f.entry.type + ": the scenario defines this type, but no vehicle of it departed during the run";
-    warn_and_keep(m2);
+    messages.warn_and_keep(m2);
   }
-  m["warnings"] = warnings;
+  m["warnings"] = messages.warnings;
 
-  // Per-vehicle summary: the trip and fuel columns every study writes, then who drove and racer's numbers.
-  std::ostringstream csv;
-  csv << fuel_csv_header()
-      << ",departed_type,model,control_from_s,control_to_s,controlled_steps,free_road_steps,leader_changes,hard_brakes,min_gap_m,"
-         "min_ttc_s,min_accel_mps2\n";
-  auto num = [](double x, int digits) { return std::isfinite(x) ? fmt(x, digits) : std::string(); };
-  for (VehicleFuel fv : fuel) {
-    const auto it = vehicles.find(fv.id);
-    const RunVehicle* v = it == vehicles.end() ? nullptr : &it->second;
-    if (v) fv.vtype = v->vtype;  // its own type, not the safety guard it may have arrived as
-    csv << fuel_csv_fields(fv) << "," << (v ? v->departed_type : "") << "," << (v ? v->model : "");
-    if (v && v->controlled) {
-      csv << "," << num(v->stats.first_time_s, 2) << "," << num(v->stats.last_time_s, 2) << "," << v->stats.steps << ","
-          << v->stats.free_road_steps << "," << v->stats.leader_changes << "," << v->stats.hard_brakes
-          << "," << num(v->stats.min_gap_m, 3) << "," << num(v->stats.min_ttc_s, 3) << "," << num(v->stats.min_accel_mps2, 3);
-    } else {
-      csv << ",,,,,,,,,";
-    }
-    csv << "\n";
-  }
-  res.vehicles_csv = csv.str();
+  res.vehicles_csv = vehicles_csv(fuel, vehicles);
   res.metrics = std::move(m);
   return res;
+}
+
+}  // namespace
+
+FleetEntry load_fleet_entry(const std::string& type, const std::filesystem::path& model_file) {
+  LoadedModel loaded = load_model(model_file);
+  FleetEntry e;
+  e.type = type;
+  e.source = model_file.string();
+  e.model = std::shared_ptr<const CarFollowingModel>(std::move(loaded.model));
+  e.envelope = Envelope::from_meta(loaded.meta, model_file.string());
+  const auto& meta = loaded.meta;
+  if (meta.is_object() && meta.contains("data") && meta["data"].is_object() && meta["data"].contains("dt") &&
+      meta["data"]["dt"].is_number()) {
+    e.data_step_s = meta["data"]["dt"].get<double>();
+    e.data_step_known = true;
+    if (!(e.data_step_s > 0.0)) throw InputError(model_file.string(), 0, "meta.data.dt", "the data step must be > 0 s");
+  }
+  return e;
+}
+
+// Four stages, each handing its state to the next: read decides who drives whom (and refuses bad
+// input before the session starts), prepare starts what the loop drives, the loop steps it, and
+// report turns what it counted into the metrics and the per-vehicle CSV.
+ScenarioRunResult run_scenario(const ScenarioRunOptions& o) {
+  RunMessages messages(o);
+  const RunPlan plan = read_run(o, messages);
+  PreparedRun run = prepare_run(o, plan, messages);
+  RunState state = run_loop(o, plan, run, messages);
+  return report_run(o, plan, run, std::move(state), messages);
 }
 
 }  // namespace racer::sumo
