@@ -36,6 +36,9 @@ add_library(racer_sumo STATIC
   measure/envelope_check.cpp
   study/study_common.cpp
   study/sweep.cpp
+  study/sweep_job.cpp
+  study/sweep_store.cpp
+  study/sweep_report.cpp
   study/platoon.cpp
   study/ring.cpp
   study/bottleneck.cpp
