@@ -562,156 +562,153 @@ void Controller::compute(std::span<ControlledVehicle* const> vehicles, std::span
   }
 }
 
-void Controller::step(SumoBackend& api) {
-  using Clock = std::chrono::steady_clock;
-  const auto t_read = Clock::now();
-  batch_.clear();
-  free_road_batch_.clear();
+// read: this step's state of one vehicle (speed read already): its lane's limit, leader and gap,
+// a lower limit ahead, what an intervention's cause will read, last step's outcome, the per-vehicle
+// statistics, then the state pushed onto its history under the leader-change rule.
+void Controller::read(SumoBackend& api, ControlledVehicle& veh, double now) {
+  CfState x;
+  x.v = veh.state.v;
+  // The lane's limit for this car (its speedFactor and the vType's maxSpeed included): what the
+  // speed cap, the free road's virtual leader and (--set-speed road) the ACC's set speed read.
+  const double allowed = api.allowed_speed(veh.id);
+  veh.road_set_speed = allowed;
+  if (options_.set_speed_from_road) x.set_speed = allowed;
+  LeaderReading lead = api.leader(veh.id, options_.lookahead_m);
+  // SUMO 1.15 now and then names a junction foe with a gap of -DBL_MAX (seen once in 185k
+  // vehicle-steps of cross_demo): no distance to follow, so no leader this step.
+  if (!lead.id.empty() && !(lead.gap_minus_min_gap > -kImplausibleGap)) lead = {};
+  veh.has_leader = !lead.id.empty();
+  if (veh.has_leader) {
+    x.s = lead.gap_minus_min_gap + veh.min_gap;
+    // The leader's slot from the last step, while it is the same car (no hash lookup; remove()
+    // moves slots, so the id is compared).
+    if (veh.leader_slot >= vehicles_.size() || vehicles_[veh.leader_slot].id != lead.id) {
+      const auto it = index_of_id_.find(lead.id);
+      veh.leader_slot = it == index_of_id_.end() ? vehicles_.size() : it->second;
+    }
+    const bool ours = veh.leader_slot < vehicles_.size() && vehicles_[veh.leader_slot].mode != Mode::kReleased;
+    x.vl = ours ? vehicles_[veh.leader_slot].state.v : api.speed(lead.id);
+  } else {
+    x.s = options_.envelope.s_max;
+    x.vl = allowed;
+  }
+  veh.speed_cap = options_.cap_at_speed_limit ? allowed : std::numeric_limits<double>::infinity();
+  veh.in_zone = false;
+  for (const SpeedZone& z : options_.zones) {
+    if (x.v <= z.limit || api.road_id(veh.id) != z.approach_edge) continue;
+    const double d = z.approach_edge_length - api.lane_position(veh.id);
+    if (d < options_.lookahead_m && (!veh.in_zone || d < veh.zone_state.s)) {
+      veh.in_zone = true;
+      veh.zone_state = {std::max(d, 0.0), x.v, z.limit, x.set_speed};
+    }
+  }
+  // What an intervention's cause reads: the lane (a change on the same edge is a lane change),
+  // and a cut-in (a new leader closer than the last one, or than 50 m after none).
+  std::string lane_before = api.lane_id(veh.id);
+  if (lane_before != veh.lane) {
+    if (!veh.lane.empty() && !internal_lane(veh.lane) && edge_of(lane_before) == edge_of(veh.lane)) veh.lane_changed_at = now;
+    std::swap(lane_before, veh.lane);  // (lane_before: the issued step's lane from here on)
+  }
+  if (veh.added_at < 0) veh.added_at = now;
+  if (veh.has_leader && lead.id != veh.leader && veh.history.size() > 0 &&
+      x.s < (veh.leader.empty() ? std::min(50.0, veh.state.s) : veh.state.s - 1.0)) {
+    veh.cut_in_at = now;
+  }
+  if (options_.read_signals) read_signal(api, veh, x.v, now);
+  // Last step's command against the speed SUMO gave the vehicle: that step's class is known now.
+  if (veh.check_command) {
+    const bool bounded = std::abs(x.v - veh.commanded_speed) > kInterventionTolerance;
+    count_outcome(veh, bounded, bounded ? cause_of(api, veh, x.v, now, lead.id, lane_before) : InterventionCause::kCarFollowing);
+  }
+  veh.check_command = false;
+  // What racer drove, for the per-vehicle summary: realised deceleration, gaps, time to collision.
+  ControlledStats& st = veh.stats;
+  if (st.steps > 0) {
+    const double a_real = (x.v - veh.last_speed) / options_.dt;
+    st.min_accel_mps2 = std::min(st.min_accel_mps2, a_real);
+    const bool hard = a_real < -kHardBrakeMps2;
+    if (hard && !st.braking_hard) ++st.hard_brakes;
+    st.braking_hard = hard;
+  }
+  if (st.first_time_s < 0) st.first_time_s = now;
+  st.last_time_s = now;
+  if (veh.has_leader) {
+    st.min_gap_m = std::min(st.min_gap_m, x.s);
+    const double closing = x.v - x.vl;
+    if (closing > 1e-9) st.min_ttc_s = std::min(st.min_ttc_s, std::max(0.0, x.s) / closing);
+  }
+  ++st.steps;
+  // The leader-change rule: the window the model reads follows the current leader ("" is the
+  // virtual one of the free road, which a zone's window also starts from).
+  const bool model_reads = veh.has_leader || veh.in_zone;
+  veh.leader_changed = model_reads && veh.history.size() > 0 && lead.id != veh.leader;
+  if (lead.id != veh.leader) veh.leader = std::move(lead.id);  // (no copy while the leader stays)
+  veh.state = x;
+  veh.last_speed = x.v;
+  veh.history.push(x);
+  if (veh.leader_changed) {
+    veh.history.rebase_to_latest_leader(options_.dt);
+    veh.recurrent_started = false;  // a recurrent state starts again from the rebased window
+    ++st.leader_changes;
+    ++leader_changes_;
+  }
+}
+
+// decide: who drives the vehicle this step. A script, SUMO's model of its vType (hand-over), the
+// free-road rule (nothing to follow) or the model (queued into batch_ for the one batched call).
+void Controller::decide(SumoBackend& api, ControlledVehicle& veh) {
   const bool safety = options_.safety.on();
-  const double now = api.time();
-  // Speeds first, so that a leader which is itself controlled costs no second call (over libtraci
-  // every call is a round trip).
-  for (auto& veh : vehicles_) {
-    if (veh.mode != Mode::kReleased) veh.state.v = api.speed(veh.id);
+  const CfState& x = veh.state;
+  const double allowed = veh.road_set_speed;
+  const bool model_reads = veh.has_leader || veh.in_zone;
+  ControlledStats& st = veh.stats;
+  if (veh.take_back_pending) take_back(api, veh);
+  if (veh.mode == Mode::kScripted) {
+    veh.recurrent_started = false;  // (controller.h: a state is carried only while the model drives)
+    veh.accel = (veh.scripted_speed - x.v) / options_.dt;
+    veh.commanded_speed = veh.scripted_speed;
+    api.set_speed(veh.id, veh.scripted_speed);
+    return;
   }
-  for (auto& veh : vehicles_) {
-    if (veh.mode == Mode::kReleased) {
-      ++driver_counts_.vehicle_steps;
+  ++driver_counts_.vehicle_steps;
+  if (safety && !defined_everywhere_) {  // (a model defined everywhere is not handed over for its state)
+    const bool model_drives = veh.latch.update(policy_, x, hold_steps_);
+    if (!model_drives) {
+      hand_over(api, veh, veh.has_leader && policy_.gap_too_short(x));
       ++driver_counts_.handover_steps;
-      continue;
-    }
-    CfState x;
-    x.v = veh.state.v;
-    // The lane's limit for this car (its speedFactor and the vType's maxSpeed included): what the
-    // speed cap, the free road's virtual leader and (--set-speed road) the ACC's set speed read.
-    const double allowed = api.allowed_speed(veh.id);
-    veh.road_set_speed = allowed;
-    if (options_.set_speed_from_road) x.set_speed = allowed;
-    LeaderReading lead = api.leader(veh.id, options_.lookahead_m);
-    // SUMO 1.15 now and then names a junction foe with a gap of -DBL_MAX (seen once in 185k
-    // vehicle-steps of cross_demo): no distance to follow, so no leader this step.
-    if (!lead.id.empty() && !(lead.gap_minus_min_gap > -kImplausibleGap)) lead = {};
-    veh.has_leader = !lead.id.empty();
-    if (veh.has_leader) {
-      x.s = lead.gap_minus_min_gap + veh.min_gap;
-      // The leader's slot from the last step, while it is the same car (no hash lookup; remove()
-      // moves slots, so the id is compared).
-      if (veh.leader_slot >= vehicles_.size() || vehicles_[veh.leader_slot].id != lead.id) {
-        const auto it = index_of_id_.find(lead.id);
-        veh.leader_slot = it == index_of_id_.end() ? vehicles_.size() : it->second;
-      }
-      const bool ours = veh.leader_slot < vehicles_.size() && vehicles_[veh.leader_slot].mode != Mode::kReleased;
-      x.vl = ours ? vehicles_[veh.leader_slot].state.v : api.speed(lead.id);
-    } else {
-      x.s = options_.envelope.s_max;
-      x.vl = allowed;
-    }
-    veh.speed_cap = options_.cap_at_speed_limit ? allowed : std::numeric_limits<double>::infinity();
-    veh.in_zone = false;
-    for (const SpeedZone& z : options_.zones) {
-      if (x.v <= z.limit || api.road_id(veh.id) != z.approach_edge) continue;
-      const double d = z.approach_edge_length - api.lane_position(veh.id);
-      if (d < options_.lookahead_m && (!veh.in_zone || d < veh.zone_state.s)) {
-        veh.in_zone = true;
-        veh.zone_state = {std::max(d, 0.0), x.v, z.limit, x.set_speed};
-      }
-    }
-    // What an intervention's cause reads: the lane (a change on the same edge is a lane change),
-    // and a cut-in (a new leader closer than the last one, or than 50 m after none).
-    std::string lane_before = api.lane_id(veh.id);
-    if (lane_before != veh.lane) {
-      if (!veh.lane.empty() && !internal_lane(veh.lane) && edge_of(lane_before) == edge_of(veh.lane)) veh.lane_changed_at = now;
-      std::swap(lane_before, veh.lane);  // (lane_before: the issued step's lane from here on)
-    }
-    if (veh.added_at < 0) veh.added_at = now;
-    if (veh.has_leader && lead.id != veh.leader && veh.history.size() > 0 &&
-        x.s < (veh.leader.empty() ? std::min(50.0, veh.state.s) : veh.state.s - 1.0)) {
-      veh.cut_in_at = now;
-    }
-    if (options_.read_signals) read_signal(api, veh, x.v, now);
-    // Last step's command against the speed SUMO gave the vehicle: that step's class is known now.
-    if (veh.check_command) {
-      const bool bounded = std::abs(x.v - veh.commanded_speed) > kInterventionTolerance;
-      count_outcome(veh, bounded, bounded ? cause_of(api, veh, x.v, now, lead.id, lane_before) : InterventionCause::kCarFollowing);
-    }
-    veh.check_command = false;
-    // What racer drove, for the per-vehicle summary: realised deceleration, gaps, time to collision.
-    ControlledStats& st = veh.stats;
-    if (st.steps > 0) {
-      const double a_real = (x.v - veh.last_speed) / options_.dt;
-      st.min_accel_mps2 = std::min(st.min_accel_mps2, a_real);
-      const bool hard = a_real < -kHardBrakeMps2;
-      if (hard && !st.braking_hard) ++st.hard_brakes;
-      st.braking_hard = hard;
-    }
-    if (st.first_time_s < 0) st.first_time_s = now;
-    st.last_time_s = now;
-    if (veh.has_leader) {
-      st.min_gap_m = std::min(st.min_gap_m, x.s);
-      const double closing = x.v - x.vl;
-      if (closing > 1e-9) st.min_ttc_s = std::min(st.min_ttc_s, std::max(0.0, x.s) / closing);
-    }
-    ++st.steps;
-    // The leader-change rule: the window the model reads follows the current leader ("" is the
-    // virtual one of the free road, which a zone's window also starts from).
-    const bool model_reads = veh.has_leader || veh.in_zone;
-    veh.leader_changed = model_reads && veh.history.size() > 0 && lead.id != veh.leader;
-    if (lead.id != veh.leader) veh.leader = std::move(lead.id);  // (no copy while the leader stays)
-    veh.state = x;
-    veh.last_speed = x.v;
-    veh.history.push(x);
-    if (veh.leader_changed) {
-      veh.history.rebase_to_latest_leader(options_.dt);
-      veh.recurrent_started = false;  // a recurrent state starts again from the rebased window
-      ++st.leader_changes;
-      ++leader_changes_;
-    }
-    if (veh.take_back_pending) take_back(api, veh);
-    if (veh.mode == Mode::kScripted) {
-      veh.recurrent_started = false;  // (controller.h: a state is carried only while the model drives)
-      veh.accel = (veh.scripted_speed - x.v) / options_.dt;
-      veh.commanded_speed = veh.scripted_speed;
-      api.set_speed(veh.id, veh.scripted_speed);
-      continue;
-    }
-    ++driver_counts_.vehicle_steps;
-    if (safety && !defined_everywhere_) {  // (a model defined everywhere is not handed over for its state)
-      const bool model_drives = veh.latch.update(policy_, x, hold_steps_);
-      if (!model_drives) {
-        hand_over(api, veh, veh.has_leader && policy_.gap_too_short(x));
-        ++driver_counts_.handover_steps;
-        veh.recurrent_started = false;
-        veh.accel = std::numeric_limits<double>::quiet_NaN();
-        veh.commanded_speed = std::numeric_limits<double>::quiet_NaN();
-        if (veh.guarded_handover) {
-          // The driver's part: back towards the set speed at the vType's own accel and decel (the
-          // free-road rule), and SUMO's safe speed brakes it as the gap needs, until the gap is
-          // back where the model may take over.
-          veh.commanded_speed = std::min(free_road_speed(x.v, allowed, veh.accel_max, veh.decel_max, options_.free_road_gain,
-                                                         options_.dt), veh.speed_cap);
-          api.set_speed(veh.id, veh.commanded_speed);
-        }
-        continue;
-      }
-      if (veh.mode == Mode::kHandedOver) {
-        take_back(api, veh);
-        veh.mode = Mode::kControlled;
-      }
-    }
-    veh.free_road = !model_reads && options_.free_road_rule;
-    if (veh.free_road) {
-      ++st.free_road_steps;
-      ++free_road_steps_;
       veh.recurrent_started = false;
-      free_road_batch_.push_back(&veh);
-    } else {
-      batch_.push_back(&veh);
+      veh.accel = std::numeric_limits<double>::quiet_NaN();
+      veh.commanded_speed = std::numeric_limits<double>::quiet_NaN();
+      if (veh.guarded_handover) {
+        // The driver's part: back towards the set speed at the vType's own accel and decel (the
+        // free-road rule), and SUMO's safe speed brakes it as the gap needs, until the gap is
+        // back where the model may take over.
+        veh.commanded_speed = std::min(free_road_speed(x.v, allowed, veh.accel_max, veh.decel_max, options_.free_road_gain,
+                                                       options_.dt), veh.speed_cap);
+        api.set_speed(veh.id, veh.commanded_speed);
+      }
+      return;
+    }
+    if (veh.mode == Mode::kHandedOver) {
+      take_back(api, veh);
+      veh.mode = Mode::kControlled;
     }
   }
-  commanded_.resize(batch_.size());
-  const auto t_model = Clock::now();
-  compute(batch_, commanded_);
-  const auto t_command = Clock::now();
+  veh.free_road = !model_reads && options_.free_road_rule;
+  if (veh.free_road) {
+    ++st.free_road_steps;
+    ++free_road_steps_;
+    veh.recurrent_started = false;
+    free_road_batch_.push_back(&veh);
+  } else {
+    batch_.push_back(&veh);
+  }
+}
+
+// command: every queued command issued (the model's, computed, then the free-road rule's), capped
+// at a light that says stop; a non-finite one releases its vehicle to SUMO.
+void Controller::command(SumoBackend& api) {
+  const bool safety = options_.safety.on();
   // The free-road rule's commands join the model's: the same guard, counts and setSpeed.
   for (ControlledVehicle* veh : free_road_batch_) {
     const double v_next = free_road_speed(veh->state.v, veh->road_set_speed, veh->accel_max, veh->decel_max,
@@ -750,6 +747,33 @@ void Controller::step(SumoBackend& api) {
     veh.check_command = true;  // SUMO's safe speed or (both modes) a traffic rule may change it: seen next reading
     api.set_speed(veh.id, commanded_[i]);
   }
+}
+
+void Controller::step(SumoBackend& api) {
+  using Clock = std::chrono::steady_clock;
+  const auto t_read = Clock::now();
+  batch_.clear();
+  free_road_batch_.clear();
+  const double now = api.time();
+  // Speeds first, so that a leader which is itself controlled costs no second call (over libtraci
+  // every call is a round trip).
+  for (auto& veh : vehicles_) {
+    if (veh.mode != Mode::kReleased) veh.state.v = api.speed(veh.id);
+  }
+  for (auto& veh : vehicles_) {
+    if (veh.mode == Mode::kReleased) {
+      ++driver_counts_.vehicle_steps;
+      ++driver_counts_.handover_steps;
+      continue;
+    }
+    read(api, veh, now);
+    decide(api, veh);
+  }
+  commanded_.resize(batch_.size());
+  const auto t_model = Clock::now();
+  compute(batch_, commanded_);
+  const auto t_command = Clock::now();
+  command(api);
   const auto t_end = Clock::now();
   auto seconds = [](Clock::duration d) { return std::chrono::duration<double>(d).count(); };
   step_seconds_.read += seconds(t_model - t_read);

@@ -321,6 +321,10 @@ class Controller {
   void finish_state_advance();
 
  private:
+  // step() in its three parts, per vehicle then for the batch (controller.cpp says what each does).
+  void read(SumoBackend& api, ControlledVehicle& veh, double now);
+  void decide(SumoBackend& api, ControlledVehicle& veh);
+  void command(SumoBackend& api);
   // Recurrent models: starts the batch's new states, the accelerations into accel_ (the n vehicles,
   // then their speed zones' virtual leaders read from the same states), then the advance of the n.
   void compute_recurrent(std::span<ControlledVehicle* const> vehicles);
