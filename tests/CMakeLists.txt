@@ -1,4 +1,5 @@
-# GoogleTest via CTest. One test executable per pipeline stage, in the folder of the stage's name.
+# GoogleTest via CTest. One test executable per pipeline stage, in the folder of the stage's name
+# (train has a second, test_cmd_train, for the tests that run the racer-train executable).
 include(GoogleTest)
 # Real ACC data lives beside the project and must never be copied into it; tests that use it skip
 # (saying so) where it is absent.
