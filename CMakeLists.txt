@@ -18,6 +18,7 @@ endif()
 
 option(RACER_WERROR "Treat warnings as errors" OFF)
 option(RACER_SANITIZE "Build with AddressSanitizer and UBSan" OFF)
+option(RACER_TSAN "Build with ThreadSanitizer" OFF)
 option(RACER_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(RACER_BUILD_BENCH "Build the benchmarks" ON)
 option(RACER_WITH_SUMO "Build sumo_cf (needs Debian's sumo package)" ON)
@@ -56,6 +57,17 @@ endif()
 if(RACER_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
+endif()
+# ThreadSanitizer, for the code that runs threads (the worker pool, AsyncWorker, the trainer's split
+# batches, the SUMO controller's background state advance); scripts/tsan.sh builds and runs those
+# tests. TSan excludes ASan. Only racer's code is instrumented (not libsumo, Ceres or libstdc++'s
+# compiled part).
+if(RACER_TSAN)
+  if(RACER_SANITIZE)
+    message(FATAL_ERROR "RACER_TSAN and RACER_SANITIZE cannot be combined (TSan and ASan exclude each other)")
+  endif()
+  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=thread)
 endif()
 
 add_subdirectory(trainer)
