@@ -153,11 +153,11 @@ struct ControllerOptions {
   // road; off: the model's calibrated v_set (a test-track replay, where that is the setting the
   // data was driven with). Only models with a set speed read it (the ACC law, blends, racer-phys).
   bool set_speed_from_road = true;
-  double free_road_gain = 0.4;  // 1/s: a typical ACC speed-control gain (reaches v_set in ~ 5-10 s)
+  double free_road_gain = SetSpeedControl{}.gain;  // 1/s (eval/set_speed.h)
   // While following (free_road_rule on), the command is at most the set-speed rule's, and over the
   // look-ahead's last free_road_band_m metres the model's command fades into it, so the command is
   // continuous and rational where a leader enters or leaves the look-ahead (eval/set_speed.h).
-  double free_road_band_m = 50.0;
+  double free_road_band_m = SetSpeedControl{}.band_m;
   std::function<void(const std::string&)> warn;  // default: "racer-sumo: warning: ..." on stderr
   // Threads one batched model call may use (CarFollowingModel::set_threads; the network splits
   // large batches of vehicles over them).

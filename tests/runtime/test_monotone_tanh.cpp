@@ -85,7 +85,7 @@ Scan scan(F&& f, std::int64_t first, std::int64_t last, std::int64_t stride, std
 const auto kMonotone = [](const Packet& x) { return kernels::monotone_tanh(x); };
 
 TEST(MonotoneTanh, NeverStepsDownBetweenNeighbouringFloatsAndStaysWithin2p5e7OfTanh) {
-  // Every finite float, in order (about 4.3e9; a few seconds). Sanitizer builds check every 257th
+  // Every finite float, in order (about 4.3e9; about 15 s here). Sanitizer builds check every 257th
   // float only: the kernel is the same code, and the full scan would cost them minutes.
   const std::int64_t stride = kSanitized ? 257 : 1;
   const Scan s = scan(kMonotone, 0, kFiniteFloats - 1, stride, kSanitized ? 1 : 61);

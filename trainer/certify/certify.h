@@ -88,11 +88,12 @@ const char* to_string(ConstraintVerdict::Status s);
 //               use only operations monotone as rounded: the command is non-increasing in v (at
 //               fixed leader speed) and non-decreasing in s and in the leader's speed, exactly,
 //               for every state and history; the search below found nothing against it.
-//   refuted     a concrete pair of states, one coordinate a few ulps apart, where the fp32
-//               command moves against its sign (for any network).
+//   refuted     a network with the sign pattern, and a concrete pair of states, one coordinate a
+//               few ulps apart, where its fp32 command moves against its sign.
 //   not_claimed any other network: the signs are proved for the double network only; its fp32
 //               rounding (mixed-sign sums cancel) can move the command the wrong way by a few
-//               ulps, and worst_wrong_way says by how much the search saw it do so.
+//               ulps: worst_wrong_way says by how much the search saw it do so, and the
+//               counterexample is that pair.
 struct Fp32Counterexample {
   std::string coordinate;  // "v", "s" or "vl" (the one moved; the others held)
   std::vector<std::array<double, 3>> window;  // [s, v, vl] rows of the first state, oldest first

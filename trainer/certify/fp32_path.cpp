@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <iterator>
 
 #include "certify/counterexample_search.h"
 
@@ -36,6 +37,7 @@ Fp32PathVerdict check_fp32_path(const NetModel& net, const StateBox& box, Histor
   const std::vector<CfState> windows = sample_windows(box, claim, n, count, seed ^ 0xf932f932);
 
   Fp32PathVerdict verdict;
+  verdict.pairs = count * std::size(kCoordinates) * kSteps;
   double worst = 0;
   std::vector<CfState> runs(count * (kSteps + 1) * un);
   std::vector<double> a(count * (kSteps + 1));
@@ -55,7 +57,6 @@ Fp32PathVerdict check_fp32_path(const NetModel& net, const StateBox& box, Histor
     for (std::size_t i = 0; i < count; ++i)
       for (int j = 0; j < kSteps; ++j) {
         const std::size_t k = i * (kSteps + 1) + static_cast<std::size_t>(j);
-        ++verdict.pairs;
         const double wrong = c.sign > 0 ? a[k] - a[k + 1] : a[k + 1] - a[k];  // > 0: against the sign
         if (!(wrong > worst)) continue;
         worst = wrong;

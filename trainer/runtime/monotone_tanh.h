@@ -24,8 +24,9 @@
 // against the double tanh (2.2e-7 at most, below Eigen's 2.9e-7). The truncated series errs by less
 // than 2e-9 relative at y = 9/16; the doublings keep the relative error of E within a few ulps where
 // tanh is sensitive to it. NaN propagates (the min keeps it); +-inf gives +-tanh(9).
-// Cost: about 3x Eigen's tanh per element (a division and a serial chain), paid only in the dense
-// layers, whose width is small next to the LSTM's gates (the LSTM keeps Eigen's functions: in the
+// Cost: more work per element than Eigen's tanh (a division and a serial chain), paid only in the
+// dense layers, whose width is small next to the LSTM's gates; bench_runtime's "(Eigen's tanh)"
+// rows print the difference per call (the LSTM keeps Eigen's functions: in the
 // sign pattern its branch is free, so their monotonicity does not matter to the proof).
 #include <Eigen/Core>
 
