@@ -8,6 +8,7 @@ add_library(racer_data STATIC
   deterministic.cpp
   synth_lead.cpp
   synth.cpp
+  run_groups.cpp
   writers.cpp
 )
 target_link_libraries(racer_data PUBLIC racer_common PRIVATE racer_warnings)
