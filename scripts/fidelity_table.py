@@ -13,7 +13,11 @@ import os
 import statistics
 import sys
 
-MODELS = [("ovrv_trajectory", "OVRV (trajectory)"), ("racer", "RACER"), ("racer-m", "racer-m"), ("racer-mi", "racer-mi")]
+# platoon_fidelity.sh's models, then a catalogue's (fleet_fidelity.sh): its ACC law, racer-s and the
+# recommended model of every car.
+MODELS = [("ovrv_trajectory", "OVRV (trajectory)"), ("acc_trajectory", "ACC law"), ("racer", "RACER"),
+          ("racer-m", "racer-m"), ("racer-mi", "racer-mi"), ("racer-s", "racer-s"), ("racer-phys", "racer-phys"),
+          ("recommended", "recommended (catalogue)")]
 
 
 def mean_sd(xs, digits=2):
@@ -43,8 +47,9 @@ def main():
         sys.exit(__doc__)
     root = os.path.join(sys.argv[1], "replay")
     print("# Fidelity to real platoons\n")
-    print("Each follower driven by the model trained on its own link's training split; the run's test part replayed "
-          "(the real leader; followers start from their measured states; 1 s warm-up). Per follower: spacing RMSE (m) / "
+    print("Each follower driven by its own car's model (platoon_fidelity.sh: trained on its link's training split, "
+          "the run's test part replayed; fleet_fidelity.sh: a catalogue's, the whole of a run every car held out); "
+          "the real leader, followers start from their measured states, 1 s warm-up. Per follower: spacing RMSE (m) / "
           "speed RMSE (m/s) against the measured follower, and the link's amplification (the follower's speed std over "
           "its leader's) simulated vs measured. Mean ± sd over the seeds (OVRV: one fit). Crashes: runs with collisions.\n")
     for run in sorted(os.listdir(root)):
