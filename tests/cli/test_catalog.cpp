@@ -78,6 +78,7 @@ TEST_F(CatalogTest, EveryCarGetsItsEntryHeldOutRunsNeverTrainAndAFinishedCatalog
   EXPECT_EQ(cat["format"], "racer-catalog");
   ASSERT_EQ(cat["cars"].size(), 2u);
   ASSERT_EQ(cat["groups"].size(), 2u);
+  EXPECT_TRUE(cat["complete"].get<bool>());
   EXPECT_TRUE(fs::exists(out / "catalog.md"));
   for (const json& car : cat["cars"]) {
     const std::string id = car["id"];
@@ -130,6 +131,32 @@ TEST_F(CatalogTest, EveryCarGetsItsEntryHeldOutRunsNeverTrainAndAFinishedCatalog
   EXPECT_NE(dry.out.find("--only carA\n"), std::string::npos) << dry.out;
   EXPECT_NE(dry.out.find("--only carB\n"), std::string::npos) << dry.out;
   EXPECT_FALSE(fs::exists(dir_ / "dry"));  // a dry run writes nothing
+}
+
+// A car whose training cannot run (runs too short for a stream) does not hold the others back: the
+// catalogue of the rest is written, marked incomplete with the failed car and its error, exit 1.
+TEST_F(CatalogTest, AFailedCarIsListedAndTheRestIsWritten) {
+  fs::create_directories(dir_ / "data" / "carC");
+  for (int r = 1; r <= 2; ++r) {
+    SynthOptions so;
+    so.duration_s = 6;
+    so.seed = 100 + static_cast<std::uint64_t>(r);
+    write_file_atomically(dir_ / "data" / "carC" / ("run" + std::to_string(r) + ".csv"),
+                          format_pair_csv(generate_synth(so).trajectory), Overwrite::kNo);
+  }
+  const fs::path out = dir_ / "cat";
+  std::vector<std::string> a = args(out);
+  a.insert(a.begin() + 3, (dir_ / "data" / "carC").string());
+  const auto r = run(a);
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find("carC failed"), std::string::npos) << r.err;
+  const json cat = read_json(out / "catalog.json");
+  EXPECT_FALSE(cat["complete"].get<bool>());
+  ASSERT_EQ(cat["failed"].size(), 1u);
+  EXPECT_EQ(cat["failed"][0]["id"], "carC");
+  EXPECT_FALSE(cat["failed"][0]["error"].get<std::string>().empty());
+  EXPECT_EQ(cat["cars"].size(), 2u);
+  EXPECT_NE(test::slurp(out / "catalog.md").find("**Failed:** carC"), std::string::npos);
 }
 
 // Starts racer-train with `a` and kills it (SIGKILL: no handler runs) as soon as a training

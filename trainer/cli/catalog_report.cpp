@@ -314,7 +314,11 @@ std::string catalog_markdown(const json& catalog) {
   md << "\n## Totals\n\n";
   md << "- Cars: " << catalog.at("cars").size();
   if (!catalog.value("left_out", json::array()).empty()) md << " (left out, too few runs: " << catalog["left_out"].size() << ")";
-  md << ".\n- Learned models certified: " << certified << " of " << models << ".\n";
+  md << ".\n";
+  for (const json& f : catalog.value("failed", json::array())) {
+    md << "- **Failed:** " << f.value("id", "?") << ": " << f.value("error", "") << " (not in the table; --resume retries it).\n";
+  }
+  md << "- Learned models certified: " << certified << " of " << models << ".\n";
   md << "- Held-out crashes of learned models: " << heldout_crashes << " (" << heldout_crashes_physics_clean
      << " on runs the car's ACC law drives without one).\n";
   md << "- " << recommend << " (selected seed) at or below the car's ACC law on " << runs_at_or_below << " of "

@@ -342,7 +342,9 @@ std::vector<CarOutcome> run_cars(const CatalogOptions& o, const Plan& p, const s
 
 // ---- report ------------------------------------------------------------------------------------
 
-void write_catalog(const CatalogOptions& o, const Plan& p, double session_wall_s) {
+// failed: "ID: message" of the cars that failed this session (left out of "cars", listed under
+// "failed"; the catalogue is then marked incomplete).
+void write_catalog(const CatalogOptions& o, const Plan& p, double session_wall_s, const std::vector<std::pair<std::string, std::string>>& failed) {
   const fs::path dir = o.out_dir;
   // Wall time over every session that worked on this folder (a resumed build adds its own).
   json time = json::object();
@@ -361,7 +363,10 @@ void write_catalog(const CatalogOptions& o, const Plan& p, double session_wall_s
   write_file_atomically(time_file, time.dump(1) + "\n", Overwrite::kYes);
 
   json cars = json::array();
+  json failed_json = json::array();
+  for (const auto& [id, why] : failed) failed_json.push_back({{"id", id}, {"error", why}});
   for (const RunGroup& g : p.grouping.groups) {
+    if (std::any_of(failed.begin(), failed.end(), [&](const auto& f) { return f.first == g.id; })) continue;
     const fs::path gdir = dir / "groups" / g.id;
     const json doc = json::parse(read_file(gdir / "compare.json"));
     cars.push_back(catalog_entry(g, doc, gdir, dir, o.recommend));
@@ -371,6 +376,8 @@ void write_catalog(const CatalogOptions& o, const Plan& p, double session_wall_s
                {"command", o.command_line},
                {"settings", p.doc["settings"]},
                {"left_out", p.grouping.left_out},
+               {"complete", failed.empty()},
+               {"failed", failed_json},
                {"wall_s", total},
                {"cars", cars}};
   // The fleet's view (racer-sumo run --fleet): id and recommended file per car.
@@ -448,27 +455,31 @@ int run_catalog(CatalogOptions& o) {
   const std::vector<CarOutcome> outcomes = run_cars(o, p, todo);
   disarm_interrupt();
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  std::vector<std::string> failed, unfinished;
+  std::vector<std::pair<std::string, std::string>> failed;
+  std::vector<std::string> unfinished;
   for (std::size_t i : todo) {
-    if (!outcomes[i].error.empty()) failed.push_back(p.grouping.groups[i].id + ": " + outcomes[i].error);
-    if (!outcomes[i].done) unfinished.push_back(p.grouping.groups[i].id);
-  }
-  if (!failed.empty()) {
-    for (const auto& f : failed) std::cerr << "racer-train: catalog: " << f << "\n";
-    std::cerr << "racer-train: catalog: " << failed.size() << " car(s) failed (their logs: " << o.out_dir
-              << "/groups/<car>/compare.log); the finished ones are kept, --resume continues\n";
-    return 1;
+    if (!outcomes[i].error.empty()) failed.emplace_back(p.grouping.groups[i].id, outcomes[i].error);
+    if (!outcomes[i].done && outcomes[i].error.empty()) unfinished.push_back(p.grouping.groups[i].id);
   }
   if (!unfinished.empty()) {
     std::cerr << "racer-train: catalog interrupted; finished cars and checkpoints are kept; continue with --resume\n";
     return 130;
   }
-  if (!o.only.empty()) {
+  if (!o.only.empty() && failed.empty()) {
     std::cerr << "catalog: finished " << join(o.only, ", ") << "; once every car is, the command with --resume and "
               << "without --only writes catalog.json\n";
     return 0;
   }
-  write_catalog(o, p, wall);
+  for (const auto& [id, why] : failed) std::cerr << "racer-train: catalog: " << id << " failed: " << why << "\n";
+  if (!o.only.empty()) return 1;
+  // A car that fails does not hold the others back: the catalogue of the rest is written, marked
+  // incomplete, and the exit status says so; --resume retries the failed cars.
+  write_catalog(o, p, wall, failed);
+  if (!failed.empty()) {
+    std::cerr << "racer-train: catalog: " << failed.size() << " car(s) failed (logs: " << o.out_dir
+              << "/groups/<car>/compare.log); catalog.json lists them under \"failed\"; --resume retries them\n";
+    return 1;
+  }
   return 0;
 }
 
