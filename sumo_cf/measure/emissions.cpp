@@ -37,7 +37,8 @@ double VehicleFuel::fuel_l_per_100km() const { return distance_m >= 1.0 ? fuel_l
 double VehicleFuel::co2_g_per_km() const { return distance_m >= 1.0 ? co2_g / (distance_m / 1000.0) : kNaN; }
 
 std::vector<VehicleFuel> vehicle_fuel(const std::vector<TripRecord>& trips, const std::map<std::string, std::string>& classes,
-                                      bool fuel_in_ml, const std::function<std::string(const std::string&)>& role_of) {
+                                      bool fuel_in_ml, const std::function<std::string(const std::string&)>& role_of,
+                                      const std::map<std::string, std::string>& vehicle_classes) {
   std::vector<VehicleFuel> out;
   out.reserve(trips.size());
   for (const auto& t : trips) {
@@ -46,6 +47,7 @@ std::vector<VehicleFuel> vehicle_fuel(const std::vector<TripRecord>& trips, cons
     if (v.role.empty()) continue;
     v.id = t.id;
     v.vtype = t.vtype;
+    if (const auto vc = vehicle_classes.find(t.vtype); vc != vehicle_classes.end()) v.vclass = vc->second;
     v.depart_s = t.depart_s;
     v.arrival_s = t.arrival_s;
     v.arrived = t.arrived;
@@ -100,11 +102,18 @@ nlohmann::json fuel_json(const std::vector<VehicleFuel>& vehicles, const std::ma
     }
   };
   std::map<std::string, Sum> by_role;
+  std::map<std::string, std::map<std::string, Sum>> by_role_class;  // role -> vClass
+  bool classes_known = false;
   Sum all, equipped;
   std::map<std::string, double> density;
   for (const auto& v : vehicles) {
     by_role[v.role].add(v);
     all.add(v);
+    if (!v.vclass.empty()) {
+      classes_known = true;
+      by_role_class[v.role][v.vclass].add(v);
+      by_role_class["all"][v.vclass].add(v);
+    }
     if (equipped_role(v.role)) equipped.add(v);
     const auto cls = classes.find(v.vtype);
     density[v.vtype] = fuel_density_g_per_l(cls == classes.end() ? "HBEFA3/PC_G_EU4" : cls->second);
@@ -119,8 +128,16 @@ nlohmann::json fuel_json(const std::vector<VehicleFuel>& vehicles, const std::ma
     const auto cls = classes.find(type);
     used_classes[type] = cls == classes.end() ? "HBEFA3/PC_G_EU4 (assumed)" : cls->second;
   }
-  return {{"by_role", roles}, {"density_g_per_l", density}, {"emission_classes", used_classes},
-          {"source", "SUMO emissions device (tripinfo), fuel mass converted with the class's density"}};
+  nlohmann::json out{{"by_role", roles}, {"density_g_per_l", density}, {"emission_classes", used_classes},
+                     {"source", "SUMO emissions device (tripinfo), fuel mass converted with the class's density"}};
+  if (classes_known) {
+    nlohmann::json rc = nlohmann::json::object();
+    for (const auto& [role, per_class] : by_role_class) {
+      for (const auto& [cls, sum] : per_class) rc[role][cls] = sum.json();
+    }
+    out["by_role_class"] = rc;
+  }
+  return out;
 }
 
 namespace {
@@ -144,7 +161,7 @@ double fleet_co2_g_per_km(const nlohmann::json& fuel, const std::string& role) {
 
 std::vector<VehicleFuel> add_fuel_metrics(nlohmann::json& metrics, const Session& session,
                                           const std::function<std::string(const std::string&)>& role_of) {
-  auto vehicles = vehicle_fuel(session.trips(), session.emission_classes(), session.fuel_in_ml(), role_of);
+  auto vehicles = vehicle_fuel(session.trips(), session.emission_classes(), session.fuel_in_ml(), role_of, session.vehicle_classes());
   metrics["fuel"] = fuel_json(vehicles, session.emission_classes());
   return vehicles;
 }

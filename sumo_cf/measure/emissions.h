@@ -24,6 +24,7 @@ double fuel_density_g_per_l(const std::string& emission_class);
 
 struct VehicleFuel {
   std::string id, role, vtype;
+  std::string vclass;  // SUMO's vClass of its vType (passenger, truck, ...); empty where not known
   double depart_s = 0.0, arrival_s = -1.0;
   bool arrived = false;
   double distance_m = 0.0, travel_time_s = 0.0, time_loss_s = 0.0, waiting_time_s = 0.0;
@@ -34,14 +35,17 @@ struct VehicleFuel {
 };
 
 // One row per trip; `role_of` names each vehicle's role (e.g. "controlled", "equipped", "human",
-// "leader"); vehicles it gives "" are left out.
+// "leader"); vehicles it gives "" are left out. `vehicle_classes`: vType -> vClass (Session's).
 std::vector<VehicleFuel> vehicle_fuel(const std::vector<TripRecord>& trips, const std::map<std::string, std::string>& emission_classes,
-                                      bool fuel_in_ml, const std::function<std::string(const std::string& id)>& role_of);
+                                      bool fuel_in_ml, const std::function<std::string(const std::string& id)>& role_of,
+                                      const std::map<std::string, std::string>& vehicle_classes = {});
 
 // {"by_role": {role: {...}, ..., "all": {...}}, "density_g_per_l": {vtype: d}, "emission_classes": {...}}
 // with, per role: vehicles, arrived, distance_km, fuel_l, fuel_g, fuel_l_per_100km and co2_g_per_km
 // (totals over totals: the fleet's consumption per distance), co2_kg, mean_travel_time_s and
-// mean_time_loss_s (arrived vehicles only; null without any).
+// mean_time_loss_s (arrived vehicles only; null without any). Where the vehicles' vClass is known,
+// also "by_role_class": {role: {vClass: the same numbers}} (roles and "all"), so a role's fuel is
+// compared with another's class by class: a truck among the humans is no car's fuel.
 nlohmann::json fuel_json(const std::vector<VehicleFuel>& vehicles, const std::map<std::string, std::string>& emission_classes);
 
 // The roles a penetration study groups by: "equipped" covers model-driven and SUMO-ACC vehicles.

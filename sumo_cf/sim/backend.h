@@ -111,6 +111,7 @@ class SumoBackend {
   virtual double accel(const std::string& id) = 0;  // the vType's maximum acceleration, m/s^2
   virtual double decel(const std::string& id) = 0;  // the vType's comfortable deceleration, m/s^2 (> 0)
   virtual std::string emission_class(const std::string& type) = 0;  // e.g. "HBEFA3/PC_G_EU4"
+  virtual std::string vehicle_class(const std::string& type) = 0;   // SUMO's vClass, e.g. "passenger"
 
   // A SUMO option as SUMO resolved it (e.g. "step-length", "tripinfo-output"), and the end time.
   virtual std::string option(const std::string& name) = 0;

@@ -201,6 +201,7 @@ class Backend final : public SumoBackend {
   double accel(const std::string& id) override { return api::Vehicle::getAccel(id); }
   double decel(const std::string& id) override { return api::Vehicle::getDecel(id); }
   std::string emission_class(const std::string& type) override { return api::VehicleType::getEmissionClass(type); }
+  std::string vehicle_class(const std::string& type) override { return api::VehicleType::getVehicleClass(type); }
   std::string option(const std::string& name) override { return api::Simulation::getOption(name); }
   double end_time() override { return api::Simulation::getEndTime(); }
 

@@ -125,7 +125,10 @@ std::vector<CollisionEvent> Session::close() {
   if (!closed_) {
     closed_ = true;
     try {
-      for (const auto& type : backend_->type_ids()) emission_classes_[type] = backend_->emission_class(type);
+      for (const auto& type : backend_->type_ids()) {
+        emission_classes_[type] = backend_->emission_class(type);
+        vehicle_classes_[type] = backend_->vehicle_class(type);
+      }
     } catch (const std::exception&) {
       // A simulation whose peer died: the trips still name their types; fuel then uses the default density.
     }

@@ -95,6 +95,8 @@ class Session {
   bool fuel_in_ml() const { return fuel_in_ml_; }
   // The emissionClass of every vType, read just before closing (copies made during the run too).
   const std::map<std::string, std::string>& emission_classes() const { return emission_classes_; }
+  // The vClass of every vType (passenger, truck, ...), read with them: fuel compared class by class.
+  const std::map<std::string, std::string>& vehicle_classes() const { return vehicle_classes_; }
   const std::filesystem::path& tripinfo_file() const { return tripinfo_file_; }
 
   // The full command line given to SUMO (for logs and reproducibility).
@@ -113,6 +115,7 @@ class Session {
   std::vector<CollisionEvent> collisions_;
   std::vector<TripRecord> trips_;
   std::map<std::string, std::string> emission_classes_;
+  std::map<std::string, std::string> vehicle_classes_;
 };
 
 // Whether `binary` is SUMO's GUI (sumo-gui, by its file name).

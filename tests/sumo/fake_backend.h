@@ -81,6 +81,7 @@ class FakeBackend final : public SumoBackend {
   double accel(const std::string& id) override { return cars.at(id).accel; }
   double decel(const std::string& id) override { return cars.at(id).decel; }
   std::string emission_class(const std::string&) override { return "HBEFA3/PC_G_EU4"; }
+  std::string vehicle_class(const std::string&) override { return "passenger"; }
   std::string option(const std::string&) override { return ""; }
   double end_time() override { return -1.0; }
   std::vector<std::string> detector_vehicle_ids(const std::string&) override { return {}; }
