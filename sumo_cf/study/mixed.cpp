@@ -34,10 +34,45 @@ std::vector<bool> mixed_assignment(std::size_t n, double share, std::uint64_t se
   return out;
 }
 
-double penetration_draw(const std::string& vehicle_id, std::uint64_t seed) {
-  const std::uint64_t h = fnv1a(vehicle_id);  // the id's hash, then mixed with the seed
-  std::uint64_t state = h ^ (seed * 0x9E3779B97F4A7C15ULL) ^ 0x5241434552ULL;
+namespace {
+
+// A number in [0, 1) from the id's hash mixed with the seed and a salt: one salt per use, so the
+// numbers of two uses for the same vehicle are unrelated.
+double id_draw(const std::string& vehicle_id, std::uint64_t seed, std::uint64_t salt) {
+  const std::uint64_t h = fnv1a(vehicle_id);
+  std::uint64_t state = h ^ (seed * 0x9E3779B97F4A7C15ULL) ^ salt;
   return static_cast<double>(next(state) >> 11) * 0x1.0p-53;
+}
+
+}  // namespace
+
+double penetration_draw(const std::string& vehicle_id, std::uint64_t seed) {
+  return id_draw(vehicle_id, seed, 0x5241434552ULL);  // "RACER" (the salt every earlier run used)
+}
+
+double check_make_weights(const std::vector<double>& weights) {
+  double total = 0.0;
+  for (const double w : weights) {
+    if (!(w >= 0.0) || !std::isfinite(w)) throw InputError("a make's weight must be a finite number >= 0");
+    total += w;
+  }
+  if (!(total > 0.0) || !std::isfinite(total)) throw InputError("the makes' weights must not all be 0 (and their sum must be finite)");
+  return total;
+}
+
+std::size_t make_draw(const std::string& vehicle_id, std::uint64_t seed, const std::vector<double>& weights) {
+  const double total = check_make_weights(weights);
+  // "MAKERACE": a salt of its own, so the make is independent of the penetration draw.
+  const double x = id_draw(vehicle_id, seed, 0x4D414B4552414345ULL) * total;
+  double cum = 0.0;
+  std::size_t last = 0;
+  for (std::size_t i = 0; i < weights.size(); ++i) {
+    if (weights[i] <= 0.0) continue;  // (a zero weight spans no interval: never drawn)
+    cum += weights[i];
+    last = i;
+    if (x < cum) return i;
+  }
+  return last;  // x rounded up to the total: the last make with a weight
 }
 
 std::vector<bool> MixedTraffic::assignment(std::size_t n) const {

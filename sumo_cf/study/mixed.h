@@ -31,6 +31,17 @@ std::vector<bool> mixed_assignment(std::size_t n, double share, std::uint64_t se
 // levels of a sweep are nested), and every model of a sweep gets the same equipped vehicles.
 double penetration_draw(const std::string& vehicle_id, std::uint64_t seed);
 
+// Which make (penetration target) an equipped vehicle becomes, in a fleet of several: index i with
+// probability weights[i] / sum, from a second number fixed by the vehicle id and the seed, drawn
+// with another salt than penetration_draw's so the two are independent. It depends on neither the
+// share nor departure order: a vehicle keeps its make at every penetration level of a sweep (the
+// equipped at 20 % are among those at 40 %, each as the same car). A weight of 0 is never drawn.
+// Throws InputError as check_make_weights.
+std::size_t make_draw(const std::string& vehicle_id, std::uint64_t seed, const std::vector<double>& weights);
+
+// Throws InputError for a negative or non-finite weight, or none > 0; returns their sum.
+double check_make_weights(const std::vector<double>& weights);
+
 // The human vType: `base` with another id ("human"), car-following model and sigma.
 VehicleTypeSpec human_vtype(const VehicleTypeSpec& base, const MixedTraffic& mix);
 
