@@ -31,6 +31,7 @@ add_library(racer_sumo STATIC
   measure/metrics.cpp
   measure/emissions.cpp
   study/mixed.cpp
+  study/fleet_catalog.cpp
   measure/run_metrics.cpp
   measure/string_stability.cpp
   measure/envelope_check.cpp

@@ -7,6 +7,7 @@
 #include "cli/common.h"
 #include "common/atomic_file.h"
 #include "common/error.h"
+#include "study/fleet_catalog.h"
 #include "study/scenario_run.h"
 
 namespace racer::sumo::cli {
@@ -15,6 +16,8 @@ namespace {
 struct RunCliOptions {
   std::string sumocfg;
   std::vector<std::string> controls;  // TYPE=MODEL
+  std::string fleet;                  // a catalog.json: one penetration target per make
+  std::vector<std::string> fleet_weights;  // ID=W[,ID=W...]
   double share = -1.0;
   std::string from_type;
   long long seed = -1;
@@ -50,6 +53,14 @@ int run_cmd(const RunCliOptions& o) {
     const std::string file = spec.substr(eq + 1);
     if (!std::filesystem::is_regular_file(file)) throw InputError(file, 0, "", "--control: no such model file");
     ro.fleet.push_back(load_fleet_entry(spec.substr(0, eq), file));
+  }
+  if (!o.fleet_weights.empty() && o.fleet.empty()) throw InputError("--fleet-weights needs --fleet CATALOG");
+  if (!o.fleet.empty()) {
+    if (o.share < 0.0 || o.from_type.empty()) {
+      throw InputError("--fleet: a fleet of makes is a penetration run: add --share P --from-type T (each equipped vehicle of T becomes one make)");
+    }
+    const FleetCatalog catalog = read_fleet_catalog(o.fleet, split_weight_specs(o.fleet_weights));
+    for (auto& e : fleet_entries(catalog)) ro.fleet.push_back(std::move(e));
   }
   ro.share = o.share;
   ro.from_type = o.from_type;
@@ -113,6 +124,14 @@ int run_cmd(const RunCliOptions& o) {
               << " % of model calls\n";
   }
   print_fuel(m);
+  for (const auto& e : m["fleet"]) {
+    if (!e.contains("make")) continue;
+    std::cout << "  make " << e["make"].get<std::string>() << " (weight " << num(e["weight"], 2) << ", " << e["model"].get<std::string>()
+              << "): " << e["departed"].get<std::size_t>() << " vehicles, collisions " << e["collisions"].get<std::size_t>()
+              << ", interventions " << num(e.value("safety_interventions", nlohmann::json()), 2) << " per 1000 vehicle-steps, "
+              << e.value("handovers", std::size_t{0}) << " hand-overs, fuel " << num(e["fuel"]["fuel_l_per_100km"], 2)
+              << " l/100 km, CO2 " << num(e["fuel"]["co2_g_per_km"], 1) << " g/km\n";
+  }
   std::cout << "  wrote " << (out / "metrics.json").string() << ", " << (out / "vehicles.csv").string()
             << (o.trajectory ? ", " + (out / "trajectory.csv").string() : "") << "; SUMO's outputs in " << (out / "sumo" / "outputs").string()
             << "\n";
@@ -128,7 +147,16 @@ const Subcommand kRun{"run", "Drive the ACC cars of any SUMO scenario (.sumocfg)
                  "arrival; repeat for a fleet. With --share/--from-type, a TYPE the scenario does not define is a new type, "
                  "a copy of --from-type")
       ->take_all();
-  app.add_option("--share", o->share, "Penetration: the fraction in [0, 1] of --from-type's departing vehicles switched to the new type");
+  app.add_option("--fleet", o->fleet,
+                 "CATALOG.json (racer-train catalog): a fleet of car makes, one new type (a copy of --from-type) and model "
+                 "per group with a recommended model; each equipped vehicle becomes one make, drawn from its id and --seed "
+                 "independently of the equipped draw (so it keeps its make at every --share). Needs --share/--from-type; "
+                 "no --control may then name a new type");
+  app.add_option("--fleet-weights", o->fleet_weights,
+                 "ID=W[,ID=W...]: the makes' weights in the draw (default 1 for every group with a recommended model; "
+                 "0 leaves a make out)")
+      ->take_all();
+  app.add_option("--share", o->share, "Penetration: the fraction in [0, 1] of --from-type's departing vehicles switched to the new type (or to the makes of --fleet)");
   app.add_option("--from-type", o->from_type, "Penetration: the vType whose vehicles are switched (and copied as the new type)");
   app.add_option("--seed", o->seed, "Which vehicles are switched (a draw per vehicle id), and SUMO's seed; default: the "
                                     "configuration's seed, draw seed 0");

@@ -119,9 +119,13 @@ struct RunMessages {
 // step and until when. Fixed from here on: the later stages only read it.
 struct RunPlan {
   UserScenario sc;
-  bool penetration = false;  // --share: a share of from_type's departing vehicles is switched to target
-  std::string target;        // the penetration target's type id
-  std::size_t target_index = 0;  // its fleet entry (the fleet's size: none)
+  bool penetration = false;  // --share: a share of from_type's departing vehicles is switched to a target
+  // The penetration targets (fleet entries of types the scenario does not define): one, or one per
+  // make of a --fleet catalog; an equipped vehicle goes to targets[make_draw(id, seed, target_weights)].
+  std::vector<std::size_t> targets;
+  std::vector<double> target_weights;
+  std::set<std::string> target_types;
+  bool is_target(const std::string& type) const { return target_types.count(type) > 0; }
   std::map<std::string, std::size_t> fleet_of_type;  // vType -> fleet index (direct mappings, members resolved)
   double dt = 0.0;
   std::string step_note;  // how dt was chosen (metrics["step_length_note"])
@@ -147,18 +151,32 @@ void resolve_drivers(const ScenarioRunOptions& o, RunPlan& plan) {
       continue;
     }
     if (!plan.penetration) {
+      if (!f.make.empty()) throw InputError("--fleet: a fleet of makes is a penetration run: add --share P --from-type T");
       throw InputError(sc.config.string(), 0, "", "--control " + f.type + ": no route or additional file of this scenario defines a vType or vTypeDistribution '" +
                                                       f.type + "' (defined: " + sc.defined_types_text() +
                                                       "); to drive a share of a type's vehicles with a new type, add --share P --from-type T");
     }
-    if (!plan.target.empty()) throw InputError("--share switches vehicles to one new type; both '" + plan.target + "' and '" + f.type + "' are not types of the scenario");
+    if (!plan.targets.empty()) {
+      const FleetEntry& first = o.fleet[plan.targets.front()];
+      // Several new types only as the makes of one catalog: anything else has no rule for who goes where.
+      if (first.make.empty() && f.make.empty()) {
+        throw InputError("--share switches vehicles to one new type; both '" + first.type + "' and '" + f.type +
+                         "' are not types of the scenario (several makes: --fleet CATALOG)");
+      }
+      if (first.make.empty() || f.make.empty()) {
+        throw InputError("--fleet gives the penetration targets (one per make): --control " + (first.make.empty() ? first.type : f.type) +
+                         " names another new type; leave it out (--control may still drive a type the scenario defines)");
+      }
+    }
     if (!is_valid_sumo_id(f.type)) {
       throw InputError("--control " + f.type + ": not a valid SUMO vType id (no spaces, nor any of | \\ ' \" ; , < > &)");
     }
-    plan.target = f.type;
+    plan.targets.push_back(i);
+    plan.target_weights.push_back(f.make.empty() ? 1.0 : f.weight);
+    plan.target_types.insert(f.type);
   }
   if (plan.penetration) {
-    if (plan.target.empty()) throw InputError("--share P --from-type T needs a --control NAME=MODEL whose NAME is not a type of the scenario (the new type)");
+    if (plan.targets.empty()) throw InputError("--share P --from-type T needs a --control NAME=MODEL whose NAME is not a type of the scenario (the new type), or --fleet CATALOG");
     if (!sc.defines(o.from_type)) {
       throw InputError(sc.config.string(), 0, "", "--from-type " + o.from_type + ": the scenario defines no such vType (defined: " + sc.defined_types_text() + ")");
     }
@@ -167,10 +185,7 @@ void resolve_drivers(const ScenarioRunOptions& o, RunPlan& plan) {
                        [&] { std::string s; for (const auto& m : sc.member_types(o.from_type)) s += (s.empty() ? "" : ", ") + m; return s; }() + ")");
     }
     if (plan.fleet_of_type.count(o.from_type)) throw InputError("--from-type " + o.from_type + " is also driven by a --control of its own");
-  }
-  plan.target_index = o.fleet.size();
-  for (std::size_t i = 0; i < o.fleet.size(); ++i) {
-    if (o.fleet[i].type == plan.target) plan.target_index = i;
+    check_make_weights(plan.target_weights);  // (make_draw's check, here before SUMO starts)
   }
 }
 
@@ -227,7 +242,7 @@ void check_envelopes(const ScenarioRunOptions& o, RunPlan& plan, RunMessages& me
   for (std::size_t i = 0; i < o.fleet.size(); ++i) {
     const FleetEntry& f = o.fleet[i];
     if (!f.model) continue;
-    const std::vector<std::string> types = f.type == plan.target ? std::vector<std::string>{o.from_type} : sc.member_types(f.type);
+    const std::vector<std::string> types = plan.is_target(f.type) ? std::vector<std::string>{o.from_type} : sc.member_types(f.type);
     // The fastest of the driven types: the lane's limit times its speedFactor, at most its maxSpeed.
     double desired = 0.0, factor = 1.0;
     for (const auto& t : types) {
@@ -298,9 +313,9 @@ std::vector<std::map<std::string, std::string>> add_racer_vtypes(const ScenarioR
       append_sumo_acc_type(racer_root, sc, o.from_type, f.type);
       continue;
     }
-    for (const auto& t : f.type == plan.target ? std::vector<std::string>{plan.target} : sc.member_types(f.type)) {
+    for (const auto& t : plan.is_target(f.type) ? std::vector<std::string>{f.type} : sc.member_types(f.type)) {
       pugi::xml_document holder;
-      const pugi::xml_node element = user_vtype(sc, t == plan.target ? o.from_type : t, holder);
+      const pugi::xml_node element = user_vtype(sc, plan.is_target(t) ? o.from_type : t, holder);
       const double action_s = element.attribute("actionStepLength").as_double(0.0);
       if (action_s > dt + 1e-9) {
         messages.note("vType '" + t + "' decides every " + fmt(action_s, 2) + " s (actionStepLength): racer commands its cars every " +
@@ -356,7 +371,7 @@ PreparedRun prepare_run(const ScenarioRunOptions& o, const RunPlan& plan, RunMes
   api.set_subscriptions(o.subscriptions);
   for (std::size_t i = 0; i < run.fleet.size(); ++i) {
     FleetRuntime& f = run.fleet[i];
-    if (f.entry.type == plan.target && f.entry.model) api.copy_type(o.from_type, plan.target);
+    if (plan.is_target(f.entry.type) && f.entry.model) api.copy_type(o.from_type, f.entry.type);
     if (!f.entry.model) continue;
     ControllerOptions co;
     co.dt = plan.dt;
@@ -416,16 +431,19 @@ void take_on(const ScenarioRunOptions& o, const RunPlan& plan, PreparedRun& run,
   } else if (plan.penetration && v.departed_type == o.from_type) {
     ++state.candidates;
     if (penetration_draw(id, o.seed) < o.share) {
-      api.set_type(id, plan.target);
-      v.vtype = plan.target;
+      // The make is a second draw of the id alone (mixed.h): the same car at every share.
+      fi = plan.targets[plan.targets.size() == 1 ? 0 : make_draw(id, o.seed, plan.target_weights)];
+      api.set_type(id, fleet[fi].entry.type);
+      v.vtype = fleet[fi].entry.type;
       ++state.switched;
-      fi = plan.target_index;
     }
   }
   if (fi < fleet.size()) {
     FleetRuntime& f = fleet[fi];
     ++f.departed;
     v.model = f.entry.source.empty() ? "sumo:ACC" : f.entry.source;
+    v.make = f.entry.make;
+    v.fleet_index = fi;
     if (f.controller) {
       v.role = "controlled";
       v.controlled = true;
@@ -565,14 +583,14 @@ nlohmann::json traffic_json(const ScenarioRunOptions& o, const RunPlan& plan, st
 std::string vehicles_csv(const std::vector<VehicleFuel>& fuel, const std::unordered_map<std::string, RunVehicle>& vehicles) {
   std::ostringstream csv;
   csv << fuel_csv_header()
-      << ",departed_type,model,control_from_s,control_to_s,controlled_steps,free_road_steps,leader_changes,hard_brakes,min_gap_m,"
+      << ",departed_type,model,make,control_from_s,control_to_s,controlled_steps,free_road_steps,leader_changes,hard_brakes,min_gap_m,"
          "min_ttc_s,min_accel_mps2\n";
   auto num = [](double x, int digits) { return std::isfinite(x) ? fmt(x, digits) : std::string(); };
   for (VehicleFuel fv : fuel) {
     const auto it = vehicles.find(fv.id);
     const RunVehicle* v = it == vehicles.end() ? nullptr : &it->second;
     if (v) fv.vtype = v->vtype;  // its own type, not the safety guard it may have arrived as
-    csv << fuel_csv_fields(fv) << "," << (v ? v->departed_type : "") << "," << (v ? v->model : "");
+    csv << fuel_csv_fields(fv) << "," << (v ? v->departed_type : "") << "," << (v ? v->model : "") << "," << (v ? v->make : "");
     if (v && v->controlled) {
       csv << "," << num(v->stats.first_time_s, 2) << "," << num(v->stats.last_time_s, 2) << "," << v->stats.steps << ","
           << v->stats.free_road_steps << "," << v->stats.leader_changes << "," << v->stats.hard_brakes
@@ -625,11 +643,16 @@ ScenarioRunResult report_run(const ScenarioRunOptions& o, const RunPlan& plan, c
   m["arrived"] = state.arrived;
   m["departed_by_type"] = state.departed_by_type;
   if (plan.penetration) {
-    m["penetration"] = {{"from_type", o.from_type}, {"target", plan.target}, {"share", o.share}, {"seed", o.seed},
+    nlohmann::json targets = nlohmann::json::array();
+    for (const std::size_t i : plan.targets) targets.push_back(o.fleet[i].type);
+    m["penetration"] = {{"from_type", o.from_type}, {"targets", targets}, {"share", o.share}, {"seed", o.seed},
                         {"candidates", state.candidates}, {"switched", state.switched},
                         {"realised_share", number_or_null(state.candidates ? static_cast<double>(state.switched) /
                                                                                  static_cast<double>(state.candidates)
                                                                            : kNaN)}};
+    if (plan.targets.size() == 1) m["penetration"]["target"] = targets[0];
+    // Which draw picked each equipped vehicle's make (fleet[i]["make"] and its counts).
+    if (plan.targets.size() > 1) m["penetration"]["make_draw"] = "make_draw(id, seed, weights), independent of the share";
   }
   // What racer drove, over every controlled vehicle.
   std::set<std::string> controlled_ids;
@@ -663,13 +686,42 @@ ScenarioRunResult report_run(const ScenarioRunOptions& o, const RunPlan& plan, c
   m["hard_brake_threshold_mps2"] = kHardBrakeMps2;
   m["free_road_share"] = number_or_null(steps ? static_cast<double>(free_steps) / static_cast<double>(steps) : kNaN);
   m["leader_changes"] = changes;
+  const auto role_of = [&](const std::string& id) {
+    const auto it = vehicles.find(id);
+    return it == vehicles.end() ? std::string("human") : it->second.role;
+  };
+  const auto fuel = vehicle_fuel(session.trips(), session.emission_classes(), session.fuel_in_ml(), role_of, session.vehicle_classes());
+  // Per fleet entry (a make of --fleet, or a --control's type): the collisions its vehicles were
+  // in (a collision of two of its own counts once) and the fuel of its vehicles' trips.
+  const auto entry_of = [&](const std::string& id) {
+    const auto it = vehicles.find(id);
+    return it == vehicles.end() ? static_cast<std::size_t>(-1) : it->second.fleet_index;
+  };
+  std::vector<std::size_t> entry_collisions(fleet.size(), 0);
+  for (const auto& c : state.collisions) {
+    const std::size_t a = entry_of(c.collider), b = entry_of(c.victim);
+    if (a < fleet.size()) ++entry_collisions[a];
+    if (b < fleet.size() && b != a) ++entry_collisions[b];
+  }
+  std::vector<std::vector<VehicleFuel>> entry_fuel(fleet.size());
+  for (const auto& fv : fuel) {
+    if (const std::size_t i = entry_of(fv.id); i < fleet.size()) entry_fuel[i].push_back(fv);
+  }
   std::vector<const Controller*> controllers;
   nlohmann::json fleet_json = nlohmann::json::array();
   for (const auto& f : fleet) {
+    const auto i = static_cast<std::size_t>(&f - fleet.data());
     nlohmann::json e{{"type", f.entry.type}, {"model", f.entry.model ? f.entry.source : "sumo:ACC"},
                      {"kind", f.entry.model ? f.entry.model->kind() : "sumo-acc"},
                      {"envelope", f.entry.envelope.to_json()}, {"data_step_s", f.entry.data_step_s},
-                     {"departed", f.departed}, {"arrived", f.arrived}};
+                     {"departed", f.departed}, {"arrived", f.arrived}, {"collisions", entry_collisions[i]},
+                     {"fuel", fuel_json(entry_fuel[i], session.emission_classes())["by_role"]["all"]}};
+    if (!f.entry.make.empty()) {
+      e["make"] = f.entry.make;
+      e["car"] = f.entry.car;
+      e["setting"] = f.entry.setting;
+      e["weight"] = f.entry.weight;
+    }
     if (!plan.envelope_checks[static_cast<std::size_t>(&f - fleet.data())].is_null()) {
       e["envelope_check"] = plan.envelope_checks[static_cast<std::size_t>(&f - fleet.data())];
     }
@@ -691,11 +743,6 @@ ScenarioRunResult report_run(const ScenarioRunOptions& o, const RunPlan& plan, c
   m["set_speed"] = o.set_speed_from_road ? "road" : "model";
   m["own_command_share"] = all["own_command_share"];  // (null without a step where the model had a leader)
   m["drivers"] = all["drivers"];
-  const auto role_of = [&](const std::string& id) {
-    const auto it = vehicles.find(id);
-    return it == vehicles.end() ? std::string("human") : it->second.role;
-  };
-  const auto fuel = vehicle_fuel(session.trips(), session.emission_classes(), session.fuel_in_ml(), role_of);
   m["fuel"] = fuel_json(fuel, session.emission_classes());
   m["traffic"] = traffic_json(o, plan, res.steps, fuel);
   m["trip_records"] = session.trips().size();
@@ -706,8 +753,8 @@ ScenarioRunResult report_run(const ScenarioRunOptions& o, const RunPlan& plan, c
   // Types the fleet names that never departed: said after the run, when it is known.
   for (const auto& f : fleet) {
     if (f.departed > 0) continue;
-    std::string m2 = f.entry.type == plan.target
-                         ? "no vehicle of type '" + o.from_type + "' was switched to '" + plan.target + "' (" + std::to_string(state.candidates) +
+    std::string m2 = plan.is_target(f.entry.type)
+                         ? "no vehicle of type '" + o.from_type + "' was switched to '" + f.entry.type + "' (" + std::to_string(state.candidates) +
                                " departed with --share " + fmt(o.share, 3) + ")"
                          : "--control " + f.entry.type + ": the scenario defines this type, but no vehicle of it departed during the run";
     messages.warn_and_keep(m2);

@@ -9,7 +9,10 @@
 // a share P and a source type T, a fleet entry whose type the scenario does not define becomes a
 // copy of T (VehicleType.copy, so every parameter, the emission class and the car-following model
 // SUMO falls back to are T's), and every departing vehicle of type T whose penetration_draw(id,
-// seed) < P is switched to it (Vehicle.setType) and driven; the rest stay as they are. A penetration
+// seed) < P is switched to it (Vehicle.setType) and driven; the rest stay as they are. With a fleet
+// of several makes (a catalog: --fleet), every make is such a target, and an equipped vehicle is
+// switched to the one make_draw(id, seed, weights) picks (independent of the share, so a vehicle
+// keeps its make at every penetration level). A penetration
 // target may also be SUMO's ACC (a vType derived from T's XML with carFollowModel="ACC", the
 // reference of a sweep): those vehicles are switched but SUMO drives them.
 //
@@ -54,6 +57,10 @@ struct FleetEntry {
   Envelope envelope;
   double data_step_s = 0.1;
   bool data_step_known = false;  // the model file records its data step (meta.data.dt)
+  // A make of a fleet catalog (--fleet, study/fleet_catalog.h): its group id (empty: no make), car
+  // and setting, and its weight in the make draw among the penetration targets (study/mixed.h).
+  std::string make, car, setting;
+  double weight = 1.0;
 };
 
 // Loads a model file as a fleet entry (envelope and data step from its meta).
@@ -62,8 +69,9 @@ FleetEntry load_fleet_entry(const std::string& type, const std::filesystem::path
 struct ScenarioRunOptions {
   std::filesystem::path sumocfg;
   std::vector<FleetEntry> fleet;
-  // Penetration: share in [0, 1] of the departing vehicles of from_type switched to the fleet entry
-  // the scenario does not define (at most one). share < 0: off.
+  // Penetration: share in [0, 1] of the departing vehicles of from_type switched to the fleet entries
+  // the scenario does not define (the targets): one, or several makes (FleetEntry::make, each of a
+  // catalog), one of which each equipped vehicle becomes by make_draw. share < 0: off.
   double share = -1.0;
   std::string from_type;
   std::uint64_t seed = 0;     // the penetration draw
@@ -98,6 +106,8 @@ struct ScenarioRunOptions {
 struct RunVehicle {
   std::string id, role, vtype, model;  // role: controlled | equipped | human; model: the fleet entry's source
   std::string departed_type;          // the type it departed with (before a penetration switch)
+  std::string make;                   // the fleet entry's make (--fleet), else empty
+  std::size_t fleet_index = static_cast<std::size_t>(-1);  // its fleet entry (-1: human)
   bool controlled = false;
   ControlledStats stats;
 };

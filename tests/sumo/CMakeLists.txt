@@ -5,7 +5,7 @@ if(TARGET racer_sumo)
   racer_add_test(test_sumo
     SOURCES test_controller.cpp test_sumo_run.cpp test_parity.cpp test_sweep.cpp test_safety.cpp
             test_string_stability.cpp test_platoon_replay.cpp test_traci.cpp test_gui.cpp test_run_rules.cpp
-            test_run.cpp test_accounting.cpp test_platoon_start.cpp test_intervention_causes.cpp
+            test_run.cpp test_fleet.cpp test_accounting.cpp test_platoon_start.cpp test_intervention_causes.cpp
     LIBS racer_sumo
     LABELS sumo)
   target_compile_definitions(test_sumo PRIVATE RACER_SUMO_CLI="$<TARGET_FILE:racer-sumo>")

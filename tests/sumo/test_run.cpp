@@ -22,6 +22,8 @@
 #include "control/controller.h"
 #include "sim/process.h"
 #include "sim/session.h"
+#include "study/fleet_catalog.h"
+#include "study/mixed.h"
 #include "study/scenario_run.h"
 #include "study/study.h"
 #include "sumo_test_util.h"
@@ -285,6 +287,109 @@ TEST(Run, PenetrationSwitchesAReproducibleNestedShareToACopyOfTheType) {
   for (const auto& id : b) common += a.count(id);
   EXPECT_GE(common, b.size() * 9 / 10);
   expect_finite_metrics(half.metrics);
+}
+
+// A fleet of two makes from a catalog (--fleet): each equipped passenger car is switched to one
+// make's own copy of the type, drawn from its id (make_draw), driven by that make's model; the
+// metrics break the fleet down by make; fuel is also by role and vehicle class (the scenario's
+// trucks made vClass truck here, so the human cars are not averaged with them).
+TEST(Run, AFleetOfTwoMakesDrivesEachEquippedCarWithItsMakesModel) {
+  ScratchDir dir;
+  const fs::path scen = dir.path() / "scenario";
+  fs::create_directories(scen / "ramp");
+  for (const char* f : {"ramp.sumocfg", "ramp/ramp.net.xml", "ramp/ramp.rou.xml", "ramp/ramp_settings.xml", "input_additional.add.xml"}) {
+    fs::copy_file(game(f), scen / f);
+  }
+  std::string routes = read_file(scen / "ramp/ramp.rou.xml");
+  routes.replace(routes.find("id=\"truck\""), 0, "vClass=\"truck\" ");
+  std::ofstream(scen / "ramp/ramp.rou.xml") << routes;
+  // The catalog: two makes with different OVRV laws (both string-stable), a third group without a model.
+  const fs::path cat = dir.path() / "catalog";
+  nlohmann::json groups = nlohmann::json::array();
+  const std::pair<const char*, OvrvParams> makes[] = {{"CAR_A_S", test::stable_ovrv()}, {"CAR_B_L", OvrvParams{0.15, 0.9, 4.0, 1.6}}};
+  for (const auto& [id, params] : makes) {
+    fs::create_directories(cat / "groups" / id / "models");
+    save_model(cat / "groups" / id / "models" / "ovrv_seed0.json", OvrvModel(params), nlohmann::json::object(), Overwrite::kYes);
+    const std::string name(id);
+    groups.push_back({{"id", name}, {"car", name.substr(0, 5)}, {"setting", name.substr(6)},
+                      {"recommended", {{"kind", "ovrv"}, {"seed", 0}, {"file", "groups/" + name + "/models/ovrv_seed0.json"}}}});
+  }
+  groups.push_back({{"id", "asta_car3"}, {"car", "asta_car3"}, {"setting", ""}, {"recommended", nullptr}});
+  std::ofstream(cat / "catalog.json") << nlohmann::json{{"format", "racer-catalog"}, {"version", 1}, {"groups", groups}}.dump(2);
+  const FleetCatalog catalog = read_fleet_catalog(cat / "catalog.json", {"CAR_A_S=3", "CAR_B_L=1"});
+
+  ScenarioRunOptions o = run_options(dir.path() / "run", scen / "ramp.sumocfg", 150.0);
+  o.fleet = fleet_entries(catalog);
+  o.share = 0.5;
+  o.from_type = "passenger";
+  o.seed = 7;
+  o.sumo_seed_set = true;
+  o.safety.mode = SafetyMode::kSumo;
+  const ScenarioRunResult r = run_scenario(o);
+  EXPECT_EQ(r.metrics["collisions"], 0);
+  const auto& fleet = r.metrics["fleet"];
+  ASSERT_EQ(fleet.size(), 2u);
+  std::map<std::string, std::size_t> of_make;
+  std::map<std::string, std::string> model_of;
+  for (const auto& row : csv_rows(r.vehicles_csv)) {
+    if (row.at("role") != "controlled") {
+      EXPECT_EQ(row.at("make"), "") << row.at("vehicle");
+      continue;
+    }
+    const std::string& make = row.at("make");
+    ++of_make[make];
+    // The make is the draw's, the vType the make's copy of passenger, the model the make's file.
+    EXPECT_EQ(make, catalog.makes[make_draw(row.at("vehicle"), 7, {3.0, 1.0})].id) << row.at("vehicle");
+    EXPECT_EQ(row.at("vtype"), make);
+    EXPECT_EQ(row.at("departed_type"), "passenger");
+    EXPECT_TRUE(model_of.emplace(make, row.at("model")).first->second == row.at("model")) << "one model per make";
+    EXPECT_LT(penetration_draw(row.at("vehicle"), 7), 0.5);
+  }
+  ASSERT_EQ(of_make.size(), 2u) << "both makes drove";
+  EXPECT_GT(of_make["CAR_A_S"], of_make["CAR_B_L"]);  // 3:1
+  for (std::size_t i = 0; i < 2; ++i) {
+    const auto& e = fleet[i];
+    const std::string make = catalog.makes[i].id;
+    SCOPED_TRACE(make);
+    EXPECT_EQ(e["make"], make);
+    EXPECT_EQ(e["type"], make);
+    EXPECT_EQ(e["weight"], i == 0 ? 3.0 : 1.0);
+    EXPECT_EQ(e["model"], catalog.makes[i].model_file.string());
+    EXPECT_EQ(model_of[make], catalog.makes[i].model_file.string());
+    EXPECT_EQ(e["departed"].get<std::size_t>(), of_make[make]);
+    EXPECT_EQ(e["collisions"], 0);
+    EXPECT_GT(e["responsible_vehicle_steps"].get<std::size_t>(), 0u);
+    EXPECT_TRUE(e["drivers"].contains("safe_speed_bounded"));
+    EXPECT_TRUE(e.contains("interventions") && e.contains("handovers"));
+    EXPECT_EQ(e["fuel"]["vehicles"].get<std::size_t>(), of_make[make]);
+    EXPECT_GT(e["fuel"]["fuel_l_per_100km"].get<double>(), 2.0);
+    EXPECT_GT(e["fuel"]["co2_g_per_km"].get<double>(), 50.0);
+  }
+  const auto& p = r.metrics["penetration"];
+  EXPECT_EQ(p["targets"], nlohmann::json({"CAR_A_S", "CAR_B_L"}));
+  EXPECT_EQ(p["switched"].get<std::size_t>(), of_make["CAR_A_S"] + of_make["CAR_B_L"]);
+  EXPECT_EQ(r.metrics["controlled_vehicles"], p["switched"]);
+  // Fuel by role and class: the controlled are passenger cars, the humans both classes.
+  const auto& rc = r.metrics["fuel"]["by_role_class"];
+  EXPECT_EQ(rc["controlled"].size(), 1u);
+  EXPECT_EQ(rc["controlled"]["passenger"]["vehicles"], r.metrics["fuel"]["by_role"]["controlled"]["vehicles"]);
+  EXPECT_GT(rc["human"]["truck"]["vehicles"].get<int>(), 0);
+  EXPECT_GT(rc["human"]["passenger"]["vehicles"].get<int>(), 0);
+  EXPECT_EQ(rc["human"]["truck"]["vehicles"].get<int>() + rc["human"]["passenger"]["vehicles"].get<int>(),
+            r.metrics["fuel"]["by_role"]["human"]["vehicles"].get<int>());
+  EXPECT_GT(rc["human"]["truck"]["fuel_l_per_100km"].get<double>(), rc["human"]["passenger"]["fuel_l_per_100km"].get<double>());
+  expect_finite_metrics(r.metrics);
+
+  // --control may not name another new type beside the makes.
+  ScenarioRunOptions mixed = o;
+  mixed.work_dir = dir.path() / "mixed" / "sumo";
+  mixed.fleet.push_back(load_fleet_entry("acc", ovrv_file(dir.path())));
+  try {
+    run_scenario(mixed);
+    ADD_FAILURE() << "expected an InputError";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("--fleet gives the penetration targets"), std::string::npos) << e.what();
+  }
 }
 
 // SUMO's signalised corridor with a third of its cars switched to racer: they stop at red lights
@@ -710,6 +815,54 @@ TEST_F(RunCli, BadInputIsAClearErrorBeforeTheRun) {
   // The broken configuration's message names the line.
   EXPECT_EQ(run(" --sumocfg " + quote(scen_ / "broken.sumocfg") + " --control passenger=" + quote(model_), "broken"), 2);
   EXPECT_NE(log().find("not well-formed XML"), std::string::npos) << log();
+}
+
+// --fleet at the command line: a short run of two makes, and each bad input exit 2 with its field.
+TEST_F(RunCli, FleetRunsTwoMakesAndItsBadInputIsAClearError) {
+  const fs::path cat = dir_.path() / "catalog";
+  fs::create_directories(cat / "models");
+  fs::copy_file(model_, cat / "models" / "a.json");
+  fs::copy_file(slow_model_, cat / "models" / "b.json");
+  auto group = [](const std::string& id, const nlohmann::json& file) {
+    return nlohmann::json{{"id", id}, {"car", id}, {"setting", ""},
+                          {"recommended", file.is_null() ? file : nlohmann::json{{"kind", "ovrv"}, {"seed", 0}, {"file", file}}}};
+  };
+  std::ofstream(cat / "catalog.json") << nlohmann::json{{"format", "racer-catalog"}, {"version", 1},
+                                                        {"groups", {group("make_a", "models/a.json"), group("make_b", "models/b.json"),
+                                                                    group("none", nullptr)}}}.dump();
+  std::ofstream(cat / "broken.json") << "{\"format\": \"racer-catalog\", \"version\": 1, \"groups\": [";
+  const std::string cfg = " --sumocfg " + quote(scen_ / "ramp.sumocfg");
+  const std::string fleet = " --fleet " + quote(cat / "catalog.json");
+  const std::string pen = " --share 0.5 --from-type passenger --seed 2";
+  ASSERT_EQ(run(cfg + fleet + " --fleet-weights make_a=1,make_b=1" + pen + " --end 60", "ok"), 0) << log();
+  const auto m = nlohmann::json::parse(read_file(dir_.path() / "ok" / "metrics.json"));
+  ASSERT_EQ(m["fleet"].size(), 2u);
+  EXPECT_EQ(m["fleet"][1]["make"], "make_b");
+  std::set<std::string> makes;
+  for (const auto& row : csv_rows(read_file(dir_.path() / "ok" / "vehicles.csv"))) {
+    if (row.at("role") == "controlled") makes.insert(row.at("make"));
+  }
+  EXPECT_EQ(makes, (std::set<std::string>{"make_a", "make_b"}));
+  EXPECT_NE(log().find("make make_b (weight 1.00"), std::string::npos) << log();
+  struct Case {
+    std::string args, expect;
+  };
+  const std::vector<Case> cases{
+      {cfg + fleet, "--fleet: a fleet of makes is a penetration run: add --share P --from-type T"},
+      {cfg + fleet + pen + " --control acc=" + quote(model_), "--fleet gives the penetration targets (one per make): --control acc"},
+      {cfg + " --fleet " + quote(cat / "broken.json") + pen, "broken.json: not valid JSON"},
+      {cfg + " --fleet " + quote(cat / "missing.json") + pen, "no such catalog file"},
+      {cfg + fleet + pen + " --fleet-weights make_c=1", "no group 'make_c' (groups: make_a, make_b, none)"},
+      {cfg + fleet + pen + " --fleet-weights none=2", "groups[2].recommended"},
+      {cfg + fleet + pen + " --fleet-weights make_a=0,make_b=0", "every make's weight is 0"},
+      {cfg + fleet + pen + " --fleet-weights make_a=-2", "finite number >= 0"},
+      {cfg + " --fleet-weights make_a=1" + pen + " --control acc=" + quote(model_), "--fleet-weights needs --fleet"},
+  };
+  for (std::size_t i = 0; i < cases.size(); ++i) {
+    EXPECT_EQ(run(cases[i].args, "bad" + std::to_string(i)), 2) << cases[i].args << "\n" << log();
+    EXPECT_NE(log().find(cases[i].expect), std::string::npos) << cases[i].args << "\n" << log();
+    EXPECT_FALSE(fs::exists(dir_.path() / ("bad" + std::to_string(i)) / "sumo" / "tripinfo.xml")) << "SUMO ran: " << cases[i].args;
+  }
 }
 
 TEST_F(RunCli, SumoRejectingTheScenarioIsExit2AndLeavesNoProcessOverLibtraci) {
