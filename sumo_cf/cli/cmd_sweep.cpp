@@ -20,6 +20,7 @@
 #include "runtime/model_file.h"
 #include "sim/process.h"
 #include "sim/user_scenario.h"
+#include "study/fleet_catalog.h"
 #include "study/sweep.h"
 
 namespace racer::sumo::cli {
@@ -28,6 +29,8 @@ namespace {
 struct SweepCliOptions {
   SweepConfig config;
   std::vector<std::string> models;  // NAME=FILE or FILE
+  std::string fleet;                // [NAME=]CATALOG.json: a fleet of makes as one model
+  std::vector<std::string> fleet_weights;
   bool no_sumo_acc = false;
   std::string scenarios = "ring,bottleneck,onramp";
   bool scenarios_given = false;
@@ -128,6 +131,25 @@ SweepConfig build_config(const SweepCliOptions& o) {
     }
     c.models.push_back(m);
   }
+  if (!o.fleet_weights.empty() && o.fleet.empty()) throw InputError("--fleet-weights needs --fleet CATALOG");
+  if (!o.fleet.empty()) {
+    SweepModel m;
+    const auto eq = o.fleet.find('=');
+    m.name = eq == std::string::npos ? "fleet" : o.fleet.substr(0, eq);
+    m.catalog = std::filesystem::absolute(eq == std::string::npos ? o.fleet : o.fleet.substr(eq + 1));
+    m.weights = split_weight_specs(o.fleet_weights);
+    if (c.sumocfg.empty() || c.scenarios.size() != 1) {
+      throw InputError("--fleet: a fleet of makes drives a user's scenario (--sumocfg FILE --from-type T), and no built-in road (--scenarios)");
+    }
+    if (!is_valid_sweep_name(m.name) || m.name == kHumanModel) {
+      throw InputError("--fleet " + o.fleet + ": name the fleet with letters, digits, '_', '-', '.' (NAME=CATALOG; not 'human')");
+    }
+    for (const auto& other : c.models) {
+      if (other.name == m.name) throw InputError("--fleet: a --model is named '" + m.name + "' too (use --fleet NAME=CATALOG)");
+    }
+    (void)fleet_entries(read_fleet_catalog(m.catalog, m.weights));  // every bad catalog, weight or model file before a run
+    c.models.push_back(m);
+  }
   if (!o.no_sumo_acc) c.models.push_back({kSumoAccModel, ""});
   if (c.models.empty()) throw InputError("no models: give --model files or leave SUMO's ACC in (no --no-sumo-acc)");
   c.out_dir = o.config.out_dir;
@@ -149,7 +171,7 @@ std::string find_plot_script(const std::string& given) {
 void report(const SweepConfig& c, const std::string& plot_script) {
   const auto csv = c.out_dir / "runs.csv";
   const auto rows = read_results(csv, c);
-  write_sweep_report(c, rows);
+  write_sweep_report(c, rows, read_make_results(c.out_dir / "makes.csv", c));
   std::cerr << "racer-sumo sweep: report " << (c.out_dir / "report.md").string() << " (" << rows.size() << " runs)\n";
   const std::string script = find_plot_script(plot_script);
   if (script.empty() || script == "none") return;
@@ -184,8 +206,12 @@ int run_sweep_cmd(const SweepCliOptions& o) {
   const auto csv = c.out_dir / "runs.csv";
   if (!o.job.empty()) {
     const SweepJob job = parse_job(o.job, &c);
-    ResultRow row{job, run_sweep_job(c, job)};
-    append_result(csv, config_fingerprint(c, job.scenario, job.model), row);
+    nlohmann::json fleet;
+    ResultRow row{job, run_sweep_job(c, job, &fleet)};
+    const std::string fingerprint = config_fingerprint(c, job.scenario, job.model);
+    // The makes' rows first: a row in runs.csv says its job's make rows are there too.
+    append_make_results(c.out_dir / "makes.csv", fingerprint, make_rows(job, fleet));
+    append_result(csv, fingerprint, row);
     return 0;
   }
   const auto all = sweep_jobs(c);
@@ -281,6 +307,12 @@ const Subcommand kSweep{"sweep", "ACC-penetration study: scenario x model x pene
   auto o = std::make_shared<SweepCliOptions>();
   auto& c = o->config;
   app.add_option("--model", o->models, "Model file, as NAME=FILE or FILE (name = file stem); repeat for several")
+      ->take_all();
+  app.add_option("--fleet", o->fleet,
+                 "[NAME=]CATALOG.json (racer-train catalog): a fleet of car makes as one model column (named fleet "
+                 "by default), as in run --fleet: each equipped vehicle becomes one make, drawn from its id and the "
+                 "seed; the report breaks interventions, hand-overs and fuel down by make (makes.csv). With --sumocfg only");
+  app.add_option("--fleet-weights", o->fleet_weights, "ID=W[,ID=W...]: the makes' weights (default 1 each; 0 leaves a make out)")
       ->take_all();
   app.add_flag("--no-sumo-acc", o->no_sumo_acc, "Leave out SUMO's built-in ACC (the reference model, named sumo-acc)");
   app.add_option("--out", c.out_dir, "Output folder: runs.csv, aggregate.csv, string_stability.csv, report.md, plots/")

@@ -9,16 +9,25 @@
 #include "common/error.h"
 #include "measure/run_metrics.h"
 #include "runtime/model_file.h"
+#include "study/fleet_catalog.h"
 #include "study/scenario_run.h"
 
 namespace racer::sumo {
 
-std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
+std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job, nlohmann::json* fleet) {
   std::unique_ptr<CarFollowingModel> model;
   StudyCommon common;
+  const SweepModel* fleet_model = nullptr;  // a fleet of makes (a user's scenario only)
+  if (fleet) *fleet = nullptr;
   if (job.model != kHumanModel) {
     const SweepModel* m = find_model(c, job.model);
     if (!m) throw InputError("job '" + job.key() + "': no model of that name in this sweep");
+    if (m->is_fleet()) {
+      if (is_builtin_scenario(job.scenario)) {
+        throw InputError("job '" + job.key() + "': a fleet of makes (--fleet) drives a user's scenario (--sumocfg) only");
+      }
+      fleet_model = m;
+    }
     if (!m->path.empty()) {
       LoadedModel loaded = load_model(m->path);
       check_model_step(loaded.meta, m->path, c.step_length);
@@ -108,7 +117,17 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
     o.work_dir = work / "run";
     o.warn = common.warn;
     o.note = [](const std::string&) {};
-    if (job.model != kHumanModel && job.penetration > 0) {
+    if (fleet_model && job.penetration > 0) {
+      // One target per make, each at the sweep's step (as a single model is).
+      for (auto& e : fleet_entries(read_fleet_catalog(fleet_model->catalog, fleet_model->weights))) {
+        if (e.data_step_known) check_model_step({{"data", {{"dt", e.data_step_s}}}}, e.source, c.step_length);
+        e.data_step_s = c.step_length;
+        e.data_step_known = true;
+        o.fleet.push_back(std::move(e));
+      }
+      o.share = job.penetration / 100.0;
+      o.from_type = c.from_type;
+    } else if (job.model != kHumanModel && job.penetration > 0) {
       FleetEntry e;
       e.type = "racer_" + job.model;
       if (model) {
@@ -123,6 +142,7 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job) {
       o.from_type = c.from_type;
     }
     ScenarioRunResult sr = run_scenario(o);
+    if (fleet) *fleet = sr.metrics["fleet"];
     r.metrics = std::move(sr.metrics);
     r.steps = sr.steps;
     r.wall_s = sr.wall_s;

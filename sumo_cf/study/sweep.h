@@ -11,6 +11,8 @@
 // and the report). This header brings all three, and runs one job.
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "study/sweep_job.h"
 #include "study/sweep_report.h"
 #include "study/sweep_store.h"
@@ -18,7 +20,8 @@
 namespace racer::sumo {
 
 // One run, in this process: builds the study for the job, returns its metrics (and writes its
-// trajectory CSV where config.trajectories asks for it).
-std::vector<double> run_sweep_job(const SweepConfig& config, const SweepJob& job);
+// trajectory CSV where config.trajectories asks for it). `fleet`, when given, receives the run's
+// per-model breakdown (metrics["fleet"] of a user's scenario; null elsewhere): the makes of a fleet.
+std::vector<double> run_sweep_job(const SweepConfig& config, const SweepJob& job, nlohmann::json* fleet = nullptr);
 
 }  // namespace racer::sumo

@@ -15,6 +15,7 @@
 #include "common/error.h"
 #include "common/text.h"
 #include "sim/user_scenario.h"
+#include "study/fleet_catalog.h"
 
 namespace racer::sumo {
 
@@ -175,8 +176,16 @@ std::vector<SweepJob> sweep_jobs(const SweepConfig& c) {
 
 std::string config_fingerprint(const SweepConfig& c, const std::string& scenario, const std::string& model) {
   std::uint64_t h = fnv1a(run_parameters(c, scenario));
-  if (const SweepModel* m = find_model(c, model); m && !m->path.empty()) h = fnv1a(read_file(m->path), h);
-  h = fnv1a(model == kHumanModel ? "|human" : model == kSumoAccModel ? "|sumo-acc" : "|file", h);
+  const SweepModel* m = find_model(c, model);
+  if (m && !m->path.empty()) h = fnv1a(read_file(m->path), h);
+  if (m && m->is_fleet()) {
+    // The catalog, the weights and every make's model file: a retrained make is a changed run.
+    h = fnv1a(read_file(m->catalog), h);
+    for (const auto& make : read_fleet_catalog(m->catalog, m->weights).makes) {
+      h = fnv1a(make.id + "=" + exact_number(make.weight) + "\n" + read_file(make.model_file), h);
+    }
+  }
+  h = fnv1a(model == kHumanModel ? "|human" : model == kSumoAccModel ? "|sumo-acc" : m && m->is_fleet() ? "|fleet" : "|file", h);
   char buf[20];
   std::snprintf(buf, sizeof(buf), "%016llx", static_cast<unsigned long long>(h));
   return buf;

@@ -5,6 +5,7 @@
 // finished row only when it would come out the same.
 #include <filesystem>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "study/study.h"
@@ -15,8 +16,15 @@ inline constexpr const char* kHumanModel = "human";      // the 0 % runs: no equ
 inline constexpr const char* kSumoAccModel = "sumo-acc";  // SUMO's built-in ACC as the equipped type
 
 struct SweepModel {
+  SweepModel() = default;
+  SweepModel(std::string name_, std::string path_) : name(std::move(name_)), path(std::move(path_)) {}  // a model file, or sumo-acc
   std::string name;  // [A-Za-z0-9_.-]+, the CSV's model column
-  std::string path;  // model file; empty for sumo-acc
+  std::string path;  // model file; empty for sumo-acc and for a fleet
+  // A fleet of car makes (--fleet, study/fleet_catalog.h): its catalog and --fleet-weights; each
+  // equipped vehicle of a run becomes one make, as in `racer-sumo run --fleet`. A user's scenario only.
+  std::filesystem::path catalog;
+  std::vector<std::string> weights;
+  bool is_fleet() const { return !catalog.empty(); }
 };
 
 struct SweepConfig {

@@ -217,6 +217,71 @@ std::string envelope_section(const SweepConfig& c) {
   return md.str();
 }
 
+// Mean and 95 % CI over the finite values (NaN, NaN without any; CI NaN below two).
+std::pair<double, double> mean_ci95(const std::vector<double>& v);
+
+// A fleet's numbers by make (makes.csv): per scenario, model, penetration and make, mean and 95 %
+// CI over seeds of each make_metric_names() column, as a CSV and as the report's tables.
+std::pair<std::string, std::string> make_section(const SweepConfig& c, const std::vector<MakeRow>& makes) {
+  const auto& names = make_metric_names();
+  std::string csv = "scenario,model,penetration,make,runs";
+  for (const auto& n : names) csv += "," + n + "_mean," + n + "_ci95";
+  csv += "\n";
+  std::ostringstream md;
+  md << "## By make (fleets of car makes)\n\n"
+     << "Each equipped vehicle of a fleet run is one make of its catalog, drawn from its id and the seed (the same "
+     << "car at every penetration). Per make, mean ± 95 % CI over seeds of: its vehicles, collisions they were in, "
+     << "the driver layer's interventions per 1000 of its vehicle-steps and its hand-overs, and its vehicles' fuel "
+     << "(l/100 km) and CO2 (g/km); all of it in `makes_aggregate.csv`, per run in `makes.csv`.\n\n";
+  const std::set<int> seeds(c.seeds.begin(), c.seeds.end());
+  const std::vector<std::string> shown{"vehicles", "collisions", "safety_interventions", "handovers", "fuel_l_100km", "co2_g_km"};
+  for (const auto& sc : c.scenarios) {
+    for (const auto& m : c.models) {
+      if (!m.is_fleet()) continue;
+      std::vector<std::string> make_ids;  // in the order the runs list them (the catalog's)
+      for (const auto& r : makes) {
+        if (r.job.scenario == sc && r.job.model == m.name && std::find(make_ids.begin(), make_ids.end(), r.make) == make_ids.end()) {
+          make_ids.push_back(r.make);
+        }
+      }
+      if (make_ids.empty()) continue;
+      md << "### " << sc << ", " << m.name << "\n\n| penetration | make |";
+      for (const auto& n : shown) md << " " << n << " |";
+      md << "\n|---|---|";
+      for (std::size_t i = 0; i < shown.size(); ++i) md << "---|";
+      md << "\n";
+      for (int p : c.penetrations) {
+        if (p == 0) continue;
+        for (const auto& id : make_ids) {
+          std::vector<std::vector<double>> values(names.size());
+          std::size_t runs = 0;
+          for (const auto& r : makes) {
+            if (r.job.scenario != sc || r.job.model != m.name || r.job.penetration != p || r.make != id || !seeds.count(r.job.seed)) continue;
+            ++runs;
+            for (std::size_t i = 0; i < names.size() && i < r.values.size(); ++i) values[i].push_back(r.values[i]);
+          }
+          if (runs == 0) continue;
+          csv += sc + "," + m.name + "," + std::to_string(p) + "," + id + "," + std::to_string(runs);
+          std::vector<std::pair<double, double>> stats;
+          for (const auto& v : values) {
+            stats.push_back(mean_ci95(v));
+            csv += "," + exact_number(stats.back().first) + "," + exact_number(stats.back().second);
+          }
+          csv += "\n";
+          md << "| " << p << " % | " << id << " |";
+          for (const auto& n : shown) {
+            const auto& [mean, ci] = stats[static_cast<std::size_t>(std::find(names.begin(), names.end(), n) - names.begin())];
+            md << " " << fixed(mean, 3) << (std::isfinite(ci) ? " ± " + fixed(ci, 3) : "") << " |";
+          }
+          md << "\n";
+        }
+      }
+      md << "\n";
+    }
+  }
+  return {csv, md.str()};
+}
+
 }  // namespace
 
 double t975(std::size_t dof) {
@@ -227,6 +292,29 @@ double t975(std::size_t dof) {
   if (dof <= 30) return table[dof - 1];
   return 1.96 + 2.4 / static_cast<double>(dof);  // within 0.005 of the exact quantile beyond 30
 }
+
+namespace {
+
+std::pair<double, double> mean_ci95(const std::vector<double>& all) {
+  std::vector<double> v;
+  for (double x : all) {
+    if (std::isfinite(x)) v.push_back(x);
+  }
+  double mean = kNaN, ci = kNaN;
+  if (!v.empty()) {
+    double s = 0.0;
+    for (double x : v) s += x;
+    mean = s / static_cast<double>(v.size());
+    if (v.size() >= 2) {
+      double ss = 0.0;
+      for (double x : v) ss += (x - mean) * (x - mean);
+      ci = t975(v.size() - 1) * std::sqrt(ss / static_cast<double>(v.size() - 1)) / std::sqrt(static_cast<double>(v.size()));
+    }
+  }
+  return {mean, ci};
+}
+
+}  // namespace
 
 std::vector<Aggregate> aggregate(const SweepConfig& c, const std::vector<ResultRow>& rows) {
   const std::size_t nm = run_metric_names().size();
@@ -249,18 +337,7 @@ std::vector<Aggregate> aggregate(const SweepConfig& c, const std::vector<ResultR
           }
         }
         for (std::size_t i = 0; i < nm; ++i) {
-          const auto& v = values[i];
-          double mean = kNaN, ci = kNaN;
-          if (!v.empty()) {
-            double s = 0.0;
-            for (double x : v) s += x;
-            mean = s / static_cast<double>(v.size());
-            if (v.size() >= 2) {
-              double ss = 0.0;
-              for (double x : v) ss += (x - mean) * (x - mean);
-              ci = t975(v.size() - 1) * std::sqrt(ss / static_cast<double>(v.size() - 1)) / std::sqrt(static_cast<double>(v.size()));
-            }
-          }
+          const auto [mean, ci] = mean_ci95(values[i]);
           a.mean.push_back(mean);
           a.ci95.push_back(ci);
         }
@@ -283,7 +360,7 @@ std::string aggregates_csv(const std::vector<Aggregate>& aggregates) {
   return out;
 }
 
-void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows) {
+void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows, const std::vector<MakeRow>& makes) {
   const std::filesystem::path out(c.out_dir);
   const auto aggs = aggregate(c, rows);
   write_file_atomically(out / "aggregate.csv", aggregates_csv(aggs), Overwrite::kYes);
@@ -342,6 +419,11 @@ void write_sweep_report(const SweepConfig& c, const std::vector<ResultRow>& rows
      << "every vehicle's trip (arrivals per hour, distance over time, time stopped) and amplification is not "
      << "measured.\n\n";
   md << driver_layer_section(c, rows, aggs) << envelope_section(c);
+  if (!makes.empty()) {
+    const auto [makes_csv, makes_md] = make_section(c, makes);
+    write_file_atomically(out / "makes_aggregate.csv", makes_csv, Overwrite::kYes);
+    md << makes_md;
+  }
   const std::vector<std::string> shown{"throughput_veh_h", "mean_speed_mps", "speed_sd_mps", "stops_per_vehicle",
                                        "amplification", "collisions", "min_ttc_s", "safety_interventions",
                                        "handover_share", "own_command_share", "fuel_l_100km",

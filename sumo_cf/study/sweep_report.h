@@ -24,7 +24,8 @@ std::string aggregates_csv(const std::vector<Aggregate>& aggregates);
 // Student t quantile t_{0.975, dof} (dof >= 1).
 double t975(std::size_t dof);
 
-// Writes results: aggregate.csv, string_stability.csv and report.md into config.out_dir.
-void write_sweep_report(const SweepConfig& config, const std::vector<ResultRow>& rows);
+// Writes results: aggregate.csv, string_stability.csv and report.md into config.out_dir; with the
+// rows of a fleet's makes (makes.csv), also makes_aggregate.csv and the report's section by make.
+void write_sweep_report(const SweepConfig& config, const std::vector<ResultRow>& rows, const std::vector<MakeRow>& makes = {});
 
 }  // namespace racer::sumo

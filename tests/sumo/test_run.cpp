@@ -935,5 +935,69 @@ TEST_F(RunCli, SweepOnTheUsersScenarioRunsPenetrationByModelBySeedWithFuel) {
   EXPECT_FALSE(fs::exists(dir_.path() / "bad_sweep" / "runs.csv"));
 }
 
+// sweep --fleet: the fleet is one model column, each make's interventions, hand-overs and fuel go
+// to makes.csv and the report's section by make; a changed make model is a changed fingerprint.
+TEST_F(RunCli, SweepWithAFleetBreaksTheReportDownByMake) {
+  const fs::path cat = dir_.path() / "catalog";
+  fs::create_directories(cat / "models");
+  save_model(cat / "models" / "a.json", OvrvModel(test::stable_ovrv()), nlohmann::json::object(), Overwrite::kYes);
+  save_model(cat / "models" / "b.json", OvrvModel(OvrvParams{0.15, 0.9, 4.0, 1.6}), nlohmann::json::object(), Overwrite::kYes);
+  auto group = [](const std::string& id, const std::string& file) {
+    return nlohmann::json{{"id", id}, {"car", id}, {"setting", ""}, {"recommended", {{"kind", "ovrv"}, {"seed", 0}, {"file", file}}}};
+  };
+  std::ofstream(cat / "catalog.json") << nlohmann::json{{"format", "racer-catalog"}, {"version", 1},
+                                                        {"groups", {group("make_a", "models/a.json"), group("make_b", "models/b.json")}}}.dump();
+  const auto out = dir_.path() / "sweep";
+  const std::string base = std::string(RACER_SUMO_CLI) + " sweep --sumocfg " + quote(scen_ / "ramp.sumocfg") +
+                           " --from-type passenger --no-sumo-acc --penetrations 0,50 --seeds 2 --scenario-end 60 --plot-script none --jobs 2";
+  const std::string cmd = base + " --fleet mix=" + quote(cat / "catalog.json") + " --fleet-weights make_a=1,make_b=1 --out " + quote(out);
+  auto sh = [&](const std::string& c, const std::string& name) {
+    log_ = dir_.path() / (name + ".log");
+    const int rc = std::system((c + " > " + quote(log_) + " 2>&1").c_str());
+    return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+  };
+  ASSERT_EQ(sh(cmd, "sweep"), 0) << log();
+  const auto runs = csv_rows(read_file(out / "runs.csv"));
+  ASSERT_EQ(runs.size(), 4u);  // human and mix, 2 seeds each
+  const auto makes = csv_rows(read_file(out / "makes.csv"));
+  ASSERT_EQ(makes.size(), 4u);  // two makes in each of the two 50 % runs
+  std::map<std::string, double> vehicles;
+  for (const auto& r : makes) {
+    EXPECT_EQ(r.at("model"), "mix");
+    EXPECT_EQ(r.at("penetration"), "50");
+    vehicles[r.at("make")] += std::stod(r.at("vehicles"));
+    EXPECT_GT(std::stod(r.at("fuel_l_100km")), 2.0);
+    EXPECT_TRUE(std::isfinite(std::stod(r.at("safety_interventions"))));
+    EXPECT_FALSE(r.at("handovers").empty());
+  }
+  EXPECT_GT(vehicles["make_a"], 0.0);
+  EXPECT_GT(vehicles["make_b"], 0.0);
+  const auto agg = csv_rows(read_file(out / "makes_aggregate.csv"));
+  ASSERT_EQ(agg.size(), 2u);
+  EXPECT_EQ(agg[0].at("runs"), "2");
+  const std::string report = read_file(out / "report.md");
+  EXPECT_NE(report.find("## By make"), std::string::npos) << report;
+  EXPECT_NE(report.find("| 50 % | make_b |"), std::string::npos) << report;
+  // Resumed: nothing to do; a make retrained: the fleet's runs again (the human runs stay).
+  ASSERT_EQ(sh(cmd + " --dry-run", "dry"), 0);
+  EXPECT_EQ(log(), "");
+  save_model(cat / "models" / "b.json", OvrvModel(OvrvParams{0.15, 0.9, 4.0, 1.7}), nlohmann::json::object(), Overwrite::kYes);
+  ASSERT_EQ(sh(cmd + " --dry-run", "dry2"), 0);
+  EXPECT_NE(log().find("ramp:mix:50:0"), std::string::npos) << log();
+  EXPECT_EQ(log().find("ramp:human:0:0"), std::string::npos) << log();
+  // Bad input: exit 2 before any run.
+  const std::vector<std::pair<std::string, std::string>> bad{
+      {base + " --fleet " + quote(cat / "catalog.json") + " --fleet-weights make_c=1", "no group 'make_c'"},
+      {base + " --fleet " + quote(cat / "catalog.json") + " --scenarios ring", "drives a user's scenario"},
+      {base + " --fleet-weights make_a=1", "--fleet-weights needs --fleet"},
+  };
+  for (std::size_t i = 0; i < bad.size(); ++i) {
+    const auto where = dir_.path() / ("bad_fleet_sweep" + std::to_string(i));
+    EXPECT_EQ(sh(bad[i].first + " --out " + quote(where), "bad" + std::to_string(i)), 2) << bad[i].first << "\n" << log();
+    EXPECT_NE(log().find(bad[i].second), std::string::npos) << log();
+    EXPECT_FALSE(fs::exists(where / "runs.csv"));
+  }
+}
+
 }  // namespace
 }  // namespace racer::sumo
