@@ -4,6 +4,7 @@
 // a kill -9 mid-training resumes to the same models, and --dry-run prints one command per car.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <chrono>
 #include <csignal>
 #include <filesystem>
@@ -124,6 +125,17 @@ TEST_F(CatalogTest, EveryCarGetsItsEntryHeldOutRunsNeverTrainAndAFinishedCatalog
   ASSERT_EQ(resumed.exit_code, 0) << resumed.err;
   EXPECT_NE(resumed.err.find("already finished"), std::string::npos) << resumed.err;
   EXPECT_EQ(read_json(out / "catalog.json")["cars"], cat["cars"]);
+
+  // More seeds (or kinds) continue the catalogue: the finished models are kept, the new ones trained.
+  std::vector<std::string> more = args(out, {"--resume"});
+  *std::find(more.begin(), more.end(), "0,1") = "0,1,2";
+  const auto grown = run(more);
+  ASSERT_EQ(grown.exit_code, 0) << grown.err;
+  const json big = read_json(out / "catalog.json");
+  for (std::size_t c = 0; c < big["cars"].size(); ++c) {
+    ASSERT_EQ(big["cars"][c]["models"].size(), 3u);
+    for (std::size_t m = 0; m < 2; ++m) EXPECT_EQ(big["cars"][c]["models"][m], cat["cars"][c]["models"][m]);
+  }
 
   // --dry-run: one command per car, each a catalogue of that car alone (--only).
   const auto dry = run(args(dir_ / "dry", {"--dry-run"}));

@@ -200,7 +200,20 @@ void prepare_folder(const CatalogOptions& o, const Plan& p) {
     } catch (const json::exception& e) {
       throw InputError(plan.string(), 0, "", std::string("is not a catalogue plan (") + e.what() + "); use another --out or --force");
     }
-    const std::string d = first_difference(old, p.doc);
+    // Kinds and seeds may grow: a catalogue continued with more of them keeps every finished model
+    // (compare reuses them) and trains the new ones. Anything else must be as it was.
+    json old_cmp = old, new_cmp = p.doc;
+    if (old_cmp.contains("settings") && old_cmp["settings"].is_object()) {
+      for (const char* grow : {"kinds", "seeds"}) {
+        const json was = old_cmp["settings"].value(grow, json::array());
+        const json now = new_cmp["settings"][grow];
+        const bool superset = was.is_array() && std::all_of(was.begin(), was.end(), [&](const json& x) {
+          return std::find(now.begin(), now.end(), x) != now.end();
+        });
+        if (superset) old_cmp["settings"][grow] = now;
+      }
+    }
+    const std::string d = first_difference(old_cmp, new_cmp);
     if (!d.empty()) {
       throw InputError(plan.string(), 0, d,
                        "this folder holds a catalogue made with other data or settings (they differ at '" + d +
@@ -210,6 +223,7 @@ void prepare_folder(const CatalogOptions& o, const Plan& p) {
       throw InputError(plan.string(), 0, "",
                        "a catalogue is already here; --resume continues it (finished cars are kept), --force redoes it");
     }
+    if (old != p.doc) write_file_atomically(plan, p.doc.dump(1) + "\n", Overwrite::kYes);  // grown kinds or seeds
     return;
   }
   if (!exists && fs::exists(dir) && !fs::is_empty(dir) && !o.force) {
