@@ -22,6 +22,7 @@ option(RACER_TSAN "Build with ThreadSanitizer" OFF)
 option(RACER_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(RACER_BUILD_BENCH "Build the benchmarks" ON)
 option(RACER_WITH_SUMO "Build sumo_cf (needs Debian's sumo package)" ON)
+option(RACER_BUILD_PYTHON "Build the Python module (import racer; skipped without pybind11)" ON)
 # The trainer's float matrix products are the whole cost of an epoch; AVX2/AVX-512 roughly double
 # their throughput over the x86-64 baseline. Project-wide on purpose: Eigen's alignment and packet
 # sizes follow the instruction set, so mixing flags between our targets would break its ABI.
@@ -82,6 +83,10 @@ if(RACER_BUILD_TESTS)
   find_package(GTest REQUIRED)
   enable_testing()
   add_subdirectory(tests)
+endif()
+# After tests/ (its pytest suite needs enable_testing()); it links the trainer's libraries.
+if(RACER_BUILD_PYTHON)
+  add_subdirectory(python)
 endif()
 if(RACER_BUILD_BENCH)
   find_package(benchmark QUIET)

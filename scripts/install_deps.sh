@@ -9,6 +9,8 @@ PACKAGES=(
   sumo sumo-tools
   xvfb
   python3 python3-matplotlib python3-numpy
+  # `import racer` (python/, docs/python.md): the extension's headers and its pytest suite.
+  python3-dev pybind11-dev python3-pytest python3-pandas
   # The fuzz stage of .ci/run: libFuzzer needs clang, and Debian 12 ships its runtime (with the
   # sanitizers' clang runtimes) in a package that clang only suggests.
   clang libclang-rt-14-dev
