@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Runs the commands of the docs as written, so that every command they show keeps working.
 #
-# Usage: scripts/check_docs.sh [--all] [FILE.md ...]      (default: README.md docs/guide.md)
+# Usage: scripts/check_docs.sh [--all] [FILE.md ...]      (default: README.md docs/guide.md docs/python.md)
 #
 # Every fenced ```sh block of each file runs from the repository root, in order, in one bash per
 # file (so a variable set in one block is there in the next), under `set -euo pipefail`; the first
@@ -13,7 +13,7 @@
 #   <!-- docs-check: not run: WHY -->      never run (e.g. it opens a window); WHY is printed
 # The blocks write under out/ and never replace an output, so with README.md among the files the
 # check refuses to start when out/ exists: run it on a clean clone (CI does) or move out/ away.
-# Another file (docs/guide.md) writes to out/<its name>/, which must not exist, and reads the
+# Another file (docs/guide.md, docs/python.md) writes to out/<its name>/, which must not exist, and reads the
 # demo's out/demo/, which must. The files run in the order given; the first that fails ends the
 # check. Logs go to $DOCS_LOG_DIR (default: a temporary folder). It also checks that
 # docs/guide.md's list of test labels is CTest's.
@@ -29,7 +29,7 @@ for a in "$@"; do
     *) FILES+=("$a") ;;
   esac
 done
-[ ${#FILES[@]} -gt 0 ] || FILES=(README.md docs/guide.md)
+[ ${#FILES[@]} -gt 0 ] || FILES=(README.md docs/guide.md docs/python.md)
 PY=/usr/bin/python3
 
 for doc in "${FILES[@]}"; do
