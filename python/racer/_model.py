@@ -70,6 +70,9 @@ class Model:
         self.params = json.loads(self._m.params_json())
         blend = self._m.blend_json()
         self.blend = None if blend is None else json.loads(blend)
+        # The training support of a blend (the occupied (v, z) cells where its network drives;
+        # runtime/support_blend.h), or None.
+        self.support = None if self.blend is None else self.blend.get("support")
         env = self._m.envelope_json()
         self.envelope = None if env is None else _box_dict(json.loads(env))
 

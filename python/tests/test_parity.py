@@ -76,7 +76,7 @@ def test_window_models_match_evaluate(work, model):
 def test_envelope_feeding_matches_evaluate(work):
     # A network without a blend, fed through its file's training envelope as racer-sumo feeds it.
     m = racer.load(work / "models" / "nn.json")
-    assert not m.defined_everywhere and m.envelope is not None
+    assert not m.defined_everywhere and m.envelope is not None and m.blend is None and m.support is None
     t, steps = trace_of(work, "nn", "--envelope", "model")
     w = windows(t, steps, m.history_length)
     a = m.acceleration(w[:, -1, 0], w[:, -1, 1], w[:, -1, 2], history=w, envelope=True)
@@ -133,6 +133,9 @@ def test_double_precision_is_the_reference(work):
 
 def test_steady_history_is_the_current_state_repeated(work):
     m = racer.load(work / "models" / "racer.json")
+    assert m.defined_everywhere and m.blend["envelope"]["from_model"] and m.support["cells"]
+    # A blend: far outside its training support (a cut-in at speed) its ACC law alone drives.
+    assert m.learned_share(8.0, 30.0, 10.0)[0] == 0.0
     s, v, vl = np.array([10.0, 25.0, 40.0]), np.array([5.0, 12.0, 20.0]), np.array([6.0, 12.0, 18.0])
     steady = np.repeat(np.stack([s, v, vl], axis=1)[:, None, :], m.history_length, axis=1)
     np.testing.assert_array_equal(m.acceleration(s, v, vl), m.acceleration(s, v, vl, history=steady))
