@@ -134,7 +134,13 @@ TEST_F(CatalogTest, EveryCarGetsItsEntryHeldOutRunsNeverTrainAndAFinishedCatalog
   const json big = read_json(out / "catalog.json");
   for (std::size_t c = 0; c < big["cars"].size(); ++c) {
     ASSERT_EQ(big["cars"][c]["models"].size(), 3u);
-    for (std::size_t m = 0; m < 2; ++m) EXPECT_EQ(big["cars"][c]["models"][m], cat["cars"][c]["models"][m]);
+    // The same models (compare reuses the files; it re-judges and re-certifies them, so only the
+    // certificate's time may differ; which seed is selected may move to the new one).
+    for (std::size_t m = 0; m < 2; ++m) {
+      const json &now = big["cars"][c]["models"][m], &was = cat["cars"][c]["models"][m];
+      for (const char* k : {"file", "seed", "validation_score", "heldout", "epochs", "best_epoch"}) EXPECT_EQ(now[k], was[k]) << k;
+      EXPECT_EQ(now["certificate"]["verdict"], was["certificate"]["verdict"]);
+    }
   }
 
   // --dry-run: one command per car, each a catalogue of that car alone (--only).
