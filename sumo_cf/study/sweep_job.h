@@ -25,6 +25,9 @@ struct SweepModel {
   std::filesystem::path catalog;
   std::vector<std::string> weights;
   bool is_fleet() const { return !catalog.empty(); }
+  // racer's models drive its equipped vehicles (a model file or a fleet), so the driver layer's
+  // accounting applies; false for SUMO's ACC.
+  bool racer_drives() const { return !path.empty() || is_fleet(); }
 };
 
 struct SweepConfig {

@@ -85,14 +85,14 @@ std::string driver_layer_section(const SweepConfig& c, const std::vector<ResultR
     md << "### " << sc << "\n\n"
        << penetration_table(c, sc, aggs,
                             [&](const Aggregate& a, const SweepModel& m, int p) {
-                              if (p == 0 || m.path.empty()) return fixed(a.mean[ci], 1) + " / — / — / —";  // no model drove
+                              if (p == 0 || !m.racer_drives()) return fixed(a.mean[ci], 1) + " / — / — / —";  // no model drove
                               return fixed(a.mean[ci], 1) + " / " + fixed(a.mean[ii], 1) + " / " + pct(a.mean[hi]) + " / " +
                                      pct(a.mean[oi]);
                             })
        << "\nWho drove (learned / own physics / free road / bounded / handed to SUMO):\n\n"
        << penetration_table(c, sc, aggs,
                             [&](const Aggregate& a, const SweepModel& m, int p) {
-                              if (p == 0 || m.path.empty()) return std::string("—");  // no model drove
+                              if (p == 0 || !m.racer_drives()) return std::string("—");  // no model drove
                               return pct(a.mean[li]) + " / " + pct(a.mean[pi]) + " / " + pct(a.mean[fi]) + " / " +
                                      pct(a.mean[bi]) + " / " + pct(a.mean[di]);
                             })
@@ -105,7 +105,7 @@ std::string driver_layer_section(const SweepConfig& c, const std::vector<ResultR
     if (!(interventions > 0.0) && !(collisions > 0.0)) continue;
     with_interventions += interventions > 0.0;
     with_collisions += collisions > 0.0;
-    const bool bug = collisions > 0.0 && c.safety.on() && find_model(c, r.job.model) && !find_model(c, r.job.model)->path.empty();
+    const bool bug = collisions > 0.0 && c.safety.on() && find_model(c, r.job.model) && find_model(c, r.job.model)->racer_drives();
     flagged << "| " << r.job.scenario << " | " << r.job.model << " | " << r.job.penetration << " % | " << r.job.seed << " | "
             << fixed(collisions, 0) << (bug ? " **(with the safety layer on: a bug, please report it)**" : "") << " | "
             << fixed(interventions, 2) << " | " << fixed(100.0 * r.values[hi], 1) << " % |\n";
@@ -117,7 +117,7 @@ std::string driver_layer_section(const SweepConfig& c, const std::vector<ResultR
      << "| model | model vehicle-steps | own command | interventions / 1000 | handed over | learned | own physics | "
         "free road | bounded |\n|---|---|---|---|---|---|---|---|---|\n";
   for (const auto& m : c.models) {
-    if (m.path.empty()) continue;
+    if (!m.racer_drives()) continue;
     // Step counts from each run's shares times its steps: pooled, the shares are ratios of sums.
     double steps = 0.0, interventions = 0.0, handed = 0.0, learned = 0.0, physics = 0.0, free_road = 0.0;
     for (const auto& r : rows) {
@@ -231,10 +231,13 @@ std::pair<std::string, std::string> make_section(const SweepConfig& c, const std
   md << "## By make (fleets of car makes)\n\n"
      << "Each equipped vehicle of a fleet run is one make of its catalog, drawn from its id and the seed (the same "
      << "car at every penetration). Per make, mean ± 95 % CI over seeds of: its vehicles, collisions they were in, "
-     << "the driver layer's interventions per 1000 of its vehicle-steps and its hand-overs, and its vehicles' fuel "
+     << "the driver layer's interventions per 1000 of its vehicle-steps and its hand-overs, who drove its steps (the "
+     << "shares learned, own physics, free road, bounded by SUMO's safe speed; handed to SUMO is in the CSV), and its vehicles' fuel "
      << "(l/100 km) and CO2 (g/km); all of it in `makes_aggregate.csv`, per run in `makes.csv`.\n\n";
   const std::set<int> seeds(c.seeds.begin(), c.seeds.end());
-  const std::vector<std::string> shown{"vehicles", "collisions", "safety_interventions", "handovers", "fuel_l_100km", "co2_g_km"};
+  const std::vector<std::string> shown{"vehicles", "collisions", "safety_interventions", "handovers", "learned_share",
+                                       "own_physics_share", "free_road_share", "safe_speed_bounded_share", "fuel_l_100km",
+                                       "co2_g_km"};
   for (const auto& sc : c.scenarios) {
     for (const auto& m : c.models) {
       if (!m.is_fleet()) continue;

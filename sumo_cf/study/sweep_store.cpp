@@ -144,9 +144,12 @@ void append_result(const std::filesystem::path& csv, const std::string& fingerpr
 }
 
 const std::vector<std::string>& make_metric_names() {
-  static const std::vector<std::string> names{"vehicles",       "collisions",   "safety_interventions", "interventions",
-                                              "handovers",      "handover_share", "own_command_share",  "fuel_l_100km",
-                                              "co2_g_km"};
+  static const std::vector<std::string> names{"vehicles",          "collisions",       "safety_interventions",
+                                              "interventions",     "handovers",        "handover_share",
+                                              "own_command_share", "fuel_l_100km",     "co2_g_km",
+                                              // Who drove the make's steps (metrics.json fleet[].drivers).
+                                              "learned_share",     "own_physics_share", "free_road_share",
+                                              "safe_speed_bounded_share", "handed_to_sumo_share"};
   return names;
 }
 
@@ -165,10 +168,13 @@ std::vector<MakeRow> make_rows(const SweepJob& job, const nlohmann::json& fleet)
   for (const auto& e : fleet) {
     if (!e.contains("make")) continue;
     const nlohmann::json fuel = e.value("fuel", nlohmann::json::object());
+    const nlohmann::json drivers = e.value("drivers", nlohmann::json::object());
     rows.push_back({job, e.at("make").get<std::string>(),
                     {num(e, "departed"), num(e, "collisions"), num(e, "safety_interventions"), num(e, "interventions"),
                      num(e, "handovers"), num(e, "handover_share"), num(e, "own_command_share"), num(fuel, "fuel_l_per_100km"),
-                     num(fuel, "co2_g_per_km")}});
+                     num(fuel, "co2_g_per_km"), num(drivers, "learned_share"), num(drivers, "own_physics_share"),
+                     num(drivers, "free_road_share"), num(drivers, "safe_speed_bounded_share"),
+                     num(drivers, "handed_to_sumo_share")}});
   }
   return rows;
 }

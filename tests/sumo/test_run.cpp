@@ -969,6 +969,15 @@ TEST_F(RunCli, SweepWithAFleetBreaksTheReportDownByMake) {
     EXPECT_GT(std::stod(r.at("fuel_l_100km")), 2.0);
     EXPECT_TRUE(std::isfinite(std::stod(r.at("safety_interventions"))));
     EXPECT_FALSE(r.at("handovers").empty());
+    // Who drove each make's steps: shares of its vehicle-steps that add up to one.
+    double shares = 0.0;
+    for (const char* k : {"learned_share", "own_physics_share", "free_road_share", "safe_speed_bounded_share",
+                          "handed_to_sumo_share"}) {
+      const double x = std::stod(r.at(k));
+      EXPECT_TRUE(x >= 0.0 && x <= 1.0) << k << " " << x;
+      shares += x;
+    }
+    EXPECT_GT(shares, 0.0);
   }
   EXPECT_GT(vehicles["make_a"], 0.0);
   EXPECT_GT(vehicles["make_b"], 0.0);
@@ -978,6 +987,9 @@ TEST_F(RunCli, SweepWithAFleetBreaksTheReportDownByMake) {
   const std::string report = read_file(out / "report.md");
   EXPECT_NE(report.find("## By make"), std::string::npos) << report;
   EXPECT_NE(report.find("| 50 % | make_b |"), std::string::npos) << report;
+  // The driver layer's tables count the fleet as racer-driven, not as a model that never drove.
+  const auto pooled = report.find("| mix | ");
+  EXPECT_NE(pooled, std::string::npos) << report;
   // Resumed: nothing to do; a make retrained: the fleet's runs again (the human runs stay).
   ASSERT_EQ(sh(cmd + " --dry-run", "dry"), 0);
   EXPECT_EQ(log(), "");
