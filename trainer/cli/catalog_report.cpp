@@ -248,6 +248,7 @@ std::string catalog_markdown(const json& catalog) {
   int certified = 0, models = 0, heldout_crashes = 0, heldout_crashes_physics_clean = 0;
   int runs_at_or_below = 0, runs_compared = 0;
   std::map<std::string, std::vector<double>> kind_means;
+  std::map<std::string, std::pair<int, int>> certified_by_kind;  // kind -> (proved, models)
   std::vector<double> recommended_rmse, acc_rmse;
   for (const json& e : catalog.at("cars")) {
     const json& ph = e.at("physics");
@@ -269,7 +270,11 @@ std::string catalog_markdown(const json& catalog) {
     int car_certified = 0, car_models = 0;
     for (const json& m : e.at("models")) {
       ++car_models;
-      car_certified += m["certificate"]["verdict"] == "proved" ? 1 : 0;
+      const bool proved = m["certificate"]["verdict"] == "proved";
+      car_certified += proved ? 1 : 0;
+      auto& [k_proved, k_models] = certified_by_kind[m["kind"].get<std::string>()];
+      k_proved += proved ? 1 : 0;
+      ++k_models;
       // A crash counts against the acceptance where the car's physics drives that run without one.
       for (std::size_t i = 0; i < m["heldout"]["per_run"].size(); ++i) {
         if (!m["heldout"]["per_run"][i]["crash"].get<bool>()) continue;
@@ -318,7 +323,17 @@ std::string catalog_markdown(const json& catalog) {
   for (const json& f : catalog.value("failed", json::array())) {
     md << "- **Failed:** " << f.value("id", "?") << ": " << f.value("error", "") << " (not in the table; --resume retries it).\n";
   }
-  md << "- Learned models certified: " << certified << " of " << models << ".\n";
+  md << "- Learned models certified: " << certified << " of " << models;
+  if (!certified_by_kind.empty()) {
+    md << " (";
+    bool first = true;
+    for (const auto& [k, n] : certified_by_kind) {
+      md << (first ? "" : ", ") << k << " " << n.first << " of " << n.second;
+      first = false;
+    }
+    md << ")";
+  }
+  md << ".\n";
   md << "- Held-out crashes of learned models: " << heldout_crashes << " (" << heldout_crashes_physics_clean
      << " on runs the car's ACC law drives without one).\n";
   md << "- " << recommend << " (selected seed) at or below the car's ACC law on " << runs_at_or_below << " of "
