@@ -141,6 +141,12 @@ void resolve_drivers(const ScenarioRunOptions& o, RunPlan& plan) {
   for (std::size_t i = 0; i < o.fleet.size(); ++i) {
     const FleetEntry& f = o.fleet[i];
     if (!seen_names.insert(f.type).second) throw InputError("--control " + f.type + " is given twice");
+    // A make is always a new type (a copy of --from-type): one whose id the scenario also defines
+    // would otherwise silently drive every vehicle of that type and drop out of the make draw.
+    if (!f.make.empty() && sc.defines(f.type)) {
+      throw InputError("--fleet: the make '" + f.make + "' has the id of a vType or vTypeDistribution this scenario defines (" +
+                           sc.config.string() + "); rename the catalog group or give it weight 0 with --fleet-weights");
+    }
     if (sc.defines(f.type)) {
       if (!f.model) throw InputError("SUMO's ACC can only drive a penetration target, not the scenario's type '" + f.type + "'");
       for (const auto& m : sc.member_types(f.type)) {

@@ -179,8 +179,9 @@ std::string config_fingerprint(const SweepConfig& c, const std::string& scenario
   const SweepModel* m = find_model(c, model);
   if (m && !m->path.empty()) h = fnv1a(read_file(m->path), h);
   if (m && m->is_fleet()) {
-    // The catalog, the weights and every make's model file: a retrained make is a changed run.
-    h = fnv1a(read_file(m->catalog), h);
+    // The makes, their weights and every make's model file: a retrained make is a changed run. Not
+    // the catalog's own bytes: a catalogue continued with --resume rewrites its wall time and
+    // command line, which change no run.
     for (const auto& make : read_fleet_catalog(m->catalog, m->weights).makes) {
       h = fnv1a(make.id + "=" + exact_number(make.weight) + "\n" + read_file(make.model_file), h);
     }

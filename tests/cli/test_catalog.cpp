@@ -151,6 +151,81 @@ TEST_F(CatalogTest, EveryCarGetsItsEntryHeldOutRunsNeverTrainAndAFinishedCatalog
   EXPECT_FALSE(fs::exists(dir_ / "dry"));  // a dry run writes nothing
 }
 
+// Kinds may grow, also to racer-s, whose stream settings a comparison without it did not record;
+// without certification the recommendation is the car's ACC law, and says why.
+TEST_F(CatalogTest, KindsGrowToRacerSAndWithoutCertificationTheLawIsRecommended) {
+  const fs::path out = dir_ / "cat";
+  auto with_kinds = [&](const std::string& kinds, std::vector<std::string> extra) {
+    std::vector<std::string> a = args(out, std::move(extra));
+    *std::find(a.begin(), a.end(), "racer-s") = kinds;
+    a.insert(a.end(), {"--recommend", "nn"});
+    *std::find(a.begin(), a.end(), "0.5") = "0";  // --certify-budget 0
+    return a;
+  };
+  const auto first = run(with_kinds("nn", {}));
+  ASSERT_EQ(first.exit_code, 0) << first.err;
+  const auto grown = run(with_kinds("nn,racer-s", {"--resume"}));
+  ASSERT_EQ(grown.exit_code, 0) << grown.err;
+  const json cat = read_json(out / "catalog.json");
+  for (const json& car : cat["cars"]) {
+    EXPECT_EQ(car["models"].size(), 4u) << car["id"];
+    const json& rec = car["recommended"];
+    EXPECT_EQ(rec["kind"], "acc");
+    EXPECT_FALSE(rec["certified"].get<bool>());
+    EXPECT_TRUE(rec["rational_by_construction"].get<bool>());
+    EXPECT_NE(rec["reason"].get<std::string>().find("not run"), std::string::npos) << rec.dump();
+  }
+}
+
+// A bad shared setting is refused before the folder is made (it would fail every car).
+TEST_F(CatalogTest, BadSettingsAreRefusedBeforeAnyFolderIsMade) {
+  for (const auto& [opt, value] : std::vector<std::pair<std::string, std::string>>{
+           {"--threads", "-1"}, {"--epochs", "0"}, {"--lr", "-1"}, {"--hidden", "0"}}) {
+    std::vector<std::string> a = args(dir_ / "bad");
+    const auto at = std::find(a.begin(), a.end(), opt);
+    if (at == a.end()) {
+      a.insert(a.end(), {opt, value});
+    } else {
+      *(at + 1) = value;
+    }
+    const auto r = run(a);
+    EXPECT_EQ(r.exit_code, 2) << opt << " " << value << "\n" << r.err;
+    EXPECT_NE(r.err.find(opt), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(dir_ / "bad")) << opt;
+  }
+}
+
+// The --dry-run workflow: one process per car started at once on a new folder, then --resume
+// writes the catalogue.
+TEST_F(CatalogTest, OneProcessPerCarAtOnceThenResumeWritesTheCatalogue) {
+  const fs::path out = dir_ / "cat";
+  std::vector<pid_t> pids;
+  for (const char* car : {"carA", "carB"}) {
+    std::vector<std::string> a = args(out, {"--only", car});
+    const pid_t pid = fork();
+    if (pid == 0) {
+      const int devnull = open("/dev/null", O_WRONLY);
+      dup2(devnull, STDOUT_FILENO);
+      dup2(devnull, STDERR_FILENO);
+      std::vector<char*> argv{const_cast<char*>(kBinary.c_str())};
+      for (const auto& x : a) argv.push_back(const_cast<char*>(x.c_str()));
+      argv.push_back(nullptr);
+      execv(kBinary.c_str(), argv.data());
+      _exit(127);
+    }
+    pids.push_back(pid);
+  }
+  for (pid_t pid : pids) {
+    int status = 0;
+    waitpid(pid, &status, 0);
+    EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << status;
+  }
+  EXPECT_FALSE(fs::exists(out / "catalog.json"));
+  const auto r = run(args(out, {"--resume"}));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(read_json(out / "catalog.json")["cars"].size(), 2u);
+}
+
 // A car whose training cannot run (runs too short for a stream) does not hold the others back: the
 // catalogue of the rest is written, marked incomplete with the failed car and its error, exit 1.
 TEST_F(CatalogTest, AFailedCarIsListedAndTheRestIsWritten) {

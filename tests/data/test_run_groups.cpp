@@ -169,6 +169,24 @@ TEST(RunGroups, FolderAndIndexRules) {
     EXPECT_EQ(e.field(), "follower");
   }
   EXPECT_THROW(parse_group_rule("name"), InputError);
+
+  // An index listing a file twice, a car id that cannot name a folder, two folders of one name.
+  write_file_atomically(dir / "index.csv", "file,run,setting,follower\ncarA/run2.csv,r1,S,BMW\ncarA/run2.csv,r2,S,BMW\n",
+                        Overwrite::kYes);
+  try {
+    group_runs(files, index);
+    ADD_FAILURE() << "a file listed twice was accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.line(), 3u);
+  }
+  write_file_atomically(dir / "index.csv", "file,run,setting,follower\ncarA/run2.csv,r1,S,../x\n", Overwrite::kYes);
+  EXPECT_THROW(group_runs({files[1]}, index), InputError);
+  try {
+    group_runs({(dir / "carA" / "r.csv").string(), (dir / "other" / "carA" / "r.csv").string()}, folder);
+    ADD_FAILURE() << "two folders named carA became one car";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("rename one of the folders"), std::string::npos) << e.what();
+  }
   fs::remove_all(dir);
 }
 

@@ -831,6 +831,9 @@ TEST_F(RunCli, FleetRunsTwoMakesAndItsBadInputIsAClearError) {
                                                         {"groups", {group("make_a", "models/a.json"), group("make_b", "models/b.json"),
                                                                     group("none", nullptr)}}}.dump();
   std::ofstream(cat / "broken.json") << "{\"format\": \"racer-catalog\", \"version\": 1, \"groups\": [";
+  // A make named like one of the scenario's types (ramp.sumocfg defines "truck").
+  std::ofstream(cat / "clash.json") << nlohmann::json{{"format", "racer-catalog"}, {"version", 1},
+                                                      {"groups", {group("make_a", "models/a.json"), group("truck", "models/b.json")}}}.dump();
   const std::string cfg = " --sumocfg " + quote(scen_ / "ramp.sumocfg");
   const std::string fleet = " --fleet " + quote(cat / "catalog.json");
   const std::string pen = " --share 0.5 --from-type passenger --seed 2";
@@ -857,6 +860,7 @@ TEST_F(RunCli, FleetRunsTwoMakesAndItsBadInputIsAClearError) {
       {cfg + fleet + pen + " --fleet-weights make_a=0,make_b=0", "every make's weight is 0"},
       {cfg + fleet + pen + " --fleet-weights make_a=-2", "finite number >= 0"},
       {cfg + " --fleet-weights make_a=1" + pen + " --control acc=" + quote(model_), "--fleet-weights needs --fleet"},
+      {cfg + " --fleet " + quote(cat / "clash.json") + pen, "the make 'truck' has the id of a vType"},
   };
   for (std::size_t i = 0; i < cases.size(); ++i) {
     EXPECT_EQ(run(cases[i].args, "bad" + std::to_string(i)), 2) << cases[i].args << "\n" << log();

@@ -191,8 +191,18 @@ json catalog_entry(const RunGroup& g, const json& doc, const fs::path& group_dir
     json sup = support_json(catalog_dir / m["file"].get<std::string>());
     for (auto it = sup.begin(); it != sup.end(); ++it) entry[it.key()] = it.value();
   } else if (physics.contains("acc")) {
-    entry["recommended"] = {{"kind", "acc"}, {"seed", nullptr}, {"file", physics["acc"]["file"]}, {"certified", true},
-                            {"reason", "no certified " + recommend + " model: the car's ACC law, rational by construction"}};
+    // The law is rational by construction (models/acc.h); the catalogue did not certify it.
+    const bool certify_ran = std::any_of(models.begin(), models.end(), [](const json& m) {
+      return m["certificate"]["verdict"] != "not_run";
+    });
+    entry["recommended"] = {{"kind", "acc"},
+                            {"seed", nullptr},
+                            {"file", physics["acc"]["file"]},
+                            {"certified", false},
+                            {"rational_by_construction", true},
+                            {"reason", certify_ran ? "no certified " + recommend + " model: the car's ACC law, rational by construction"
+                                                   : "certification was not run (--certify-budget 0): the car's ACC law, "
+                                                     "rational by construction"}};
   } else {
     entry["recommended"] = nullptr;
   }
@@ -337,7 +347,7 @@ std::string catalog_markdown(const json& catalog) {
   md << "- Held-out crashes of learned models: " << heldout_crashes << " (" << heldout_crashes_physics_clean
      << " on runs the car's ACC law drives without one).\n";
   md << "- " << recommend << " (selected seed) at or below the car's ACC law on " << runs_at_or_below << " of "
-     << runs_compared << " held-out runs";
+     << runs_compared << " held-out test files";
   if (runs_compared > 0) md << " (" << fmt(100.0 * runs_at_or_below / runs_compared, 0) << " %)";
   md << "; mean held-out spacing RMSE over the cars " << fmt(mean(recommended_rmse), 2) << " m against "
      << fmt(mean(acc_rmse), 2) << " m for the ACC law.\n";

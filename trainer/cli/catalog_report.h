@@ -30,9 +30,9 @@ nlohmann::json catalog_entry(const RunGroup& group, const nlohmann::json& compar
                              const std::string& recommend);
 
 // catalog.md: per car its runs, laws, the held-out closed-loop spacing RMSE of every kind's selected
-// seed, certification and the recommendation; then the totals the acceptance reads (certified
-// models, held-out crashes, held-out runs where the recommended model is at or below the car's ACC
-// law, its mean against the best unconstrained kind's) and the wall time.
+// seed, certification and the recommendation; then the totals (certified models per kind,
+// held-out crashes, the held-out test files where the recommended kind's selected seed is at or
+// below the car's ACC law, every kind's mean held-out spacing RMSE) and the wall time.
 std::string catalog_markdown(const nlohmann::json& catalog);
 
 }  // namespace racer::cli

@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <iostream>
@@ -27,6 +28,7 @@
 #include "common/error.h"
 #include "common/text.h"
 #include "data/run_groups.h"
+#include "runtime/net_model.h"  // NetLimits: what a model file may hold
 
 namespace racer::cli {
 namespace {
@@ -130,7 +132,30 @@ struct Plan {
   json doc;  // plan.json
 };
 
+// The settings every car's training shares, checked before any folder is touched (a bad one would
+// otherwise be written into plan.json and fail every car).
+void check_settings(const CatalogOptions& o) {
+  const CompareOptions& c = o.compare;
+  auto need = [](bool ok, const char* field, const std::string& msg) {
+    if (!ok) throw InputError("", 0, field, msg);
+  };
+  need(o.jobs >= 1 && o.jobs <= 256, "--jobs", "must be 1..256");
+  need(c.train.threads >= 1 && c.train.threads <= 256, "--threads", "must be 0 (the cores divided by --jobs) or 1..256");
+  need(c.train.max_epochs >= 1, "--epochs", "must be >= 1");
+  need(c.train.patience >= 1, "--patience", "must be >= 1");
+  need(c.train.batch >= 1, "--batch", "must be >= 1");
+  need(std::isfinite(c.train.adam.lr) && c.train.adam.lr > 0, "--lr", "must be a positive number");
+  need(std::isfinite(c.certify_budget_s) && c.certify_budget_s >= 0, "--certify-budget", "must be a number of seconds >= 0");
+  need(std::isfinite(c.data.accel_interval_s) && c.data.accel_interval_s > 0, "--accel-interval", "must be a positive number");
+  need(c.arch.layers >= 1 && c.arch.layers <= NetLimits::kMaxLayers, "--layers", "must be 1.." + std::to_string(NetLimits::kMaxLayers));
+  need(c.arch.hidden >= 1 && c.arch.hidden <= NetLimits::kMaxHidden, "--hidden", "must be 1.." + std::to_string(NetLimits::kMaxHidden));
+  need(c.arch.seq_len >= 1 && c.arch.seq_len <= NetLimits::kMaxSeqLen, "--seq", "must be 1.." + std::to_string(NetLimits::kMaxSeqLen));
+  need(c.arch.dense >= 1 && c.arch.dense <= NetLimits::kMaxDense, "--dense", "must be 1.." + std::to_string(NetLimits::kMaxDense));
+  need(c.arch.merge >= 1 && c.arch.merge <= NetLimits::kMaxDense, "--merge", "must be 1.." + std::to_string(NetLimits::kMaxDense));
+}
+
 Plan make_plan(const CatalogOptions& o) {
+  check_settings(o);
   Plan p;
   p.kinds = parse_models(o.kinds);
   for (const auto& k : p.kinds) {
@@ -226,7 +251,16 @@ void prepare_folder(const CatalogOptions& o, const Plan& p) {
     if (old != p.doc) write_file_atomically(plan, p.doc.dump(1) + "\n", Overwrite::kYes);  // grown kinds or seeds
     return;
   }
-  if (!exists && fs::exists(dir) && !fs::is_empty(dir) && !o.force) {
+  // Several --only processes may start at once on a new folder: what another one has begun (its
+  // groups/ folder, plan.json's temporary) is not someone else's data.
+  auto only_ours = [&] {
+    for (const auto& e : fs::directory_iterator(dir)) {
+      const std::string name = e.path().filename().string();
+      if (name != "groups" && name != "plan.json" && name.rfind(".plan.json.tmp.", 0) != 0) return false;
+    }
+    return true;
+  };
+  if (!exists && fs::exists(dir) && !fs::is_empty(dir) && !o.force && !only_ours()) {
     throw InputError(dir.string(), 0, "--out", "exists and is not a catalogue folder; use another --out, or --force");
   }
   std::error_code ec;
@@ -265,7 +299,7 @@ bool car_finished(const CompareOptions& c, const Plan& p) {
     return false;  // compare_run refuses it with its own message
   }
   const Runs runs = load_runs(c.data);
-  if (doc.value("identity", json()) != compare_identity(runs, c)) return false;
+  if (!same_comparison(doc, compare_identity(runs, c))) return false;
   std::vector<std::string> want{"acc_trajectory", "ovrv_trajectory"};
   for (const auto& k : p.kinds)
     for (auto s : p.seeds) want.push_back(k + "_seed" + std::to_string(s));
@@ -360,6 +394,17 @@ std::vector<CarOutcome> run_cars(const CatalogOptions& o, const Plan& p, const s
 // "failed"; the catalogue is then marked incomplete).
 void write_catalog(const CatalogOptions& o, const Plan& p, double session_wall_s, const std::vector<std::pair<std::string, std::string>>& failed) {
   const fs::path dir = o.out_dir;
+  if (!failed.empty() && fs::exists(dir / "catalog.json")) {
+    // A catalogue that had every car is not replaced by one that lost some (a retry that failed).
+    try {
+      if (json::parse(read_file(dir / "catalog.json")).value("complete", false)) {
+        std::cerr << "catalog: kept the complete " << (dir / "catalog.json").string() << " (this session's cars failed)\n";
+        return;
+      }
+    } catch (const json::exception&) {
+    }
+  }
+  if (failed.size() == p.grouping.groups.size()) return;  // no car to report
   // Wall time over every session that worked on this folder (a resumed build adds its own).
   json time = json::object();
   const fs::path time_file = dir / "time.json";
@@ -446,9 +491,21 @@ int print_dry_run(const CatalogOptions& o, const Plan& p) {
 
 int run_catalog(CatalogOptions& o) {
   if (o.jobs < 1) throw InputError("", 0, "--jobs", "must be >= 1");
+  if (o.threads < 0) throw InputError("", 0, "--threads", "must be 0 (the cores divided by --jobs) or 1..256");
   if (o.threads == 0) {
+    // A continued catalogue keeps the thread count it was made with (results depend on it), also
+    // when it is continued with another --jobs.
     const unsigned cores = std::max(1u, std::thread::hardware_concurrency());
-    o.compare.train.threads = std::max(1, static_cast<int>(cores) / o.jobs);
+    o.compare.train.threads = std::max(1, static_cast<int>(cores) / std::max(1, o.jobs));
+    const fs::path plan = fs::path(o.out_dir) / "plan.json";
+    if (!o.force && fs::exists(plan)) {
+      try {
+        const json old = json::parse(read_file(plan));
+        if (old.at("settings").at("threads").is_number_integer()) o.compare.train.threads = old["settings"]["threads"].get<int>();
+      } catch (const std::exception&) {
+        // prepare_folder reports what is wrong with the file
+      }
+    }
   } else {
     o.compare.train.threads = o.threads;
   }

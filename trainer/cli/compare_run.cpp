@@ -129,6 +129,20 @@ json compare_identity(const Runs& runs, const CompareOptions& o) {
 }
 
 // Why an existing net model file does not hold the run we would train ("" when it does).
+bool same_comparison(const json& old_doc, const json& identity) {
+  if (!old_doc.is_object()) return false;
+  const json old = old_doc.value("identity", json());
+  if (old == identity) return true;
+  // The stream settings are part of the identity only once racer-s is among the models: a folder
+  // without it, to which racer-s is now added, is the same comparison.
+  if (!old.is_object() || old.contains("stream") || !identity.contains("stream")) return false;
+  const json models = old_doc.value("settings", json::object()).value("models", json::array());
+  if (std::find(models.begin(), models.end(), json("racer-s")) != models.end()) return false;
+  json without = identity;
+  without.erase("stream");
+  return old == without;
+}
+
 namespace {
 
 std::string net_mismatch(const json& meta, const Runs& runs, const TrainRunOptions& r) {
@@ -483,7 +497,7 @@ void check_compare_outputs(const fs::path& dir, const json& identity, const std:
   } catch (const json::exception&) {
     throw InputError(js.string(), 0, "", "exists and is not a compare result; use --force to replace it");
   }
-  if (!old.is_object() || old.value("identity", json()) != identity) {
+  if (!same_comparison(old, identity)) {
     throw InputError(js.string(), 0, "",
                      "exists from a comparison with other data or settings; use another --out folder, or --force "
                      "to redo everything");
@@ -577,13 +591,18 @@ CompareOutcome run_comparison(const CompareOptions& o) {
     const CalibrationResult cal = calibrate("acc", Objective::kTrajectory, runs);
     c.acc = AccLaw::params(cal.params.data());
   }
+  CompareOutcome outcome;
+  if (interrupt_requested()) {  // Ctrl-C during the loading or that calibration: nothing trained yet
+    outcome.interrupted = true;
+    outcome.interrupted_in = "the preparation";
+    return outcome;
+  }
   for (const char* sub : {"models", "traces", "rdc"}) {
     std::error_code ec;
     fs::create_directories(dir / sub, ec);
     if (ec) throw InputError((dir / sub).string(), 0, "--out", "cannot create the folder: " + ec.message());
   }
 
-  CompareOutcome outcome;
   std::size_t i = 0;
   for (CompareRun& r : compare_runs) {
     ++i;

@@ -50,6 +50,9 @@ std::vector<std::string> parse_models(const std::string& text);
 // What a compare folder's results depend on, apart from the lists of models and seeds: compare.json
 // records it, and compare.* are rewritten without --force only when it matches.
 nlohmann::json compare_identity(const Runs& runs, const CompareOptions& o);
+// Whether a compare.json (old_doc) is of the comparison with this identity: equal, or equal but for
+// the stream settings that adding racer-s to a folder without it brings in.
+bool same_comparison(const nlohmann::json& old_doc, const nlohmann::json& identity);
 
 struct CompareOutcome {
   bool interrupted = false;      // Ctrl-C (interrupt_requested): finished models and the checkpoint are kept

@@ -104,7 +104,9 @@ std::map<std::string, RunFileKey> read_index(const fs::path& index) {
     if (file.empty() || k.car.empty() || k.run.empty()) {
       throw InputError(index.string(), t.line(r), file.empty() ? "file" : k.car.empty() ? "follower" : "run", "is empty");
     }
-    keys[fs::path(file).lexically_normal().string()] = std::move(k);
+    if (!keys.emplace(fs::path(file).lexically_normal().string(), std::move(k)).second) {
+      throw InputError(index.string(), t.line(r), "file", "'" + file + "' is listed twice");
+    }
   }
   return keys;
 }
@@ -132,6 +134,21 @@ void assign_holdout(RunGroup& g) {
   }
 }
 
+namespace {
+
+// A car's id names its folder (groups/<id>), an --only entry (comma separated) and, in a fleet, a
+// SUMO vType: letters, digits, '_', '-' and '.', and not "." or "..".
+void check_id(const std::string& id, const std::string& file) {
+  const bool chars = !id.empty() && std::all_of(id.begin(), id.end(), [](char ch) {
+    return std::isalnum(static_cast<unsigned char>(ch)) != 0 || ch == '_' || ch == '-' || ch == '.';
+  });
+  if (!chars || id == "." || id == "..") {
+    throw InputError(file, 0, "", "the car id '" + id + "' (from the car and setting) may hold only letters, digits, '_', '-' and '.'");
+  }
+}
+
+}  // namespace
+
 Grouping group_runs(const std::vector<std::string>& files, const GroupingOptions& o) {
   std::map<std::string, RunFileKey> index;
   fs::path index_dir;
@@ -142,6 +159,7 @@ Grouping group_runs(const std::vector<std::string>& files, const GroupingOptions
   }
   // id -> run -> files
   std::map<std::string, RunFileKey> group_key;
+  std::map<std::string, std::string> folder_of;  // the folder rule: id -> its folder
   std::map<std::string, std::map<std::string, std::vector<std::string>>> by_group;
   for (const std::string& f : files) {
     RunFileKey k;
@@ -158,6 +176,16 @@ Grouping group_runs(const std::vector<std::string>& files, const GroupingOptions
       k = it->second;
     }
     const std::string id = k.id();
+    check_id(id, f);
+    if (o.rule == GroupRule::kFolder) {
+      // Two folders of the same name elsewhere would silently make one car.
+      const std::string parent = fs::absolute(f).lexically_normal().parent_path().string();
+      const auto [it, fresh] = folder_of.emplace(id, parent);
+      if (!fresh && it->second != parent) {
+        throw InputError(f, 0, "", "--group folder: the car '" + id + "' is also the folder " + it->second +
+                                       "; rename one of the folders");
+      }
+    }
     group_key.emplace(id, k);
     by_group[id][k.run].push_back(f);
   }
