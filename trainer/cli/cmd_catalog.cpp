@@ -328,6 +328,20 @@ struct CarOutcome {
   double seconds = 0;
 };
 
+// What a car's training costs grows with its training and validation rows; their files' bytes
+// stand for them (the cars of one catalogue differ tenfold), so the ETA is not a count of cars.
+double training_bytes(const RunGroup& g) {
+  double b = 0;
+  std::error_code ec;
+  for (const auto* files : {&g.train, &g.validation}) {
+    for (const auto& f : *files) {
+      const auto n = fs::file_size(f, ec);
+      if (!ec) b += static_cast<double>(n);
+    }
+  }
+  return std::max(b, 1.0);
+}
+
 // The cars of `todo` on o.jobs threads, each with its log in its folder; progress and an ETA on
 // stderr as each finishes.
 std::vector<CarOutcome> run_cars(const CatalogOptions& o, const Plan& p, const std::vector<std::size_t>& todo) {
@@ -335,7 +349,8 @@ std::vector<CarOutcome> run_cars(const CatalogOptions& o, const Plan& p, const s
   std::atomic<std::size_t> next{0};
   std::mutex print;
   std::size_t finished = 0, ran = 0;
-  double ran_seconds = 0;
+  double ran_seconds = 0, ran_bytes = 0, left_bytes = 0;
+  for (std::size_t gi : todo) left_bytes += training_bytes(p.grouping.groups[gi]);
   const auto t0 = std::chrono::steady_clock::now();
   auto worker = [&] {
     for (std::size_t k = next++; k < todo.size() && !interrupt_requested(); k = next++) {
@@ -362,9 +377,12 @@ std::vector<CarOutcome> run_cars(const CatalogOptions& o, const Plan& p, const s
       r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_car).count();
       std::lock_guard<std::mutex> lock(print);
       ++finished;
+      const double bytes = training_bytes(g);
+      left_bytes -= bytes;
       if (!r.reused && r.done) {
         ++ran;
         ran_seconds += r.seconds;
+        ran_bytes += bytes;
       }
       const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       const std::size_t left = todo.size() - finished;
@@ -374,8 +392,10 @@ std::vector<CarOutcome> run_cars(const CatalogOptions& o, const Plan& p, const s
                                                                   : "FAILED: " + r.error)
                 << ", " << duration(wall) << " so far";
       if (left > 0 && ran > 0) {
-        const double per_car = ran_seconds / static_cast<double>(ran);
-        const double eta = per_car * static_cast<double>(left) / std::max(1, std::min<int>(o.jobs, static_cast<int>(left)));
+        // The seconds per byte of the cars trained so far, over what is left (the cars under way
+        // included), shared by the jobs: a rough figure, since epochs to convergence vary.
+        const double eta = ran_seconds / ran_bytes * std::max(0.0, left_bytes) /
+                           std::max(1, std::min<int>(o.jobs, static_cast<int>(left)));
         std::cerr << ", ETA " << duration(eta);
       }
       std::cerr << "\n";
