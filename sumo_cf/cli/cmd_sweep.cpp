@@ -138,8 +138,13 @@ SweepConfig build_config(const SweepCliOptions& o) {
     m.name = eq == std::string::npos ? "fleet" : o.fleet.substr(0, eq);
     m.catalog = std::filesystem::absolute(eq == std::string::npos ? o.fleet : o.fleet.substr(eq + 1));
     m.weights = split_weight_specs(o.fleet_weights);
-    if (c.sumocfg.empty() || c.scenarios.size() != 1) {
-      throw InputError("--fleet: a fleet of makes drives a user's scenario (--sumocfg FILE --from-type T), and no built-in road (--scenarios)");
+    // The roads that run through run_scenario (a user's scenario, the built-in on-ramp) take a
+    // fleet; the ring and the bottleneck drive one model per run.
+    for (const auto& sc : c.scenarios) {
+      if (is_builtin_scenario(sc) && sc != "onramp") {
+        throw InputError("--fleet: a fleet of makes drives a user's scenario (--sumocfg FILE --from-type T) or the built-in "
+                         "onramp, not '" + sc + "' (--scenarios)");
+      }
     }
     if (!is_valid_sweep_name(m.name) || m.name == kHumanModel) {
       throw InputError("--fleet " + o.fleet + ": name the fleet with letters, digits, '_', '-', '.' (NAME=CATALOG; not 'human')");
@@ -311,7 +316,8 @@ const Subcommand kSweep{"sweep", "ACC-penetration study: scenario x model x pene
   app.add_option("--fleet", o->fleet,
                  "[NAME=]CATALOG.json (racer-train catalog): a fleet of car makes as one model column (named fleet "
                  "by default), as in run --fleet: each equipped vehicle becomes one make, drawn from its id and the "
-                 "seed; the report breaks interventions, hand-overs and fuel down by make (makes.csv). With --sumocfg only");
+                 "seed; the report breaks interventions, hand-overs and fuel down by make (makes.csv). On a user's scenario "
+                 "(--sumocfg) and the built-in onramp");
   app.add_option("--fleet-weights", o->fleet_weights, "ID=W[,ID=W...]: the makes' weights (default 1 each; 0 leaves a make out)")
       ->take_all();
   app.add_flag("--no-sumo-acc", o->no_sumo_acc, "Leave out SUMO's built-in ACC (the reference model, named sumo-acc)");

@@ -28,7 +28,18 @@ StudyResult run_onramp(const CarFollowingModel* model, const OnRampOptions& o) {
   ro.warn = o.common.warn;
   ro.note = [](const std::string&) {};  // the study chose the step itself
   const double share = mix.enabled ? mix.share : (model ? o.controlled_share : 0.0);
-  if (share > 0.0 && (model || mix.enabled)) {
+  const bool makes = !o.fleet.empty();
+  if (makes && (model || !mix.enabled)) throw InputError("the on-ramp's fleet of makes is a mixed-traffic run without a model");
+  if (makes && share > 0.0) {
+    // One penetration target per make, at the study's step (as a single model is).
+    for (FleetEntry e : o.fleet) {
+      e.data_step_s = ro.step_length_s;
+      e.data_step_known = true;
+      ro.fleet.push_back(std::move(e));
+    }
+    ro.share = share;
+    ro.from_type = type.id;
+  } else if (share > 0.0 && (model || mix.enabled)) {
     FleetEntry e;
     e.type = model ? "racer" : "sumo-acc";
     e.source = model ? model->kind() : "";
@@ -46,7 +57,7 @@ StudyResult run_onramp(const CarFollowingModel* model, const OnRampOptions& o) {
   res.metrics = std::move(r.metrics);
   auto& m = res.metrics;
   m["scenario"] = "onramp";
-  m["model"] = model ? model->kind() : mix.enabled && share > 0.0 ? "sumo:ACC" : "sumo:" + type.car_follow_model;
+  m["model"] = model ? model->kind() : makes && share > 0.0 ? "fleet" : mix.enabled && share > 0.0 ? "sumo:ACC" : "sumo:" + type.car_follow_model;
   m["road"] = {{"lanes", road.lanes},          {"upstream_m", road.upstream_m},   {"merge_m", road.merge_m},
                {"downstream_m", road.downstream_m}, {"ramp_m", road.ramp_m}, {"speed_limit_mps", road.speed_limit},
                {"ramp_speed_limit_mps", road.ramp_speed_limit}, {"main_demand_veh_per_h", road.main_vehicles_per_hour},

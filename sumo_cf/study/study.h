@@ -20,6 +20,7 @@
 #include "sim/session.h"
 #include "study/leader_profile.h"
 #include "study/mixed.h"
+#include "study/scenario_run.h"  // FleetEntry: the on-ramp's fleet of makes
 
 namespace racer::sumo {
 
@@ -126,6 +127,9 @@ struct OnRampOptions {
   OnRampSpec road;
   double controlled_share = 1.0;  // without mixed traffic
   double warmup_s = 120.0;        // the traffic statistics count from here
+  // A fleet of car makes (sweep --fleet; study/fleet_catalog.h): with mixed traffic, the equipped
+  // share becomes these penetration targets, each vehicle one make (make_draw), instead of `model`.
+  std::vector<FleetEntry> fleet;
 };
 StudyResult run_onramp(const CarFollowingModel* model, const OnRampOptions& options);
 

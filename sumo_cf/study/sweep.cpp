@@ -17,14 +17,14 @@ namespace racer::sumo {
 std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job, nlohmann::json* fleet) {
   std::unique_ptr<CarFollowingModel> model;
   StudyCommon common;
-  const SweepModel* fleet_model = nullptr;  // a fleet of makes (a user's scenario only)
+  const SweepModel* fleet_model = nullptr;  // a fleet of makes (a user's scenario or the on-ramp)
   if (fleet) *fleet = nullptr;
   if (job.model != kHumanModel) {
     const SweepModel* m = find_model(c, job.model);
     if (!m) throw InputError("job '" + job.key() + "': no model of that name in this sweep");
     if (m->is_fleet()) {
-      if (is_builtin_scenario(job.scenario)) {
-        throw InputError("job '" + job.key() + "': a fleet of makes (--fleet) drives a user's scenario (--sumocfg) only");
+      if (is_builtin_scenario(job.scenario) && job.scenario != "onramp") {
+        throw InputError("job '" + job.key() + "': a fleet of makes (--fleet) drives a user's scenario (--sumocfg) or the on-ramp only");
       }
       fleet_model = m;
     }
@@ -100,7 +100,14 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job, nlo
     o.road.ramp_vehicles_per_hour = c.onramp_ramp_demand;
     o.road.duration_s = c.onramp_duration_s;
     o.warmup_s = c.onramp_warmup_s;
+    if (fleet_model && job.penetration > 0) {
+      o.fleet = fleet_entries(read_fleet_catalog(fleet_model->catalog, fleet_model->weights));
+      for (const auto& e : o.fleet) {
+        if (e.data_step_known) check_model_step({{"data", {{"dt", e.data_step_s}}}}, e.source, c.step_length);
+      }
+    }
     r = run_onramp(model.get(), o);
+    if (fleet && fleet_model) *fleet = r.metrics["fleet"];
     mo.from_s = o.warmup_s;
   } else if (job.scenario != "platoon") {
     // The user's scenario: its own vehicles are the humans; a share of from_type's is switched.

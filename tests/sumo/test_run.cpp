@@ -1013,6 +1013,21 @@ TEST_F(RunCli, SweepWithAFleetBreaksTheReportDownByMake) {
     EXPECT_NE(log().find(bad[i].second), std::string::npos) << log();
     EXPECT_FALSE(fs::exists(where / "runs.csv"));
   }
+  // The built-in on-ramp takes a fleet too: each equipped vehicle one make, per make in makes.csv.
+  const auto onramp = dir_.path() / "onramp";
+  ASSERT_EQ(sh(std::string(RACER_SUMO_CLI) + " sweep --scenarios onramp --no-sumo-acc --penetrations 50 --seeds 1 " +
+                   "--onramp-duration 90 --onramp-warmup 10 --plot-script none --fleet mix=" + quote(cat / "catalog.json") +
+                   " --out " + quote(onramp),
+               "onramp"),
+            0)
+      << log();
+  std::set<std::string> onramp_makes;
+  for (const auto& r : csv_rows(read_file(onramp / "makes.csv"))) {
+    EXPECT_EQ(r.at("scenario"), "onramp");
+    if (std::stod(r.at("vehicles")) > 0) onramp_makes.insert(r.at("make"));
+    EXPECT_EQ(r.at("collisions"), "0");
+  }
+  EXPECT_EQ(onramp_makes, (std::set<std::string>{"make_a", "make_b"}));
 }
 
 }  // namespace
