@@ -3,11 +3,11 @@
 #include <algorithm>
 #include <cctype>
 #include <map>
-#include <regex>
-#include <set>
+#include <string_view>
 
 #include "common/atomic_file.h"
 #include "common/error.h"
+#include "common/text.h"
 #include "data/csv_table.h"
 
 namespace racer {
@@ -31,15 +31,47 @@ const char* to_string(GroupRule rule) {
 
 std::string RunFileKey::id() const { return setting.empty() ? car : car + "_" + setting; }
 
+namespace {
+
+bool digits(std::string_view t) {
+  return !t.empty() && std::all_of(t.begin(), t.end(), [](char c) { return std::isdigit(static_cast<unsigned char>(c)) != 0; });
+}
+bool alnum(std::string_view t) {
+  return !t.empty() && std::all_of(t.begin(), t.end(), [](char c) { return std::isalnum(static_cast<unsigned char>(c)) != 0; });
+}
+// "p12" with prefix "p": the prefix, then digits.
+bool numbered(std::string_view t, std::string_view prefix) {
+  return t.size() > prefix.size() && t.substr(0, prefix.size()) == prefix && digits(t.substr(prefix.size()));
+}
+
+}  // namespace
+
+// Parsed by hand, not with std::regex: the names are a few '_'-separated tokens, and GCC 12's
+// <regex> trips -Werror=maybe-uninitialized in the sanitizer build.
 RunFileKey openacc_key(const fs::path& file) {
   const std::string name = file.filename().string();
+  std::vector<std::string> tok;
+  const std::string_view ext = ".csv";
+  if (name.size() > ext.size() && std::string_view(name).substr(name.size() - ext.size()) == ext) {
+    tok = split(std::string_view(name).substr(0, name.size() - ext.size()), '_');
+  }
   // ZalaZone: (dyn|hdl)_pNN_(S|L)_posK_MAKE_MODEL[_segK].csv
-  static const std::regex zala(R"(^((?:dyn|hdl)_p\d+)_([SL])_pos\d+_([A-Za-z0-9_]+?)(?:_seg\d+)?\.csv$)");
+  if (tok.size() >= 5 && (tok[0] == "dyn" || tok[0] == "hdl") && numbered(tok[1], "p") && (tok[2] == "S" || tok[2] == "L") &&
+      numbered(tok[3], "pos")) {
+    std::size_t end = tok.size();
+    if (end > 5 && numbered(tok[end - 1], "seg")) --end;  // a later piece of the same run
+    std::string make;
+    bool ok = true;
+    for (std::size_t i = 4; i < end; ++i) {
+      ok = ok && alnum(tok[i]);
+      make += (make.empty() ? "" : "_") + tok[i];
+    }
+    if (ok) return {make, tok[2], tok[0] + "_" + tok[1]};
+  }
   // AstaZero: asta_pN_posK_carC.csv
-  static const std::regex asta(R"(^(asta_p\d+)_pos\d+_(car\d+)\.csv$)");
-  std::smatch m;
-  if (std::regex_match(name, m, zala)) return {m[3].str(), m[2].str(), m[1].str()};
-  if (std::regex_match(name, m, asta)) return {"asta_" + m[2].str(), "", m[1].str()};
+  if (tok.size() == 4 && tok[0] == "asta" && numbered(tok[1], "p") && numbered(tok[2], "pos") && numbered(tok[3], "car")) {
+    return {"asta_" + tok[3], "", tok[0] + "_" + tok[1]};
+  }
   throw InputError(file.string(), 0, "",
                    "--group openacc: not an OpenACC file name (dyn_p01_S_pos2_BMW_I3.csv, hdl_p02_L_pos3_AUDI_A4_seg2.csv "
                    "or asta_p7_pos3_car3.csv); use --group index or --group folder for other data");
