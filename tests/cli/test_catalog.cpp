@@ -12,7 +12,6 @@
 #include <thread>
 #include <vector>
 
-#include <fcntl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -201,19 +200,7 @@ TEST_F(CatalogTest, OneProcessPerCarAtOnceThenResumeWritesTheCatalogue) {
   const fs::path out = dir_ / "cat";
   std::vector<pid_t> pids;
   for (const char* car : {"carA", "carB"}) {
-    std::vector<std::string> a = args(out, {"--only", car});
-    const pid_t pid = fork();
-    if (pid == 0) {
-      const int devnull = open("/dev/null", O_WRONLY);
-      dup2(devnull, STDOUT_FILENO);
-      dup2(devnull, STDERR_FILENO);
-      std::vector<char*> argv{const_cast<char*>(kBinary.c_str())};
-      for (const auto& x : a) argv.push_back(const_cast<char*>(x.c_str()));
-      argv.push_back(nullptr);
-      execv(kBinary.c_str(), argv.data());
-      _exit(127);
-    }
-    pids.push_back(pid);
+    pids.push_back(test::start_program(kBinary, args(out, {"--only", car}), "/dev/null", "/dev/null"));
   }
   for (pid_t pid : pids) {
     int status = 0;
@@ -255,17 +242,7 @@ TEST_F(CatalogTest, AFailedCarIsListedAndTheRestIsWritten) {
 // Starts racer-train with `a` and kills it (SIGKILL: no handler runs) as soon as a training
 // checkpoint exists under `watch`; returns its exit status.
 int run_and_kill_at_first_checkpoint(const std::vector<std::string>& a, const fs::path& watch, const fs::path& scratch) {
-  const pid_t pid = fork();
-  if (pid == 0) {
-    const int fo = open((scratch / "killed.txt").c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    dup2(fo, STDOUT_FILENO);
-    dup2(fo, STDERR_FILENO);
-    std::vector<char*> argv{const_cast<char*>(kBinary.c_str())};
-    for (const auto& x : a) argv.push_back(const_cast<char*>(x.c_str()));
-    argv.push_back(nullptr);
-    execv(kBinary.c_str(), argv.data());
-    _exit(127);
-  }
+  const pid_t pid = test::start_program(kBinary, a, scratch / "killed.txt", scratch / "killed.txt");
   int status = 0;
   for (;;) {
     if (waitpid(pid, &status, WNOHANG) == pid) return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);

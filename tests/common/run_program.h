@@ -26,13 +26,15 @@ inline std::string slurp(const std::filesystem::path& p) {
   return s.str();
 }
 
-inline ProgramOutcome run_program(const std::string& program, const std::vector<std::string>& args,
-                                  const std::filesystem::path& scratch) {
-  const std::filesystem::path out = scratch / "stdout.txt", err = scratch / "stderr.txt";
+// Starts `program` with `args` and returns its pid without waiting (for tests that signal it or
+// run several at once). Its stdout goes to `out` and its stderr to `err` (one file for both when
+// they are the same path; "/dev/null" drops them).
+inline pid_t start_program(const std::string& program, const std::vector<std::string>& args,
+                           const std::filesystem::path& out, const std::filesystem::path& err) {
   const pid_t pid = fork();
   if (pid == 0) {
     const int fo = open(out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    const int fe = open(err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    const int fe = err == out ? fo : open(err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
     dup2(fo, STDOUT_FILENO);
     dup2(fe, STDERR_FILENO);
     std::vector<char*> argv{const_cast<char*>(program.c_str())};
@@ -41,6 +43,13 @@ inline ProgramOutcome run_program(const std::string& program, const std::vector<
     execv(program.c_str(), argv.data());
     _exit(127);
   }
+  return pid;
+}
+
+inline ProgramOutcome run_program(const std::string& program, const std::vector<std::string>& args,
+                                  const std::filesystem::path& scratch) {
+  const std::filesystem::path out = scratch / "stdout.txt", err = scratch / "stderr.txt";
+  const pid_t pid = start_program(program, args, out, err);
   int status = 0;
   waitpid(pid, &status, 0);
   ProgramOutcome o;

@@ -28,6 +28,7 @@
 #include "common/error.h"
 #include "common/text.h"
 #include "data/run_groups.h"
+#include "train/progress.h"  // duration_text
 #include "runtime/net_model.h"  // NetLimits: what a model file may hold
 
 namespace racer::cli {
@@ -103,12 +104,7 @@ json settings_json(const CatalogOptions& o, const std::vector<std::string>& kind
           {"recommend", o.recommend},
           {"physics", {"acc", "ovrv"}},
           {"accel_interval_s", c.data.accel_interval_s},
-          {"arch",
-           {{"layers", c.arch.layers},
-            {"hidden", c.arch.hidden},
-            {"seq_len", c.arch.seq_len},
-            {"dense", c.arch.dense},
-            {"merge", c.arch.merge}}},
+          {"arch", arch_json(c.arch)},
           {"max_epochs", c.train.max_epochs},
           {"patience", c.train.patience},
           {"batch", c.train.batch},
@@ -310,18 +306,6 @@ bool car_finished(const CompareOptions& c, const Plan& p) {
   return true;
 }
 
-std::string duration(double s) {
-  char buf[64];
-  if (s < 90) {
-    std::snprintf(buf, sizeof buf, "%.0f s", s);
-  } else if (s < 5400) {
-    std::snprintf(buf, sizeof buf, "%.1f min", s / 60);
-  } else {
-    std::snprintf(buf, sizeof buf, "%.1f h", s / 3600);
-  }
-  return buf;
-}
-
 struct CarOutcome {
   bool done = false, reused = false, interrupted = false;
   std::string error;
@@ -387,16 +371,16 @@ std::vector<CarOutcome> run_cars(const CatalogOptions& o, const Plan& p, const s
       const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       const std::size_t left = todo.size() - finished;
       std::cerr << "catalog: [" << finished << "/" << todo.size() << "] " << g.id << ": "
-                << (r.reused ? "already finished" : r.done ? "done in " + duration(r.seconds)
+                << (r.reused ? "already finished" : r.done ? "done in " + duration_text(r.seconds)
                                                   : r.interrupted ? std::string("interrupted")
                                                                   : "FAILED: " + r.error)
-                << ", " << duration(wall) << " so far";
+                << ", " << duration_text(wall) << " so far";
       if (left > 0 && ran > 0) {
         // The seconds per byte of the cars trained so far, over what is left (the cars under way
         // included), shared by the jobs: a rough figure, since epochs to convergence vary.
         const double eta = ran_seconds / ran_bytes * std::max(0.0, left_bytes) /
                            std::max(1, std::min<int>(o.jobs, static_cast<int>(left)));
-        std::cerr << ", ETA " << duration(eta);
+        std::cerr << ", ETA " << duration_text(eta);
       }
       std::cerr << "\n";
     }

@@ -97,17 +97,20 @@ std::vector<std::string> parse_models(const std::string& text) {
 
 // What a compare folder's results depend on, apart from the lists of models and seeds. compare.*
 // are rewritten without --force only when this matches (see the footer of --help).
+json arch_json(const NetSpec& arch) {
+  return {{"layers", arch.layers},
+          {"hidden", arch.hidden},
+          {"seq_len", arch.seq_len},
+          {"dense", arch.dense},
+          {"merge", arch.merge}};
+}
+
 json compare_identity(const Runs& runs, const CompareOptions& o) {
   json id = {{"data_fingerprint", fingerprint(runs)},
           {"rows", runs.rows()},
           {"accel_interval_s", runs.k * runs.dt()},
           {"ovrv_objective", o.ovrv_objective},
-          {"arch",
-           {{"layers", o.arch.layers},
-            {"hidden", o.arch.hidden},
-            {"seq_len", o.arch.seq_len},
-            {"dense", o.arch.dense},
-            {"merge", o.arch.merge}}},
+          {"arch", arch_json(o.arch)},
           {"max_epochs", o.train.max_epochs},
           {"patience", o.train.patience},
           {"batch", o.train.batch},

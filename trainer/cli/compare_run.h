@@ -47,6 +47,9 @@ struct CompareOptions {
 std::vector<std::uint64_t> parse_seeds(const std::string& text);
 std::vector<std::string> parse_models(const std::string& text);
 
+// The network sizes as compare.json and a catalogue's plan record them.
+nlohmann::json arch_json(const NetSpec& arch);
+
 // What a compare folder's results depend on, apart from the lists of models and seeds: compare.json
 // records it, and compare.* are rewritten without --force only when it matches.
 nlohmann::json compare_identity(const Runs& runs, const CompareOptions& o);

@@ -16,13 +16,13 @@ std::string num(const char* f, double x) {
   return buf;
 }
 
-std::string duration(double s) {
+}  // namespace
+
+std::string duration_text(double s) {
   if (s < 60) return num("%.0f s", s);
   if (s < 3600) return num("%.0f", s / 60) + " min";
   return num("%.1f h", s / 3600);
 }
-
-}  // namespace
 
 bool stderr_is_tty() { return isatty(STDERR_FILENO) == 1; }
 
@@ -50,7 +50,7 @@ std::string ProgressLine::format(const EpochRecord& rec, const TrainState& state
   }
   // Early stopping usually ends the run sooner; the ETA is the bound of max epochs and of patience.
   const int left_max = max_epochs_ - rec.epoch;
-  line += "  " + num("%.3f", median_s) + " s/epoch  ETA <= " + duration(median_s * left_max);
+  line += "  " + num("%.3f", median_s) + " s/epoch  ETA <= " + duration_text(median_s * left_max);
   return line;
 }
 

@@ -34,4 +34,7 @@ class ProgressLine {
 // Whether stderr is a terminal.
 bool stderr_is_tty();
 
+// "42 s", "17 min", "1.8 h": how long a training or a catalogue has taken, or has left.
+std::string duration_text(double seconds);
+
 }  // namespace racer
