@@ -43,6 +43,7 @@ add_library(racer_sumo STATIC
   study/platoon.cpp
   study/ring.cpp
   study/bottleneck.cpp
+  study/fleet_driver.cpp
   study/scenario_run.cpp
   study/onramp.cpp
 )

@@ -23,6 +23,7 @@
 #include "runtime/model_file.h"
 #include "sim/user_scenario.h"
 #include "sim/xml.h"
+#include "study/fleet_driver.h"
 #include "study/mixed.h"
 
 namespace racer::sumo {
@@ -36,7 +37,6 @@ std::string fmt(double x, int digits = 1) {
   return buf;
 }
 
-double finite_or_nan(double x) { return std::isfinite(x) ? x : kNaN; }
 
 double process_cpu_s() {
   timespec ts{};
@@ -90,12 +90,6 @@ void append_sumo_acc_type(pugi::xml_node parent, const UserScenario& sc, const s
   }
   t.remove_attribute("probability");
 }
-
-struct FleetRuntime {
-  FleetEntry entry;
-  std::unique_ptr<Controller> controller;  // nullptr: SUMO's ACC
-  std::size_t departed = 0, arrived = 0;
-};
 
 // What the run says to its user (the caller's warn and note; stderr by default), each warning
 // also kept for metrics["warnings"], so whoever reads the metrics later sees what the terminal said.
@@ -396,143 +390,51 @@ PreparedRun prepare_run(const ScenarioRunOptions& o, const RunPlan& plan, RunMes
 // ---------------------------------------------------------------------------------------------
 // loop: the steps.
 
-// What the loop carries from step to step, and the report reads once it has ended.
+// What the loop hands the report: the driver (what it counted) and how the run ended.
 struct RunState {
   ScenarioRunResult result;  // steps and traces; wall and CPU time once the loop ends
-  std::unordered_map<std::string, RunVehicle> vehicles;   // every vehicle taken on, by id
-  std::unordered_map<std::string, std::size_t> fleet_of;  // fleet vehicle still driving -> fleet index
-  std::unordered_map<std::string, std::size_t> trace_of;  // controlled vehicle -> index in result.traces
-  std::map<std::string, std::size_t> departed_by_type;
-  std::size_t candidates = 0, switched = 0, departed = 0, arrived = 0;  // candidates: from_type's departures
-  std::size_t teleports = 0, teleports_controlled = 0;
+  std::unique_ptr<FleetDriver> driver;
   std::string ended_by;    // end | no_vehicles_left | gridlock
-  double control_s = 0.0;  // wall time in the controllers (their reads, model calls and commands)
   std::vector<CollisionEvent> collisions;  // what SUMO logged, once the session has closed
 };
 
-// A controlled vehicle's numbers are kept when it leaves its controller (its controller forgets it).
-void finish_controlled(RunState& state, std::vector<FleetRuntime>& fleet, const std::string& id) {
-  const auto it = state.fleet_of.find(id);
-  if (it == state.fleet_of.end()) return;
-  FleetRuntime& f = fleet[it->second];
-  if (f.controller && f.controller->has(id)) {
-    state.vehicles[id].stats = f.controller->vehicle(id).stats;
-    f.controller->remove(id);
-  }
+// Who the loop drives, as the driver needs it (the read stage decided it).
+DriverPlan driver_plan(const ScenarioRunOptions& o, const RunPlan& plan) {
+  DriverPlan d;
+  d.fleet_of_type = plan.fleet_of_type;
+  d.penetration = plan.penetration;
+  d.share = o.share;
+  d.from_type = o.from_type;
+  d.seed = o.seed;
+  d.targets = plan.targets;
+  d.target_weights = plan.target_weights;
+  d.record_trajectories = o.record_trajectories;
+  d.dt = plan.dt;
+  return d;
 }
 
-// A departing vehicle: by its type (or the penetration draw) driven by a fleet entry, or human.
-void take_on(const ScenarioRunOptions& o, const RunPlan& plan, PreparedRun& run, RunState& state, const std::string& id) {
-  SumoBackend& api = run.session->api();
-  auto& fleet = run.fleet;
-  ++state.departed;
-  RunVehicle v;
-  v.id = id;
-  v.departed_type = api.type_id(id);
-  v.vtype = v.departed_type;
-  ++state.departed_by_type[v.departed_type];
-  std::size_t fi = fleet.size();
-  if (const auto d = plan.fleet_of_type.find(v.departed_type); d != plan.fleet_of_type.end()) {
-    fi = d->second;
-  } else if (plan.penetration && v.departed_type == o.from_type) {
-    ++state.candidates;
-    if (penetration_draw(id, o.seed) < o.share) {
-      // The make is a second draw of the id alone (mixed.h): the same car at every share.
-      fi = plan.targets[plan.targets.size() == 1 ? 0 : make_draw(id, o.seed, plan.target_weights)];
-      api.set_type(id, fleet[fi].entry.type);
-      v.vtype = fleet[fi].entry.type;
-      ++state.switched;
-    }
-  }
-  if (fi < fleet.size()) {
-    FleetRuntime& f = fleet[fi];
-    ++f.departed;
-    v.model = f.entry.source.empty() ? "sumo:ACC" : f.entry.source;
-    v.make = f.entry.make;
-    v.fleet_index = fi;
-    if (f.controller) {
-      v.role = "controlled";
-      v.controlled = true;
-      f.controller->add(api, id, Mode::kControlled);
-    } else {
-      v.role = "equipped";
-    }
-    state.fleet_of[id] = fi;
-    if (o.record_trajectories && v.controlled) {
-      auto& traces = state.result.traces;
-      state.trace_of[id] = traces.size();
-      traces.push_back({});
-      traces.back().id = id;
-      traces.back().role = v.role;
-    }
-  } else {
-    v.role = "human";
-  }
-  state.vehicles.emplace(id, std::move(v));
-}
-
-// The loop stage: SUMO steps, racer's controllers drive their cars, until the configured end,
-// no vehicle left to come, or the gridlock rule; then the session closes (its outputs are read).
+// The loop stage: SUMO steps, racer's controllers drive their cars (FleetDriver), until the
+// configured end, no vehicle left to come, or the gridlock rule; then the session closes (its
+// outputs are read).
 RunState run_loop(const ScenarioRunOptions& o, const RunPlan& plan, PreparedRun& run, RunMessages& messages) {
   Session& session = *run.session;
   SumoBackend& api = session.api();
-  auto& fleet = run.fleet;
-  const double dt = plan.dt, end = plan.end;
+  const double end = plan.end;
   RunState state;
-  ScenarioRunResult& res = state.result;
+  state.driver = std::make_unique<FleetDriver>(driver_plan(o, plan), run.fleet);
+  FleetDriver& driver = *state.driver;
   state.ended_by = end >= 0.0 ? "end" : "no_vehicles_left";
   GridlockWatch gridlock(o.gridlock_s);
   const auto start = std::chrono::steady_clock::now();
   const double cpu_start = process_cpu_s();
   for (;;) {
     session.step();
-    ++res.steps;
+    driver.after_step(api);
     const double t = api.time();
-    for (const auto& id : api.arrived_ids()) {
-      ++state.arrived;
-      const auto it = state.fleet_of.find(id);
-      if (it != state.fleet_of.end()) {
-        ++fleet[it->second].arrived;
-        finish_controlled(state, fleet, id);
-        state.fleet_of.erase(it);
-      }
-    }
-    std::vector<std::string> new_ids = api.departed_ids();
-    if (res.steps == 1) {
-      // Vehicles already in the network at the start (a configuration that loads a saved state)
-      // never depart: they are taken on at the first step like the ones that do.
-      std::set<std::string> now(new_ids.begin(), new_ids.end());
-      for (const auto& id : api.vehicle_ids()) {
-        if (!now.count(id)) new_ids.push_back(id);
-      }
-    }
-    for (const auto& id : new_ids) take_on(o, plan, run, state, id);
-    // (Before the controllers read: a teleported car moved without driving, e.g. past a red light.)
-    for (const auto& id : api.teleported_ids()) {
-      ++state.teleports;
-      const auto it = state.fleet_of.find(id);
-      if (it == state.fleet_of.end() || !fleet[it->second].controller) continue;
-      ++state.teleports_controlled;
-      fleet[it->second].controller->teleported(id);
-    }
-    const auto c0 = std::chrono::steady_clock::now();
-    for (auto& f : fleet) {
-      if (f.controller) f.controller->step(api);
-    }
-    state.control_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - c0).count();
-    if (o.record_trajectories) {
-      for (auto& f : fleet) {
-        if (!f.controller) continue;
-        for (const auto& cv : f.controller->vehicles()) {
-          auto& tr = res.traces[state.trace_of[cv.id]];
-          tr.push(t, api.odometer(cv.id), cv.state.v, dt, cv.has_leader ? cv.state.s : kNaN, cv.has_leader ? cv.state.vl : kNaN,
-                  cv.mode == Mode::kControlled ? 1 : cv.mode == Mode::kReleased ? 2 : 0);
-        }
-      }
-    }
-    if (o.progress && res.steps % 500 == 0) o.progress(t, end);
+    const DriverRecord& r = driver.record();
+    if (o.progress && r.steps % 500 == 0) o.progress(t, end);
     if (end >= 0.0 ? t >= end - 1e-9 : api.min_expected_vehicles() == 0) break;
-    if (gridlock.stuck(api, t, state.departed, state.arrived)) {
+    if (gridlock.stuck(api, t, r.departed, r.arrived)) {
       state.ended_by = "gridlock";
       messages.warn_and_keep("gridlock at t = " + fmt(t) + " s: no vehicle has moved, departed or arrived since t = " +
                              fmt(gridlock.last_motion()) + " s (--gridlock " + fmt(o.gridlock_s) +
@@ -540,12 +442,12 @@ RunState run_loop(const ScenarioRunOptions& o, const RunPlan& plan, PreparedRun&
       break;
     }
   }
+  ScenarioRunResult& res = state.result;
   res.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   res.cpu_s = process_cpu_s() - cpu_start;
-  for (auto& f : fleet) {
-    if (!f.controller) continue;
-    for (const auto& cv : f.controller->vehicles()) state.vehicles[cv.id].stats = cv.stats;
-  }
+  driver.finish();
+  res.steps = driver.record().steps;
+  res.traces = std::move(driver.record().traces);
   state.collisions = session.close();
   return state;
 }
@@ -618,11 +520,16 @@ ScenarioRunResult report_run(const ScenarioRunOptions& o, const RunPlan& plan, c
   const auto& fleet = run.fleet;
   const double dt = plan.dt;
   ScenarioRunResult res = std::move(state.result);
-  const auto& vehicles = state.vehicles;
-  nlohmann::json m;
+  const DriverRecord& driven = state.driver->record();
+  const auto& vehicles = driven.vehicles;
+  // The controlled vehicles, the driver layer over the fleet and the departures (fleet_driver.h).
+  nlohmann::json m = driven_json(*state.driver);
   m["scenario"] = "run";
   m["sumocfg"] = sc.config.string();
   m["derived_config"] = sc.derived.string();
+  // SUMO's command line without the binary: the same SUMO, started from a user's own TraCI script
+  // (racer.sumo.Controller), runs the same simulation.
+  m["sumo_args"] = session.command_line();
   m["backend"] = to_string(o.session.backend);
   m["dt_s"] = dt;
   m["scenario_step_length_s"] = sc.step_length_s;
@@ -633,47 +540,29 @@ ScenarioRunResult report_run(const ScenarioRunOptions& o, const RunPlan& plan, c
   m["traffic_lights"] = sc.traffic_lights;  // (0: racer's cars read no signal, there is none)
   m["end_s"] = number_or_null(plan.end);
   m["ended_by"] = state.ended_by;  // end | no_vehicles_left | gridlock
-  m["teleports"] = state.teleports;
-  m["teleports_controlled"] = state.teleports_controlled;
   m["time_to_teleport"] = o.keep_configured_teleports ? "configured" : "off";
-  m["steps"] = res.steps;
   m["duration_s"] = dt * static_cast<double>(res.steps);
   m["wall_time_s"] = res.wall_s;
   m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
   // CPU time of this process over the loop (libsumo runs in it): on a shared machine a steadier
   // measure of the cost than the wall clock.
   m["cpu_time_s"] = res.cpu_s;
-  m["controller_wall_s"] = state.control_s;
   m["sumo_seed"] = o.sumo_seed_set ? nlohmann::json(o.session.seed) : nlohmann::json("the configuration's");
-  m["departed"] = state.departed;
-  m["arrived"] = state.arrived;
-  m["departed_by_type"] = state.departed_by_type;
   if (plan.penetration) {
     nlohmann::json targets = nlohmann::json::array();
     for (const std::size_t i : plan.targets) targets.push_back(o.fleet[i].type);
     m["penetration"] = {{"from_type", o.from_type}, {"targets", targets}, {"share", o.share}, {"seed", o.seed},
-                        {"candidates", state.candidates}, {"switched", state.switched},
-                        {"realised_share", number_or_null(state.candidates ? static_cast<double>(state.switched) /
-                                                                                 static_cast<double>(state.candidates)
+                        {"candidates", driven.candidates}, {"switched", driven.switched},
+                        {"realised_share", number_or_null(driven.candidates ? static_cast<double>(driven.switched) /
+                                                                                  static_cast<double>(driven.candidates)
                                                                            : kNaN)}};
     if (plan.targets.size() == 1) m["penetration"]["target"] = targets[0];
     // Which draw picked each equipped vehicle's make (fleet[i]["make"] and its counts).
     if (plan.targets.size() > 1) m["penetration"]["make_draw"] = "make_draw(id, seed, weights), independent of the share";
   }
-  // What racer drove, over every controlled vehicle.
   std::set<std::string> controlled_ids;
-  ControlledStats total;
-  std::size_t controlled = 0, hard = 0, steps = 0, free_steps = 0, changes = 0;
   for (const auto& [id, v] : vehicles) {
-    if (!v.controlled) continue;
-    controlled_ids.insert(id);
-    ++controlled;
-    hard += v.stats.hard_brakes;
-    steps += v.stats.steps;
-    free_steps += v.stats.free_road_steps;
-    changes += v.stats.leader_changes;
-    total.min_gap_m = std::min(total.min_gap_m, v.stats.min_gap_m);
-    total.min_ttc_s = std::min(total.min_ttc_s, v.stats.min_ttc_s);
+    if (v.controlled) controlled_ids.insert(id);
   }
   std::size_t involving = 0;
   for (const auto& c : state.collisions) {
@@ -684,14 +573,6 @@ ScenarioRunResult report_run(const ScenarioRunOptions& o, const RunPlan& plan, c
   nlohmann::json events = collisions_json(state.collisions);
   if (events.size() > 100) events.erase(events.begin() + 100, events.end());
   m["collision_events"] = events;  // the first 100
-  m["controlled_vehicles"] = controlled;
-  m["controlled_steps"] = steps;
-  m["min_gap_m"] = number_or_null(finite_or_nan(total.min_gap_m));
-  m["min_ttc_s"] = number_or_null(finite_or_nan(total.min_ttc_s));
-  m["hard_brakes"] = hard;
-  m["hard_brake_threshold_mps2"] = kHardBrakeMps2;
-  m["free_road_share"] = number_or_null(steps ? static_cast<double>(free_steps) / static_cast<double>(steps) : kNaN);
-  m["leader_changes"] = changes;
   const auto role_of = [&](const std::string& id) {
     const auto it = vehicles.find(id);
     return it == vehicles.end() ? std::string("human") : it->second.role;
@@ -713,7 +594,6 @@ ScenarioRunResult report_run(const ScenarioRunOptions& o, const RunPlan& plan, c
   for (const auto& fv : fuel) {
     if (const std::size_t i = entry_of(fv.id); i < fleet.size()) entry_fuel[i].push_back(fv);
   }
-  std::vector<const Controller*> controllers;
   nlohmann::json fleet_json = nlohmann::json::array();
   for (const auto& f : fleet) {
     const auto i = static_cast<std::size_t>(&f - fleet.data());
@@ -731,24 +611,12 @@ ScenarioRunResult report_run(const ScenarioRunOptions& o, const RunPlan& plan, c
     if (!plan.envelope_checks[static_cast<std::size_t>(&f - fleet.data())].is_null()) {
       e["envelope_check"] = plan.envelope_checks[static_cast<std::size_t>(&f - fleet.data())];
     }
-    if (f.controller) {
-      e.update(f.controller->metrics_json());
-      controllers.push_back(f.controller.get());
-    }
+    if (f.controller) e.update(f.controller->metrics_json());
     fleet_json.push_back(e);
   }
   m["fleet"] = fleet_json;
-  // The driver layer and the model calls over every controlled vehicle-step of the whole fleet.
-  const nlohmann::json all = Controller::metrics_json(controllers);
-  for (const char* key : {"model_calls", "fallbacks", "responsible_vehicle_steps", "interventions",
-                          "safety_interventions", "handovers", "handover_share", "envelope_clamped_fraction", "signal_stops",
-                          "red_light_violations", "scheduled_stops"}) {
-    m[key] = all[key];
-  }
   m["safety"] = to_string(o.safety.mode);
   m["set_speed"] = o.set_speed_from_road ? "road" : "model";
-  m["own_command_share"] = all["own_command_share"];  // (null without a step where the model had a leader)
-  m["drivers"] = all["drivers"];
   m["fuel"] = fuel_json(fuel, session.emission_classes());
   m["traffic"] = traffic_json(o, plan, res.steps, fuel);
   m["trip_records"] = session.trips().size();
@@ -760,7 +628,7 @@ ScenarioRunResult report_run(const ScenarioRunOptions& o, const RunPlan& plan, c
   for (const auto& f : fleet) {
     if (f.departed > 0) continue;
     std::string m2 = plan.is_target(f.entry.type)
-                         ? "no vehicle of type '" + o.from_type + "' was switched to '" + f.entry.type + "' (" + std::to_string(state.candidates) +
+                         ? "no vehicle of type '" + o.from_type + "' was switched to '" + f.entry.type + "' (" + std::to_string(driven.candidates) +
                                " departed with --share " + fmt(o.share, 3) + ")"
                          : "--control " + f.entry.type + ": the scenario defines this type, but no vehicle of it departed during the run";
     messages.warn_and_keep(m2);
@@ -773,23 +641,6 @@ ScenarioRunResult report_run(const ScenarioRunOptions& o, const RunPlan& plan, c
 }
 
 }  // namespace
-
-FleetEntry load_fleet_entry(const std::string& type, const std::filesystem::path& model_file) {
-  LoadedModel loaded = load_model(model_file);
-  FleetEntry e;
-  e.type = type;
-  e.source = model_file.string();
-  e.model = std::shared_ptr<const CarFollowingModel>(std::move(loaded.model));
-  e.envelope = Envelope::from_meta(loaded.meta, model_file.string());
-  const auto& meta = loaded.meta;
-  if (meta.is_object() && meta.contains("data") && meta["data"].is_object() && meta["data"].contains("dt") &&
-      meta["data"]["dt"].is_number()) {
-    e.data_step_s = meta["data"]["dt"].get<double>();
-    e.data_step_known = true;
-    if (!(e.data_step_s > 0.0)) throw InputError(model_file.string(), 0, "meta.data.dt", "the data step must be > 0 s");
-  }
-  return e;
-}
 
 // Four stages, each handing its state to the next: read decides who drives whom (and refuses bad
 // input before the session starts), prepare starts what the loop drives, the loop steps it, and

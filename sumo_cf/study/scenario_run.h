@@ -47,24 +47,9 @@
 #include "measure/trace.h"
 #include "models/car_following_model.h"
 #include "sim/session.h"
+#include "study/fleet_driver.h"  // FleetEntry, RunVehicle, load_fleet_entry
 
 namespace racer::sumo {
-
-struct FleetEntry {
-  std::string type;    // the vType (or vTypeDistribution) it drives, or the penetration target's name
-  std::string source;  // the model file (for messages and metrics)
-  std::shared_ptr<const CarFollowingModel> model;  // nullptr: SUMO's ACC drives (penetration target only)
-  Envelope envelope;
-  double data_step_s = 0.1;
-  bool data_step_known = false;  // the model file records its data step (meta.data.dt)
-  // A make of a fleet catalog (--fleet, study/fleet_catalog.h): its group id (empty: no make), car
-  // and setting, and its weight in the make draw among the penetration targets (study/mixed.h).
-  std::string make, car, setting;
-  double weight = 1.0;
-};
-
-// Loads a model file as a fleet entry (envelope and data step from its meta).
-FleetEntry load_fleet_entry(const std::string& type, const std::filesystem::path& model_file);
 
 struct ScenarioRunOptions {
   std::filesystem::path sumocfg;
@@ -100,16 +85,6 @@ struct ScenarioRunOptions {
   std::function<void(const std::string&)> warn;    // default: stderr
   std::function<void(const std::string&)> note;    // what racer decided (step length, ...); default: stderr
   std::function<void(double t, double end)> progress;  // every few hundred steps (the CLI's ETA line)
-};
-
-// One vehicle of the run: who drove it, its trip and fuel, and (controlled ones) racer's numbers.
-struct RunVehicle {
-  std::string id, role, vtype, model;  // role: controlled | equipped | human; model: the fleet entry's source
-  std::string departed_type;          // the type it departed with (before a penetration switch)
-  std::string make;                   // the fleet entry's make (--fleet), else empty
-  std::size_t fleet_index = static_cast<std::size_t>(-1);  // its fleet entry (-1: human)
-  bool controlled = false;
-  ControlledStats stats;
 };
 
 struct ScenarioRunResult {
