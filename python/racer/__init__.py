@@ -9,5 +9,6 @@ racer-sumo use, certify them, and read racer-sumo's results as data frames (docs
 
 from ._model import InputError, Model, State, certify, load
 from .results import read_metrics, read_runs
+from . import sumo  # racer.sumo.Controller: racer-sumo run's driver in your own TraCI loop
 
-__all__ = ["InputError", "Model", "State", "certify", "load", "read_metrics", "read_runs"]
+__all__ = ["InputError", "Model", "State", "certify", "load", "read_metrics", "read_runs", "sumo"]

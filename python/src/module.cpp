@@ -231,6 +231,9 @@ std::string certify_json(const Model& m, const std::string& box, double budget_s
 }
 
 }  // namespace
+
+void bind_sumo(py::module_& m);  // sumo_controller.cpp: racer.sumo.Controller's C++ side
+
 }  // namespace racer::python
 
 PYBIND11_MODULE(_racer, m) {
@@ -283,4 +286,5 @@ PYBIND11_MODULE(_racer, m) {
 
   m.def("certify_json", &certify_json, py::arg("model"), py::arg("box"), py::arg("budget_s"), py::arg("max_boxes"),
         py::arg("seed"), py::arg("samples"), py::arg("history"), py::arg("derivative"));
+  bind_sumo(m);
 }
