@@ -53,13 +53,18 @@ class Controller:
     set_speed: "road" (default): every ACC law's set speed is the car's desired speed on its lane;
         "model": the calibrated one (a test-track replay).
     record_trajectories: keep per-step traces of the controlled vehicles (``trajectories()``).
+    subscriptions: read every vehicle's speed, leader, lane, allowed speed and next light through
+        TraCI subscriptions, one getAllSubscriptionResults per step (the default over the socket,
+        where each read is a round trip), or by one call per read (the default with libsumo: in
+        process a read is a direct call, while SUMO computes every subscribed value each step and
+        libsumo's simulationStep converts them all into Python; bench/bench_python_controller.py).
     warn: a function called with each warning (default: printed to stderr).
 
     Call ``step()`` once after every ``traci.simulationStep()``.
     """
 
     def __init__(self, traci, control, safety="sumo", share=None, from_type=None, seed=0, set_speed="road",
-                 record_trajectories=False, threads=1, subscriptions=True, warn=None):
+                 record_trajectories=False, threads=1, subscriptions=None, warn=None):
         if not isinstance(control, dict) or not control:
             raise TypeError("control must be a non-empty dict {vType id: model file}")
         pairs = []
@@ -75,6 +80,9 @@ class Controller:
                 raise ValueError(f"share must be in [0, 1], not {share}")
         if safety not in ("sumo", "off"):
             raise ValueError(f"safety must be 'sumo' or 'off', not {safety!r}")
+        if subscriptions is None:
+            is_libsumo = getattr(traci, "isLibsumo", None)
+            subscriptions = not (is_libsumo() if callable(is_libsumo) else getattr(traci, "__name__", "") == "libsumo")
         self._traci = traci
         self._c = _racer.SumoController(traci, pairs, safety, -1.0 if share is None else share,
                                         from_type or "", int(seed), set_speed, bool(record_trajectories),

@@ -9,9 +9,11 @@
 // or libtraci's C++, so the two agree step for step (python/tests/test_sumo_controller.py).
 //
 // Per step the backend makes a fixed number of calls into Python (the simulation's departed,
-// arrived and teleported lists, its time, and ONE getAllSubscriptionResults for every vehicle's
-// speed, leader, lane, allowed speed and next traffic light), plus one setSpeed per controlled
-// vehicle, and what the controller reads only on rare steps (the cause of an intervention).
+// arrived and teleported lists, its time) and, with subscriptions (the socket's default), ONE
+// getAllSubscriptionResults for every vehicle's speed, leader, lane, allowed speed and next traffic
+// light; without them (libsumo's default, python/racer/sumo.py says why) one call per read. Plus
+// one setSpeed per controlled vehicle, and what the controller reads only on rare steps (the
+// cause of an intervention).
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
@@ -55,12 +57,32 @@ class PyTraciBackend final : public SumoBackend {
     vehicle_ = traci_.attr("vehicle");
     simulation_ = traci_.attr("simulation");
     vehicletype_ = traci_.attr("vehicletype");
-    get_speed_ = vehicle_.attr("getSpeed");
-    set_speed_ = vehicle_.attr("setSpeed");
+    name_ = py::str(traci_.attr("__name__")).cast<std::string>();
+    // The reads and the command of every controlled car and step, looked up once. With libsumo,
+    // its SWIG functions themselves (libsumo._libsumo.vehicle_*, what libsumo.vehicle's static
+    // methods call), one Python frame less per call; the public ones otherwise.
+    py::object hot = vehicle_;
+    std::string prefix;
+    if (name_ == "libsumo") {
+      try {
+        py::object raw = py::module_::import("libsumo._libsumo");
+        if (py::hasattr(raw, "vehicle_getSpeed") && py::hasattr(raw, "vehicle_getLeader") && py::hasattr(raw, "vehicle_setSpeed") &&
+            py::hasattr(raw, "vehicle_getAllowedSpeed") && py::hasattr(raw, "vehicle_getLaneID")) {
+          hot = raw;
+          prefix = "vehicle_";
+        }
+      } catch (const py::error_already_set&) {
+        // another libsumo layout: the public functions
+      }
+    }
+    get_speed_ = hot.attr((prefix + "getSpeed").c_str());
+    set_speed_ = hot.attr((prefix + "setSpeed").c_str());
+    get_leader_ = hot.attr((prefix + "getLeader").c_str());
+    get_allowed_ = hot.attr((prefix + "getAllowedSpeed").c_str());
+    get_lane_ = hot.attr((prefix + "getLaneID").c_str());
     subscribe_ = vehicle_.attr("subscribe");
     subscribe_leader_ = vehicle_.attr("subscribeLeader");
     all_results_ = vehicle_.attr("getAllSubscriptionResults");
-    name_ = py::str(traci_.attr("__name__")).cast<std::string>();
   }
 
   std::string name() const override { return "python:" + name_; }
@@ -112,7 +134,11 @@ class PyTraciBackend final : public SumoBackend {
   int min_expected_vehicles() override { return simulation_.attr("getMinExpectedNumber")().cast<int>(); }
   std::vector<std::string> vehicle_ids() override { return strings(vehicle_.attr("getIDList")()); }
   std::vector<std::string> departed_ids() override { return strings(simulation_.attr("getDepartedIDList")()); }
-  std::vector<std::string> arrived_ids() override { return strings(simulation_.attr("getArrivedIDList")()); }
+  std::vector<std::string> arrived_ids() override {
+    auto ids = strings(simulation_.attr("getArrivedIDList")());
+    for (const auto& id : ids) py_ids_.erase(id);
+    return ids;
+  }
   std::vector<std::string> teleported_ids() override { return strings(simulation_.attr("getStartingTeleportIDList")()); }
   bool network_stuck(double min_speed) override {
     bool waiting = false;
@@ -137,25 +163,25 @@ class PyTraciBackend final : public SumoBackend {
   }
   double speed(const std::string& id) override {
     if (const Values* c = cached(id); c && c->has(kSpeed)) return c->speed;
-    const double v = get_speed_(id).cast<double>();
+    const double v = call(get_speed_, id).cast<double>();
     want(id, kSpeed, 0.0);
     return v;
   }
   double allowed_speed(const std::string& id) override {
     if (const Values* c = cached(id); c && c->has(kAllowed)) return c->allowed;
-    const double v = vehicle_.attr("getAllowedSpeed")(id).cast<double>();
+    const double v = call(get_allowed_, id).cast<double>();
     want(id, kAllowed, 0.0);
     return v;
   }
   sumo::LeaderReading leader(const std::string& id, double lookahead_m) override {
     if (const Values* c = cached(id); c && c->has(kLeader) && c->lookahead == lookahead_m) return c->leader;
-    auto r = leader_of(vehicle_.attr("getLeader")(id, lookahead_m));
+    auto r = leader_of(call(get_leader_, id, lookahead_m));
     want(id, kLeader, lookahead_m);
     return r;
   }
   std::string lane_id(const std::string& id) override {
     if (const Values* c = cached(id); c && c->has(kLane)) return c->lane;
-    std::string lane = vehicle_.attr("getLaneID")(id).cast<std::string>();
+    std::string lane = call(get_lane_, id).cast<std::string>();
     want(id, kLane, 0.0);
     return lane;
   }
@@ -175,7 +201,7 @@ class PyTraciBackend final : public SumoBackend {
     return vehicle_.attr("getFollowSpeed")(id, speed, gap, leader_speed, leader_decel, leader).cast<double>();
   }
   bool stopped(const std::string& id) override { return (vehicle_.attr("getStopState")(id).cast<int>() & 1) != 0; }
-  void set_speed(const std::string& id, double speed) override { set_speed_(id, speed); }
+  void set_speed(const std::string& id, double speed) override { call(set_speed_, id, speed); }
   void set_speed_mode(const std::string& id, int mode) override { vehicle_.attr("setSpeedMode")(id, mode); }
 
   std::string type_id(const std::string& id) override { return vehicle_.attr("getTypeID")(id).cast<std::string>(); }
@@ -242,6 +268,26 @@ class PyTraciBackend final : public SumoBackend {
     const std::string state = first[3].cast<std::string>();
     return {first[0].cast<std::string>(), first[1].cast<int>(), first[2].cast<double>(), state.empty() ? 'G' : state[0]};
   }
+  // The hot calls: f(id) or f(id, x) by vectorcall (no argument tuple), with the id's Python str
+  // made once per vehicle (dropped when it arrives).
+  PyObject* py_id(const std::string& id) {
+    auto it = py_ids_.find(id);
+    if (it == py_ids_.end()) it = py_ids_.emplace(id, py::str(id)).first;
+    return it->second.ptr();
+  }
+  py::object call(const py::object& f, const std::string& id) {
+    PyObject* args[1] = {py_id(id)};
+    PyObject* r = PyObject_Vectorcall(f.ptr(), args, 1, nullptr);
+    if (r == nullptr) throw py::error_already_set();
+    return py::reinterpret_steal<py::object>(r);
+  }
+  py::object call(const py::object& f, const std::string& id, double x) {
+    const py::float_ value(x);
+    PyObject* args[2] = {py_id(id), value.ptr()};
+    PyObject* r = PyObject_Vectorcall(f.ptr(), args, 2, nullptr);
+    if (r == nullptr) throw py::error_already_set();
+    return py::reinterpret_steal<py::object>(r);
+  }
   const Values* cached(const std::string& id) const {
     if (!subscriptions_) return nullptr;
     const auto it = cache_.find(id);
@@ -263,11 +309,12 @@ class PyTraciBackend final : public SumoBackend {
   }
 
   py::object traci_, vehicle_, simulation_, vehicletype_;
-  py::object get_speed_, set_speed_, subscribe_, subscribe_leader_, all_results_;
+  py::object get_speed_, set_speed_, get_leader_, get_allowed_, get_lane_, subscribe_, subscribe_leader_, all_results_;
   std::string name_;
   bool subscriptions_ = true;
   std::unordered_map<std::string, Values> cache_;
   std::unordered_map<std::string, Wanted> wanted_;
+  std::unordered_map<std::string, py::str> py_ids_;
 };
 
 // The Python controller: the fleet (one entry per controlled vType), its driver and the backend.
