@@ -10,7 +10,7 @@ the same; only the loop's wall time is timed (SUMO's start and the model load ex
 metrics.json wall_time_s is.
 
     /usr/bin/python3 bench/bench_python_controller.py [--vehicles 100,1000] [--steps 300] [--rounds 3]
-        [--model M.json] [--bin build/bin] [--keep DIR]
+        [--model M.json] [--bin build/bin] [--keep DIR (the bench's files there are replaced)]
 Without --model it trains a racer-s (2x64, one epoch: the speed is the weights', not the fit's) on
 racer-train synth data. Needs build/python (PYTHONPATH is set here), sumo, netconvert and Python's
 libsumo.
@@ -85,10 +85,10 @@ def python_loop(args, steps, model=None):
 
 
 def default_model(binary, d):
-    sh(binary / "racer-train", "synth", "--out", d / "data", "--duration", "300")
+    sh(binary / "racer-train", "synth", "--out", d / "data", "--duration", "300", "--force")
     m = d / "racer-s.json"
     sh(binary / "racer-train", "train", d / "data" / "synth_min_gap.csv", "--model", "racer-s", "--epochs", "1",
-       "--threads", "1", "--out", m)
+       "--threads", "1", "--out", m, "--force")
     return m
 
 
@@ -99,7 +99,8 @@ def main():
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--model")
     ap.add_argument("--bin", default=str(ROOT / "build" / "bin"))
-    ap.add_argument("--keep", help="write the scenarios and runs here instead of a temporary folder")
+    ap.add_argument("--keep", help="write the scenarios, the model and the runs here instead of a temporary folder "
+                                   "(the bench's own files there are replaced on the next run)")
     a = ap.parse_args()
     binary = pathlib.Path(a.bin)
     sys.path.insert(0, str(binary.parent / "python"))
