@@ -415,6 +415,7 @@ struct GradCase {
   bool physics = false;   // racer-phys's physics head (models/physics_head.h)
   double equilibrium = 0;  // racer-phys: the equilibrium anchor's weight (net_loss.h)
   bool acc = false;        // racer-phys's head on the ACC law
+  double mse_weight = 1.0; // 0: the penalties alone (racer-s's window batch, trainer.h)
 };
 
 std::string case_name(const GradCase& c) {
@@ -422,7 +423,8 @@ std::string case_name(const GradCase& c) {
   const char* d = c.derivative == RdcDerivative::kPhy ? "_phy" : c.derivative == RdcDerivative::kTotal ? "_total" : "_window";
   return std::string(k) + d +
          (c.acc ? "_acc_physics_head" : c.physics ? "_physics_head" : c.increments ? "_increments" : c.sees_current ? "_sees_current" : "_past_only") +
-         (c.monotone ? "_monotone" : "") + (c.equilibrium > 0 ? "_equilibrium_anchor" : "");
+         (c.monotone ? "_monotone" : "") + (c.equilibrium > 0 ? "_equilibrium_anchor" : "") +
+         (c.mse_weight == 0 ? "_penalties_only" : "");
 }
 
 // Readable test names in ctest output instead of a byte dump.
@@ -454,6 +456,7 @@ TEST_P(NetLossGradient, MatchesCentralDifferencesForEveryWeight) {
   cfg.lambda = {1.3, 0.7, 2.1};
   cfg.derivative = c.derivative;
   cfg.equilibrium_weight = c.equilibrium;
+  cfg.mse_weight = c.mse_weight;
 
   // The check is only meaningful away from the ReLU kinks, and for RACER only if some penalties
   // are active: assert both about this fixed random point.
@@ -511,6 +514,9 @@ INSTANTIATE_TEST_SUITE_P(
                       // --rdc-derivative window. Every LSTM step carries a tangent, so the multi-step
                       // tangent terms (W_hh dh, f dc_prev) reach the weights only here.
                       GradCase{LossKind::kRacer, RdcDerivative::kWindow, false, false, true},
+                      // ... and racer-s's window batch: the penalties alone, some active, so the
+                      // reverse pass runs (net_loss.cpp gradient_is_zero)
+                      GradCase{LossKind::kRacer, RdcDerivative::kWindow, false, false, true, false, 0, false, 0.0},
                       GradCase{LossKind::kRacer, RdcDerivative::kWindow, false},
                       GradCase{LossKind::kRacer, RdcDerivative::kWindow, true},
                       // racer-phys: the physics head on changes between past rows, its data loss
@@ -631,6 +637,49 @@ TEST(NetLoss, EquilibriumAnchorIsTheSquaredCorrectionAtThePhysicsEquilibrium) {
   const NetSpec plain = small_spec(false);
   const NetWeights wp = random_weights(plain, 41);
   EXPECT_EQ(net_loss(plain, wp, random_batch(plain, 7, 42), cfg, nullptr).equilibrium, 0.0);
+}
+
+TEST(NetLoss, PenaltiesAloneWithEveryDerivativeRightHaveAZeroGradientAsCentralDifferencesSay) {
+  // racer-s's window batch (the penalties alone) where no penalty acts: net_loss skips the reverse
+  // pass and must still give the true gradient, 0, which the loss's flatness around the point
+  // confirms weight by weight. With a weak history branch the window derivative is the monotone
+  // X_phy path's, rational by construction.
+  const NetSpec s = small_spec(false);
+  NetWeights w = random_weights(s, 21);
+  for (auto& l : w.lstm) l.W_ih *= 0.01;
+  w.seq_W *= 0.01;
+  sign_initial_weights(w);
+  const NetBatch b = random_batch(s, 6, 22);
+  LossConfig cfg;
+  cfg.kind = LossKind::kRacer;
+  cfg.derivative = RdcDerivative::kWindow;
+  cfg.lambda = {1.3, 0.7, 2.1};
+  cfg.mse_weight = 0.0;
+  const Eigen::MatrixXd da = net_input_derivatives(s, w, b, InputDerivative::kWindow);
+  ASSERT_LT(da.col(0).maxCoeff(), -1e-4);  // (B x 3: da/dv, da/ds, da/dr; away from the kinks)
+  ASSERT_GT(da.col(1).minCoeff(), 1e-4);
+  ASSERT_GT(da.col(2).minCoeff(), 1e-4);
+  NetWeights g;
+  const LossTerms terms = net_loss(s, w, b, cfg, &g);
+  EXPECT_EQ(terms.total, 0.0);
+  for_each_block(w, [&](const std::string& name, Eigen::MatrixXd* m, Eigen::VectorXd* v) {
+    double* data = m ? m->data() : v->data();
+    const Eigen::Index n = m ? m->size() : v->size();
+    for (Eigen::Index k = 0; k < n; ++k) {
+      EXPECT_EQ(racer::test::central_difference([&] { return net_loss(s, w, b, cfg, nullptr).total; }, data[k], 1e-6), 0.0)
+          << name << "[" << k << "]";
+    }
+  });
+  for_each_block(g, [&](const std::string& name, Eigen::MatrixXd* m, Eigen::VectorXd* v) {
+    EXPECT_EQ(m ? m->cwiseAbs().maxCoeff() : v->cwiseAbs().maxCoeff(), 0.0) << name;
+    EXPECT_EQ(m ? m->size() : v->size(), [&] {
+      Eigen::Index n = 0;
+      for_each_block(w, [&](const std::string& n2, Eigen::MatrixXd* m2, Eigen::VectorXd* v2) {
+        if (n2 == name) n = m2 ? m2->size() : v2->size();
+      });
+      return n;
+    }()) << name << ": the zero gradient has the weights' shape";
+  });
 }
 
 TEST(NetLoss, RacerGradientDiffersFromMseGradient) {

@@ -15,6 +15,25 @@ namespace {
 
 using ad::Var;
 
+// Whether the total's gradient w.r.t. every weight is exactly zero, so that the reverse pass can
+// be skipped. It is for racer-s's window batch, which carries the RDC penalties alone (mse_weight
+// 0, no equilibrium term: trainer.h, StreamConfig): where every penalised derivative already has
+// the right sign, each penalty's ReLU has slope 0 everywhere (dA = dC .* [A > 0], ops.cpp) and so
+// has every weight; on real data that is nearly every batch. The same weights as with the
+// reverse pass, to the bit (the skipped contribution is zeros). A non-finite prediction or
+// derivative is never skipped: its reverse pass may carry NaN, which the trainer must see.
+template <class S>
+bool gradient_is_zero(const ad::Tape<S>& t, const LossConfig& cfg, Var a, Var da, int B, bool has_equilibrium) {
+  if (cfg.kind != LossKind::kRacer || cfg.mse_weight != 0.0 || has_equilibrium || !da.valid()) return false;
+  const auto& d = t.value(da);
+  if (!t.value(a).allFinite() || !d.allFinite()) return false;
+  // Blocks [da/dv | da/ds | da/dr]; the sign each must have for its ReLU to be off.
+  const bool v_ok = cfg.lambda[0] == 0.0 || (d.leftCols(B).array() <= S(0)).all();
+  const bool s_ok = cfg.lambda[1] == 0.0 || (d.middleCols(B, B).array() >= S(0)).all();
+  const bool r_ok = cfg.lambda[2] == 0.0 || (d.rightCols(B).array() >= S(0)).all();
+  return v_ok && s_ok && r_ok;
+}
+
 template <class S>
 LossTerms loss_impl(const NetSpec& spec, const NetWeights& w, const NetBatch& batch, const LossConfig& cfg,
                     NetWeights* grad) {
@@ -78,7 +97,8 @@ LossTerms loss_impl(const NetSpec& spec, const NetWeights& w, const NetBatch& ba
   terms.rdc_r = static_cast<double>(t.scalar(pr));
   terms.equilibrium = equilibrium.valid() ? static_cast<double>(t.scalar(equilibrium)) : 0.0;
   if (grad != nullptr) {
-    t.backward(total);
+    // (Without a reverse pass no gradient is set, and copy_gradients gives zeros of every shape.)
+    if (!gradient_is_zero(t, cfg, out.a, out.da, B, equilibrium.valid())) t.backward(total);
     net_graph::copy_gradients(t, wv, grad);
   }
   return terms;
