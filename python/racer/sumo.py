@@ -22,6 +22,8 @@ import csv
 import io
 import json
 import math
+import numbers
+import os
 
 from . import _racer
 from ._model import InputError
@@ -60,7 +62,11 @@ class Controller:
         libsumo's simulationStep converts them all into Python; bench/bench_python_controller.py).
     warn: a function called with each warning (default: printed to stderr).
 
-    Call ``step()`` once after every ``traci.simulationStep()``.
+    Call ``step()`` once after every ``traci.simulationStep()`` (a second call for the same step, or
+    a step left out, is a racer.InputError: it would drive or count a step twice, or not at all).
+    A vehicle the script removes (traci.vehicle.remove) leaves its controller as an arrival does.
+    With subscriptions, do not subscribe the leader (subscribeLeader, VAR_LEADER) of a controlled
+    car yourself: SUMO keeps one look-ahead per vehicle, and the controller would read yours.
     """
 
     def __init__(self, traci, control, safety="sumo", share=None, from_type=None, seed=0, set_speed="road",
@@ -71,22 +77,38 @@ class Controller:
         for t, f in control.items():
             if not isinstance(t, str):
                 raise TypeError(f"control's keys are vType ids (str), not {type(t).__name__}")
-            pairs.append((t, str(f)))
+            if not isinstance(f, (str, os.PathLike)):
+                raise TypeError(f"control[{t!r}] must be a model file path, not {type(f).__name__}")
+            pairs.append((t, os.fspath(f)))
         if (share is None) != (from_type is None):
             raise ValueError("share and from_type go together: the share of from_type's vehicles a new type drives")
         if share is not None:
+            if isinstance(share, bool) or not isinstance(share, numbers.Real):
+                raise TypeError(f"share must be a number in [0, 1], not {type(share).__name__}")
             share = float(share)
             if not 0.0 <= share <= 1.0 or math.isnan(share):
                 raise ValueError(f"share must be in [0, 1], not {share}")
+            if not isinstance(from_type, str):
+                raise TypeError(f"from_type must be a vType id (str), not {type(from_type).__name__}")
         if safety not in ("sumo", "off"):
             raise ValueError(f"safety must be 'sumo' or 'off', not {safety!r}")
+        if set_speed not in ("road", "model"):
+            raise ValueError(f"set_speed must be 'road' or 'model', not {set_speed!r}")
+        if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed < 2**64:
+            raise ValueError(f"seed must be an integer in [0, 2**64), not {seed!r}")
+        if isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or not 1 <= threads <= 256:
+            raise ValueError(f"threads must be an integer in 1..256, not {threads!r}")
+        if subscriptions is not None and not isinstance(subscriptions, bool):
+            raise TypeError(f"subscriptions must be True, False or None (the backend's default), not {subscriptions!r}")
+        if warn is not None and not callable(warn):
+            raise TypeError(f"warn must be a function of one str, or None, not {type(warn).__name__}")
         if subscriptions is None:
             is_libsumo = getattr(traci, "isLibsumo", None)
             subscriptions = not (is_libsumo() if callable(is_libsumo) else getattr(traci, "__name__", "") == "libsumo")
         self._traci = traci
         self._c = _racer.SumoController(traci, pairs, safety, -1.0 if share is None else share,
                                         from_type or "", int(seed), set_speed, bool(record_trajectories),
-                                        int(threads), bool(subscriptions), warn)
+                                        int(threads), subscriptions, warn)
 
     def step(self):
         """Drives the controlled vehicles for the coming step (call after traci.simulationStep())."""
@@ -97,8 +119,10 @@ class Controller:
         controlled_steps, min_gap_m, min_ttc_s, hard_brakes, free_road_share, own_command_share,
         drivers (learned, own_physics, free_road, safe_speed_bounded, handed_to_sumo and their
         shares, interventions_by_cause), interventions, handovers, signal_stops,
-        red_light_violations, collisions (from SUMO's getCollisions), departed, arrived and fleet
-        (per model). Fuel and traffic come from SUMO's outputs, which are your script's."""
+        red_light_violations, collisions (from SUMO's getCollisions: what counts as one is your
+        SUMO's --collision.* options; run sets action warn and mingap-factor 0), departed, arrived,
+        fleet (per model), penetration, and warnings (e.g. a controlled vType no vehicle departed
+        with). Fuel and traffic come from SUMO's outputs, which are your script's."""
         return json.loads(self._c.metrics_json())
 
     def controlled(self):

@@ -20,13 +20,16 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <memory>
 #include <optional>
 #include <set>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <unordered_map>
+#include <unordered_set>
 #include <utility>
 #include <vector>
 
@@ -36,6 +39,7 @@
 #include "control/controller.h"
 #include "control/safety.h"
 #include "sim/backend.h"
+#include "sim/user_scenario.h"  // is_valid_sumo_id
 #include "study/fleet_driver.h"
 
 namespace py = pybind11;
@@ -136,9 +140,19 @@ class PyTraciBackend final : public SumoBackend {
   std::vector<std::string> departed_ids() override { return strings(simulation_.attr("getDepartedIDList")()); }
   std::vector<std::string> arrived_ids() override {
     auto ids = strings(simulation_.attr("getArrivedIDList")());
+    if (!extra_arrivals_.empty()) {
+      const std::unordered_set<std::string> listed(ids.begin(), ids.end());
+      for (auto& id : extra_arrivals_) {
+        if (!listed.count(id)) ids.push_back(std::move(id));  // (those SUMO lists arrived this step anyway)
+      }
+      extra_arrivals_.clear();
+    }
     for (const auto& id : ids) py_ids_.erase(id);
     return ids;
   }
+  // Vehicles that left without SUMO listing them this step (the script removed them): the next
+  // arrived_ids() adds them.
+  void add_arrivals(std::vector<std::string> ids) { extra_arrivals_ = std::move(ids); }
   std::vector<std::string> teleported_ids() override { return strings(simulation_.attr("getStartingTeleportIDList")()); }
   bool network_stuck(double min_speed) override {
     bool waiting = false;
@@ -315,7 +329,15 @@ class PyTraciBackend final : public SumoBackend {
   std::unordered_map<std::string, Values> cache_;
   std::unordered_map<std::string, Wanted> wanted_;
   std::unordered_map<std::string, py::str> py_ids_;
+  std::vector<std::string> extra_arrivals_;
 };
+
+// A number as racer's messages write it: shortest form, no trailing zeros ("0.1", not "0.100000").
+std::string num(double x) {
+  std::ostringstream o;
+  o << x;
+  return o.str();
+}
 
 // The Python controller: the fleet (one entry per controlled vType), its driver and the backend.
 class SumoController {
@@ -328,10 +350,11 @@ class SumoController {
     if (set_speed != "road" && set_speed != "model") {
       throw InputError("", 0, "set_speed", "must be 'road' (the lane's desired speed, as racer-sumo run) or 'model' (the calibrated one), not '" + set_speed + "'");
     }
-    if (threads < 1) throw InputError("", 0, "threads", "must be >= 1");
+    if (threads < 1 || threads > 256) throw InputError("", 0, "threads", "must be 1..256");
     safety_.mode = sumo::parse_safety(safety);
     api_.set_subscriptions(subscriptions);
     const double dt = api_.step_length();
+    if (safety_.on()) sumo::check_guard(safety_, dt);  // (as run: the guard is collision-free only then)
     const auto types = api_.type_ids();
     const std::set<std::string> defined(types.begin(), types.end());
     const std::string defined_text = [&] {
@@ -352,22 +375,31 @@ class SumoController {
         throw InputError("", 0, "from_type", "the simulation has no vType '" + from_type + "' (it has: " + defined_text + ")");
       }
     }
+    // Everything is checked and every model loaded before SUMO is changed (a copied type stays in
+    // the simulation: a refused controller must leave none behind).
     fleet_.resize(control.size());
     std::set<std::string> seen;
+    std::vector<std::string> new_types;
     for (std::size_t i = 0; i < control.size(); ++i) {
       const auto& [type, file] = control[i];
       if (!seen.insert(type).second) throw InputError("", 0, "control", "vType '" + type + "' is given twice");
+      if (!sumo::is_valid_sumo_id(type)) {
+        throw InputError("", 0, "control", "'" + type + "' is not a valid SUMO vType id (no spaces, nor any of | \\ ' \" ; , < > &)");
+      }
       fleet_[i].entry = sumo::load_fleet_entry(type, file);
       const sumo::FleetEntry& e = fleet_[i].entry;
       if (e.data_step_known && std::abs(e.data_step_s - dt) > 1e-9) {
-        say("model " + file + " was trained at a " + std::to_string(e.data_step_s) + " s step, the simulation steps " +
-            std::to_string(dt) + " s (start SUMO with --step-length " + std::to_string(e.data_step_s) + ")");
+        say("model " + file + " was trained at a " + num(e.data_step_s) + " s step, the simulation steps " + num(dt) +
+            " s: its history window means other times here (start SUMO with --step-length " + num(e.data_step_s) + ")");
       }
       if (defined.count(type)) {
+        if (plan.penetration && type == from_type) throw InputError("", 0, "from_type", "'" + from_type + "' is also driven by a control entry of its own");
         plan.fleet_of_type[type] = i;
       } else if (plan.penetration) {
-        if (!plan.targets.empty()) throw InputError("", 0, "control", "with share, exactly one vType of control may be new (the penetration target); '" + type + "' is a second one");
-        api_.copy_type(from_type, type);  // the target: a copy of from_type, switched to on departure
+        if (!plan.targets.empty()) {
+          throw InputError("", 0, "control", "with share, exactly one vType of control may be new (the penetration target); '" + type + "' is a second one");
+        }
+        new_types.push_back(type);
         plan.targets.push_back(i);
         plan.target_weights.push_back(1.0);
       } else {
@@ -376,11 +408,10 @@ class SumoController {
       }
     }
     if (plan.penetration && plan.targets.empty()) {
-      throw InputError("", 0, "share", "needs a vType in control that the simulation does not define (the new type its share becomes)");
+      throw InputError("", 0, "share", "needs a vType in control that the simulation does not define, the new type its share becomes ("
+                                           "every one given exists already; one made by an earlier racer.sumo.Controller stays until SUMO restarts: name another)");
     }
-    if (plan.penetration && plan.fleet_of_type.count(from_type)) {
-      throw InputError("", 0, "from_type", "'" + from_type + "' is also driven by a control entry of its own");
-    }
+    for (const auto& t : new_types) api_.copy_type(from_type, t);  // the target: a copy of from_type
     const bool signals = api_.traffic_lights() > 0;
     for (auto& f : fleet_) {
       sumo::ControllerOptions co;
@@ -396,10 +427,15 @@ class SumoController {
     }
     driver_ = std::make_unique<sumo::FleetDriver>(std::move(plan), fleet_);
   }
+  // The driver refers to fleet_: the controller stays where it was made.
+  SumoController(const SumoController&) = delete;
+  SumoController& operator=(const SumoController&) = delete;
 
   // After every traci.simulationStep().
   void step() {
+    check_step_time();
     api_.refresh();
+    leave_removed_vehicles();
     driver_->after_step(api_);
     // A pair in contact is one collision however many steps it lasts (SUMO warns every step with
     // --collision.action warn), as racer-sumo run counts its collision file (Session::close).
@@ -413,6 +449,7 @@ class SumoController {
       };
       if (controlled(c.collider) || controlled(c.victim)) ++collisions_involving_;
     }
+    raise_warn_error();
   }
 
   std::string metrics_json() {
@@ -425,20 +462,10 @@ class SumoController {
     m["collisions"] = collisions_;
     m["collisions_involving_controlled"] = collisions_involving_;
     nlohmann::json fleet = nlohmann::json::array();
-    for (const auto& f : fleet_) {
-      nlohmann::json e{{"type", f.entry.type}, {"model", f.entry.source}, {"kind", f.entry.model->kind()},
-                       {"envelope", f.entry.envelope.to_json()}, {"data_step_s", f.entry.data_step_s},
-                       {"departed", f.departed}, {"arrived", f.arrived}};
-      e.update(f.controller->metrics_json());
-      fleet.push_back(std::move(e));
-    }
+    for (const auto& f : fleet_) fleet.push_back(sumo::fleet_entry_json(f));
     m["fleet"] = std::move(fleet);
-    const sumo::DriverRecord& r = driver_->record();
-    if (driver_->plan().penetration) {
-      m["penetration"] = {{"from_type", driver_->plan().from_type}, {"target", fleet_[driver_->plan().targets[0]].entry.type},
-                          {"share", driver_->plan().share}, {"seed", driver_->plan().seed},
-                          {"candidates", r.candidates}, {"switched", r.switched}};
-    }
+    if (driver_->plan().penetration) m["penetration"] = sumo::penetration_json(*driver_);
+    m["warnings"] = unused_type_warnings();
     return m.dump();
   }
 
@@ -453,6 +480,52 @@ class SumoController {
   }
 
  private:
+  // One step() per SUMO step: a second call for the same step would drive and count it twice, a
+  // missed one (or simulationStep(t) to a later time) would leave departures untaken and the
+  // history with a gap. Both are the script's mistake and are said so.
+  void check_step_time() {
+    const double t = api_.time();
+    const double dt = driver_->plan().dt;
+    if (last_time_ == last_time_) {  // (not the first call)
+      if (std::abs(t - last_time_) < 1e-9) {
+        throw InputError("", 0, "step", "step() was called twice at t = " + num(t) + " s: call it once after every traci.simulationStep()");
+      }
+      if (std::abs(t - last_time_ - dt) > 1e-6) {
+        throw InputError("", 0, "step", "SUMO moved from t = " + num(last_time_) + " to " + num(t) + " s since the last step(), not one " +
+                                            num(dt) + " s step: call step() after every traci.simulationStep() (one step each)");
+      }
+    }
+    last_time_ = t;
+  }
+  // A vehicle the script removed (traci.vehicle.remove) is reported arrived in the step it was
+  // removed in, which step() has already read: every driven vehicle no longer in the network
+  // leaves here, as an arrival would (one getIDList per step).
+  void leave_removed_vehicles() {
+    const auto& fleet_of = driver_->record().fleet_of;
+    if (fleet_of.empty()) return;
+    const auto ids = api_.vehicle_ids();
+    const std::unordered_set<std::string> present(ids.begin(), ids.end());
+    std::vector<std::string> gone;
+    for (const auto& [id, fi] : fleet_of) {
+      if (!present.count(id)) gone.push_back(id);
+    }
+    api_.add_arrivals(std::move(gone));
+  }
+  // run's warning for a type that drove nobody (a vTypeDistribution's id among them: SUMO gives
+  // each vehicle one of its members' ids, which is what control names).
+  std::vector<std::string> unused_type_warnings() const {
+    std::vector<std::string> out;
+    const sumo::DriverPlan& plan = driver_->plan();
+    for (const auto& f : fleet_) {
+      if (f.departed > 0) continue;
+      const bool target = std::find(plan.targets.begin(), plan.targets.end(), static_cast<std::size_t>(&f - fleet_.data())) != plan.targets.end();
+      out.push_back(target ? "no vehicle of type '" + plan.from_type + "' was switched to '" + f.entry.type + "' (" +
+                                 std::to_string(driver_->record().candidates) + " departed with share " + num(plan.share) + ")"
+                           : "control " + f.entry.type + ": no vehicle of this vType departed so far (a vTypeDistribution is driven by "
+                                                         "naming its member vTypes, the ids traci.vehicle.getTypeID gives)");
+    }
+    return out;
+  }
   // The guard vType of a controlled type: the one the scenario already has (racer-sumo run's
   // derived scenario, or a file the user added), else a copy made now with the guard's parameters.
   std::string guard_for(const std::string& type, double dt) {
@@ -461,12 +534,23 @@ class SumoController {
     if (std::find(types.begin(), types.end(), guard) == types.end()) api_.make_guard(type, guard, safety_, dt);
     return guard;
   }
+  // racer's warnings go to the script's warn (or stderr). One that raises does not stop the
+  // C++ step halfway (a batch partly commanded): its error is kept and raised once the step is done.
   void say(const std::string& m) {
-    if (warn_.is_none()) {
-      py::print("racer.sumo: warning:", m, py::arg("file") = py::module_::import("sys").attr("stderr"));
-    } else {
-      warn_(m);
+    try {
+      if (warn_.is_none()) {
+        py::print("racer.sumo: warning:", m, py::arg("file") = py::module_::import("sys").attr("stderr"));
+      } else {
+        warn_(m);
+      }
+    } catch (py::error_already_set& e) {
+      if (!warn_error_) warn_error_ = std::make_unique<py::error_already_set>(std::move(e));
     }
+  }
+  void raise_warn_error() {
+    if (!warn_error_) return;
+    auto e = std::move(warn_error_);
+    throw std::move(*e);
   }
 
   // Declared before the driver (which refers to the fleet) and after the backend.
@@ -477,6 +561,8 @@ class SumoController {
   std::unique_ptr<sumo::FleetDriver> driver_;
   std::set<std::pair<std::string, std::string>> collided_;
   std::size_t collisions_ = 0, collisions_involving_ = 0;
+  double last_time_ = std::numeric_limits<double>::quiet_NaN();
+  std::unique_ptr<py::error_already_set> warn_error_;
 };
 
 }  // namespace

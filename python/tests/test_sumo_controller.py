@@ -23,8 +23,9 @@ RAMP = SUMO_HOME / "tools" / "game" / "ramp.sumocfg"
 END = 150.0
 # Every driver-layer count metrics.json has for the run, which the controller must give alike.
 SAME = ["controlled_vehicles", "controlled_steps", "drivers", "interventions", "safety_interventions", "handovers",
-        "signal_stops", "red_light_violations", "model_calls", "fallbacks", "min_gap_m", "min_ttc_s", "hard_brakes",
-        "free_road_share", "leader_changes", "own_command_share", "departed", "arrived", "teleports"]
+        "handover_share", "responsible_vehicle_steps", "signal_stops", "red_light_violations", "scheduled_stops",
+        "model_calls", "fallbacks", "min_gap_m", "min_ttc_s", "hard_brakes", "free_road_share", "leader_changes",
+        "own_command_share", "departed", "arrived", "departed_by_type", "teleports", "teleports_controlled"]
 
 
 def _need_sumo():
@@ -34,9 +35,10 @@ def _need_sumo():
         pytest.skip(f"SUMO's {RAMP} or the sumo binary is absent (sumo, sumo-tools)")
 
 
-def _racer_run(out, model, safety, extra=()):
-    run("racer-sumo", "run", "--sumocfg", RAMP, "--control", f"acc={model}", "--share", 0.3, "--from-type", "passenger",
-        "--seed", 3, "--end", END, "--safety", safety, "--trajectory", *extra, "--out", out)
+def _racer_run(out, model, safety, control="acc"):
+    share = ["--share", 0.3, "--from-type", "passenger"] if control == "acc" else []
+    run("racer-sumo", "run", "--sumocfg", RAMP, "--control", f"{control}={model}", *share,
+        "--seed", 3, "--end", END, "--safety", safety, "--trajectory", "--out", out)
     return json.loads((out / "metrics.json").read_text())
 
 
@@ -49,12 +51,12 @@ def _sumo_args(metrics, out_dir):
     return args
 
 
-def _python_loop(traci, args, model, safety, **kw):
+def _python_loop(traci, args, model, safety, control="acc", **kw):
     # What a user's script looks like: start SUMO, make the controller, step both.
     traci.start(["sumo", *args, "--no-warnings", "true"])  # (SUMO's warnings only: the same simulation)
     try:
-        ctl = racer.sumo.Controller(traci, {"acc": str(model)}, safety=safety, share=0.3, from_type="passenger", seed=3,
-                                    record_trajectories=True, **kw)
+        share = dict(share=0.3, from_type="passenger", seed=3) if control == "acc" else {}
+        ctl = racer.sumo.Controller(traci, {control: str(model)}, safety=safety, record_trajectories=True, **share, **kw)
         while True:
             traci.simulationStep()
             ctl.step()
@@ -91,15 +93,17 @@ def _assert_same(tmp_path, metrics, py_metrics, py_traj):
     for key in SAME:
         _assert_close(py_metrics[key], metrics[key], key)
     _assert_close(py_metrics["fleet"][0]["drivers"], metrics["fleet"][0]["drivers"], "fleet[0].drivers")
-    assert py_metrics["penetration"]["switched"] == metrics["penetration"]["switched"]
+    if "penetration" in metrics:
+        for key in ("candidates", "switched", "realised_share", "targets"):
+            assert py_metrics["penetration"][key] == metrics["penetration"][key], key
 
 
-@pytest.mark.parametrize("safety", ["sumo", "off"])
-def test_libsumo_loop_drives_as_racer_sumo_run(work, tmp_path, safety):
+@pytest.mark.parametrize("safety,subscriptions", [("sumo", None), ("off", None), ("sumo", True)])
+def test_libsumo_loop_drives_as_racer_sumo_run(work, tmp_path, safety, subscriptions):
     _need_sumo()
     model = work / "models" / "racer-s.json"
     metrics = _racer_run(tmp_path / "run", model, safety)
-    py_metrics, py_traj = _python_loop(libsumo, _sumo_args(metrics, tmp_path), model, safety)
+    py_metrics, py_traj = _python_loop(libsumo, _sumo_args(metrics, tmp_path), model, safety, subscriptions=subscriptions)
     assert metrics["controlled_vehicles"] > 10
     if safety == "sumo":
         assert metrics["interventions"] > 0  # SUMO's safe speed bounded some commands: they must agree too
@@ -121,6 +125,84 @@ def test_traci_socket_loop_drives_as_racer_sumo_run(work, tmp_path):
     assert py_metrics["backend"] == "python:traci"
 
 
+def test_a_scenario_type_driven_directly_as_racer_sumo_run_drives_it(work, tmp_path):
+    # The README's form: control names a vType of the scenario (every passenger car), no share.
+    _need_sumo()
+    model = work / "models" / "racer-s.json"
+    metrics = _racer_run(tmp_path / "run", model, "sumo", control="passenger")
+    py_metrics, py_traj = _python_loop(libsumo, _sumo_args(metrics, tmp_path), model, "sumo", control="passenger")
+    assert metrics["controlled_vehicles"] > 30 and "penetration" not in py_metrics
+    _assert_same(tmp_path, metrics, py_metrics, py_traj)
+
+
+def _start_ramp(tmp_path, *extra):
+    libsumo.start(["sumo", "-c", str(RAMP), "--step-length", "0.1", "--no-step-log", "true", "--no-warnings", "true",
+                   "--tripinfo-output", str(tmp_path / "trips.xml"), "--error-log", str(tmp_path / "log.txt"), *extra])
+
+
+def test_the_scripts_own_removals_and_step_mistakes(work, tmp_path):
+    _need_sumo()
+    model = str(work / "models" / "acc_accel.json")
+    _start_ramp(tmp_path)
+    try:
+        ctl = racer.sumo.Controller(libsumo, {"passenger": model})
+        removed = None
+        for _ in range(300):
+            libsumo.simulationStep()
+            ctl.step()
+            if removed is None and len(ctl.controlled()) >= 3:
+                removed = ctl.controlled()[0]
+                libsumo.vehicle.remove(removed)  # the script's own: it leaves as if it had arrived
+        assert removed is not None and removed not in ctl.controlled()
+        m = ctl.metrics()
+        assert m["arrived"] >= 1 and m["fleet"][0]["arrived"] >= 1
+        with pytest.raises(racer.InputError, match="called twice") as e:
+            ctl.step()
+        assert e.value.field == "step"
+        libsumo.simulationStep()
+        libsumo.simulationStep()
+        with pytest.raises(racer.InputError, match="not one 0.1 s step"):
+            ctl.step()
+    finally:
+        libsumo.close()
+
+
+def test_a_distribution_id_drives_nobody_and_says_so(work, tmp_path):
+    _need_sumo()
+    _start_ramp(tmp_path)
+    try:
+        # ramp.sumocfg's DEFAULT_VEHTYPE is a vTypeDistribution of truck and passenger: SUMO gives
+        # every vehicle a member's id, so naming the distribution drives no one.
+        ctl = racer.sumo.Controller(libsumo, {"DEFAULT_VEHTYPE": str(work / "models" / "acc_accel.json")})
+        for _ in range(200):
+            libsumo.simulationStep()
+            ctl.step()
+        m = ctl.metrics()
+    finally:
+        libsumo.close()
+    assert m["controlled_vehicles"] == 0 and m["departed"] > 0
+    assert any("DEFAULT_VEHTYPE" in w and "member" in w for w in m["warnings"])
+
+
+def test_a_refused_controller_changes_nothing_in_sumo(work, tmp_path):
+    _need_sumo()
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"kind": "acc", "params": {}}')
+    good = str(work / "models" / "acc_accel.json")
+    _start_ramp(tmp_path)
+    try:
+        with pytest.raises(racer.InputError, match="bad.json"):
+            racer.sumo.Controller(libsumo, {"acc": good, "passenger": str(bad)}, share=0.3, from_type="passenger")
+        assert "acc" not in libsumo.vehicletype.getIDList()
+        racer.sumo.Controller(libsumo, {"acc": good}, share=0.3, from_type="passenger")
+        assert "acc" in libsumo.vehicletype.getIDList()
+        # A second controller on the same SUMO: its target exists now, which the message says.
+        with pytest.raises(racer.InputError, match="earlier racer.sumo.Controller"):
+            racer.sumo.Controller(libsumo, {"acc": good}, share=0.3, from_type="passenger")
+    finally:
+        libsumo.close()
+
+
 def test_guard_made_at_run_time_on_the_users_own_scenario(work, tmp_path):
     # The user's ramp.sumocfg as it is (no guard types in it): the controller copies the target's
     # guard and SUMO's safe speed bounds the commands through it.
@@ -134,14 +216,16 @@ def test_guard_made_at_run_time_on_the_users_own_scenario(work, tmp_path):
                                     from_type="passenger")
         assert "acc_guard" in libsumo.vehicletype.getIDList() and "acc" in libsumo.vehicletype.getIDList()
         assert libsumo.vehicletype.getTau("acc_guard") == pytest.approx(0.3)
-        seen = set()
+        seen, guarded = set(), 0
         while libsumo.simulation.getTime() < 60 - 1e-9:
             libsumo.simulationStep()
             ctl.step()
             seen.update(ctl.controlled())
-        for vid in ctl.controlled():
-            assert libsumo.vehicle.getTypeID(vid) == "acc_guard"
+            # (a car handed to SUMO is on its own type; every other is on the guard)
+            guarded += sum(libsumo.vehicle.getTypeID(v) == "acc_guard" for v in ctl.controlled())
         m = ctl.metrics()
+        assert guarded > 0 and m["handovers"] == 0
+        assert guarded == m["controlled_steps"]
     finally:
         libsumo.close()
     assert m["controlled_vehicles"] == len(seen) > 0 and m["safety"] == "sumo"
@@ -170,7 +254,17 @@ def test_bad_arguments_are_python_errors_naming_what(work, tmp_path):
         bad.write_text('{"kind": "acc", "params": {}}')
         with pytest.raises(racer.InputError, match="bad.json"):
             racer.sumo.Controller(libsumo, {"passenger": str(bad)})
-        with pytest.raises(racer.InputError, match="set_speed"):
-            racer.sumo.Controller(libsumo, {"passenger": model}, set_speed="fast")
+        for kwargs, error, what in [(dict(set_speed="fast"), ValueError, "set_speed"), (dict(set_speed=None), ValueError, "set_speed"),
+                                    (dict(seed=-1), ValueError, "seed"), (dict(seed=1.5), ValueError, "seed"),
+                                    (dict(threads=0), ValueError, "threads"), (dict(warn=1), TypeError, "warn"),
+                                    (dict(share=0.3, from_type=5), TypeError, "from_type"),
+                                    (dict(subscriptions="yes"), TypeError, "subscriptions")]:
+            with pytest.raises(error, match=what):
+                racer.sumo.Controller(libsumo, {"passenger": model}, **kwargs)
+        with pytest.raises(racer.InputError, match="not a valid SUMO vType id") as e:
+            racer.sumo.Controller(libsumo, {"a b|c": model}, share=0.3, from_type="passenger")
+        assert e.value.field == "control"
+        with pytest.raises(racer.InputError, match="model.json|no such|cannot"):
+            racer.sumo.Controller(libsumo, {"passenger": str(tmp_path / "missing" / "model.json")})
     finally:
         libsumo.close()

@@ -19,8 +19,6 @@ std::string to_string(SafetyMode mode) { return mode == SafetyMode::kOff ? "off"
 
 std::string guard_type_id(const VehicleTypeSpec& base) { return base.id + "_guard"; }
 
-namespace {
-
 void check_guard(const SafetyOptions& safety, double step_s) {
   if (!(safety.headway_s >= step_s - 1e-9)) {
     throw InputError("the safety headway (" + std::to_string(safety.headway_s) +
@@ -29,6 +27,8 @@ void check_guard(const SafetyOptions& safety, double step_s) {
   }
   if (!(safety.decel > 0.0) || !(safety.accel > 0.0)) throw InputError("the safety layer's decel and accel must be > 0");
 }
+
+namespace {
 
 // What of a user's vType its guard keeps: everything that is not car-following.
 bool guard_keeps(const std::string& attr) {

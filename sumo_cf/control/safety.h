@@ -62,6 +62,9 @@ inline constexpr int kSpeedModeSumo = 31;     // SUMO's default: all checks (SUM
 inline constexpr int kGuardSpeedMode = 1 | 4 | 8 | 16;  // all but max accel: the guard bounds, never slows acceleration
 
 std::string guard_type_id(const VehicleTypeSpec& base);  // base.id + "_guard"
+// InputError unless SUMO's safe speed with these options is collision-free at this step
+// (headway_s >= step_s) and the guard's decel and accel are positive. Every guard is checked so.
+void check_guard(const SafetyOptions& safety, double step_s);
 // Writes the guard vType as a SUMO additional file into dir (for SessionOptions::additional_files)
 // and returns its path. Throws InputError for headway_s < step_s or decel <= 0.
 std::filesystem::path write_guard_vtype(const std::filesystem::path& dir, const VehicleTypeSpec& base,

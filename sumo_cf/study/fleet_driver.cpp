@@ -146,6 +146,37 @@ void FleetDriver::finish() {
   }
 }
 
+nlohmann::json fleet_entry_json(const FleetRuntime& f) {
+  nlohmann::json e{{"type", f.entry.type}, {"model", f.entry.model ? f.entry.source : "sumo:ACC"},
+                   {"kind", f.entry.model ? f.entry.model->kind() : "sumo-acc"},
+                   {"envelope", f.entry.envelope.to_json()}, {"data_step_s", f.entry.data_step_s},
+                   {"departed", f.departed}, {"arrived", f.arrived}};
+  if (!f.entry.make.empty()) {
+    e["make"] = f.entry.make;
+    e["car"] = f.entry.car;
+    e["setting"] = f.entry.setting;
+    e["weight"] = f.entry.weight;
+  }
+  if (f.controller) e.update(f.controller->metrics_json());
+  return e;
+}
+
+nlohmann::json penetration_json(const FleetDriver& driver) {
+  const DriverPlan& plan = driver.plan();
+  if (!plan.penetration) return nullptr;
+  const DriverRecord& r = driver.record();
+  nlohmann::json targets = nlohmann::json::array();
+  for (const std::size_t i : plan.targets) targets.push_back(driver.fleet()[i].entry.type);
+  nlohmann::json p{{"from_type", plan.from_type}, {"targets", targets}, {"share", plan.share}, {"seed", plan.seed},
+                   {"candidates", r.candidates}, {"switched", r.switched},
+                   {"realised_share", number_or_null(r.candidates ? static_cast<double>(r.switched) / static_cast<double>(r.candidates)
+                                                                  : kNaN)}};
+  if (plan.targets.size() == 1) p["target"] = targets[0];
+  // Which draw picked each equipped vehicle's make (fleet[i]["make"] and its counts).
+  if (plan.targets.size() > 1) p["make_draw"] = "make_draw(id, seed, weights), independent of the share";
+  return p;
+}
+
 nlohmann::json driven_json(const FleetDriver& driver) {
   const DriverRecord& r = driver.record();
   nlohmann::json m;

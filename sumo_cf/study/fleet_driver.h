@@ -1,7 +1,7 @@
 #pragma once
 // The fleet's side of one SUMO step, for whoever steps SUMO: `racer-sumo run`'s loop
 // (study/scenario_run.cpp) and a user's own TraCI loop in Python (racer.sumo.Controller,
-// python/src/module.cpp). Both call FleetDriver::after_step once after every simulation step, so
+// python/src/sumo_controller.cpp). Both call FleetDriver::after_step once after every simulation step, so
 // who is driven, and how, is one implementation:
 //   arrivals leave their controllers (their numbers kept), departures are taken on (by their vType,
 //   or the penetration draw and the make draw), teleports are told to their controllers, every
@@ -112,6 +112,14 @@ class FleetDriver {
   std::vector<FleetRuntime>& fleet_;
   DriverRecord record_;
 };
+
+// One fleet entry in metrics.json's fleet[]: its type, model file, kind, envelope, data step,
+// departures and arrivals, its make (a catalog's), and its Controller's counts (metrics_json).
+// run adds what SUMO's outputs say of it (collisions, fuel, the envelope check).
+nlohmann::json fleet_entry_json(const FleetRuntime& f);
+// metrics.json's "penetration" (from_type, targets, share, seed, candidates, switched,
+// realised_share; target with one, the make draw with several); null without penetration.
+nlohmann::json penetration_json(const FleetDriver& driver);
 
 // metrics.json's part that the driver alone knows: the controlled vehicles (controlled_vehicles,
 // controlled_steps, min_gap_m, min_ttc_s, hard_brakes, free_road_share, leader_changes), the

@@ -230,6 +230,11 @@ void choose_step_length(const ScenarioRunOptions& o, RunPlan& plan, RunMessages&
       messages.note("model " + f.source + " records no data step; racer assumes 0.1 s (the step of racer's data)");
     }
   }
+  // SUMO steps in whole milliseconds (SUMOTime): a data step measured from timestamps (0.09999999999999999)
+  // is run as 0.1 s, so the controllers integrate with the step SUMO applies, which is also what a
+  // script's traci.simulation.getDeltaT() reads (racer.sumo.Controller's step).
+  dt = std::round(dt * 1000.0) / 1000.0;
+  if (!(dt > 0.0)) throw InputError("the simulation step must be at least SUMO's resolution, 1 ms");
   messages.note(step_note);
 }
 
@@ -548,18 +553,7 @@ ScenarioRunResult report_run(const ScenarioRunOptions& o, const RunPlan& plan, c
   // measure of the cost than the wall clock.
   m["cpu_time_s"] = res.cpu_s;
   m["sumo_seed"] = o.sumo_seed_set ? nlohmann::json(o.session.seed) : nlohmann::json("the configuration's");
-  if (plan.penetration) {
-    nlohmann::json targets = nlohmann::json::array();
-    for (const std::size_t i : plan.targets) targets.push_back(o.fleet[i].type);
-    m["penetration"] = {{"from_type", o.from_type}, {"targets", targets}, {"share", o.share}, {"seed", o.seed},
-                        {"candidates", driven.candidates}, {"switched", driven.switched},
-                        {"realised_share", number_or_null(driven.candidates ? static_cast<double>(driven.switched) /
-                                                                                  static_cast<double>(driven.candidates)
-                                                                           : kNaN)}};
-    if (plan.targets.size() == 1) m["penetration"]["target"] = targets[0];
-    // Which draw picked each equipped vehicle's make (fleet[i]["make"] and its counts).
-    if (plan.targets.size() > 1) m["penetration"]["make_draw"] = "make_draw(id, seed, weights), independent of the share";
-  }
+  if (plan.penetration) m["penetration"] = penetration_json(*state.driver);
   std::set<std::string> controlled_ids;
   for (const auto& [id, v] : vehicles) {
     if (v.controlled) controlled_ids.insert(id);
@@ -597,21 +591,10 @@ ScenarioRunResult report_run(const ScenarioRunOptions& o, const RunPlan& plan, c
   nlohmann::json fleet_json = nlohmann::json::array();
   for (const auto& f : fleet) {
     const auto i = static_cast<std::size_t>(&f - fleet.data());
-    nlohmann::json e{{"type", f.entry.type}, {"model", f.entry.model ? f.entry.source : "sumo:ACC"},
-                     {"kind", f.entry.model ? f.entry.model->kind() : "sumo-acc"},
-                     {"envelope", f.entry.envelope.to_json()}, {"data_step_s", f.entry.data_step_s},
-                     {"departed", f.departed}, {"arrived", f.arrived}, {"collisions", entry_collisions[i]},
-                     {"fuel", fuel_json(entry_fuel[i], session.emission_classes())["by_role"]["all"]}};
-    if (!f.entry.make.empty()) {
-      e["make"] = f.entry.make;
-      e["car"] = f.entry.car;
-      e["setting"] = f.entry.setting;
-      e["weight"] = f.entry.weight;
-    }
-    if (!plan.envelope_checks[static_cast<std::size_t>(&f - fleet.data())].is_null()) {
-      e["envelope_check"] = plan.envelope_checks[static_cast<std::size_t>(&f - fleet.data())];
-    }
-    if (f.controller) e.update(f.controller->metrics_json());
+    nlohmann::json e = fleet_entry_json(f);
+    e["collisions"] = entry_collisions[i];
+    e["fuel"] = fuel_json(entry_fuel[i], session.emission_classes())["by_role"]["all"];
+    if (!plan.envelope_checks[i].is_null()) e["envelope_check"] = plan.envelope_checks[i];
     fleet_json.push_back(e);
   }
   m["fleet"] = fleet_json;
