@@ -44,6 +44,7 @@ add_library(racer_sumo STATIC
   study/ring.cpp
   study/bottleneck.cpp
   study/fleet_driver.cpp
+  study/road_drivers.cpp
   study/scenario_run.cpp
   study/onramp.cpp
 )

@@ -138,12 +138,12 @@ SweepConfig build_config(const SweepCliOptions& o) {
     m.name = eq == std::string::npos ? "fleet" : o.fleet.substr(0, eq);
     m.catalog = std::filesystem::absolute(eq == std::string::npos ? o.fleet : o.fleet.substr(eq + 1));
     m.weights = split_weight_specs(o.fleet_weights);
-    // The roads that run through run_scenario (a user's scenario, the built-in on-ramp) take a
-    // fleet; the ring and the bottleneck drive one model per run.
+    // Every road takes a fleet (the ring and the bottleneck through study/road_drivers.h, the
+    // others through run_scenario) but the platoon, which replays one car behind one lead.
     for (const auto& sc : c.scenarios) {
-      if (is_builtin_scenario(sc) && sc != "onramp") {
-        throw InputError("--fleet: a fleet of makes drives a user's scenario (--sumocfg FILE --from-type T) or the built-in "
-                         "onramp, not '" + sc + "' (--scenarios)");
+      if (sc == "platoon") {
+        throw InputError("--fleet: a fleet of makes drives a user's scenario (--sumocfg FILE --from-type T), the ring, the "
+                         "bottleneck or the onramp, not the platoon (--scenarios): a platoon replays one car");
       }
     }
     if (!is_valid_sweep_name(m.name) || m.name == kHumanModel) {
@@ -317,7 +317,7 @@ const Subcommand kSweep{"sweep", "ACC-penetration study: scenario x model x pene
                  "[NAME=]CATALOG.json (racer-train catalog): a fleet of car makes as one model column (named fleet "
                  "by default), as in run --fleet: each equipped vehicle becomes one make, drawn from its id and the "
                  "seed; the report breaks interventions, hand-overs and fuel down by make (makes.csv). On a user's scenario "
-                 "(--sumocfg) and the built-in onramp");
+                 "(--sumocfg), the onramp, the ring and the bottleneck (not the platoon)");
   app.add_option("--fleet-weights", o->fleet_weights, "ID=W[,ID=W...]: the makes' weights (default 1 each; 0 leaves a make out)")
       ->take_all();
   app.add_flag("--no-sumo-acc", o->no_sumo_acc, "Leave out SUMO's built-in ACC (the reference model, named sumo-acc)");

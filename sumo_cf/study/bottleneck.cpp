@@ -9,6 +9,7 @@
 #include "control/controller.h"
 #include "measure/emissions.h"
 #include "measure/metrics.h"
+#include "study/road_drivers.h"
 #include "study/study.h"
 
 namespace racer::sumo {
@@ -24,6 +25,15 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
                                                      o.road.vehicles_per_hour, o.common.type.length_m),
                                     o.common)
             : nlohmann::json(nullptr);
+  // A fleet's makes, each checked against the road as a single model is.
+  std::vector<nlohmann::json> make_checks;
+  for (const FleetEntry& e : o.fleet) {
+    make_checks.push_back(report_envelope_check(check_bottleneck(*e.model, e.envelope, o.road.speed_limit, o.road.neck_speed_limit,
+                                                                 o.road.vehicles_per_hour, o.common.type.length_m),
+                                                o.common));
+  }
+  const bool driven = model != nullptr || !o.fleet.empty();
+  if (!o.fleet.empty() && !o.common.mixed.enabled) throw InputError("the bottleneck's fleet of makes is a mixed-traffic run");
   const Scenario sc = build_bottleneck(o.common.work_dir / "scenario", o.road, o.common.type, o.common.netconvert);
   const MixedTraffic& mix = o.common.mixed;
   const std::vector<bool> equipped = apply_mixed_flow(sc, o.common.type, mix, o.road);
@@ -32,15 +42,12 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
   so.route_files = {sc.route_file};
   so.additional_files = {sc.additional_file};
   so.work_dir = o.common.work_dir;
-  ControllerOptions co = model ? controller_options(o.common, so) : ControllerOptions{};
+  ControllerOptions co = driven ? controller_options(o.common, so) : ControllerOptions{};
   Session session(so);
   SumoBackend& api = session.api();
 
-  std::unique_ptr<Controller> ctl;
-  if (model) {
-    co.zones = {SpeedZone{"upstream", edge_lengths(sc.net_file, {"upstream"}).front(), o.road.neck_speed_limit}};
-    ctl = std::make_unique<Controller>(*model, co);
-  }
+  if (driven) co.zones = {SpeedZone{"upstream", edge_lengths(sc.net_file, {"upstream"}).front(), o.road.neck_speed_limit}};
+  RoadDrivers drivers(model, o.fleet, co, mix.seed);
   StudyResult res;
   std::unordered_map<std::string, std::size_t> trace_of;
   std::vector<VehicleTrace> traces;
@@ -62,7 +69,7 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
     ++res.steps;
     const double t = static_cast<double>(k + 1) * dt;
     for (const auto& id : api.arrived_ids()) {
-      if (ctl) ctl->remove(id);
+      drivers.remove(id);
       std::erase(active, id);
     }
     for (const auto& id : api.departed_ids()) {
@@ -73,13 +80,13 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
         // The route file typed every vehicle by the seeded assignment; the model takes the equipped.
         const std::size_t n = flow_index(id);
         is_equipped = n < equipped.size() && equipped[n];
-        controlled = ctl && is_equipped;
+        controlled = drivers.any() && is_equipped;
       } else {
         credit += o.controlled_share;
-        controlled = ctl && credit >= 1.0 - 1e-9;
+        controlled = drivers.any() && credit >= 1.0 - 1e-9;
         if (controlled) credit -= 1.0;
       }
-      if (controlled) ctl->add(api, id, Mode::kControlled);
+      if (controlled) drivers.take(id).add(api, id, Mode::kControlled);
       if (o.common.record) {
         trace_of[id] = traces.size();
         traces.push_back({});
@@ -97,35 +104,36 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
       if (!pulsed.empty()) {
         pulsed_speed = api.speed(pulsed);
         pulsed_from = api.odometer(pulsed);
-        if (ctl && ctl->has(pulsed)) ctl->set_mode(pulsed, Mode::kScripted);
+        if (Controller* c = drivers.of(pulsed)) c->set_mode(pulsed, Mode::kScripted);
         else api.set_speed_mode(pulsed, 0);
       }
     }
     const bool pulse_on = !pulsed.empty() && k >= p0 && k < p1 && std::find(active.begin(), active.end(), pulsed) != active.end();
     if (pulse_on) {
       pulsed_speed = std::max(0.0, pulsed_speed - o.perturb_decel * dt);
-      if (ctl && ctl->has(pulsed)) ctl->set_scripted_speed(pulsed, pulsed_speed);
+      if (Controller* c = drivers.of(pulsed)) c->set_scripted_speed(pulsed, pulsed_speed);
       else api.set_speed(pulsed, pulsed_speed);
     }
     if (!pulsed.empty() && k == p1 && std::find(active.begin(), active.end(), pulsed) != active.end()) {
-      if (ctl && ctl->has(pulsed)) {
-        ctl->set_mode(pulsed, Mode::kControlled);
+      if (Controller* c = drivers.of(pulsed)) {
+        c->set_mode(pulsed, Mode::kControlled);
       } else {
         api.set_speed(pulsed, -1.0);
         api.set_speed_mode(pulsed, 31);
       }
     }
-    if (ctl) ctl->step(api);
+    drivers.step(api);
     if (o.common.record) {
       for (const auto& id : active) {
         double s = kNaN, vl = kNaN;
         int mode = 3;
-        if (ctl && ctl->has(id) && ctl->vehicle(id).mode != Mode::kReleased) {
-          const auto& cv = ctl->vehicle(id);
+        const Controller* c = drivers.of(id);
+        if (c && c->vehicle(id).mode != Mode::kReleased) {
+          const auto& cv = c->vehicle(id);
           mode = trace_mode(cv.mode);
           if (cv.has_leader) { s = cv.state.s; vl = cv.state.vl; }
         } else {
-          if (ctl && ctl->has(id)) mode = 2;
+          if (c) mode = 2;
           const auto lead = api.leader(id, 200.0);
           if (!lead.id.empty()) { s = lead.gap_minus_min_gap + api.min_gap(id); vl = api.speed(lead.id); }
         }
@@ -140,7 +148,7 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
   nlohmann::json m;
   m["scenario"] = "bottleneck";
   m["backend"] = to_string(so.backend);
-  m["model"] = model ? model->kind() : "sumo:" + o.common.type.car_follow_model;
+  m["model"] = model ? model->kind() : !o.fleet.empty() ? "fleet" : "sumo:" + o.common.type.car_follow_model;
   m["road"] = {{"length_m", sc.route_length_m}, {"neck_start_m", o.road.neck_start_m}, {"neck_end_m", o.road.neck_end_m},
                {"speed_limit_mps", o.road.speed_limit}, {"neck_speed_limit_mps", o.road.neck_speed_limit},
                {"demand_veh_per_h", o.road.vehicles_per_hour}};
@@ -153,7 +161,7 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
   m["perturbation"] = {{"vehicle", pulsed.empty() ? nlohmann::json(nullptr) : nlohmann::json(pulsed)},
                        {"at_s", perturb_at}, {"for_s", o.perturb_s}, {"decel_mps2", o.perturb_decel},
                        {"odometer_m", number_or_null(pulsed_from)}};
-  m["controlled_share"] = model ? (mix.enabled ? mix.share : o.controlled_share) : 0.0;
+  m["controlled_share"] = driven ? (mix.enabled ? mix.share : o.controlled_share) : 0.0;
   m["inserted"] = inserted;
   m["dt_s"] = dt;
   m["steps"] = res.steps;
@@ -162,10 +170,12 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
   m["min_gap_m"] = number_or_null(safety.min_gap_m);
   m["min_ttc_s"] = number_or_null(safety.min_ttc_s);
   m["detector"] = detector.to_json(o.road.duration_s - o.warmup_s);
-  m.update(ctl ? ctl->metrics_json() : no_controller_metrics());
   m["wall_time_s"] = res.wall_s;
   m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
-  res.vehicles_csv = vehicles_csv(add_fuel_metrics(m, session, trace_roles(traces)));
+  const auto fuel = add_fuel_metrics(m, session, trace_roles(traces));
+  m.update(drivers.any() ? drivers.metrics_json(res.collisions, fuel, session) : no_controller_metrics());
+  for (std::size_t i = 0; i < make_checks.size() && m.contains("fleet"); ++i) m["fleet"][i]["envelope_check"] = make_checks[i];
+  res.vehicles_csv = vehicles_csv(fuel);
   res.metrics = std::move(m);
   res.traces = std::move(traces);
   return res;

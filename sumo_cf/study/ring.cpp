@@ -8,6 +8,7 @@
 #include "control/controller.h"
 #include "measure/emissions.h"
 #include "measure/metrics.h"
+#include "study/road_drivers.h"
 #include "study/study.h"
 
 namespace racer::sumo {
@@ -27,6 +28,13 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
                                                o.common.type.length_m),
                                     o.common)
             : nlohmann::json(nullptr);
+  // A fleet's makes, each checked against the ring as a single model is.
+  std::vector<nlohmann::json> make_checks;
+  for (const FleetEntry& e : o.fleet) {
+    make_checks.push_back(report_envelope_check(check_ring(*e.model, e.envelope, o.ring.circumference_m, o.vehicles,
+                                                           o.common.type.length_m), o.common));
+  }
+  const bool driven = model != nullptr || !o.fleet.empty();
   // Evenly spaced, vehicle 0 ahead: vehicle i's front is i spacings behind vehicle 0's.
   const double quarter = o.ring.circumference_m / 4.0;
   std::vector<VehiclePlacement> placements;
@@ -52,30 +60,30 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
   apply_mixed_vehicles(sc, o.common.type, mix, ids, equipped);
   // Vehicle 0 is scripted during the perturbation by the controller when the model drives it,
   // through SUMO's setSpeed otherwise.
-  const bool v0_by_controller = model != nullptr && equipped[0];
+  const bool v0_by_controller = driven && equipped[0];
 
   SessionOptions so = o.common.session;
   so.net_file = sc.net_file;
   so.route_files = {sc.route_file};
   so.additional_files = {sc.additional_file};
   so.work_dir = o.common.work_dir;
-  ControllerOptions co = model ? controller_options(o.common, so) : ControllerOptions{};
+  ControllerOptions co = driven ? controller_options(o.common, so) : ControllerOptions{};
   Session session(so);
   SumoBackend& api = session.api();
   session.step();
   if (api.vehicle_ids().size() != ids.size()) {
     throw InputError("SUMO did not insert all " + std::to_string(ids.size()) + " ring vehicles at t = 0");
   }
-  std::unique_ptr<Controller> ctl;
-  if (model) {
-    // getLeader on a ring finds the leader across the edge ends only when the look-ahead covers
-    // the ring (measured on 1.15), so look a whole lap ahead.
-    co.lookahead_m = sc.route_length_m;
-    ctl = std::make_unique<Controller>(*model, co);
+  // getLeader on a ring finds the leader across the edge ends only when the look-ahead covers
+  // the ring (measured on 1.15), so look a whole lap ahead.
+  co.lookahead_m = sc.route_length_m;
+  RoadDrivers drivers(model, o.fleet, co, mix.seed);
+  if (drivers.any()) {
     for (std::size_t i = 0; i < ids.size(); ++i) {
       if (!equipped[i]) continue;
-      ctl->add(api, ids[i], Mode::kScripted);
-      ctl->set_scripted_speed(ids[i], o.initial_speed);
+      Controller& c = drivers.take(ids[i]);
+      c.add(api, ids[i], Mode::kScripted);
+      c.set_scripted_speed(ids[i], o.initial_speed);
     }
   }
   if (!v0_by_controller) {
@@ -91,7 +99,7 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
   std::vector<VehicleTrace> traces(ids.size());
   for (std::size_t i = 0; i < ids.size(); ++i) {
     traces[i].id = ids[i];
-    traces[i].role = !mix.enabled ? (model ? "controlled" : "sumo") : !equipped[i] ? "human" : model ? "controlled" : "equipped";
+    traces[i].role = !mix.enabled ? (driven ? "controlled" : "sumo") : !equipped[i] ? "human" : driven ? "controlled" : "equipped";
   }
   DetectorCounter detector(sc.detectors.front());
   double perturbed_speed = o.initial_speed;
@@ -101,18 +109,20 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
     if (k >= p0 && k < p1) {
       perturbed_speed = std::max(0.0, (k == p0 ? api.speed(ids[0]) : perturbed_speed) - o.perturb_decel * dt);
     }
-    if (ctl) {
+    if (drivers.any()) {
       if (k == warm) {
         for (std::size_t i = 0; i < ids.size(); ++i) {
-          if (equipped[i]) ctl->set_mode(ids[i], Mode::kControlled);
+          if (Controller* c = drivers.of(ids[i])) c->set_mode(ids[i], Mode::kControlled);
         }
       }
       if (v0_by_controller) {
-        if (k == p0) ctl->set_mode(ids[0], Mode::kScripted);
-        if (k == p1) ctl->set_mode(ids[0], Mode::kControlled);
-        if (k >= p0 && k < p1) ctl->set_scripted_speed(ids[0], perturbed_speed);
+        if (Controller* c0 = drivers.of(ids[0])) {
+          if (k == p0) c0->set_mode(ids[0], Mode::kScripted);
+          if (k == p1) c0->set_mode(ids[0], Mode::kControlled);
+          if (k >= p0 && k < p1) c0->set_scripted_speed(ids[0], perturbed_speed);
+        }
       }
-      ctl->step(api);
+      drivers.step(api);
     }
     if (!v0_by_controller) {
       if (k >= p0 && k < p1) api.set_speed(ids[0], perturbed_speed);
@@ -122,12 +132,13 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
       for (std::size_t i = 0; i < ids.size(); ++i) {
         double s = kNaN, vl = kNaN;
         int mode = 3;
-        if (ctl && ctl->has(ids[i]) && ctl->vehicle(ids[i]).mode != Mode::kReleased) {
-          const auto& cv = ctl->vehicle(ids[i]);
+        const Controller* c = drivers.of(ids[i]);
+        if (c && c->vehicle(ids[i]).mode != Mode::kReleased) {
+          const auto& cv = c->vehicle(ids[i]);
           mode = trace_mode(cv.mode);
           if (cv.has_leader) { s = cv.state.s; vl = cv.state.vl; }
         } else {
-          if (ctl && ctl->has(ids[i])) mode = 2;
+          if (c) mode = 2;
           const auto lead = api.leader(ids[i], sc.route_length_m);
           if (!lead.id.empty()) { s = lead.gap_minus_min_gap + api.min_gap(ids[i]); vl = api.speed(lead.id); }
         }
@@ -159,7 +170,7 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
   nlohmann::json m;
   m["scenario"] = "ring";
   m["backend"] = to_string(so.backend);
-  m["model"] = model ? model->kind() : "sumo:" + o.common.type.car_follow_model;
+  m["model"] = model ? model->kind() : !o.fleet.empty() ? "fleet" : "sumo:" + o.common.type.car_follow_model;
   m["vehicles"] = o.vehicles;
   if (mix.enabled) {
     m["equipped"] = static_cast<std::size_t>(std::count(equipped.begin(), equipped.end(), true));
@@ -178,10 +189,12 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
                       {"speed_std_mps", number_or_null(cnt ? std::sqrt(std::max(0.0, sum2 / cnt - mean * mean)) : kNaN)},
                       {"min_speed_mps", number_or_null(vmin)}};
   m["detector"] = detector.to_json(dt * static_cast<double>(res.steps));
-  m.update(ctl ? ctl->metrics_json() : no_controller_metrics());
   m["wall_time_s"] = res.wall_s;
   m["steps_per_s"] = res.wall_s > 0 ? static_cast<double>(res.steps) / res.wall_s : 0.0;
-  res.vehicles_csv = vehicles_csv(add_fuel_metrics(m, session, trace_roles(traces)));
+  const auto fuel = add_fuel_metrics(m, session, trace_roles(traces));
+  m.update(drivers.any() ? drivers.metrics_json(res.collisions, fuel, session) : no_controller_metrics());
+  for (std::size_t i = 0; i < make_checks.size() && m.contains("fleet"); ++i) m["fleet"][i]["envelope_check"] = make_checks[i];
+  res.vehicles_csv = vehicles_csv(fuel);
   res.metrics = std::move(m);
   res.traces = std::move(traces);
   return res;

@@ -14,6 +14,19 @@
 
 namespace racer::sumo {
 
+namespace {
+
+// A fleet's makes, each at the sweep's step (as a single model is).
+std::vector<FleetEntry> checked_fleet(const SweepModel& m, double step_length) {
+  auto fleet = fleet_entries(read_fleet_catalog(m.catalog, m.weights));
+  for (const auto& e : fleet) {
+    if (e.data_step_known) check_model_step({{"data", {{"dt", e.data_step_s}}}}, e.source, step_length);
+  }
+  return fleet;
+}
+
+}  // namespace
+
 std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job, nlohmann::json* fleet) {
   std::unique_ptr<CarFollowingModel> model;
   StudyCommon common;
@@ -23,8 +36,9 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job, nlo
     const SweepModel* m = find_model(c, job.model);
     if (!m) throw InputError("job '" + job.key() + "': no model of that name in this sweep");
     if (m->is_fleet()) {
-      if (is_builtin_scenario(job.scenario) && job.scenario != "onramp") {
-        throw InputError("job '" + job.key() + "': a fleet of makes (--fleet) drives a user's scenario (--sumocfg) or the on-ramp only");
+      if (job.scenario == "platoon") {
+        throw InputError("job '" + job.key() + "': a fleet of makes (--fleet) drives a user's scenario (--sumocfg), the ring, the "
+                         "bottleneck or the on-ramp; a platoon replays one car");
       }
       fleet_model = m;
     }
@@ -67,7 +81,9 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job, nlo
     o.perturb_at_s = c.ring_perturb_at_s;
     o.perturb_decel = c.ring_perturb_decel;
     o.perturb_s = c.ring_perturb_s;
+    if (fleet_model && job.penetration > 0) o.fleet = checked_fleet(*fleet_model, c.step_length);
     r = run_ring(model.get(), o);
+    if (fleet && fleet_model) *fleet = r.metrics.value("fleet", nlohmann::json());
     mo.from_s = o.perturb_at_s;
     mo.loop_x_m = 1.0;  // the ring's induction loop: 1 m into q0, where positions start
     mo.ring_length_m = r.metrics.value("ring_length_m", c.ring_length_m);
@@ -84,12 +100,16 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job, nlo
     o.warmup_s = c.bottleneck_warmup_s;
     o.perturb_decel = c.bottleneck_perturb_decel;
     o.perturb_s = c.bottleneck_perturb_s;
+    if (fleet_model && job.penetration > 0) o.fleet = checked_fleet(*fleet_model, c.step_length);
     r = run_bottleneck(model.get(), o);
+    if (fleet && fleet_model) *fleet = r.metrics.value("fleet", nlohmann::json());
     mo.from_s = o.warmup_s;
     // Traces start at 0 with the front one vehicle length into the road ("base" departures).
     mo.loop_x_m = o.road.neck_end_m + o.road.detector_pos_m - common.type.length_m;
     mo.amplification = RunMetricsOptions::Amplification::kPulseFollowers;
-    mo.pulsed_vehicle = r.metrics["perturbation"].value("vehicle", "");
+    // (null when no car was on the neck at the pulse's time: a short run; no amplification then)
+    const nlohmann::json& pulsed = r.metrics["perturbation"]["vehicle"];
+    mo.pulsed_vehicle = pulsed.is_string() ? pulsed.get<std::string>() : "";
     mo.section_x0 = o.road.neck_start_m - common.type.length_m;
     mo.section_x1 = o.road.neck_end_m - common.type.length_m;
   } else if (job.scenario == "onramp") {
@@ -100,12 +120,7 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job, nlo
     o.road.ramp_vehicles_per_hour = c.onramp_ramp_demand;
     o.road.duration_s = c.onramp_duration_s;
     o.warmup_s = c.onramp_warmup_s;
-    if (fleet_model && job.penetration > 0) {
-      o.fleet = fleet_entries(read_fleet_catalog(fleet_model->catalog, fleet_model->weights));
-      for (const auto& e : o.fleet) {
-        if (e.data_step_known) check_model_step({{"data", {{"dt", e.data_step_s}}}}, e.source, c.step_length);
-      }
-    }
+    if (fleet_model && job.penetration > 0) o.fleet = checked_fleet(*fleet_model, c.step_length);
     r = run_onramp(model.get(), o);
     if (fleet && fleet_model) *fleet = r.metrics["fleet"];
     mo.from_s = o.warmup_s;
@@ -126,8 +141,7 @@ std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job, nlo
     o.note = [](const std::string&) {};
     if (fleet_model && job.penetration > 0) {
       // One target per make, each at the sweep's step (as a single model is).
-      for (auto& e : fleet_entries(read_fleet_catalog(fleet_model->catalog, fleet_model->weights))) {
-        if (e.data_step_known) check_model_step({{"data", {{"dt", e.data_step_s}}}}, e.source, c.step_length);
+      for (auto& e : checked_fleet(*fleet_model, c.step_length)) {
         e.data_step_s = c.step_length;
         e.data_step_known = true;
         o.fleet.push_back(std::move(e));

@@ -1004,7 +1004,7 @@ TEST_F(RunCli, SweepWithAFleetBreaksTheReportDownByMake) {
   // Bad input: exit 2 before any run.
   const std::vector<std::pair<std::string, std::string>> bad{
       {base + " --fleet " + quote(cat / "catalog.json") + " --fleet-weights make_c=1", "no group 'make_c'"},
-      {base + " --fleet " + quote(cat / "catalog.json") + " --scenarios ring", "drives a user's scenario"},
+      {base + " --fleet " + quote(cat / "catalog.json") + " --scenarios platoon", "not the platoon"},
       {base + " --fleet-weights make_a=1", "--fleet-weights needs --fleet"},
   };
   for (std::size_t i = 0; i < bad.size(); ++i) {
@@ -1028,6 +1028,30 @@ TEST_F(RunCli, SweepWithAFleetBreaksTheReportDownByMake) {
     EXPECT_EQ(r.at("collisions"), "0");
   }
   EXPECT_EQ(onramp_makes, (std::set<std::string>{"make_a", "make_b"}));
+  // And the ring and the bottleneck (study/road_drivers.h): one controller per make, each equipped
+  // vehicle the make make_draw picks; 0 % is SUMO's alone, 100 % every car one of the makes.
+  const auto roads = dir_.path() / "roads";
+  ASSERT_EQ(sh(std::string(RACER_SUMO_CLI) + " sweep --scenarios ring,bottleneck --no-sumo-acc --penetrations 0,100 --seeds 1 " +
+                   "--ring-duration 60 --bottleneck-duration 120 --bottleneck-warmup 20 --plot-script none --fleet mix=" +
+                   quote(cat / "catalog.json") + " --out " + quote(roads),
+               "roads"),
+            0)
+      << log();
+  std::map<std::string, std::set<std::string>> road_makes;
+  for (const auto& r : csv_rows(read_file(roads / "makes.csv"))) {
+    EXPECT_EQ(r.at("penetration"), "100");
+    if (std::stod(r.at("vehicles")) > 0) road_makes[r.at("scenario")].insert(r.at("make"));
+    EXPECT_EQ(r.at("collisions"), "0") << r.at("scenario") << " " << r.at("make");
+    EXPECT_FALSE(r.at("learned_share").empty());
+  }
+  EXPECT_EQ(road_makes["ring"], (std::set<std::string>{"make_a", "make_b"}));
+  EXPECT_EQ(road_makes["bottleneck"], (std::set<std::string>{"make_a", "make_b"}));
+  // The fleet's run drove every equipped car: 22 on the ring, in the two makes' counts.
+  double ring_vehicles = 0.0;
+  for (const auto& r : csv_rows(read_file(roads / "makes.csv"))) {
+    if (r.at("scenario") == "ring") ring_vehicles += std::stod(r.at("vehicles"));
+  }
+  EXPECT_EQ(ring_vehicles, 22.0);
 }
 
 }  // namespace
