@@ -98,6 +98,9 @@ class PyTraciBackend final : public SumoBackend {
 
   // After the user's simulationStep: the step's subscription results, once for every vehicle.
   void refresh() {
+    // The step's teleports, read once: vanished() needs them before the driver asks.
+    teleported_ = strings(simulation_.attr("getStartingTeleportIDList")());
+    in_transit_.insert(teleported_.begin(), teleported_.end());
     cache_.clear();
     if (!subscriptions_ || wanted_.empty()) return;
     const py::dict all = all_results_();
@@ -147,13 +150,30 @@ class PyTraciBackend final : public SumoBackend {
       }
       extra_arrivals_.clear();
     }
-    for (const auto& id : ids) py_ids_.erase(id);
+    for (const auto& id : ids) {
+      py_ids_.erase(id);
+      in_transit_.erase(id);  // (a teleport can end at the route's end)
+    }
     return ids;
+  }
+  // Of the given vehicles, those that left the network without SUMO saying so: neither on the
+  // road (getIDList lists the vehicles on it) nor in a teleport that started since their last
+  // sighting. A script's traci.vehicle.remove is reported arrived in the step it was made in,
+  // which the controller has already read.
+  std::vector<std::string> vanished(const std::vector<std::string>& driven) {
+    const auto ids = vehicle_ids();
+    const std::unordered_set<std::string> visible(ids.begin(), ids.end());
+    for (auto it = in_transit_.begin(); it != in_transit_.end();) it = visible.count(*it) ? in_transit_.erase(it) : std::next(it);
+    std::vector<std::string> out;
+    for (const auto& id : driven) {
+      if (!visible.count(id) && !in_transit_.count(id)) out.push_back(id);
+    }
+    return out;
   }
   // Vehicles that left without SUMO listing them this step (the script removed them): the next
   // arrived_ids() adds them.
   void add_arrivals(std::vector<std::string> ids) { extra_arrivals_ = std::move(ids); }
-  std::vector<std::string> teleported_ids() override { return strings(simulation_.attr("getStartingTeleportIDList")()); }
+  std::vector<std::string> teleported_ids() override { return teleported_; }
   bool network_stuck(double min_speed) override {
     bool waiting = false;
     for (const auto& id : vehicle_ids()) {
@@ -330,6 +350,8 @@ class PyTraciBackend final : public SumoBackend {
   std::unordered_map<std::string, Wanted> wanted_;
   std::unordered_map<std::string, py::str> py_ids_;
   std::vector<std::string> extra_arrivals_;
+  std::vector<std::string> teleported_;             // this step's starting teleports
+  std::unordered_set<std::string> in_transit_;      // teleported, not seen on the road since
 };
 
 // A number as racer's messages write it: shortest form, no trailing zeros ("0.1", not "0.100000").
@@ -498,18 +520,16 @@ class SumoController {
     last_time_ = t;
   }
   // A vehicle the script removed (traci.vehicle.remove) is reported arrived in the step it was
-  // removed in, which step() has already read: every driven vehicle no longer in the network
-  // leaves here, as an arrival would (one getIDList per step).
+  // removed in, which step() has already read: every driven vehicle that vanished (off the road
+  // and not teleporting: PyTraciBackend::vanished) leaves here, as an arrival would (one
+  // getIDList per step).
   void leave_removed_vehicles() {
     const auto& fleet_of = driver_->record().fleet_of;
     if (fleet_of.empty()) return;
-    const auto ids = api_.vehicle_ids();
-    const std::unordered_set<std::string> present(ids.begin(), ids.end());
-    std::vector<std::string> gone;
-    for (const auto& [id, fi] : fleet_of) {
-      if (!present.count(id)) gone.push_back(id);
-    }
-    api_.add_arrivals(std::move(gone));
+    std::vector<std::string> driven;
+    driven.reserve(fleet_of.size());
+    for (const auto& [id, fi] : fleet_of) driven.push_back(id);
+    api_.add_arrivals(api_.vanished(driven));
   }
   // run's warning for a type that drove nobody (a vTypeDistribution's id among them: SUMO gives
   // each vehicle one of its members' ids, which is what control names).

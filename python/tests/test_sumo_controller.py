@@ -125,6 +125,44 @@ def test_traci_socket_loop_drives_as_racer_sumo_run(work, tmp_path):
     assert py_metrics["backend"] == "python:traci"
 
 
+def test_teleports_are_driven_as_racer_sumo_run_drives_them(work, tmp_path):
+    # ramp.sumocfg with SUMO teleporting a car stuck for 3 s (its off-ramp's dead end jams): the
+    # controlled cars that teleport stay driven (off the road while in transit) as in run.
+    _need_sumo()
+    game = RAMP.parent
+    cfg = tmp_path / "ramp_teleport.sumocfg"
+    cfg.write_text(f"""<configuration>
+  <input><net-file value="{game}/ramp/ramp.net.xml"/><route-files value="{game}/ramp/ramp.rou.xml"/></input>
+  <time><begin value="0"/><end value="400"/></time>
+  <processing><time-to-teleport value="3"/></processing>
+</configuration>
+""")
+    model = work / "models" / "acc_accel.json"
+    out = tmp_path / "run"
+    run("racer-sumo", "run", "--sumocfg", cfg, "--control", f"passenger={model}", "--seed", 3, "--end", END, "--safety", "sumo",
+        "--trajectory", "--out", out)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["teleports_controlled"] > 0
+    py_metrics, py_traj = _python_loop(libsumo, _sumo_args(metrics, tmp_path), model, "sumo", control="passenger")
+    _assert_same(tmp_path, metrics, py_metrics, py_traj)
+    # A car in transit is off the road (not in getIDList) and still racer's: not taken for one
+    # the script removed. Seen on the same scenario, longer (run's parity above need not meet one).
+    libsumo.start(["sumo", "-c", str(cfg), "--step-length", "0.1", "--no-step-log", "true", "--no-warnings", "true",
+                   "--tripinfo-output", str(tmp_path / "t.xml"), "--error-log", str(tmp_path / "l.txt")])
+    try:
+        ctl = racer.sumo.Controller(libsumo, {"passenger": str(model)})
+        in_transit_seen = 0
+        while libsumo.simulation.getTime() < 200 - 1e-9:
+            libsumo.simulationStep()
+            ctl.step()
+            visible = set(libsumo.vehicle.getIDList())
+            for v in ctl.controlled():
+                in_transit_seen += v not in visible
+    finally:
+        libsumo.close()
+    assert in_transit_seen > 0, "no controlled car was in a teleport's transit: the case is untested"
+
+
 def test_a_scenario_type_driven_directly_as_racer_sumo_run_drives_it(work, tmp_path):
     # The README's form: control names a vType of the scenario (every passenger car), no share.
     _need_sumo()
