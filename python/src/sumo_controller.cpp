@@ -166,9 +166,22 @@ class PyTraciBackend final : public SumoBackend {
     for (auto it = in_transit_.begin(); it != in_transit_.end();) it = visible.count(*it) ? in_transit_.erase(it) : std::next(it);
     std::vector<std::string> out;
     for (const auto& id : driven) {
-      if (!visible.count(id) && !in_transit_.count(id)) out.push_back(id);
+      if (visible.count(id)) continue;
+      if (in_transit_.count(id) && known(id)) continue;  // (a script may remove a car mid-teleport too)
+      in_transit_.erase(id);
+      out.push_back(id);
     }
     return out;
+  }
+  // Whether SUMO still knows the vehicle (in transit or on the road): one read that answers an
+  // unknown id with TraCI's error.
+  bool known(const std::string& id) {
+    try {
+      call(get_lane_, id);
+      return true;
+    } catch (py::error_already_set&) {
+      return false;
+    }
   }
   // Vehicles that left without SUMO listing them this step (the script removed them): the next
   // arrived_ids() adds them.

@@ -151,16 +151,21 @@ def test_teleports_are_driven_as_racer_sumo_run_drives_them(work, tmp_path):
                    "--tripinfo-output", str(tmp_path / "t.xml"), "--error-log", str(tmp_path / "l.txt")])
     try:
         ctl = racer.sumo.Controller(libsumo, {"passenger": str(model)})
-        in_transit_seen = 0
+        in_transit_seen, removed = 0, None
         while libsumo.simulation.getTime() < 200 - 1e-9:
             libsumo.simulationStep()
             ctl.step()
             visible = set(libsumo.vehicle.getIDList())
             for v in ctl.controlled():
-                in_transit_seen += v not in visible
+                if v not in visible:
+                    in_transit_seen += 1
+                    if removed is None and in_transit_seen > 1:
+                        removed = v  # the script removes a car mid-teleport: it leaves, nothing fails
+                        libsumo.vehicle.remove(v)
+        assert removed is not None and removed not in ctl.controlled()
     finally:
         libsumo.close()
-    assert in_transit_seen > 0, "no controlled car was in a teleport's transit: the case is untested"
+    assert in_transit_seen > 1, "no controlled car was in a teleport's transit: the case is untested"
 
 
 def test_a_scenario_type_driven_directly_as_racer_sumo_run_drives_it(work, tmp_path):

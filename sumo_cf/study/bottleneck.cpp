@@ -19,6 +19,7 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
   if (!(o.controlled_share >= 0.0 && o.controlled_share <= 1.0)) {
     throw InputError("the controlled share must be within [0, 1]");
   }
+  RoadDrivers::check(model, o.fleet);
   const double dt = o.common.session.step_length_s;
   const nlohmann::json envelope_check =
       model ? report_envelope_check(check_bottleneck(*model, o.common.envelope, o.road.speed_limit, o.road.neck_speed_limit,
@@ -33,7 +34,6 @@ StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptio
                                                 o.common));
   }
   const bool driven = model != nullptr || !o.fleet.empty();
-  if (!o.fleet.empty() && !o.common.mixed.enabled) throw InputError("the bottleneck's fleet of makes is a mixed-traffic run");
   const Scenario sc = build_bottleneck(o.common.work_dir / "scenario", o.road, o.common.type, o.common.netconvert);
   const MixedTraffic& mix = o.common.mixed;
   const std::vector<bool> equipped = apply_mixed_flow(sc, o.common.type, mix, o.road);

@@ -23,6 +23,7 @@ StudyResult run_ring(const CarFollowingModel* model, const RingOptions& o) {
                      std::to_string(o.common.type.length_m) + " m");
   }
   if (!(o.duration_s > 0.0)) throw InputError("the ring duration must be > 0 s");
+  RoadDrivers::check(model, o.fleet);
   const nlohmann::json envelope_check =
       model ? report_envelope_check(check_ring(*model, o.common.envelope, o.ring.circumference_m, o.vehicles,
                                                o.common.type.length_m),

@@ -6,15 +6,21 @@
 
 namespace racer::sumo {
 
+void RoadDrivers::check(const CarFollowingModel* model, const std::vector<FleetEntry>& fleet) {
+  if (model && !fleet.empty()) throw InputError("a road is driven by one model or by a fleet of makes, not both");
+  for (const FleetEntry& e : fleet) {
+    if (!e.model) throw InputError("the fleet's make '" + e.make + "' has no model (SUMO's ACC drives only a user's scenario's makes)");
+  }
+}
+
 RoadDrivers::RoadDrivers(const CarFollowingModel* model, const std::vector<FleetEntry>& fleet, const ControllerOptions& base,
                          std::uint64_t seed)
     : fleet_(fleet), seed_(seed) {
-  if (model && !fleet.empty()) throw InputError("a road is driven by one model or by a fleet of makes, not both");
+  check(model, fleet);
   if (model) {
     controllers_.push_back(std::make_unique<Controller>(*model, base));
   }
   for (const FleetEntry& e : fleet_) {
-    if (!e.model) throw InputError("the fleet's make '" + e.make + "' has no model (SUMO's ACC drives only a user's scenario's makes)");
     ControllerOptions co = base;
     co.envelope = e.envelope;
     controllers_.push_back(std::make_unique<Controller>(*e.model, co));

@@ -21,6 +21,9 @@ namespace racer::sumo {
 
 class RoadDrivers {
  public:
+  // InputError unless the road is driven by at most one of a model and a fleet, and every make
+  // has a model (a study calls it first, before it checks envelopes or starts SUMO).
+  static void check(const CarFollowingModel* model, const std::vector<FleetEntry>& fleet);
   // model (not owned; outlives the drivers) or fleet, not both; neither: nobody is driven (any()
   // is false). base: the study's controller options (its envelope is replaced by each make's).
   RoadDrivers(const CarFollowingModel* model, const std::vector<FleetEntry>& fleet, const ControllerOptions& base,

@@ -102,8 +102,9 @@ struct RingOptions {
   // disturbance from which a string-unstable model grows a stop-and-go wave.
   double perturb_at_s = 20.0, perturb_s = 2.0, perturb_decel = 2.0;
   double warmup_s = 1.0;  // everyone scripted at initial_speed first (fills the history)
-  // A fleet of car makes (sweep --fleet; study/road_drivers.h): with mixed traffic, each equipped
-  // vehicle is driven by one make's model (make_draw) instead of `model` (then nullptr).
+  // A fleet of car makes (sweep --fleet; study/road_drivers.h): each driven vehicle (with mixed
+  // traffic, each equipped one) is driven by one make's model (make_draw) instead of `model`
+  // (then nullptr).
   std::vector<FleetEntry> fleet;
 };
 StudyResult run_ring(const CarFollowingModel* model, const RingOptions& options);
@@ -117,7 +118,7 @@ struct BottleneckOptions {
   // perturb_decel for perturb_s (scripted), the disturbance whose growth along its followers is the
   // bottleneck's string-stability measure (measure/run_metrics.h). perturb_decel 0: none.
   double perturb_at_s = -1.0, perturb_s = 1.0, perturb_decel = 1.0;
-  // A fleet of car makes, as RingOptions::fleet (mixed traffic only).
+  // A fleet of car makes, as RingOptions::fleet.
   std::vector<FleetEntry> fleet;
 };
 StudyResult run_bottleneck(const CarFollowingModel* model, const BottleneckOptions& options);

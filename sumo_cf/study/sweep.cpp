@@ -30,7 +30,7 @@ std::vector<FleetEntry> checked_fleet(const SweepModel& m, double step_length) {
 std::vector<double> run_sweep_job(const SweepConfig& c, const SweepJob& job, nlohmann::json* fleet) {
   std::unique_ptr<CarFollowingModel> model;
   StudyCommon common;
-  const SweepModel* fleet_model = nullptr;  // a fleet of makes (a user's scenario or the on-ramp)
+  const SweepModel* fleet_model = nullptr;  // a fleet of makes (any road but the platoon)
   if (fleet) *fleet = nullptr;
   if (job.model != kHumanModel) {
     const SweepModel* m = find_model(c, job.model);
