@@ -32,14 +32,23 @@ message(STATUS "racer Python module: ${Python3_EXECUTABLE}, pybind11 ${pybind11_
 # A Python extension is a shared object, so every static library it links must be compiled as
 # position-independent code (thread_local scratch and global data cannot be relocated otherwise).
 # The executables link the same objects: one compile of each source.
-set(RACER_PY_LIBS racer_common racer_data racer_eval racer_runtime racer_autodiff racer_net racer_certify
-  racer_sumo racer_sumo_process racer_sumo_libsumo racer_sumo_libtraci)
+set(RACER_PY_LIBS racer_common racer_data racer_eval racer_runtime racer_autodiff racer_net racer_certify)
+# racer.sumo.Controller needs racer-sumo's driver: without SUMO (-DRACER_WITH_SUMO=OFF) the module
+# is built without it, and racer.sumo.Controller says so.
+if(TARGET racer_sumo)
+  list(APPEND RACER_PY_LIBS racer_sumo racer_sumo_process racer_sumo_libsumo racer_sumo_libtraci)
+endif()
 set_target_properties(${RACER_PY_LIBS} PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 set(RACER_PY_DIR ${PROJECT_BINARY_DIR}/python/racer)
 # NO_EXTRAS: no LTO (the static libraries are not LTO objects, so it would only slow the link).
-pybind11_add_module(racer_py MODULE NO_EXTRAS src/module.cpp src/sumo_controller.cpp)
-target_link_libraries(racer_py PRIVATE racer_runtime racer_certify racer_eval racer_sumo racer_warnings)
+pybind11_add_module(racer_py MODULE NO_EXTRAS src/module.cpp)
+target_link_libraries(racer_py PRIVATE racer_runtime racer_certify racer_eval racer_warnings)
+if(TARGET racer_sumo)
+  target_sources(racer_py PRIVATE src/sumo_controller.cpp)
+  target_link_libraries(racer_py PRIVATE racer_sumo)
+  target_compile_definitions(racer_py PRIVATE RACER_PY_WITH_SUMO)
+endif()
 # The module's import name is racer._racer; the static libraries' symbols stay inside it (no clash
 # with another extension that links a different Eigen or nlohmann-json).
 set_target_properties(racer_py PROPERTIES OUTPUT_NAME _racer LIBRARY_OUTPUT_DIRECTORY ${RACER_PY_DIR})

@@ -71,6 +71,9 @@ class Controller:
 
     def __init__(self, traci, control, safety="sumo", share=None, from_type=None, seed=0, set_speed="road",
                  record_trajectories=False, threads=1, subscriptions=None, warn=None):
+        if not hasattr(_racer, "SumoController"):
+            raise ImportError("racer was built without SUMO (-DRACER_WITH_SUMO=OFF): racer.sumo.Controller needs "
+                              "racer-sumo's driver; build with Debian's sumo package installed")
         if not isinstance(control, dict) or not control:
             raise TypeError("control must be a non-empty dict {vType id: model file}")
         pairs = []

@@ -232,7 +232,9 @@ std::string certify_json(const Model& m, const std::string& box, double budget_s
 
 }  // namespace
 
+#ifdef RACER_PY_WITH_SUMO
 void bind_sumo(py::module_& m);  // sumo_controller.cpp: racer.sumo.Controller's C++ side
+#endif
 
 }  // namespace racer::python
 
@@ -286,5 +288,7 @@ PYBIND11_MODULE(_racer, m) {
 
   m.def("certify_json", &certify_json, py::arg("model"), py::arg("box"), py::arg("budget_s"), py::arg("max_boxes"),
         py::arg("seed"), py::arg("samples"), py::arg("history"), py::arg("derivative"));
+#ifdef RACER_PY_WITH_SUMO
   bind_sumo(m);
+#endif
 }

@@ -29,6 +29,8 @@ SAME = ["controlled_vehicles", "controlled_steps", "drivers", "interventions", "
 
 
 def _need_sumo():
+    if not hasattr(racer._racer, "SumoController"):
+        pytest.skip("racer was built without SUMO (-DRACER_WITH_SUMO=OFF)")
     if not (BIN / "racer-sumo").exists():
         pytest.skip("racer-sumo is not built")
     if not RAMP.exists() or shutil.which("sumo") is None:
