@@ -160,12 +160,12 @@ class PyTraciBackend final : public SumoBackend {
   // road (getIDList lists the vehicles on it) nor in a teleport that started since their last
   // sighting. A script's traci.vehicle.remove is reported arrived in the step it was made in,
   // which the controller has already read.
-  std::vector<std::string> vanished(const std::vector<std::string>& driven) {
+  std::vector<std::string> vanished(const std::unordered_map<std::string, std::size_t>& driven) {
     const auto ids = vehicle_ids();
     const std::unordered_set<std::string> visible(ids.begin(), ids.end());
     for (auto it = in_transit_.begin(); it != in_transit_.end();) it = visible.count(*it) ? in_transit_.erase(it) : std::next(it);
     std::vector<std::string> out;
-    for (const auto& id : driven) {
+    for (const auto& [id, entry] : driven) {
       if (visible.count(id)) continue;
       if (in_transit_.count(id) && known(id)) continue;  // (a script may remove a car mid-teleport too)
       in_transit_.erase(id);
@@ -537,12 +537,8 @@ class SumoController {
   // and not teleporting: PyTraciBackend::vanished) leaves here, as an arrival would (one
   // getIDList per step).
   void leave_removed_vehicles() {
-    const auto& fleet_of = driver_->record().fleet_of;
-    if (fleet_of.empty()) return;
-    std::vector<std::string> driven;
-    driven.reserve(fleet_of.size());
-    for (const auto& [id, fi] : fleet_of) driven.push_back(id);
-    api_.add_arrivals(api_.vanished(driven));
+    const auto& fleet_of = driver_->record().fleet_of;  // (vehicle -> its fleet entry)
+    if (!fleet_of.empty()) api_.add_arrivals(api_.vanished(fleet_of));
   }
   // run's warning for a type that drove nobody (a vTypeDistribution's id among them: SUMO gives
   // each vehicle one of its members' ids, which is what control names).

@@ -161,6 +161,27 @@ nlohmann::json fleet_entry_json(const FleetRuntime& f) {
   return e;
 }
 
+std::vector<nlohmann::json> entry_outputs_json(std::size_t n, const std::function<std::size_t(const std::string&)>& entry_of,
+                                               const std::vector<CollisionEvent>& collisions,
+                                               const std::vector<VehicleFuel>& fuel,
+                                               const std::map<std::string, std::string>& emission_classes) {
+  std::vector<std::size_t> crashes(n, 0);
+  for (const auto& c : collisions) {
+    const std::size_t a = entry_of(c.collider), b = entry_of(c.victim);
+    if (a < n) ++crashes[a];
+    if (b < n && b != a) ++crashes[b];
+  }
+  std::vector<std::vector<VehicleFuel>> entry_fuel(n);
+  for (const auto& f : fuel) {
+    if (const std::size_t i = entry_of(f.id); i < n) entry_fuel[i].push_back(f);
+  }
+  std::vector<nlohmann::json> out(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    out[i] = {{"collisions", crashes[i]}, {"fuel", fuel_json(entry_fuel[i], emission_classes)["by_role"]["all"]}};
+  }
+  return out;
+}
+
 nlohmann::json penetration_json(const FleetDriver& driver) {
   const DriverPlan& plan = driver.plan();
   if (!plan.penetration) return nullptr;

@@ -10,6 +10,7 @@
 // part of metrics.json, are the same for both.
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 #include <string>
@@ -21,9 +22,11 @@
 #include "control/controller.h"
 #include "control/vehicle_state.h"
 #include "eval/envelope.h"
+#include "measure/emissions.h"
 #include "measure/trace.h"
 #include "models/car_following_model.h"
 #include "sim/backend.h"
+#include "sim/session.h"
 
 namespace racer::sumo {
 
@@ -117,6 +120,13 @@ class FleetDriver {
 // departures and arrivals, its make (a catalog's), and its Controller's counts (metrics_json).
 // run adds what SUMO's outputs say of it (collisions, fuel, the envelope check).
 nlohmann::json fleet_entry_json(const FleetRuntime& f);
+// What SUMO's outputs say of each of n fleet entries, for its fleet[] record: "collisions" (those
+// its vehicles were in; one between two of its own counts once) and "fuel" (its vehicles' trips,
+// fuel_json's "all"). entry_of(vehicle id): its entry, >= n for a vehicle of none.
+std::vector<nlohmann::json> entry_outputs_json(std::size_t n, const std::function<std::size_t(const std::string&)>& entry_of,
+                                               const std::vector<CollisionEvent>& collisions,
+                                               const std::vector<VehicleFuel>& fuel,
+                                               const std::map<std::string, std::string>& emission_classes);
 // metrics.json's "penetration" (from_type, targets, share, seed, candidates, switched,
 // realised_share; target with one, the make draw with several); null without penetration.
 nlohmann::json penetration_json(const FleetDriver& driver);

@@ -63,16 +63,7 @@ nlohmann::json RoadDrivers::metrics_json(const std::vector<CollisionEvent>& coll
     const auto it = owner_.find(id);
     return it == owner_.end() ? fleet_.size() : it->second;
   };
-  std::vector<std::size_t> crashes(fleet_.size(), 0);
-  for (const auto& c : collisions) {
-    const std::size_t a = make_of(c.collider), b = make_of(c.victim);
-    if (a < fleet_.size()) ++crashes[a];
-    if (b < fleet_.size() && b != a) ++crashes[b];
-  }
-  std::vector<std::vector<VehicleFuel>> make_fuel(fleet_.size());
-  for (const auto& f : fuel) {
-    if (const std::size_t i = make_of(f.id); i < fleet_.size()) make_fuel[i].push_back(f);
-  }
+  const auto outputs = entry_outputs_json(fleet_.size(), make_of, collisions, fuel, session.emission_classes());
   nlohmann::json makes = nlohmann::json::array();
   for (std::size_t i = 0; i < fleet_.size(); ++i) {
     // The same record as run's fleet[] (fleet_driver.h), plus what SUMO's outputs say of the make.
@@ -82,8 +73,7 @@ nlohmann::json RoadDrivers::metrics_json(const std::vector<CollisionEvent>& coll
     nlohmann::json e = fleet_entry_json(view);
     e.erase("arrived");  // (the roads do not count arrivals per vehicle)
     e.update(controllers_[i]->metrics_json());
-    e["collisions"] = crashes[i];
-    e["fuel"] = fuel_json(make_fuel[i], session.emission_classes())["by_role"]["all"];
+    e.update(outputs[i]);
     makes.push_back(std::move(e));
   }
   m["fleet"] = std::move(makes);

@@ -578,22 +578,12 @@ ScenarioRunResult report_run(const ScenarioRunOptions& o, const RunPlan& plan, c
     const auto it = vehicles.find(id);
     return it == vehicles.end() ? static_cast<std::size_t>(-1) : it->second.fleet_index;
   };
-  std::vector<std::size_t> entry_collisions(fleet.size(), 0);
-  for (const auto& c : state.collisions) {
-    const std::size_t a = entry_of(c.collider), b = entry_of(c.victim);
-    if (a < fleet.size()) ++entry_collisions[a];
-    if (b < fleet.size() && b != a) ++entry_collisions[b];
-  }
-  std::vector<std::vector<VehicleFuel>> entry_fuel(fleet.size());
-  for (const auto& fv : fuel) {
-    if (const std::size_t i = entry_of(fv.id); i < fleet.size()) entry_fuel[i].push_back(fv);
-  }
+  const auto entry_outputs = entry_outputs_json(fleet.size(), entry_of, state.collisions, fuel, session.emission_classes());
   nlohmann::json fleet_json = nlohmann::json::array();
   for (const auto& f : fleet) {
     const auto i = static_cast<std::size_t>(&f - fleet.data());
     nlohmann::json e = fleet_entry_json(f);
-    e["collisions"] = entry_collisions[i];
-    e["fuel"] = fuel_json(entry_fuel[i], session.emission_classes())["by_role"]["all"];
+    e.update(entry_outputs[i]);
     if (!plan.envelope_checks[i].is_null()) e["envelope_check"] = plan.envelope_checks[i];
     fleet_json.push_back(e);
   }
